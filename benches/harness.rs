@@ -1,0 +1,38 @@
+//! Timing helpers: best of several runs, printed against a budget.
+
+use std::time::{Duration, Instant};
+
+/// Runs `f` `runs` times and returns the fastest wall time (least disturbed by the machine).
+pub fn best_of<T>(runs: usize, mut f: impl FnMut() -> T) -> (Duration, T) {
+    let mut best = Duration::MAX;
+    let mut last = None;
+    for _ in 0..runs.max(1) {
+        let t = Instant::now();
+        let out = f();
+        best = best.min(t.elapsed());
+        last = Some(out);
+    }
+    (best, last.expect("at least one run"))
+}
+
+/// Prints a time against its budget; ratio < 1 is within budget.
+pub fn report_time(name: &str, figure: Duration, budget: Duration) {
+    let ratio = figure.as_secs_f64() / budget.as_secs_f64();
+    println!(
+        "{name:<58} {:>9.3} ms {:>9.3} ms {ratio:>7.2}{}",
+        figure.as_secs_f64() * 1e3,
+        budget.as_secs_f64() * 1e3,
+        if ratio <= 1.0 { "" } else { "  OVER BUDGET" }
+    );
+}
+
+/// Prints a rate against its floor; ratio ≥ 1 meets it.
+pub fn report_rate(name: &str, figure: f64, floor: f64, unit: &str) {
+    let ratio = figure / floor;
+    println!(
+        "{name:<58} {:>9.1} {unit} {:>9.1} {unit} {ratio:>7.2}{}",
+        figure,
+        floor,
+        if ratio >= 1.0 { "" } else { "  UNDER TARGET" }
+    );
+}

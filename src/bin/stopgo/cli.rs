@@ -1,0 +1,95 @@
+//! The command line: global flags and one subcommand each (their arguments live in `cmd/`).
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::io::IsTerminal;
+
+#[derive(Parser)]
+#[command(
+    name = "stopgo",
+    version,
+    about = "Stop-and-go 2D laser + GNSS surveys turned into georeferenced plans",
+    long_about = "Stop-and-go 2D laser + GNSS surveys turned into georeferenced plans.\n\n\
+        Each subcommand reads a survey file (MCAP; `-` or nothing for stdin) and writes one \
+        (`-o FILE`, `-` or nothing for stdout), so they chain in pipes and Makefiles.\n\n\
+        Exit codes: 0 ok, 1 error, 2 usage, 3 finished but data were dropped (or a \
+        tolerance exceeded).",
+    propagate_version = true
+)]
+pub struct Cli {
+    #[command(flatten)]
+    pub global: Global,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct Global {
+    /// Print nothing but errors.
+    #[arg(short, long, global = true)]
+    pub quiet: bool,
+    /// Print more about what is done (repeat for more).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+    /// Progress bars on stderr.
+    #[arg(long, global = true, value_enum, default_value_t = Progress::Auto)]
+    pub progress: Progress,
+    /// Worker threads (default: all cores).
+    #[arg(long, global = true, value_name = "N")]
+    pub threads: Option<usize>,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Progress {
+    /// When stderr is a terminal and not --quiet.
+    Auto,
+    Always,
+    Never,
+}
+
+/// What every subcommand may consult: verbosity and whether to draw progress.
+pub struct Context {
+    pub quiet: bool,
+    pub verbose: u8,
+    pub progress: bool,
+}
+
+impl From<&Global> for Context {
+    fn from(g: &Global) -> Self {
+        let progress = match g.progress {
+            Progress::Always => true,
+            Progress::Never => false,
+            Progress::Auto => !g.quiet && std::io::stderr().is_terminal(),
+        };
+        Context {
+            quiet: g.quiet,
+            verbose: g.verbose,
+            progress,
+        }
+    }
+}
+
+impl Context {
+    /// A diagnostic line on stderr, unless --quiet.
+    pub fn warn(&self, msg: &str) {
+        if !self.quiet {
+            eprintln!("warning: {msg}");
+        }
+    }
+
+    /// An informational line on stderr, with -v.
+    pub fn info(&self, msg: &str) {
+        if self.verbose > 0 && !self.quiet {
+            eprintln!("{msg}");
+        }
+    }
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Summarise a survey file: channels, stations, scans, GNSS, CRS, provenance.
+    Info(crate::cmd::info::InfoArgs),
+    /// Print shell completions.
+    Completions(crate::cmd::completions::CompletionsArgs),
+    /// Write man pages for stopgo and every subcommand into a directory.
+    Man(crate::cmd::completions::ManArgs),
+}

@@ -1,0 +1,40 @@
+//! One module per subcommand: its arguments, their conversion to library parameters, `run`.
+
+pub mod completions;
+pub mod info;
+
+use crate::Outcome;
+use crate::cli::{Command, Context};
+use stopgo::io::Output;
+use stopgo::stage::StageReport;
+
+pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
+    match command {
+        Command::Info(a) => info::run(ctx, a),
+        Command::Completions(a) => completions::run(a),
+        Command::Man(a) => completions::man(a),
+    }
+}
+
+/// Refuses to pour binary MCAP onto a terminal.
+pub fn check_binary_output(output: &Output) -> anyhow::Result<()> {
+    if output.is_terminal() {
+        anyhow::bail!("refusing to write an MCAP survey to a terminal; give -o FILE or pipe it on");
+    }
+    Ok(())
+}
+
+/// Prints a stage's warnings and turns its report into an outcome.
+pub fn finish(ctx: &Context, report: &StageReport) -> Outcome {
+    for w in &report.warnings {
+        ctx.warn(w);
+    }
+    if report.dropped > 0 {
+        ctx.warn(&format!("{} records dropped", report.dropped));
+    }
+    if report.lost_data() {
+        Outcome::LostData
+    } else {
+        Outcome::Ok
+    }
+}

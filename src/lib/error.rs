@@ -1,0 +1,75 @@
+//! The library's one error type: every variant says which file, line or record broke.
+
+use std::path::Path;
+
+/// Result with the library's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// What went wrong, with enough context for the user to find it.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A file or device could not be opened, read or written.
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A text line did not have the expected form.
+    #[error("{path}:{line}: expected {expected}, found {found}")]
+    Parse {
+        path: String,
+        line: u64,
+        expected: String,
+        found: String,
+    },
+    /// A record of a binary file (MCAP message, bag record) was unusable.
+    #[error("{path}: {channel} record {record}: {message}")]
+    Record {
+        path: String,
+        channel: String,
+        record: u64,
+        message: String,
+    },
+    /// A whole file is unusable (wrong format, missing channel, …).
+    #[error("{path}: {message}")]
+    File { path: String, message: String },
+    /// Parameters or inputs that cannot work together.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+impl Error {
+    pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.as_ref().display().to_string(),
+            source,
+        }
+    }
+
+    pub fn file(path: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::File {
+            path: path.into(),
+            message: message.into(),
+        }
+    }
+
+    pub fn parse(
+        path: impl Into<String>,
+        line: u64,
+        expected: impl Into<String>,
+        found: impl Into<String>,
+    ) -> Self {
+        Error::Parse {
+            path: path.into(),
+            line,
+            expected: expected.into(),
+            found: found.into(),
+        }
+    }
+
+    /// Whether this is a closed pipe on output, which a Unix tool treats as success.
+    pub fn is_broken_pipe(&self) -> bool {
+        matches!(self, Error::Io { source, .. } if source.kind() == std::io::ErrorKind::BrokenPipe)
+    }
+}

@@ -1,0 +1,308 @@
+//! Reading a survey file whole, keeping every record so a stage can copy it through.
+
+use super::{PROVENANCE, Record, SURVEY_METADATA, topics};
+use crate::error::{Error, Result};
+use crate::io::Input;
+use mcap::records::Record as McapRecord;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashMap};
+
+/// A channel as it stands in the file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelInfo {
+    pub topic: String,
+    pub schema_name: String,
+    pub schema_encoding: String,
+    pub schema_data: Vec<u8>,
+    pub message_encoding: String,
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// A message as it stands in the file; `channel` indexes [`SurveyFile::channels`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StoredMessage {
+    pub channel: usize,
+    pub sequence: u32,
+    pub log_time: u64,
+    pub publish_time: u64,
+    pub data: Vec<u8>,
+}
+
+/// A metadata record.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MetadataEntry {
+    pub name: String,
+    pub map: BTreeMap<String, String>,
+}
+
+/// One stage's entry in the provenance chain.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    pub stage: String,
+    pub version: String,
+    pub parameters: serde_json::Value,
+    pub inputs: Vec<String>,
+}
+
+/// A survey file in memory: every channel, message and metadata record, in file order.
+#[derive(Debug, Clone, Default)]
+pub struct SurveyFile {
+    /// The file's name, for messages.
+    pub source: String,
+    pub channels: Vec<ChannelInfo>,
+    pub messages: Vec<StoredMessage>,
+    pub metadata: Vec<MetadataEntry>,
+    /// Set when the file was cut short: what was read is kept, and this says where it ended.
+    pub truncated: Option<String>,
+}
+
+const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+impl SurveyFile {
+    /// A survey with nothing in it, for stages that start from raw logs.
+    pub fn empty(source: impl Into<String>) -> Self {
+        SurveyFile {
+            source: source.into(),
+            ..SurveyFile::default()
+        }
+    }
+
+    /// Reads a survey from a file or standard input.
+    ///
+    /// # Errors
+    /// When the input cannot be read or is not an MCAP file. A file cut short is not an
+    /// error: every complete message before the cut is kept and [`Self::truncated`] is set.
+    pub fn read(input: &Input) -> Result<Self> {
+        let bytes = input.read_all()?;
+        Self::from_bytes(input.name(), &bytes)
+    }
+
+    /// Parses a survey from bytes; `source` names it in messages.
+    pub fn from_bytes(source: impl Into<String>, bytes: &[u8]) -> Result<Self> {
+        let source = source.into();
+        if !bytes.starts_with(MAGIC) {
+            let what = if bytes.is_empty() {
+                "an empty file".to_string()
+            } else {
+                "no MCAP magic bytes at the start".to_string()
+            };
+            return Err(Error::file(
+                &source,
+                format!("not an MCAP survey file ({what}); make one with `stopgo ingest`"),
+            ));
+        }
+        let mut file = SurveyFile::empty(source);
+        let mut schemas: HashMap<u16, (String, String, Vec<u8>)> = HashMap::new();
+        let mut channel_index: HashMap<u16, usize> = HashMap::new();
+        let mut finished = false;
+        let reader = mcap::read::ChunkFlattener::new_with_options(
+            bytes,
+            mcap::read::Options::IgnoreEndMagic.into(),
+        )
+        .map_err(|e| Error::file(&file.source, e.to_string()))?;
+        for record in reader {
+            let record = match record {
+                Ok(r) => r,
+                Err(e) => {
+                    file.truncated = Some(format!(
+                        "cut short after {} messages ({e})",
+                        file.messages.len()
+                    ));
+                    break;
+                }
+            };
+            match record {
+                McapRecord::Schema { header, data } => {
+                    schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
+                }
+                McapRecord::Channel(c) => {
+                    if channel_index.contains_key(&c.id) {
+                        continue; // repeated in the summary section
+                    }
+                    let (schema_name, schema_encoding, schema_data) = if c.schema_id == 0 {
+                        (String::new(), String::new(), Vec::new())
+                    } else {
+                        schemas.get(&c.schema_id).cloned().ok_or_else(|| {
+                            Error::file(
+                                &file.source,
+                                format!(
+                                    "channel {} names schema {}, which was not defined before it",
+                                    c.topic, c.schema_id
+                                ),
+                            )
+                        })?
+                    };
+                    channel_index.insert(c.id, file.channels.len());
+                    file.channels.push(ChannelInfo {
+                        topic: c.topic,
+                        schema_name,
+                        schema_encoding,
+                        schema_data,
+                        message_encoding: c.message_encoding,
+                        metadata: c.metadata,
+                    });
+                }
+                McapRecord::Message { header, data } => {
+                    let channel =
+                        *channel_index
+                            .get(&header.channel_id)
+                            .ok_or_else(|| Error::Record {
+                                path: file.source.clone(),
+                                channel: format!("channel id {}", header.channel_id),
+                                record: file.messages.len() as u64,
+                                message: "message before its channel was defined".into(),
+                            })?;
+                    file.messages.push(StoredMessage {
+                        channel,
+                        sequence: header.sequence,
+                        log_time: header.log_time,
+                        publish_time: header.publish_time,
+                        data: data.into_owned(),
+                    });
+                }
+                McapRecord::Metadata(m) => file.metadata.push(MetadataEntry {
+                    name: m.name,
+                    map: m.metadata,
+                }),
+                McapRecord::DataEnd(_) | McapRecord::Footer(_) => finished = true,
+                _ => {}
+            }
+        }
+        if file.truncated.is_none() && !finished {
+            file.truncated = Some(format!(
+                "ends without its closing records after {} messages (recording interrupted?)",
+                file.messages.len()
+            ));
+        }
+        Ok(file)
+    }
+
+    /// The channels on `topic` (normally one) by index.
+    fn channels_on(&self, topic: &str) -> Vec<usize> {
+        (0..self.channels.len())
+            .filter(|&i| self.channels[i].topic == topic)
+            .collect()
+    }
+
+    /// Whether the file has a channel on `topic`.
+    pub fn has_topic(&self, topic: &str) -> bool {
+        self.channels.iter().any(|c| c.topic == topic)
+    }
+
+    /// The topics under a prefix such as `/gnss/`, sorted.
+    pub fn topics_under(&self, prefix: &str) -> Vec<String> {
+        let mut t: Vec<String> = self
+            .channels
+            .iter()
+            .filter(|c| c.topic.starts_with(prefix))
+            .map(|c| c.topic.clone())
+            .collect();
+        t.sort();
+        t.dedup();
+        t
+    }
+
+    /// Decodes every message on `topic` as `T`, in file order.
+    ///
+    /// # Errors
+    /// When the channel's schema or encoding is not `T`'s, or a message does not fit it;
+    /// the error names the file, channel and record index.
+    pub fn decode<T: Record>(&self, topic: &str) -> Result<Vec<T>> {
+        let channels = self.channels_on(topic);
+        for &c in &channels {
+            let info = &self.channels[c];
+            if info.schema_name != T::SCHEMA || info.message_encoding != super::MESSAGE_ENCODING {
+                return Err(Error::file(
+                    &self.source,
+                    format!(
+                        "channel {topic} has schema '{}' in '{}', expected '{}' in '{}'",
+                        info.schema_name,
+                        info.message_encoding,
+                        T::SCHEMA,
+                        super::MESSAGE_ENCODING
+                    ),
+                ));
+            }
+        }
+        let mut out = Vec::new();
+        let mut index = 0u64;
+        for m in &self.messages {
+            if !channels.contains(&m.channel) {
+                continue;
+            }
+            let value = serde_json::from_slice::<T>(&m.data).map_err(|e| Error::Record {
+                path: self.source.clone(),
+                channel: topic.to_string(),
+                record: index,
+                message: format!("does not fit schema {}: {e}", T::SCHEMA),
+            })?;
+            out.push(value);
+            index += 1;
+        }
+        Ok(out)
+    }
+
+    /// Decodes every fix channel: antenna name → fixes.
+    pub fn gnss(&self) -> Result<BTreeMap<String, Vec<crate::model::GnssFix>>> {
+        self.topics_under(topics::GNSS_PREFIX)
+            .into_iter()
+            .map(|t| {
+                let fixes = self.decode(&t)?;
+                Ok((t[topics::GNSS_PREFIX.len()..].to_string(), fixes))
+            })
+            .collect()
+    }
+
+    /// Number of messages on each channel index.
+    pub fn message_counts(&self) -> Vec<u64> {
+        let mut n = vec![0u64; self.channels.len()];
+        for m in &self.messages {
+            n[m.channel] += 1;
+        }
+        n
+    }
+
+    /// The provenance chain, oldest stage first.
+    pub fn provenance(&self) -> Result<Vec<Provenance>> {
+        self.metadata
+            .iter()
+            .filter(|m| m.name == PROVENANCE)
+            .enumerate()
+            .map(|(i, m)| {
+                let field = |k: &str| m.map.get(k).cloned().unwrap_or_default();
+                let parse = |k: &str| -> Result<serde_json::Value> {
+                    serde_json::from_str(&field(k)).map_err(|e| Error::Record {
+                        path: self.source.clone(),
+                        channel: format!("metadata {PROVENANCE}"),
+                        record: i as u64,
+                        message: format!("`{k}` is not JSON: {e}"),
+                    })
+                };
+                let inputs = parse("inputs")?;
+                Ok(Provenance {
+                    stage: field("stage"),
+                    version: field("version"),
+                    parameters: parse("parameters")?,
+                    inputs: serde_json::from_value(inputs).unwrap_or_default(),
+                })
+            })
+            .collect()
+    }
+
+    /// Survey-wide facts: every `stopgo.survey` record merged, later ones winning.
+    pub fn survey_metadata(&self) -> BTreeMap<String, String> {
+        let mut out = BTreeMap::new();
+        for m in self.metadata.iter().filter(|m| m.name == SURVEY_METADATA) {
+            out.extend(m.map.clone());
+        }
+        out
+    }
+
+    /// The survey's CRS, `None` while it is in a local frame.
+    pub fn crs(&self) -> Option<String> {
+        self.survey_metadata()
+            .get("crs")
+            .filter(|c| !c.is_empty() && c.as_str() != "local")
+            .cloned()
+    }
+}

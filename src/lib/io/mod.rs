@@ -1,0 +1,6 @@
+//! Reading and writing files: MCAP surveys and, one module each, the instruments' formats.
+
+pub mod mcap;
+pub mod path;
+
+pub use path::{Input, Output};

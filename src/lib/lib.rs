@@ -1,0 +1,26 @@
+//! stopgo turns a recorded stop-and-go survey — a 2D laser scanner and one or two GNSS
+//! antennas on a trolley that rests at stations — into a georeferenced plan.
+//!
+//! The pipeline is a chain of file → file stages over one survey file (MCAP, JSON
+//! messages, a JSON Schema per channel):
+//!
+//! ```text
+//! raw logs ─ ingest ─► survey ─ features ─ register ─ adjust ─ georef ─► grid / export / compare / plan
+//! ```
+//!
+//! Each stage is a pure function from `Params` to an `Outcome` in [`algo`]; [`stage`] is the
+//! frame that reads the survey, copies through what a stage leaves alone, appends its
+//! products and its provenance, and writes the result atomically.
+
+/// The error type, with file, line and record context.
+pub mod error;
+/// File formats: the MCAP survey file and the instruments' raw logs.
+pub mod io;
+/// The survey's plain data types.
+pub mod model;
+/// The stage frame: copy-through, provenance, atomic output.
+pub mod stage;
+/// One-screen summaries of survey files (`stopgo info`).
+pub mod summary;
+
+pub use error::{Error, Result};

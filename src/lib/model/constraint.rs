@@ -1,0 +1,43 @@
+//! A relative pose between two stations, as found by registration.
+
+use super::pose::{Pose2, array_to_mat3, pose2};
+use nalgebra::Matrix3;
+use serde::{Deserialize, Serialize};
+
+/// The transform that maps station `to`'s frame into station `from`'s
+/// (`stopgo.Constraint` on `/constraints`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Constraint {
+    #[serde(rename = "timestamp", with = "crate::model::time")]
+    pub stamp_ns: u64,
+    pub from: u32,
+    pub to: u32,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    /// Information (inverse covariance) of (x, y, θ), row-major.
+    pub information: [f64; 9],
+    /// `plicp`, `features`, `global`, `odometry`, `g2o`, …
+    pub method: String,
+    pub iterations: u32,
+    /// Share of the new scan's points that found a correspondence.
+    pub inlier_ratio: f64,
+    /// RMS of the perpendicular residuals, m.
+    pub rms: f64,
+    /// A-posteriori standard deviation of unit weight.
+    pub s0: f64,
+    pub correspondences: u32,
+    /// One direction was not observed (a corridor): the information says how little.
+    pub degenerate: bool,
+}
+
+impl Constraint {
+    pub fn transform(&self) -> Pose2 {
+        pose2(self.x, self.y, self.theta)
+    }
+
+    pub fn information_matrix(&self) -> Matrix3<f64> {
+        array_to_mat3(&self.information)
+    }
+}

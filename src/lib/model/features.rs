@@ -1,0 +1,86 @@
+//! Geometric features of one station's scan, in the sensor frame.
+
+use serde::{Deserialize, Serialize};
+
+/// A point in the sensor frame, m.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Xy {
+    pub x: f64,
+    pub y: f64,
+}
+
+/// The end of a cluster on the near side of a range jump.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JumpEdge {
+    pub position: Xy,
+    /// Beam index of the edge point.
+    pub beam: u32,
+    /// Whether the occluded background lies after (`true`) or before the edge in beam order.
+    pub background_after: bool,
+}
+
+/// A straight segment in Hessian normal form `x cos α + y sin α = r`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LineSegment {
+    /// Normal direction, rad.
+    pub alpha: f64,
+    /// Distance from the sensor, m (≥ 0).
+    pub r: f64,
+    /// Covariance of (α, r), row-major 2×2: rad², rad·m, m².
+    pub covariance: [f64; 4],
+    /// End points, projected onto the line.
+    pub start: Xy,
+    pub end: Xy,
+    /// Number of scan points fitted.
+    pub points: u32,
+    pub first_beam: u32,
+    pub last_beam: u32,
+}
+
+impl LineSegment {
+    /// Length between the projected end points, m.
+    pub fn length(&self) -> f64 {
+        (self.end.x - self.start.x).hypot(self.end.y - self.start.y)
+    }
+}
+
+/// Where two consecutive segments meet at an angle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Corner {
+    pub position: Xy,
+    /// Covariance of the position, row-major 2×2, m².
+    pub covariance: [f64; 4],
+    /// Direction of the segment before and after the corner (in beam order), rad.
+    pub direction_prev: f64,
+    pub direction_next: f64,
+    /// Indices into the station's `lines`.
+    pub line_prev: u32,
+    pub line_next: u32,
+}
+
+/// A small round object (pole, tree, column) fitted as a circle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pole {
+    pub center: Xy,
+    pub radius: f64,
+    /// Covariance of the centre, row-major 2×2, m².
+    pub covariance: [f64; 4],
+    pub points: u32,
+}
+
+/// All features of one station (`stopgo.Features` on `/features`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Features {
+    #[serde(rename = "timestamp", with = "crate::model::time")]
+    pub stamp_ns: u64,
+    pub station: u32,
+    pub jump_edges: Vec<JumpEdge>,
+    pub lines: Vec<LineSegment>,
+    pub corners: Vec<Corner>,
+    pub poles: Vec<Pole>,
+}

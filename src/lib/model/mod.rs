@@ -1,0 +1,20 @@
+//! The survey's plain data: what every stage reads and writes, with serde on the wire.
+
+pub mod constraint;
+pub mod control;
+pub mod features;
+pub mod gnss;
+pub mod pose;
+pub mod raw;
+pub mod scan;
+pub mod station;
+pub mod time;
+
+pub use constraint::Constraint;
+pub use control::ControlPoint;
+pub use features::{Corner, Features, JumpEdge, LineSegment, Pole, Xy};
+pub use gnss::{FixQuality, GnssFix};
+pub use pose::{Cov3, FrameTransform, Pose2, PoseRecord, pose2, wrap_angle, xyt};
+pub use raw::{Odometry, RawLine};
+pub use scan::Scan;
+pub use station::Station;

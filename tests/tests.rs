@@ -1,0 +1,6 @@
+//! The integration tests: one binary, one module per subcommand or area.
+
+mod util;
+
+mod info;
+mod mcap_io;

@@ -1,0 +1,245 @@
+//! Test helpers: the real binary, fixtures, schema validation, a small survey of every type.
+
+use std::path::PathBuf;
+use stopgo::io::mcap::{SurveyFile, SurveyWriter, schema, topics};
+use stopgo::model::*;
+
+/// The `stopgo` binary under test.
+pub fn stopgo() -> assert_cmd::Command {
+    assert_cmd::Command::cargo_bin("stopgo").expect("the stopgo binary is built")
+}
+
+/// A file under the repository root.
+pub fn repo(path: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+/// Compares `actual` with a golden file; `STOPGO_BLESS=1` rewrites it instead.
+pub fn golden(name: &str, actual: &str) {
+    let path = repo("tests/golden").join(name);
+    if std::env::var_os("STOPGO_BLESS").is_some() {
+        std::fs::write(&path, actual).unwrap();
+        return;
+    }
+    let expected = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("{}: {e} (run with STOPGO_BLESS=1)", path.display()));
+    assert_eq!(actual, expected, "differs from {}", path.display());
+}
+
+/// Validates one JSON value against our schema of that name.
+pub fn validate(schema_name: &str, value: &serde_json::Value) -> Result<(), String> {
+    let def = schema(schema_name).ok_or_else(|| format!("no schema {schema_name}"))?;
+    let schema: serde_json::Value = serde_json::from_str(def.text).map_err(|e| e.to_string())?;
+    let validator = jsonschema::validator_for(&schema).map_err(|e| e.to_string())?;
+    let errors: Vec<String> = validator
+        .iter_errors(value)
+        .map(|e| format!("{} at {}", e, e.instance_path()))
+        .collect();
+    if errors.is_empty() {
+        Ok(())
+    } else {
+        Err(errors.join("; "))
+    }
+}
+
+/// Validates every message of a survey file against the schema its channel names.
+pub fn validate_file(file: &SurveyFile) {
+    for (i, m) in file.messages.iter().enumerate() {
+        let c = &file.channels[m.channel];
+        let value: serde_json::Value = serde_json::from_slice(&m.data)
+            .unwrap_or_else(|e| panic!("message {i} on {} is not JSON: {e}", c.topic));
+        validate(&c.schema_name, &value)
+            .unwrap_or_else(|e| panic!("message {i} on {} ({}): {e}", c.topic, c.schema_name));
+    }
+}
+
+/// A scan of `n` beams over a full turn, ranges from a formula.
+pub fn scan(stamp_ns: u64, n: usize) -> Scan {
+    Scan {
+        stamp_ns,
+        frame_id: "laser".into(),
+        start_angle: -std::f64::consts::PI,
+        angle_step: std::f64::consts::TAU / n as f64,
+        ranges: (0..n).map(|i| 2.0 + (i % 7) as f32 * 0.125).collect(),
+        intensities: Vec::new(),
+        range_min: 0.05,
+        range_max: 7.5,
+        range_sigma: Vec::new(),
+    }
+}
+
+/// A fix at the seed-000 yard.
+pub fn fix(stamp_ns: u64, antenna: &str, quality: FixQuality) -> GnssFix {
+    GnssFix {
+        stamp_ns,
+        antenna: antenna.into(),
+        latitude: 38.1234567,
+        longitude: 15.6543210,
+        altitude: 71.25,
+        position_covariance: [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 4e-4],
+        position_covariance_type: gnss::covariance_type::DIAGONAL_KNOWN,
+        quality,
+        satellites: 14,
+        hdop: Some(0.8),
+        sentence: "GGA".into(),
+    }
+}
+
+const S: u64 = 1_000_000_000;
+
+/// A small survey with a message of every type we write (2 stations).
+pub fn tiny_survey() -> Vec<u8> {
+    let mut w = SurveyWriter::new().unwrap();
+    for k in 0..4u64 {
+        w.write(
+            topics::SCAN,
+            &scan(1_000 * S + k * S / 10 + 20 * S * (k / 2), 360),
+        )
+        .unwrap();
+    }
+    for (id, t0) in [(0u32, 1_000 * S), (1, 1_020 * S)] {
+        let station = Station {
+            id,
+            name: format!("S{id}"),
+            start_ns: t0,
+            end_ns: t0 + 10 * S,
+            scans_fused: 2,
+            scan: Some(Scan {
+                range_sigma: vec![0.002; 360],
+                ..scan(t0, 360)
+            }),
+        };
+        w.write(topics::STATIONS, &station).unwrap();
+        for e in 0..3u64 {
+            let q = if e == 2 {
+                FixQuality::RtkFloat
+            } else {
+                FixQuality::RtkFixed
+            };
+            w.write(&topics::gnss("scanner"), &fix(t0 + e * S, "scanner", q))
+                .unwrap();
+            w.write(
+                &topics::gnss("target"),
+                &fix(t0 + e * S, "target", FixQuality::RtkFixed),
+            )
+            .unwrap();
+        }
+        w.write(
+            topics::FEATURES,
+            &Features {
+                stamp_ns: t0,
+                station: id,
+                jump_edges: vec![JumpEdge {
+                    position: Xy { x: 1.0, y: 0.5 },
+                    beam: 12,
+                    background_after: true,
+                }],
+                lines: vec![LineSegment {
+                    alpha: 0.1,
+                    r: 2.0,
+                    covariance: [1e-6, 0.0, 0.0, 4e-6],
+                    start: Xy { x: 2.0, y: -1.0 },
+                    end: Xy { x: 1.8, y: 1.0 },
+                    points: 40,
+                    first_beam: 100,
+                    last_beam: 139,
+                }],
+                corners: vec![Corner {
+                    position: Xy { x: 1.8, y: 1.0 },
+                    covariance: [1e-6, 0.0, 0.0, 1e-6],
+                    direction_prev: 1.67,
+                    direction_next: 3.1,
+                    line_prev: 0,
+                    line_next: 0,
+                }],
+                poles: vec![Pole {
+                    center: Xy { x: -1.0, y: 2.0 },
+                    radius: 0.1,
+                    covariance: [1e-6, 0.0, 0.0, 1e-6],
+                    points: 9,
+                }],
+            },
+        )
+        .unwrap();
+        let pose = PoseRecord {
+            stamp_ns: t0,
+            station: id,
+            name: format!("S{id}"),
+            frame_id: "local".into(),
+            x: f64::from(id) * 1.5,
+            y: 0.25,
+            theta: 0.5,
+            covariance: [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-8],
+        };
+        w.write(topics::POSES, &pose).unwrap();
+        w.write(topics::TF, &FrameTransform::of(&pose)).unwrap();
+        w.write(
+            topics::ODOM,
+            &Odometry {
+                stamp_ns: t0,
+                x: f64::from(id),
+                y: 0.0,
+                theta: 0.0,
+            },
+        )
+        .unwrap();
+        w.write(
+            "/raw/gnss-scanner.nmea",
+            &RawLine {
+                stamp_ns: t0,
+                source: "gnss-scanner.nmea".into(),
+                line: u64::from(id) + 1,
+                text: "$GPGGA,...".into(),
+            },
+        )
+        .unwrap();
+    }
+    w.write(
+        topics::CONSTRAINTS,
+        &Constraint {
+            stamp_ns: 1_020 * S,
+            from: 0,
+            to: 1,
+            x: 1.5,
+            y: 0.0,
+            theta: 0.0,
+            information: [1e6, 0.0, 0.0, 0.0, 1e6, 0.0, 0.0, 0.0, 1e8],
+            method: "plicp".into(),
+            iterations: 7,
+            inlier_ratio: 0.97,
+            rms: 0.0021,
+            s0: 1.05,
+            correspondences: 321,
+            degenerate: false,
+        },
+    )
+    .unwrap();
+    w.write(
+        topics::CONTROL,
+        &ControlPoint {
+            id: "C1".into(),
+            x: 3.0,
+            y: 4.0,
+            z: Some(0.0),
+            sigma_x: 0.002,
+            sigma_y: 0.002,
+            sigma_z: None,
+            code: "corner".into(),
+        },
+    )
+    .unwrap();
+    w.metadata(
+        stopgo::io::mcap::PROVENANCE,
+        [
+            ("stage", "ingest"),
+            ("version", "0.1.0"),
+            ("parameters", r#"{"stations":"markers"}"#),
+            ("inputs", r#"["raw/laser.scip"]"#),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect(),
+    )
+    .unwrap();
+    w.into_bytes().unwrap()
+}
