@@ -4,3 +4,4 @@ mod util;
 
 mod info;
 mod mcap_io;
+mod simulate;

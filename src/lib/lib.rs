@@ -20,6 +20,10 @@ pub mod io;
 pub mod model;
 /// The stage frame: copy-through, provenance, atomic output.
 pub mod stage;
+/// The algorithms, one module per stage.
+pub mod algo;
+/// Coordinate reference systems (PROJ).
+pub mod geo;
 /// One-screen summaries of survey files (`stopgo info`).
 pub mod summary;
 

@@ -2,5 +2,6 @@
 
 pub mod mcap;
 pub mod path;
+pub mod world;
 
 pub use path::{Input, Output};

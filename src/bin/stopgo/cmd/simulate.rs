@@ -1,0 +1,205 @@
+//! `stopgo simulate`: write a simulated survey's raw logs and ground truth into a folder.
+
+use crate::Outcome;
+use crate::cli::Context;
+use anyhow::{Context as _, bail};
+use clap::Args;
+use std::path::PathBuf;
+use stopgo::algo::simulate::gnss::{GNSS_PRESETS, GnssModel};
+use stopgo::algo::simulate::laser::{LASER_PRESETS, LaserModel};
+use stopgo::algo::simulate::motion::OdometryModel;
+use stopgo::algo::simulate::{Antenna, Params, simulate, stations_along};
+use stopgo::io::simulation::{Formats, files};
+use stopgo::io::world::{parse_stations, parse_waypoints, parse_world};
+
+#[derive(Args)]
+#[command(after_help = "Laser presets (--laser):\n  \
+    bosch-3600  3600 beams over 360°, 0.05–7.5 m, σ = 2 mm (seed 001's prototype), 1 s a sweep\n  \
+    urg-04lx    682 beams over 240°, 0.02–5.6 m, σ = 10 mm (Hokuyo URG-04LX), 0.1 s\n  \
+    utm-30lx    1081 beams over 270°, 0.1–30 m, σ = 30 mm (Hokuyo UTM-30LX), 0.025 s\n\
+GNSS presets (--gnss): rtk-fixed (σ_EN 10 mm, σ_U 20 mm), rtk-float (0.15 m), dgps (0.5 m),\n  \
+    single (2.5 m), none; errors are Gauss-Markov with a 30 s correlation time, 1 Hz.\n\
+Outputs in DIR: laser.clf (CARMEN), laser.scip (SCIP 2.0 replies), gnss-<antenna>.nmea\n  \
+    (GGA, GST, RMC, HDT), truth-poses.csv, control.gsi (GSI-16), control.csv,\n  \
+    perimeter.geojson, world.geojson. The same --seed gives the same bytes.\n\n\
+Examples:\n  \
+    stopgo simulate --world yard.geojson --stations stations.csv --laser utm-30lx \\\n      \
+    --gnss rtk-fixed --arm 3 -o yard/\n  \
+    stopgo simulate --world rooms.geojson --path path.csv --spacing 1.7 --laser bosch-3600 \\\n      \
+    --odometry robot --seed 7 -o interior/")]
+pub struct SimulateArgs {
+    /// The world: GeoJSON walls (LineString/Polygon) and obstacles (Point + radius).
+    #[arg(long)]
+    pub world: PathBuf,
+    /// CRS of the world's coordinates (overrides its `crs` member), e.g. EPSG:32633.
+    #[arg(long)]
+    pub crs: Option<String>,
+    /// Station list: CSV `name,x,y,heading_deg[,dwell_s]`.
+    #[arg(long, conflicts_with = "path")]
+    pub stations: Option<PathBuf>,
+    /// Or a path (CSV `x,y` waypoints) with stations every --spacing metres.
+    #[arg(long, requires = "spacing")]
+    pub path: Option<PathBuf>,
+    /// Station spacing along --path, m.
+    #[arg(long)]
+    pub spacing: Option<f64>,
+    /// Rest at each station when the list gives none, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub dwell: f64,
+    /// Laser preset.
+    #[arg(long, default_value = "bosch-3600", value_parser = clap::builder::PossibleValuesParser::new(LASER_PRESETS))]
+    pub laser: String,
+    /// Override the preset's range σ, m.
+    #[arg(long)]
+    pub sigma: Option<f64>,
+    /// Override the preset's dropout probability.
+    #[arg(long)]
+    pub dropout: Option<f64>,
+    /// Override the preset's mixed-pixel probability at range jumps.
+    #[arg(long)]
+    pub mixed_pixel: Option<f64>,
+    /// Sweeps recorded per station.
+    #[arg(long, default_value_t = 3)]
+    pub sweeps: u32,
+    /// GNSS preset, or `none`.
+    #[arg(long, default_value = "none")]
+    pub gnss: String,
+    /// An antenna and its lever arm in the scanner frame, NAME=x,y,z (m); repeatable.
+    #[arg(long = "antenna", value_name = "NAME=X,Y,Z")]
+    pub antennas: Vec<String>,
+    /// Shorthand: antenna `scanner` at 0,0,0.25 and `target` at ARM,0,0.25 (seed 000).
+    #[arg(long, value_name = "M", conflicts_with = "antennas")]
+    pub arm: Option<f64>,
+    /// Write HDT headings from the first two antennas.
+    #[arg(long)]
+    pub heading: bool,
+    /// Probability of an undetected multipath epoch (10σ error).
+    #[arg(long, default_value_t = 0.0)]
+    pub outlier_prob: f64,
+    /// Probability of an RTK-float epoch.
+    #[arg(long, default_value_t = 0.0)]
+    pub float_prob: f64,
+    /// `none` (hand-pushed trolley) or `robot` (wheel odometry with systematic errors).
+    #[arg(long, default_value = "none", value_parser = ["none", "robot"])]
+    pub odometry: String,
+    /// Ellipsoidal height of the ground, m.
+    #[arg(long, default_value_t = 0.0)]
+    pub ground_height: f64,
+    /// Total-station set-up X,Y (repeatable); default: chosen among the stations.
+    #[arg(long = "ts-setup", value_name = "X,Y")]
+    pub ts_setups: Vec<String>,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Files to write (comma-separated): clf, scip, nmea, truth.
+    #[arg(long, default_value = "clf,scip,nmea,truth", value_delimiter = ',')]
+    pub formats: Vec<String>,
+    /// Gzip the laser logs.
+    #[arg(long)]
+    pub gzip: bool,
+    /// Output folder (created if missing).
+    #[arg(short, long)]
+    pub output: PathBuf,
+}
+
+fn numbers(s: &str, n: usize, what: &str) -> anyhow::Result<Vec<f64>> {
+    let v: Result<Vec<f64>, _> = s.split(',').map(|x| x.trim().parse::<f64>()).collect();
+    match v {
+        Ok(v) if v.len() == n => Ok(v),
+        _ => bail!("{what}: expected {n} comma-separated numbers, found `{s}`"),
+    }
+}
+
+fn read(path: &PathBuf) -> anyhow::Result<String> {
+    std::fs::read_to_string(path).map_err(|e| stopgo::Error::io(path, e).into())
+}
+
+pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
+    let world_text = read(&a.world)?;
+    let world = parse_world(&a.world.display().to_string(), &world_text, a.crs.as_deref())?;
+    let stations = match (&a.stations, &a.path) {
+        (Some(p), _) => parse_stations(&p.display().to_string(), &read(p)?, a.dwell)?,
+        (None, Some(p)) => {
+            let waypoints = parse_waypoints(&p.display().to_string(), &read(p)?)?;
+            stations_along(&waypoints, a.spacing.unwrap_or(1.0), a.dwell)?
+        }
+        (None, None) => bail!("give --stations FILE or --path FILE --spacing M"),
+    };
+    let mut laser = LaserModel::preset(&a.laser).context("laser preset")?;
+    laser.sigma = a.sigma.unwrap_or(laser.sigma);
+    laser.dropout_prob = a.dropout.unwrap_or(laser.dropout_prob);
+    laser.mixed_pixel_prob = a.mixed_pixel.unwrap_or(laser.mixed_pixel_prob);
+    let mut params = Params::new(laser);
+    params.sweeps_per_station = a.sweeps;
+    params.seed = a.seed;
+    params.ground_height_m = a.ground_height;
+    params.heading = a.heading;
+    params.gnss = match a.gnss.as_str() {
+        "none" => None,
+        name => {
+            let mut g = GnssModel::preset(name).with_context(|| {
+                format!("--gnss {name}: expected none or one of {}", GNSS_PRESETS.join(", "))
+            })?;
+            g.outlier_prob = a.outlier_prob;
+            g.float_prob = a.float_prob;
+            Some(g)
+        }
+    };
+    params.antennas = match a.arm {
+        Some(arm) => vec![
+            Antenna { name: "scanner".into(), lever_arm: [0.0, 0.0, 0.25] },
+            Antenna { name: "target".into(), lever_arm: [arm, 0.0, 0.25] },
+        ],
+        None => a
+            .antennas
+            .iter()
+            .map(|s| {
+                let (name, xyz) = s
+                    .split_once('=')
+                    .with_context(|| format!("--antenna {s}: expected NAME=X,Y,Z"))?;
+                let v = numbers(xyz, 3, "--antenna")?;
+                Ok(Antenna { name: name.to_string(), lever_arm: [v[0], v[1], v[2]] })
+            })
+            .collect::<anyhow::Result<_>>()?,
+    };
+    if params.gnss.is_some() && params.antennas.is_empty() {
+        params.antennas.push(Antenna { name: "scanner".into(), lever_arm: [0.0, 0.0, 0.25] });
+    }
+    if a.odometry == "robot" {
+        params.odometry = Some(OdometryModel::default());
+        params.motion.speed_mps = 0.3;
+    }
+    params.total_station.setups = a
+        .ts_setups
+        .iter()
+        .map(|s| numbers(s, 2, "--ts-setup").map(|v| [v[0], v[1]]))
+        .collect::<anyhow::Result<_>>()?;
+    let mut formats = Formats { gzip: a.gzip, ..Formats::default() };
+    for f in [&mut formats.carmen, &mut formats.scip, &mut formats.nmea, &mut formats.truth] {
+        *f = false;
+    }
+    for f in &a.formats {
+        match f.as_str() {
+            "clf" => formats.carmen = true,
+            "scip" => formats.scip = true,
+            "nmea" => formats.nmea = true,
+            "truth" => formats.truth = true,
+            other => bail!("--formats: unknown `{other}`, expected clf, scip, nmea, truth"),
+        }
+    }
+    let sim = simulate(&world, &stations, &params)?;
+    let out = files(&sim, &world_text, formats)?;
+    std::fs::create_dir_all(&a.output).map_err(|e| stopgo::Error::io(&a.output, e))?;
+    for (name, bytes) in &out {
+        stopgo::io::path::write_file_atomic(&a.output.join(name), bytes)?;
+    }
+    ctx.info(&format!(
+        "{} stations, {} sweeps, {} GNSS epochs, {} control points → {}",
+        sim.stations.len(),
+        sim.sweeps.len(),
+        sim.gnss.iter().map(|g| g.epochs.len()).sum::<usize>(),
+        sim.control.len(),
+        a.output.display()
+    ));
+    Ok(Outcome::Ok)
+}

@@ -1,0 +1,200 @@
+//! Turning a recording into stations: where the trolley rested, and one scan per rest
+//! fused from its sweeps.
+
+use crate::model::{Odometry, Scan, Station};
+use serde::{Deserialize, Serialize};
+use std::ops::Range;
+
+/// How the recording is cut into stations.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StationMode {
+    /// Rest detected from consecutive sweeps that agree within noise and odometry at rest.
+    Auto,
+    /// Every sweep is a station (continuous robot logs).
+    PerScan,
+    /// The station markers recorded by `capture`.
+    Markers,
+    /// A new station wherever consecutive sweeps are more than this many seconds apart.
+    Gap(f64),
+}
+
+impl std::str::FromStr for StationMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(StationMode::Auto),
+            "per-scan" => Ok(StationMode::PerScan),
+            "markers" => Ok(StationMode::Markers),
+            _ => s
+                .strip_prefix("gap=")
+                .and_then(|g| g.parse::<f64>().ok())
+                .filter(|g| *g > 0.0)
+                .map(StationMode::Gap)
+                .ok_or_else(|| format!("`{s}`: expected auto, per-scan, markers or gap=SECONDS")),
+        }
+    }
+}
+
+/// Parameters of rest detection and fusion.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Params {
+    /// Range σ assumed for the agreement test when sweeps carry none, m.
+    pub range_sigma: f64,
+    /// Two sweeps are of one rest when at least this share of the beams both see agree
+    /// within 5σ + 1 cm.
+    pub agree_share: f64,
+    /// Odometry moving more than this between two sweeps means the trolley moved, m.
+    pub odometry_rest_m: f64,
+    /// Sweeps further apart in time than this never share a rest, s.
+    pub max_gap_s: f64,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            range_sigma: 0.03,
+            agree_share: 0.9,
+            odometry_rest_m: 0.01,
+            max_gap_s: 600.0,
+        }
+    }
+}
+
+fn agree(a: &Scan, b: &Scan, p: &Params) -> bool {
+    if a.ranges.len() != b.ranges.len() {
+        return false;
+    }
+    let tol = 5.0 * p.range_sigma + 0.01;
+    let (mut both, mut same) = (0usize, 0usize);
+    for i in 0..a.ranges.len() {
+        if a.is_valid(i) && b.is_valid(i) {
+            both += 1;
+            if f64::from((a.ranges[i] - b.ranges[i]).abs()) <= tol {
+                same += 1;
+            }
+        }
+    }
+    both > 0 && same as f64 >= p.agree_share * both as f64
+}
+
+/// The odometry reading at or just before `t`.
+fn odometry_at(odometry: &[Odometry], t: u64) -> Option<&Odometry> {
+    let i = odometry.partition_point(|o| o.stamp_ns <= t);
+    odometry.get(i.checked_sub(1)?)
+}
+
+/// Whether odometry moved more than `rest_m` between two times.
+pub fn odometry_moved(odometry: &[Odometry], a: u64, b: u64, rest_m: f64) -> bool {
+    match (odometry_at(odometry, a), odometry_at(odometry, b)) {
+        (Some(oa), Some(ob)) => (ob.x - oa.x).hypot(ob.y - oa.y) > rest_m,
+        _ => false,
+    }
+}
+
+/// Cuts time-ordered sweeps into rests: ranges of sweep indices. In `auto` mode,
+/// `moved(t_a, t_b)` tells whether other sensors (odometry, GNSS) saw the trolley move
+/// between two sweeps: sweeps alone cannot tell a move along a corridor from a rest.
+pub fn cut(
+    scans: &[Scan],
+    mode: &StationMode,
+    p: &Params,
+    moved: impl Fn(u64, u64) -> bool,
+) -> Vec<Range<usize>> {
+    let mut out: Vec<Range<usize>> = Vec::new();
+    let mut start = 0;
+    for i in 1..=scans.len() {
+        let split = i == scans.len() || {
+            let (a, b) = (&scans[i - 1], &scans[i]);
+            let dt = b.stamp_ns.saturating_sub(a.stamp_ns) as f64 * 1e-9;
+            match mode {
+                StationMode::PerScan | StationMode::Markers => true,
+                StationMode::Gap(g) => dt > *g,
+                StationMode::Auto => {
+                    dt > p.max_gap_s || moved(a.stamp_ns, b.stamp_ns) || !agree(a, b, p)
+                }
+            }
+        };
+        if split && i > start {
+            out.push(start..i);
+            start = i;
+        }
+    }
+    out
+}
+
+/// Fuses the sweeps of one rest beam by beam: the mean of the returns left after
+/// rejecting those more than 3.5 robust σ from the median (mixed pixels, outliers).
+/// Each beam's σ is the station's pooled sweep-to-sweep spread over √(returns used), so
+/// three sweeps give an honest σ without trusting a three-sample standard deviation.
+/// A beam is kept only if at least half of the sweeps returned on it.
+pub fn fuse(sweeps: &[Scan]) -> Scan {
+    let first = &sweeps[0];
+    let n = first.ranges.len();
+    let mut ranges = vec![0.0f32; n];
+    let mut used = vec![0u32; n];
+    let (mut sum_sq, mut dof) = (0.0f64, 0.0f64);
+    let mut values: Vec<f64> = Vec::with_capacity(sweeps.len());
+    for i in 0..n {
+        values.clear();
+        values.extend(
+            sweeps
+                .iter()
+                .filter(|s| s.ranges.len() == n && s.is_valid(i))
+                .map(|s| f64::from(s.ranges[i])),
+        );
+        if values.is_empty() || 2 * values.len() < sweeps.len() {
+            continue;
+        }
+        values.sort_by(f64::total_cmp);
+        let median = values[values.len() / 2];
+        let mut dev: Vec<f64> = values.iter().map(|v| (v - median).abs()).collect();
+        dev.sort_by(f64::total_cmp);
+        // 1.4826·MAD estimates σ for Gaussian noise; a floor keeps equal values from
+        // rejecting everything that differs by rounding.
+        let robust = (1.4826 * dev[dev.len() / 2]).max(1e-3);
+        let inliers: Vec<f64> = values
+            .iter()
+            .copied()
+            .filter(|v| (v - median).abs() <= 3.5 * robust)
+            .collect();
+        let mean = inliers.iter().sum::<f64>() / inliers.len() as f64;
+        sum_sq += inliers.iter().map(|v| (v - mean).powi(2)).sum::<f64>();
+        dof += inliers.len() as f64 - 1.0;
+        ranges[i] = mean as f32;
+        used[i] = inliers.len() as u32;
+    }
+    let pooled = (dof > 0.0).then(|| (sum_sq / dof).sqrt());
+    let range_sigma = match pooled {
+        Some(s) if sweeps.len() > 1 => used
+            .iter()
+            .map(|&k| if k > 0 { (s / f64::from(k).sqrt()) as f32 } else { 0.0 })
+            .collect(),
+        _ => Vec::new(),
+    };
+    Scan {
+        ranges,
+        range_sigma,
+        intensities: Vec::new(),
+        ..first.clone()
+    }
+}
+
+/// Stations from cut rests: ids in order, names `S1`, `S2`, … unless given.
+pub fn stations(scans: &[Scan], rests: &[Range<usize>], names: &[String]) -> Vec<Station> {
+    rests
+        .iter()
+        .enumerate()
+        .map(|(k, r)| {
+            let sweeps = &scans[r.clone()];
+            Station {
+                id: k as u32,
+                name: names.get(k).cloned().unwrap_or_else(|| format!("S{}", k + 1)),
+                start_ns: sweeps[0].stamp_ns,
+                end_ns: sweeps[sweeps.len() - 1].stamp_ns,
+                scans_fused: sweeps.len() as u32,
+                scan: Some(fuse(sweeps)),
+            }
+        })
+        .collect()
+}

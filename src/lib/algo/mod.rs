@@ -1,0 +1,4 @@
+//! The algorithms, one module per stage: pure functions from `Params` to an `Outcome`.
+
+pub mod ingest;
+pub mod simulate;

@@ -1,0 +1,75 @@
+//! Coordinate reference systems through PROJ: projected (x, y) ↔ geographic (lat, lon).
+
+use crate::error::{Error, Result};
+use proj::Proj;
+
+/// A projected CRS with its transforms to and from WGS 84 longitude/latitude.
+pub struct Projection {
+    /// As given: `EPSG:32633`, a PROJ string, …
+    pub crs: String,
+    forward: Proj,
+    inverse: Proj,
+}
+
+/// The geographic CRS fixes are given in.
+const WGS84: &str = "EPSG:4326";
+
+impl Projection {
+    /// Builds the transforms for `crs`.
+    ///
+    /// # Errors
+    /// When PROJ does not know the CRS.
+    pub fn new(crs: &str) -> Result<Self> {
+        let make = |from: &str, to: &str| {
+            Proj::new_known_crs(from, to, None)
+                .map_err(|e| Error::Invalid(format!("CRS {crs}: PROJ cannot use it: {e}")))
+        };
+        Ok(Projection {
+            crs: crs.to_string(),
+            forward: make(WGS84, crs)?,
+            inverse: make(crs, WGS84)?,
+        })
+    }
+
+    /// Latitude and longitude (degrees) of a projected point.
+    pub fn to_geographic(&self, x: f64, y: f64) -> Result<(f64, f64)> {
+        let (lon, lat) = self
+            .inverse
+            .convert((x, y))
+            .map_err(|e| Error::Invalid(format!("{}: cannot unproject ({x}, {y}): {e}", self.crs)))?;
+        Ok((lat, lon))
+    }
+
+    /// Projected coordinates of a latitude/longitude (degrees).
+    pub fn to_projected(&self, lat: f64, lon: f64) -> Result<(f64, f64)> {
+        self.forward
+            .convert((lon, lat))
+            .map_err(|e| Error::Invalid(format!("{}: cannot project ({lat}, {lon}): {e}", self.crs)))
+    }
+
+    /// Point scale factor k and meridian convergence γ (rad, grid north from true north,
+    /// positive east) at a projected point, by finite differences of the projection: a
+    /// ground distance d becomes k·d on the grid, a true azimuth A becomes A − γ.
+    pub fn factors(&self, x: f64, y: f64) -> Result<(f64, f64)> {
+        let (lat, lon) = self.to_geographic(x, y)?;
+        // 1e-6 deg ≈ 0.1 m: small enough for the factors to 1e-9, large enough for rounding.
+        let h = 1e-6;
+        let (xn, yn) = self.to_projected(lat + h, lon)?;
+        let (xe, ye) = self.to_projected(lat, lon + h)?;
+        let a = 6_378_137.0_f64;
+        let f = 1.0 / 298.257_223_563;
+        let e2 = f * (2.0 - f);
+        let phi = lat.to_radians();
+        let w = (1.0 - e2 * phi.sin().powi(2)).sqrt();
+        let meridian_radius = a * (1.0 - e2) / w.powi(3);
+        let normal_radius = a / w;
+        let ground_north = meridian_radius * h.to_radians();
+        let ground_east = normal_radius * phi.cos() * h.to_radians();
+        let k_north = (xn - x).hypot(yn - y) / ground_north;
+        let k_east = (xe - x).hypot(ye - y) / ground_east;
+        // A conformal projection has one scale in every direction; average the two.
+        let k = 0.5 * (k_north + k_east);
+        let gamma = (xn - x).atan2(yn - y);
+        Ok((k, -gamma))
+    }
+}

@@ -1,0 +1,185 @@
+//! Reading a simulation world (GeoJSON walls and obstacles) and station lists (CSV).
+//!
+//! World conventions: every LineString, Polygon ring and their Multi forms are walls; a
+//! Point with a numeric `radius` property is a round obstacle; a feature with
+//! `"perimeter": true` also gives the perimeter vertices (ids from an `ids` array
+//! property, else `P1`, `P2`, …). The CRS is a top-level `crs` member, either a string
+//! (`"EPSG:32633"`) or the 2008 form `{"type": "name", "properties": {"name": …}}`.
+
+use crate::algo::simulate::motion::StationPlan;
+use crate::algo::simulate::world::{Obstacle, Wall, World};
+use crate::error::{Error, Result};
+use crate::model::pose2;
+use geojson::{GeoJson, GeometryValue, Position};
+use nalgebra::Point2;
+use std::path::Path;
+
+fn point(p: &Position) -> Point2<f64> {
+    Point2::new(p[0], p[1])
+}
+
+fn walls_of(coords: &[Position], walls: &mut Vec<Wall>) {
+    for w in coords.windows(2) {
+        let (a, b) = (point(&w[0]), point(&w[1]));
+        if (a - b).norm() > 0.0 {
+            walls.push(Wall { a, b });
+        }
+    }
+}
+
+/// The CRS named by a GeoJSON `crs` member, in either form.
+fn crs_of(value: &serde_json::Value) -> Option<String> {
+    let name = value
+        .as_str()
+        .or_else(|| value.pointer("/properties/name").and_then(|n| n.as_str()))?;
+    // urn:ogc:def:crs:EPSG::32633 → EPSG:32633
+    Some(match name.rsplit_once("EPSG::") {
+        Some((_, code)) => format!("EPSG:{code}"),
+        None => name.to_string(),
+    })
+}
+
+/// Reads a world from GeoJSON text; `name` is used in messages, `crs` overrides the file's.
+pub fn parse_world(name: &str, text: &str, crs: Option<&str>) -> Result<World> {
+    let gj: GeoJson = text
+        .parse()
+        .map_err(|e| Error::file(name, format!("not GeoJSON: {e}")))?;
+    let GeoJson::FeatureCollection(fc) = gj else {
+        return Err(Error::file(name, "expected a FeatureCollection"));
+    };
+    let mut world = World {
+        crs: crs.map(str::to_string).or_else(|| {
+            fc.foreign_members
+                .as_ref()
+                .and_then(|m| m.get("crs"))
+                .and_then(crs_of)
+        }),
+        ..World::default()
+    };
+    for (i, f) in fc.features.iter().enumerate() {
+        let Some(g) = &f.geometry else { continue };
+        let props = f.properties.as_ref();
+        let prop = |k: &str| props.and_then(|p| p.get(k));
+        let mut ring: Vec<Position> = Vec::new();
+        match &g.value {
+            GeometryValue::LineString { coordinates } => {
+                walls_of(coordinates, &mut world.walls);
+                ring = coordinates.clone();
+            }
+            GeometryValue::MultiLineString { coordinates } => {
+                coordinates.iter().for_each(|l| walls_of(l, &mut world.walls))
+            }
+            GeometryValue::Polygon { coordinates } => {
+                coordinates.iter().for_each(|r| walls_of(r, &mut world.walls));
+                if let Some(outer) = coordinates.first() {
+                    // A closed ring repeats its first vertex; the perimeter lists it once.
+                    ring = outer[..outer.len().saturating_sub(1)].to_vec();
+                }
+            }
+            GeometryValue::MultiPolygon { coordinates } => coordinates
+                .iter()
+                .flatten()
+                .for_each(|r| walls_of(r, &mut world.walls)),
+            GeometryValue::Point { coordinates } => {
+                let radius = prop("radius").and_then(|r| r.as_f64()).ok_or_else(|| {
+                    Error::file(name, format!("feature {i}: a Point needs a numeric `radius`"))
+                })?;
+                if radius <= 0.0 {
+                    return Err(Error::file(name, format!("feature {i}: radius must be > 0")));
+                }
+                world.obstacles.push(Obstacle {
+                    center: point(coordinates),
+                    radius,
+                });
+            }
+            other => {
+                return Err(Error::file(
+                    name,
+                    format!("feature {i}: {} is not a wall or obstacle", other.type_name()),
+                ));
+            }
+        }
+        if prop("perimeter").and_then(|p| p.as_bool()) == Some(true) {
+            let ids: Vec<String> = prop("ids")
+                .and_then(|v| v.as_array())
+                .map(|a| a.iter().map(|x| x.to_string().trim_matches('"').to_string()).collect())
+                .unwrap_or_default();
+            for (k, p) in ring.iter().enumerate() {
+                let id = ids.get(k).cloned().unwrap_or_else(|| format!("P{}", k + 1));
+                world.perimeter.push((id, point(p)));
+            }
+        }
+    }
+    if world.walls.is_empty() && world.obstacles.is_empty() {
+        return Err(Error::file(name, "the world has no walls or obstacles"));
+    }
+    Ok(world)
+}
+
+/// Reads a world file.
+pub fn read_world(path: &Path, crs: Option<&str>) -> Result<World> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    parse_world(&path.display().to_string(), &text, crs)
+}
+
+/// Splits a CSV line (no quoting: station lists are plain).
+fn fields(line: &str) -> Vec<&str> {
+    line.split(',').map(str::trim).collect()
+}
+
+/// Reads a station list: CSV `name,x,y,heading_deg[,dwell_s]` with a header line;
+/// heading counter-clockwise from the x axis (east) in degrees.
+pub fn parse_stations(name: &str, text: &str, default_dwell_s: f64) -> Result<Vec<StationPlan>> {
+    let mut out = Vec::new();
+    let mut lines = text.lines().enumerate().filter(|(_, l)| {
+        let t = l.trim();
+        !t.is_empty() && !t.starts_with('#')
+    });
+    let Some((_, header)) = lines.next() else {
+        return Err(Error::file(name, "empty station list"));
+    };
+    let header = fields(header);
+    if header.len() < 4 || header[..4] != ["name", "x", "y", "heading_deg"] {
+        return Err(Error::parse(
+            name,
+            1,
+            "the header `name,x,y,heading_deg[,dwell_s]`",
+            header.join(","),
+        ));
+    }
+    for (i, line) in lines {
+        let f = fields(line);
+        let number = |k: usize, what: &str| -> Result<f64> {
+            f.get(k)
+                .and_then(|v| v.parse::<f64>().ok())
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| {
+                    Error::parse(name, i as u64 + 1, format!("a number for {what}"), line)
+                })
+        };
+        let dwell = if f.len() > 4 { number(4, "dwell_s")? } else { default_dwell_s };
+        out.push(StationPlan {
+            name: f[0].to_string(),
+            pose: pose2(number(1, "x")?, number(2, "y")?, number(3, "heading_deg")?.to_radians()),
+            dwell_s: dwell,
+        });
+    }
+    Ok(out)
+}
+
+/// Reads waypoints: CSV `x,y` with a header line.
+pub fn parse_waypoints(name: &str, text: &str) -> Result<Vec<Point2<f64>>> {
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        if line.trim().is_empty() || line.trim_start().starts_with('#') {
+            continue;
+        }
+        let f = fields(line);
+        let p: Option<Vec<f64>> = f.iter().take(2).map(|v| v.parse().ok()).collect();
+        match p {
+            Some(v) if v.len() == 2 => out.push(Point2::new(v[0], v[1])),
+            _ => return Err(Error::parse(name, i as u64 + 1, "`x,y`", line)),
+        }
+    }
+    Ok(out)
+}
