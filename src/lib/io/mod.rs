@@ -1,6 +1,13 @@
 //! Reading and writing files: MCAP surveys and, one module each, the instruments' formats.
 
+pub mod carmen;
+pub mod csv;
+pub mod detect;
+pub mod gsi;
 pub mod mcap;
+pub mod nmea;
 pub mod path;
+pub mod scip;
+pub mod text;
 
 pub use path::{Input, Output};

@@ -82,3 +82,23 @@ impl GnssFix {
         )
     }
 }
+
+/// A dual-antenna (or INS) heading of one epoch (`stopgo.GnssHeading` on
+/// `/gnss/<antenna>/heading`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GnssHeading {
+    #[serde(rename = "timestamp", with = "crate::model::time")]
+    pub stamp_ns: u64,
+    /// The receiver's (primary antenna's) name.
+    #[serde(rename = "frame_id")]
+    pub antenna: String,
+    /// True heading, degrees clockwise from north, [0, 360).
+    pub heading_deg: f64,
+    /// Standard deviation, degrees, when the receiver gives it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_deg: Option<f64>,
+    /// The sentence type it was decoded from (`HDT`, `THS`).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub sentence: String,
+}

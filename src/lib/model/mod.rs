@@ -13,7 +13,7 @@ pub mod time;
 pub use constraint::Constraint;
 pub use control::ControlPoint;
 pub use features::{Corner, Features, JumpEdge, LineSegment, Pole, Xy};
-pub use gnss::{FixQuality, GnssFix};
+pub use gnss::{FixQuality, GnssFix, GnssHeading};
 pub use pose::{Cov3, FrameTransform, Pose2, PoseRecord, pose2, wrap_angle, xyt};
 pub use raw::{Odometry, RawLine};
 pub use scan::Scan;

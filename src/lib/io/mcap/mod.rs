@@ -42,6 +42,7 @@ macro_rules! record {
 
 record!(model::Scan, "foxglove.LaserScan", |s| s.stamp_ns);
 record!(model::GnssFix, "foxglove.LocationFix", |s| s.stamp_ns);
+record!(model::GnssHeading, "stopgo.GnssHeading", |s| s.stamp_ns);
 record!(model::FrameTransform, "foxglove.FrameTransform", |s| s
     .timestamp);
 record!(model::Station, "stopgo.Station", |s| s.start_ns);

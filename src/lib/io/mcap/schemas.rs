@@ -30,6 +30,7 @@ schemas!(
     "stopgo.ControlPoint",
     "stopgo.RawLine",
     "stopgo.Odometry",
+    "stopgo.GnssHeading",
 );
 
 /// The schema of that name, if we know it.

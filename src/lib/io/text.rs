@@ -1,0 +1,162 @@
+//! Instrument text logs: read a file or stdin whole, gunzip it when its first bytes are the
+//! gzip magic, and hand the format readers numbered lines; plus the strict/lenient policy
+//! every reader shares.
+//!
+//! A gzip stream cut short (a logger killed mid-write) still yields every complete line
+//! before the cut, with a warning, because the recorded data before it is sound.
+
+use super::path::Input;
+use crate::error::{Error, Result};
+use flate2::read::MultiGzDecoder;
+use std::collections::BTreeMap;
+use std::io::Read;
+
+/// The first two bytes of every gzip member.
+const GZIP_MAGIC: [u8; 2] = [0x1f, 0x8b];
+
+/// A text log held in memory.
+#[derive(Debug, Clone)]
+pub struct TextFile {
+    /// The name used in messages (path or `<stdin>`).
+    pub name: String,
+    pub text: String,
+    /// Set when the input was damaged but its readable part was kept (truncated gzip).
+    pub warning: Option<String>,
+}
+
+impl TextFile {
+    /// Reads `input`, gunzipping it if it is gzip.
+    pub fn read(input: &Input) -> Result<Self> {
+        Self::from_bytes(input.name(), input.read_all()?)
+    }
+
+    /// Decodes bytes already read: gunzip by magic, then UTF-8.
+    pub fn from_bytes(name: String, bytes: Vec<u8>) -> Result<Self> {
+        let (bytes, warning) = if bytes.starts_with(&GZIP_MAGIC) {
+            gunzip(&name, &bytes)?
+        } else {
+            (bytes, None)
+        };
+        let text = String::from_utf8(bytes).map_err(|e| {
+            let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+            let line = 1 + valid.iter().filter(|&&b| b == b'\n').count() as u64;
+            Error::parse(name.clone(), line, "UTF-8 text", "bytes that are not UTF-8")
+        })?;
+        Ok(TextFile {
+            name,
+            text,
+            warning,
+        })
+    }
+
+    /// The lines, numbered from 1, without their line ending.
+    pub fn lines(&self) -> impl Iterator<Item = (u64, &str)> {
+        numbered(&self.text)
+    }
+}
+
+/// Lines of `text` numbered from 1, with `\n` or `\r\n` removed.
+pub fn numbered(text: &str) -> impl Iterator<Item = (u64, &str)> {
+    text.lines().zip(1u64..).map(|(l, n)| (n, l))
+}
+
+/// Decompresses a whole gzip file; a cut-short stream keeps its complete lines and warns.
+fn gunzip(name: &str, bytes: &[u8]) -> Result<(Vec<u8>, Option<String>)> {
+    let mut out = Vec::with_capacity(bytes.len() * 4);
+    match MultiGzDecoder::new(bytes).read_to_end(&mut out) {
+        Ok(_) => Ok((out, None)),
+        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => {
+            // The last line is likely cut too: keep only whole lines.
+            let keep = out.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+            out.truncate(keep);
+            let lines = out.iter().filter(|&&b| b == b'\n').count();
+            let warning = format!(
+                "{name}: the gzip stream ends early (truncated file); kept the {lines} complete lines before the cut"
+            );
+            Ok((out, Some(warning)))
+        }
+        Err(e) => Err(Error::file(
+            name,
+            format!("not a readable gzip stream: {e}"),
+        )),
+    }
+}
+
+/// What a reader does with a bad record: stop (strict) or skip and count it (lenient).
+#[derive(Debug)]
+pub struct Recovery<'a> {
+    name: &'a str,
+    lenient: bool,
+    /// Skipped records per reason.
+    pub skipped: BTreeMap<String, u64>,
+}
+
+impl<'a> Recovery<'a> {
+    pub fn new(name: &'a str, lenient: bool) -> Self {
+        Recovery {
+            name,
+            lenient,
+            skipped: BTreeMap::new(),
+        }
+    }
+
+    /// Strict: the parse error for `line`. Lenient: counts `reason` and returns `Ok`.
+    pub fn bad(&mut self, line: u64, reason: &str, expected: &str, found: &str) -> Result<()> {
+        if self.lenient {
+            *self.skipped.entry(reason.to_string()).or_default() += 1;
+            Ok(())
+        } else {
+            Err(Error::parse(self.name, line, expected, found))
+        }
+    }
+
+    /// As [`Recovery::bad`] for a [`FieldError`].
+    pub fn field(&mut self, line: u64, reason: &str, e: FieldError) -> Result<()> {
+        self.bad(line, reason, &e.expected, &e.found)
+    }
+
+    pub fn name(&self) -> &str {
+        self.name
+    }
+
+    pub fn is_lenient(&self) -> bool {
+        self.lenient
+    }
+}
+
+/// A field that does not parse: what was expected, what was found (without file and line,
+/// which the caller adds).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldError {
+    pub expected: String,
+    pub found: String,
+}
+
+impl FieldError {
+    pub fn new(expected: impl Into<String>, found: impl Into<String>) -> Self {
+        FieldError {
+            expected: expected.into(),
+            found: found.into(),
+        }
+    }
+}
+
+/// Parses field `i` of `fields` as `T`, naming it `what` in the error.
+pub fn field<T: std::str::FromStr>(fields: &[&str], i: usize, what: &str) -> Result<T, FieldError> {
+    let f = fields
+        .get(i)
+        .ok_or_else(|| FieldError::new(format!("{what} (field {i})"), "end of line"))?;
+    f.parse()
+        .map_err(|_| FieldError::new(what.to_string(), format!("'{f}'")))
+}
+
+/// Shortens a line for an error message.
+pub fn excerpt(line: &str) -> String {
+    const MAX: usize = 60;
+    if line.chars().count() <= MAX {
+        format!("'{line}'")
+    } else {
+        let head: String = line.chars().take(MAX).collect();
+        format!("'{head}…'")
+    }
+}
