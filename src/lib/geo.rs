@@ -33,18 +33,17 @@ impl Projection {
 
     /// Latitude and longitude (degrees) of a projected point.
     pub fn to_geographic(&self, x: f64, y: f64) -> Result<(f64, f64)> {
-        let (lon, lat) = self
-            .inverse
-            .convert((x, y))
-            .map_err(|e| Error::Invalid(format!("{}: cannot unproject ({x}, {y}): {e}", self.crs)))?;
+        let (lon, lat) = self.inverse.convert((x, y)).map_err(|e| {
+            Error::Invalid(format!("{}: cannot unproject ({x}, {y}): {e}", self.crs))
+        })?;
         Ok((lat, lon))
     }
 
     /// Projected coordinates of a latitude/longitude (degrees).
     pub fn to_projected(&self, lat: f64, lon: f64) -> Result<(f64, f64)> {
-        self.forward
-            .convert((lon, lat))
-            .map_err(|e| Error::Invalid(format!("{}: cannot project ({lat}, {lon}): {e}", self.crs)))
+        self.forward.convert((lon, lat)).map_err(|e| {
+            Error::Invalid(format!("{}: cannot project ({lat}, {lon}): {e}", self.crs))
+        })
     }
 
     /// Point scale factor k and meridian convergence γ (rad, grid north from true north,

@@ -12,18 +12,18 @@
 //! frame that reads the survey, copies through what a stage leaves alone, appends its
 //! products and its provenance, and writes the result atomically.
 
+/// The algorithms, one module per stage.
+pub mod algo;
 /// The error type, with file, line and record context.
 pub mod error;
+/// Coordinate reference systems (PROJ).
+pub mod geo;
 /// File formats: the MCAP survey file and the instruments' raw logs.
 pub mod io;
 /// The survey's plain data types.
 pub mod model;
 /// The stage frame: copy-through, provenance, atomic output.
 pub mod stage;
-/// The algorithms, one module per stage.
-pub mod algo;
-/// Coordinate reference systems (PROJ).
-pub mod geo;
 /// One-screen summaries of survey files (`stopgo info`).
 pub mod summary;
 

@@ -86,6 +86,10 @@ impl Context {
 
 #[derive(Subcommand)]
 pub enum Command {
+    /// Simulate a survey: raw logs as real instruments write them, and exact ground truth.
+    Simulate(crate::cmd::simulate::SimulateArgs),
+    /// Read raw logs (CARMEN, SCIP 2.0, NMEA, GSI, CSV, MCAP) into one survey, cut into stations.
+    Ingest(crate::cmd::ingest::IngestArgs),
     /// Summarise a survey file: channels, stations, scans, GNSS, CRS, provenance.
     Info(crate::cmd::info::InfoArgs),
     /// Print shell completions.

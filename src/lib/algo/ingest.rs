@@ -1,7 +1,7 @@
 //! Turning a recording into stations: where the trolley rested, and one scan per rest
 //! fused from its sweeps.
 
-use crate::model::{Odometry, Scan, Station};
+use crate::model::{GnssFix, Odometry, Scan, Station};
 use serde::{Deserialize, Serialize};
 use std::ops::Range;
 
@@ -168,7 +168,13 @@ pub fn fuse(sweeps: &[Scan]) -> Scan {
     let range_sigma = match pooled {
         Some(s) if sweeps.len() > 1 => used
             .iter()
-            .map(|&k| if k > 0 { (s / f64::from(k).sqrt()) as f32 } else { 0.0 })
+            .map(|&k| {
+                if k > 0 {
+                    (s / f64::from(k).sqrt()) as f32
+                } else {
+                    0.0
+                }
+            })
             .collect(),
         _ => Vec::new(),
     };
@@ -189,11 +195,54 @@ pub fn stations(scans: &[Scan], rests: &[Range<usize>], names: &[String]) -> Vec
             let sweeps = &scans[r.clone()];
             Station {
                 id: k as u32,
-                name: names.get(k).cloned().unwrap_or_else(|| format!("S{}", k + 1)),
+                name: names
+                    .get(k)
+                    .cloned()
+                    .unwrap_or_else(|| format!("S{}", k + 1)),
                 start_ns: sweeps[0].stamp_ns,
                 end_ns: sweeps[sweeps.len() - 1].stamp_ns,
                 scans_fused: sweeps.len() as u32,
                 scan: Some(fuse(sweeps)),
+            }
+        })
+        .collect()
+}
+
+/// The fix at or just before `t`.
+fn fix_at(fixes: &[GnssFix], t: u64) -> Option<&GnssFix> {
+    let i = fixes.partition_point(|f| f.stamp_ns <= t);
+    fixes.get(i.checked_sub(1)?)
+}
+
+/// Whether an antenna's fixes moved between two times by more than their noise allows
+/// (5σ of each plus 2 cm).
+pub fn gnss_moved(fixes: &[GnssFix], a: u64, b: u64) -> bool {
+    let (Some(fa), Some(fb)) = (fix_at(fixes, a), fix_at(fixes, b)) else {
+        return false;
+    };
+    let (m, n) = crate::algo::simulate::radii(fa.latitude);
+    let dn = (fb.latitude - fa.latitude).to_radians() * m;
+    let de = (fb.longitude - fa.longitude).to_radians() * n * fa.latitude.to_radians().cos();
+    let sigma = |f: &GnssFix| {
+        let (e, n) = f.sigma_en();
+        e.max(n)
+    };
+    de.hypot(dn) > 5.0 * (sigma(fa) + sigma(fb)) + 0.02
+}
+
+/// Stations from `capture`'s markers: each marker's sweeps fused, its id and name kept.
+/// A marker with no sweep inside its interval stays a bare marker.
+pub fn stations_from_markers(scans: &[Scan], markers: &[Station]) -> Vec<Station> {
+    markers
+        .iter()
+        .map(|m| {
+            let lo = scans.partition_point(|s| s.stamp_ns < m.start_ns);
+            let hi = scans.partition_point(|s| s.stamp_ns <= m.end_ns);
+            let sweeps = &scans[lo..hi];
+            Station {
+                scans_fused: sweeps.len() as u32,
+                scan: (!sweeps.is_empty()).then(|| fuse(sweeps)),
+                ..m.clone()
             }
         })
         .collect()

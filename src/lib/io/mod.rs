@@ -1,7 +1,16 @@
 //! Reading and writing files: MCAP surveys and, one module each, the instruments' formats.
 
+pub mod carmen;
+pub mod csv;
+pub mod detect;
+pub mod gsi;
+pub mod logs;
 pub mod mcap;
+pub mod nmea;
 pub mod path;
+pub mod scip;
+pub mod simulation;
+pub mod text;
 pub mod world;
 
 pub use path::{Input, Output};

@@ -49,7 +49,11 @@ fn gzip(bytes: &[u8]) -> Result<Vec<u8>> {
 }
 
 /// Every output file as (name, bytes), in a fixed order.
-pub fn files(sim: &Simulation, world_geojson: &str, formats: Formats) -> Result<Vec<(String, Vec<u8>)>> {
+pub fn files(
+    sim: &Simulation,
+    world_geojson: &str,
+    formats: Formats,
+) -> Result<Vec<(String, Vec<u8>)>> {
     let mut out = Vec::new();
     let mut laser = |name: &str, text: String| -> Result<()> {
         if formats.gzip {
@@ -79,7 +83,10 @@ pub fn files(sim: &Simulation, world_geojson: &str, formats: Formats) -> Result<
         out.push(("control.gsi".into(), control_gsi(sim).into_bytes()));
         out.push(("control.csv".into(), control_csv(sim).into_bytes()));
         if !sim.perimeter.is_empty() {
-            out.push(("perimeter.geojson".into(), perimeter_geojson(sim)?.into_bytes()));
+            out.push((
+                "perimeter.geojson".into(),
+                perimeter_geojson(sim)?.into_bytes(),
+            ));
         }
         out.push(("world.geojson".into(), world_geojson.as_bytes().to_vec()));
     }
@@ -92,10 +99,19 @@ fn carmen_log(sim: &Simulation) -> String {
     let mut s = String::new();
     s.push_str("# CARMEN Logfile, simulated by stopgo\n");
     s.push_str("# message_name [message contents] ipc_timestamp ipc_hostname logger_timestamp\n");
-    let _ = writeln!(s, "# laser {} ({} beams), seed {}", laser.name, laser.beams(), sim.params.seed);
+    let _ = writeln!(
+        s,
+        "# laser {} ({} beams), seed {}",
+        laser.name,
+        laser.beams(),
+        sim.params.seed
+    );
     let mut lines: Vec<(u64, String)> = Vec::new();
     let odometry_at = |stamp: u64| {
-        let i = sim.odometry.partition_point(|o| o.0 <= stamp).saturating_sub(1);
+        let i = sim
+            .odometry
+            .partition_point(|o| o.0 <= stamp)
+            .saturating_sub(1);
         sim.odometry.get(i).map(|o| o.1)
     };
     let mut prev: Option<(u64, [f64; 3])> = None;
@@ -105,13 +121,19 @@ fn carmen_log(sim: &Simulation) -> String {
         let (tv, rv) = match prev {
             Some((t, q)) if stamp > t => {
                 let dt = time::seconds(stamp - t);
-                ((p[0] - q[0]).hypot(p[1] - q[1]) / dt, crate::model::wrap_angle(p[2] - q[2]) / dt)
+                (
+                    (p[0] - q[0]).hypot(p[1] - q[1]) / dt,
+                    crate::model::wrap_angle(p[2] - q[2]) / dt,
+                )
             }
             _ => (0.0, 0.0),
         };
         prev = Some((stamp, p));
         let t = time::seconds(stamp);
-        lines.push((stamp, carmen::format_odom(p[0], p[1], p[2], tv, rv, 0.0, t, HOST, t - t0)));
+        lines.push((
+            stamp,
+            carmen::format_odom(p[0], p[1], p[2], tv, rv, 0.0, t, HOST, t - t0),
+        ));
     }
     for sweep in &sim.sweeps {
         let t = time::seconds(sweep.stamp_ns);
@@ -170,8 +192,8 @@ fn scip_log(sim: &Simulation) -> String {
     let _ = writeln!(s, "# host_ns={}", time::from_seconds(t0));
     s.push_str(&scip::format_pp(&geometry));
     for sweep in &sim.sweeps {
-        let sensor_ms = ((time::seconds(sweep.stamp_ns) - t0 + SCANNER_CLOCK_OFFSET_S) * 1000.0)
-            .round() as u64;
+        let sensor_ms =
+            ((time::seconds(sweep.stamp_ns) - t0 + SCANNER_CLOCK_OFFSET_S) * 1000.0).round() as u64;
         let reply = scip::ScanReply {
             command: "GD".into(),
             start_step: geometry.amin,
@@ -182,7 +204,11 @@ fn scip_log(sim: &Simulation) -> String {
             status: "00".into(),
             timestamp_ms: (sensor_ms % (1 << 24)) as u32,
             // The protocol carries whole millimetres; 0 is "no return".
-            ranges_mm: sweep.ranges.iter().map(|r| (r * 1000.0).round() as u32).collect(),
+            ranges_mm: sweep
+                .ranges
+                .iter()
+                .map(|r| (r * 1000.0).round() as u32)
+                .collect(),
             intensities: Vec::new(),
         };
         let _ = writeln!(s, "# host_ns={}", sweep.stamp_ns);
@@ -259,7 +285,12 @@ fn nmea_log(log: &crate::algo::simulate::AntennaLog, headings: &[(u64, f64)]) ->
             .to_sentence(talker),
         );
         if let Ok(i) = headings.binary_search_by_key(&e.stamp_ns, |h| h.0) {
-            s.push_str(&nmea::Hdt { heading_deg: headings[i].1 }.to_sentence(talker));
+            s.push_str(
+                &nmea::Hdt {
+                    heading_deg: headings[i].1,
+                }
+                .to_sentence(talker),
+            );
         }
     }
     s
@@ -294,10 +325,41 @@ fn control_csv(sim: &Simulation) -> String {
     s
 }
 
+/// GSI-16 blocks as a TPS400 records a reflectorless polar shot with its computed
+/// coordinates: angles in gon (unit digit 2), lengths in 1/10 mm (unit digit 6).
 fn control_gsi(sim: &Simulation) -> String {
+    use gsi::{GsiBlock, GsiValue, GsiWord};
+    let word = |wi: u8, info: &str, value: GsiValue| GsiWord {
+        wi,
+        info: info.to_string(),
+        value,
+    };
     let mut s = String::new();
-    for c in &sim.control {
-        s.push_str(&gsi::format_gsi16_block(&gsi::GsiBlock::from_observation(c)));
+    for (k, c) in sim.control.iter().enumerate() {
+        let block = GsiBlock {
+            line: k as u64 + 1,
+            width: 16,
+            words: vec![
+                word(
+                    11,
+                    &format!("{:04}", (k + 1) % 10_000),
+                    GsiValue::Text(c.id.clone()),
+                ),
+                word(21, "..02", GsiValue::Angle(c.hz)),
+                word(22, "..02", GsiValue::Angle(c.v)),
+                word(31, "..06", GsiValue::Length(c.slope)),
+                word(81, "..06", GsiValue::Length(c.east)),
+                word(82, "..06", GsiValue::Length(c.north)),
+                word(83, "..06", GsiValue::Length(c.height)),
+                word(84, "..06", GsiValue::Length(c.setup[0])),
+                word(85, "..06", GsiValue::Length(c.setup[1])),
+                word(86, "..06", GsiValue::Length(c.setup[2])),
+                word(87, "..06", GsiValue::Length(c.reflector_height)),
+                word(88, "..06", GsiValue::Length(c.instrument_height)),
+                word(71, "....", GsiValue::Text(c.code.clone())),
+            ],
+        };
+        s.push_str(&gsi::format_gsi16_block(&block));
     }
     s
 }
@@ -314,7 +376,11 @@ fn perimeter_geojson(sim: &Simulation) -> Result<String> {
             })
         })
         .collect();
-    let mut ring: Vec<[f64; 2]> = sim.perimeter.iter().map(|p| [round4(p.1), round4(p.2)]).collect();
+    let mut ring: Vec<[f64; 2]> = sim
+        .perimeter
+        .iter()
+        .map(|p| [round4(p.1), round4(p.2)])
+        .collect();
     if let Some(&first) = ring.first() {
         ring.push(first);
     }

@@ -66,11 +66,13 @@ pub fn parse_world(name: &str, text: &str, crs: Option<&str>) -> Result<World> {
                 walls_of(coordinates, &mut world.walls);
                 ring = coordinates.clone();
             }
-            GeometryValue::MultiLineString { coordinates } => {
-                coordinates.iter().for_each(|l| walls_of(l, &mut world.walls))
-            }
+            GeometryValue::MultiLineString { coordinates } => coordinates
+                .iter()
+                .for_each(|l| walls_of(l, &mut world.walls)),
             GeometryValue::Polygon { coordinates } => {
-                coordinates.iter().for_each(|r| walls_of(r, &mut world.walls));
+                coordinates
+                    .iter()
+                    .for_each(|r| walls_of(r, &mut world.walls));
                 if let Some(outer) = coordinates.first() {
                     // A closed ring repeats its first vertex; the perimeter lists it once.
                     ring = outer[..outer.len().saturating_sub(1)].to_vec();
@@ -82,10 +84,16 @@ pub fn parse_world(name: &str, text: &str, crs: Option<&str>) -> Result<World> {
                 .for_each(|r| walls_of(r, &mut world.walls)),
             GeometryValue::Point { coordinates } => {
                 let radius = prop("radius").and_then(|r| r.as_f64()).ok_or_else(|| {
-                    Error::file(name, format!("feature {i}: a Point needs a numeric `radius`"))
+                    Error::file(
+                        name,
+                        format!("feature {i}: a Point needs a numeric `radius`"),
+                    )
                 })?;
                 if radius <= 0.0 {
-                    return Err(Error::file(name, format!("feature {i}: radius must be > 0")));
+                    return Err(Error::file(
+                        name,
+                        format!("feature {i}: radius must be > 0"),
+                    ));
                 }
                 world.obstacles.push(Obstacle {
                     center: point(coordinates),
@@ -95,14 +103,21 @@ pub fn parse_world(name: &str, text: &str, crs: Option<&str>) -> Result<World> {
             other => {
                 return Err(Error::file(
                     name,
-                    format!("feature {i}: {} is not a wall or obstacle", other.type_name()),
+                    format!(
+                        "feature {i}: {} is not a wall or obstacle",
+                        other.type_name()
+                    ),
                 ));
             }
         }
         if prop("perimeter").and_then(|p| p.as_bool()) == Some(true) {
             let ids: Vec<String> = prop("ids")
                 .and_then(|v| v.as_array())
-                .map(|a| a.iter().map(|x| x.to_string().trim_matches('"').to_string()).collect())
+                .map(|a| {
+                    a.iter()
+                        .map(|x| x.to_string().trim_matches('"').to_string())
+                        .collect()
+                })
                 .unwrap_or_default();
             for (k, p) in ring.iter().enumerate() {
                 let id = ids.get(k).cloned().unwrap_or_else(|| format!("P{}", k + 1));
@@ -157,10 +172,18 @@ pub fn parse_stations(name: &str, text: &str, default_dwell_s: f64) -> Result<Ve
                     Error::parse(name, i as u64 + 1, format!("a number for {what}"), line)
                 })
         };
-        let dwell = if f.len() > 4 { number(4, "dwell_s")? } else { default_dwell_s };
+        let dwell = if f.len() > 4 {
+            number(4, "dwell_s")?
+        } else {
+            default_dwell_s
+        };
         out.push(StationPlan {
             name: f[0].to_string(),
-            pose: pose2(number(1, "x")?, number(2, "y")?, number(3, "heading_deg")?.to_radians()),
+            pose: pose2(
+                number(1, "x")?,
+                number(2, "y")?,
+                number(3, "heading_deg")?.to_radians(),
+            ),
             dwell_s: dwell,
         });
     }

@@ -2,6 +2,8 @@
 
 pub mod completions;
 pub mod info;
+pub mod ingest;
+pub mod simulate;
 
 use crate::Outcome;
 use crate::cli::{Command, Context};
@@ -10,6 +12,8 @@ use stopgo::stage::StageReport;
 
 pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
     match command {
+        Command::Simulate(a) => simulate::run(ctx, a),
+        Command::Ingest(a) => ingest::run(ctx, a),
         Command::Info(a) => info::run(ctx, a),
         Command::Completions(a) => completions::run(a),
         Command::Man(a) => completions::man(a),

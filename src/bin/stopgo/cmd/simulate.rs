@@ -116,7 +116,11 @@ fn read(path: &PathBuf) -> anyhow::Result<String> {
 
 pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
     let world_text = read(&a.world)?;
-    let world = parse_world(&a.world.display().to_string(), &world_text, a.crs.as_deref())?;
+    let world = parse_world(
+        &a.world.display().to_string(),
+        &world_text,
+        a.crs.as_deref(),
+    )?;
     let stations = match (&a.stations, &a.path) {
         (Some(p), _) => parse_stations(&p.display().to_string(), &read(p)?, a.dwell)?,
         (None, Some(p)) => {
@@ -138,7 +142,10 @@ pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
         "none" => None,
         name => {
             let mut g = GnssModel::preset(name).with_context(|| {
-                format!("--gnss {name}: expected none or one of {}", GNSS_PRESETS.join(", "))
+                format!(
+                    "--gnss {name}: expected none or one of {}",
+                    GNSS_PRESETS.join(", ")
+                )
             })?;
             g.outlier_prob = a.outlier_prob;
             g.float_prob = a.float_prob;
@@ -147,8 +154,14 @@ pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
     };
     params.antennas = match a.arm {
         Some(arm) => vec![
-            Antenna { name: "scanner".into(), lever_arm: [0.0, 0.0, 0.25] },
-            Antenna { name: "target".into(), lever_arm: [arm, 0.0, 0.25] },
+            Antenna {
+                name: "scanner".into(),
+                lever_arm: [0.0, 0.0, 0.25],
+            },
+            Antenna {
+                name: "target".into(),
+                lever_arm: [arm, 0.0, 0.25],
+            },
         ],
         None => a
             .antennas
@@ -158,12 +171,18 @@ pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
                     .split_once('=')
                     .with_context(|| format!("--antenna {s}: expected NAME=X,Y,Z"))?;
                 let v = numbers(xyz, 3, "--antenna")?;
-                Ok(Antenna { name: name.to_string(), lever_arm: [v[0], v[1], v[2]] })
+                Ok(Antenna {
+                    name: name.to_string(),
+                    lever_arm: [v[0], v[1], v[2]],
+                })
             })
             .collect::<anyhow::Result<_>>()?,
     };
     if params.gnss.is_some() && params.antennas.is_empty() {
-        params.antennas.push(Antenna { name: "scanner".into(), lever_arm: [0.0, 0.0, 0.25] });
+        params.antennas.push(Antenna {
+            name: "scanner".into(),
+            lever_arm: [0.0, 0.0, 0.25],
+        });
     }
     if a.odometry == "robot" {
         params.odometry = Some(OdometryModel::default());
@@ -174,8 +193,16 @@ pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
         .iter()
         .map(|s| numbers(s, 2, "--ts-setup").map(|v| [v[0], v[1]]))
         .collect::<anyhow::Result<_>>()?;
-    let mut formats = Formats { gzip: a.gzip, ..Formats::default() };
-    for f in [&mut formats.carmen, &mut formats.scip, &mut formats.nmea, &mut formats.truth] {
+    let mut formats = Formats {
+        gzip: a.gzip,
+        ..Formats::default()
+    };
+    for f in [
+        &mut formats.carmen,
+        &mut formats.scip,
+        &mut formats.nmea,
+        &mut formats.truth,
+    ] {
         *f = false;
     }
     for f in &a.formats {

@@ -188,7 +188,10 @@ pub fn simulate(world: &World, stations: &[StationPlan], params: &Params) -> Res
     let mut sweeps = Vec::new();
     for (i, (plan, &(rest0, rest1))) in stations.iter().zip(&traj.rests).enumerate() {
         // Laser ranges are ground distances; the world is drawn in grid coordinates.
-        let k = scale_at(projection.as_ref(), &Point2::from(plan.pose.translation.vector))?;
+        let k = scale_at(
+            projection.as_ref(),
+            &Point2::from(plan.pose.translation.vector),
+        )?;
         let exact: Vec<f64> = world
             .cast(&plan.pose, &layout)
             .into_iter()
@@ -221,7 +224,9 @@ pub fn simulate(world: &World, stations: &[StationPlan], params: &Params) -> Res
         (Some(model), Some(proj)) => simulate_gnss(&traj, span, model, params, proj, &mut rng)?,
         _ => (Vec::new(), Vec::new()),
     };
-    let control = params.total_station.observe(world, stations, projection.as_ref(), &mut rng)?;
+    let control = params
+        .total_station
+        .observe(world, stations, projection.as_ref(), &mut rng)?;
     let perimeter = world
         .perimeter
         .iter()

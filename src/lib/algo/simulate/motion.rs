@@ -102,7 +102,11 @@ impl Trajectory {
             return pose2(l.1, l.2, l.3);
         }
         let (a, b) = (k[i - 1], k[i]);
-        let f = if b.0 > a.0 { (t - a.0) / (b.0 - a.0) } else { 1.0 };
+        let f = if b.0 > a.0 {
+            (t - a.0) / (b.0 - a.0)
+        } else {
+            1.0
+        };
         pose2(
             a.1 + f * (b.1 - a.1),
             a.2 + f * (b.2 - a.2),

@@ -143,7 +143,10 @@ impl TotalStationModel {
         let setups: Vec<Point2<f64>> = if self.setups.is_empty() {
             self.choose_setups(world, stations, &candidates)
         } else {
-            self.setups.iter().map(|s| Point2::new(s[0], s[1])).collect()
+            self.setups
+                .iter()
+                .map(|s| Point2::new(s[0], s[1]))
+                .collect()
         };
         let sigma_angle = (self.sigma_angle_arcsec / 3600.0).to_radians();
         let mut out = Vec::new();

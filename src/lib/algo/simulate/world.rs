@@ -90,7 +90,11 @@ impl World {
                 if j < 0 || j as usize >= n {
                     continue;
                 }
-                let i = if ascending { j as usize } else { n - 1 - j as usize };
+                let i = if ascending {
+                    j as usize
+                } else {
+                    n - 1 - j as usize
+                };
                 let d = dir(heading + layout.bearing(i));
                 if let Some(t) = hit(&d) {
                     if t < ranges[i] {

@@ -18,6 +18,11 @@ pub fn gnss(antenna: &str) -> String {
     format!("{GNSS_PREFIX}{antenna}")
 }
 
+/// The heading channel of a dual-antenna receiver whose primary antenna is `antenna`.
+pub fn gnss_heading(antenna: &str) -> String {
+    format!("{GNSS_PREFIX}{antenna}/heading")
+}
+
 /// Whether `topic` is `pattern`, or lies under it when `pattern` ends in `/`.
 pub fn matches(pattern: &str, topic: &str) -> bool {
     if pattern.ends_with('/') {

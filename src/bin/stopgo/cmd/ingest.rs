@@ -1,0 +1,168 @@
+//! `stopgo ingest`: raw logs from the field → one survey file, cut into stations.
+
+use super::{check_binary_output, finish};
+use crate::Outcome;
+use crate::cli::Context;
+use anyhow::Context as _;
+use clap::Args;
+use std::collections::BTreeMap;
+use stopgo::algo::ingest::{self, StationMode};
+use stopgo::io::detect::Format;
+use stopgo::io::logs::{LogOptions, read_logs};
+use stopgo::io::mcap::topics;
+use stopgo::io::{Input, Output};
+use stopgo::stage::{Products, StageSpec, write_new};
+
+#[derive(Args)]
+#[command(
+    after_help = "Formats are detected from content: CARMEN (.clf/.log, gzipped too), \
+    Hokuyo SCIP 2.0 captures, NMEA 0183, Leica GSI-8/16, CSV control points, and survey MCAP \
+    recordings from `stopgo capture`.\n\n\
+Examples:\n  \
+    stopgo ingest raw/laser.scip raw/gnss-scanner.nmea raw/gnss-target.nmea -o survey.mcap\n  \
+    stopgo ingest --stations per-scan intel.log.gz -o intel.mcap\n  \
+    stopgo ingest --gnss rover=rx1.txt laser.clf rx1.txt | stopgo info -"
+)]
+pub struct IngestArgs {
+    /// Raw log files (`-` for one on stdin).
+    #[arg(required = true)]
+    pub inputs: Vec<String>,
+    /// Output survey (`-` for stdout).
+    #[arg(short, long, default_value = "-")]
+    pub output: String,
+    /// Force the format of every text input.
+    #[arg(long, value_parser = ["carmen", "scip", "nmea", "gsi", "csv"])]
+    pub format: Option<String>,
+    /// How to cut stations: auto, per-scan, markers, gap=SECONDS.
+    #[arg(long, default_value = "auto")]
+    pub stations: StationMode,
+    /// Name the antenna of an NMEA file: NAME=FILE (repeatable).
+    #[arg(long = "gnss", value_name = "NAME=FILE")]
+    pub gnss: Vec<String>,
+    /// Ignore odometry in the logs (register from scratch).
+    #[arg(long)]
+    pub ignore_odometry: bool,
+    /// Range σ of the scanner for rest detection, m.
+    #[arg(long, default_value_t = 0.03)]
+    pub range_sigma: f64,
+    /// Skip malformed records instead of stopping; count them and exit 3.
+    #[arg(long)]
+    pub lenient: bool,
+    /// The CRS the survey will be georeferenced in (recorded in its metadata).
+    #[arg(long)]
+    pub crs: Option<String>,
+}
+
+/// What the stage records as its parameters (provenance).
+#[derive(serde::Serialize)]
+struct Provenance<'a> {
+    stations: &'a StationMode,
+    format: &'a Option<String>,
+    gnss: &'a [String],
+    ignore_odometry: bool,
+    lenient: bool,
+    params: &'a ingest::Params,
+}
+
+pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
+    let output = Output::from_arg(&a.output);
+    check_binary_output(&output)?;
+    let paths: Vec<std::path::PathBuf> = a
+        .inputs
+        .iter()
+        .filter(|i| *i != "-")
+        .map(Into::into)
+        .collect();
+    output.check_not_input(&paths.iter().map(|p| p.as_path()).collect::<Vec<_>>())?;
+    let mut options = LogOptions {
+        format: a.format.as_deref().map(|f| match f {
+            "carmen" => Format::Carmen,
+            "scip" => Format::Scip,
+            "nmea" => Format::Nmea,
+            "gsi" => Format::Gsi,
+            _ => Format::CsvPoints,
+        }),
+        antennas: BTreeMap::new(),
+        lenient: a.lenient,
+        ignore_odometry: a.ignore_odometry,
+    };
+    for g in &a.gnss {
+        let (name, file) = g
+            .split_once('=')
+            .with_context(|| format!("--gnss {g}: expected NAME=FILE"))?;
+        options.antennas.insert(file.to_string(), name.to_string());
+    }
+    let inputs: Vec<(String, Vec<u8>)> = a
+        .inputs
+        .iter()
+        .map(|i| {
+            let input = Input::from_arg(i);
+            Ok((input.name(), input.read_all()?))
+        })
+        .collect::<stopgo::Result<_>>()?;
+    let rec = read_logs(&inputs, &options)?;
+    for (file, what) in &rec.files {
+        ctx.info(&format!("{file}: {what}"));
+    }
+    let params = ingest::Params {
+        range_sigma: a.range_sigma,
+        ..Default::default()
+    };
+    let stations = if a.stations == StationMode::Markers {
+        anyhow::ensure!(
+            !rec.markers.is_empty(),
+            "--stations markers: the inputs hold no station markers"
+        );
+        ingest::stations_from_markers(&rec.scans, &rec.markers)
+    } else {
+        let first_antenna = rec.fixes.values().next().map(Vec::as_slice).unwrap_or(&[]);
+        let rests = ingest::cut(&rec.scans, &a.stations, &params, |ta, tb| {
+            ingest::odometry_moved(&rec.odometry, ta, tb, params.odometry_rest_m)
+                || ingest::gnss_moved(first_antenna, ta, tb)
+        });
+        ingest::stations(&rec.scans, &rests, &[])
+    };
+    let mut products = Products::new();
+    products.extend(topics::SCAN, &rec.scans)?;
+    products.extend(topics::STATIONS, &stations)?;
+    for (antenna, fixes) in &rec.fixes {
+        products.extend(&topics::gnss(antenna), fixes)?;
+    }
+    for (antenna, headings) in &rec.headings {
+        products.extend(&topics::gnss_heading(antenna), headings)?;
+    }
+    products.extend(topics::ODOM, &rec.odometry)?;
+    products.extend(topics::CONTROL, &rec.control)?;
+    for (topic, line) in &rec.raw {
+        products.push(topic, line)?;
+    }
+    if let Some(crs) = &a.crs {
+        products.set_survey("crs", crs.clone());
+    }
+    products.dropped = rec.dropped();
+    for ((file, reason), n) in &rec.skipped {
+        products
+            .warnings
+            .push(format!("{file}: skipped {n} records: {reason}"));
+    }
+    products.warnings.extend(rec.warnings.iter().cloned());
+    let spec = StageSpec::new(
+        "ingest",
+        &Provenance {
+            stations: &a.stations,
+            format: &a.format,
+            gnss: &a.gnss,
+            ignore_odometry: a.ignore_odometry,
+            lenient: a.lenient,
+            params: &params,
+        },
+    )
+    .inputs(a.inputs.clone());
+    let report = write_new(&output, &spec, products)?;
+    ctx.info(&format!(
+        "{} stations from {} scans → {output}",
+        stations.len(),
+        rec.scans.len()
+    ));
+    Ok(finish(ctx, &report))
+}
