@@ -6,9 +6,8 @@ CARGO ?= cargo
 BIN := target/release/stopgo
 DEBS := libproj-dev libgdal-dev pkg-config clang gdal-bin proj-bin
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
-SAMPLES := $(notdir $(wildcard sample-data/*/survey.mcap))
 
-.PHONY: setup setup-deps build test lint demo bench man clean
+.PHONY: setup setup-deps build test lint demo bench man clean sample-data
 
 ## Install the Debian packages stopgo links against (when missing), then build.
 setup: setup-deps build
@@ -20,20 +19,24 @@ setup-deps:
 	  $(SUDO) apt-get update -qq && $(SUDO) DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
 	fi
 
-build: setup-deps
-	$(CARGO) build --release
+SOURCES := $(shell find src schemas -type f) Cargo.toml Cargo.lock
 
-$(BIN): build
+# The binary is a real file target, so the demo's stage rules rerun only when it changed.
+$(BIN): $(SOURCES) | setup-deps
+	$(CARGO) build --release
+	@touch $@
+
+build: $(BIN)
 
 test: setup-deps
-	$(CARGO) test --release --all-targets
-	$(CARGO) test --release --doc
+	$(CARGO) test --all-targets
+	$(CARGO) test --doc
 
 lint: setup-deps
 	$(CARGO) fmt --check
-	$(CARGO) clippy --release --all-targets -- -D warnings
+	$(CARGO) clippy --all-targets -- -D warnings
 
-bench: build
+bench: setup-deps
 	$(CARGO) bench --bench bench
 
 man: build
@@ -43,13 +46,30 @@ man: build
 clean:
 	rm -rf out
 
+# ---- sample surveys: regenerated from their scene files (a test checks they match) ----
+
+SAMPLES := yard interior
+
+sample-data: build
+	@for s in $(SAMPLES); do \
+	  echo "simulate $$s"; \
+	  $(BIN) simulate $$(cat sample-data/$$s/simulate.args) -o sample-data/$$s/raw || exit 1; \
+	done
+
 # ---- demo: one pattern rule per stage, so `make -j2 demo` redoes only what changed ----
 
-DEMO_SURVEYS := $(patsubst sample-data/%/,%,$(dir $(wildcard sample-data/*/survey.mcap)))
+INGEST_yard := sample-data/yard/raw/laser.scip sample-data/yard/raw/gnss-scanner.nmea sample-data/yard/raw/gnss-target.nmea
+INGEST_interior := sample-data/interior/raw/laser.clf.gz sample-data/interior/raw/control.gsi
+INGEST_intel := --stations per-scan sample-data/real/carmen/intel-corrected.log.gz
+DEMO := yard interior intel
 
-demo: build $(foreach s,$(DEMO_SURVEYS),out/$(s)/info.txt)
-	@for s in $(DEMO_SURVEYS); do echo "== out/$$s"; ls -1 out/$$s; cat out/$$s/info.txt; done
+demo: $(foreach s,$(DEMO),out/$(s)/info.txt)
+	@for s in $(DEMO); do echo "== out/$$s: $$(ls out/$$s | tr '\n' ' ')"; cat out/$$s/info.txt; echo; done
 
-out/%/info.txt: sample-data/%/survey.mcap $(BIN)
+.SECONDEXPANSION:
+out/%/survey.mcap: $$(filter-out --%,$$(INGEST_$$*)) $(BIN)
 	@mkdir -p $(@D)
+	$(BIN) ingest $(INGEST_$*) -o $@
+
+out/%/info.txt: out/%/survey.mcap
 	$(BIN) info $< > $@

@@ -3,10 +3,11 @@
 //! issues, and a table of figure against budget is what a reader checks.
 
 mod harness;
+mod simulate;
 
 fn main() {
     let filter: Option<String> = std::env::args().skip(1).find(|a| !a.starts_with('-'));
-    let benches: &[(&str, fn())] = &[];
+    let benches: &[(&str, fn())] = &[("simulate", simulate::run)];
     println!(
         "{:<58} {:>12} {:>12} {:>7}",
         "benchmark", "figure", "budget", "ratio"

@@ -145,3 +145,166 @@ fn presets_have_the_documented_geometry() {
     assert_eq!(b.beams(), 3600);
     assert!((b.start_angle() + std::f64::consts::PI).abs() < 1e-12);
 }
+
+use crate::util::{repo, stopgo};
+use stopgo::geo::Projection;
+
+/// Runs `stopgo simulate` with a sample's committed arguments into `dir`.
+fn simulate_sample(name: &str, dir: &std::path::Path, extra: &[&str]) {
+    let args = std::fs::read_to_string(repo(&format!("sample-data/{name}/simulate.args"))).unwrap();
+    stopgo()
+        .current_dir(repo(""))
+        .arg("simulate")
+        .args(args.split_whitespace())
+        .args(extra)
+        .arg("-o")
+        .arg(dir)
+        .assert()
+        .success();
+}
+
+fn listing(dir: &std::path::Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+#[test]
+fn committed_sample_surveys_are_what_simulate_makes() {
+    for name in ["yard", "interior"] {
+        let dir = tempfile::tempdir().unwrap();
+        simulate_sample(name, dir.path(), &[]);
+        let committed = repo(&format!("sample-data/{name}/raw"));
+        assert_eq!(listing(dir.path()), listing(&committed), "{name}: file list");
+        for f in listing(&committed) {
+            let a = std::fs::read(dir.path().join(&f)).unwrap();
+            let b = std::fs::read(committed.join(&f)).unwrap();
+            assert!(a == b, "{name}/{f} differs from a fresh simulation (run `make sample-data`)");
+        }
+    }
+}
+
+#[test]
+fn another_seed_gives_another_survey() {
+    let a = tempfile::tempdir().unwrap();
+    simulate_sample("yard", a.path(), &["--seed", "2", "--formats", "nmea"]);
+    let fresh = std::fs::read(a.path().join("gnss-scanner.nmea")).unwrap();
+    let committed = std::fs::read(repo("sample-data/yard/raw/gnss-scanner.nmea")).unwrap();
+    assert_ne!(fresh, committed);
+}
+
+#[test]
+fn every_nmea_sentence_has_a_valid_checksum() {
+    for f in ["gnss-scanner.nmea", "gnss-target.nmea"] {
+        let text = std::fs::read_to_string(repo(&format!("sample-data/yard/raw/{f}"))).unwrap();
+        let mut n = 0;
+        for line in text.lines() {
+            let (body, sum) = line[1..].rsplit_once('*').expect("a checksum");
+            assert_eq!(
+                u8::from_str_radix(sum, 16).unwrap(),
+                stopgo::io::nmea::checksum(body),
+                "{f}: {line}"
+            );
+            n += 1;
+        }
+        assert!(n > 2000, "{f}: {n} sentences");
+    }
+}
+
+#[test]
+fn projection_round_trips_within_a_millimetre() {
+    let p = Projection::new("EPSG:32633").unwrap();
+    for (x, y) in [(558354.5, 4219450.8), (500000.0, 4000000.0), (280000.0, 5200000.0)] {
+        let (lat, lon) = p.to_geographic(x, y).unwrap();
+        let (x2, y2) = p.to_projected(lat, lon).unwrap();
+        assert!((x2 - x).abs() < 1e-3 && (y2 - y).abs() < 1e-3, "({x}, {y}) → ({x2}, {y2})");
+    }
+}
+
+#[test]
+fn utm_scale_factor_and_convergence_at_the_yard() {
+    let p = Projection::new("EPSG:32633").unwrap();
+    let (x, y) = (558354.5, 4219450.8);
+    let (k, gamma) = p.factors(x, y).unwrap();
+    // Transverse Mercator: k ≈ k0 (1 + E'²/2R²), E' = 58.35 km from the central meridian.
+    let r = 6_381_000.0f64;
+    let expected = 0.9996 * (1.0 + (x - 500_000.0f64).powi(2) / (2.0 * r * r));
+    assert!((k - expected).abs() < 2e-6, "k = {k}, expected {expected}");
+    // γ ≈ Δλ sin φ, east of the central meridian (15° E) positive.
+    let (lat, lon) = p.to_geographic(x, y).unwrap();
+    let approx = (lon - 15.0).to_radians() * lat.to_radians().sin();
+    assert!((gamma - approx).abs() < 1e-4, "γ = {gamma}, approx {approx}");
+}
+
+/// A noiseless receiver's NMEA, read back and projected, lands on the antenna's true
+/// position: the writer's precision and the projection together lose less than 1 mm.
+#[test]
+fn noiseless_gnss_lands_on_the_truth() {
+    use stopgo::algo::simulate::{Antenna, Params, gnss::GnssModel, laser::LaserModel, simulate};
+    use stopgo::io::world::{parse_stations, parse_world};
+    let world = parse_world(
+        "yard",
+        &std::fs::read_to_string(repo("sample-data/yard/world.geojson")).unwrap(),
+        None,
+    )
+    .unwrap();
+    let stations = parse_stations(
+        "stations",
+        &std::fs::read_to_string(repo("sample-data/yard/stations.csv")).unwrap(),
+        10.0,
+    )
+    .unwrap();
+    let mut params = Params::new(LaserModel::preset("utm-30lx").unwrap());
+    let mut g = GnssModel::preset("rtk-fixed").unwrap();
+    g.sigma_h = 0.0;
+    g.sigma_v = 0.0;
+    params.gnss = Some(g);
+    params.antennas = vec![Antenna { name: "scanner".into(), lever_arm: [0.0, 0.0, 0.0] }];
+    let sim = simulate(&world, &stations, &params).unwrap();
+    let files = stopgo::io::simulation::files(
+        &sim,
+        "",
+        stopgo::io::simulation::Formats { carmen: false, scip: false, truth: false, ..Default::default() },
+    )
+    .unwrap();
+    let text = String::from_utf8(files[0].1.clone()).unwrap();
+    let log = stopgo::io::nmea::read(
+        "gnss",
+        stopgo::io::text::numbered(&text),
+        &stopgo::io::nmea::NmeaOptions { antenna: "scanner".into(), lenient: false },
+    )
+    .unwrap();
+    let proj = Projection::new("EPSG:32633").unwrap();
+    for st in &sim.stations {
+        let mid = (st.start_ns + st.end_ns) / 2;
+        let fix = log.fixes.iter().min_by_key(|f| f.stamp_ns.abs_diff(mid)).unwrap();
+        let (x, y) = proj.to_projected(fix.latitude, fix.longitude).unwrap();
+        let t = st.pose.translation;
+        assert!((x - t.x).abs() < 1e-3 && (y - t.y).abs() < 1e-3, "{}: ({x}, {y})", st.name);
+    }
+}
+
+/// The SCIP capture carries the same sweeps as the CARMEN log, to the millimetre the
+/// protocol carries.
+#[test]
+fn scip_and_carmen_logs_hold_the_same_sweeps() {
+    use stopgo::io::{carmen, scip, text::TextFile};
+    let read = |f: &str| TextFile::from_bytes(f.into(), std::fs::read(repo(f)).unwrap()).unwrap();
+    let s = read("sample-data/yard/raw/laser.scip");
+    let c = read("sample-data/yard/raw/laser.clf");
+    let s = scip::read("scip", s.lines(), &Default::default()).unwrap();
+    let c = carmen::read("clf", c.lines(), &Default::default()).unwrap();
+    assert_eq!(s.scans.len(), 21);
+    assert_eq!(s.scans.len(), c.scans.len());
+    for (a, b) in s.scans.iter().zip(&c.scans) {
+        assert!(a.scan.stamp_ns.abs_diff(b.scan.stamp_ns) < 1_000, "same time to 1 µs");
+        assert!((a.scan.start_angle - b.scan.start_angle).abs() < 1e-9);
+        assert!((a.scan.angle_step - b.scan.angle_step).abs() < 1e-9);
+        for (ra, rb) in a.scan.ranges.iter().zip(&b.scan.ranges) {
+            assert!((ra - rb).abs() <= 0.00051, "{ra} vs {rb}");
+        }
+    }
+}
