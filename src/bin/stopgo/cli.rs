@@ -90,6 +90,8 @@ pub enum Command {
     Simulate(crate::cmd::simulate::SimulateArgs),
     /// Read raw logs (CARMEN, SCIP 2.0, NMEA, GSI, CSV, MCAP) into one survey, cut into stations.
     Ingest(crate::cmd::ingest::IngestArgs),
+    /// Register pairs of stations (point-to-line matching) → /constraints.
+    Register(crate::cmd::register::RegisterArgs),
     /// Summarise a survey file: channels, stations, scans, GNSS, CRS, provenance.
     Info(crate::cmd::info::InfoArgs),
     /// Print shell completions.

@@ -1,4 +1,5 @@
 //! The algorithms, one module per stage: pure functions from `Params` to an `Outcome`.
 
 pub mod ingest;
+pub mod register;
 pub mod simulate;

@@ -3,6 +3,7 @@
 pub mod completions;
 pub mod info;
 pub mod ingest;
+pub mod register;
 pub mod simulate;
 
 use crate::Outcome;
@@ -14,6 +15,7 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
     match command {
         Command::Simulate(a) => simulate::run(ctx, a),
         Command::Ingest(a) => ingest::run(ctx, a),
+        Command::Register(a) => register::run(ctx, a),
         Command::Info(a) => info::run(ctx, a),
         Command::Completions(a) => completions::run(a),
         Command::Man(a) => completions::man(a),

@@ -1,0 +1,285 @@
+//! `stopgo register`: the rigid transform between pairs of stations, with its information
+//! matrix and how it was found. Consecutive stations always, and every other pair whose
+//! scans overlap, so that `adjust` can close loops.
+
+pub mod plicp;
+pub mod prior;
+
+use crate::algo::features;
+use crate::model::pose::mat3_to_array as mat3;
+use crate::model::{Constraint, LineSegment, Pose2, Station, xyt};
+use nalgebra::{Point2, Vector2};
+use plicp::{LevelParams, Match, ScanPoint, Weighting, match_level, orientation_spread};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Parameters of registration; defaults from seed 001's Table 1 where it gives them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Params {
+    /// d_area of the first fine level, m (Table 1: 5 cm).
+    pub d_area: f64,
+    /// d_line of the first fine level, m (Table 1: 2 cm).
+    pub d_line: f64,
+    /// Pre-matching starts at this d_area, m, halving down to `d_area`: it absorbs the
+    /// prior's error (odometry, GNSS), as seed 001's rough pre-matching step does.
+    pub coarse_d_area: f64,
+    /// How many times d_area and d_line are halved at most after the first fine level.
+    pub halvings: u32,
+    /// Segments shorter than this are not matched against, m.
+    pub min_segment_length: f64,
+    /// Halving stops when the remaining segments' orientation spread (smallest over
+    /// largest eigenvalue of Σ len·n·nᵀ) falls below this.
+    pub min_orientation_spread: f64,
+    /// A pair is rejected when fewer of the new scan's points than this share match.
+    pub min_inlier_ratio: f64,
+    /// … or fewer correspondences than this.
+    pub min_correspondences: usize,
+    pub weighting: Weighting,
+    pub max_iterations: u32,
+    /// Convergence threshold of a Gauss-Newton step, m (rotation in m at 1 m).
+    pub tolerance: f64,
+    /// Range σ of beams whose scan carries none, m.
+    pub range_sigma: f64,
+    /// Non-consecutive pairs are tried when their stations are estimated this close, m.
+    pub loop_distance: f64,
+    /// At most this many non-consecutive partners per station (the nearest).
+    pub loop_partners: usize,
+    /// Line extraction (d_line is overridden per level).
+    pub features: features::Params,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            d_area: 0.05,
+            d_line: 0.02,
+            coarse_d_area: 0.8,
+            halvings: 3,
+            min_segment_length: 0.3,
+            min_orientation_spread: 0.02,
+            min_inlier_ratio: 0.2,
+            min_correspondences: 50,
+            weighting: Weighting::Variance,
+            max_iterations: 30,
+            tolerance: 1e-7,
+            range_sigma: 0.01,
+            loop_distance: 5.0,
+            loop_partners: 4,
+            features: features::Params::default(),
+        }
+    }
+}
+
+/// A pose guess for a pair and where it came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prior {
+    pub pose: Pose2,
+    /// `odometry`, `gnss`, `chain`, `identity`.
+    pub source: &'static str,
+}
+
+/// A pair that could not be registered.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Rejected {
+    pub from: u32,
+    pub to: u32,
+    pub consecutive: bool,
+    pub reason: String,
+}
+
+/// All constraints found and the pairs rejected.
+#[derive(Debug, Clone, Default)]
+pub struct Outcome {
+    pub constraints: Vec<Constraint>,
+    pub rejected: Vec<Rejected>,
+}
+
+/// What registration needs of one station, computed once.
+struct Prepared {
+    id: u32,
+    stamp_ns: u64,
+    points: Vec<ScanPoint>,
+    /// Every 8th point, for the coarse levels.
+    sparse: Vec<ScanPoint>,
+    /// Segments extracted with d_line halved 0, 1, … times.
+    lines: Vec<Vec<LineSegment>>,
+    /// Typical point σ, m.
+    sigma: f64,
+}
+
+fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
+    let scan = station.scan.as_ref()?;
+    let points: Vec<ScanPoint> = scan
+        .points()
+        .map(|(i, q)| {
+            let sigma = scan
+                .range_sigma
+                .get(i)
+                .map(|&s| f64::from(s))
+                .filter(|s| *s > 0.0)
+                .unwrap_or(p.range_sigma);
+            let (s, c) = scan.bearing(i).sin_cos();
+            ScanPoint { p: q, var_range: sigma * sigma, beam: Vector2::new(c, s) }
+        })
+        .collect();
+    let mut sigmas: Vec<f64> = points.iter().map(|q| q.var_range.sqrt()).collect();
+    sigmas.sort_by(f64::total_cmp);
+    let sigma = sigmas.get(sigmas.len() / 2).copied().unwrap_or(p.range_sigma);
+    let lines = (0..=p.halvings)
+        .map(|k| {
+            let fp = features::Params { d_line: p.d_line / f64::from(1u32 << k), ..p.features.clone() };
+            features::extract(scan, p.range_sigma, &fp).lines
+        })
+        .collect();
+    Some(Prepared {
+        id: station.id,
+        stamp_ns: station.start_ns,
+        sparse: points.iter().step_by(8).copied().collect(),
+        points,
+        lines,
+        sigma,
+    })
+}
+
+fn level(p: &Params, d_area: f64) -> LevelParams {
+    LevelParams {
+        d_area,
+        min_segment_length: p.min_segment_length,
+        weighting: p.weighting,
+        max_iterations: p.max_iterations,
+        tolerance: p.tolerance,
+    }
+}
+
+/// Registers `to` against `from`, starting at `prior`: coarse levels on a sparse cloud,
+/// then d_area and d_line halved while the segments still fix every direction.
+fn match_pair(from: &Prepared, to: &Prepared, prior: &Pose2, p: &Params) -> Result<Match, String> {
+    let mut pose = *prior;
+    let mut d = p.coarse_d_area;
+    while d > p.d_area * 1.001 {
+        match match_level(&from.lines[0], &to.sparse, &pose, &level(p, d)) {
+            Some(m) => pose = m.pose,
+            None => return Err(format!("no overlap within {d} m of the prior")),
+        }
+        d *= 0.5;
+    }
+    let mut best: Option<Match> = None;
+    for (k, lines) in from.lines.iter().enumerate() {
+        let d_area = p.d_area / f64::from(1u32 << k);
+        let long: Vec<&LineSegment> = lines.iter().filter(|l| l.length() >= p.min_segment_length).collect();
+        // Stop before the thresholds cut into the noise or leave a direction unfixed.
+        let enough = long.len() >= 3 && orientation_spread(&long) >= p.min_orientation_spread;
+        if best.is_some() && (!enough || d_area < 4.0 * to.sigma.max(from.sigma)) {
+            break;
+        }
+        match match_level(lines, &to.points, &pose, &level(p, d_area)) {
+            Some(m) => {
+                pose = m.pose;
+                best = Some(m);
+            }
+            None if best.is_some() => break,
+            None => return Err("too few correspondences at d_area".into()),
+        }
+    }
+    let m = best.ok_or("no level matched")?;
+    if m.inlier_ratio < p.min_inlier_ratio || m.correspondences < p.min_correspondences {
+        return Err(format!(
+            "overlap too small: {} correspondences, {:.0} % of the points",
+            m.correspondences,
+            100.0 * m.inlier_ratio
+        ));
+    }
+    Ok(m)
+}
+
+fn constraint(from: &Prepared, to: &Prepared, m: &Match, method: &str) -> Constraint {
+    let [x, y, theta] = xyt(&m.pose);
+    let info = m.covariance.try_inverse().unwrap_or_else(nalgebra::Matrix3::zeros);
+    Constraint {
+        stamp_ns: to.stamp_ns,
+        from: from.id,
+        to: to.id,
+        x,
+        y,
+        theta,
+        information: mat3(&(0.5 * (info + info.transpose()))),
+        method: method.to_string(),
+        iterations: m.iterations,
+        inlier_ratio: m.inlier_ratio,
+        rms: m.rms,
+        s0: m.s0,
+        correspondences: m.correspondences as u32,
+        degenerate: m.degenerate,
+    }
+}
+
+/// Registers the stations: consecutive pairs from `prior(i, j)` (or identity), then the
+/// overlapping non-consecutive pairs from the poses chained along the consecutive ones.
+pub fn register(
+    stations: &[Station],
+    prior: impl Fn(usize, usize) -> Option<Prior> + Sync,
+    p: &Params,
+) -> Outcome {
+    let prepared: Vec<Option<Prepared>> = stations.par_iter().map(|s| prepare(s, p)).collect();
+    let mut out = Outcome::default();
+    let run = |i: usize, j: usize, guess: &Pose2| -> Result<(Constraint, Pose2), String> {
+        let (Some(a), Some(b)) = (&prepared[i], &prepared[j]) else {
+            return Err("a station has no scan".into());
+        };
+        let m = match_pair(a, b, guess, p)?;
+        Ok((constraint(a, b, &m, "plicp"), m.pose))
+    };
+    let consecutive: Vec<(usize, Result<(Constraint, Pose2), String>)> = (1..stations.len())
+        .into_par_iter()
+        .map(|j| {
+            let guess = prior(j - 1, j).map_or(Pose2::identity(), |g| g.pose);
+            (j, run(j - 1, j, &guess))
+        })
+        .collect();
+    // Chain the consecutive results (or priors where a pair failed) into pose estimates.
+    let mut poses = vec![Pose2::identity(); stations.len()];
+    for (j, r) in consecutive {
+        let step = match r {
+            Ok((c, pose)) => {
+                out.constraints.push(c);
+                pose
+            }
+            Err(reason) => {
+                out.rejected.push(Rejected {
+                    from: stations[j - 1].id,
+                    to: stations[j].id,
+                    consecutive: true,
+                    reason,
+                });
+                prior(j - 1, j).map_or(Pose2::identity(), |g| g.pose)
+            }
+        };
+        poses[j] = poses[j - 1] * step;
+    }
+    let mut loops = Vec::new();
+    for i in 0..stations.len() {
+        let pi = Point2::from(poses[i].translation.vector);
+        let mut near: Vec<(f64, usize)> = (i + 2..stations.len())
+            .map(|j| ((Point2::from(poses[j].translation.vector) - pi).norm(), j))
+            .filter(|(d, _)| *d <= p.loop_distance)
+            .collect();
+        near.sort_by(|a, b| a.0.total_cmp(&b.0));
+        loops.extend(near.into_iter().take(p.loop_partners).map(|(_, j)| (i, j)));
+    }
+    let results: Vec<(usize, usize, Result<(Constraint, Pose2), String>)> = loops
+        .into_par_iter()
+        .map(|(i, j)| (i, j, run(i, j, &(poses[i].inverse() * poses[j]))))
+        .collect();
+    for (i, j, r) in results {
+        match r {
+            Ok((c, _)) => out.constraints.push(c),
+            Err(reason) => out.rejected.push(Rejected {
+                from: stations[i].id,
+                to: stations[j].id,
+                consecutive: false,
+                reason,
+            }),
+        }
+    }
+    out
+}
