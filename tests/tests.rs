@@ -2,5 +2,6 @@
 
 mod util;
 
+mod features;
 mod info;
 mod mcap_io;

@@ -88,6 +88,8 @@ impl Context {
 pub enum Command {
     /// Summarise a survey file: channels, stations, scans, GNSS, CRS, provenance.
     Info(crate::cmd::info::InfoArgs),
+    /// Extract jump edges, line segments, corners and poles of every station's scan.
+    Features(crate::cmd::features::FeaturesArgs),
     /// Print shell completions.
     Completions(crate::cmd::completions::CompletionsArgs),
     /// Write man pages for stopgo and every subcommand into a directory.

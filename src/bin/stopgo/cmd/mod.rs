@@ -1,6 +1,7 @@
 //! One module per subcommand: its arguments, their conversion to library parameters, `run`.
 
 pub mod completions;
+pub mod features;
 pub mod info;
 
 use crate::Outcome;
@@ -11,6 +12,7 @@ use stopgo::stage::StageReport;
 pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
     match command {
         Command::Info(a) => info::run(ctx, a),
+        Command::Features(a) => features::run(ctx, a),
         Command::Completions(a) => completions::run(a),
         Command::Man(a) => completions::man(a),
     }

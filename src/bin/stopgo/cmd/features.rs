@@ -1,0 +1,159 @@
+//! `stopgo features`: jump edges, line segments, corners and poles of every station's scan,
+//! written to `/features` (one `stopgo.Features` record per station).
+
+use crate::Outcome;
+use crate::cli::Context;
+use clap::Args;
+use serde::Serialize;
+use serde_json::{Value, json};
+use std::path::PathBuf;
+use stopgo::algo::features::{self, DEFAULT_RANGE_SIGMA, Params};
+use stopgo::io::mcap::topics;
+use stopgo::io::{Input, Output};
+use stopgo::model::{Features, Station};
+use stopgo::stage::{Products, StageSpec, run_stage};
+
+#[derive(Args)]
+#[command(after_help = "Examples:\n  \
+    stopgo features survey.mcap -o features.mcap\n  \
+    stopgo features survey.mcap -o features.mcap --geojson features.geojson\n  \
+    stopgo ingest raw/ | stopgo features --range-sigma 0.01 | stopgo register > reg.mcap")]
+pub struct FeaturesArgs {
+    /// Survey file with `/stations` (`-` for stdin).
+    #[arg(default_value = "-")]
+    pub input: String,
+    /// Output survey file (`-` for stdout).
+    #[arg(short, long, default_value = "-")]
+    pub output: String,
+    /// Also write every station's features in its sensor frame as one GeoJSON
+    /// FeatureCollection (property `station`), to look at.
+    #[arg(long, value_name = "FILE")]
+    pub geojson: Option<PathBuf>,
+    /// Range σ, m, for scans without a per-beam σ (default: a bosch-class phase scanner).
+    #[arg(long, value_name = "M", default_value_t = DEFAULT_RANGE_SIGMA)]
+    pub range_sigma: f64,
+    /// Extractor parameters as JSON (missing fields keep their defaults), e.g.
+    /// '{"d_line":0.03}'.
+    #[arg(long, value_name = "JSON")]
+    pub params: Option<String>,
+}
+
+/// What provenance records: the extractor's parameters and the σ default.
+#[derive(Serialize)]
+struct Recorded<'a> {
+    range_sigma: f64,
+    #[serde(flatten)]
+    params: &'a Params,
+}
+
+pub fn run(ctx: &Context, args: FeaturesArgs) -> anyhow::Result<Outcome> {
+    let params: Params = match &args.params {
+        Some(text) => serde_json::from_str(text)
+            .map_err(|e| anyhow::anyhow!("--params: not valid extractor parameters: {e}"))?,
+        None => Params::default(),
+    };
+    if !(args.range_sigma.is_finite() && args.range_sigma > 0.0) {
+        anyhow::bail!("--range-sigma must be a positive number of metres");
+    }
+    let output = Output::from_arg(&args.output);
+    super::check_binary_output(&output)?;
+    let spec = StageSpec::new(
+        "features",
+        &Recorded {
+            range_sigma: args.range_sigma,
+            params: &params,
+        },
+    )
+    .replacing(&[topics::FEATURES]);
+    let mut collection = None;
+    let report = run_stage(&Input::from_arg(&args.input), &output, spec, |survey| {
+        let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
+        let outcome = features::extract_stations(&stations, args.range_sigma, &params);
+        let mut products = Products::new();
+        products.extend(topics::FEATURES, &outcome.features)?;
+        if !outcome.skipped.is_empty() {
+            products.dropped = outcome.skipped.len() as u64;
+            products.warnings.push(format!(
+                "features: stations without a scan, skipped: {:?}",
+                outcome.skipped
+            ));
+        }
+        if stations.is_empty() {
+            products
+                .warnings
+                .push(format!("features: {} has no stations", survey.source));
+        }
+        ctx.info(&format!(
+            "features: {} stations, {} lines, {} corners",
+            outcome.features.len(),
+            outcome
+                .features
+                .iter()
+                .map(|f| f.lines.len())
+                .sum::<usize>(),
+            outcome
+                .features
+                .iter()
+                .map(|f| f.corners.len())
+                .sum::<usize>()
+        ));
+        collection = Some(geojson(&outcome.features));
+        Ok(products)
+    })?;
+    if let (Some(path), Some(fc)) = (&args.geojson, collection) {
+        let text = serde_json::to_string_pretty(&fc)? + "\n";
+        stopgo::io::path::write_file_atomic(path, text.as_bytes())?;
+    }
+    Ok(super::finish(ctx, &report))
+}
+
+fn feature(station: u32, kind: &str, geometry: Value, mut properties: Value) -> Value {
+    properties["station"] = json!(station);
+    properties["kind"] = json!(kind);
+    json!({"type": "Feature", "geometry": geometry, "properties": properties})
+}
+
+/// All stations' features as one FeatureCollection, coordinates in each sensor frame (m).
+fn geojson(all: &[Features]) -> Value {
+    let point = |x: f64, y: f64| json!({"type": "Point", "coordinates": [x, y]});
+    let mut out = Vec::new();
+    for f in all {
+        let s = f.station;
+        for l in &f.lines {
+            out.push(feature(
+                s,
+                "line",
+                json!({"type": "LineString",
+                       "coordinates": [[l.start.x, l.start.y], [l.end.x, l.end.y]]}),
+                json!({"alpha": l.alpha, "r": l.r, "covariance": l.covariance,
+                       "points": l.points, "first_beam": l.first_beam, "last_beam": l.last_beam}),
+            ));
+        }
+        for c in &f.corners {
+            out.push(feature(
+                s,
+                "corner",
+                point(c.position.x, c.position.y),
+                json!({"covariance": c.covariance, "direction_prev": c.direction_prev,
+                       "direction_next": c.direction_next}),
+            ));
+        }
+        for e in &f.jump_edges {
+            out.push(feature(
+                s,
+                "jump_edge",
+                point(e.position.x, e.position.y),
+                json!({"beam": e.beam, "background_after": e.background_after}),
+            ));
+        }
+        for p in &f.poles {
+            out.push(feature(
+                s,
+                "pole",
+                point(p.center.x, p.center.y),
+                json!({"radius": p.radius, "covariance": p.covariance, "points": p.points}),
+            ));
+        }
+    }
+    json!({"type": "FeatureCollection", "features": out})
+}

@@ -1,0 +1,301 @@
+//! Line segments inside one cluster: split-and-merge (Nguyen et al. 2005), each line a
+//! total-least-squares fit in Hessian form (α, r) whose 2×2 covariance is propagated from
+//! every point's range σ along its beam (first order, as Pfister et al. 2003 and Arras &
+//! Siegwart do), and neighbours merged only when their (α, r) agree by a χ² test.
+
+use super::{Beam, Params};
+use crate::model::{LineSegment, Xy};
+use std::f64::consts::PI;
+
+/// A line `x cos α + y sin α = r` with the covariance of (α, r), row-major.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fit {
+    pub alpha: f64,
+    pub r: f64,
+    pub cov: [f64; 4],
+}
+
+/// Wraps an angle to (−π, π].
+pub fn wrap(a: f64) -> f64 {
+    let w = a.rem_euclid(2.0 * PI);
+    if w > PI { w - 2.0 * PI } else { w }
+}
+
+/// The total-least-squares line through `pts` and its covariance; `None` for fewer than
+/// three points or a degenerate (point-like) set.
+pub fn fit(pts: &[Beam]) -> Option<Fit> {
+    if pts.len() < 3 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let (mx, my) = pts
+        .iter()
+        .fold((0.0, 0.0), |(sx, sy), p| (sx + p.x, sy + p.y));
+    let (mx, my) = (mx / n, my / n);
+    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    for p in pts {
+        let (dx, dy) = (p.x - mx, p.y - my);
+        sxx += dx * dx;
+        syy += dy * dy;
+        sxy += dx * dy;
+    }
+    let mut alpha = 0.5 * (-2.0 * sxy).atan2(syy - sxx);
+    let mut r = mx * alpha.cos() + my * alpha.sin();
+    if r < 0.0 {
+        r = -r;
+        alpha += PI;
+    }
+    let alpha = wrap(alpha);
+    let (s, c) = alpha.sin_cos();
+    // The estimate zeroes the gradient g(α, r; ρ) of Σ dᵢ²/2 with dᵢ = pᵢ·n − r. By the
+    // implicit function theorem dθ/dρᵢ = −H⁻¹ ∂g/∂ρᵢ, so Cov = H⁻¹ (Σ σᵢ² gᵢ gᵢᵀ) H⁻¹.
+    let (mut h, mut m) = ([0.0; 3], [0.0; 3]);
+    for p in pts {
+        let pt = -p.x * s + p.y * c;
+        let pn = p.x * c + p.y * s;
+        let d = pn - r;
+        h[0] += pt * pt - d * pn;
+        h[1] -= pt;
+        h[2] += 1.0;
+        let (us, uc) = p.bearing.sin_cos();
+        let un = uc * c + us * s;
+        let ut = -uc * s + us * c;
+        let g0 = un * pt + d * ut;
+        let g1 = -un;
+        let v = p.sigma * p.sigma;
+        m[0] += v * g0 * g0;
+        m[1] += v * g0 * g1;
+        m[2] += v * g1 * g1;
+    }
+    let det = h[0] * h[2] - h[1] * h[1];
+    if !(det.is_finite() && det > 1e-12 * h[0].abs().max(1.0) * h[2]) {
+        return None;
+    }
+    let hi = [h[2] / det, -h[1] / det, h[0] / det];
+    // Cov = Hi · M · Hi for symmetric 2×2 matrices stored as [a, b, d].
+    let a0 = hi[0] * m[0] + hi[1] * m[1];
+    let a1 = hi[0] * m[1] + hi[1] * m[2];
+    let b0 = hi[1] * m[0] + hi[2] * m[1];
+    let b1 = hi[1] * m[1] + hi[2] * m[2];
+    let caa = a0 * hi[0] + a1 * hi[1];
+    let car = a0 * hi[1] + a1 * hi[2];
+    let crr = b0 * hi[1] + b1 * hi[2];
+    Some(Fit {
+        alpha,
+        r,
+        cov: [caa, car, car, crr],
+    })
+}
+
+/// Mahalanobis distance² between two line estimates, as χ²(2) under "the same line".
+pub fn chi2_between(a: &Fit, b: &Fit) -> f64 {
+    let mut da = wrap(a.alpha - b.alpha);
+    let mut dr = a.r - b.r;
+    // Lines close to the origin may come out with opposite normals.
+    if da.abs() > PI / 2.0 {
+        da = wrap(da + PI);
+        dr = a.r + b.r;
+    }
+    let c = [
+        a.cov[0] + b.cov[0],
+        a.cov[1] + b.cov[1],
+        a.cov[3] + b.cov[3],
+    ];
+    let det = c[0] * c[2] - c[1] * c[1];
+    if det <= 0.0 {
+        return f64::INFINITY;
+    }
+    (c[2] * da * da - 2.0 * c[1] * da * dr + c[0] * dr * dr) / det
+}
+
+/// Distance of `p` from the line `f`, m.
+fn distance(f: &Fit, p: &Beam) -> f64 {
+    (p.x * f.alpha.cos() + p.y * f.alpha.sin() - f.r).abs()
+}
+
+/// Splits `pts[lo..=hi]` at the point farthest from the chord while that is beyond
+/// `d_line`; pushes the split points (each the last point of one piece and the first of
+/// the next) into `cuts`.
+fn split(pts: &[Beam], lo: usize, hi: usize, params: &Params, cuts: &mut Vec<usize>) {
+    if hi < lo + 2 {
+        return;
+    }
+    let (a, b) = (&pts[lo], &pts[hi]);
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let len = dx.hypot(dy);
+    let (mut worst, mut at) = (0.0, lo);
+    for (k, p) in pts.iter().enumerate().take(hi).skip(lo + 1) {
+        let d = if len > 0.0 {
+            ((p.x - a.x) * dy - (p.y - a.y) * dx).abs() / len
+        } else {
+            (p.x - a.x).hypot(p.y - a.y)
+        };
+        if d > worst {
+            worst = d;
+            at = k;
+        }
+    }
+    if worst > params.d_line {
+        split(pts, lo, at, params, cuts);
+        cuts.push(at);
+        split(pts, at, hi, params, cuts);
+    }
+}
+
+/// Settles the boundaries between consecutive pieces: each grows over the points between
+/// them (left by pieces too short to keep) that lie within `d_line` of its line and nearer
+/// to it than to its neighbour's, then a shared boundary moves to where the two lines are
+/// equally near, so no point near a corner biases the wrong wall.
+fn refine(pts: &[Beam], pieces: &mut [(usize, usize)], d_line: f64) {
+    for k in 1..pieces.len() {
+        let (prev, next) = (pieces[k - 1], pieces[k]);
+        // The point beside a cut may lie on the other line: judge by the lines without it.
+        let (Some(fa), Some(fb)) = (fit(&pts[prev.0..prev.1 - 1]), fit(&pts[next.0 + 1..next.1]))
+        else {
+            continue;
+        };
+        let nearer_a = |p: &Beam| distance(&fa, p) < distance(&fb, p);
+        let (mut end, mut start) = (prev.1, next.0);
+        while end < start && nearer_a(&pts[end]) && distance(&fa, &pts[end]) <= d_line {
+            end += 1;
+        }
+        while start > end && !nearer_a(&pts[start - 1]) && distance(&fb, &pts[start - 1]) <= d_line
+        {
+            start -= 1;
+        }
+        if start == end {
+            while end > prev.0 + 1 && !nearer_a(&pts[end - 1]) {
+                end -= 1;
+            }
+            while end + 1 < next.1 && nearer_a(&pts[end]) {
+                end += 1;
+            }
+            start = end;
+        }
+        pieces[k - 1].1 = end;
+        pieces[k].0 = start;
+    }
+}
+
+fn segment(pts: &[Beam], f: &Fit) -> LineSegment {
+    let (s, c) = f.alpha.sin_cos();
+    let project = |p: &Beam| {
+        let d = p.x * c + p.y * s - f.r;
+        Xy {
+            x: p.x - d * c,
+            y: p.y - d * s,
+        }
+    };
+    let (first, last) = (&pts[0], &pts[pts.len() - 1]);
+    LineSegment {
+        alpha: f.alpha,
+        r: f.r,
+        covariance: f.cov,
+        start: project(first),
+        end: project(last),
+        points: pts.len() as u32,
+        first_beam: first.index,
+        last_beam: last.index,
+    }
+}
+
+/// The line segments of one cluster's points (in scan order). A `closed` contour starts
+/// at a corner, so the points there are moved to the line across the seam they fit.
+pub fn extract(pts: &[Beam], closed: bool, params: &Params) -> Vec<LineSegment> {
+    let found = pieces(pts, params);
+    let shift = if closed {
+        seam_shift(pts, &found, params.d_line)
+    } else {
+        0
+    };
+    if shift == 0 {
+        return segments(pts, &found);
+    }
+    let mut rotated = pts.to_vec();
+    rotated.rotate_left(shift.rem_euclid(pts.len() as isize) as usize);
+    segments(&rotated, &pieces(&rotated, params))
+}
+
+fn segments(pts: &[Beam], pieces: &[((usize, usize), Fit)]) -> Vec<LineSegment> {
+    pieces
+        .iter()
+        .map(|&((a, b), f)| segment(&pts[a..b], &f))
+        .collect()
+}
+
+/// How far to rotate a closed contour so its seam falls between two lines: positive when
+/// the first points belong to the last line, negative when the last belong to the first.
+fn seam_shift(pts: &[Beam], pieces: &[((usize, usize), Fit)], d_line: f64) -> isize {
+    let (Some(&((a0, _), fa)), Some(&((_, b1), fb))) = (pieces.first(), pieces.last()) else {
+        return 0;
+    };
+    if pieces.len() < 2 || a0 != 0 || b1 != pts.len() {
+        return 0;
+    }
+    let belongs = |p: &Beam, to: &Fit, from: &Fit| {
+        distance(to, p) < distance(from, p) && distance(to, p) <= d_line
+    };
+    let lead = pts.iter().take_while(|p| belongs(p, &fb, &fa)).count();
+    if lead > 0 {
+        return lead as isize;
+    }
+    -(pts
+        .iter()
+        .rev()
+        .take_while(|p| belongs(p, &fa, &fb))
+        .count() as isize)
+}
+
+/// Split, refine, merge: the pieces of `pts` (half-open ranges) with their lines.
+fn pieces(pts: &[Beam], params: &Params) -> Vec<((usize, usize), Fit)> {
+    let min = params.min_line_points.max(3);
+    if pts.len() < min {
+        return Vec::new();
+    }
+    let mut cuts = Vec::new();
+    split(pts, 0, pts.len() - 1, params, &mut cuts);
+    // Half-open pieces; a cut point starts the next piece until `refine` places it.
+    let mut bounds = vec![0];
+    bounds.extend(cuts);
+    bounds.push(pts.len());
+    let mut pieces: Vec<(usize, usize)> = bounds
+        .windows(2)
+        .map(|w| (w[0], w[1]))
+        .filter(|&(a, b)| b - a >= min)
+        .collect();
+    // A piece that refining shrinks below the minimum is dropped, and its neighbours then
+    // settle the points it leaves.
+    loop {
+        refine(pts, &mut pieces, params.d_line);
+        let before = pieces.len();
+        pieces.retain(|&(a, b)| b - a >= min);
+        if pieces.len() == before {
+            break;
+        }
+    }
+    let mut fits: Vec<((usize, usize), Fit)> = pieces
+        .into_iter()
+        .filter_map(|(a, b)| fit(&pts[a..b]).map(|f| ((a, b), f)))
+        .collect();
+    // Merge neighbours (adjacent in the cluster) that estimate the same line. The split
+    // chose the pieces' end points as extremes of the noise, so the test leaves them out.
+    let trimmed = |(a, b): (usize, usize)| fit(&pts[a + 1..b - 1]);
+    let mut merged: Vec<((usize, usize), Fit)> = Vec::with_capacity(fits.len());
+    for (piece, f) in fits.drain(..) {
+        if let Some((last, lf)) = merged.last_mut() {
+            let same = match (trimmed(*last), trimmed(piece)) {
+                (Some(a), Some(b)) => chi2_between(&a, &b) < params.merge_chi2,
+                _ => false,
+            };
+            if last.1 == piece.0 && same {
+                if let Some(u) = fit(&pts[last.0..piece.1]) {
+                    *last = (last.0, piece.1);
+                    *lf = u;
+                    continue;
+                }
+            }
+        }
+        merged.push((piece, f));
+    }
+    merged
+}

@@ -1,0 +1,3 @@
+//! The algorithms of the pipeline: pure functions from `Params` to an `Outcome`, no I/O.
+
+pub mod features;
