@@ -2,6 +2,7 @@
 
 mod util;
 
+mod features;
 mod info;
 mod mcap_io;
 mod simulate;

@@ -1,5 +1,6 @@
-//! The algorithms, one module per stage: pure functions from `Params` to an `Outcome`.
+//! The algorithms, one module per stage: pure functions from `Params` to an `Outcome`, no I/O.
 
+pub mod features;
 pub mod ingest;
 pub mod register;
 pub mod simulate;

@@ -1,6 +1,7 @@
 //! One module per subcommand: its arguments, their conversion to library parameters, `run`.
 
 pub mod completions;
+pub mod features;
 pub mod info;
 pub mod ingest;
 pub mod register;
@@ -17,6 +18,7 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
         Command::Ingest(a) => ingest::run(ctx, a),
         Command::Register(a) => register::run(ctx, a),
         Command::Info(a) => info::run(ctx, a),
+        Command::Features(a) => features::run(ctx, a),
         Command::Completions(a) => completions::run(a),
         Command::Man(a) => completions::man(a),
     }
