@@ -5,4 +5,5 @@ mod util;
 mod features;
 mod info;
 mod mcap_io;
+mod register;
 mod simulate;

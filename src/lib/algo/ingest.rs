@@ -123,61 +123,70 @@ pub fn cut(
     out
 }
 
-/// Fuses the sweeps of one rest beam by beam: the mean of the returns left after
-/// rejecting those more than 3.5 robust σ from the median (mixed pixels, outliers).
-/// Each beam's σ is the station's pooled sweep-to-sweep spread over √(returns used), so
-/// three sweeps give an honest σ without trusting a three-sample standard deviation.
-/// A beam is kept only if at least half of the sweeps returned on it.
+/// Median of χ²_d / d, the factor between the median of sample variances with d degrees
+/// of freedom and σ² (exact for d = 1, 2; Wilson-Hilferty beyond).
+fn chi2_median_over_dof(d: usize) -> f64 {
+    match d {
+        1 => 0.454_936,
+        2 => std::f64::consts::LN_2,
+        _ => (1.0 - 2.0 / (9.0 * d as f64)).powi(3),
+    }
+}
+
+/// Fuses the sweeps of one rest beam by beam.
+///
+/// The scanner's σ is estimated once for the station, robustly: the median of the
+/// per-beam sample variances, scaled by the median of χ²/dof (mixed pixels and outliers
+/// do not inflate it as a mean would). Returns more than 4σ from a beam's median are then
+/// rejected and the rest averaged; each beam's σ is that σ over √(returns used). A beam
+/// is kept only if at least half of the sweeps returned on it.
 pub fn fuse(sweeps: &[Scan]) -> Scan {
     let first = &sweeps[0];
     let n = first.ranges.len();
-    let mut ranges = vec![0.0f32; n];
-    let mut used = vec![0u32; n];
-    let (mut sum_sq, mut dof) = (0.0f64, 0.0f64);
-    let mut values: Vec<f64> = Vec::with_capacity(sweeps.len());
-    for i in 0..n {
-        values.clear();
-        values.extend(
-            sweeps
-                .iter()
-                .filter(|s| s.ranges.len() == n && s.is_valid(i))
-                .map(|s| f64::from(s.ranges[i])),
-        );
-        if values.is_empty() || 2 * values.len() < sweeps.len() {
-            continue;
-        }
-        values.sort_by(f64::total_cmp);
-        let median = values[values.len() / 2];
-        let mut dev: Vec<f64> = values.iter().map(|v| (v - median).abs()).collect();
-        dev.sort_by(f64::total_cmp);
-        // 1.4826·MAD estimates σ for Gaussian noise; a floor keeps equal values from
-        // rejecting everything that differs by rounding.
-        let robust = (1.4826 * dev[dev.len() / 2]).max(1e-3);
-        let inliers: Vec<f64> = values
+    let returns = |i: usize| -> Vec<f64> {
+        let mut v: Vec<f64> = sweeps
             .iter()
-            .copied()
-            .filter(|v| (v - median).abs() <= 3.5 * robust)
+            .filter(|s| s.ranges.len() == n && s.is_valid(i))
+            .map(|s| f64::from(s.ranges[i]))
             .collect();
-        let mean = inliers.iter().sum::<f64>() / inliers.len() as f64;
-        sum_sq += inliers.iter().map(|v| (v - mean).powi(2)).sum::<f64>();
-        dof += inliers.len() as f64 - 1.0;
-        ranges[i] = mean as f32;
-        used[i] = inliers.len() as u32;
-    }
-    let pooled = (dof > 0.0).then(|| (sum_sq / dof).sqrt());
-    let range_sigma = match pooled {
-        Some(s) if sweeps.len() > 1 => used
-            .iter()
-            .map(|&k| {
-                if k > 0 {
-                    (s / f64::from(k).sqrt()) as f32
-                } else {
-                    0.0
-                }
-            })
-            .collect(),
-        _ => Vec::new(),
+        v.sort_by(f64::total_cmp);
+        v
     };
+    let per_beam: Vec<Vec<f64>> = (0..n).map(returns).collect();
+    let mut scaled_variances: Vec<f64> = per_beam
+        .iter()
+        .filter(|v| v.len() >= 2)
+        .map(|v| {
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1) as f64;
+            var / chi2_median_over_dof(v.len() - 1)
+        })
+        .collect();
+    let sigma = if scaled_variances.is_empty() {
+        None
+    } else {
+        let mid = scaled_variances.len() / 2;
+        let (_, m, _) = scaled_variances.select_nth_unstable_by(mid, f64::total_cmp);
+        Some(m.sqrt())
+    };
+    let mut ranges = vec![0.0f32; n];
+    let mut range_sigma = Vec::with_capacity(if sigma.is_some() { n } else { 0 });
+    for (i, v) in per_beam.iter().enumerate() {
+        let keep = !v.is_empty() && 2 * v.len() >= sweeps.len();
+        let (mean, used) = if keep {
+            let median = v[v.len() / 2];
+            // A floor of 1 mm keeps returns that differ only by rounding.
+            let limit = 4.0 * sigma.unwrap_or(0.0).max(1e-3);
+            let inliers: Vec<f64> = v.iter().copied().filter(|x| (x - median).abs() <= limit).collect();
+            (inliers.iter().sum::<f64>() / inliers.len() as f64, inliers.len())
+        } else {
+            (0.0, 0)
+        };
+        ranges[i] = mean as f32;
+        if let Some(s) = sigma {
+            range_sigma.push(if used > 0 { (s / (used as f64).sqrt()) as f32 } else { 0.0 });
+        }
+    }
     Scan {
         ranges,
         range_sigma,

@@ -89,7 +89,22 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
         }
         let outcome = register::register(
             &stations,
-            |i, j| prior::relative(&guesses, i, j).map(|pose| Prior { pose, source }),
+            |i, j| match prior::relative(&guesses, i, j) {
+                Some(pose) => Prior {
+                    covariance: if source == "gnss" {
+                        prior::gnss_covariance()
+                    } else {
+                        prior::odometry_covariance(&pose)
+                    },
+                    pose,
+                    source,
+                },
+                None => Prior {
+                    pose: stopgo::model::Pose2::identity(),
+                    covariance: prior::unknown_covariance(),
+                    source: "identity",
+                },
+            },
             &params,
         );
         let mut products = Products::new();

@@ -8,7 +8,8 @@ pub mod prior;
 use crate::algo::features;
 use crate::model::pose::mat3_to_array as mat3;
 use crate::model::{Constraint, LineSegment, Pose2, Station, xyt};
-use nalgebra::{Point2, Vector2};
+use crate::model::wrap_angle;
+use nalgebra::{Matrix3, Point2, Vector2, Vector3};
 use plicp::{LevelParams, Match, ScanPoint, Weighting, match_level, orientation_spread};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -57,8 +58,8 @@ impl Default for Params {
             halvings: 3,
             min_segment_length: 0.3,
             min_orientation_spread: 0.02,
-            min_inlier_ratio: 0.2,
-            min_correspondences: 50,
+            min_inlier_ratio: 0.02,
+            min_correspondences: 30,
             weighting: Weighting::Variance,
             max_iterations: 30,
             tolerance: 1e-7,
@@ -70,13 +71,49 @@ impl Default for Params {
     }
 }
 
-/// A pose guess for a pair and where it came from.
+/// A pose guess for a pair, how far off it may be, and where it came from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Prior {
     pub pose: Pose2,
+    /// Covariance of (x, y, θ).
+    pub covariance: Matrix3<f64>,
     /// `odometry`, `gnss`, `chain`, `identity`.
     pub source: &'static str,
 }
+
+impl Prior {
+    /// Where pre-matching starts: three standard deviations of the prior at a typical
+    /// range of 5 m, within [d_area, coarse_d_area].
+    fn start_d_area(&self, p: &Params) -> f64 {
+        let c = &self.covariance;
+        let reach = 3.0 * ((c[(0, 0)] + c[(1, 1)]).sqrt() + 5.0 * c[(2, 2)].sqrt());
+        reach.clamp(p.d_area, p.coarse_d_area)
+    }
+}
+
+/// The covariance of composing a ∘ b from theirs (first-order SE(2) propagation).
+pub fn compose_covariance(a: &Pose2, ca: &Matrix3<f64>, b: &Pose2, cb: &Matrix3<f64>) -> Matrix3<f64> {
+    let [_, _, ta] = xyt(a);
+    let [xb, yb, _] = xyt(b);
+    let (s, c) = ta.sin_cos();
+    let ja = Matrix3::new(1.0, 0.0, -s * xb - c * yb, 0.0, 1.0, c * xb - s * yb, 0.0, 0.0, 1.0);
+    let jb = Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
+    ja * ca * ja.transpose() + jb * cb * jb.transpose()
+}
+
+/// Squared Mahalanobis distance between a match and its prior under both covariances:
+/// a match far outside what the prior allows found a wrong minimum (a repeated
+/// structure, a door seen as a wall).
+fn prior_disagreement(m: &Match, prior: &Prior) -> f64 {
+    let [x, y, t] = xyt(&m.pose);
+    let [px, py, pt] = xyt(&prior.pose);
+    let d = Vector3::new(x - px, y - py, wrap_angle(t - pt));
+    let cov = m.covariance + prior.covariance;
+    cov.try_inverse().map_or(f64::INFINITY, |inv| (d.transpose() * inv * d)[0])
+}
+
+/// χ²₃ at 99.9 %.
+const CHI2_3_999: f64 = 16.27;
 
 /// A pair that could not be registered.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -153,9 +190,9 @@ fn level(p: &Params, d_area: f64) -> LevelParams {
 
 /// Registers `to` against `from`, starting at `prior`: coarse levels on a sparse cloud,
 /// then d_area and d_line halved while the segments still fix every direction.
-fn match_pair(from: &Prepared, to: &Prepared, prior: &Pose2, p: &Params) -> Result<Match, String> {
-    let mut pose = *prior;
-    let mut d = p.coarse_d_area;
+fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Result<Match, String> {
+    let mut pose = prior.pose;
+    let mut d = prior.start_d_area(p);
     while d > p.d_area * 1.001 {
         match match_level(&from.lines[0], &to.sparse, &pose, &level(p, d)) {
             Some(m) => pose = m.pose,
@@ -189,6 +226,13 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Pose2, p: &Params) -> Resu
             100.0 * m.inlier_ratio
         ));
     }
+    let m2 = prior_disagreement(&m, prior);
+    if m2 > CHI2_3_999 {
+        return Err(format!(
+            "the match contradicts its {} prior (Mahalanobis² {m2:.0} > {CHI2_3_999})",
+            prior.source
+        ));
+    }
     Ok(m)
 }
 
@@ -213,36 +257,37 @@ fn constraint(from: &Prepared, to: &Prepared, m: &Match, method: &str) -> Constr
     }
 }
 
-/// Registers the stations: consecutive pairs from `prior(i, j)` (or identity), then the
-/// overlapping non-consecutive pairs from the poses chained along the consecutive ones.
+/// Registers the stations: consecutive pairs from `prior(i, j)`, then the overlapping
+/// non-consecutive pairs from the poses and covariances chained along the consecutive ones.
 pub fn register(
     stations: &[Station],
-    prior: impl Fn(usize, usize) -> Option<Prior> + Sync,
+    prior: impl Fn(usize, usize) -> Prior + Sync,
     p: &Params,
 ) -> Outcome {
     let prepared: Vec<Option<Prepared>> = stations.par_iter().map(|s| prepare(s, p)).collect();
     let mut out = Outcome::default();
-    let run = |i: usize, j: usize, guess: &Pose2| -> Result<(Constraint, Pose2), String> {
+    let run = |i: usize, j: usize, guess: &Prior| -> Result<(Constraint, Match), String> {
         let (Some(a), Some(b)) = (&prepared[i], &prepared[j]) else {
             return Err("a station has no scan".into());
         };
         let m = match_pair(a, b, guess, p)?;
-        Ok((constraint(a, b, &m, "plicp"), m.pose))
+        Ok((constraint(a, b, &m, "plicp"), m))
     };
-    let consecutive: Vec<(usize, Result<(Constraint, Pose2), String>)> = (1..stations.len())
+    let consecutive: Vec<(usize, Prior, Result<(Constraint, Match), String>)> = (1..stations.len())
         .into_par_iter()
         .map(|j| {
-            let guess = prior(j - 1, j).map_or(Pose2::identity(), |g| g.pose);
-            (j, run(j - 1, j, &guess))
+            let guess = prior(j - 1, j);
+            let r = run(j - 1, j, &guess);
+            (j, guess, r)
         })
         .collect();
-    // Chain the consecutive results (or priors where a pair failed) into pose estimates.
-    let mut poses = vec![Pose2::identity(); stations.len()];
-    for (j, r) in consecutive {
-        let step = match r {
-            Ok((c, pose)) => {
+    // Each step of the chain: the match where it succeeded, else its prior.
+    let mut steps: Vec<(Pose2, Matrix3<f64>)> = vec![(Pose2::identity(), Matrix3::zeros())];
+    for (j, guess, r) in consecutive {
+        steps.push(match r {
+            Ok((c, m)) => {
                 out.constraints.push(c);
-                pose
+                (m.pose, m.covariance)
             }
             Err(reason) => {
                 out.rejected.push(Rejected {
@@ -251,11 +296,22 @@ pub fn register(
                     consecutive: true,
                     reason,
                 });
-                prior(j - 1, j).map_or(Pose2::identity(), |g| g.pose)
+                (guess.pose, guess.covariance)
             }
-        };
-        poses[j] = poses[j - 1] * step;
+        });
     }
+    let mut poses = vec![Pose2::identity(); stations.len()];
+    for j in 1..stations.len() {
+        poses[j] = poses[j - 1] * steps[j].0;
+    }
+    let chained = |i: usize, j: usize| -> Prior {
+        let (mut pose, mut cov) = (Pose2::identity(), Matrix3::zeros());
+        for (step, step_cov) in &steps[i + 1..=j] {
+            cov = compose_covariance(&pose, &cov, step, step_cov);
+            pose *= step;
+        }
+        Prior { pose, covariance: cov, source: "chain" }
+    };
     let mut loops = Vec::new();
     for i in 0..stations.len() {
         let pi = Point2::from(poses[i].translation.vector);
@@ -266,9 +322,9 @@ pub fn register(
         near.sort_by(|a, b| a.0.total_cmp(&b.0));
         loops.extend(near.into_iter().take(p.loop_partners).map(|(_, j)| (i, j)));
     }
-    let results: Vec<(usize, usize, Result<(Constraint, Pose2), String>)> = loops
+    let results: Vec<(usize, usize, Result<(Constraint, Match), String>)> = loops
         .into_par_iter()
-        .map(|(i, j)| (i, j, run(i, j, &(poses[i].inverse() * poses[j]))))
+        .map(|(i, j)| (i, j, run(i, j, &chained(i, j))))
         .collect();
     for (i, j, r) in results {
         match r {

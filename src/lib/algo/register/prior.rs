@@ -3,7 +3,7 @@
 
 use crate::algo::simulate::radii;
 use crate::model::{GnssFix, GnssHeading, Odometry, Pose2, Station, pose2};
-use nalgebra::Point2;
+use nalgebra::{Matrix3, Point2, Vector3};
 
 /// The odometry pose at `t` (the reading at or before it).
 fn odometry_at(odometry: &[Odometry], t: u64) -> Option<Pose2> {
@@ -71,4 +71,24 @@ pub fn gnss_poses(
 /// The relative pose of station `j` seen from station `i`, from absolute guesses.
 pub fn relative(poses: &[Option<Pose2>], i: usize, j: usize) -> Option<Pose2> {
     Some(poses[i]?.inverse() * poses[j]?)
+}
+
+/// How far a relative guess may be off: wheel odometry drifts with distance and turn
+/// (wheel-diameter and track-width errors of a few per mille to a per cent).
+pub fn odometry_covariance(rel: &Pose2) -> Matrix3<f64> {
+    let d = rel.translation.vector.norm();
+    let turn = rel.rotation.angle().abs();
+    let st = 0.02 + 0.02 * d;
+    let sr = 0.005 + 0.02 * turn + 0.005 * d;
+    Matrix3::from_diagonal(&Vector3::new(st * st, st * st, sr * sr))
+}
+
+/// How far a GNSS guess may be off: a few centimetres, and the heading's error.
+pub fn gnss_covariance() -> Matrix3<f64> {
+    Matrix3::from_diagonal(&Vector3::new(0.03f64.powi(2), 0.03f64.powi(2), 0.01f64.powi(2)))
+}
+
+/// No guess at all: anywhere within metres, any heading.
+pub fn unknown_covariance() -> Matrix3<f64> {
+    Matrix3::from_diagonal(&Vector3::new(4.0, 4.0, 10.0))
 }
