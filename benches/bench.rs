@@ -2,11 +2,15 @@
 //! A plain harness (not criterion) because the targets are absolute budgets from the
 //! issues, and a table of figure against budget is what a reader checks.
 
+mod formats;
 mod harness;
 
 fn main() {
     let filter: Option<String> = std::env::args().skip(1).find(|a| !a.starts_with('-'));
-    let benches: &[(&str, fn())] = &[];
+    let benches: &[(&str, fn())] = &[
+        ("formats::carmen", formats::carmen_parse),
+        ("formats::nmea", formats::nmea_parse),
+    ];
     println!(
         "{:<58} {:>12} {:>12} {:>7}",
         "benchmark", "figure", "budget", "ratio"

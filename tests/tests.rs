@@ -2,5 +2,6 @@
 
 mod util;
 
+mod formats;
 mod info;
 mod mcap_io;

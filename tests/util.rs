@@ -125,6 +125,17 @@ pub fn tiny_survey() -> Vec<u8> {
             .unwrap();
         }
         w.write(
+            &format!("{}/heading", topics::gnss("scanner")),
+            &GnssHeading {
+                stamp_ns: t0,
+                antenna: "scanner".into(),
+                heading_deg: 244.28,
+                sigma_deg: Some(0.1),
+                sentence: "HDT".into(),
+            },
+        )
+        .unwrap();
+        w.write(
             topics::FEATURES,
             &Features {
                 stamp_ns: t0,

@@ -142,12 +142,30 @@ fn stamp(f: &[&str], expected_len: usize) -> Result<u64, FieldError> {
             format!("{}", f.len()),
         ));
     }
-    let t: f64 = field(f, expected_len - 3, "timestamp, s")?;
     field::<f64>(f, expected_len - 1, "logger timestamp, s")?;
-    if !(t.is_finite() && t >= 0.0) {
-        return Err(FieldError::new("a timestamp ≥ 0 s", t.to_string()));
+    let t = f[expected_len - 3];
+    seconds_to_ns(t).ok_or_else(|| FieldError::new("a timestamp ≥ 0 s", format!("'{t}'")))
+}
+
+/// Decimal seconds to ns without going through f64, which at Unix-epoch magnitudes
+/// resolves only ~0.2 µs.
+fn seconds_to_ns(s: &str) -> Option<u64> {
+    let (int, frac) = s.split_once('.').unwrap_or((s, ""));
+    if int.is_empty() && frac.is_empty() {
+        return None;
     }
-    Ok(from_seconds(t))
+    let digits = |t: &str| t.bytes().all(|b| b.is_ascii_digit());
+    if !digits(int) || !digits(frac) {
+        // Exponent notation and the like: rare, so the float path is good enough.
+        let v: f64 = s.parse().ok()?;
+        return (v.is_finite() && v >= 0.0).then(|| from_seconds(v));
+    }
+    let whole: u64 = if int.is_empty() { 0 } else { int.parse().ok()? };
+    let mut ns = 0u64;
+    for i in 0..9 {
+        ns = ns * 10 + frac.as_bytes().get(i).map_or(0, |b| u64::from(b - b'0'));
+    }
+    whole.checked_mul(1_000_000_000)?.checked_add(ns)
 }
 
 fn ranges(f: &[&str], from: usize, n: usize) -> Result<Vec<f32>, FieldError> {

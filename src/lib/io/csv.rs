@@ -30,12 +30,15 @@ impl Columns {
     }
 }
 
+/// A data row: its line number and fields.
+type Row<'a> = (u64, Vec<&'a str>);
+
 /// Data rows of a CSV text: (line, fields) after the header, plus the header.
 fn rows<'a>(
     name: &str,
     lines: impl IntoIterator<Item = (u64, &'a str)>,
     required: &[&str],
-) -> Result<(Columns, Vec<(u64, Vec<&'a str>)>)> {
+) -> Result<(Columns, Vec<Row<'a>>)> {
     let mut header = None;
     let mut out = Vec::new();
     for (line, text) in lines {

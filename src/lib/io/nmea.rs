@@ -704,8 +704,9 @@ fn epoch_stamps(name: &str, items: &[Item], recovery: &mut Recovery) -> Result<V
             } else {
                 0
             };
-            let s = (day + shift) as f64 * 86_400.0 + tod;
-            last = (s >= 0.0).then(|| (s * 1e9).round() as u64);
+            // Integer days plus the time of day in ns keeps the stamp exact to the ns.
+            let ns = (day + shift) * 86_400_000_000_000 + (tod * 1e9).round() as i64;
+            last = u64::try_from(ns).ok();
         }
         stamps.push(last);
     }

@@ -246,6 +246,8 @@ impl SurveyFile {
     pub fn gnss(&self) -> Result<BTreeMap<String, Vec<crate::model::GnssFix>>> {
         self.topics_under(topics::GNSS_PREFIX)
             .into_iter()
+            // `/gnss/<antenna>/heading` and other sub-channels are not fixes.
+            .filter(|t| !t[topics::GNSS_PREFIX.len()..].contains('/'))
             .map(|t| {
                 let fixes = self.decode(&t)?;
                 Ok((t[topics::GNSS_PREFIX.len()..].to_string(), fixes))
