@@ -3,6 +3,7 @@
 //! issues, and a table of figure against budget is what a reader checks.
 
 mod features;
+mod formats;
 mod harness;
 mod simulate;
 
@@ -14,6 +15,8 @@ fn main() {
             features::one_scan();
             features::survey();
         }),
+        ("formats::carmen", formats::carmen_parse),
+        ("formats::nmea", formats::nmea_parse),
     ];
     println!(
         "{:<58} {:>12} {:>12} {:>7}",

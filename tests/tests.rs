@@ -3,6 +3,7 @@
 mod util;
 
 mod features;
+mod formats;
 mod info;
 mod mcap_io;
 mod register;
