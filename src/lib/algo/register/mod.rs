@@ -7,10 +7,10 @@ pub mod prior;
 
 use crate::algo::features;
 use crate::model::pose::mat3_to_array as mat3;
-use crate::model::{Constraint, LineSegment, Pose2, Station, xyt};
 use crate::model::wrap_angle;
+use crate::model::{Constraint, LineSegment, Pose2, Station, xyt};
 use nalgebra::{Matrix3, Point2, Vector2, Vector3};
-use plicp::{LevelParams, Match, ScanPoint, Weighting, match_level, orientation_spread};
+use plicp::{LevelParams, Match, ScanPoint, Side, Weighting, match_level, orientation_spread};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -45,6 +45,12 @@ pub struct Params {
     pub loop_distance: f64,
     /// At most this many non-consecutive partners per station (the nearest).
     pub loop_partners: usize,
+    /// Non-consecutive pairs are tried only when the chained estimate between them is this
+    /// certain (position σ, m): a vaguer prior lets repeated structure (parallel walls,
+    /// door rows) pull the match into a false minimum that fits as well as the true one.
+    pub loop_max_sigma: f64,
+    /// Huber threshold of the distances, in σ.
+    pub huber_k: Option<f64>,
     /// Line extraction (d_line is overridden per level).
     pub features: features::Params,
 }
@@ -56,7 +62,7 @@ impl Default for Params {
             d_line: 0.02,
             coarse_d_area: 0.8,
             halvings: 3,
-            min_segment_length: 0.3,
+            min_segment_length: 0.2,
             min_orientation_spread: 0.02,
             min_inlier_ratio: 0.02,
             min_correspondences: 30,
@@ -66,6 +72,8 @@ impl Default for Params {
             range_sigma: 0.01,
             loop_distance: 5.0,
             loop_partners: 4,
+            loop_max_sigma: 0.05,
+            huber_k: Some(2.0),
             features: features::Params::default(),
         }
     }
@@ -92,11 +100,26 @@ impl Prior {
 }
 
 /// The covariance of composing a ∘ b from theirs (first-order SE(2) propagation).
-pub fn compose_covariance(a: &Pose2, ca: &Matrix3<f64>, b: &Pose2, cb: &Matrix3<f64>) -> Matrix3<f64> {
+pub fn compose_covariance(
+    a: &Pose2,
+    ca: &Matrix3<f64>,
+    b: &Pose2,
+    cb: &Matrix3<f64>,
+) -> Matrix3<f64> {
     let [_, _, ta] = xyt(a);
     let [xb, yb, _] = xyt(b);
     let (s, c) = ta.sin_cos();
-    let ja = Matrix3::new(1.0, 0.0, -s * xb - c * yb, 0.0, 1.0, c * xb - s * yb, 0.0, 0.0, 1.0);
+    let ja = Matrix3::new(
+        1.0,
+        0.0,
+        -s * xb - c * yb,
+        0.0,
+        1.0,
+        c * xb - s * yb,
+        0.0,
+        0.0,
+        1.0,
+    );
     let jb = Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
     ja * ca * ja.transpose() + jb * cb * jb.transpose()
 }
@@ -109,7 +132,8 @@ fn prior_disagreement(m: &Match, prior: &Prior) -> f64 {
     let [px, py, pt] = xyt(&prior.pose);
     let d = Vector3::new(x - px, y - py, wrap_angle(t - pt));
     let cov = m.covariance + prior.covariance;
-    cov.try_inverse().map_or(f64::INFINITY, |inv| (d.transpose() * inv * d)[0])
+    cov.try_inverse()
+        .map_or(f64::INFINITY, |inv| (d.transpose() * inv * d)[0])
 }
 
 /// χ²₃ at 99.9 %.
@@ -156,15 +180,25 @@ fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
                 .filter(|s| *s > 0.0)
                 .unwrap_or(p.range_sigma);
             let (s, c) = scan.bearing(i).sin_cos();
-            ScanPoint { p: q, var_range: sigma * sigma, beam: Vector2::new(c, s) }
+            ScanPoint {
+                p: q,
+                var_range: sigma * sigma,
+                beam: Vector2::new(c, s),
+            }
         })
         .collect();
     let mut sigmas: Vec<f64> = points.iter().map(|q| q.var_range.sqrt()).collect();
     sigmas.sort_by(f64::total_cmp);
-    let sigma = sigmas.get(sigmas.len() / 2).copied().unwrap_or(p.range_sigma);
+    let sigma = sigmas
+        .get(sigmas.len() / 2)
+        .copied()
+        .unwrap_or(p.range_sigma);
     let lines = (0..=p.halvings)
         .map(|k| {
-            let fp = features::Params { d_line: p.d_line / f64::from(1u32 << k), ..p.features.clone() };
+            let fp = features::Params {
+                d_line: p.d_line / f64::from(1u32 << k),
+                ..p.features.clone()
+            };
             features::extract(scan, p.range_sigma, &fp).lines
         })
         .collect();
@@ -185,6 +219,7 @@ fn level(p: &Params, d_area: f64) -> LevelParams {
         weighting: p.weighting,
         max_iterations: p.max_iterations,
         tolerance: p.tolerance,
+        huber_k: p.huber_k,
     }
 }
 
@@ -192,24 +227,57 @@ fn level(p: &Params, d_area: f64) -> LevelParams {
 /// then d_area and d_line halved while the segments still fix every direction.
 fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Result<Match, String> {
     let mut pose = prior.pose;
+    let info = prior
+        .covariance
+        .try_inverse()
+        .unwrap_or_else(Matrix3::zeros);
+    let anchor = (&prior.pose, &info);
     let mut d = prior.start_d_area(p);
     while d > p.d_area * 1.001 {
-        match match_level(&from.lines[0], &to.sparse, &pose, &level(p, d)) {
+        let coarse = [
+            Side {
+                reference: &from.lines[0],
+                points: &to.sparse,
+                reverse: false,
+            },
+            Side {
+                reference: &to.lines[0],
+                points: &from.sparse,
+                reverse: true,
+            },
+        ];
+        match match_level(&coarse, &pose, anchor, &level(p, d)) {
             Some(m) => pose = m.pose,
             None => return Err(format!("no overlap within {d} m of the prior")),
         }
         d *= 0.5;
     }
     let mut best: Option<Match> = None;
-    for (k, lines) in from.lines.iter().enumerate() {
+    for (k, (lines, to_lines)) in from.lines.iter().zip(&to.lines).enumerate() {
         let d_area = p.d_area / f64::from(1u32 << k);
-        let long: Vec<&LineSegment> = lines.iter().filter(|l| l.length() >= p.min_segment_length).collect();
+        let long: Vec<&LineSegment> = lines
+            .iter()
+            .filter(|l| l.length() >= p.min_segment_length)
+            .collect();
         // Stop before the thresholds cut into the noise or leave a direction unfixed.
         let enough = long.len() >= 3 && orientation_spread(&long) >= p.min_orientation_spread;
         if best.is_some() && (!enough || d_area < 4.0 * to.sigma.max(from.sigma)) {
             break;
         }
-        match match_level(lines, &to.points, &pose, &level(p, d_area)) {
+        let sides = [
+            Side {
+                reference: lines,
+                points: &to.points,
+                reverse: false,
+            },
+            Side {
+                reference: to_lines,
+                points: &from.points,
+                reverse: true,
+            },
+        ];
+        let r = match_level(&sides, &pose, anchor, &level(p, d_area));
+        match r {
             Some(m) => {
                 pose = m.pose;
                 best = Some(m);
@@ -238,7 +306,10 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
 
 fn constraint(from: &Prepared, to: &Prepared, m: &Match, method: &str) -> Constraint {
     let [x, y, theta] = xyt(&m.pose);
-    let info = m.covariance.try_inverse().unwrap_or_else(nalgebra::Matrix3::zeros);
+    let info = m
+        .covariance
+        .try_inverse()
+        .unwrap_or_else(nalgebra::Matrix3::zeros);
     Constraint {
         stamp_ns: to.stamp_ns,
         from: from.id,
@@ -310,7 +381,11 @@ pub fn register(
             cov = compose_covariance(&pose, &cov, step, step_cov);
             pose *= step;
         }
-        Prior { pose, covariance: cov, source: "chain" }
+        Prior {
+            pose,
+            covariance: cov,
+            source: "chain",
+        }
     };
     let mut loops = Vec::new();
     for i in 0..stations.len() {
@@ -322,9 +397,16 @@ pub fn register(
         near.sort_by(|a, b| a.0.total_cmp(&b.0));
         loops.extend(near.into_iter().take(p.loop_partners).map(|(_, j)| (i, j)));
     }
+    let loops: Vec<(usize, usize, Prior)> = loops
+        .into_iter()
+        .map(|(i, j)| (i, j, chained(i, j)))
+        .filter(|(_, _, c)| {
+            (c.covariance[(0, 0)] + c.covariance[(1, 1)]).sqrt() <= p.loop_max_sigma
+        })
+        .collect();
     let results: Vec<(usize, usize, Result<(Constraint, Match), String>)> = loops
         .into_par_iter()
-        .map(|(i, j)| (i, j, run(i, j, &chained(i, j))))
+        .map(|(i, j, c)| (i, j, run(i, j, &c)))
         .collect();
     for (i, j, r) in results {
         match r {

@@ -29,6 +29,9 @@ pub struct LevelParams {
     pub max_iterations: u32,
     /// Converged when a step moves less than this (m, and m at 1 m for rotation).
     pub tolerance: f64,
+    /// Huber threshold in standard deviations: distances beyond it weigh less (points
+    /// that found the wrong segment, mixed pixels); `None` for plain least squares.
+    pub huber_k: Option<f64>,
 }
 
 /// A point of the new scan with its range σ.
@@ -76,7 +79,10 @@ fn xy(p: &Xy) -> Point2<f64> {
 impl<'a> SegmentIndex<'a> {
     fn new(lines: Vec<&'a LineSegment>, d_area: f64) -> Self {
         let cell = (4.0 * d_area).clamp(0.05, 1.0);
-        let (mut lo, mut hi) = (Point2::new(f64::MAX, f64::MAX), Point2::new(f64::MIN, f64::MIN));
+        let (mut lo, mut hi) = (
+            Point2::new(f64::MAX, f64::MAX),
+            Point2::new(f64::MIN, f64::MIN),
+        );
         for l in &lines {
             for p in [xy(&l.start), xy(&l.end)] {
                 lo = lo.inf(&p);
@@ -96,7 +102,10 @@ impl<'a> SegmentIndex<'a> {
             let reach = ((d_area / cell).ceil() as isize) + 1;
             for s in 0..=steps {
                 let p = a + (b - a) * (s as f64 / steps as f64);
-                let (cx, cy) = (((p.x - origin.x) / cell) as isize, ((p.y - origin.y) / cell) as isize);
+                let (cx, cy) = (
+                    ((p.x - origin.x) / cell) as isize,
+                    ((p.y - origin.y) / cell) as isize,
+                );
                 for dy in -reach..=reach {
                     for dx in -reach..=reach {
                         let (x, y) = (cx + dx, cy + dy);
@@ -114,7 +123,14 @@ impl<'a> SegmentIndex<'a> {
             c.sort_unstable();
             c.dedup();
         }
-        SegmentIndex { lines, origin, cell, cols, rows, cells }
+        SegmentIndex {
+            lines,
+            origin,
+            cell,
+            cols,
+            rows,
+            cells,
+        }
     }
 
     /// The nearest segment to `q` within `d_area` whose extent (padded by d_area) covers
@@ -159,71 +175,165 @@ pub fn orientation_spread(lines: &[&LineSegment]) -> f64 {
     if hi <= 0.0 { 0.0 } else { lo / hi }
 }
 
-/// Matches `points` (new scan frame) against `reference` segments from `prior`.
-/// `None` when too few correspondences remain to determine three parameters.
+/// One side of a symmetric match: points of one scan against the other's segments.
+pub struct Side<'a> {
+    pub reference: &'a [LineSegment],
+    pub points: &'a [ScanPoint],
+    /// `false`: the new scan's points against the reference's segments; `true`: the
+    /// reference's points against the new scan's segments (the pose maps new → reference).
+    pub reverse: bool,
+}
+
+struct Prepared<'a> {
+    index: SegmentIndex<'a>,
+    points: &'a [ScanPoint],
+    reverse: bool,
+    s_max: f64,
+}
+
+/// One perpendicular distance and what the adjustment needs of it.
+struct Term {
+    /// ∂d/∂(x, y, θ)
+    a: Vector3<f64>,
+    d: f64,
+    w: f64,
+    /// Which side and segment, and ∂d/∂(α, r) of that segment.
+    side: usize,
+    line: usize,
+    dd_dline: nalgebra::RowVector2<f64>,
+}
+
+/// Visits every correspondence at `pose`: each point's nearest segment within d_area.
+fn for_each_term(sides: &[Prepared], pose: &Pose2, p: &LevelParams, mut f: impl FnMut(Term)) {
+    let [tx, ty, th] = xyt(pose);
+    let (s, c) = th.sin_cos();
+    let rot = |v: &Vector2<f64>| Vector2::new(c * v.x - s * v.y, s * v.x + c * v.y);
+    let rot_t = |v: &Vector2<f64>| Vector2::new(c * v.x + s * v.y, -s * v.x + c * v.y);
+    let t = Vector2::new(tx, ty);
+    for (side_index, side) in sides.iter().enumerate() {
+        for sp in side.points {
+            // The point in the segments' frame, and its beam direction there.
+            let (q, beam) = if side.reverse {
+                (Point2::from(rot_t(&(sp.p.coords - t))), rot_t(&sp.beam))
+            } else {
+                (Point2::from(rot(&sp.p.coords) + t), rot(&sp.beam))
+            };
+            let Some((k, d)) = side.index.nearest(&q, p.d_area) else {
+                continue;
+            };
+            let l = side.index.lines[k];
+            let n = Vector2::new(l.alpha.cos(), l.alpha.sin());
+            let a = if side.reverse {
+                // q = Rᵀ(p − t): ∂q/∂t = −Rᵀ, ∂q/∂θ = −Rᵀ·J·(p − t).
+                let rn = rot(&n);
+                let v = sp.p.coords - t;
+                Vector3::new(-rn.x, -rn.y, -(rn.x * -v.y + rn.y * v.x))
+            } else {
+                // q = R·p + t: ∂q/∂θ = R'(θ)·p.
+                let dq = Vector2::new(-s * sp.p.x - c * sp.p.y, c * sp.p.x - s * sp.p.y);
+                Vector3::new(n.x, n.y, n.dot(&dq))
+            };
+            let w = weight(sp, &n, &beam, l, side.s_max, p.weighting) * huber(d, sp, &n, &beam, p);
+            let tangent = Vector2::new(-n.y, n.x);
+            f(Term {
+                a,
+                d,
+                w,
+                side: side_index,
+                line: k,
+                dd_dline: nalgebra::RowVector2::new(q.coords.dot(&tangent), -1.0),
+            });
+        }
+    }
+}
+
+/// Matches the sides' points against their segments, starting at `start`. The prior
+/// (pose and information) holds directions the segments barely observe (a corridor's
+/// axis) where it was, instead of letting them slide into a false minimum; the reported
+/// covariance is that of the measurements alone. `None` when too few correspondences
+/// remain to determine three parameters.
 pub fn match_level(
-    reference: &[LineSegment],
-    points: &[ScanPoint],
-    prior: &Pose2,
+    sides: &[Side],
+    start: &Pose2,
+    prior: (&Pose2, &Matrix3<f64>),
     p: &LevelParams,
 ) -> Option<Match> {
-    let lines: Vec<&LineSegment> = reference
+    let prepared: Vec<Prepared> = sides
         .iter()
-        .filter(|l| l.length() >= p.min_segment_length)
+        .filter_map(|side| {
+            let lines: Vec<&LineSegment> = side
+                .reference
+                .iter()
+                .filter(|l| l.length() >= p.min_segment_length)
+                .collect();
+            let s_max = lines.iter().map(|l| l.length()).fold(0.0, f64::max);
+            (!lines.is_empty()).then(|| Prepared {
+                index: SegmentIndex::new(lines, p.d_area),
+                points: side.points,
+                reverse: side.reverse,
+                s_max,
+            })
+        })
         .collect();
-    if lines.len() < 2 {
+    if prepared.iter().map(|s| s.index.lines.len()).sum::<usize>() < 2 {
         return None;
     }
-    let s_max = lines.iter().map(|l| l.length()).fold(0.0, f64::max);
-    let index = SegmentIndex::new(lines, p.d_area);
-    let mut pose = *prior;
+    let mut pose = *start;
+    let [px, py, pt] = xyt(prior.0);
     let mut iterations = 0;
     loop {
         iterations += 1;
-        let [tx, ty, th] = xyt(&pose);
-        let (s, c) = th.sin_cos();
         let mut h = Matrix3::zeros();
         let mut g = Vector3::zeros();
         let mut used = 0usize;
-        for sp in points {
-            let q = pose * sp.p;
-            let Some((k, d)) = index.nearest(&q, p.d_area) else { continue };
-            let l = index.lines[k];
-            let n = Vector2::new(l.alpha.cos(), l.alpha.sin());
-            // ∂q/∂θ = R'(θ)·p
-            let dq = Vector2::new(-s * sp.p.x - c * sp.p.y, c * sp.p.x - s * sp.p.y);
-            let a = Vector3::new(n.x, n.y, n.dot(&dq));
-            let w = weight(sp, &n, th, l, s_max, p.weighting);
-            h += w * a * a.transpose();
-            g += w * a * d;
+        for_each_term(&prepared, &pose, p, |t| {
+            h += t.w * t.a * t.a.transpose();
+            g += t.w * t.a * t.d;
             used += 1;
-        }
+        });
         if used < 3 {
             return None;
         }
-        let step = solve_truncated(&h, &g)?;
+        let [tx, ty, th] = xyt(&pose);
+        let off = Vector3::new(tx - px, ty - py, wrap_angle(th - pt));
+        let step = solve_truncated(&(h + prior.1), &(g + prior.1 * off))?;
         pose = pose2(tx - step.x, ty - step.y, wrap_angle(th - step.z));
         let moved = step.x.hypot(step.y) + step.z.abs();
         if moved < p.tolerance || iterations >= p.max_iterations {
             break;
         }
     }
-    Some(statistics(&index, points, &pose, p, s_max, iterations))
+    let total: usize = sides.iter().map(|s| s.points.len()).sum();
+    Some(statistics(&prepared, total, &pose, p, iterations))
 }
 
 /// Weight of one distance.
-fn weight(sp: &ScanPoint, n: &Vector2<f64>, theta: f64, l: &LineSegment, s_max: f64, w: Weighting) -> f64 {
+fn weight(
+    sp: &ScanPoint,
+    n: &Vector2<f64>,
+    beam: &Vector2<f64>,
+    l: &LineSegment,
+    s_max: f64,
+    w: Weighting,
+) -> f64 {
     match w {
         Weighting::Length => l.length() / s_max,
         Weighting::Variance => {
             // The range error lies along the beam; its share across the line is the cosine
             // of the incidence angle. A floor keeps grazing beams from weighing nothing.
-            let (s, c) = theta.sin_cos();
-            let beam = Vector2::new(c * sp.beam.x - s * sp.beam.y, s * sp.beam.x + c * sp.beam.y);
-            let along = n.dot(&beam);
+            let along = n.dot(beam);
             1.0 / (sp.var_range * along * along).max(1e-10)
         }
     }
+}
+
+/// The Huber factor of a distance: 1 inside k σ, k σ / |d| beyond (iteratively
+/// reweighted least squares).
+fn huber(d: f64, sp: &ScanPoint, n: &Vector2<f64>, beam: &Vector2<f64>, p: &LevelParams) -> f64 {
+    let Some(k) = p.huber_k else { return 1.0 };
+    let sigma = (sp.var_range * n.dot(beam).powi(2)).sqrt().max(1e-5);
+    let z = d.abs() / sigma;
+    if z <= k { 1.0 } else { k / z }
 }
 
 /// Gauss-Newton step from normal equations, leaving directions with (almost) no
@@ -247,36 +357,27 @@ fn solve_truncated(h: &Matrix3<f64>, g: &Vector3<f64>) -> Option<Vector3<f64>> {
 
 /// Final correspondences, residuals, s0 and an honest covariance at `pose`.
 fn statistics(
-    index: &SegmentIndex,
-    points: &[ScanPoint],
+    sides: &[Prepared],
+    total: usize,
     pose: &Pose2,
     p: &LevelParams,
-    s_max: f64,
     iterations: u32,
 ) -> Match {
-    let [_, _, th] = xyt(pose);
-    let (s, c) = th.sin_cos();
     let mut h = Matrix3::zeros();
     let (mut vtpv, mut sum_d2, mut used) = (0.0, 0.0, 0usize);
     // Per segment: Σ w·a·∂d/∂(α, r), for the segments' own error (it is common to all
     // the points on one segment, so it does not average out).
-    let mut per_line: Vec<nalgebra::Matrix3x2<f64>> = vec![nalgebra::Matrix3x2::zeros(); index.lines.len()];
-    for sp in points {
-        let q = pose * sp.p;
-        let Some((k, d)) = index.nearest(&q, p.d_area) else { continue };
-        let l = index.lines[k];
-        let n = Vector2::new(l.alpha.cos(), l.alpha.sin());
-        let t = Vector2::new(-l.alpha.sin(), l.alpha.cos());
-        let dq = Vector2::new(-s * sp.p.x - c * sp.p.y, c * sp.p.x - s * sp.p.y);
-        let a = Vector3::new(n.x, n.y, n.dot(&dq));
-        let w = weight(sp, &n, th, l, s_max, p.weighting);
-        h += w * a * a.transpose();
-        vtpv += w * d * d;
-        sum_d2 += d * d;
+    let mut per_line: Vec<Vec<nalgebra::Matrix3x2<f64>>> = sides
+        .iter()
+        .map(|s| vec![nalgebra::Matrix3x2::zeros(); s.index.lines.len()])
+        .collect();
+    for_each_term(sides, pose, p, |t| {
+        h += t.w * t.a * t.a.transpose();
+        vtpv += t.w * t.d * t.d;
+        sum_d2 += t.d * t.d;
         used += 1;
-        let dd_dline = nalgebra::RowVector2::new(q.coords.dot(&t), -1.0);
-        per_line[k] += w * a * dd_dline;
-    }
+        per_line[t.side][t.line] += t.w * t.a * t.dd_dline;
+    });
     let redundancy = used.saturating_sub(3).max(1) as f64;
     let s0 = (vtpv / redundancy).sqrt();
     let e = SymmetricEigen::new(h);
@@ -291,13 +392,19 @@ fn statistics(
         let lambda = e.eigenvalues[i];
         let v = e.eigenvectors.column(i);
         // An unobserved direction gets a huge variance instead of a made-up small one.
-        let inv = if lambda > max * 1e-12 { 1.0 / lambda } else { 1e6 };
+        let inv = if lambda > max * 1e-12 {
+            1.0 / lambda
+        } else {
+            1e6
+        };
         h_inv += v * v.transpose() * inv;
     }
     let mut line_part = Matrix3::zeros();
-    for (k, m) in per_line.iter().enumerate() {
-        let cov = Matrix2::from_row_slice(&index.lines[k].covariance);
-        line_part += m * cov * m.transpose();
+    for (side, lines) in sides.iter().zip(&per_line) {
+        for (k, m) in lines.iter().enumerate() {
+            let cov = Matrix2::from_row_slice(&side.index.lines[k].covariance);
+            line_part += m * cov * m.transpose();
+        }
     }
     // The a-posteriori covariance s0²·(AᵀGA)⁻¹, plus what the reference segments' own
     // errors add through the sensitivity of the solution to them.
@@ -307,7 +414,7 @@ fn statistics(
         covariance: 0.5 * (covariance + covariance.transpose()),
         iterations,
         correspondences: used,
-        inlier_ratio: used as f64 / points.len().max(1) as f64,
+        inlier_ratio: used as f64 / total.max(1) as f64,
         rms: (sum_d2 / used.max(1) as f64).sqrt(),
         s0,
         degenerate,
