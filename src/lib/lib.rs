@@ -12,6 +12,8 @@
 //! frame that reads the survey, copies through what a stage leaves alone, appends its
 //! products and its provenance, and writes the result atomically.
 
+/// The algorithms: `Params` in, `Outcome` out, no I/O.
+pub mod algo;
 /// The error type, with file, line and record context.
 pub mod error;
 /// File formats: the MCAP survey file and the instruments' raw logs.

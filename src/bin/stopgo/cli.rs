@@ -88,6 +88,8 @@ impl Context {
 pub enum Command {
     /// Summarise a survey file: channels, stations, scans, GNSS, CRS, provenance.
     Info(crate::cmd::info::InfoArgs),
+    /// Global least-squares adjustment of the stations (or of a g2o pose graph).
+    Adjust(crate::cmd::adjust::AdjustArgs),
     /// Print shell completions.
     Completions(crate::cmd::completions::CompletionsArgs),
     /// Write man pages for stopgo and every subcommand into a directory.

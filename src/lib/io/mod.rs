@@ -1,5 +1,6 @@
 //! Reading and writing files: MCAP surveys and, one module each, the instruments' formats.
 
+pub mod g2o;
 pub mod mcap;
 pub mod path;
 

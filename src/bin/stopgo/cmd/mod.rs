@@ -1,5 +1,6 @@
 //! One module per subcommand: its arguments, their conversion to library parameters, `run`.
 
+pub mod adjust;
 pub mod completions;
 pub mod info;
 
@@ -11,6 +12,7 @@ use stopgo::stage::StageReport;
 pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
     match command {
         Command::Info(a) => info::run(ctx, a),
+        Command::Adjust(a) => adjust::run(ctx, a),
         Command::Completions(a) => completions::run(a),
         Command::Man(a) => completions::man(a),
     }

@@ -1,0 +1,240 @@
+//! `stopgo adjust`: global least-squares adjustment of the stations from the registration's
+//! constraints, or of any g2o pose graph.
+
+use crate::Outcome;
+use crate::cli::Context;
+use clap::{Args, ValueEnum};
+use stopgo::algo::adjust::survey::{SurveyParams, adjust_survey};
+use stopgo::algo::adjust::{self, Kernel, Params};
+use stopgo::io::g2o::Graph;
+use stopgo::io::mcap::topics;
+use stopgo::io::path::write_file_atomic;
+use stopgo::io::{Input, Output};
+use stopgo::model::{Constraint, FrameTransform, PoseRecord, Station};
+use stopgo::stage::{Products, StageSpec, run_stage};
+
+#[derive(Args)]
+#[command(after_help = "Examples:\n  \
+    stopgo register survey.mcap | stopgo adjust -o adjusted.mcap --report adjust.json\n  \
+    stopgo adjust --fix 3 --kernel cauchy registered.mcap -o adjusted.mcap\n  \
+    stopgo adjust --g2o input_M3500_g2o.g2o --out-g2o m3500-opt.g2o --stats\n\n\
+    The stage reads /stations and /constraints (initial values from /poses when present, \
+    else chained along the constraints), writes /poses and /tf with covariances, and exits \
+    with 3 when data snooping rejected constraints.\n\
+    g2o mode runs plain Gauss-Newton (no kernel, no data snooping unless asked).")]
+pub struct AdjustArgs {
+    /// Survey file (`-` for stdin).
+    #[arg(default_value = "-", conflicts_with = "g2o")]
+    pub input: String,
+    /// Output survey (`-` for stdout).
+    #[arg(short, long, default_value = "-")]
+    pub output: String,
+    /// Station id to hold fixed (default: the first station).
+    #[arg(long, value_name = "STATION")]
+    pub fix: Option<u32>,
+    /// Robust kernel while converging [default: huber; none in g2o mode].
+    #[arg(long, value_enum)]
+    pub kernel: Option<KernelArg>,
+    /// Kernel width, in σ of the Mahalanobis norm.
+    #[arg(long, default_value_t = Params::default().kernel_width)]
+    pub kernel_width: f64,
+    /// Significance level of Baarda's w-test.
+    #[arg(long, default_value_t = Params::default().snooping_alpha)]
+    pub alpha: f64,
+    /// Eigenvalues of an information below this share of its largest are raised to it.
+    #[arg(long, value_name = "RATIO", default_value_t = Params::default().information_floor)]
+    pub information_floor: f64,
+    /// Keep every observation (no data snooping).
+    #[arg(long)]
+    pub no_snooping: bool,
+    /// Write the statistics (s0, global test, per observation and pose) as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<String>,
+    /// Adjust a g2o pose graph instead of a survey.
+    #[arg(long, value_name = "IN.g2o")]
+    pub g2o: Option<String>,
+    /// Where to write the optimised g2o graph.
+    #[arg(long, value_name = "OUT.g2o", requires = "g2o")]
+    pub out_g2o: Option<String>,
+    /// Data-snoop the g2o graph too.
+    #[arg(long, requires = "g2o")]
+    pub snoop: bool,
+    /// Print one JSON object with the solver's figures on stdout (g2o mode).
+    #[arg(long, requires = "g2o")]
+    pub stats: bool,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum KernelArg {
+    None,
+    Huber,
+    Cauchy,
+}
+
+impl From<KernelArg> for Kernel {
+    fn from(k: KernelArg) -> Self {
+        match k {
+            KernelArg::None => Kernel::None,
+            KernelArg::Huber => Kernel::Huber,
+            KernelArg::Cauchy => Kernel::Cauchy,
+        }
+    }
+}
+
+pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
+    if let Some(path) = args.g2o.clone() {
+        return run_g2o(ctx, &args, &path);
+    }
+    let output = Output::from_arg(&args.output);
+    super::check_binary_output(&output)?;
+    let params = SurveyParams {
+        adjust: Params {
+            kernel: args.kernel.map_or(Kernel::Huber, Kernel::from),
+            kernel_width: args.kernel_width,
+            snooping: !args.no_snooping,
+            snooping_alpha: args.alpha,
+            information_floor: args.information_floor,
+            ..Params::default()
+        },
+        fix: args.fix,
+    };
+    let spec = StageSpec::new("adjust", &params).replacing(&[topics::POSES, topics::TF]);
+    let mut summary = None;
+    let report = run_stage(&Input::from_arg(&args.input), &output, spec, |survey| {
+        let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
+        let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS)?;
+        let initial: Vec<PoseRecord> = if survey.has_topic(topics::POSES) {
+            survey.decode(topics::POSES)?
+        } else {
+            Vec::new()
+        };
+        let result = adjust_survey(&stations, &constraints, &initial, &params)
+            .map_err(|e| stopgo::Error::file(&survey.source, e.to_string()))?;
+        let mut products = Products::new();
+        products.extend(topics::POSES, &result.poses)?;
+        let tf: Vec<FrameTransform> = result.poses.iter().map(FrameTransform::of).collect();
+        products.extend(topics::TF, &tf)?;
+        for r in &result.outcome.rejected {
+            let c = &constraints[result.constraints[r.observation]];
+            products.warnings.push(format!(
+                "adjust: constraint {} → {} rejected by data snooping (w = {:.2})",
+                c.from, c.to, r.w
+            ));
+        }
+        products.dropped = result.outcome.rejected.len() as u64;
+        summary = Some(result);
+        Ok(products)
+    })?;
+    let result = summary.expect("the stage ran");
+    let o = &result.outcome;
+    if !ctx.quiet {
+        let held = match &o.datum {
+            adjust::Datum::Fixed { poses } => format!(
+                "local frame, station {} held",
+                poses
+                    .iter()
+                    .map(|&p| result.station_ids[p].to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            adjust::Datum::Absolute => "frame of the absolute observations".into(),
+        };
+        eprintln!(
+            "adjust: {} stations, {} constraints, {} iterations, s0 = {:.3}, global test {}; {held}",
+            result.poses.len(),
+            o.observations.len(),
+            o.iterations,
+            o.s0,
+            global_test_text(o)
+        );
+    }
+    if let Some(path) = &args.report {
+        write_report(path, o)?;
+    }
+    Ok(super::finish(ctx, &report))
+}
+
+fn global_test_text(o: &adjust::Outcome) -> String {
+    match &o.global_test {
+        Some(t) if t.passed => "passed".into(),
+        Some(t) => format!(
+            "failed (χ² = {:.1} outside [{:.1}, {:.1}])",
+            t.statistic, t.lower, t.upper
+        ),
+        None => "not possible (no redundancy)".into(),
+    }
+}
+
+fn write_report(path: &str, o: &adjust::Outcome) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(o)? + "\n";
+    write_file_atomic(std::path::Path::new(path), text.as_bytes())?;
+    Ok(())
+}
+
+fn run_g2o(ctx: &Context, args: &AdjustArgs, path: &str) -> anyhow::Result<Outcome> {
+    let text = std::fs::read_to_string(path).map_err(|e| stopgo::Error::io(path, e))?;
+    let graph = Graph::parse(path, &text)?;
+    let params = Params {
+        kernel: args.kernel.map_or(Kernel::None, Kernel::from),
+        kernel_width: args.kernel_width,
+        snooping: args.snoop,
+        snooping_alpha: args.alpha,
+        information_floor: args.information_floor,
+        statistics: args.report.is_some(),
+        ..Params::default()
+    };
+    let o = adjust::solve(&graph.to_problem(), &params)
+        .map_err(|e| stopgo::Error::file(path, e.to_string()))?;
+    if !o.clipped_informations.is_empty() {
+        let shown: Vec<String> = o
+            .clipped_informations
+            .iter()
+            .take(5)
+            .map(|&k| {
+                let e = &graph.edges[k];
+                format!("line {} ({} → {})", e.line, e.from, e.to)
+            })
+            .collect();
+        ctx.warn(&format!(
+            "{path}: {} edges have a nearly singular information, their weakest directions raised to {:e} of their strongest: {}{}",
+            o.clipped_informations.len(),
+            params.information_floor,
+            shown.join(", "),
+            if o.clipped_informations.len() > 5 { ", …" } else { "" }
+        ));
+    }
+    if !o.converged {
+        ctx.warn(&format!(
+            "{path}: not converged after {} iterations",
+            o.iterations
+        ));
+    }
+    if let Some(out) = &args.out_g2o {
+        write_file_atomic(
+            std::path::Path::new(out),
+            graph.to_text(&o.poses).as_bytes(),
+        )?;
+    }
+    if let Some(report) = &args.report {
+        write_report(report, &o)?;
+    }
+    if args.stats {
+        let stats = serde_json::json!({
+            "vertices": graph.vertices.len(),
+            "edges": graph.edges.len(),
+            "initial_chi2": o.initial_chi2,
+            "final_chi2": o.final_chi2,
+            "iterations": o.iterations,
+            "solve_ms": o.solve_ms,
+            "converged": o.converged,
+            "s0": o.s0,
+            "rejected": o.rejected.len(),
+        });
+        println!("{stats}");
+    }
+    Ok(if o.rejected.is_empty() {
+        Outcome::Ok
+    } else {
+        Outcome::LostData
+    })
+}

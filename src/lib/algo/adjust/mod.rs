@@ -1,0 +1,576 @@
+//! Global least-squares adjustment of station poses on SE(2): every observation at once,
+//! so drift along a chain of registrations is closed by the loops, with the statistics a
+//! surveyor reads from any network adjustment.
+//!
+//! Gauss-Newton with Levenberg-Marquardt damping when a step fails, sparse Cholesky
+//! ([`solver`]), an optional robust kernel while converging, then plain least squares with
+//! Baarda's data snooping, and the global χ² test, redundancy numbers, normalised
+//! residuals and pose covariances ([`marginals`], [`stats`]).
+
+pub mod graph;
+pub mod marginals;
+pub mod solver;
+pub mod stats;
+pub mod survey;
+
+pub use graph::{Observation, Xyt};
+pub use stats::Kernel;
+
+use crate::error::{Error, Result};
+use crate::model::pose::mat3_to_array;
+use crate::model::wrap_angle;
+use marginals::SparseInverse;
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+use solver::System;
+use std::time::Instant;
+
+/// How the adjustment runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Params {
+    /// Robust kernel while converging from the initial values (none, huber, cauchy).
+    pub kernel: Kernel,
+    /// Kernel width on the Mahalanobis norm √(rᵀΩr), in σ.
+    pub kernel_width: f64,
+    /// Most Gauss-Newton iterations per adjustment.
+    pub max_iterations: u32,
+    /// Stop when χ² decreases by less than this share of itself.
+    pub relative_tolerance: f64,
+    /// Stop when no pose moves by more than this (m, rad).
+    pub step_tolerance: f64,
+    /// Marquardt's λ on the first failed step (relative to diag(H)).
+    pub lambda_initial: f64,
+    /// Baarda data snooping after convergence: remove the worst observation while its
+    /// |w| exceeds the critical value, and adjust again.
+    pub snooping: bool,
+    /// Significance level α₀ of the two-sided w-test (0.001 gives Baarda's 3.29).
+    pub snooping_alpha: f64,
+    /// Most observations data snooping may remove.
+    pub max_rejections: usize,
+    /// Significance level α of the two-sided global χ² test.
+    pub global_alpha: f64,
+    /// Eigenvalues of an information matrix below this share of its largest are raised
+    /// to it (keeps nearly singular informations positive semi-definite).
+    pub information_floor: f64,
+    /// Compute the pose covariances and the per-observation statistics.
+    pub statistics: bool,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            kernel: Kernel::Huber,
+            kernel_width: 3.0,
+            max_iterations: 100,
+            relative_tolerance: 1e-12,
+            step_tolerance: 1e-10,
+            lambda_initial: 1e-4,
+            snooping: true,
+            snooping_alpha: 0.001,
+            max_rejections: 100,
+            global_alpha: 0.05,
+            information_floor: 1e-14,
+            statistics: true,
+        }
+    }
+}
+
+/// The poses to estimate and what was observed of them.
+#[derive(Debug, Clone, Default)]
+pub struct Problem {
+    /// Initial values, (x, y, θ).
+    pub poses: Vec<Xyt>,
+    /// Poses held at their initial values (the datum).
+    pub fixed: Vec<bool>,
+    pub observations: Vec<Observation>,
+}
+
+/// The datum the result is in.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Datum {
+    /// Held poses (the first station unless chosen): a local frame.
+    Fixed { poses: Vec<usize> },
+    /// Absolute observations (GNSS, headings, priors) fix the frame.
+    Absolute,
+}
+
+/// What became of one observation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObservationStats {
+    /// rᵀΩr at the solution.
+    pub chi2: f64,
+    /// Redundancy number tr(I − A·Q·Aᵀ): the share of the observation the network checks.
+    pub redundancy: f64,
+    /// Largest normalised residual (Baarda's w); `None` when nothing checks it.
+    pub w: Option<f64>,
+    /// Removed by data snooping.
+    pub rejected: bool,
+}
+
+/// An observation removed by data snooping.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Rejection {
+    /// Index into the problem's observations.
+    pub observation: usize,
+    /// Its w when it was removed.
+    pub w: f64,
+}
+
+/// The global test of the a-posteriori variance factor against σ₀² = 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GlobalTest {
+    /// Σ vᵀPv.
+    pub statistic: f64,
+    pub dof: usize,
+    /// χ² quantiles at α/2 and 1 − α/2.
+    pub lower: f64,
+    pub upper: f64,
+    pub passed: bool,
+}
+
+/// The adjusted poses and the statistics.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Outcome {
+    pub poses: Vec<Xyt>,
+    /// Covariance of each pose (σ₀ = 1, a priori), row-major, zero for held poses.
+    pub covariances: Vec<[f64; 9]>,
+    pub datum: Datum,
+    /// Per observation, in the problem's order.
+    pub observations: Vec<ObservationStats>,
+    pub rejected: Vec<Rejection>,
+    /// Σ rᵀΩr at the initial values and at the solution (rejected ones left out).
+    pub initial_chi2: f64,
+    pub final_chi2: f64,
+    /// A-posteriori standard deviation of unit weight √(vᵀPv / f).
+    pub s0: f64,
+    pub global_test: Option<GlobalTest>,
+    /// Observation components whose information was clipped ([`Params::information_floor`]).
+    pub clipped_informations: Vec<usize>,
+    /// Gauss-Newton iterations, over all adjustments (data snooping repeats them).
+    pub iterations: u32,
+    pub converged: bool,
+    /// Time of the optimisation, ms (with the symbolic analysis, without statistics).
+    pub solve_ms: f64,
+    /// Time of the covariances and statistics, ms.
+    pub statistics_ms: f64,
+}
+
+/// One observation prepared for the engine.
+struct Prepared {
+    obs: Observation,
+    slots: solver::Slots,
+    whitener: Matrix3<f64>,
+}
+
+/// Adjusts `problem`.
+///
+/// Without absolute observations and held poses the first pose is held (local frame).
+///
+/// # Errors
+/// When an observation names a pose that does not exist or links a pose to itself, when
+/// some poses are not connected to the datum, or when the normal equations stay singular.
+pub fn solve(problem: &Problem, params: &Params) -> Result<Outcome> {
+    let n = problem.poses.len();
+    if n == 0 {
+        return Err(Error::Invalid("adjust: no poses to adjust".into()));
+    }
+    let mut fixed = problem.fixed.clone();
+    fixed.resize(n, false);
+    for (k, o) in problem.observations.iter().enumerate() {
+        let (a, b) = o.poses();
+        if a >= n || b.is_some_and(|b| b >= n) {
+            return Err(Error::Invalid(format!(
+                "adjust: observation {k} names pose {} of {n}",
+                a.max(b.unwrap_or(0))
+            )));
+        }
+        if b == Some(a) {
+            return Err(Error::Invalid(format!(
+                "adjust: observation {k} links pose {a} to itself"
+            )));
+        }
+    }
+    let absolute = problem.observations.iter().any(Observation::is_absolute);
+    let datum = if !fixed.iter().any(|&f| f) && !absolute {
+        fixed[0] = true;
+        Datum::Fixed { poses: vec![0] }
+    } else if absolute {
+        Datum::Absolute
+    } else {
+        Datum::Fixed {
+            poses: (0..n).filter(|&p| fixed[p]).collect(),
+        }
+    };
+    check_connected(n, &fixed, &problem.observations)?;
+
+    let start = Instant::now();
+    let mut system = System::new(
+        n,
+        &fixed,
+        problem.observations.iter().map(Observation::poses),
+    )?;
+    let mut clipped_informations = Vec::new();
+    let prepared: Vec<Prepared> = problem
+        .observations
+        .iter()
+        .enumerate()
+        .map(|(k, o)| {
+            let (a, b) = o.poses();
+            let (w, clipped) = stats::whitener(&o.information(), o.dim(), params.information_floor);
+            if clipped {
+                clipped_informations.push(k);
+            }
+            let mut obs = o.clone();
+            set_information(&mut obs, &stats::information_of(&w));
+            Prepared {
+                slots: system.slots(a, b),
+                whitener: w,
+                obs,
+            }
+        })
+        .collect();
+    let mut active = vec![true; prepared.len()];
+    let mut poses = problem.poses.clone();
+    let initial_chi2 = chi2(&prepared, &active, &poses);
+    let mut iterations = 0;
+    let mut converged = true;
+    if params.kernel != Kernel::None {
+        let run = optimise(
+            &mut system,
+            &prepared,
+            &active,
+            &mut poses,
+            params,
+            params.kernel,
+        )?;
+        iterations += run.0;
+    }
+    let run = optimise(
+        &mut system,
+        &prepared,
+        &active,
+        &mut poses,
+        params,
+        Kernel::None,
+    )?;
+    iterations += run.0;
+    converged &= run.1;
+    let mut solve_ms = start.elapsed().as_secs_f64() * 1e3;
+    let mut statistics_ms = 0.0;
+    let mut rejected = Vec::new();
+    let critical = stats::normal_quantile(1.0 - 0.5 * params.snooping_alpha);
+    let mut observation_stats = Vec::new();
+    let mut covariances = vec![[0.0; 9]; n];
+    if params.statistics || params.snooping {
+        loop {
+            let t = Instant::now();
+            // The factor of H at the solution (undamped).
+            linearise(&mut system, &prepared, &active, &poses, Kernel::None, 1.0);
+            if !system.factor(0.0) {
+                return Err(singular());
+            }
+            let (col_ptr, row_idx, l) = system.factor_parts();
+            let inverse = SparseInverse::new(col_ptr, row_idx, l);
+            observation_stats =
+                observation_statistics(&prepared, &active, &poses, &system, &inverse);
+            for (p, cov) in covariances.iter_mut().enumerate() {
+                *cov = mat3_to_array(
+                    &system
+                        .block(p)
+                        .map_or(Matrix3::zeros(), |b| inverse.block(b, b)),
+                );
+            }
+            statistics_ms += t.elapsed().as_secs_f64() * 1e3;
+            let worst = observation_stats
+                .iter()
+                .enumerate()
+                .filter(|(k, _)| active[*k])
+                .filter_map(|(k, s)| s.w.map(|w| (k, w)))
+                .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()));
+            match worst {
+                Some((k, w))
+                    if params.snooping
+                        && w.abs() > critical
+                        && rejected.len() < params.max_rejections =>
+                {
+                    active[k] = false;
+                    rejected.push(Rejection { observation: k, w });
+                    let t = Instant::now();
+                    let run = optimise(
+                        &mut system,
+                        &prepared,
+                        &active,
+                        &mut poses,
+                        params,
+                        Kernel::None,
+                    )?;
+                    iterations += run.0;
+                    converged &= run.1;
+                    solve_ms += t.elapsed().as_secs_f64() * 1e3;
+                }
+                _ => break,
+            }
+        }
+        for r in &rejected {
+            observation_stats[r.observation].rejected = true;
+        }
+    }
+    let final_chi2 = chi2(&prepared, &active, &poses);
+    let components: usize = prepared
+        .iter()
+        .zip(&active)
+        .filter(|(_, a)| **a)
+        .map(|(p, _)| p.obs.dim())
+        .sum();
+    let dof = components.saturating_sub(system.unknowns());
+    let s0 = if dof > 0 {
+        (final_chi2 / dof as f64).sqrt()
+    } else {
+        f64::NAN
+    };
+    let global_test = (dof > 0).then(|| {
+        let lower = stats::chi2_quantile(0.5 * params.global_alpha, dof as f64);
+        let upper = stats::chi2_quantile(1.0 - 0.5 * params.global_alpha, dof as f64);
+        GlobalTest {
+            statistic: final_chi2,
+            dof,
+            lower,
+            upper,
+            passed: (lower..=upper).contains(&final_chi2),
+        }
+    });
+    for p in &mut poses {
+        p[2] = wrap_angle(p[2]);
+    }
+    Ok(Outcome {
+        poses,
+        covariances,
+        datum,
+        observations: observation_stats,
+        rejected,
+        initial_chi2,
+        final_chi2,
+        s0,
+        global_test,
+        clipped_informations,
+        iterations,
+        converged,
+        solve_ms,
+        statistics_ms,
+    })
+}
+
+fn singular() -> Error {
+    Error::Invalid(
+        "adjust: the normal equations are singular (a pose is not determined by the observations)"
+            .into(),
+    )
+}
+
+fn set_information(obs: &mut Observation, omega: &Matrix3<f64>) {
+    match obs {
+        Observation::Relative { information, .. } | Observation::Prior { information, .. } => {
+            *information = *omega
+        }
+        Observation::LeverArm { information, .. } => {
+            *information = omega.fixed_view::<2, 2>(0, 0).into_owned()
+        }
+        Observation::Heading { information, .. } => *information = omega[(0, 0)],
+    }
+}
+
+/// Every pose must reach a held pose or an absolutely observed one through observations.
+fn check_connected(n: usize, fixed: &[bool], observations: &[Observation]) -> Result<()> {
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn root(parent: &mut [usize], mut x: usize) -> usize {
+        while parent[x] != x {
+            parent[x] = parent[parent[x]];
+            x = parent[x];
+        }
+        x
+    }
+    let mut anchored = fixed.to_vec();
+    for o in observations {
+        match o.poses() {
+            (a, Some(b)) => {
+                let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
+                parent[ra] = rb;
+            }
+            (a, None) => anchored[a] = true,
+        }
+    }
+    let mut root_anchored = vec![false; n];
+    for p in 0..n {
+        if anchored[p] {
+            let r = root(&mut parent, p);
+            root_anchored[r] = true;
+        }
+    }
+    let loose: Vec<usize> = (0..n)
+        .filter(|&p| !root_anchored[root(&mut parent, p)])
+        .collect();
+    if loose.is_empty() {
+        Ok(())
+    } else {
+        let shown: Vec<String> = loose.iter().take(10).map(|p| p.to_string()).collect();
+        Err(Error::Invalid(format!(
+            "adjust: {} poses are not connected to the datum by any observation (poses {}{})",
+            loose.len(),
+            shown.join(", "),
+            if loose.len() > 10 { ", …" } else { "" }
+        )))
+    }
+}
+
+fn chi2(prepared: &[Prepared], active: &[bool], poses: &[Xyt]) -> f64 {
+    prepared
+        .iter()
+        .zip(active)
+        .filter(|(_, a)| **a)
+        .map(|(p, _)| p.obs.chi2(poses))
+        .sum()
+}
+
+fn cost(prepared: &[Prepared], active: &[bool], poses: &[Xyt], kernel: Kernel, k: f64) -> f64 {
+    prepared
+        .iter()
+        .zip(active)
+        .filter(|(_, a)| **a)
+        .map(|(p, _)| kernel.cost(p.obs.chi2(poses), k))
+        .sum()
+}
+
+/// Assembles H and g at `poses`, each observation reweighted by the kernel.
+fn linearise(
+    system: &mut System,
+    prepared: &[Prepared],
+    active: &[bool],
+    poses: &[Xyt],
+    kernel: Kernel,
+    k: f64,
+) {
+    system.clear();
+    for (p, _) in prepared.iter().zip(active).filter(|(_, a)| **a) {
+        let lin = p.obs.linearize(poses);
+        let s2 = lin.residual.dot(&(lin.information * lin.residual));
+        system.add(&lin, &p.slots, kernel.weight(s2, k));
+    }
+}
+
+/// Gauss-Newton with Levenberg-Marquardt damping on failure. Returns the iterations and
+/// whether it converged.
+fn optimise(
+    system: &mut System,
+    prepared: &[Prepared],
+    active: &[bool],
+    poses: &mut Vec<Xyt>,
+    params: &Params,
+    kernel: Kernel,
+) -> Result<(u32, bool)> {
+    let k = params.kernel_width;
+    let mut current = cost(prepared, active, poses, kernel, k);
+    let mut lambda = 0.0;
+    let mut step = vec![0.0; system.unknowns()];
+    let mut trial = poses.clone();
+    for it in 1..=params.max_iterations {
+        linearise(system, prepared, active, poses, kernel, k);
+        let mut factored = false;
+        let (new, max_step) = loop {
+            if system.factor(lambda) {
+                factored = true;
+                for (s, g) in step.iter_mut().zip(&system.g) {
+                    *s = -g;
+                }
+                system.solve(&mut step);
+                let mut max_step: f64 = 0.0;
+                for (p, pose) in trial.iter_mut().enumerate() {
+                    *pose = poses[p];
+                    if let Some(b) = system.block(p) {
+                        for c in 0..3 {
+                            pose[c] += step[3 * b + c];
+                            max_step = max_step.max(step[3 * b + c].abs());
+                        }
+                    }
+                }
+                let new = cost(prepared, active, &trial, kernel, k);
+                if new <= current || max_step < params.step_tolerance {
+                    break (new, max_step);
+                }
+            }
+            lambda = if lambda == 0.0 {
+                params.lambda_initial
+            } else {
+                lambda * 10.0
+            };
+            if lambda > 1e8 {
+                // No damped step lowers the cost: a minimum to working precision.
+                return if factored {
+                    Ok((it, true))
+                } else {
+                    Err(singular())
+                };
+            }
+        };
+        std::mem::swap(poses, &mut trial);
+        let decrease = current - new;
+        current = new;
+        // Back towards Gauss-Newton after a successful damped step.
+        lambda = if lambda > params.lambda_initial {
+            lambda / 10.0
+        } else {
+            0.0
+        };
+        if decrease <= params.relative_tolerance * current || max_step < params.step_tolerance {
+            return Ok((it, true));
+        }
+    }
+    Ok((params.max_iterations, false))
+}
+
+/// Redundancy numbers and normalised residuals from the sparse inverse.
+fn observation_statistics(
+    prepared: &[Prepared],
+    active: &[bool],
+    poses: &[Xyt],
+    system: &System,
+    inverse: &SparseInverse,
+) -> Vec<ObservationStats> {
+    prepared
+        .iter()
+        .zip(active)
+        .map(|(p, &is_active)| {
+            let lin = p.obs.linearize(poses);
+            let chi2 = lin.residual.dot(&(lin.information * lin.residual));
+            let e = p.whitener * lin.residual;
+            // A·Q·Aᵀ over the observation's free poses.
+            let count = if lin.binary { 2 } else { 1 };
+            let blocks: Vec<(usize, Matrix3<f64>)> = lin.jacobians[..count]
+                .iter()
+                .filter_map(|(pose, j)| system.block(*pose).map(|b| (b, p.whitener * j)))
+                .collect();
+            let mut aqa = Matrix3::zeros();
+            for (bu, au) in &blocks {
+                for (bv, av) in &blocks {
+                    aqa += au * inverse.block(*bu, *bv) * av.transpose();
+                }
+            }
+            let dim = p.obs.dim();
+            let diag = Vector3::from_fn(|c, _| if c < dim { 1.0 - aqa[(c, c)] } else { 0.0 });
+            // An inactive observation is predicted, not checked: R = I + A·Q·Aᵀ.
+            let diag = if is_active {
+                diag
+            } else {
+                Vector3::from_fn(|c, _| if c < dim { 1.0 + aqa[(c, c)] } else { 0.0 })
+            };
+            let (redundancy, w) = stats::normalized_residual(&e, &diag, dim);
+            ObservationStats {
+                chi2,
+                redundancy,
+                w,
+                rejected: false,
+            }
+        })
+        .collect()
+}

@@ -1,0 +1,160 @@
+//! The adjustment of a survey: stations and the registration's constraints turned into a
+//! [`Problem`], initial values chained along a spanning tree, the result as pose records.
+
+use super::{Datum, Observation, Outcome, Params, Problem, solve};
+use crate::error::{Error, Result};
+use crate::model::{Constraint, PoseRecord, Station, pose2, xyt};
+use serde::{Deserialize, Serialize};
+use std::collections::{HashMap, VecDeque};
+
+/// The stage's parameters: the engine's and the datum.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SurveyParams {
+    #[serde(flatten)]
+    pub adjust: Params,
+    /// Station id held fixed (the datum of the local frame); the first station if unset.
+    pub fix: Option<u32>,
+}
+
+/// The adjusted survey.
+#[derive(Debug, Clone)]
+pub struct SurveyOutcome {
+    /// One per station, in the order of `/stations`.
+    pub poses: Vec<PoseRecord>,
+    pub outcome: Outcome,
+    /// The station id of each pose index.
+    pub station_ids: Vec<u32>,
+    /// The constraints that became observations, by index into the input.
+    pub constraints: Vec<usize>,
+}
+
+/// Adjusts the stations' poses from the constraints. Initial values come from `initial`
+/// where a station has one, else from chaining constraints from the held station.
+///
+/// # Errors
+/// When a constraint names a station that is not in `stations`, the held station does not
+/// exist, or the engine fails.
+pub fn adjust_survey(
+    stations: &[Station],
+    constraints: &[Constraint],
+    initial: &[PoseRecord],
+    params: &SurveyParams,
+) -> Result<SurveyOutcome> {
+    if stations.is_empty() {
+        return Err(Error::Invalid("adjust: the survey has no stations".into()));
+    }
+    let index: HashMap<u32, usize> = stations
+        .iter()
+        .enumerate()
+        .map(|(k, s)| (s.id, k))
+        .collect();
+    let datum_station = params.fix.unwrap_or(stations[0].id);
+    let datum = *index
+        .get(&datum_station)
+        .ok_or_else(|| Error::Invalid(format!("adjust: --fix {datum_station}: no such station")))?;
+    let mut observations = Vec::with_capacity(constraints.len());
+    let mut used = Vec::with_capacity(constraints.len());
+    let mut links: Vec<Vec<(usize, usize, bool)>> = vec![Vec::new(); stations.len()];
+    for (k, c) in constraints.iter().enumerate() {
+        let lookup = |id: u32| {
+            index.get(&id).copied().ok_or_else(|| {
+                Error::Invalid(format!(
+                    "adjust: constraint {k} ({} → {}) names station {id}, which is not on /stations",
+                    c.from, c.to
+                ))
+            })
+        };
+        let (from, to) = (lookup(c.from)?, lookup(c.to)?);
+        if from == to {
+            return Err(Error::Invalid(format!(
+                "adjust: constraint {k} links station {} to itself",
+                c.from
+            )));
+        }
+        links[from].push((to, observations.len(), true));
+        links[to].push((from, observations.len(), false));
+        observations.push(Observation::Relative {
+            from,
+            to,
+            measured: [c.x, c.y, c.theta],
+            information: c.information_matrix(),
+        });
+        used.push(k);
+    }
+    let mut poses: Vec<Option<[f64; 3]>> = vec![None; stations.len()];
+    for p in initial {
+        if let Some(&k) = index.get(&p.station) {
+            poses[k] = Some([p.x, p.y, p.theta]);
+        }
+    }
+    if poses[datum].is_none() {
+        poses[datum] = Some([0.0, 0.0, 0.0]);
+    }
+    chain_initial_values(&mut poses, &links, &observations, datum);
+    let mut fixed = vec![false; stations.len()];
+    fixed[datum] = true;
+    let problem = Problem {
+        // Unreached stations are reported by the engine's connectivity check.
+        poses: poses.iter().map(|p| p.unwrap_or([0.0; 3])).collect(),
+        fixed,
+        observations,
+    };
+    let outcome = solve(&problem, &params.adjust)?;
+    let frame_id = match outcome.datum {
+        Datum::Absolute => "absolute",
+        Datum::Fixed { .. } => "local",
+    };
+    let records = stations
+        .iter()
+        .zip(outcome.poses.iter().zip(&outcome.covariances))
+        .map(|(s, (p, cov))| PoseRecord {
+            stamp_ns: s.start_ns,
+            station: s.id,
+            name: s.name.clone(),
+            frame_id: frame_id.to_string(),
+            x: p[0],
+            y: p[1],
+            theta: p[2],
+            covariance: *cov,
+        })
+        .collect();
+    Ok(SurveyOutcome {
+        poses: records,
+        outcome,
+        station_ids: stations.iter().map(|s| s.id).collect(),
+        constraints: used,
+    })
+}
+
+/// Breadth-first from the datum: every station without a value gets the first neighbour's
+/// value composed with their constraint (`pose_to = pose_from ∘ T`, or its inverse).
+fn chain_initial_values(
+    poses: &mut [Option<[f64; 3]>],
+    links: &[Vec<(usize, usize, bool)>],
+    observations: &[Observation],
+    datum: usize,
+) {
+    let mut seen = vec![false; poses.len()];
+    let mut queue = VecDeque::from([datum]);
+    seen[datum] = true;
+    while let Some(a) = queue.pop_front() {
+        let pa = poses[a].expect("queued stations have a value");
+        let pa = pose2(pa[0], pa[1], pa[2]);
+        for &(b, k, forward) in &links[a] {
+            if seen[b] {
+                continue;
+            }
+            seen[b] = true;
+            if poses[b].is_none() {
+                let Observation::Relative { measured: m, .. } = observations[k] else {
+                    continue;
+                };
+                let t = pose2(m[0], m[1], m[2]);
+                let pb = if forward { pa * t } else { pa * t.inverse() };
+                poses[b] = Some(xyt(&pb));
+            }
+            queue.push_back(b);
+        }
+    }
+}
