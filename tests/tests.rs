@@ -2,5 +2,6 @@
 
 mod util;
 
+mod adjust;
 mod info;
 mod mcap_io;

@@ -85,3 +85,52 @@ impl<'a> SparseInverse<'a> {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::solver::System;
+    use super::super::synthetic::{Spec, manhattan};
+    use super::*;
+    use nalgebra::DMatrix;
+
+    #[test]
+    fn selected_inverse_matches_the_dense_inverse() {
+        let (problem, _) = manhattan(&Spec {
+            poses: 60,
+            edges: 110,
+            sigma_xy: 0.05,
+            sigma_theta: 0.01,
+            seed: 3,
+        });
+        let pairs = || problem.observations.iter().map(|o| o.poses());
+        let mut system = System::new(problem.poses.len(), &problem.fixed, pairs()).unwrap();
+        for o in &problem.observations {
+            let (a, b) = o.poses();
+            system.add(&o.linearize(&problem.poses), &system.slots(a, b), 1.0);
+        }
+        assert!(system.factor(0.0));
+        let n = system.unknowns();
+        // Dense H from solves with unit vectors: H⁻¹ column by column.
+        let mut dense = DMatrix::zeros(n, n);
+        for c in 0..n {
+            let mut e = vec![0.0; n];
+            e[c] = 1.0;
+            system.solve(&mut e);
+            dense.set_column(c, &nalgebra::DVector::from_vec(e));
+        }
+        let (col_ptr, row_idx, l) = system.factor_parts();
+        let inverse = SparseInverse::new(col_ptr, row_idx, l);
+        let mut checked = 0;
+        for c in 0..n {
+            for &r in &row_idx[col_ptr[c]..col_ptr[c + 1]] {
+                let z = inverse.get(r, c).unwrap();
+                assert!(
+                    (z - dense[(r, c)]).abs() < 1e-9 * dense[(c, c)].abs().max(1e-12),
+                    "({r}, {c})"
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 3 * n, "the pattern holds more than the diagonal");
+    }
+}

@@ -12,6 +12,7 @@ pub mod marginals;
 pub mod solver;
 pub mod stats;
 pub mod survey;
+pub mod synthetic;
 
 pub use graph::{Observation, Xyt};
 pub use stats::Kernel;
@@ -39,7 +40,10 @@ pub struct Params {
     pub relative_tolerance: f64,
     /// Stop when no pose moves by more than this (m, rad).
     pub step_tolerance: f64,
-    /// Marquardt's λ on the first failed step (relative to diag(H)).
+    /// Gauss-Newton steps without a new lowest cost before Levenberg-Marquardt takes over
+    /// from the best poses (0: Levenberg-Marquardt from the start).
+    pub watchdog: u32,
+    /// Marquardt's initial λ (relative to diag(H)).
     pub lambda_initial: f64,
     /// Baarda data snooping after convergence: remove the worst observation while its
     /// |w| exceeds the critical value, and adjust again.
@@ -65,6 +69,7 @@ impl Default for Params {
             max_iterations: 100,
             relative_tolerance: 1e-12,
             step_tolerance: 1e-10,
+            watchdog: 5,
             lambda_initial: 1e-4,
             snooping: true,
             snooping_alpha: 0.001,
@@ -103,8 +108,12 @@ pub struct ObservationStats {
     pub chi2: f64,
     /// Redundancy number tr(I − A·Q·Aᵀ): the share of the observation the network checks.
     pub redundancy: f64,
-    /// Largest normalised residual (Baarda's w); `None` when nothing checks it.
+    /// Largest normalised residual (Baarda's w) of its components; `None` when nothing
+    /// checks it.
     pub w: Option<f64>,
+    /// The critical value |w| is tested against: α₀ shared by its components (Šidák), so
+    /// an observation of 3 components is rejected as often as one of 1 by chance.
+    pub critical: f64,
     /// Removed by data snooping.
     pub rejected: bool,
 }
@@ -260,7 +269,6 @@ pub fn solve(problem: &Problem, params: &Params) -> Result<Outcome> {
     let mut solve_ms = start.elapsed().as_secs_f64() * 1e3;
     let mut statistics_ms = 0.0;
     let mut rejected = Vec::new();
-    let critical = stats::normal_quantile(1.0 - 0.5 * params.snooping_alpha);
     let mut observation_stats = Vec::new();
     let mut covariances = vec![[0.0; 9]; n];
     if params.statistics || params.snooping {
@@ -273,8 +281,14 @@ pub fn solve(problem: &Problem, params: &Params) -> Result<Outcome> {
             }
             let (col_ptr, row_idx, l) = system.factor_parts();
             let inverse = SparseInverse::new(col_ptr, row_idx, l);
-            observation_stats =
-                observation_statistics(&prepared, &active, &poses, &system, &inverse);
+            observation_stats = observation_statistics(
+                &prepared,
+                &active,
+                &poses,
+                &system,
+                &inverse,
+                params.snooping_alpha,
+            );
             for (p, cov) in covariances.iter_mut().enumerate() {
                 *cov = mat3_to_array(
                     &system
@@ -287,13 +301,11 @@ pub fn solve(problem: &Problem, params: &Params) -> Result<Outcome> {
                 .iter()
                 .enumerate()
                 .filter(|(k, _)| active[*k])
-                .filter_map(|(k, s)| s.w.map(|w| (k, w)))
-                .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()));
+                .filter_map(|(k, s)| s.w.map(|w| (k, w, w.abs() / s.critical)))
+                .max_by(|a, b| a.2.total_cmp(&b.2));
             match worst {
-                Some((k, w))
-                    if params.snooping
-                        && w.abs() > critical
-                        && rejected.len() < params.max_rejections =>
+                Some((k, w, ratio))
+                    if params.snooping && ratio > 1.0 && rejected.len() < params.max_rejections =>
                 {
                     active[k] = false;
                     rejected.push(Rejection { observation: k, w });
@@ -402,11 +414,9 @@ fn check_connected(n: usize, fixed: &[bool], observations: &[Observation]) -> Re
         }
     }
     let mut root_anchored = vec![false; n];
-    for p in 0..n {
-        if anchored[p] {
-            let r = root(&mut parent, p);
-            root_anchored[r] = true;
-        }
+    for (p, _) in anchored.iter().enumerate().filter(|(_, a)| **a) {
+        let r = root(&mut parent, p);
+        root_anchored[r] = true;
     }
     let loose: Vec<usize> = (0..n)
         .filter(|&p| !root_anchored[root(&mut parent, p)])
@@ -459,8 +469,40 @@ fn linearise(
     }
 }
 
-/// Gauss-Newton with Levenberg-Marquardt damping on failure. Returns the iterations and
-/// whether it converged.
+/// Solves H_λ·δ = −g and writes the stepped poses into `trial`. Returns the largest
+/// component of δ, or `None` when H_λ is not positive definite.
+fn try_step(
+    system: &mut System,
+    lambda: f64,
+    poses: &[Xyt],
+    trial: &mut [Xyt],
+    step: &mut [f64],
+) -> Option<f64> {
+    if !system.factor(lambda) {
+        return None;
+    }
+    for (s, g) in step.iter_mut().zip(&system.g) {
+        *s = -g;
+    }
+    system.solve(step);
+    let mut max_step: f64 = 0.0;
+    for (p, pose) in trial.iter_mut().enumerate() {
+        *pose = poses[p];
+        if let Some(b) = system.block(p) {
+            for c in 0..3 {
+                pose[c] += step[3 * b + c];
+                max_step = max_step.max(step[3 * b + c].abs());
+            }
+        }
+    }
+    Some(max_step)
+}
+
+/// Gauss-Newton, watched: full steps are taken even when the cost rises for a while
+/// (far from the optimum a stiff graph such as INTEL climbs before it falls), but after
+/// [`Params::watchdog`] steps without a new best the best poses are restored and
+/// Levenberg-Marquardt (Nielsen's λ update) takes over, accepting only steps that lower
+/// the cost. Returns the iterations and whether it converged.
 fn optimise(
     system: &mut System,
     prepared: &[Prepared],
@@ -471,40 +513,69 @@ fn optimise(
 ) -> Result<(u32, bool)> {
     let k = params.kernel_width;
     let mut current = cost(prepared, active, poses, kernel, k);
-    let mut lambda = 0.0;
+    let mut best = (current, poses.clone());
+    let mut strikes = 0;
+    let mut gauss_newton = params.watchdog > 0;
+    let mut lambda = params.lambda_initial;
+    // Nielsen's factor by which λ grows on successive failures.
+    let mut nu = 2.0;
     let mut step = vec![0.0; system.unknowns()];
     let mut trial = poses.clone();
+    let converged = |decrease: f64, current: f64, max_step: f64| {
+        (0.0..=params.relative_tolerance * current).contains(&decrease)
+            || max_step < params.step_tolerance
+    };
     for it in 1..=params.max_iterations {
         linearise(system, prepared, active, poses, kernel, k);
-        let mut factored = false;
-        let (new, max_step) = loop {
-            if system.factor(lambda) {
-                factored = true;
-                for (s, g) in step.iter_mut().zip(&system.g) {
-                    *s = -g;
-                }
-                system.solve(&mut step);
-                let mut max_step: f64 = 0.0;
-                for (p, pose) in trial.iter_mut().enumerate() {
-                    *pose = poses[p];
-                    if let Some(b) = system.block(p) {
-                        for c in 0..3 {
-                            pose[c] += step[3 * b + c];
-                            max_step = max_step.max(step[3 * b + c].abs());
+        if gauss_newton {
+            if let Some(max_step) = try_step(system, 0.0, poses, &mut trial, &mut step) {
+                let new = cost(prepared, active, &trial, kernel, k);
+                if new.is_finite() {
+                    std::mem::swap(poses, &mut trial);
+                    current = new;
+                    if new <= best.0 {
+                        let decrease = best.0 - new;
+                        best = (new, poses.clone());
+                        strikes = 0;
+                        if converged(decrease, new, max_step) {
+                            return Ok((it, true));
                         }
+                    } else {
+                        strikes += 1;
+                    }
+                    if strikes < params.watchdog {
+                        continue;
                     }
                 }
+            }
+            // Back to the best poses, on to Levenberg-Marquardt.
+            gauss_newton = false;
+            poses.clone_from(&best.1);
+            current = best.0;
+            linearise(system, prepared, active, poses, kernel, k);
+        }
+        let mut factored = false;
+        let (new, max_step, gain) = loop {
+            if let Some(max_step) = try_step(system, lambda, poses, &mut trial, &mut step) {
+                factored = true;
                 let new = cost(prepared, active, &trial, kernel, k);
                 if new <= current || max_step < params.step_tolerance {
-                    break (new, max_step);
+                    // Gain ratio: actual against predicted decrease −2gᵀδ − δᵀHδ, which
+                    // with H_λ·δ = −g is −gᵀδ + λ·δᵀ·diag(H)·δ (Marquardt's scaling).
+                    let mut predicted = 0.0;
+                    for (c, (s, g)) in step.iter().zip(&system.g).enumerate() {
+                        predicted += -g * s + lambda * system.diagonal(c) * s * s;
+                    }
+                    break (
+                        new,
+                        max_step,
+                        (current - new) / predicted.max(f64::MIN_POSITIVE),
+                    );
                 }
             }
-            lambda = if lambda == 0.0 {
-                params.lambda_initial
-            } else {
-                lambda * 10.0
-            };
-            if lambda > 1e8 {
+            lambda *= nu;
+            nu *= 2.0;
+            if lambda > 1e12 {
                 // No damped step lowers the cost: a minimum to working precision.
                 return if factored {
                     Ok((it, true))
@@ -516,13 +587,9 @@ fn optimise(
         std::mem::swap(poses, &mut trial);
         let decrease = current - new;
         current = new;
-        // Back towards Gauss-Newton after a successful damped step.
-        lambda = if lambda > params.lambda_initial {
-            lambda / 10.0
-        } else {
-            0.0
-        };
-        if decrease <= params.relative_tolerance * current || max_step < params.step_tolerance {
+        nu = 2.0;
+        lambda = (lambda * (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0)).max(1e-12);
+        if converged(decrease, current, max_step) {
             return Ok((it, true));
         }
     }
@@ -536,7 +603,11 @@ fn observation_statistics(
     poses: &[Xyt],
     system: &System,
     inverse: &SparseInverse,
+    alpha: f64,
 ) -> Vec<ObservationStats> {
+    let critical: Vec<f64> = (1..=3)
+        .map(|dim| stats::normal_quantile(1.0 - 0.5 * (1.0 - (1.0 - alpha).powf(1.0 / dim as f64))))
+        .collect();
     prepared
         .iter()
         .zip(active)
@@ -569,6 +640,7 @@ fn observation_statistics(
                 chi2,
                 redundancy,
                 w,
+                critical: critical[dim - 1],
                 rejected: false,
             }
         })

@@ -215,6 +215,11 @@ impl System {
         }
     }
 
+    /// H's diagonal entry `c` (as damped, floored like in [`Self::factor`]).
+    pub fn diagonal(&self, c: usize) -> f64 {
+        self.h[self.col_ptr[c + 1] - 1].max(1e-12)
+    }
+
     /// Factors H + λ·diag(H) (Levenberg-Marquardt with Marquardt's scaling; λ = 0 is
     /// Gauss-Newton). Returns false when it is not positive definite.
     pub fn factor(&mut self, lambda: f64) -> bool {
