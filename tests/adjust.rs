@@ -101,6 +101,7 @@ fn errors_are_consistent_with_the_reported_covariances() {
             sigma_xy: 0.02,
             sigma_theta: 0.005,
             seed,
+            corridor: None,
         });
         let o = adjust::solve(&problem, &plain()).unwrap();
         assert!(o.converged);
@@ -158,6 +159,7 @@ fn data_snooping_removes_the_gross_error_first() {
         sigma_xy: 0.02,
         sigma_theta: 0.005,
         seed: 11,
+        corridor: None,
     });
     // A loop closure 0.5 m off (25 σ).
     let bad = problem
@@ -205,6 +207,7 @@ fn gnss_lever_arms_and_headings_fix_the_frame() {
         sigma_xy: 0.01,
         sigma_theta: 0.002,
         seed: 5,
+        corridor: None,
     });
     problem.fixed = vec![false; 30];
     let mut rng = ChaCha8Rng::seed_from_u64(9);
@@ -272,6 +275,7 @@ fn survey(outlier: bool) -> (Vec<u8>, Vec<Xyt>, usize) {
         sigma_xy: 0.005,
         sigma_theta: 0.001,
         seed: 21,
+        corridor: None,
     });
     let mut w = SurveyWriter::new().unwrap();
     for k in 0..truth.len() as u32 {

@@ -148,6 +148,10 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
             global_test_text(o)
         );
     }
+    ctx.info(&format!(
+        "adjust: χ² {:.3} → {:.3}, solve {:.1} ms, statistics {:.1} ms",
+        o.initial_chi2, o.final_chi2, o.solve_ms, o.statistics_ms
+    ));
     if let Some(path) = &args.report {
         write_report(path, o)?;
     }

@@ -101,6 +101,7 @@ mod tests {
             sigma_xy: 0.05,
             sigma_theta: 0.01,
             seed: 3,
+            corridor: None,
         });
         let pairs = || problem.observations.iter().map(|o| o.poses());
         let mut system = System::new(problem.poses.len(), &problem.fixed, pairs()).unwrap();
@@ -108,7 +109,7 @@ mod tests {
             let (a, b) = o.poses();
             system.add(&o.linearize(&problem.poses), &system.slots(a, b), 1.0);
         }
-        assert!(system.factor(0.0));
+        assert!(system.factor(0.0) && system.factor_simplicial().unwrap());
         let n = system.unknowns();
         // Dense H from solves with unit vectors: H⁻¹ column by column.
         let mut dense = DMatrix::zeros(n, n);
@@ -118,7 +119,7 @@ mod tests {
             system.solve(&mut e);
             dense.set_column(c, &nalgebra::DVector::from_vec(e));
         }
-        let (col_ptr, row_idx, l) = system.factor_parts();
+        let (col_ptr, row_idx, l) = system.factor_parts().unwrap();
         let inverse = SparseInverse::new(col_ptr, row_idx, l);
         let mut checked = 0;
         for c in 0..n {

@@ -276,10 +276,10 @@ pub fn solve(problem: &Problem, params: &Params) -> Result<Outcome> {
             let t = Instant::now();
             // The factor of H at the solution (undamped).
             linearise(&mut system, &prepared, &active, &poses, Kernel::None, 1.0);
-            if !system.factor(0.0) {
+            if !system.factor_simplicial()? {
                 return Err(singular());
             }
-            let (col_ptr, row_idx, l) = system.factor_parts();
+            let (col_ptr, row_idx, l) = system.factor_parts().expect("factored above");
             let inverse = SparseInverse::new(col_ptr, row_idx, l);
             observation_stats = observation_statistics(
                 &prepared,

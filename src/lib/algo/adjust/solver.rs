@@ -1,9 +1,10 @@
 //! The sparse normal equations H·δ = −g of the adjustment and their Cholesky factor.
 //!
 //! Poses are ordered once by approximate minimum degree on the pose graph (3×3 blocks
-//! kept together), H is assembled in that order, and faer's simplicial LLᵀ reuses one
-//! symbolic analysis for every iteration. The simplicial factor is kept because the
-//! marginal covariances are read from it ([`super::marginals`]).
+//! kept together), H is assembled in that order, and faer's sparse LLᵀ (supernodal when
+//! faer finds that cheaper) reuses one symbolic analysis for every iteration. For the
+//! covariances a simplicial factor is made once at the end, because the marginals are
+//! read column by column from it ([`super::marginals`]).
 
 use super::graph::Linearized;
 use crate::error::{Error, Result};
@@ -37,6 +38,8 @@ pub struct System {
     col_ptr: Vec<usize>,
     row_idx: Vec<usize>,
     symbolic: SymbolicCholesky<usize>,
+    /// The simplicial analysis and factor for the marginals, made on first use.
+    simplicial: Option<(SymbolicCholesky<usize>, Vec<f64>)>,
     /// Upper triangle of H, in `col_ptr`/`row_idx` layout.
     pub h: Vec<f64>,
     /// The gradient Jᵀ·Ω·r.
@@ -110,17 +113,7 @@ impl System {
                 col_ptr.push(row_idx.len());
             }
         }
-        let pattern = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
-        let symbolic = factorize_symbolic_cholesky(
-            pattern,
-            Side::Upper,
-            SymmetricOrdering::Identity,
-            CholeskySymbolicParams {
-                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SIMPLICIAL,
-                ..Default::default()
-            },
-        )
-        .map_err(faer_error)?;
+        let symbolic = analyse(&col_ptr, &row_idx, SupernodalThreshold::AUTO)?;
         let factor_mem = MemBuffer::new(
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
         );
@@ -134,6 +127,7 @@ impl System {
             col_ptr,
             row_idx,
             symbolic,
+            simplicial: None,
             h: vec![0.0; nnz],
             g: vec![0.0; n],
             damped: vec![0.0; nnz],
@@ -264,16 +258,77 @@ impl System {
         );
     }
 
-    /// The last factor L (lower, by columns, diagonal first): column pointers, row
-    /// indices and values.
-    pub fn factor_parts(&self) -> (&[usize], &[usize], &[f64]) {
-        match self.symbolic.raw() {
-            SymbolicCholeskyRaw::Simplicial(s) => (s.col_ptr(), s.row_idx(), &self.l_values),
-            SymbolicCholeskyRaw::Supernodal(_) => {
-                unreachable!("the analysis is forced to be simplicial")
-            }
+    /// Factors H (undamped) for the marginals. Returns false when it is not positive
+    /// definite.
+    ///
+    /// # Errors
+    /// When faer cannot analyse the pattern.
+    pub fn factor_simplicial(&mut self) -> Result<bool> {
+        if self.simplicial.is_none() {
+            let symbolic = analyse(
+                &self.col_ptr,
+                &self.row_idx,
+                SupernodalThreshold::FORCE_SIMPLICIAL,
+            )?;
+            let len = symbolic.len_val();
+            self.simplicial = Some((symbolic, vec![0.0; len]));
+        }
+        let (symbolic, values) = self.simplicial.as_mut().expect("made above");
+        let mut mem = MemBuffer::new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+        );
+        let a = SparseColMatRef::new(
+            SymbolicSparseColMatRef::new_checked(
+                self.n,
+                self.n,
+                &self.col_ptr,
+                None,
+                &self.row_idx,
+            ),
+            &self.h,
+        );
+        Ok(symbolic
+            .factorize_numeric_llt::<f64>(
+                values,
+                a,
+                Side::Upper,
+                Default::default(),
+                Par::Seq,
+                MemStack::new(&mut mem),
+                Default::default(),
+            )
+            .is_ok())
+    }
+
+    /// The factor of [`Self::factor_simplicial`] (lower, by columns, diagonal first):
+    /// column pointers, row indices and values; `None` before it ran.
+    pub fn factor_parts(&self) -> Option<(&[usize], &[usize], &[f64])> {
+        let (symbolic, values) = self.simplicial.as_ref()?;
+        match symbolic.raw() {
+            SymbolicCholeskyRaw::Simplicial(s) => Some((s.col_ptr(), s.row_idx(), values)),
+            SymbolicCholeskyRaw::Supernodal(_) => None,
         }
     }
+}
+
+/// The symbolic analysis of the pattern, in the given (already fill-reducing) order.
+fn analyse(
+    col_ptr: &[usize],
+    row_idx: &[usize],
+    threshold: SupernodalThreshold,
+) -> Result<SymbolicCholesky<usize>> {
+    let n = col_ptr.len() - 1;
+    let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
+    factorize_symbolic_cholesky(
+        pattern,
+        Side::Upper,
+        SymmetricOrdering::Identity,
+        CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: threshold,
+            ..Default::default()
+        },
+    )
+    .map_err(faer_error)
 }
 
 /// AMD on a graph given as, per vertex, some of its neighbours (each edge once).

@@ -22,13 +22,27 @@ pub struct Spec {
     /// σ of the rotation, rad.
     pub sigma_theta: f64,
     pub seed: u64,
+    /// Confine the walk to a corridor |y| ≤ this (cells), so separators stay bounded as
+    /// the graph grows; `None`: a square.
+    pub corridor: Option<i64>,
 }
 
 /// A problem (initial values chained from the noisy odometry, first pose held) and the
 /// true poses.
 pub fn manhattan(spec: &Spec) -> (Problem, Vec<Xyt>) {
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
-    let side = ((spec.poses as f64).sqrt() / 2.0).ceil().max(2.0) as i64;
+    // About four visits per place, so loops close often.
+    let cells = (spec.poses / 4).max(9) as f64;
+    let (side_x, side_y) = match spec.corridor {
+        Some(w) => (
+            ((cells / (2 * w + 1) as f64 - 1.0) / 2.0).ceil().max(1.0) as i64,
+            w,
+        ),
+        None => {
+            let s = ((cells.sqrt() - 1.0) / 2.0).ceil().max(1.0) as i64;
+            (s, s)
+        }
+    };
     let mut truth: Vec<Xyt> = Vec::with_capacity(spec.poses);
     let (mut x, mut y, mut heading) = (0i64, 0i64, 0i64);
     let mut cells: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
@@ -62,7 +76,7 @@ pub fn manhattan(spec: &Spec) -> (Problem, Vec<Xyt>) {
                 _ => {}
             }
             let (dx, dy) = [(1, 0), (0, 1), (-1, 0), (0, -1)][heading.rem_euclid(4) as usize];
-            if (x + dx).abs() > side || (y + dy).abs() > side {
+            if (x + dx).abs() > side_x || (y + dy).abs() > side_y {
                 heading += 2;
             }
             let (dx, dy) = [(1, 0), (0, 1), (-1, 0), (0, -1)][heading.rem_euclid(4) as usize];
