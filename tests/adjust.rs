@@ -426,3 +426,36 @@ fn stage_names_a_constraint_to_a_missing_station() {
         ));
     assert!(!out.exists());
 }
+
+#[test]
+fn stage_holds_the_station_given_with_fix_and_is_deterministic() {
+    let dir = tempfile::tempdir().unwrap();
+    let (bytes, _, _) = survey(false);
+    let input = dir.path().join("in.mcap");
+    std::fs::write(&input, bytes).unwrap();
+    let run = |name: &str| {
+        let out = dir.path().join(name);
+        stopgo()
+            .args(["adjust", "--fix", "110"])
+            .arg(&input)
+            .arg("-o")
+            .arg(&out)
+            .assert()
+            .success()
+            .stderr(predicate::str::contains("station 110 held"));
+        std::fs::read(out).unwrap()
+    };
+    let (a, b) = (run("a.mcap"), run("b.mcap"));
+    assert_eq!(a, b, "same input, same bytes");
+    let file = SurveyFile::from_bytes("a.mcap", &a).unwrap();
+    let poses: Vec<PoseRecord> = file.decode(topics::POSES).unwrap();
+    let held = poses.iter().find(|p| p.station == 110).unwrap();
+    assert_eq!((held.x, held.y, held.theta), (0.0, 0.0, 0.0));
+    assert_eq!(held.covariance, [0.0; 9]);
+    assert!(
+        poses
+            .iter()
+            .filter(|p| p.station != 110)
+            .all(|p| p.cov()[(0, 0)] > 0.0)
+    );
+}
