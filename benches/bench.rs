@@ -2,6 +2,7 @@
 //! A plain harness (not criterion) because the targets are absolute budgets from the
 //! issues, and a table of figure against budget is what a reader checks.
 
+mod adjust;
 mod features;
 mod formats;
 mod harness;
@@ -11,6 +12,7 @@ fn main() {
     let filter: Option<String> = std::env::args().skip(1).find(|a| !a.starts_with('-'));
     let benches: &[(&str, fn())] = &[
         ("simulate", simulate::run),
+        ("adjust", adjust::run),
         ("features", || {
             features::one_scan();
             features::survey();

@@ -2,6 +2,7 @@
 
 mod util;
 
+mod adjust;
 mod features;
 mod formats;
 mod info;

@@ -96,6 +96,8 @@ pub enum Command {
     Info(crate::cmd::info::InfoArgs),
     /// Extract jump edges, line segments, corners and poles of every station's scan.
     Features(crate::cmd::features::FeaturesArgs),
+    /// Global least-squares adjustment of the stations (or of a g2o pose graph).
+    Adjust(crate::cmd::adjust::AdjustArgs),
     /// Print shell completions.
     Completions(crate::cmd::completions::CompletionsArgs),
     /// Write man pages for stopgo and every subcommand into a directory.

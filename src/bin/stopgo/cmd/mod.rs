@@ -1,5 +1,6 @@
 //! One module per subcommand: its arguments, their conversion to library parameters, `run`.
 
+pub mod adjust;
 pub mod completions;
 pub mod features;
 pub mod info;
@@ -19,6 +20,7 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
         Command::Register(a) => register::run(ctx, a),
         Command::Info(a) => info::run(ctx, a),
         Command::Features(a) => features::run(ctx, a),
+        Command::Adjust(a) => adjust::run(ctx, a),
         Command::Completions(a) => completions::run(a),
         Command::Man(a) => completions::man(a),
     }
