@@ -2,6 +2,8 @@
 //! matrix and how it was found. Consecutive stations always, and every other pair whose
 //! scans overlap, so that `adjust` can close loops.
 
+pub mod features_match;
+pub mod global;
 pub mod plicp;
 pub mod prior;
 

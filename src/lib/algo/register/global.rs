@@ -1,0 +1,469 @@
+//! Registration without a usable prior: correlative scan matching (Olson 2009) searched by
+//! multi-resolution branch-and-bound (Hess et al. 2016, Cartographer §V).
+//!
+//! The reference scan's points are rasterised into a likelihood grid (each point a
+//! Gaussian of σ `blur_m`); grid `h` of the pyramid holds, in each cell, the maximum of the
+//! finest grid over the 2ʰ × 2ʰ cells starting there, so the score of a 2ʰ-cell block of
+//! translations at one rotation is bounded from above by one lookup per point. The search
+//! scores the coarsest blocks of every rotation, then descends best first, pruning every
+//! block whose bound does not beat the best pose found so far: the result is the exact
+//! maximum of the score over the discretised window, not a local optimum.
+//!
+//! A second search over the same tree, excluding the best pose's neighbourhood, gives the
+//! runner-up; a pair whose best is not clearly above it (a symmetric room, a corridor) is
+//! reported ambiguous rather than guessed.
+
+use crate::model::{Pose2, pose2, wrap_angle, xyt};
+use nalgebra::{Point2, Vector2};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::f64::consts::{PI, TAU};
+
+/// Parameters of the correlative search.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GlobalParams {
+    /// Half-width of the square window of translations around the centre, m.
+    pub window_m: f64,
+    /// Half-width of the window of rotations around the centre's heading, rad; π or more
+    /// searches the full circle.
+    pub angular_window_rad: f64,
+    /// Cell size of the finest grid, m: the translation step of the search.
+    pub resolution_m: f64,
+    /// Rotation step, rad; `None`: the angle that moves the new scan's farthest scored
+    /// point by one cell (Hess et al. eq. 7), at least `min_angular_step_rad`.
+    pub angular_step_rad: Option<f64>,
+    /// Floor of the automatic rotation step, rad: far outliers must not make it tiny.
+    pub min_angular_step_rad: f64,
+    /// σ of the Gaussian each reference point is spread by, m; `None`: the resolution
+    /// (the range noise of any scanner we support is smaller than a cell).
+    pub blur_m: Option<f64>,
+    /// Number of coarser grids above the finest, each doubling the block width.
+    pub depth: u32,
+    /// Side of the voxels the new scan is thinned by before scoring, m.
+    pub voxel_m: f64,
+    /// At most this many of the new scan's (thinned) points are scored; evenly spaced.
+    pub max_points: usize,
+    /// What a new point costs where the reference scan's beams passed through (space seen
+    /// free), in units of a perfect hit: negative evidence, which keeps a pose from laying
+    /// the new scan's walls across the reference's open floor.
+    pub free_penalty: f64,
+    /// Lowest score accepted (mean over the scored points of the hit likelihood, less the
+    /// free-space penalty; at most 1).
+    pub min_score: f64,
+    /// The match is ambiguous unless the best beats the runner-up by this many points'
+    /// worth of score (points × score difference): evidence grows with the points, so a
+    /// margin in points, not a ratio, says whether the scene tells the two apart.
+    pub min_margin_points: f64,
+    /// The runner-up is the best pose farther than this from the best in translation, m …
+    pub distinct_m: f64,
+    /// … or farther than this in rotation, rad.
+    pub distinct_rad: f64,
+}
+
+impl Default for GlobalParams {
+    fn default() -> Self {
+        GlobalParams {
+            window_m: 5.0,
+            angular_window_rad: PI,
+            resolution_m: 0.05,
+            angular_step_rad: None,
+            min_angular_step_rad: 0.2f64.to_radians(),
+            blur_m: None,
+            depth: 6,
+            voxel_m: 0.1,
+            max_points: 400,
+            free_penalty: 0.5,
+            min_score: 0.3,
+            min_margin_points: 20.0,
+            distinct_m: 0.3,
+            distinct_rad: 5f64.to_radians(),
+        }
+    }
+}
+
+/// The best pose of the window and how clearly it wins.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GlobalMatch {
+    /// Maps the new scan's frame into the reference's; on the search grid (one cell, one
+    /// rotation step), to be refined by point-to-line matching.
+    pub pose: Pose2,
+    /// Mean over the scored points of the hit likelihood less the free-space penalty at
+    /// `pose`, at most 1.
+    pub score: f64,
+    /// Best score of a pose farther than `distinct_m` or `distinct_rad` from `pose`
+    /// (`min_score` when none reaches it: an upper bound then).
+    pub runner_up: f64,
+    /// That pose, when one reaches `min_score`.
+    pub runner_up_pose: Option<Pose2>,
+    /// `points · (score − runner_up) < min_margin_points`: the scene does not tell the
+    /// two apart.
+    pub ambiguous: bool,
+    /// Number of the new scan's points scored.
+    pub points: usize,
+    /// Number of rotations searched.
+    pub rotations: usize,
+}
+
+/// Full scale of a grid cell's value.
+const FULL: f64 = u16::MAX as f64;
+
+/// The value pyramid of the reference scan. A cell's value v ∈ [−penalty, 1] (the hit
+/// likelihood, 0 where nothing is known, −penalty where the reference saw free space) is
+/// stored as (v + penalty) / (1 + penalty) at full scale: monotone, so max-pooling the
+/// stored values still bounds the score from above.
+struct Pyramid {
+    /// Position of cell (0, 0)'s centre, m.
+    origin: Vector2<f64>,
+    resolution: f64,
+    width: i32,
+    height: i32,
+    /// `levels[h][y·width + x]`: max of the finest grid over cells x‥x+2ʰ, y‥y+2ʰ.
+    levels: Vec<Vec<u16>>,
+    penalty: f64,
+    /// Stored value of an unknown cell (also outside the grid).
+    unknown: u16,
+}
+
+impl Pyramid {
+    /// `reference` is in its sensor's frame: the beams start at the origin.
+    fn new(
+        reference: &[Point2<f64>],
+        resolution: f64,
+        blur: f64,
+        depth: u32,
+        penalty: f64,
+    ) -> Self {
+        let (mut lo, mut hi) = (Vector2::zeros(), Vector2::zeros());
+        for p in reference {
+            lo = lo.inf(&p.coords);
+            hi = hi.sup(&p.coords);
+        }
+        let reach = (3.0 * blur / resolution).ceil() as i32;
+        // Blocks start up to 2^depth − 1 cells below a point and still see it.
+        let margin = (1 << depth) + reach + 1;
+        let origin = lo - Vector2::repeat(f64::from(margin) * resolution);
+        let width = ((hi.x - lo.x) / resolution).ceil() as i32 + 1 + 2 * margin;
+        let height = ((hi.y - lo.y) / resolution).ceil() as i32 + 1 + 2 * margin;
+        let store = |v: f64| (FULL * (v + penalty) / (1.0 + penalty)).round() as u16;
+        let unknown = store(0.0);
+        let mut base = vec![unknown; (width * height) as usize];
+        let cell = |q: Vector2<f64>| {
+            let c = (q - origin) / resolution;
+            (c.y.round() as i32 * width + c.x.round() as i32) as usize
+        };
+        // Free up to the hit's neighbourhood; the hits below then overwrite what they reach.
+        for p in reference {
+            let free = p.coords.norm() - 3.0 * blur;
+            let steps = (free / resolution).floor().max(0.0) as usize;
+            let dir = p.coords.normalize() * resolution;
+            for k in 0..=steps {
+                base[cell(dir * k as f64)] = 0;
+            }
+        }
+        let inv = 1.0 / (2.0 * blur * blur);
+        for p in reference {
+            let c = (p.coords - origin) / resolution;
+            let (cx, cy) = (c.x.round() as i32, c.y.round() as i32);
+            for y in cy - reach..=cy + reach {
+                for x in cx - reach..=cx + reach {
+                    let d = (Vector2::new(f64::from(x), f64::from(y)) - c) * resolution;
+                    let v = store((-d.norm_squared() * inv).exp());
+                    let cell = &mut base[(y * width + x) as usize];
+                    *cell = (*cell).max(v);
+                }
+            }
+        }
+        let mut levels = vec![base];
+        for h in 1..=depth {
+            let s = 1 << (h - 1);
+            let prev = &levels[h as usize - 1];
+            let at = |g: &[u16], x: i32, y: i32| {
+                if x < width && y < height {
+                    g[(y * width + x) as usize]
+                } else {
+                    unknown
+                }
+            };
+            let mut rows = vec![0u16; prev.len()];
+            for y in 0..height {
+                for x in 0..width {
+                    rows[(y * width + x) as usize] = at(prev, x, y).max(at(prev, x + s, y));
+                }
+            }
+            let mut next = vec![0u16; prev.len()];
+            for y in 0..height {
+                for x in 0..width {
+                    next[(y * width + x) as usize] = at(&rows, x, y).max(at(&rows, x, y + s));
+                }
+            }
+            levels.push(next);
+        }
+        Pyramid {
+            origin,
+            resolution,
+            width,
+            height,
+            levels,
+            penalty,
+            unknown,
+        }
+    }
+
+    /// A sum of stored values over `n` points as a score, and back.
+    fn score_of(&self, sum: u32, n: usize) -> f64 {
+        (f64::from(sum) / FULL * (1.0 + self.penalty) - n as f64 * self.penalty) / n as f64
+    }
+
+    fn sum_of(&self, score: f64, n: usize) -> u32 {
+        ((score + self.penalty) / (1.0 + self.penalty) * FULL * n as f64).ceil() as u32
+    }
+
+    /// The cell holding `p`.
+    fn cell(&self, p: &Vector2<f64>) -> (i32, i32) {
+        let c = (p - self.origin) / self.resolution;
+        (c.x.round() as i32, c.y.round() as i32)
+    }
+
+    /// Upper bound (exact at level 0) of the summed stored values of `cells` shifted by any
+    /// offset of the block starting at (`dx`, `dy`) at `level`.
+    fn score(&self, cells: &[(i32, i32)], dx: i32, dy: i32, level: u32) -> u32 {
+        let g = &self.levels[level as usize];
+        let (w, h) = (self.width as u32, self.height as u32);
+        cells
+            .iter()
+            .map(|&(x, y)| {
+                let (x, y) = ((x + dx) as u32, (y + dy) as u32);
+                // Negative coordinates wrap to large unsigned ones: one test for both ends.
+                u32::from(if x < w && y < h {
+                    g[(y * w + x) as usize]
+                } else {
+                    self.unknown
+                })
+            })
+            .sum()
+    }
+}
+
+/// A block of 2^level × 2^level translations (offsets in cells) at one rotation.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    rotation: u32,
+    dx: i32,
+    dy: i32,
+    score: u32,
+}
+
+/// The region around the best pose the runner-up must lie outside of.
+struct Exclusion {
+    rotation: f64,
+    dx: i32,
+    dy: i32,
+    cells: f64,
+    angle: f64,
+}
+
+impl Exclusion {
+    /// Whether every translation of the block lies in the excluded region.
+    fn covers(&self, angle: f64, dx: i32, dy: i32, width: i32) -> bool {
+        if wrap_angle(angle - self.rotation).abs() > self.angle {
+            return false;
+        }
+        let far = |a: i32, b: i32| f64::from((a - b).abs().max((a + width - 1 - b).abs()));
+        far(dx, self.dx).hypot(far(dy, self.dy)) <= self.cells
+    }
+}
+
+/// The search tree: rotations, the new scan's cells per rotation, the window.
+struct Search<'a> {
+    pyramid: &'a Pyramid,
+    angles: Vec<f64>,
+    /// The new scan's points at each rotation, moved by the centre's translation, as cells.
+    cells: Vec<Vec<(i32, i32)>>,
+    /// Half-width of the translation window, cells.
+    window: i32,
+}
+
+impl Search<'_> {
+    /// The blocks of the coarsest level over every rotation, best first.
+    fn roots(&self, depth: u32) -> Vec<Candidate> {
+        let step = 1 << depth;
+        let starts: Vec<i32> = (-self.window..=self.window)
+            .step_by(step as usize)
+            .collect();
+        let mut roots: Vec<Candidate> = (0..self.angles.len())
+            .into_par_iter()
+            .flat_map_iter(|r| {
+                let starts = &starts;
+                starts.iter().flat_map(move |&dy| {
+                    starts.iter().map(move |&dx| Candidate {
+                        rotation: r as u32,
+                        dx,
+                        dy,
+                        score: self.pyramid.score(&self.cells[r], dx, dy, depth),
+                    })
+                })
+            })
+            .collect();
+        // Stable: equal scores keep (rotation, dy, dx) order, so the result is deterministic.
+        roots.sort_by_key(|c| std::cmp::Reverse(c.score));
+        roots
+    }
+
+    /// Best-first descent below `candidates` (at `level`, sorted best first): the best
+    /// leaf scoring more than `floor` outside `exclude`.
+    fn descend(
+        &self,
+        candidates: &[Candidate],
+        level: u32,
+        mut floor: u32,
+        exclude: Option<&Exclusion>,
+    ) -> Option<Candidate> {
+        let mut best = None;
+        for c in candidates {
+            if c.score <= floor {
+                break;
+            }
+            let angle = self.angles[c.rotation as usize];
+            if exclude.is_some_and(|e| e.covers(angle, c.dx, c.dy, 1 << level)) {
+                continue;
+            }
+            if level == 0 {
+                best = Some(*c);
+                floor = c.score;
+                continue;
+            }
+            let half = 1 << (level - 1);
+            let mut children = Vec::with_capacity(4);
+            for (ox, oy) in [(0, 0), (half, 0), (0, half), (half, half)] {
+                let (dx, dy) = (c.dx + ox, c.dy + oy);
+                if dx > self.window || dy > self.window {
+                    continue;
+                }
+                let cells = &self.cells[c.rotation as usize];
+                let score = self.pyramid.score(cells, dx, dy, level - 1);
+                if score > floor {
+                    children.push(Candidate {
+                        rotation: c.rotation,
+                        dx,
+                        dy,
+                        score,
+                    });
+                }
+            }
+            children.sort_by_key(|c| std::cmp::Reverse(c.score));
+            if let Some(b) = self.descend(&children, level - 1, floor, exclude) {
+                floor = b.score;
+                best = Some(b);
+            }
+        }
+        best
+    }
+}
+
+/// The new scan's points thinned to one (the centroid) per voxel, then to at most `max`
+/// evenly spaced; in voxel order, so the result does not depend on the input order.
+pub fn thin(points: &[Point2<f64>], voxel: f64, max: usize) -> Vec<Point2<f64>> {
+    let mut voxels: BTreeMap<(i64, i64), (Vector2<f64>, f64)> = BTreeMap::new();
+    for p in points.iter().filter(|p| p.x.is_finite() && p.y.is_finite()) {
+        let key = ((p.x / voxel).floor() as i64, (p.y / voxel).floor() as i64);
+        let e = voxels.entry(key).or_insert((Vector2::zeros(), 0.0));
+        e.0 += p.coords;
+        e.1 += 1.0;
+    }
+    let all: Vec<Point2<f64>> = voxels.values().map(|(s, n)| Point2::from(s / *n)).collect();
+    if all.len() <= max {
+        return all;
+    }
+    (0..max).map(|k| all[k * all.len() / max]).collect()
+}
+
+/// The pose within the window around `center` that best lays `points` (the new scan, its
+/// own frame) onto `reference` (the reference scan, its frame), with its runner-up.
+/// `None` when either scan is empty or no pose reaches `min_score`.
+pub fn global_match(
+    reference: &[Point2<f64>],
+    points: &[Point2<f64>],
+    center: &Pose2,
+    p: &GlobalParams,
+) -> Option<GlobalMatch> {
+    let reference: Vec<Point2<f64>> = reference
+        .iter()
+        .filter(|q| q.x.is_finite() && q.y.is_finite())
+        .copied()
+        .collect();
+    let points = thin(points, p.voxel_m, p.max_points);
+    if reference.is_empty() || points.is_empty() {
+        return None;
+    }
+    let res = p.resolution_m;
+    let pyramid = Pyramid::new(
+        &reference,
+        res,
+        p.blur_m.unwrap_or(res),
+        p.depth,
+        p.free_penalty,
+    );
+    let reach = points.iter().map(|q| q.coords.norm()).fold(0.0, f64::max);
+    let step = p
+        .angular_step_rad
+        .unwrap_or_else(|| (res / reach.max(res)).max(p.min_angular_step_rad));
+    let [cx, cy, ct] = xyt(center);
+    let angles: Vec<f64> = if p.angular_window_rad >= PI {
+        let n = (TAU / step).ceil() as usize;
+        (0..n)
+            .map(|k| wrap_angle(ct + TAU * k as f64 / n as f64))
+            .collect()
+    } else {
+        let n = (p.angular_window_rad / step).ceil() as i64;
+        (-n..=n).map(|k| wrap_angle(ct + k as f64 * step)).collect()
+    };
+    let t = Vector2::new(cx, cy);
+    let cells: Vec<Vec<(i32, i32)>> = angles
+        .par_iter()
+        .map(|&a| {
+            let r = nalgebra::Rotation2::new(a);
+            points
+                .iter()
+                .map(|q| pyramid.cell(&(r * q.coords + t)))
+                .collect()
+        })
+        .collect();
+    let search = Search {
+        pyramid: &pyramid,
+        angles,
+        cells,
+        window: (p.window_m / res).ceil() as i32,
+    };
+    let n = points.len();
+    let floor = pyramid.sum_of(p.min_score, n).saturating_sub(1);
+    let roots = search.roots(p.depth);
+    let best = search.descend(&roots, p.depth, floor, None)?;
+    let exclusion = Exclusion {
+        rotation: search.angles[best.rotation as usize],
+        dx: best.dx,
+        dy: best.dy,
+        cells: p.distinct_m / res,
+        angle: p.distinct_rad,
+    };
+    let second = search.descend(&roots, p.depth, floor, Some(&exclusion));
+    let pose_of = |c: &Candidate| {
+        pose2(
+            cx + f64::from(c.dx) * res,
+            cy + f64::from(c.dy) * res,
+            search.angles[c.rotation as usize],
+        )
+    };
+    let score = pyramid.score_of(best.score, n);
+    let runner_up = second.map_or(p.min_score, |c| pyramid.score_of(c.score, n));
+    Some(GlobalMatch {
+        pose: pose_of(&best),
+        score,
+        runner_up,
+        runner_up_pose: second.as_ref().map(pose_of),
+        ambiguous: n as f64 * (score - runner_up) < p.min_margin_points,
+        points: n,
+        rotations: search.angles.len(),
+    })
+}
