@@ -154,7 +154,7 @@ impl Pyramid {
             (c.y.round() as i32 * width + c.x.round() as i32) as usize
         };
         // Free up to the hit's neighbourhood; the hits below then overwrite what they reach.
-        for p in reference {
+        for p in reference.iter().filter(|p| p.coords.norm() > 3.0 * blur) {
             let free = p.coords.norm() - 3.0 * blur;
             let steps = (free / resolution).floor().max(0.0) as usize;
             let dir = p.coords.normalize() * resolution;
