@@ -6,6 +6,7 @@ mod adjust;
 mod features;
 mod formats;
 mod harness;
+mod register;
 mod simulate;
 
 fn main() {
@@ -19,6 +20,7 @@ fn main() {
         }),
         ("formats::carmen", formats::carmen_parse),
         ("formats::nmea", formats::nmea_parse),
+        ("register::global", register::global),
     ];
     println!(
         "{:<58} {:>12} {:>12} {:>7}",
