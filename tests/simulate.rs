@@ -347,3 +347,38 @@ fn scip_and_carmen_logs_hold_the_same_sweeps() {
         }
     }
 }
+
+/// Wheel odometry along a straight run and a turn integrates to the true motion, give or
+/// take its systematic errors.
+#[test]
+fn odometry_follows_the_trajectory() {
+    use stopgo::algo::simulate::motion::{MotionParams, OdometryModel, StationPlan, Trajectory};
+    let plan = |x: f64, y: f64, h: f64| StationPlan {
+        name: "s".into(),
+        pose: pose2(x, y, h),
+        dwell_s: 2.0,
+    };
+    let stations = [
+        plan(0.0, 0.0, 0.0),
+        plan(2.0, 0.0, 0.0),
+        plan(2.0, 2.0, std::f64::consts::FRAC_PI_2),
+    ];
+    let traj = Trajectory::plan(&stations, &MotionParams::default(), 100.0);
+    let model = OdometryModel {
+        noise_per_sqrt_m: 0.0,
+        ..OdometryModel::default()
+    };
+    let odo = model.integrate(&traj, traj.span(), &mut ChaCha8Rng::seed_from_u64(1));
+    let at = |t: f64| odo.iter().rev().find(|o| o.0 <= t).unwrap().1;
+    for (k, &(r0, r1)) in traj.rests.iter().enumerate() {
+        let p = at(0.5 * (r0 + r1));
+        let truth = stations[0].pose.inverse() * stations[k].pose;
+        let d = (p.translation.vector - truth.translation.vector).norm();
+        assert!(
+            d < 0.05,
+            "station {k}: odometry {:?} vs truth {:?}",
+            p,
+            truth
+        );
+    }
+}

@@ -16,7 +16,8 @@ pub struct Constraint {
     pub x: f64,
     pub y: f64,
     pub theta: f64,
-    /// Information (inverse covariance) of (x, y, θ), row-major.
+    /// Information (inverse covariance) of the error in the measurement's own frame, as g2o
+    /// defines it: of ε in T ∘ exp(ε), so ε_xy = Rᵀ(θ)·δ(x, y). Row-major.
     pub information: [f64; 9],
     /// `plicp`, `features`, `global`, `odometry`, `g2o`, …
     pub method: String,

@@ -16,9 +16,28 @@ use plicp::{LevelParams, Match, ScanPoint, Side, Weighting, match_level, orienta
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+/// How a pair is registered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// `plicp` from the prior when odometry or GNSS give one, else `global`.
+    Auto,
+    /// Point-to-line matching from the prior (seed 001).
+    Plicp,
+    /// Corner and jump-edge matching (seed 000), then `plicp`.
+    Features,
+    /// Correlative branch-and-bound search over a window, then `plicp`.
+    Global,
+}
+
 /// Parameters of registration; defaults from seed 001's Table 1 where it gives them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Params {
+    pub method: Method,
+    /// The `global` search.
+    pub global: global::GlobalParams,
+    /// The `features` matcher.
+    pub feature_match: features_match::FeatureParams,
     /// d_area of the first fine level, m (Table 1: 5 cm).
     pub d_area: f64,
     /// d_line of the first fine level, m (Table 1: 2 cm).
@@ -60,6 +79,9 @@ pub struct Params {
 impl Default for Params {
     fn default() -> Self {
         Params {
+            method: Method::Auto,
+            global: global::GlobalParams::default(),
+            feature_match: features_match::FeatureParams::default(),
             d_area: 0.05,
             d_line: 0.02,
             coarse_d_area: 0.8,
@@ -138,6 +160,28 @@ fn prior_disagreement(m: &Match, prior: &Prior) -> f64 {
         .map_or(f64::INFINITY, |inv| (d.transpose() * inv * d)[0])
 }
 
+/// Where the segments leave a direction (nearly) unobserved, the scans say nothing along
+/// it: the match takes the prior's value there, and its variance there is the prior's.
+/// The covariance says so instead of claiming what the scans cannot give.
+fn defer_to_prior(mut m: Match, prior: &Prior) -> Match {
+    if !m.degenerate {
+        return m;
+    }
+    // Compare translation and rotation at a typical range of 5 m.
+    let s = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 5.0));
+    let e = nalgebra::SymmetricEigen::new(s * m.covariance * s);
+    let k = e.eigenvalues.imax();
+    let u = s.try_inverse().unwrap_or_else(Matrix3::identity) * e.eigenvectors.column(k);
+    let u = u / u.norm();
+    let [x, y, t] = xyt(&m.pose);
+    let [px, py, pt] = xyt(&prior.pose);
+    let toward = u * u.dot(&Vector3::new(px - x, py - y, wrap_angle(pt - t)));
+    m.pose = crate::model::pose2(x + toward.x, y + toward.y, wrap_angle(t + toward.z));
+    let along = (u.transpose() * prior.covariance * u)[0];
+    m.covariance += u * u.transpose() * along;
+    m
+}
+
 /// χ²₃ at 99.9 %.
 const CHI2_3_999: f64 = 16.27;
 
@@ -166,6 +210,8 @@ struct Prepared {
     sparse: Vec<ScanPoint>,
     /// Segments extracted with d_line halved 0, 1, … times.
     lines: Vec<Vec<LineSegment>>,
+    /// The features at the first d_line (corners, jump edges, poles).
+    features: crate::model::Features,
     /// Typical point σ, m.
     sigma: f64,
 }
@@ -195,21 +241,23 @@ fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
         .get(sigmas.len() / 2)
         .copied()
         .unwrap_or(p.range_sigma);
-    let lines = (0..=p.halvings)
-        .map(|k| {
-            let fp = features::Params {
-                d_line: p.d_line / f64::from(1u32 << k),
-                ..p.features.clone()
-            };
-            features::extract(scan, p.range_sigma, &fp).lines
-        })
-        .collect();
+    let at_level = |k: u32| {
+        let fp = features::Params {
+            d_line: p.d_line / f64::from(1u32 << k),
+            ..p.features.clone()
+        };
+        features::extract(scan, p.range_sigma, &fp)
+    };
+    let first = at_level(0);
+    let mut lines = vec![first.lines.clone()];
+    lines.extend((1..=p.halvings).map(|k| at_level(k).lines));
     Some(Prepared {
         id: station.id,
         stamp_ns: station.start_ns,
         sparse: points.iter().step_by(8).copied().collect(),
         points,
         lines,
+        features: first,
         sigma,
     })
 }
@@ -296,6 +344,7 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
             100.0 * m.inlier_ratio
         ));
     }
+    let m = defer_to_prior(m, prior);
     let m2 = prior_disagreement(&m, prior);
     if m2 > CHI2_3_999 {
         return Err(format!(
@@ -306,10 +355,81 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
     Ok(m)
 }
 
+/// Registers a pair by `p.method`: a search without prior (`global`, `features`) first
+/// where asked, or in `auto` where the prior is no more than a guess, then `plicp`.
+fn match_with_method(
+    from: &Prepared,
+    to: &Prepared,
+    prior: &Prior,
+    p: &Params,
+) -> Result<(Match, &'static str), String> {
+    let method = match p.method {
+        Method::Auto if prior.source == "identity" => Method::Global,
+        Method::Auto => Method::Plicp,
+        m => m,
+    };
+    let refine = |pose: Pose2, sigma_t: f64, sigma_r: f64, source: &'static str| Prior {
+        pose,
+        covariance: Matrix3::from_diagonal(&Vector3::new(
+            sigma_t * sigma_t,
+            sigma_t * sigma_t,
+            sigma_r * sigma_r,
+        )),
+        source,
+    };
+    match method {
+        Method::Auto | Method::Plicp => match_pair(from, to, prior, p).map(|m| (m, "plicp")),
+        Method::Global => {
+            let cloud = |q: &Prepared| q.points.iter().map(|s| s.p).collect::<Vec<_>>();
+            let g = global::global_match(&cloud(from), &cloud(to), &prior.pose, &p.global)
+                .ok_or("global search found no pose scoring above its minimum")?;
+            if g.ambiguous {
+                return Err(format!(
+                    "ambiguous: best score {:.3} vs runner-up {:.3} at a distinct pose",
+                    g.score, g.runner_up
+                ));
+            }
+            let step = p.global.resolution_m;
+            let seed = refine(g.pose, 2.0 * step, (2.0 * step / 5.0).max(0.01), "global");
+            match_pair(from, to, &seed, p).map(|m| (m, "global+plicp"))
+        }
+        Method::Features => {
+            let f = features_match::feature_match(
+                &from.features,
+                &to.features,
+                &prior.pose,
+                &p.feature_match,
+            )
+            .ok_or("too few corners and jump edges pair up")?;
+            let seed = refine(f.pose, 0.02 + 3.0 * f.rms, 0.01, "features");
+            match_pair(from, to, &seed, p).map(|m| (m, "features+plicp"))
+        }
+    }
+}
+
+/// A constraint that is only the prior (odometry), for a pair the scans could not register.
+fn prior_constraint(from: &Prepared, to: &Prepared, prior: &Prior) -> Constraint {
+    let m = Match {
+        pose: prior.pose,
+        covariance: prior.covariance,
+        iterations: 0,
+        correspondences: 0,
+        inlier_ratio: 0.0,
+        rms: 0.0,
+        s0: 1.0,
+        degenerate: false,
+    };
+    constraint(from, to, &m, prior.source)
+}
+
 fn constraint(from: &Prepared, to: &Prepared, m: &Match, method: &str) -> Constraint {
     let [x, y, theta] = xyt(&m.pose);
-    let info = m
-        .covariance
+    // The match's covariance is of (x, y, θ) in `from`'s frame; a constraint's information
+    // is of the error in the measurement's own frame, as g2o and the adjustment define it
+    // (T ∘ exp(ε)): ε_xy = Rᵀ·δ_xy.
+    let (s, c) = theta.sin_cos();
+    let j = Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0);
+    let info = (j * m.covariance * j.transpose())
         .try_inverse()
         .unwrap_or_else(nalgebra::Matrix3::zeros);
     Constraint {
@@ -343,8 +463,8 @@ pub fn register(
         let (Some(a), Some(b)) = (&prepared[i], &prepared[j]) else {
             return Err("a station has no scan".into());
         };
-        let m = match_pair(a, b, guess, p)?;
-        Ok((constraint(a, b, &m, "plicp"), m))
+        let (m, method) = match_with_method(a, b, guess, p)?;
+        Ok((constraint(a, b, &m, method), m))
     };
     let consecutive: Vec<(usize, Prior, Result<(Constraint, Match), String>)> = (1..stations.len())
         .into_par_iter()
@@ -369,6 +489,13 @@ pub fn register(
                     consecutive: true,
                     reason,
                 });
+                // Wheel odometry is a measurement in its own right: with its honest
+                // covariance it keeps the network connected where the scans could not.
+                if guess.source == "odometry" {
+                    if let (Some(a), Some(b)) = (&prepared[j - 1], &prepared[j]) {
+                        out.constraints.push(prior_constraint(a, b, &guess));
+                    }
+                }
                 (guess.pose, guess.covariance)
             }
         });
@@ -397,13 +524,18 @@ pub fn register(
             .filter(|(d, _)| *d <= p.loop_distance)
             .collect();
         near.sort_by(|a, b| a.0.total_cmp(&b.0));
-        loops.extend(near.into_iter().take(p.loop_partners).map(|(_, j)| (i, j)));
+        let mut partners: Vec<usize> = near.iter().take(p.loop_partners).map(|&(_, j)| j).collect();
+        if i + 2 < stations.len() && !partners.contains(&(i + 2)) {
+            partners.push(i + 2);
+        }
+        loops.extend(partners.into_iter().map(|j| (i, j)));
     }
     let loops: Vec<(usize, usize, Prior)> = loops
         .into_iter()
         .map(|(i, j)| (i, j, chained(i, j)))
-        .filter(|(_, _, c)| {
-            (c.covariance[(0, 0)] + c.covariance[(1, 1)]).sqrt() <= p.loop_max_sigma
+        // Skip-one pairs always: they bridge a consecutive pair that failed.
+        .filter(|(i, j, c)| {
+            *j == i + 2 || (c.covariance[(0, 0)] + c.covariance[(1, 1)]).sqrt() <= p.loop_max_sigma
         })
         .collect();
     let results: Vec<(usize, usize, Result<(Constraint, Match), String>)> = loops

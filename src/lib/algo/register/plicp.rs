@@ -365,6 +365,7 @@ fn statistics(
 ) -> Match {
     let mut h = Matrix3::zeros();
     let (mut vtpv, mut sum_d2, mut used) = (0.0, 0.0, 0usize);
+    let mut per_side = vec![0usize; sides.len()];
     // Per segment: Σ w·a·∂d/∂(α, r), for the segments' own error (it is common to all
     // the points on one segment, so it does not average out).
     let mut per_line: Vec<Vec<nalgebra::Matrix3x2<f64>>> = sides
@@ -376,6 +377,7 @@ fn statistics(
         vtpv += t.w * t.d * t.d;
         sum_d2 += t.d * t.d;
         used += 1;
+        per_side[t.side] += 1;
         per_line[t.side][t.line] += t.w * t.a * t.dd_dline;
     });
     let redundancy = used.saturating_sub(3).max(1) as f64;
@@ -408,7 +410,12 @@ fn statistics(
     }
     // The a-posteriori covariance s0²·(AᵀGA)⁻¹, plus what the reference segments' own
     // errors add through the sensitivity of the solution to them.
-    let covariance = h_inv * s0 * s0 + h_inv * line_part * h_inv;
+    // Matched both ways, each scan's noise enters twice (as points, and through its
+    // segments); treating the two sides as independent would count the data twice.
+    // Scale by how much the second side added: ×2 for two equal sides, ×1 for one.
+    let largest = per_side.iter().copied().max().unwrap_or(0).max(1);
+    let reuse = used as f64 / largest as f64;
+    let covariance = (h_inv * s0 * s0 + h_inv * line_part * h_inv) * reuse;
     Match {
         pose: *pose,
         covariance: 0.5 * (covariance + covariance.transpose()),
