@@ -61,15 +61,31 @@ sample-data: build
 INGEST_yard := sample-data/yard/raw/laser.scip sample-data/yard/raw/gnss-scanner.nmea sample-data/yard/raw/gnss-target.nmea
 INGEST_interior := sample-data/interior/raw/laser.clf.gz sample-data/interior/raw/control.gsi
 INGEST_intel := --stations per-scan sample-data/real/carmen/intel-corrected.log.gz
+REGISTER_intel := --range-sigma 0.02
 DEMO := yard interior intel
 
-demo: $(foreach s,$(DEMO),out/$(s)/info.txt)
+DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-report.json
+
+demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f)))
 	@for s in $(DEMO); do echo "== out/$$s: $$(ls out/$$s | tr '\n' ' ')"; cat out/$$s/info.txt; echo; done
+
+# Exit code 3 means "finished, some records or pairs dropped" (reported on stderr): the
+# output is complete, so the demo goes on; any other failure stops it.
+OK3 = || [ $$? -eq 3 ]
 
 .SECONDEXPANSION:
 out/%/survey.mcap: $$(filter-out --%,$$(INGEST_$$*)) $(BIN)
 	@mkdir -p $(@D)
 	$(BIN) ingest $(INGEST_$*) -o $@
 
-out/%/info.txt: out/%/survey.mcap
+out/%/features.mcap: out/%/survey.mcap
+	$(BIN) features $< -o $@
+
+out/%/constraints.mcap: out/%/features.mcap
+	$(BIN) register $(REGISTER_$*) $< -o $@ $(OK3)
+
+out/%/adjusted.mcap out/%/adjust-report.json: out/%/constraints.mcap
+	$(BIN) adjust $< -o out/$*/adjusted.mcap --report out/$*/adjust-report.json $(OK3)
+
+out/%/info.txt: out/%/adjusted.mcap
 	$(BIN) info $< > $@

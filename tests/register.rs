@@ -18,7 +18,7 @@ fn truth(sample: &str) -> Vec<[f64; 3]> {
 }
 
 /// Runs ingest → features → register on a sample's raw logs; returns the survey.
-pub fn registered(sample: &str, ingest: &[&str]) -> SurveyFile {
+pub fn registered(ingest: &[&str]) -> SurveyFile {
     let dir = tempfile::tempdir().unwrap();
     let s = dir.path().join("s.mcap");
     let f = dir.path().join("f.mcap");
@@ -153,7 +153,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 #[test]
 fn interior_consecutive_pairs_to_a_millimetre_with_honest_covariance() {
-    let survey = registered("interior", &["sample-data/interior/raw/laser.clf.gz"]);
+    let survey = registered(&["sample-data/interior/raw/laser.clf.gz"]);
     let stations: Vec<Station> = survey.decode(topics::STATIONS).unwrap();
     let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS).unwrap();
     let e = errors(&constraints, &truth("interior"), &stations);

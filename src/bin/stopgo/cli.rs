@@ -76,6 +76,21 @@ impl Context {
         }
     }
 
+    /// A progress bar on stderr over `len` steps, hidden unless progress is on.
+    pub fn bar(&self, len: u64, what: &str) -> indicatif::ProgressBar {
+        if !self.progress {
+            return indicatif::ProgressBar::hidden();
+        }
+        let bar = indicatif::ProgressBar::new(len);
+        if let Ok(style) =
+            indicatif::ProgressStyle::with_template("{msg:>10} [{bar:30}] {pos}/{len} {wide_msg}")
+        {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar.set_message(what.to_string());
+        bar
+    }
+
     /// An informational line on stderr, with -v.
     pub fn info(&self, msg: &str) {
         if self.verbose > 0 && !self.quiet {
@@ -87,7 +102,7 @@ impl Context {
 #[derive(Subcommand)]
 pub enum Command {
     /// Simulate a survey: raw logs as real instruments write them, and exact ground truth.
-    Simulate(crate::cmd::simulate::SimulateArgs),
+    Simulate(Box<crate::cmd::simulate::SimulateArgs>),
     /// Read raw logs (CARMEN, SCIP 2.0, NMEA, GSI, CSV, MCAP) into one survey, cut into stations.
     Ingest(crate::cmd::ingest::IngestArgs),
     /// Register pairs of stations (point-to-line matching) → /constraints.

@@ -92,14 +92,17 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
             .with_context(|| format!("--gnss {g}: expected NAME=FILE"))?;
         options.antennas.insert(file.to_string(), name.to_string());
     }
+    let bar = ctx.bar(a.inputs.len() as u64, "reading");
     let inputs: Vec<(String, Vec<u8>)> = a
         .inputs
         .iter()
         .map(|i| {
             let input = Input::from_arg(i);
+            bar.inc(1);
             Ok((input.name(), input.read_all()?))
         })
         .collect::<stopgo::Result<_>>()?;
+    bar.finish_and_clear();
     let rec = read_logs(&inputs, &options)?;
     for (file, what) in &rec.files {
         ctx.info(&format!("{file}: {what}"));

@@ -15,7 +15,7 @@ use stopgo::stage::StageReport;
 
 pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
     match command {
-        Command::Simulate(a) => simulate::run(ctx, a),
+        Command::Simulate(a) => simulate::run(ctx, *a),
         Command::Ingest(a) => ingest::run(ctx, a),
         Command::Register(a) => register::run(ctx, a),
         Command::Info(a) => info::run(ctx, a),

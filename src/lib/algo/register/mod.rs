@@ -450,6 +450,9 @@ fn constraint(from: &Prepared, to: &Prepared, m: &Match, method: &str) -> Constr
     }
 }
 
+/// A registered pair (its constraint and match) or why it was rejected.
+type PairResult = Result<(Constraint, Match), String>;
+
 /// Registers the stations: consecutive pairs from `prior(i, j)`, then the overlapping
 /// non-consecutive pairs from the poses and covariances chained along the consecutive ones.
 pub fn register(
@@ -459,14 +462,14 @@ pub fn register(
 ) -> Outcome {
     let prepared: Vec<Option<Prepared>> = stations.par_iter().map(|s| prepare(s, p)).collect();
     let mut out = Outcome::default();
-    let run = |i: usize, j: usize, guess: &Prior| -> Result<(Constraint, Match), String> {
+    let run = |i: usize, j: usize, guess: &Prior| -> PairResult {
         let (Some(a), Some(b)) = (&prepared[i], &prepared[j]) else {
             return Err("a station has no scan".into());
         };
         let (m, method) = match_with_method(a, b, guess, p)?;
         Ok((constraint(a, b, &m, method), m))
     };
-    let consecutive: Vec<(usize, Prior, Result<(Constraint, Match), String>)> = (1..stations.len())
+    let consecutive: Vec<(usize, Prior, PairResult)> = (1..stations.len())
         .into_par_iter()
         .map(|j| {
             let guess = prior(j - 1, j);
@@ -538,7 +541,7 @@ pub fn register(
             *j == i + 2 || (c.covariance[(0, 0)] + c.covariance[(1, 1)]).sqrt() <= p.loop_max_sigma
         })
         .collect();
-    let results: Vec<(usize, usize, Result<(Constraint, Match), String>)> = loops
+    let results: Vec<(usize, usize, PairResult)> = loops
         .into_par_iter()
         .map(|(i, j, c)| (i, j, run(i, j, &c)))
         .collect();

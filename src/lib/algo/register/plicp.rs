@@ -341,7 +341,7 @@ fn huber(d: f64, sp: &ScanPoint, n: &Vector2<f64>, beam: &Vector2<f64>, p: &Leve
 fn solve_truncated(h: &Matrix3<f64>, g: &Vector3<f64>) -> Option<Vector3<f64>> {
     let e = SymmetricEigen::new(*h);
     let max = e.eigenvalues.max();
-    if !(max > 0.0) {
+    if max.is_nan() || max <= 0.0 {
         return None;
     }
     let mut step = Vector3::zeros();

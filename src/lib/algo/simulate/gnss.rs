@@ -96,9 +96,9 @@ impl ErrorProcess {
             0.0
         };
         let drive = (1.0 - phi * phi).sqrt();
-        for k in 0..3 {
+        for (state, s) in self.state.iter_mut().zip(sigma) {
             let w: f64 = StandardNormal.sample(rng);
-            self.state[k] = phi * self.state[k] + drive * sigma[k] * w;
+            *state = phi * *state + drive * s * w;
         }
         self.started = true;
         let mut e = EpochError {

@@ -94,12 +94,14 @@ impl LaserModel {
         // surfaces far apart; the return is then a mix of both.
         for i in 0..exact.len().saturating_sub(1) {
             let (a, b) = (exact[i], exact[i + 1]);
-            if a.is_finite() && b.is_finite() && (a - b).abs() > 0.1 + 0.02 * a.min(b) {
-                if rng.random::<f64>() < self.mixed_pixel_prob {
-                    let mix = rng.random::<f64>();
-                    let k = if rng.random::<bool>() { i } else { i + 1 };
-                    r[k] = a.min(b) + mix * (a - b).abs();
-                }
+            if a.is_finite()
+                && b.is_finite()
+                && (a - b).abs() > 0.1 + 0.02 * a.min(b)
+                && rng.random::<f64>() < self.mixed_pixel_prob
+            {
+                let mix = rng.random::<f64>();
+                let k = if rng.random::<bool>() { i } else { i + 1 };
+                r[k] = a.min(b) + mix * (a - b).abs();
             }
         }
         r.iter()
