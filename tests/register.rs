@@ -19,6 +19,11 @@ fn truth(sample: &str) -> Vec<[f64; 3]> {
 
 /// Runs ingest → features → register on a sample's raw logs; returns the survey.
 pub fn registered(ingest: &[&str]) -> SurveyFile {
+    registered_with(ingest, &[])
+}
+
+/// The same with arguments for `register`.
+pub fn registered_with(ingest: &[&str], register: &[&str]) -> SurveyFile {
     let dir = tempfile::tempdir().unwrap();
     let s = dir.path().join("s.mcap");
     let f = dir.path().join("f.mcap");
@@ -40,6 +45,7 @@ pub fn registered(ingest: &[&str]) -> SurveyFile {
         .success();
     let out = stopgo()
         .arg("register")
+        .args(register)
         .arg(&f)
         .arg("-o")
         .arg(&r)
@@ -212,4 +218,66 @@ fn interior_consecutive_pairs_to_a_millimetre_with_honest_covariance() {
     assert!(ang < 0.01, "median angle error {ang}°");
     assert!(within > 0.95, "covariances honest: {within}");
     adjusted_poses_match_the_truth(&survey, &truth("interior"));
+}
+
+/// The Intel Research Lab log with its poses thrown away: consecutive scans registered
+/// from scratch, compared with the log's corrected poses.
+#[test]
+fn intel_consecutive_scans_without_prior() {
+    let log = "sample-data/real/carmen/intel-corrected.log.gz";
+    // The corrected poses are the laser poses of the log's FLASER lines.
+    let text =
+        stopgo::io::text::TextFile::from_bytes(log.into(), std::fs::read(repo(log)).unwrap())
+            .unwrap();
+    let carmen = stopgo::io::carmen::read(log, text.lines(), &Default::default()).unwrap();
+    let truth: Vec<[f64; 3]> = carmen.scans.iter().map(|s| s.laser_pose).collect();
+    let survey = registered_with(
+        &["--stations", "per-scan", "--ignore-odometry", log],
+        &["--range-sigma", "0.01", "--loop-distance", "0"],
+    );
+    let stations: Vec<Station> = survey.decode(topics::STATIONS).unwrap();
+    assert_eq!(stations.len(), 910);
+    let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS).unwrap();
+    let e: Vec<_> = errors(&constraints, &truth, &stations)
+        .into_iter()
+        .filter(|x| x.2)
+        .collect();
+    let good = e
+        .iter()
+        .filter(|x| x.0[0].hypot(x.0[1]) < 0.05 && x.0[2].abs() < 1f64.to_radians())
+        .count();
+    let pairs = stations.len() - 1;
+    eprintln!(
+        "intel: {} of {pairs} consecutive pairs registered, {good} within 5 cm and 1° ({:.1} % of all pairs, {:.1} % of those registered)",
+        e.len(),
+        100.0 * good as f64 / pairs as f64,
+        100.0 * good as f64 / e.len() as f64
+    );
+    let mut bad: Vec<_> = e
+        .iter()
+        .zip(&constraints)
+        .filter(|(x, _)| !(x.0[0].hypot(x.0[1]) < 0.05 && x.0[2].abs() < 1f64.to_radians()))
+        .collect();
+    bad.sort_by(|a, b| b.0.1.total_cmp(&a.0.1));
+    // The goal is 99 % (issue 6); this pins what the matchers reach today so a change
+    // that loses pairs shows. Misses: ~60° turns the search calls ambiguous on 180-beam
+    // scans, and corridor moves a nearby start slides along.
+    assert!(
+        good * 100 >= pairs * 45,
+        "{good} of {pairs} pairs within 5 cm and 1°"
+    );
+    for (x, c) in bad.iter().take(10) {
+        eprintln!(
+            "  {}→{} {} err=({:.0} mm, {:.0} mm, {:.2}°) n={} ratio={:.2} s0={:.2}",
+            c.from,
+            c.to,
+            c.method,
+            x.0[0] * 1e3,
+            x.0[1] * 1e3,
+            x.0[2].to_degrees(),
+            c.correspondences,
+            c.inlier_ratio,
+            c.s0
+        );
+    }
 }

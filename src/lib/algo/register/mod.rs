@@ -52,6 +52,9 @@ pub struct Params {
     /// Halving stops when the remaining segments' orientation spread (smallest over
     /// largest eigenvalue of Σ len·n·nᵀ) falls below this.
     pub min_orientation_spread: f64,
+    /// Without a prior, a match from nearby (identity) is taken without a global search
+    /// when at least this share of the points match.
+    pub convincing_inlier_ratio: f64,
     /// A pair is rejected when fewer of the new scan's points than this share match.
     pub min_inlier_ratio: f64,
     /// … or fewer correspondences than this.
@@ -88,6 +91,7 @@ impl Default for Params {
             halvings: 3,
             min_segment_length: 0.2,
             min_orientation_spread: 0.02,
+            convincing_inlier_ratio: 0.6,
             min_inlier_ratio: 0.02,
             min_correspondences: 30,
             weighting: Weighting::Variance,
@@ -364,7 +368,37 @@ fn match_with_method(
     p: &Params,
 ) -> Result<(Match, &'static str), String> {
     let method = match p.method {
-        Method::Auto if prior.source == "identity" => Method::Global,
+        Method::Auto if prior.source == "identity" => {
+            // No prior: search; where the search is ambiguous, consecutive scans of a
+            // continuous log may still be close, so try from nearby and keep a convincing fit.
+            let searched = match_with_method(
+                from,
+                to,
+                prior,
+                &Params {
+                    method: Method::Global,
+                    ..p.clone()
+                },
+            );
+            if searched.is_ok() {
+                return searched;
+            }
+            let near = Prior {
+                pose: prior.pose,
+                covariance: Matrix3::from_diagonal(&Vector3::new(0.09, 0.09, 0.04)),
+                source: "nearby",
+            };
+            return match match_pair(from, to, &near, p) {
+                Ok(m)
+                    if m.inlier_ratio >= p.convincing_inlier_ratio
+                        && m.s0 <= 2.0
+                        && !m.degenerate =>
+                {
+                    Ok((m, "plicp"))
+                }
+                _ => searched,
+            };
+        }
         Method::Auto => Method::Plicp,
         m => m,
     };
