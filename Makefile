@@ -60,7 +60,8 @@ sample-data: build
 
 INGEST_yard := sample-data/yard/raw/laser.scip sample-data/yard/raw/gnss-scanner.nmea sample-data/yard/raw/gnss-target.nmea
 INGEST_interior := sample-data/interior/raw/laser.clf.gz sample-data/interior/raw/control.gsi
-INGEST_intel := --stations per-scan sample-data/real/carmen/intel-corrected.log.gz
+INGEST_intel := sample-data/real/carmen/intel-corrected.log.gz
+INGEST_FLAGS_intel := --stations per-scan
 REGISTER_intel := --range-sigma 0.02
 DEMO := yard interior intel
 
@@ -73,10 +74,12 @@ demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f)))
 # output is complete, so the demo goes on; any other failure stops it.
 OK3 = || [ $$? -eq 3 ]
 
+# Every stage's output is a result a user looks at: keep them all.
+.SECONDARY:
 .SECONDEXPANSION:
-out/%/survey.mcap: $$(filter-out --%,$$(INGEST_$$*)) $(BIN)
+out/%/survey.mcap: $$(INGEST_$$*) $(BIN)
 	@mkdir -p $(@D)
-	$(BIN) ingest $(INGEST_$*) -o $@
+	$(BIN) ingest $(INGEST_FLAGS_$*) $(INGEST_$*) -o $@
 
 out/%/features.mcap: out/%/survey.mcap
 	$(BIN) features $< -o $@

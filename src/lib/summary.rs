@@ -168,13 +168,17 @@ impl Summary {
             let _ = writeln!(s, "  (none)");
         }
         for (i, p) in self.provenance.iter().enumerate() {
+            // One line a stage: the full parameters are in `--json`.
+            let mut params = p.parameters.to_string();
+            if params.chars().count() > 60 {
+                params = params.chars().take(59).collect::<String>() + "…";
+            }
             let _ = writeln!(
                 s,
-                "  {}. {} {} {} <- {}",
+                "  {}. {} {} <- {}  {params}",
                 i + 1,
                 p.stage,
                 p.version,
-                p.parameters,
                 p.inputs.join(", ")
             );
         }
