@@ -7,4 +7,5 @@ mod formats;
 mod info;
 mod mcap_io;
 mod register;
+mod ros;
 mod simulate;

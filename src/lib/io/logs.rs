@@ -4,7 +4,7 @@
 use super::detect::{Format, detect};
 use super::mcap::{SurveyFile, topics};
 use super::text::TextFile;
-use super::{carmen, csv, gsi, nmea, scip};
+use super::{carmen, csv, gsi, nmea, rosbag, scip};
 use crate::error::{Error, Result};
 use crate::model::{ControlPoint, GnssFix, GnssHeading, Odometry, RawLine, Scan, Station};
 use std::collections::BTreeMap;
@@ -40,6 +40,8 @@ pub struct Recording {
     /// Records skipped in lenient mode: (file, reason) → count.
     pub skipped: BTreeMap<(String, String), u64>,
     pub warnings: Vec<String>,
+    /// Some input was cut short (its data before the cut is kept): exit code 3.
+    pub truncated: bool,
 }
 
 impl Recording {
@@ -84,9 +86,14 @@ pub fn read_logs(inputs: &[(String, Vec<u8>)], options: &LogOptions) -> Result<R
             read_mcap(&mut rec, name, bytes)?;
             continue;
         }
+        if bytes.starts_with(rosbag::MAGIC) {
+            read_bag(&mut rec, name, bytes, options)?;
+            continue;
+        }
         let text = TextFile::from_bytes(name.clone(), bytes.clone())?;
         if let Some(w) = &text.warning {
             rec.warnings.push(w.clone());
+            rec.truncated = true;
         }
         let format = options
             .format
@@ -123,13 +130,7 @@ pub fn read_logs(inputs: &[(String, Vec<u8>)], options: &LogOptions) -> Result<R
                         })
                         .collect();
                 }
-                // All-zero poses: a hand-pushed trolley, no odometry at all.
-                let has_odometry = odometry
-                    .iter()
-                    .any(|o| o.x != 0.0 || o.y != 0.0 || o.theta != 0.0);
-                if has_odometry && !options.ignore_odometry {
-                    rec.odometry.extend(odometry);
-                }
+                add_odometry(&mut rec, odometry, options);
                 let n = log.scans.len();
                 rec.scans.extend(log.scans.into_iter().map(|s| s.scan));
                 format!(
@@ -224,6 +225,46 @@ pub fn read_logs(inputs: &[(String, Vec<u8>)], options: &LogOptions) -> Result<R
         f.sort_by_key(|x| x.stamp_ns);
     }
     Ok(rec)
+}
+
+/// Odometry of one log, unless it is all zero (a hand-pushed trolley has none) or
+/// `--ignore-odometry` was given.
+fn add_odometry(rec: &mut Recording, odometry: Vec<Odometry>, options: &LogOptions) {
+    let has_odometry = odometry
+        .iter()
+        .any(|o| o.x != 0.0 || o.y != 0.0 || o.theta != 0.0);
+    if has_odometry && !options.ignore_odometry {
+        rec.odometry.extend(odometry);
+    }
+}
+
+/// A ROS 1 bag: scans, fixes (antenna = the fix's frame), odometry.
+fn read_bag(rec: &mut Recording, name: &str, bytes: &[u8], options: &LogOptions) -> Result<()> {
+    let bag = rosbag::read(name, bytes, options.lenient)?;
+    if let Some(t) = &bag.truncated {
+        rec.warnings.push(format!("{name}: {t}"));
+        rec.truncated = true;
+    }
+    count_skipped(rec, name, &bag.skipped);
+    let mut summary = format!(
+        "ROS bag: {} scans, {} fixes, {} odometry readings",
+        bag.scans.len(),
+        bag.fixes.len(),
+        bag.odometry.len()
+    );
+    for (topic, n) in &bag.ignored {
+        summary.push_str(&format!("; {topic}: {n} messages not decoded"));
+    }
+    for (reason, n) in &bag.dropped {
+        summary.push_str(&format!("; {n} {reason}"));
+    }
+    rec.scans.extend(bag.scans);
+    for f in bag.fixes {
+        rec.fixes.entry(f.antenna.clone()).or_default().push(f);
+    }
+    add_odometry(rec, bag.odometry, options);
+    rec.files.push((name.to_string(), summary));
+    Ok(())
 }
 
 /// A survey MCAP (a `capture` recording): its scans, fixes, markers and odometry.

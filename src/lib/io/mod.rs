@@ -8,6 +8,8 @@ pub mod logs;
 pub mod mcap;
 pub mod nmea;
 pub mod path;
+pub mod ros;
+pub mod rosbag;
 pub mod scip;
 pub mod simulation;
 pub mod text;

@@ -16,8 +16,8 @@ use stopgo::stage::{Products, StageSpec, write_new};
 #[derive(Args)]
 #[command(
     after_help = "Formats are detected from content: CARMEN (.clf/.log, gzipped too), \
-    Hokuyo SCIP 2.0 captures, NMEA 0183, Leica GSI-8/16, CSV control points, and survey MCAP \
-    recordings from `stopgo capture`.\n\n\
+    Hokuyo SCIP 2.0 captures, NMEA 0183, Leica GSI-8/16, CSV control points, ROS 1 bags \
+    (LaserScan, NavSatFix, Odometry, /tf), and survey MCAP recordings from `stopgo capture`.\n\n\
 Examples:\n  \
     stopgo ingest raw/laser.scip raw/gnss-scanner.nmea raw/gnss-target.nmea -o survey.mcap\n  \
     stopgo ingest --stations per-scan intel.log.gz -o intel.mcap\n  \
@@ -158,7 +158,8 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
         },
     )
     .inputs(a.inputs.clone());
-    let report = write_new(&output, &spec, products)?;
+    let mut report = write_new(&output, &spec, products)?;
+    report.input_truncated = rec.truncated;
     ctx.info(&format!(
         "{} stations from {} scans → {output}",
         stations.len(),
