@@ -281,3 +281,231 @@ fn compressed_bag_chunks_are_refused_clearly() {
         "{e}"
     );
 }
+
+/// ROS 2 CDR: encapsulation header, then each primitive aligned to its size.
+struct Cdr {
+    body: Vec<u8>,
+    big: bool,
+}
+
+impl Cdr {
+    fn new(big: bool) -> Self {
+        Cdr {
+            body: Vec::new(),
+            big,
+        }
+    }
+    fn put<const N: usize>(&mut self, le: [u8; N]) -> &mut Self {
+        while self.body.len() % N != 0 {
+            self.body.push(0xAA); // padding: must be skipped, whatever it holds
+        }
+        let mut b = le;
+        if self.big {
+            b.reverse();
+        }
+        self.body.extend_from_slice(&b);
+        self
+    }
+    fn u8(&mut self, v: u8) -> &mut Self {
+        self.put(v.to_le_bytes())
+    }
+    fn u16(&mut self, v: u16) -> &mut Self {
+        self.put(v.to_le_bytes())
+    }
+    fn u32(&mut self, v: u32) -> &mut Self {
+        self.put(v.to_le_bytes())
+    }
+    fn f32(&mut self, v: f32) -> &mut Self {
+        self.put(v.to_le_bytes())
+    }
+    fn f64(&mut self, v: f64) -> &mut Self {
+        self.put(v.to_le_bytes())
+    }
+    fn string(&mut self, s: &str) -> &mut Self {
+        self.u32(s.len() as u32 + 1);
+        self.body.extend_from_slice(s.as_bytes());
+        self.body.push(0);
+        self
+    }
+    fn header(&mut self, sec: u32, nsec: u32, frame: &str) -> &mut Self {
+        self.u32(sec).u32(nsec).string(frame)
+    }
+    fn bytes(&self) -> Vec<u8> {
+        let mut out = vec![0, if self.big { 0 } else { 1 }, 0, 0];
+        out.extend_from_slice(&self.body);
+        out
+    }
+}
+
+fn cdr_scan(big: bool) -> Vec<u8> {
+    let mut c = Cdr::new(big);
+    c.header(1_700_000_000, 5, "laser");
+    for v in [-1.5f32, 1.5, 0.75, 0.0, 0.1, 0.1, 30.0] {
+        c.f32(v);
+    }
+    c.u32(5);
+    for r in [1.0f32, f32::NAN, 2.5, f32::INFINITY, 40.0] {
+        c.f32(r);
+    }
+    c.u32(5);
+    for i in 0..5 {
+        c.f32(i as f32 * 10.0);
+    }
+    c.bytes()
+}
+
+fn cdr_fix(big: bool) -> Vec<u8> {
+    let mut c = Cdr::new(big);
+    c.header(1_700_000_001, 0, "gps_link");
+    c.u8(0).u16(1); // status FIX, service GPS: u16 aligned after the i8
+    c.f64(38.1234567).f64(15.6543210).f64(71.25);
+    for v in [0.01, 0.0, 0.0, 0.0, 0.02, 0.0, 0.0, 0.0, 0.04] {
+        c.f64(v);
+    }
+    c.u8(covariance_type::DIAGONAL_KNOWN);
+    c.bytes()
+}
+
+/// An MCAP of (topic, schema, encoding, messages) written with the `mcap` crate.
+fn write_mcap(channels: &[(&str, &str, &str, Vec<Vec<u8>>)]) -> Vec<u8> {
+    let mut w = mcap::Writer::new(std::io::Cursor::new(Vec::new())).unwrap();
+    for (topic, schema, encoding, messages) in channels {
+        let schema_encoding = if *encoding == "cdr" {
+            "ros2msg"
+        } else {
+            "jsonschema"
+        };
+        let sid = w.add_schema(schema, schema_encoding, b"").unwrap();
+        let cid = w
+            .add_channel(sid, topic, encoding, &Default::default())
+            .unwrap();
+        for (i, data) in messages.iter().enumerate() {
+            let header = mcap::records::MessageHeader {
+                channel_id: cid,
+                sequence: i as u32,
+                log_time: i as u64,
+                publish_time: i as u64,
+            };
+            w.write_to_known_channel(&header, data).unwrap();
+        }
+    }
+    w.finish().unwrap();
+    w.into_inner().into_inner()
+}
+
+#[test]
+fn ros2_cdr_mcap_both_byte_orders() {
+    for big in [false, true] {
+        let bytes = write_mcap(&[
+            (
+                "/scan",
+                "sensor_msgs/msg/LaserScan",
+                "cdr",
+                vec![cdr_scan(big)],
+            ),
+            (
+                "/fix",
+                "sensor_msgs/msg/NavSatFix",
+                "cdr",
+                vec![cdr_fix(big)],
+            ),
+            (
+                "/rosout",
+                "rcl_interfaces/msg/Log",
+                "cdr",
+                vec![vec![0, 1, 0, 0]],
+            ),
+        ]);
+        let rec = read_logs(&[("r2.mcap".into(), bytes)], &LogOptions::default()).unwrap();
+        assert_eq!(rec.scans.len(), 1, "big endian: {big}");
+        let s = &rec.scans[0];
+        assert_eq!(s.stamp_ns, 1_700_000_000_000_000_005);
+        assert_eq!((s.start_angle, s.angle_step), (-1.5, 0.75));
+        // NaN, inf and beyond range_max are no return.
+        assert_eq!(s.ranges, vec![1.0, 0.0, 2.5, 0.0, 0.0]);
+        assert_eq!(s.intensities, vec![0.0, 10.0, 20.0, 30.0, 40.0]);
+        let f = &rec.fixes["gps_link"][0];
+        assert_eq!(
+            (f.latitude, f.longitude, f.altitude),
+            (38.1234567, 15.6543210, 71.25)
+        );
+        assert_eq!(f.quality, FixQuality::Single);
+        let (se, sn) = f.sigma_en();
+        assert!((se - 0.1).abs() < 1e-15 && (sn - 0.02f64.sqrt()).abs() < 1e-15);
+        assert_eq!(f.position_covariance[8], 0.04);
+        assert!(
+            rec.files[0].1.contains("/rosout: 1 messages not read"),
+            "{:?}",
+            rec.files
+        );
+    }
+}
+
+#[test]
+fn foxglove_json_scan_and_fix_without_our_fields() {
+    let scan = serde_json::json!({
+        "timestamp": {"sec": 10, "nsec": 500}, "frame_id": "lidar",
+        "pose": {"position": {"x": 0, "y": 0, "z": 0}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}},
+        "start_angle": -1.0, "end_angle": 1.0, "ranges": [1.5, null, 2.0, 3.5, 0.0], "intensities": []
+    });
+    let fix = serde_json::json!({
+        "timestamp": {"sec": 11, "nsec": 0}, "frame_id": "ant",
+        "latitude": 45.5, "longitude": 9.25, "altitude": 120.0,
+        "position_covariance": [4, 0, 0, 0, 4, 0, 0, 0, 9], "position_covariance_type": 2
+    });
+    let bytes = write_mcap(&[
+        (
+            "/lidar",
+            "foxglove.LaserScan",
+            "json",
+            vec![scan.to_string().into_bytes()],
+        ),
+        (
+            "/gnss/rover",
+            "foxglove.LocationFix",
+            "json",
+            vec![fix.to_string().into_bytes()],
+        ),
+    ]);
+    let rec = read_logs(&[("fg.mcap".into(), bytes)], &LogOptions::default()).unwrap();
+    let s = &rec.scans[0];
+    assert_eq!((s.stamp_ns, s.frame_id.as_str()), (10_000_000_500, "lidar"));
+    assert_eq!(
+        (s.start_angle, s.angle_step, s.end_angle()),
+        (-1.0, 0.5, 1.0)
+    );
+    assert_eq!(s.ranges, vec![1.5, 0.0, 2.0, 3.5, 0.0]);
+    assert_eq!(
+        (s.is_valid(0), s.is_valid(1), s.is_valid(3)),
+        (true, false, true)
+    );
+    // The topic /gnss/rover names the antenna.
+    let f = &rec.fixes["rover"][0];
+    assert_eq!((f.latitude, f.sigma_en()), (45.5, (2.0, 2.0)));
+    assert_eq!(f.quality, FixQuality::Single);
+}
+
+#[test]
+fn bad_cdr_message_names_channel_and_record_and_protobuf_is_refused() {
+    let mut short = cdr_fix(false);
+    short.truncate(30);
+    let bytes = write_mcap(&[(
+        "/fix",
+        "sensor_msgs/msg/NavSatFix",
+        "cdr",
+        vec![cdr_fix(false), short],
+    )]);
+    let e = read_logs(&[("r2.mcap".into(), bytes)], &LogOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("r2.mcap: /fix record 1: does not fit sensor_msgs/msg/NavSatFix"),
+        "{e}"
+    );
+
+    let bytes = write_mcap(&[("/scan", "foxglove.LaserScan", "protobuf", vec![vec![8, 1]])]);
+    let e = read_logs(&[("pb.mcap".into(), bytes)], &LogOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("/scan is protobuf"), "{e}");
+}

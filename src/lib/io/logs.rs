@@ -2,11 +2,13 @@
 //! reading and ground-truth point, whatever format each file is in.
 
 use super::detect::{Format, detect};
-use super::mcap::{SurveyFile, topics};
+use super::mcap::{ChannelInfo, Record, SurveyFile, topics};
 use super::text::TextFile;
-use super::{carmen, csv, gsi, nmea, rosbag, scip};
+use super::{carmen, csv, gsi, nmea, ros, rosbag, scip};
 use crate::error::{Error, Result};
-use crate::model::{ControlPoint, GnssFix, GnssHeading, Odometry, RawLine, Scan, Station};
+use crate::model::{
+    ControlPoint, FixQuality, GnssFix, GnssHeading, Odometry, RawLine, Scan, Station,
+};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -83,7 +85,7 @@ pub fn read_logs(inputs: &[(String, Vec<u8>)], options: &LogOptions) -> Result<R
     let mut rec = Recording::default();
     for (name, bytes) in inputs {
         if bytes.starts_with(b"\x89MCAP") {
-            read_mcap(&mut rec, name, bytes)?;
+            read_mcap(&mut rec, name, bytes, options)?;
             continue;
         }
         if bytes.starts_with(rosbag::MAGIC) {
@@ -267,35 +269,219 @@ fn read_bag(rec: &mut Recording, name: &str, bytes: &[u8], options: &LogOptions)
     Ok(())
 }
 
-/// A survey MCAP (a `capture` recording): its scans, fixes, markers and odometry.
-fn read_mcap(rec: &mut Recording, name: &str, bytes: &[u8]) -> Result<()> {
+/// Which channels of an MCAP we read, by message encoding and schema name.
+#[derive(Debug, Clone, Copy)]
+enum McapChannel {
+    /// ROS 2: `sensor_msgs/msg/LaserScan`, `…/NavSatFix`, `nav_msgs/msg/Odometry`, `/tf`.
+    Cdr(ros::MessageType),
+    /// `foxglove.LaserScan` in JSON (ours, or Foxglove's without our extra fields).
+    Scan,
+    /// `foxglove.LocationFix` in JSON (ours, or Foxglove's).
+    Fix,
+    Station,
+    Odometry,
+}
+
+impl McapChannel {
+    fn of(c: &ChannelInfo) -> Option<Self> {
+        Some(
+            match (c.message_encoding.as_str(), c.schema_name.as_str()) {
+                ("cdr", name) => McapChannel::Cdr(ros::MessageType::from_name(name)?),
+                ("json", n) if n == <Scan as Record>::SCHEMA => McapChannel::Scan,
+                ("json", n) if n == <GnssFix as Record>::SCHEMA => McapChannel::Fix,
+                ("json", n) if n == <Station as Record>::SCHEMA => McapChannel::Station,
+                ("json", n) if n == <Odometry as Record>::SCHEMA => McapChannel::Odometry,
+                _ => return None,
+            },
+        )
+    }
+}
+
+/// `foxglove.LaserScan` as Foxglove writes it: no step, no valid interval; a NaN range
+/// may arrive as `null`.
+#[derive(serde::Deserialize)]
+struct FoxgloveScan {
+    #[serde(with = "crate::model::time")]
+    timestamp: u64,
+    frame_id: String,
+    start_angle: f64,
+    end_angle: f64,
+    ranges: Vec<Option<f32>>,
+    #[serde(default)]
+    intensities: Vec<f32>,
+}
+
+impl FoxgloveScan {
+    /// Evenly spread beams from start to end; valid ranges are (0, longest return].
+    fn into_scan(self) -> std::result::Result<Scan, String> {
+        let ranges: Vec<f32> = self
+            .ranges
+            .iter()
+            .map(|r| r.filter(|r| r.is_finite() && *r > 0.0).unwrap_or(0.0))
+            .collect();
+        if !self.intensities.is_empty() && self.intensities.len() != ranges.len() {
+            return Err("as many intensities as ranges".into());
+        }
+        let n = ranges.len();
+        Ok(Scan {
+            stamp_ns: self.timestamp,
+            frame_id: self.frame_id,
+            start_angle: self.start_angle,
+            angle_step: if n > 1 {
+                (self.end_angle - self.start_angle) / (n - 1) as f64
+            } else {
+                0.0
+            },
+            range_max: ranges.iter().copied().fold(0.0, f32::max),
+            ranges,
+            intensities: self.intensities,
+            range_min: 0.0,
+            range_sigma: Vec::new(),
+        })
+    }
+}
+
+/// `foxglove.LocationFix` as Foxglove writes it: it carries no fix quality, so it is read
+/// as `single`; its covariance carries the precision.
+#[derive(serde::Deserialize)]
+struct FoxgloveFix {
+    #[serde(with = "crate::model::time")]
+    timestamp: u64,
+    frame_id: String,
+    latitude: f64,
+    longitude: f64,
+    altitude: f64,
+    position_covariance: [f64; 9],
+    position_covariance_type: u8,
+}
+
+/// Ours first (full fields, validated), else Foxglove's own form.
+fn json_record<T: serde::de::DeserializeOwned, F: serde::de::DeserializeOwned>(
+    data: &[u8],
+    convert: impl Fn(F) -> std::result::Result<T, String>,
+) -> std::result::Result<T, String> {
+    serde_json::from_slice::<T>(data).or_else(|_| {
+        serde_json::from_slice::<F>(data)
+            .map_err(|e| e.to_string())
+            .and_then(convert)
+    })
+}
+
+/// The antenna of fixes on `topic`: `/gnss/NAME` names it, else the fix's frame.
+fn antenna_of(topic: &str, frame: &str) -> String {
+    match topic.strip_prefix(topics::GNSS_PREFIX) {
+        Some(name) if !name.is_empty() && !name.contains('/') => name.to_string(),
+        _ if !frame.is_empty() => frame.to_string(),
+        _ => "gnss".to_string(),
+    }
+}
+
+/// An MCAP: a `capture` recording or survey (our JSON channels), a Foxglove recording
+/// (`foxglove.LaserScan` / `foxglove.LocationFix` in JSON) or a ROS 2 recording (CDR).
+/// Channels of other schemas are listed as not read.
+fn read_mcap(rec: &mut Recording, name: &str, bytes: &[u8], options: &LogOptions) -> Result<()> {
     let file = SurveyFile::from_bytes(name, bytes)?;
     if let Some(t) = &file.truncated {
         rec.warnings.push(format!("{name}: {t}"));
+        rec.truncated = true;
     }
-    if file
+    if let Some(c) = file
         .channels
         .iter()
-        .any(|c| c.message_encoding == "cdr" || c.message_encoding == "protobuf")
+        .find(|c| c.message_encoding == "protobuf")
     {
         return Err(Error::file(
             name,
-            "ROS 2 (CDR) and protobuf MCAP channels are not read yet; convert them to \
-             foxglove JSON channels first",
+            format!(
+                "channel {} is protobuf ({}), which stopgo does not read; record it as JSON \
+                 or ROS 2 CDR",
+                c.topic, c.schema_name
+            ),
         ));
     }
-    let scans: Vec<Scan> = file.decode(topics::SCAN)?;
-    let n = scans.len();
-    rec.scans.extend(scans);
-    rec.markers
-        .extend(file.decode::<Station>(topics::STATIONS)?);
-    rec.odometry.extend(file.decode::<Odometry>(topics::ODOM)?);
-    for (antenna, fixes) in file.gnss()? {
-        rec.fixes.entry(antenna).or_default().extend(fixes);
+    let kinds: Vec<Option<McapChannel>> = file.channels.iter().map(McapChannel::of).collect();
+    let mut index = vec![0u64; file.channels.len()];
+    let mut skipped = BTreeMap::new();
+    let mut ignored: BTreeMap<&str, u64> = BTreeMap::new();
+    let mut odometry = Vec::new();
+    let (n_scans, n_markers) = (rec.scans.len(), rec.markers.len());
+    for m in &file.messages {
+        let channel = &file.channels[m.channel];
+        let record = index[m.channel];
+        index[m.channel] += 1;
+        let Some(kind) = kinds[m.channel] else {
+            *ignored.entry(&channel.topic).or_default() += 1;
+            continue;
+        };
+        let decoded: std::result::Result<(), String> = match kind {
+            McapChannel::Cdr(t) => ros::Reader::cdr(&m.data)
+                .and_then(|mut r| t.decode(&mut r))
+                .map(|d| match d {
+                    ros::Decodable::Scan(s) => rec.scans.push(s),
+                    ros::Decodable::Fix(Some(mut f)) => {
+                        f.antenna = antenna_of(&channel.topic, &f.antenna);
+                        rec.fixes.entry(f.antenna.clone()).or_default().push(f);
+                    }
+                    ros::Decodable::Fix(None) => {}
+                    ros::Decodable::Odometry(o) => odometry.extend(o),
+                }),
+            McapChannel::Scan => {
+                json_record(&m.data, FoxgloveScan::into_scan).map(|s| rec.scans.push(s))
+            }
+            McapChannel::Fix => json_record(&m.data, |f: FoxgloveFix| {
+                Ok(GnssFix {
+                    stamp_ns: f.timestamp,
+                    antenna: f.frame_id,
+                    latitude: f.latitude,
+                    longitude: f.longitude,
+                    altitude: f.altitude,
+                    position_covariance: f.position_covariance,
+                    position_covariance_type: f.position_covariance_type,
+                    quality: FixQuality::Single,
+                    satellites: 0,
+                    hdop: None,
+                    sentence: String::new(),
+                })
+            })
+            .map(|mut f: GnssFix| {
+                f.antenna = antenna_of(&channel.topic, &f.antenna);
+                rec.fixes.entry(f.antenna.clone()).or_default().push(f);
+            }),
+            McapChannel::Station => serde_json::from_slice::<Station>(&m.data)
+                .map(|s| rec.markers.push(s))
+                .map_err(|e| e.to_string()),
+            McapChannel::Odometry => serde_json::from_slice::<Odometry>(&m.data)
+                .map(|o| odometry.push(o))
+                .map_err(|e| e.to_string()),
+        };
+        if let Err(e) = decoded {
+            if !options.lenient {
+                return Err(Error::Record {
+                    path: name.to_string(),
+                    channel: channel.topic.clone(),
+                    record,
+                    message: format!(
+                        "does not fit {} ({}): {e}",
+                        channel.schema_name, channel.message_encoding
+                    ),
+                });
+            }
+            *skipped
+                .entry(format!("undecodable {}", channel.schema_name))
+                .or_default() += 1;
+        }
     }
-    rec.files.push((
-        name.to_string(),
-        format!("MCAP: {n} scans, {} markers", rec.markers.len()),
-    ));
+    count_skipped(rec, name, &skipped);
+    let mut summary = format!(
+        "MCAP: {} scans, {} odometry readings, {} markers",
+        rec.scans.len() - n_scans,
+        odometry.len(),
+        rec.markers.len() - n_markers
+    );
+    add_odometry(rec, odometry, options);
+    for (topic, n) in ignored {
+        summary.push_str(&format!("; {topic}: {n} messages not read"));
+    }
+    rec.files.push((name.to_string(), summary));
     Ok(())
 }
