@@ -5,6 +5,7 @@
 mod features;
 mod formats;
 mod harness;
+mod ingest;
 mod simulate;
 
 fn main() {
@@ -17,6 +18,7 @@ fn main() {
         }),
         ("formats::carmen", formats::carmen_parse),
         ("formats::nmea", formats::nmea_parse),
+        ("ingest", ingest::intel_per_scan),
     ];
     println!(
         "{:<58} {:>12} {:>12} {:>7}",

@@ -32,8 +32,8 @@ pub struct Recording {
     pub odometry: Vec<Odometry>,
     pub fixes: BTreeMap<String, Vec<GnssFix>>,
     pub headings: BTreeMap<String, Vec<GnssHeading>>,
-    /// (topic, line): NMEA text kept beside its decode.
-    pub raw: Vec<(String, RawLine)>,
+    /// (topic, lines) per file: NMEA text kept beside its decode.
+    pub raw: Vec<(String, Vec<RawLine>)>,
     pub control: Vec<ControlPoint>,
     /// Station markers from a `capture` recording.
     pub markers: Vec<Station>,
@@ -195,8 +195,7 @@ pub fn read_logs(inputs: &[(String, Vec<u8>)], options: &LogOptions) -> Result<R
                         .or_default()
                         .extend(log.headings);
                 }
-                rec.raw
-                    .extend(log.raw.into_iter().map(|l| (topic.clone(), l)));
+                rec.raw.push((topic, log.raw));
                 summary
             }
             Format::Gsi => {

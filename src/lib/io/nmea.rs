@@ -142,7 +142,7 @@ pub struct Vtg {
 
 /// One decoded sentence.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Sentence {
+pub enum Sentence<'a> {
     Gga(Gga),
     Gst(Gst),
     Rmc(Rmc),
@@ -151,12 +151,21 @@ pub enum Sentence {
     Zda(Zda),
     Gsa(Gsa),
     Vtg(Vtg),
-    /// A proprietary or unused sentence, by its type (`PSTI`, `GSV`, …).
-    Other(String),
+    /// A proprietary or unused sentence, by its type (`PSTI`, `GSV`, …), borrowed from
+    /// the line so that the many unused sentences of a log cost no allocation.
+    Other(&'a str),
 }
 
 /// Splits `$body*hh` into its fields after checking the checksum.
 pub fn fields(line: &str) -> Result<Vec<&str>, FieldError> {
+    let mut out = Vec::new();
+    fields_into(line, &mut out)?;
+    Ok(out)
+}
+
+/// As [`fields`], into a vector the caller reuses from line to line (no allocation per
+/// line when reading a log).
+pub fn fields_into<'a>(line: &'a str, out: &mut Vec<&'a str>) -> Result<(), FieldError> {
     let rest = line
         .strip_prefix('$')
         .ok_or_else(|| FieldError::new("a sentence starting with '$'", excerpt(line)))?;
@@ -175,14 +184,16 @@ pub fn fields(line: &str) -> Result<Vec<&str>, FieldError> {
             format!("{given:02X}"),
         ));
     }
-    Ok(body.split(',').collect())
+    out.clear();
+    out.extend(body.split(','));
+    Ok(())
 }
 
 /// Decodes a sentence (its checksum already checked by [`fields`]).
-pub fn decode(fields: &[&str]) -> Result<Sentence, FieldError> {
+pub fn decode<'a>(fields: &[&'a str]) -> Result<Sentence<'a>, FieldError> {
     let address = fields[0];
     if address.starts_with('P') || address.len() != 5 {
-        return Ok(Sentence::Other(address.to_string()));
+        return Ok(Sentence::Other(address));
     }
     Ok(match &address[2..] {
         "GGA" => Sentence::Gga(Gga::parse(fields)?),
@@ -208,7 +219,7 @@ pub fn decode(fields: &[&str]) -> Result<Sentence, FieldError> {
             course_true_deg: optional(fields, 1, "course, degrees")?,
             speed_knots: optional(fields, 5, "speed, knots")?,
         }),
-        other => Sentence::Other(other.to_string()),
+        other => Sentence::Other(other),
     })
 }
 
@@ -506,7 +517,7 @@ pub fn fix_quality(indicator: u8) -> FixQuality {
 struct Item<'a> {
     line: u64,
     text: &'a str,
-    sentence: Option<Sentence>,
+    sentence: Option<Sentence<'a>>,
 }
 
 /// Reads a log: `lines` are (1-based line number, text) as [`super::text::numbered`] gives.
@@ -518,6 +529,7 @@ pub fn read<'a>(
     let mut recovery = Recovery::new(name, options.lenient);
     let mut log = NmeaLog::default();
     let mut items = Vec::new();
+    let mut split = Vec::new();
     for (line, text) in lines {
         let t = text.trim();
         let sentence = if t.is_empty() {
@@ -528,7 +540,7 @@ pub fn read<'a>(
             }
             None
         } else {
-            match fields(t).and_then(|f| decode(&f)) {
+            match fields_into(t, &mut split).and_then(|()| decode(&split)) {
                 Ok(s) => Some(s),
                 Err(e) => {
                     let reason = if e.expected.starts_with("checksum") {
@@ -548,11 +560,13 @@ pub fn read<'a>(
         });
     }
     let stamps = epoch_stamps(name, &items, &mut recovery)?;
+    let source: std::sync::Arc<str> = name.into();
+    log.raw.reserve(items.len());
     for (i, item) in items.iter().enumerate() {
         let stamp_ns = stamps[i].unwrap_or(0);
         log.raw.push(RawLine {
             stamp_ns,
-            source: name.to_string(),
+            source: source.clone(),
             line: item.line,
             text: item.text.to_string(),
         });
@@ -581,7 +595,12 @@ pub fn read<'a>(
             Some(Sentence::Ths(t)) => {
                 push_heading(&mut log, stamps[i], &options.antenna, t.heading_deg, "THS")
             }
-            Some(Sentence::Other(kind)) => *log.unknown.entry(kind.clone()).or_default() += 1,
+            Some(Sentence::Other(kind)) => match log.unknown.get_mut(*kind) {
+                Some(n) => *n += 1,
+                None => {
+                    log.unknown.insert(kind.to_string(), 1);
+                }
+            },
             _ => {}
         }
     }

@@ -133,8 +133,8 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
     }
     products.extend(topics::ODOM, &rec.odometry)?;
     products.extend(topics::CONTROL, &rec.control)?;
-    for (topic, line) in &rec.raw {
-        products.push(topic, line)?;
+    for (topic, lines) in &rec.raw {
+        products.extend(topic, lines)?;
     }
     if let Some(crs) = &a.crs {
         products.set_survey("crs", crs.clone());
