@@ -5,6 +5,7 @@ mod util;
 mod features;
 mod formats;
 mod info;
+mod ingest;
 mod mcap_io;
 mod register;
 mod ros;

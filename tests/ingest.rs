@@ -1,0 +1,212 @@
+//! `stopgo ingest` through the real binary: bad input (exit codes, messages, nothing
+//! written on failure) and every sample survey's raw folder and real log, checked through
+//! `stopgo info --json`.
+
+use crate::util::{repo, stopgo};
+use predicates::prelude::*;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// A CARMEN log of `n` FLASER lines, 1 s apart, 5 beams each, no odometry.
+fn carmen(n: usize) -> String {
+    (0..n)
+        .map(|k| format!("FLASER 5 1.0 1.1 1.2 1.3 1.4 0 0 0 0 0 0 {k}.0 host {k}.0\n"))
+        .collect()
+}
+
+fn summary(survey: &Path) -> serde_json::Value {
+    let out = stopgo()
+        .args(["info", "--json"])
+        .arg(survey)
+        .assert()
+        .success();
+    serde_json::from_slice(&out.get_output().stdout).unwrap()
+}
+
+fn topics(v: &serde_json::Value) -> Vec<String> {
+    v["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["topic"].as_str().unwrap().to_string())
+        .collect()
+}
+
+#[test]
+fn malformed_line_stops_with_file_line_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("laser.clf");
+    let text = carmen(3).replace(
+        "FLASER 5 1.0 1.1 1.2 1.3 1.4 0 0 0 0 0 0 1.0",
+        "FLASER 5 1.0 1.1 x 1.3 1.4 0 0 0 0 0 0 1.0",
+    );
+    std::fs::write(&log, text).unwrap();
+    let out = dir.path().join("out.mcap");
+    stopgo()
+        .arg("ingest")
+        .arg(&log)
+        .arg("-o")
+        .arg(&out)
+        .assert()
+        .code(1)
+        .stderr(
+            predicate::str::starts_with(format!("error: {}:2: expected ", log.display()))
+                .and(predicate::str::contains("found 'x'")),
+        );
+    assert!(!out.exists(), "nothing is written on failure");
+
+    // Lenient: the bad line is skipped and counted, the rest written, exit 3.
+    stopgo()
+        .args(["ingest", "--lenient", "--stations", "per-scan"])
+        .arg(&log)
+        .arg("-o")
+        .arg(&out)
+        .assert()
+        .code(3)
+        .stderr(
+            predicate::str::contains("skipped 1 records")
+                .and(predicate::str::contains("1 records dropped")),
+        );
+    assert_eq!(summary(&out)["scans"], 2);
+}
+
+#[test]
+fn truncated_gzip_keeps_the_data_before_the_cut_and_exits_3() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+    gz.write_all(carmen(2000).as_bytes()).unwrap();
+    let bytes = gz.finish().unwrap();
+    let log = dir.path().join("laser.clf.gz");
+    std::fs::write(&log, &bytes[..bytes.len() / 2]).unwrap();
+    let out = dir.path().join("out.mcap");
+    stopgo()
+        .args(["ingest", "--stations", "per-scan"])
+        .arg(&log)
+        .arg("-o")
+        .arg(&out)
+        .assert()
+        .code(3)
+        .stderr(predicate::str::contains("ends early"));
+    let scans = summary(&out)["scans"].as_u64().unwrap();
+    assert!(scans > 0 && scans < 2000, "{scans}");
+}
+
+#[test]
+fn unknown_format_names_the_file_and_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let notes = dir.path().join("notes.txt");
+    std::fs::write(&notes, "station 1 by the gate\nstation 2 by the van\n").unwrap();
+    let out = dir.path().join("out.mcap");
+    stopgo()
+        .arg("ingest")
+        .arg(&notes)
+        .arg("-o")
+        .arg(&out)
+        .assert()
+        .code(1)
+        .stderr(predicate::str::starts_with(format!(
+            "error: {}: not a format",
+            notes.display()
+        )));
+    assert!(!out.exists());
+}
+
+fn ingest(args: &[&str], inputs: &[PathBuf]) -> (tempfile::TempDir, serde_json::Value) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("survey.mcap");
+    stopgo()
+        .arg("ingest")
+        .args(args)
+        .args(inputs)
+        .arg("-o")
+        .arg(&out)
+        .assert()
+        .success();
+    let v = summary(&out);
+    (dir, v)
+}
+
+#[test]
+fn yard_raw_folder_gives_7_stations_of_3_sweeps_with_both_antennas() {
+    let raw = |f: &str| repo("sample-data/yard/raw").join(f);
+    let (_dir, v) = ingest(
+        &[],
+        &[
+            raw("laser.scip"),
+            raw("gnss-scanner.nmea"),
+            raw("gnss-target.nmea"),
+        ],
+    );
+    assert_eq!(v["stations"], 7);
+    assert_eq!(
+        v["scans_per_station"],
+        serde_json::json!([3, 3, 3, 3, 3, 3, 3])
+    );
+    assert_eq!(v["scans"], 21);
+    let t = topics(&v);
+    for topic in [
+        "/gnss/scanner",
+        "/gnss/target",
+        "/gnss/scanner/heading",
+        "/stations",
+        "/scan",
+    ] {
+        assert!(t.iter().any(|x| x == topic), "{topic} missing from {t:?}");
+    }
+    assert!(
+        v["gnss"]["scanner"]["rtk-fixed"].as_u64().unwrap() > 0,
+        "{}",
+        v["gnss"]
+    );
+    assert!(
+        v["gnss"]["target"]["rtk-fixed"].as_u64().unwrap() > 0,
+        "{}",
+        v["gnss"]
+    );
+}
+
+#[test]
+fn interior_raw_log_gives_93_stations() {
+    let (_dir, v) = ingest(&[], &[repo("sample-data/interior/raw/laser.clf.gz")]);
+    assert_eq!(v["stations"], 93);
+    assert!(topics(&v).iter().any(|t| t == "/odom"));
+}
+
+#[test]
+fn intel_per_scan_gives_910_stations() {
+    let (_dir, v) = ingest(
+        &["--stations", "per-scan"],
+        &[repo("sample-data/real/carmen/intel-corrected.log.gz")],
+    );
+    assert_eq!(v["stations"], 910);
+    assert_eq!(v["beams_per_scan"], serde_json::json!([180, 180]));
+}
+
+#[test]
+fn gpsd_logs_ingest_with_every_fix() {
+    let nmea = |f: &str| repo("sample-data/real/nmea").join(f);
+    let (_dir, v) = ingest(
+        &["--gnss", &format!("rtk={}", nmea("nmea-rtk.log").display())],
+        &[nmea("nmea-rtk.log"), nmea("skytraq-PX1172RH_DS.log")],
+    );
+    // The fix counts the NMEA reader gives (itself checked against gpsd's decode).
+    for (antenna, file) in [("rtk", "nmea-rtk.log"), ("gnss", "skytraq-PX1172RH_DS.log")] {
+        let text = std::fs::read_to_string(nmea(file)).unwrap();
+        let log =
+            stopgo::io::nmea::read(file, stopgo::io::text::numbered(&text), &Default::default())
+                .unwrap();
+        let n: u64 = v["gnss"][antenna]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|c| c.as_u64().unwrap())
+            .sum();
+        assert_eq!(n, log.fixes.len() as u64, "{antenna}: {}", v["gnss"]);
+        assert!(n > 0);
+    }
+    assert!(
+        topics(&v).iter().any(|t| t == "/gnss/gnss/heading"),
+        "SkyTraq HDT heading"
+    );
+    assert!(topics(&v).iter().any(|t| t.starts_with("/raw/")));
+}
