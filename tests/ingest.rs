@@ -210,3 +210,72 @@ fn gpsd_logs_ingest_with_every_fix() {
     );
     assert!(topics(&v).iter().any(|t| t.starts_with("/raw/")));
 }
+
+#[test]
+fn csv_scans_wide_and_long_and_fixes() {
+    use stopgo::io::{csv, text::numbered};
+    use stopgo::model::FixQuality;
+    let wide = "time,start_angle,angle_step,range_0,range_1,range_2,range_max\n\
+                10.5,-1.0,0.5,1.25,0,2.5,4.0\n11.5,-1.0,0.5,1.0,1.5,3.0,4.0\n";
+    let long =
+        "# one scan of 3 beams\ntime,angle,range\n10.5,-1.0,1.25\n10.5,-0.5,0\n10.5,0.0,2.5\n";
+    let a = csv::read_scans("w.csv", numbered(wide), "laser").unwrap();
+    let b = csv::read_scans("l.csv", numbered(long), "laser").unwrap();
+    assert_eq!(a.len(), 2);
+    assert_eq!(b.len(), 1);
+    for s in [&a[0], &b[0]] {
+        assert_eq!(s.stamp_ns, 10_500_000_000);
+        assert_eq!((s.start_angle, s.angle_step), (-1.0, 0.5));
+        assert_eq!(s.ranges, vec![1.25, 0.0, 2.5]);
+        assert!(s.is_valid(0) && !s.is_valid(1));
+    }
+    assert_eq!((a[0].range_max, b[0].range_max), (4.0, 2.5));
+    let uneven = "time,angle,range\n1,0.0,1\n1,0.1,1\n1,0.3,1\n";
+    let e = csv::read_scans("u.csv", numbered(uneven), "laser")
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        "u.csv:4: expected evenly spaced beams, angle 0.200000 rad, found '0.3'"
+    );
+
+    let fixes = "time,latitude,longitude,height,quality,sigma_e,sigma_n,sigma_u\n\
+                 100,38.1,15.6,71.2,rtk-fixed,0.01,0.02,0.03\n101,38.1,15.6,71.2,5,,,\n";
+    let f = csv::read_fixes("f.csv", numbered(fixes), "rover").unwrap();
+    assert_eq!(
+        (f[0].quality, f[1].quality),
+        (FixQuality::RtkFixed, FixQuality::RtkFloat)
+    );
+    assert_eq!(f[0].sigma_en(), (0.01, 0.02));
+    assert!((f[0].position_covariance[8] - 9e-4).abs() < 1e-18);
+    assert_eq!(f[1].position_covariance_type, 0, "no σ: unknown");
+    let bad = fixes.replace("rtk-fixed", "great");
+    let e = csv::read_fixes("f.csv", numbered(&bad), "rover")
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("f.csv:2: expected a fix quality"), "{e}");
+}
+
+#[test]
+fn csv_logs_ingest_through_the_binary_by_content() {
+    let dir = tempfile::tempdir().unwrap();
+    let scans = dir.path().join("scans.txt");
+    let mut text = String::from("time,start_angle,angle_step,range_0,range_1,range_2\n");
+    for k in 0..6 {
+        // Two rests of three identical sweeps, 30 s apart.
+        let t = if k < 3 { k as f64 } else { 30.0 + k as f64 };
+        let r = if k < 3 { 2.0 } else { 3.0 };
+        text.push_str(&format!("{t},-1.0,1.0,{r},{r},{r}\n"));
+    }
+    std::fs::write(&scans, text).unwrap();
+    let fixes = dir.path().join("gnss-pole.csv");
+    std::fs::write(
+        &fixes,
+        "time,latitude,longitude,height,quality\n1,38.1,15.6,71.2,rtk-fixed\n",
+    )
+    .unwrap();
+    let (_d, v) = ingest(&["--stations", "gap=10"], &[scans, fixes]);
+    assert_eq!(v["scans"], 6);
+    assert_eq!(v["stations"], 2);
+    assert_eq!(v["gnss"]["pole"]["rtk-fixed"], 1);
+}

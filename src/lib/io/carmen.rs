@@ -11,7 +11,13 @@
 //!
 //! `FLASER`/`RLASER` carry no scan geometry. As CARMEN does for SICK scanners, 180·k or
 //! 180·k + 1 beams span 180° from −90° in steps of 1/k degree; any other count is taken
-//! as spread evenly over 180°.
+//! as spread evenly over 180°. Verified against data for k = 1 only: on the Intel log
+//! (180 beams) the reader gives −90° and 1° steps (`tests/formats.rs`,
+//! `intel_and_aces_logs`), and with that convention consecutive scans placed at their
+//! corrected poses overlap better than with the mirrored one (+90°, −1°) in at least 90 %
+//! of the pairs tested (`tests/features.rs`, `intel_beam_convention_fits_the_corrected_poses`).
+//! The 1/2° and 1/4° (k = 2, 4) and the 180·k + 1 layouts follow CARMEN's SICK driver
+//! but no real log of ours checks them.
 
 use super::text::{FieldError, Recovery, excerpt, field};
 use crate::error::Result;

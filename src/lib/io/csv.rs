@@ -5,10 +5,23 @@
 //! Control points: `id,x,y` required; `z`, `sigma_x`, `sigma_y`, `sigma_z`, `code`
 //! optional (m; a missing σ is 0, unknown). Perimeters: `id,x,y[,z]`, one row per vertex
 //! in order, consecutive rows with the same id forming one perimeter.
+//!
+//! Scans and fixes, for instruments without a driver (`time` is seconds, Unix or since
+//! the log's start; angles are radians, counter-clockwise; ranges metres, 0 = no return):
+//! - scans, wide: `time,start_angle,angle_step,range_0,…,range_N` (one row a scan;
+//!   optional `range_min`, `range_max`, default 0 and the row's longest range);
+//! - scans, long: `time,angle,range`, one row a beam, consecutive rows with the same time
+//!   forming a scan, its beams evenly spaced;
+//! - fixes: `time,latitude,longitude,height,quality[,sigma_e,sigma_n,sigma_u]`, degrees
+//!   WGS 84 and ellipsoidal metres; `quality` a name (`none`, `single`, `dgps`,
+//!   `rtk-float`, `rtk-fixed`) or a GGA indicator digit; the σ (m, east/north/up) give a
+//!   diagonal covariance, else it is unknown.
 
 use super::text::excerpt;
 use crate::error::{Error, Result};
-use crate::model::ControlPoint;
+use crate::model::gnss::covariance_type;
+use crate::model::time::from_seconds;
+use crate::model::{ControlPoint, FixQuality, GnssFix, Scan};
 
 /// A surveyed outline: ordered vertices (x, y, z), m.
 #[derive(Debug, Clone, PartialEq)]
@@ -246,4 +259,142 @@ pub fn read_geojson_perimeters(name: &str, text: &str) -> Result<Vec<Perimeter>>
         }
     }
     Ok(out)
+}
+
+/// Reads scans, wide or long form (see the module doc); `frame_id` names their frame.
+pub fn read_scans<'a>(
+    name: &str,
+    lines: impl IntoIterator<Item = (u64, &'a str)>,
+    frame_id: &str,
+) -> Result<Vec<Scan>> {
+    let (cols, rows) = rows(name, lines, &["time"])?;
+    let scan = |stamp_ns,
+                start_angle,
+                angle_step,
+                ranges: Vec<f32>,
+                min: Option<f32>,
+                max: Option<f32>| Scan {
+        stamp_ns,
+        frame_id: frame_id.to_string(),
+        start_angle,
+        angle_step,
+        range_max: max.unwrap_or_else(|| ranges.iter().copied().fold(0.0, f32::max)),
+        ranges,
+        intensities: Vec::new(),
+        range_min: min.unwrap_or(0.0),
+        range_sigma: Vec::new(),
+    };
+    let time = cols.index("time").unwrap_or_default();
+    if let (Some(angle), Some(range)) = (cols.index("angle"), cols.index("range")) {
+        // Long form: (time, first angle, step, ranges) per scan.
+        let mut out: Vec<(f64, f64, Option<f64>, Vec<f32>)> = Vec::new();
+        for (line, f) in &rows {
+            let t = number(name, *line, f, time, "time, s")?;
+            let a = number(name, *line, f, angle, "angle, rad")?;
+            let r = number(name, *line, f, range, "range, m")? as f32;
+            match out.last_mut() {
+                Some((t0, a0, step, ranges)) if *t0 == t => {
+                    let s = *step.get_or_insert(a - *a0);
+                    let expected = *a0 + s * ranges.len() as f64;
+                    if (a - expected).abs() > 1e-6 || s == 0.0 {
+                        return Err(Error::parse(
+                            name,
+                            *line,
+                            format!("evenly spaced beams, angle {expected:.6} rad"),
+                            format!("'{}'", f[angle]),
+                        ));
+                    }
+                    ranges.push(r);
+                }
+                _ => out.push((t, a, None, vec![r])),
+            }
+        }
+        return Ok(out
+            .into_iter()
+            .map(|(t, a, step, ranges)| {
+                scan(from_seconds(t), a, step.unwrap_or(0.0), ranges, None, None)
+            })
+            .collect());
+    }
+    let [start, step] = ["start_angle", "angle_step"].map(|c| cols.index(c));
+    let (Some(start), Some(step)) = (start, step) else {
+        return Err(Error::file(
+            name,
+            "a scan CSV needs the columns time,start_angle,angle_step,range_0,… or time,angle,range",
+        ));
+    };
+    let beams: Vec<usize> = (0..)
+        .map_while(|i| cols.index(&format!("range_{i}")))
+        .collect();
+    let [min, max] = ["range_min", "range_max"].map(|c| cols.index(c));
+    rows.iter()
+        .map(|(line, f)| {
+            let ranges = beams
+                .iter()
+                .map(|&i| number(name, *line, f, i, "range, m").map(|r| r as f32))
+                .collect::<Result<Vec<f32>>>()?;
+            Ok(scan(
+                from_seconds(number(name, *line, f, time, "time, s")?),
+                number(name, *line, f, start, "start_angle, rad")?,
+                number(name, *line, f, step, "angle_step, rad")?,
+                ranges,
+                optional(name, *line, f, min, "range_min, m")?.map(|v| v as f32),
+                optional(name, *line, f, max, "range_max, m")?.map(|v| v as f32),
+            ))
+        })
+        .collect()
+}
+
+/// A fix quality by name or GGA indicator digit.
+fn quality(s: &str) -> Option<FixQuality> {
+    FixQuality::ALL
+        .into_iter()
+        .find(|q| q.as_str() == s)
+        .or_else(|| s.parse().ok().map(super::nmea::fix_quality))
+}
+
+/// Reads fixes of the antenna `antenna` (see the module doc).
+pub fn read_fixes<'a>(
+    name: &str,
+    lines: impl IntoIterator<Item = (u64, &'a str)>,
+    antenna: &str,
+) -> Result<Vec<GnssFix>> {
+    let required = ["time", "latitude", "longitude", "height", "quality"];
+    let (cols, rows) = rows(name, lines, &required)?;
+    let [t, lat, lon, h, q] = required.map(|c| cols.index(c).unwrap_or_default());
+    let sigmas = ["sigma_e", "sigma_n", "sigma_u"].map(|c| cols.index(c));
+    rows.iter()
+        .map(|(line, f)| {
+            let quality = quality(f[q]).ok_or_else(|| {
+                Error::parse(
+                    name,
+                    *line,
+                    "a fix quality (none, single, dgps, rtk-float, rtk-fixed or 0–9)",
+                    format!("'{}'", f[q]),
+                )
+            })?;
+            let mut cov = [0.0; 9];
+            let mut kind = covariance_type::UNKNOWN;
+            let what = ["sigma_e, m", "sigma_n, m", "sigma_u, m"];
+            for (k, col) in sigmas.iter().enumerate() {
+                if let Some(s) = optional(name, *line, f, *col, what[k])? {
+                    cov[4 * k] = s * s;
+                    kind = covariance_type::DIAGONAL_KNOWN;
+                }
+            }
+            Ok(GnssFix {
+                stamp_ns: from_seconds(number(name, *line, f, t, "time, s")?),
+                antenna: antenna.to_string(),
+                latitude: number(name, *line, f, lat, "latitude, degrees")?,
+                longitude: number(name, *line, f, lon, "longitude, degrees")?,
+                altitude: number(name, *line, f, h, "height, m")?,
+                position_covariance: cov,
+                position_covariance_type: kind,
+                quality,
+                satellites: 0,
+                hdop: None,
+                sentence: "CSV".into(),
+            })
+        })
+        .collect()
 }

@@ -11,6 +11,10 @@ pub enum Format {
     Gsi,
     /// CSV with a header naming `id`, `x` and `y`.
     CsvPoints,
+    /// CSV with a header naming `time` and `range_0`, or `time`, `angle` and `range`.
+    CsvScans,
+    /// CSV with a header naming `time`, `latitude` and `longitude`.
+    CsvFixes,
     GeoJson,
 }
 
@@ -61,11 +65,15 @@ pub fn detect(text: &str) -> Option<Format> {
             .split(',')
             .map(|f| f.trim().to_ascii_lowercase())
             .collect();
-        if ["id", "x", "y"]
-            .iter()
-            .all(|c| header.iter().any(|h| h == c))
-        {
+        let has = |cols: &[&str]| cols.iter().all(|c| header.iter().any(|h| h == c));
+        if has(&["id", "x", "y"]) {
             return Some(Format::CsvPoints);
+        }
+        if has(&["time", "range_0"]) || has(&["time", "angle", "range"]) {
+            return Some(Format::CsvScans);
+        }
+        if has(&["time", "latitude", "longitude"]) {
+            return Some(Format::CsvFixes);
         }
     }
     None

@@ -53,7 +53,7 @@ impl Recording {
     }
 }
 
-/// The antenna of an NMEA file: `--gnss NAME=FILE`, else `gnss-NAME.*`, else `gnss`.
+/// The antenna of an NMEA or CSV fix file: `--gnss NAME=FILE`, else `gnss-NAME.*`, else `gnss`.
 fn antenna_name(path: &str, options: &LogOptions) -> String {
     if let Some(n) = options.antennas.get(path) {
         return n.clone();
@@ -210,6 +210,19 @@ pub fn read_logs(inputs: &[(String, Vec<u8>)], options: &LogOptions) -> Result<R
                 let n = points.len();
                 rec.control.extend(points);
                 format!("CSV: {n} control points")
+            }
+            Format::CsvScans => {
+                let scans = csv::read_scans(name, text.lines(), "laser")?;
+                let n = scans.len();
+                rec.scans.extend(scans);
+                format!("CSV: {n} scans")
+            }
+            Format::CsvFixes => {
+                let antenna = antenna_name(name, options);
+                let fixes = csv::read_fixes(name, text.lines(), &antenna)?;
+                let summary = format!("CSV ({antenna}): {} fixes", fixes.len());
+                rec.fixes.entry(antenna).or_default().extend(fixes);
+                summary
             }
             Format::GeoJson => {
                 return Err(Error::file(

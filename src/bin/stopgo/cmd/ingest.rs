@@ -16,7 +16,9 @@ use stopgo::stage::{Products, StageSpec, write_new};
 #[derive(Args)]
 #[command(
     after_help = "Formats are detected from content: CARMEN (.clf/.log, gzipped too), \
-    Hokuyo SCIP 2.0 captures, NMEA 0183, Leica GSI-8/16, CSV control points, ROS 1 bags \
+    Hokuyo SCIP 2.0 captures, NMEA 0183, Leica GSI-8/16, CSV control points, CSV scans \
+    (time,start_angle,angle_step,range_0,… or time,angle,range) and fixes \
+    (time,latitude,longitude,height,quality[,sigma_e,sigma_n,sigma_u]), ROS 1 bags \
     (LaserScan, NavSatFix, Odometry, /tf), and survey MCAP recordings from `stopgo capture`.\n\n\
 Examples:\n  \
     stopgo ingest raw/laser.scip raw/gnss-scanner.nmea raw/gnss-target.nmea -o survey.mcap\n  \
@@ -31,7 +33,7 @@ pub struct IngestArgs {
     #[arg(short, long, default_value = "-")]
     pub output: String,
     /// Force the format of every text input.
-    #[arg(long, value_parser = ["carmen", "scip", "nmea", "gsi", "csv"])]
+    #[arg(long, value_parser = ["carmen", "scip", "nmea", "gsi", "csv", "csv-scans", "csv-fixes"])]
     pub format: Option<String>,
     /// How to cut stations: auto, per-scan, markers, gap=SECONDS.
     #[arg(long, default_value = "auto")]
@@ -80,6 +82,8 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
             "scip" => Format::Scip,
             "nmea" => Format::Nmea,
             "gsi" => Format::Gsi,
+            "csv-scans" => Format::CsvScans,
+            "csv-fixes" => Format::CsvFixes,
             _ => Format::CsvPoints,
         }),
         antennas: BTreeMap::new(),
