@@ -279,3 +279,14 @@ fn csv_logs_ingest_through_the_binary_by_content() {
     assert_eq!(v["stations"], 2);
     assert_eq!(v["gnss"]["pole"]["rtk-fixed"], 1);
 }
+
+#[test]
+fn demo_bag_ingests_one_station_per_scan() {
+    let (_dir, v) = ingest(
+        &["--stations", "per-scan"],
+        &[repo("sample-data/real/rosbag/laser_scan_matcher_demo.bag")],
+    );
+    assert_eq!(v["scans"], 360);
+    assert_eq!(v["stations"], 360);
+    assert_eq!(v["beams_per_scan"], serde_json::json!([681, 681]));
+}
