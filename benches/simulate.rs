@@ -2,48 +2,26 @@
 
 use crate::harness::{best_of, report_time};
 use std::time::Duration;
-use stopgo::algo::simulate::{
-    Params, laser::LaserModel, motion::OdometryModel, simulate, stations_along,
-};
+use stopgo::algo::simulate::{Params, laser::LaserModel, motion::OdometryModel, simulate, stations_along};
 use stopgo::io::simulation::{Formats, files};
 use stopgo::io::world::{parse_waypoints, parse_world};
 
 pub fn run() {
     let root = env!("CARGO_MANIFEST_DIR");
-    let read =
-        |f: &str| std::fs::read_to_string(format!("{root}/sample-data/interior/{f}")).unwrap();
+    let read = |f: &str| std::fs::read_to_string(format!("{root}/sample-data/interior/{f}")).unwrap();
     let world = parse_world("world", &read("world.geojson"), None).unwrap();
     let path = parse_waypoints("path", &read("path.csv")).unwrap();
     let stations = stations_along(&path, 1.6, 5.0).unwrap();
     let mut params = Params::new(LaserModel::preset("bosch-3600").unwrap());
     params.odometry = Some(OdometryModel::default());
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .unwrap();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     let (t, sim) = pool.install(|| best_of(3, || simulate(&world, &stations, &params).unwrap()));
-    report_time(
-        "simulate interior/: ray casting + noise (1 core)",
-        t,
-        Duration::from_millis(1000),
-    );
-    let text = Formats {
-        scip: false,
-        gzip: false,
-        ..Formats::default()
-    };
+    report_time("simulate interior/: ray casting + noise (1 core)", t, Duration::from_millis(1000));
+    let text = Formats { scip: false, gzip: false, ..Formats::default() };
     let (t2, _) = best_of(3, || files(&sim, "", text).unwrap());
-    report_time(
-        "simulate interior/: + CARMEN/GSI/CSV text (1 core)",
-        t + t2,
-        Duration::from_millis(1000),
-    );
+    report_time("simulate interior/: + CARMEN/GSI/CSV text (1 core)", t + t2, Duration::from_millis(1000));
     let layout = params.laser.layout();
     let pose = stations[10].pose;
     let (t3, _) = best_of(20, || world.cast(&pose, &layout));
-    report_time(
-        "ray cast one 3600-beam scan",
-        t3,
-        Duration::from_micros(1000),
-    );
+    report_time("ray cast one 3600-beam scan", t3, Duration::from_micros(1000));
 }

@@ -6,8 +6,7 @@ use stopgo::model::{Constraint, Station, pose2, wrap_angle, xyt};
 
 /// Truth poses (x, y, heading) by station order, from `truth-poses.csv`.
 fn truth(sample: &str) -> Vec<[f64; 3]> {
-    let text = std::fs::read_to_string(repo(&format!("sample-data/{sample}/raw/truth-poses.csv")))
-        .unwrap();
+    let text = std::fs::read_to_string(repo(&format!("sample-data/{sample}/raw/truth-poses.csv"))).unwrap();
     text.lines()
         .skip(1)
         .map(|l| {
@@ -23,43 +22,16 @@ pub fn registered(sample: &str, ingest: &[&str]) -> SurveyFile {
     let s = dir.path().join("s.mcap");
     let f = dir.path().join("f.mcap");
     let r = dir.path().join("r.mcap");
-    stopgo()
-        .current_dir(repo(""))
-        .arg("ingest")
-        .args(ingest)
-        .arg("-o")
-        .arg(&s)
-        .assert()
-        .success();
-    stopgo()
-        .arg("features")
-        .arg(&s)
-        .arg("-o")
-        .arg(&f)
-        .assert()
-        .success();
-    let out = stopgo()
-        .arg("register")
-        .arg(&f)
-        .arg("-o")
-        .arg(&r)
-        .output()
-        .unwrap();
-    assert!(
-        matches!(out.status.code(), Some(0 | 3)),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    stopgo().current_dir(repo("")).arg("ingest").args(ingest).arg("-o").arg(&s).assert().success();
+    stopgo().arg("features").arg(&s).arg("-o").arg(&f).assert().success();
+    let out = stopgo().arg("register").arg(&f).arg("-o").arg(&r).output().unwrap();
+    assert!(matches!(out.status.code(), Some(0 | 3)), "{}", String::from_utf8_lossy(&out.stderr));
     SurveyFile::from_bytes("r", &std::fs::read(&r).unwrap()).unwrap()
 }
 
 /// Error of each constraint against the truth: (dx, dy, dθ) in the `from` frame, and the
 /// squared Mahalanobis distance under the constraint's own information.
-pub fn errors(
-    c: &[Constraint],
-    truth: &[[f64; 3]],
-    stations: &[Station],
-) -> Vec<([f64; 3], f64, bool)> {
+pub fn errors(c: &[Constraint], truth: &[[f64; 3]], stations: &[Station]) -> Vec<([f64; 3], f64, bool)> {
     let index = |id: u32| stations.iter().position(|s| s.id == id).unwrap();
     c.iter()
         .map(|c| {
@@ -87,12 +59,7 @@ fn interior_consecutive_pairs_to_a_millimetre_with_honest_covariance() {
     let e = errors(&constraints, &truth("interior"), &stations);
     let consecutive: Vec<_> = e.iter().filter(|x| x.2).collect();
     let pos = median(consecutive.iter().map(|x| x.0[0].hypot(x.0[1])).collect());
-    let ang = median(
-        consecutive
-            .iter()
-            .map(|x| x.0[2].abs().to_degrees())
-            .collect(),
-    );
+    let ang = median(consecutive.iter().map(|x| x.0[2].abs().to_degrees()).collect());
     let m2: Vec<f64> = e.iter().map(|x| x.1).collect();
     let mean_m2 = m2.iter().sum::<f64>() / m2.len() as f64;
     let within = m2.iter().filter(|&&m| m < 11.34).count() as f64 / m2.len() as f64;
@@ -108,32 +75,13 @@ fn interior_consecutive_pairs_to_a_millimetre_with_honest_covariance() {
     );
     let mut worst: Vec<_> = e.iter().zip(&constraints).collect();
     worst.sort_by(|a, b| b.0.1.total_cmp(&a.0.1));
-    for (x, c) in worst
-        .iter()
-        .filter(|(x, _)| x.2)
-        .take(6)
-        .chain(worst.iter().take(6))
-    {
+    for (x, c) in worst.iter().filter(|(x, _)| x.2).take(6).chain(worst.iter().take(6)) {
         eprintln!(
             "  {}→{} m²={:.1} err=({:.2} mm, {:.2} mm, {:.4}°) n={} ratio={:.2} s0={:.2} rms={:.2} mm deg={}",
-            c.from,
-            c.to,
-            x.1,
-            x.0[0] * 1e3,
-            x.0[1] * 1e3,
-            x.0[2].to_degrees(),
-            c.correspondences,
-            c.inlier_ratio,
-            c.s0,
-            c.rms * 1e3,
-            c.degenerate
+            c.from, c.to, x.1, x.0[0] * 1e3, x.0[1] * 1e3, x.0[2].to_degrees(), c.correspondences, c.inlier_ratio, c.s0, c.rms * 1e3, c.degenerate
         );
     }
-    assert_eq!(
-        consecutive.len(),
-        stations.len() - 1,
-        "every consecutive pair registered"
-    );
+    assert_eq!(consecutive.len(), stations.len() - 1, "every consecutive pair registered");
     assert!(pos < 1e-3, "median position error {pos}");
     assert!(ang < 0.01, "median angle error {ang}°");
     assert!(within > 0.95, "covariances honest: {within}");

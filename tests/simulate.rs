@@ -178,18 +178,11 @@ fn committed_sample_surveys_are_what_simulate_makes() {
         let dir = tempfile::tempdir().unwrap();
         simulate_sample(name, dir.path(), &[]);
         let committed = repo(&format!("sample-data/{name}/raw"));
-        assert_eq!(
-            listing(dir.path()),
-            listing(&committed),
-            "{name}: file list"
-        );
+        assert_eq!(listing(dir.path()), listing(&committed), "{name}: file list");
         for f in listing(&committed) {
             let a = std::fs::read(dir.path().join(&f)).unwrap();
             let b = std::fs::read(committed.join(&f)).unwrap();
-            assert!(
-                a == b,
-                "{name}/{f} differs from a fresh simulation (run `make sample-data`)"
-            );
+            assert!(a == b, "{name}/{f} differs from a fresh simulation (run `make sample-data`)");
         }
     }
 }
@@ -224,17 +217,10 @@ fn every_nmea_sentence_has_a_valid_checksum() {
 #[test]
 fn projection_round_trips_within_a_millimetre() {
     let p = Projection::new("EPSG:32633").unwrap();
-    for (x, y) in [
-        (558354.5, 4219450.8),
-        (500000.0, 4000000.0),
-        (280000.0, 5200000.0),
-    ] {
+    for (x, y) in [(558354.5, 4219450.8), (500000.0, 4000000.0), (280000.0, 5200000.0)] {
         let (lat, lon) = p.to_geographic(x, y).unwrap();
         let (x2, y2) = p.to_projected(lat, lon).unwrap();
-        assert!(
-            (x2 - x).abs() < 1e-3 && (y2 - y).abs() < 1e-3,
-            "({x}, {y}) → ({x2}, {y2})"
-        );
+        assert!((x2 - x).abs() < 1e-3 && (y2 - y).abs() < 1e-3, "({x}, {y}) → ({x2}, {y2})");
     }
 }
 
@@ -250,10 +236,7 @@ fn utm_scale_factor_and_convergence_at_the_yard() {
     // γ ≈ Δλ sin φ, east of the central meridian (15° E) positive.
     let (lat, lon) = p.to_geographic(x, y).unwrap();
     let approx = (lon - 15.0).to_radians() * lat.to_radians().sin();
-    assert!(
-        (gamma - approx).abs() < 1e-4,
-        "γ = {gamma}, approx {approx}"
-    );
+    assert!((gamma - approx).abs() < 1e-4, "γ = {gamma}, approx {approx}");
 }
 
 /// A noiseless receiver's NMEA, read back and projected, lands on the antenna's true
@@ -279,47 +262,28 @@ fn noiseless_gnss_lands_on_the_truth() {
     g.sigma_h = 0.0;
     g.sigma_v = 0.0;
     params.gnss = Some(g);
-    params.antennas = vec![Antenna {
-        name: "scanner".into(),
-        lever_arm: [0.0, 0.0, 0.0],
-    }];
+    params.antennas = vec![Antenna { name: "scanner".into(), lever_arm: [0.0, 0.0, 0.0] }];
     let sim = simulate(&world, &stations, &params).unwrap();
     let files = stopgo::io::simulation::files(
         &sim,
         "",
-        stopgo::io::simulation::Formats {
-            carmen: false,
-            scip: false,
-            truth: false,
-            ..Default::default()
-        },
+        stopgo::io::simulation::Formats { carmen: false, scip: false, truth: false, ..Default::default() },
     )
     .unwrap();
     let text = String::from_utf8(files[0].1.clone()).unwrap();
     let log = stopgo::io::nmea::read(
         "gnss",
         stopgo::io::text::numbered(&text),
-        &stopgo::io::nmea::NmeaOptions {
-            antenna: "scanner".into(),
-            lenient: false,
-        },
+        &stopgo::io::nmea::NmeaOptions { antenna: "scanner".into(), lenient: false },
     )
     .unwrap();
     let proj = Projection::new("EPSG:32633").unwrap();
     for st in &sim.stations {
         let mid = (st.start_ns + st.end_ns) / 2;
-        let fix = log
-            .fixes
-            .iter()
-            .min_by_key(|f| f.stamp_ns.abs_diff(mid))
-            .unwrap();
+        let fix = log.fixes.iter().min_by_key(|f| f.stamp_ns.abs_diff(mid)).unwrap();
         let (x, y) = proj.to_projected(fix.latitude, fix.longitude).unwrap();
         let t = st.pose.translation;
-        assert!(
-            (x - t.x).abs() < 1e-3 && (y - t.y).abs() < 1e-3,
-            "{}: ({x}, {y})",
-            st.name
-        );
+        assert!((x - t.x).abs() < 1e-3 && (y - t.y).abs() < 1e-3, "{}: ({x}, {y})", st.name);
     }
 }
 
@@ -336,10 +300,7 @@ fn scip_and_carmen_logs_hold_the_same_sweeps() {
     assert_eq!(s.scans.len(), 21);
     assert_eq!(s.scans.len(), c.scans.len());
     for (a, b) in s.scans.iter().zip(&c.scans) {
-        assert!(
-            a.scan.stamp_ns.abs_diff(b.scan.stamp_ns) < 1_000,
-            "same time to 1 µs"
-        );
+        assert!(a.scan.stamp_ns.abs_diff(b.scan.stamp_ns) < 1_000, "same time to 1 µs");
         assert!((a.scan.start_angle - b.scan.start_angle).abs() < 1e-9);
         assert!((a.scan.angle_step - b.scan.angle_step).abs() < 1e-9);
         for (ra, rb) in a.scan.ranges.iter().zip(&b.scan.ranges) {

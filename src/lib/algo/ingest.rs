@@ -177,25 +177,14 @@ pub fn fuse(sweeps: &[Scan]) -> Scan {
             let median = v[v.len() / 2];
             // A floor of 1 mm keeps returns that differ only by rounding.
             let limit = 4.0 * sigma.unwrap_or(0.0).max(1e-3);
-            let inliers: Vec<f64> = v
-                .iter()
-                .copied()
-                .filter(|x| (x - median).abs() <= limit)
-                .collect();
-            (
-                inliers.iter().sum::<f64>() / inliers.len() as f64,
-                inliers.len(),
-            )
+            let inliers: Vec<f64> = v.iter().copied().filter(|x| (x - median).abs() <= limit).collect();
+            (inliers.iter().sum::<f64>() / inliers.len() as f64, inliers.len())
         } else {
             (0.0, 0)
         };
         ranges[i] = mean as f32;
         if let Some(s) = sigma {
-            range_sigma.push(if used > 0 {
-                (s / (used as f64).sqrt()) as f32
-            } else {
-                0.0
-            });
+            range_sigma.push(if used > 0 { (s / (used as f64).sqrt()) as f32 } else { 0.0 });
         }
     }
     Scan {

@@ -11,15 +11,13 @@ use stopgo::model::{GnssHeading, Odometry, Station};
 use stopgo::stage::{Products, StageSpec, run_stage};
 
 #[derive(Args)]
-#[command(
-    after_help = "Priors: wheel odometry (/odom) when the survey has it, else GNSS \
+#[command(after_help = "Priors: wheel odometry (/odom) when the survey has it, else GNSS \
     (the scanner antenna's mean position per station, heading from HDT/THS or the arm's \
     second antenna), else none (identity).\n\n\
 Examples:\n  \
     stopgo register features.mcap -o constraints.mcap\n  \
     stopgo ingest raw/* | stopgo features | stopgo register | stopgo info -\n  \
-    stopgo register --weighting length --d-area 0.05 --d-line 0.02 in.mcap -o out.mcap"
-)]
+    stopgo register --weighting length --d-area 0.05 --d-line 0.02 in.mcap -o out.mcap")]
 pub struct RegisterArgs {
     /// Survey with /stations (`-` for stdin).
     #[arg(default_value = "-")]

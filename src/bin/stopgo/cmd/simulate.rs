@@ -13,9 +13,7 @@ use stopgo::io::simulation::{Formats, files};
 use stopgo::io::world::{parse_stations, parse_waypoints, parse_world};
 
 #[derive(Args)]
-#[command(
-    args_override_self = true,
-    after_help = "Laser presets (--laser):\n  \
+#[command(args_override_self = true, after_help = "Laser presets (--laser):\n  \
     bosch-3600  3600 beams over 360°, 0.05–7.5 m, σ = 2 mm (seed 001's prototype), 1 s a sweep\n  \
     urg-04lx    682 beams over 240°, 0.02–5.6 m, σ = 10 mm (Hokuyo URG-04LX), 0.1 s\n  \
     utm-30lx    1081 beams over 270°, 0.1–30 m, σ = 30 mm (Hokuyo UTM-30LX), 0.025 s\n\
@@ -28,8 +26,7 @@ Examples:\n  \
     stopgo simulate --world yard.geojson --stations stations.csv --laser utm-30lx \\\n      \
     --gnss rtk-fixed --arm 3 -o yard/\n  \
     stopgo simulate --world rooms.geojson --path path.csv --spacing 1.7 --laser bosch-3600 \\\n      \
-    --odometry robot --seed 7 -o interior/"
-)]
+    --odometry robot --seed 7 -o interior/")]
 pub struct SimulateArgs {
     /// The world: GeoJSON walls (LineString/Polygon) and obstacles (Point + radius).
     #[arg(long)]

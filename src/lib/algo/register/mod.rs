@@ -7,8 +7,8 @@ pub mod prior;
 
 use crate::algo::features;
 use crate::model::pose::mat3_to_array as mat3;
-use crate::model::wrap_angle;
 use crate::model::{Constraint, LineSegment, Pose2, Station, xyt};
+use crate::model::wrap_angle;
 use nalgebra::{Matrix3, Point2, Vector2, Vector3};
 use plicp::{LevelParams, Match, ScanPoint, Weighting, match_level, orientation_spread};
 use rayon::prelude::*;
@@ -92,26 +92,11 @@ impl Prior {
 }
 
 /// The covariance of composing a ∘ b from theirs (first-order SE(2) propagation).
-pub fn compose_covariance(
-    a: &Pose2,
-    ca: &Matrix3<f64>,
-    b: &Pose2,
-    cb: &Matrix3<f64>,
-) -> Matrix3<f64> {
+pub fn compose_covariance(a: &Pose2, ca: &Matrix3<f64>, b: &Pose2, cb: &Matrix3<f64>) -> Matrix3<f64> {
     let [_, _, ta] = xyt(a);
     let [xb, yb, _] = xyt(b);
     let (s, c) = ta.sin_cos();
-    let ja = Matrix3::new(
-        1.0,
-        0.0,
-        -s * xb - c * yb,
-        0.0,
-        1.0,
-        c * xb - s * yb,
-        0.0,
-        0.0,
-        1.0,
-    );
+    let ja = Matrix3::new(1.0, 0.0, -s * xb - c * yb, 0.0, 1.0, c * xb - s * yb, 0.0, 0.0, 1.0);
     let jb = Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
     ja * ca * ja.transpose() + jb * cb * jb.transpose()
 }
@@ -124,8 +109,7 @@ fn prior_disagreement(m: &Match, prior: &Prior) -> f64 {
     let [px, py, pt] = xyt(&prior.pose);
     let d = Vector3::new(x - px, y - py, wrap_angle(t - pt));
     let cov = m.covariance + prior.covariance;
-    cov.try_inverse()
-        .map_or(f64::INFINITY, |inv| (d.transpose() * inv * d)[0])
+    cov.try_inverse().map_or(f64::INFINITY, |inv| (d.transpose() * inv * d)[0])
 }
 
 /// χ²₃ at 99.9 %.
@@ -172,25 +156,15 @@ fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
                 .filter(|s| *s > 0.0)
                 .unwrap_or(p.range_sigma);
             let (s, c) = scan.bearing(i).sin_cos();
-            ScanPoint {
-                p: q,
-                var_range: sigma * sigma,
-                beam: Vector2::new(c, s),
-            }
+            ScanPoint { p: q, var_range: sigma * sigma, beam: Vector2::new(c, s) }
         })
         .collect();
     let mut sigmas: Vec<f64> = points.iter().map(|q| q.var_range.sqrt()).collect();
     sigmas.sort_by(f64::total_cmp);
-    let sigma = sigmas
-        .get(sigmas.len() / 2)
-        .copied()
-        .unwrap_or(p.range_sigma);
+    let sigma = sigmas.get(sigmas.len() / 2).copied().unwrap_or(p.range_sigma);
     let lines = (0..=p.halvings)
         .map(|k| {
-            let fp = features::Params {
-                d_line: p.d_line / f64::from(1u32 << k),
-                ..p.features.clone()
-            };
+            let fp = features::Params { d_line: p.d_line / f64::from(1u32 << k), ..p.features.clone() };
             features::extract(scan, p.range_sigma, &fp).lines
         })
         .collect();
@@ -229,10 +203,7 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
     let mut best: Option<Match> = None;
     for (k, lines) in from.lines.iter().enumerate() {
         let d_area = p.d_area / f64::from(1u32 << k);
-        let long: Vec<&LineSegment> = lines
-            .iter()
-            .filter(|l| l.length() >= p.min_segment_length)
-            .collect();
+        let long: Vec<&LineSegment> = lines.iter().filter(|l| l.length() >= p.min_segment_length).collect();
         // Stop before the thresholds cut into the noise or leave a direction unfixed.
         let enough = long.len() >= 3 && orientation_spread(&long) >= p.min_orientation_spread;
         if best.is_some() && (!enough || d_area < 4.0 * to.sigma.max(from.sigma)) {
@@ -267,10 +238,7 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
 
 fn constraint(from: &Prepared, to: &Prepared, m: &Match, method: &str) -> Constraint {
     let [x, y, theta] = xyt(&m.pose);
-    let info = m
-        .covariance
-        .try_inverse()
-        .unwrap_or_else(nalgebra::Matrix3::zeros);
+    let info = m.covariance.try_inverse().unwrap_or_else(nalgebra::Matrix3::zeros);
     Constraint {
         stamp_ns: to.stamp_ns,
         from: from.id,
@@ -342,11 +310,7 @@ pub fn register(
             cov = compose_covariance(&pose, &cov, step, step_cov);
             pose *= step;
         }
-        Prior {
-            pose,
-            covariance: cov,
-            source: "chain",
-        }
+        Prior { pose, covariance: cov, source: "chain" }
     };
     let mut loops = Vec::new();
     for i in 0..stations.len() {

@@ -76,10 +76,7 @@ fn xy(p: &Xy) -> Point2<f64> {
 impl<'a> SegmentIndex<'a> {
     fn new(lines: Vec<&'a LineSegment>, d_area: f64) -> Self {
         let cell = (4.0 * d_area).clamp(0.05, 1.0);
-        let (mut lo, mut hi) = (
-            Point2::new(f64::MAX, f64::MAX),
-            Point2::new(f64::MIN, f64::MIN),
-        );
+        let (mut lo, mut hi) = (Point2::new(f64::MAX, f64::MAX), Point2::new(f64::MIN, f64::MIN));
         for l in &lines {
             for p in [xy(&l.start), xy(&l.end)] {
                 lo = lo.inf(&p);
@@ -99,10 +96,7 @@ impl<'a> SegmentIndex<'a> {
             let reach = ((d_area / cell).ceil() as isize) + 1;
             for s in 0..=steps {
                 let p = a + (b - a) * (s as f64 / steps as f64);
-                let (cx, cy) = (
-                    ((p.x - origin.x) / cell) as isize,
-                    ((p.y - origin.y) / cell) as isize,
-                );
+                let (cx, cy) = (((p.x - origin.x) / cell) as isize, ((p.y - origin.y) / cell) as isize);
                 for dy in -reach..=reach {
                     for dx in -reach..=reach {
                         let (x, y) = (cx + dx, cy + dy);
@@ -120,14 +114,7 @@ impl<'a> SegmentIndex<'a> {
             c.sort_unstable();
             c.dedup();
         }
-        SegmentIndex {
-            lines,
-            origin,
-            cell,
-            cols,
-            rows,
-            cells,
-        }
+        SegmentIndex { lines, origin, cell, cols, rows, cells }
     }
 
     /// The nearest segment to `q` within `d_area` whose extent (padded by d_area) covers
@@ -200,9 +187,7 @@ pub fn match_level(
         let mut used = 0usize;
         for sp in points {
             let q = pose * sp.p;
-            let Some((k, d)) = index.nearest(&q, p.d_area) else {
-                continue;
-            };
+            let Some((k, d)) = index.nearest(&q, p.d_area) else { continue };
             let l = index.lines[k];
             let n = Vector2::new(l.alpha.cos(), l.alpha.sin());
             // ∂q/∂θ = R'(θ)·p
@@ -227,14 +212,7 @@ pub fn match_level(
 }
 
 /// Weight of one distance.
-fn weight(
-    sp: &ScanPoint,
-    n: &Vector2<f64>,
-    theta: f64,
-    l: &LineSegment,
-    s_max: f64,
-    w: Weighting,
-) -> f64 {
+fn weight(sp: &ScanPoint, n: &Vector2<f64>, theta: f64, l: &LineSegment, s_max: f64, w: Weighting) -> f64 {
     match w {
         Weighting::Length => l.length() / s_max,
         Weighting::Variance => {
@@ -282,13 +260,10 @@ fn statistics(
     let (mut vtpv, mut sum_d2, mut used) = (0.0, 0.0, 0usize);
     // Per segment: Σ w·a·∂d/∂(α, r), for the segments' own error (it is common to all
     // the points on one segment, so it does not average out).
-    let mut per_line: Vec<nalgebra::Matrix3x2<f64>> =
-        vec![nalgebra::Matrix3x2::zeros(); index.lines.len()];
+    let mut per_line: Vec<nalgebra::Matrix3x2<f64>> = vec![nalgebra::Matrix3x2::zeros(); index.lines.len()];
     for sp in points {
         let q = pose * sp.p;
-        let Some((k, d)) = index.nearest(&q, p.d_area) else {
-            continue;
-        };
+        let Some((k, d)) = index.nearest(&q, p.d_area) else { continue };
         let l = index.lines[k];
         let n = Vector2::new(l.alpha.cos(), l.alpha.sin());
         let t = Vector2::new(-l.alpha.sin(), l.alpha.cos());
@@ -316,11 +291,7 @@ fn statistics(
         let lambda = e.eigenvalues[i];
         let v = e.eigenvectors.column(i);
         // An unobserved direction gets a huge variance instead of a made-up small one.
-        let inv = if lambda > max * 1e-12 {
-            1.0 / lambda
-        } else {
-            1e6
-        };
+        let inv = if lambda > max * 1e-12 { 1.0 / lambda } else { 1e6 };
         h_inv += v * v.transpose() * inv;
     }
     let mut line_part = Matrix3::zeros();

@@ -85,11 +85,7 @@ pub fn odometry_covariance(rel: &Pose2) -> Matrix3<f64> {
 
 /// How far a GNSS guess may be off: a few centimetres, and the heading's error.
 pub fn gnss_covariance() -> Matrix3<f64> {
-    Matrix3::from_diagonal(&Vector3::new(
-        0.03f64.powi(2),
-        0.03f64.powi(2),
-        0.01f64.powi(2),
-    ))
+    Matrix3::from_diagonal(&Vector3::new(0.03f64.powi(2), 0.03f64.powi(2), 0.01f64.powi(2)))
 }
 
 /// No guess at all: anywhere within metres, any heading.
