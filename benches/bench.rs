@@ -6,6 +6,7 @@ mod adjust;
 mod features;
 mod formats;
 mod harness;
+mod ingest;
 mod register;
 mod simulate;
 
@@ -21,6 +22,7 @@ fn main() {
         ("formats::carmen", formats::carmen_parse),
         ("formats::nmea", formats::nmea_parse),
         ("register::global", register::global),
+        ("ingest", ingest::intel_per_scan),
     ];
     println!(
         "{:<58} {:>12} {:>12} {:>7}",
