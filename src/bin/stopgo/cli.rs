@@ -98,6 +98,8 @@ pub enum Command {
     Features(crate::cmd::features::FeaturesArgs),
     /// Global least-squares adjustment of the stations (or of a g2o pose graph).
     Adjust(crate::cmd::adjust::AdjustArgs),
+    /// Put the adjusted survey into a projected CRS from GNSS antennas and headings.
+    Georef(crate::cmd::georef::GeorefArgs),
     /// Print shell completions.
     Completions(crate::cmd::completions::CompletionsArgs),
     /// Write man pages for stopgo and every subcommand into a directory.

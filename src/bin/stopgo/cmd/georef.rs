@@ -1,0 +1,253 @@
+//! `stopgo georef`: the adjusted survey in a projected CRS, from the GNSS antennas at their
+//! lever arms and the dual-antenna headings.
+
+use crate::Outcome;
+use crate::cli::Context;
+use anyhow::Context as _;
+use clap::{Args, ValueEnum};
+use stopgo::algo::georef::{self, Input, Instruments, Method, Params};
+use stopgo::io::mcap::topics;
+use stopgo::io::path::write_file_atomic;
+use stopgo::io::{Input as InputFile, Output};
+use stopgo::model::{Constraint, FrameTransform, GnssFix, GnssHeading, PoseRecord, Station};
+use stopgo::stage::{Products, StageSpec, run_stage};
+
+/// Survey-metadata key of the instruments (lever arms) as JSON.
+const INSTRUMENTS_KEY: &str = "instruments";
+
+#[derive(Args)]
+#[command(after_help = "Examples:\n  \
+    stopgo adjust registered.mcap | stopgo georef --antenna scanner=0,0,0.25 --antenna target=3,0,0.25 -o georef.mcap\n  \
+    stopgo georef adjusted.mcap --crs EPSG:6707 --instruments trolley.json --report georef.json -v -o georef.mcap\n\n\
+    The stage reads /stations, /constraints, /poses (local, from adjust), /gnss/<antenna> \
+    and /gnss/<antenna>/heading; writes /poses and /tf in the CRS with covariances, the CRS \
+    and the instruments in the survey metadata. Lever arms are in the scanner frame (x \
+    forward, y left, z up), ground metres; without flags or a file they come from the \
+    survey's metadata. Exits with 3 when data snooping rejected an observation.")]
+pub struct GeorefArgs {
+    /// Survey file (`-` for stdin).
+    #[arg(default_value = "-")]
+    pub input: String,
+    /// Output survey (`-` for stdout).
+    #[arg(short, long, default_value = "-")]
+    pub output: String,
+    /// `auto` (WGS 84 / UTM zone of the fixes' centroid), `EPSG:…` or a PROJ string.
+    #[arg(long, default_value = "auto")]
+    pub crs: String,
+    /// An antenna's lever arm in the scanner frame, NAME=x,y,z (m); repeatable.
+    #[arg(long = "antenna", value_name = "NAME=X,Y,Z")]
+    pub antennas: Vec<String>,
+    /// JSON file {"antennas": {"NAME": [x, y, z], …}}; --antenna flags override it.
+    #[arg(long, value_name = "FILE.json")]
+    pub instruments: Option<String>,
+    /// Which result becomes /poses.
+    #[arg(long, value_enum, default_value_t = MethodArg::Joint)]
+    pub method: MethodArg,
+    /// Correlation time of the fixes' errors, s (Gauss-Markov; 0: white).
+    #[arg(long, value_name = "S", default_value_t = Params::default().positions.correlation_s)]
+    pub correlation: f64,
+    /// Ignore the dual-antenna headings.
+    #[arg(long)]
+    pub no_headings: bool,
+    /// Keep every observation (no data snooping).
+    #[arg(long)]
+    pub no_snooping: bool,
+    /// Write everything (means, rejected epochs, fits, residuals, statistics) as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<String>,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum MethodArg {
+    Joint,
+    Helmert,
+}
+
+fn parse_antenna(s: &str) -> anyhow::Result<(String, [f64; 3])> {
+    let (name, xyz) = s
+        .split_once('=')
+        .with_context(|| format!("--antenna {s}: expected NAME=X,Y,Z"))?;
+    let v: Vec<f64> = xyz
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--antenna {s}: X,Y,Z must be numbers (m)"))?;
+    match v[..] {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok((name.to_string(), [x, y, z])),
+        _ => anyhow::bail!("--antenna {s}: expected three numbers X,Y,Z (m)"),
+    }
+}
+
+fn read_instruments(path: &str) -> anyhow::Result<Instruments> {
+    let text = std::fs::read_to_string(path).map_err(|e| stopgo::Error::io(path, e))?;
+    serde_json::from_str(&text).map_err(|e| {
+        stopgo::Error::file(
+            path,
+            format!("line {}: not an instrument file ({e})", e.line()),
+        )
+        .into()
+    })
+}
+
+pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
+    let output = Output::from_arg(&args.output);
+    super::check_binary_output(&output)?;
+    let mut given = match &args.instruments {
+        Some(path) => read_instruments(path)?,
+        None => Instruments::default(),
+    };
+    for a in &args.antennas {
+        let (name, lever) = parse_antenna(a)?;
+        given.antennas.insert(name, lever);
+    }
+    let mut params = Params {
+        crs: args.crs.clone(),
+        instruments: given,
+        method: match args.method {
+            MethodArg::Joint => Method::Joint,
+            MethodArg::Helmert => Method::Helmert,
+        },
+        use_headings: !args.no_headings,
+        ..Params::default()
+    };
+    params.positions.correlation_s = args.correlation;
+    params.adjust.snooping = !args.no_snooping;
+    let spec = StageSpec::new("georef", &params).replacing(&[topics::POSES, topics::TF]);
+    let mut result = None;
+    let report = run_stage(&InputFile::from_arg(&args.input), &output, spec, |survey| {
+        let in_file = |e: stopgo::Error| stopgo::Error::file(&survey.source, e.to_string());
+        let mut params = params.clone();
+        if params.instruments.antennas.is_empty() {
+            if let Some(text) = survey.survey_metadata().get(INSTRUMENTS_KEY) {
+                params.instruments = serde_json::from_str(text).map_err(|e| {
+                    stopgo::Error::file(
+                        &survey.source,
+                        format!("metadata stopgo.survey/{INSTRUMENTS_KEY} is not an instrument record: {e}"),
+                    )
+                })?;
+            }
+        }
+        let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
+        let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS)?;
+        let local: Vec<PoseRecord> = survey.decode(topics::POSES)?;
+        if let Some(p) = local.iter().find(|p| p.frame_id != "local") {
+            return Err(stopgo::Error::file(
+                &survey.source,
+                format!(
+                    "/poses are in frame `{}`, not the local frame of `stopgo adjust`: georeference the adjusted survey, not a georeferenced one",
+                    p.frame_id
+                ),
+            ));
+        }
+        let gnss = survey.gnss()?;
+        let fixes: Vec<GnssFix> = gnss.into_values().flatten().collect();
+        let mut headings: Vec<GnssHeading> = Vec::new();
+        for t in survey.topics_under(topics::GNSS_PREFIX) {
+            if t.ends_with("/heading") {
+                headings.extend(survey.decode::<GnssHeading>(&t)?);
+            }
+        }
+        let input = Input {
+            stations: &stations,
+            constraints: &constraints,
+            local: &local,
+            fixes: &fixes,
+            headings: &headings,
+        };
+        let outcome = georef::georef(&input, &params).map_err(in_file)?;
+        let mut products = Products::new();
+        products.extend(topics::POSES, &outcome.poses)?;
+        let tf: Vec<FrameTransform> = outcome
+            .poses
+            .iter()
+            .zip(&outcome.heights)
+            .map(|(p, h)| {
+                let mut t = FrameTransform::of(p);
+                t.translation.z = *h;
+                t
+            })
+            .collect();
+        products.extend(topics::TF, &tf)?;
+        products.set_survey("crs", outcome.crs.clone());
+        products.set_survey(
+            INSTRUMENTS_KEY,
+            serde_json::to_string(&params.instruments).unwrap_or_default(),
+        );
+        products.warnings.extend(outcome.warnings.iter().cloned());
+        if let Some(j) = &outcome.joint {
+            products.dropped = j.adjustment.rejected.len() as u64;
+        }
+        result = Some(outcome);
+        Ok(products)
+    })?;
+    let o = result.expect("the stage ran");
+    if !ctx.quiet {
+        let joint = match &o.joint {
+            Some(j) => format!(
+                "joint s0 = {:.3} ({} observations, {} rejected)",
+                j.adjustment.s0,
+                j.adjustment.observations.len(),
+                j.adjustment.rejected.len()
+            ),
+            None => "no joint adjustment".into(),
+        };
+        let helmert = match &o.helmert_similarity {
+            Some(h) => format!(
+                "Helmert scale {:.7} (grid factor {:.7}), s0 {:.3}",
+                h.fit.scale,
+                o.scale_factor,
+                h.fit.s0.unwrap_or(f64::NAN)
+            ),
+            None => "no Helmert fit".into(),
+        };
+        eprintln!(
+            "georef: {} stations in {}, k = {:.7}, γ = {:.4}°; {joint}; {helmert}",
+            o.poses.len(),
+            o.crs,
+            o.scale_factor,
+            o.convergence.to_degrees()
+        );
+    }
+    if ctx.verbose > 0 && !ctx.quiet {
+        eprintln!("{}", residual_table(&o));
+    }
+    if let Some(path) = &args.report {
+        let text = serde_json::to_string_pretty(&o)? + "\n";
+        write_file_atomic(std::path::Path::new(path), text.as_bytes())?;
+    }
+    Ok(super::finish(ctx, &report))
+}
+
+/// The residuals of the result, one line per station and observation.
+fn residual_table(o: &georef::Outcome) -> String {
+    let (title, rows) = match (&o.joint, &o.helmert_rigid) {
+        (Some(j), _) if o.method == Method::Joint => ("joint adjustment", &j.residuals),
+        (_, Some(h)) => ("rigid Helmert fit", &h.residuals),
+        (Some(j), None) => ("joint adjustment", &j.residuals),
+        (None, None) => return "georef: no residuals".into(),
+    };
+    let mut s = format!(
+        "georef residuals ({title}), adjusted − observed:\n{:<8} {:<18} {:>9} {:>9} {:>7} {:>7} {:>6}\n",
+        "station", "observation", "vE/vθ", "vN", "|v|/σ", "w", "r"
+    );
+    for r in rows {
+        let heading = r.observation.starts_with("heading:");
+        let (a, b) = if heading {
+            (format!("{:.4}°", r.v[0].to_degrees()), String::new())
+        } else {
+            (format!("{:.4}", r.v[0]), format!("{:.4}", r.v[1]))
+        };
+        s += &format!(
+            "{:<8} {:<18} {:>9} {:>9} {:>7.2} {:>7} {:>6}{}\n",
+            r.name,
+            r.observation,
+            a,
+            b,
+            r.normalized,
+            r.w.map_or(String::new(), |w| format!("{w:.2}")),
+            r.redundancy.map_or(String::new(), |x| format!("{x:.2}")),
+            if r.rejected { "  rejected" } else { "" }
+        );
+    }
+    s
+}

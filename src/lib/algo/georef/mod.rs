@@ -1,0 +1,921 @@
+//! Georeferencing: GNSS antennas on the trolley (and a dual-antenna heading) put the
+//! adjusted local survey into a projected CRS.
+//!
+//! Each station's rest gives each antenna one position ([`mean`]: rejected float and
+//! multipath epochs, an honest covariance for correlated epochs) and, with a
+//! dual-antenna receiver, one true heading. Laser distances are ground distances and the
+//! grid is the projection's: every ground length (constraint, lever arm) is multiplied by
+//! the ground-to-grid factor k·R/(R+h), and true headings are turned to grid headings by
+//! the meridian convergence γ.
+//!
+//! Three results, all reported: the arm alone (seed 000: the scanner antenna's position
+//! and the direction to the target antenna, station by station), a Helmert fit of the
+//! local adjusted poses onto the antenna positions ([`helmert`], the check), and the
+//! joint adjustment of the registration's constraints with the antennas at their lever
+//! arms and the headings in one problem of the adjust engine, with data snooping — the
+//! default result.
+
+pub mod helmert;
+pub mod mean;
+
+use crate::algo::adjust::{self, Observation};
+use crate::error::{Error, Result};
+use crate::geo::Projection;
+use crate::model::pose::mat3_to_array;
+use crate::model::{Constraint, GnssFix, GnssHeading, PoseRecord, Station, gnss, wrap_angle};
+use mean::{Epoch, MeanParams, Rejected};
+use nalgebra::{Matrix2, Matrix3, Vector2};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashMap};
+
+/// Which result becomes `/poses`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Constraints, antennas and headings adjusted together.
+    Joint,
+    /// The local poses moved by the rigid Helmert fit (scale held at the grid factor).
+    Helmert,
+}
+
+/// The instruments on the trolley, as the `--instruments` file and the survey metadata
+/// (`instruments`) hold them.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Instruments {
+    /// Lever arm of each antenna's phase centre in the scanner frame (x forward, y left,
+    /// z up), ground metres.
+    pub antennas: BTreeMap<String, [f64; 3]>,
+}
+
+/// How the survey is georeferenced.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Params {
+    /// `auto` (the WGS 84 / UTM zone of the fixes' centroid), `EPSG:…` or a PROJ string.
+    pub crs: String,
+    pub instruments: Instruments,
+    pub method: Method,
+    /// Means of the fixes: correlation time of their errors (s), outlier test level.
+    pub positions: MeanParams,
+    /// Means of the headings; a moving baseline's noise is close to white.
+    pub headings: MeanParams,
+    /// σ (m, per horizontal axis; twice that vertically) of a fix whose covariance is unknown.
+    pub unknown_sigma_m: f64,
+    /// Least σ of one heading epoch, deg, when it is estimated from the epochs' spread.
+    pub heading_sigma_floor_deg: f64,
+    /// Fewest epochs a station mean needs, per antenna or heading.
+    pub min_epochs: usize,
+    /// Use the dual-antenna headings (`/gnss/<antenna>/heading`).
+    pub use_headings: bool,
+    /// The joint adjustment's engine.
+    pub adjust: adjust::Params,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            crs: "auto".into(),
+            instruments: Instruments::default(),
+            method: Method::Joint,
+            positions: MeanParams::default(),
+            headings: MeanParams {
+                correlation_s: 0.0,
+                ..MeanParams::default()
+            },
+            unknown_sigma_m: 0.05,
+            heading_sigma_floor_deg: 0.01,
+            min_epochs: 5,
+            use_headings: true,
+            adjust: adjust::Params::default(),
+        }
+    }
+}
+
+/// What georeferencing reads from the survey.
+#[derive(Debug, Clone, Copy)]
+pub struct Input<'a> {
+    pub stations: &'a [Station],
+    pub constraints: &'a [Constraint],
+    /// The adjusted local poses (`/poses` from `adjust`); may be empty.
+    pub local: &'a [PoseRecord],
+    /// Fixes of every antenna.
+    pub fixes: &'a [GnssFix],
+    /// Dual-antenna headings (their `antenna` is the primary one).
+    pub headings: &'a [GnssHeading],
+}
+
+/// One antenna's position at one station, in the CRS.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AntennaMean {
+    pub station: u32,
+    pub antenna: String,
+    pub x: f64,
+    pub y: f64,
+    /// Ellipsoidal height, m.
+    pub height: f64,
+    /// Covariance of (x, y, h), row-major, m².
+    pub covariance: Vec<f64>,
+    pub epochs: usize,
+    pub used: usize,
+    /// What the mean is worth in independent epochs.
+    pub effective_epochs: f64,
+    pub rejected: Vec<Rejected>,
+}
+
+/// One station's dual-antenna heading.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HeadingMean {
+    pub station: u32,
+    pub antenna: String,
+    /// Mean true heading of the baseline, deg clockwise from north.
+    pub true_heading_deg: f64,
+    /// Meridian convergence at the station, rad.
+    pub convergence: f64,
+    /// The trolley's grid heading θ it gives, rad counter-clockwise from grid east.
+    pub theta: f64,
+    pub sigma: f64,
+    pub epochs: usize,
+    pub used: usize,
+    pub effective_epochs: f64,
+    pub rejected: Vec<Rejected>,
+}
+
+/// One GNSS observation's residual in a fit or the adjustment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Residual {
+    pub station: u32,
+    pub name: String,
+    /// The antenna, or `heading:<antenna>`.
+    pub observation: String,
+    /// Adjusted − observed: (east, north) m, or (θ, 0) rad for a heading.
+    pub v: [f64; 2],
+    /// Mahalanobis norm √(vᵀC⁻¹v) in the observation's a-priori covariance.
+    pub normalized: f64,
+    /// Baarda's w and the redundancy number (joint adjustment only).
+    pub w: Option<f64>,
+    pub redundancy: Option<f64>,
+    pub rejected: bool,
+}
+
+/// A Helmert fit and its residual table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HelmertReport {
+    pub fit: helmert::Fit,
+    pub residuals: Vec<Residual>,
+}
+
+/// The joint adjustment.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct JointReport {
+    /// The engine's statistics (s0, global test, per observation), poses reduced by `origin`.
+    pub adjustment: adjust::Outcome,
+    /// Subtracted from the grid coordinates inside the adjustment, m.
+    pub origin: [f64; 2],
+    pub residuals: Vec<Residual>,
+    /// Constraints rejected by data snooping, as (from, to, w).
+    pub rejected_constraints: Vec<(u32, u32, f64)>,
+    pub poses: Vec<PoseRecord>,
+}
+
+/// The georeferenced survey.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Outcome {
+    pub crs: String,
+    pub method: Method,
+    /// Point scale factor k and convergence γ (rad) at the centroid.
+    pub point_scale: f64,
+    pub convergence: f64,
+    /// Mean ellipsoidal height of the scanner, m.
+    pub height: f64,
+    /// Ground-to-grid factor k·R/(R+h) at the centroid.
+    pub scale_factor: f64,
+    pub positions: Vec<AntennaMean>,
+    pub headings: Vec<HeadingMean>,
+    /// The arm alone, station by station (seed 000).
+    pub arm: Vec<PoseRecord>,
+    pub helmert_rigid: Option<HelmertReport>,
+    pub helmert_similarity: Option<HelmertReport>,
+    pub joint: Option<JointReport>,
+    /// The result of `method`, one per georeferenced station.
+    pub poses: Vec<PoseRecord>,
+    /// Ellipsoidal height of the scanner at each of `poses`, m.
+    pub heights: Vec<f64>,
+    pub warnings: Vec<String>,
+}
+
+/// EPSG code of the WGS 84 / UTM zone of a latitude/longitude (degrees), standard zones.
+pub fn utm_zone_crs(lat: f64, lon: f64) -> String {
+    let zone = (((lon + 180.0) / 6.0).floor() as i32).clamp(0, 59) + 1;
+    let base = if lat >= 0.0 { 32600 } else { 32700 };
+    format!("EPSG:{}", base + zone)
+}
+
+/// Gaussian mean radius √(M·N) of the WGS 84 ellipsoid at latitude φ (deg), m.
+fn mean_radius(lat_deg: f64) -> f64 {
+    let (m, n) = crate::algo::simulate::radii(lat_deg);
+    (m * n).sqrt()
+}
+
+fn rot(theta: f64) -> Matrix2<f64> {
+    let (s, c) = theta.sin_cos();
+    Matrix2::new(c, -s, s, c)
+}
+
+/// Ground-to-grid factor and convergence at a grid point, height h above the ellipsoid.
+fn factors(proj: &Projection, p: &Vector2<f64>, h: f64) -> Result<(f64, f64)> {
+    let (k, gamma) = proj.factors(p.x, p.y)?;
+    let (lat, _) = proj.to_geographic(p.x, p.y)?;
+    let r = mean_radius(lat);
+    Ok((k * r / (r + h), gamma))
+}
+
+fn quality_rank(q: gnss::FixQuality) -> u8 {
+    q as u8
+}
+
+/// The epochs of one antenna during one rest, projected.
+fn position_epochs(
+    proj: &Projection,
+    fixes: &[&GnssFix],
+    unknown_sigma: f64,
+) -> Result<Vec<Epoch<3>>> {
+    fixes
+        .iter()
+        .map(|f| {
+            let (x, y) = proj.to_projected(f.latitude, f.longitude)?;
+            let c = &f.position_covariance;
+            let known = f.position_covariance_type != gnss::covariance_type::UNKNOWN
+                && c[0] > 0.0
+                && c[4] > 0.0
+                && c[8] > 0.0;
+            let (sigma, correlation) = if known {
+                let s = [c[0].sqrt(), c[4].sqrt(), c[8].sqrt()];
+                ([s[0], s[1], s[2]], c[1] / (s[0] * s[1]))
+            } else {
+                ([unknown_sigma, unknown_sigma, 2.0 * unknown_sigma], 0.0)
+            };
+            Ok(Epoch {
+                stamp_ns: f.stamp_ns,
+                value: [x, y, f.altitude],
+                sigma,
+                correlation,
+                quality: quality_rank(f.quality),
+            })
+        })
+        .collect()
+}
+
+/// Resolves `auto` to the UTM zone of the fixes' centroid.
+fn resolve_crs(crs: &str, fixes: &[GnssFix]) -> String {
+    if crs != "auto" {
+        return crs.to_string();
+    }
+    let n = fixes.len() as f64;
+    let lat = fixes.iter().map(|f| f.latitude).sum::<f64>() / n;
+    let lon = fixes.iter().map(|f| f.longitude).sum::<f64>() / n;
+    utm_zone_crs(lat, lon)
+}
+
+/// The antenna nearest the scanner (the pose's position) and the one farthest from it
+/// (the arm's target).
+fn primary_and_secondary(instruments: &Instruments) -> (Option<String>, Option<String>) {
+    let dist = |l: &[f64; 3]| l[0].hypot(l[1]);
+    let mut by_distance: Vec<(&String, f64)> = instruments
+        .antennas
+        .iter()
+        .map(|(n, l)| (n, dist(l)))
+        .collect();
+    by_distance.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let primary = by_distance.first().map(|a| a.0.clone());
+    let secondary = (by_distance.len() >= 2).then(|| by_distance[by_distance.len() - 1].0.clone());
+    (primary, secondary)
+}
+
+/// Georeferences the survey.
+///
+/// # Errors
+/// When there are no fixes, an antenna with fixes has no lever arm, PROJ cannot use the
+/// CRS, no station can be placed, or the joint adjustment fails.
+pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
+    if input.fixes.is_empty() {
+        return Err(Error::Invalid(
+            "georef: the survey has no GNSS fixes (/gnss/<antenna>)".into(),
+        ));
+    }
+    let mut by_antenna: BTreeMap<&str, Vec<&GnssFix>> = BTreeMap::new();
+    for f in input.fixes {
+        by_antenna.entry(f.antenna.as_str()).or_default().push(f);
+    }
+    let levers = &params.instruments.antennas;
+    if let Some(a) = by_antenna.keys().find(|a| !levers.contains_key(**a)) {
+        return Err(Error::Invalid(format!(
+            "georef: antenna `{a}` has fixes on /gnss/{a} but no lever arm: give --antenna {a}=X,Y,Z or --instruments FILE.json"
+        )));
+    }
+    let crs = resolve_crs(&params.crs, input.fixes);
+    let proj = Projection::new(&crs)?;
+    let mut warnings = Vec::new();
+
+    // Station means of every antenna.
+    let mut positions = Vec::new();
+    for s in input.stations {
+        for (antenna, fixes) in &by_antenna {
+            let rest: Vec<&GnssFix> = fixes
+                .iter()
+                .copied()
+                .filter(|f| s.contains(f.stamp_ns))
+                .collect();
+            if rest.is_empty() {
+                continue;
+            }
+            let epochs = position_epochs(&proj, &rest, params.unknown_sigma_m)?;
+            match mean::mean(&epochs, &params.positions) {
+                Some(m) if m.used >= params.min_epochs => positions.push(AntennaMean {
+                    station: s.id,
+                    antenna: antenna.to_string(),
+                    x: m.value[0],
+                    y: m.value[1],
+                    height: m.value[2],
+                    covariance: m.covariance,
+                    epochs: epochs.len(),
+                    used: m.used,
+                    effective_epochs: m.effective_epochs,
+                    rejected: m.rejected,
+                }),
+                _ => warnings.push(format!(
+                    "georef: station {} ({}), antenna {antenna}: fewer than {} usable epochs of {}; left out",
+                    s.id, s.name, params.min_epochs, epochs.len()
+                )),
+            }
+        }
+    }
+    if positions.is_empty() {
+        return Err(Error::Invalid(
+            "georef: no station has GNSS fixes during its rest (check /stations against /gnss/* times)".into(),
+        ));
+    }
+    let (primary, secondary) = primary_and_secondary(&params.instruments);
+    let lever = |a: &str| levers.get(a).copied().unwrap_or([0.0; 3]);
+    let n = positions.len() as f64;
+    let centroid = Vector2::new(
+        positions.iter().map(|p| p.x).sum::<f64>() / n,
+        positions.iter().map(|p| p.y).sum::<f64>() / n,
+    );
+    let height = positions
+        .iter()
+        .map(|p| p.height - lever(&p.antenna)[2])
+        .sum::<f64>()
+        / n;
+    let (point_scale, convergence) = proj.factors(centroid.x, centroid.y)?;
+    let (scale_factor, _) = factors(&proj, &centroid, height)?;
+    let find = |station: u32, antenna: &str| {
+        positions
+            .iter()
+            .find(|p| p.station == station && p.antenna == antenna)
+    };
+    // Station position for the local factors: its primary antenna, else any.
+    let station_point = |station: u32| {
+        primary
+            .as_deref()
+            .and_then(|a| find(station, a))
+            .or_else(|| positions.iter().find(|p| p.station == station))
+            .map(|p| Vector2::new(p.x, p.y))
+    };
+
+    // Dual-antenna headings.
+    let mut headings = Vec::new();
+    if params.use_headings && !input.headings.is_empty() {
+        let mut by_receiver: BTreeMap<&str, Vec<&GnssHeading>> = BTreeMap::new();
+        for h in input.headings {
+            by_receiver.entry(h.antenna.as_str()).or_default().push(h);
+        }
+        for (antenna, series) in &by_receiver {
+            // The baseline points from this antenna to the other of the arm.
+            let other = if Some(antenna.to_string()) == secondary {
+                primary.clone()
+            } else {
+                secondary.clone()
+            };
+            let baseline = match (
+                levers.get(*antenna),
+                other.as_deref().and_then(|o| levers.get(o)),
+            ) {
+                (Some(a), Some(b)) => (b[1] - a[1]).atan2(b[0] - a[0]),
+                _ => {
+                    warnings.push(format!(
+                        "georef: headings of {antenna}: no second antenna with a lever arm, the baseline is taken along the scanner's x axis"
+                    ));
+                    0.0
+                }
+            };
+            for s in input.stations {
+                let rest: Vec<&GnssHeading> = series
+                    .iter()
+                    .copied()
+                    .filter(|h| s.contains(h.stamp_ns))
+                    .collect();
+                if rest.is_empty() {
+                    continue;
+                }
+                let values: Vec<f64> = rest.iter().map(|h| h.heading_deg.to_radians()).collect();
+                let reference = values
+                    .iter()
+                    .map(|v| v.sin())
+                    .sum::<f64>()
+                    .atan2(values.iter().map(|v| v.cos()).sum());
+                let unwrapped: Vec<f64> = values
+                    .iter()
+                    .map(|v| reference + wrap_angle(v - reference))
+                    .collect();
+                let spread =
+                    mean::robust_sigma(&unwrapped).max(params.heading_sigma_floor_deg.to_radians());
+                let epochs: Vec<Epoch<1>> = rest
+                    .iter()
+                    .zip(&unwrapped)
+                    .map(|(h, &v)| Epoch {
+                        stamp_ns: h.stamp_ns,
+                        value: [v],
+                        sigma: [h.sigma_deg.map_or(spread, |d| d.to_radians().max(1e-9))],
+                        correlation: 0.0,
+                        quality: 1,
+                    })
+                    .collect();
+                let Some(m) =
+                    mean::mean(&epochs, &params.headings).filter(|m| m.used >= params.min_epochs)
+                else {
+                    warnings.push(format!(
+                        "georef: station {} ({}), headings of {antenna}: fewer than {} usable epochs; left out",
+                        s.id, s.name, params.min_epochs
+                    ));
+                    continue;
+                };
+                let gamma = match station_point(s.id) {
+                    Some(p) => proj.factors(p.x, p.y)?.1,
+                    None => convergence,
+                };
+                let azimuth = m.value[0];
+                headings.push(HeadingMean {
+                    station: s.id,
+                    antenna: antenna.to_string(),
+                    true_heading_deg: azimuth.to_degrees().rem_euclid(360.0),
+                    convergence: gamma,
+                    // Grid azimuth A − γ, counted from grid east counter-clockwise.
+                    theta: wrap_angle(std::f64::consts::FRAC_PI_2 - (azimuth - gamma) - baseline),
+                    sigma: m.covariance[0].sqrt(),
+                    epochs: epochs.len(),
+                    used: m.used,
+                    effective_epochs: m.effective_epochs,
+                    rejected: m.rejected,
+                });
+            }
+        }
+    }
+
+    let station_index: HashMap<u32, usize> = input
+        .stations
+        .iter()
+        .enumerate()
+        .map(|(k, s)| (s.id, k))
+        .collect();
+    let station_k = |station: u32| -> Result<f64> {
+        match station_point(station) {
+            Some(p) => Ok(factors(&proj, &p, height)?.0),
+            None => Ok(scale_factor),
+        }
+    };
+
+    // The arm alone: station by station.
+    let mut arm = Vec::new();
+    for s in input.stations {
+        let Some(p1name) = primary.as_deref() else {
+            break;
+        };
+        let Some(p1) = find(s.id, p1name) else {
+            continue;
+        };
+        let k = station_k(s.id)?;
+        let l1 = Vector2::new(lever(p1name)[0], lever(p1name)[1]) * k;
+        let c1 = cov2(&p1.covariance);
+        let q1 = Vector2::new(p1.x, p1.y);
+        let two = secondary
+            .as_deref()
+            .and_then(|n| find(s.id, n).map(|p| (n, p)));
+        let (theta, jac, cov_in): (f64, nalgebra::SMatrix<f64, 3, 4>, nalgebra::Matrix4<f64>) =
+            if let Some((n2, p2)) = two {
+                let l2 = Vector2::new(lever(n2)[0], lever(n2)[1]) * k;
+                let d = Vector2::new(p2.x, p2.y) - q1;
+                let beta = (l2 - l1).y.atan2((l2 - l1).x);
+                let theta = wrap_angle(d.y.atan2(d.x) - beta);
+                let g = Vector2::new(-d.y, d.x) / d.norm_squared();
+                let jrl = Matrix2::new(0.0, -1.0, 1.0, 0.0) * rot(theta) * l1;
+                // t = q1 − R(θ)·l1, θ = atan2(q2 − q1) − β.
+                let mut j = nalgebra::SMatrix::<f64, 3, 4>::zeros();
+                let dt1 = Matrix2::identity() + jrl * g.transpose();
+                let dt2 = -(jrl * g.transpose());
+                j.fixed_view_mut::<2, 2>(0, 0).copy_from(&dt1);
+                j.fixed_view_mut::<2, 2>(0, 2).copy_from(&dt2);
+                j.fixed_view_mut::<1, 2>(2, 0).copy_from(&(-g.transpose()));
+                j.fixed_view_mut::<1, 2>(2, 2).copy_from(&g.transpose());
+                let mut c = nalgebra::Matrix4::zeros();
+                c.fixed_view_mut::<2, 2>(0, 0).copy_from(&c1);
+                c.fixed_view_mut::<2, 2>(2, 2)
+                    .copy_from(&cov2(&p2.covariance));
+                (theta, j, c)
+            } else if let Some(h) = headings.iter().find(|h| h.station == s.id) {
+                let jrl = Matrix2::new(0.0, -1.0, 1.0, 0.0) * rot(h.theta) * l1;
+                let mut j = nalgebra::SMatrix::<f64, 3, 4>::zeros();
+                j.fixed_view_mut::<2, 2>(0, 0)
+                    .copy_from(&Matrix2::identity());
+                j.fixed_view_mut::<2, 1>(0, 2).copy_from(&(-jrl));
+                j[(2, 2)] = 1.0;
+                let mut c = nalgebra::Matrix4::zeros();
+                c.fixed_view_mut::<2, 2>(0, 0).copy_from(&c1);
+                c[(2, 2)] = h.sigma * h.sigma;
+                c[(3, 3)] = 1.0;
+                (h.theta, j, c)
+            } else {
+                continue;
+            };
+        let t = q1 - rot(theta) * l1;
+        let cov = jac * cov_in * jac.transpose();
+        arm.push(record(s, &crs, [t.x, t.y, theta], &cov));
+    }
+
+    // The Helmert fits of the local poses onto the antennas.
+    let local: HashMap<u32, &PoseRecord> = input.local.iter().map(|p| (p.station, p)).collect();
+    let mut pairs = Vec::new();
+    let mut pair_of = Vec::new();
+    for p in &positions {
+        let Some(l) = local.get(&p.station) else {
+            continue;
+        };
+        let lv = lever(&p.antenna);
+        pairs.push(helmert::Pair {
+            local: Vector2::new(l.x, l.y) + rot(l.theta) * Vector2::new(lv[0], lv[1]),
+            grid: Vector2::new(p.x, p.y),
+            covariance: cov2(&p.covariance),
+        });
+        pair_of.push(p);
+    }
+    let helmert_report = |fit: helmert::Fit| {
+        let residuals = fit
+            .residuals
+            .iter()
+            .zip(&pairs)
+            .zip(&pair_of)
+            .map(|((v, pair), p)| {
+                let vv = -Vector2::new(v[0], v[1]);
+                Residual {
+                    station: p.station,
+                    name: station_name(input.stations, &station_index, p.station),
+                    observation: p.antenna.clone(),
+                    v: [vv.x, vv.y],
+                    normalized: mahalanobis(&vv, &pair.covariance),
+                    w: None,
+                    redundancy: None,
+                    rejected: false,
+                }
+            })
+            .collect();
+        HelmertReport { fit, residuals }
+    };
+    let helmert_rigid = helmert::fit(&pairs, Some(scale_factor)).map(helmert_report);
+    let helmert_similarity = helmert::fit(&pairs, None).map(helmert_report);
+    if !input.local.is_empty() && helmert_rigid.is_none() {
+        warnings.push(
+            "georef: too few antenna positions on adjusted stations for a Helmert fit".into(),
+        );
+    }
+    let helmert_poses: Vec<PoseRecord> = match &helmert_rigid {
+        Some(h) => input
+            .stations
+            .iter()
+            .filter_map(|s| local.get(&s.id).map(|l| (s, l)))
+            .map(|(s, l)| helmert_pose(s, l, &h.fit, &crs))
+            .collect(),
+        None => Vec::new(),
+    };
+
+    // The joint adjustment (only the check when the Helmert result is asked for).
+    let joint = joint(
+        input,
+        params,
+        &JointSetup {
+            crs: &crs,
+            proj: &proj,
+            height,
+            positions: &positions,
+            headings: &headings,
+            initial: if helmert_poses.is_empty() {
+                &arm
+            } else {
+                &helmert_poses
+            },
+            fallback: &arm,
+            lever: &lever,
+            station_index: &station_index,
+        },
+    );
+    let joint = match joint {
+        Ok(j) => j,
+        Err(e) if params.method == Method::Helmert => {
+            warnings.push(format!("georef: no joint adjustment: {e}"));
+            None
+        }
+        Err(e) => return Err(e),
+    };
+    if let Some(j) = &joint {
+        for (from, to, w) in &j.rejected_constraints {
+            warnings.push(format!(
+                "georef: constraint {from} → {to} rejected by data snooping (w = {w:.2})"
+            ));
+        }
+        for r in j.residuals.iter().filter(|r| r.rejected) {
+            warnings.push(format!(
+                "georef: station {} ({}), {} rejected by data snooping (w = {:.2})",
+                r.station,
+                r.name,
+                r.observation,
+                r.w.unwrap_or(f64::NAN)
+            ));
+        }
+    }
+    for p in &positions {
+        let count = |reason| p.rejected.iter().filter(|r| r.reason == reason).count();
+        let (q, o) = (count(mean::Reason::Quality), count(mean::Reason::Outlier));
+        if q + o > 0 {
+            warnings.push(format!(
+                "georef: station {} ({}), antenna {}: {} of {} epochs rejected ({q} of lower fix quality, {o} outliers)",
+                p.station,
+                station_name(input.stations, &station_index, p.station),
+                p.antenna,
+                q + o,
+                p.epochs
+            ));
+        }
+    }
+    let poses = match (params.method, &joint) {
+        (Method::Joint, Some(j)) => j.poses.clone(),
+        (Method::Joint, None) => {
+            return Err(Error::Invalid(
+                "georef: the joint adjustment has nothing to adjust (no station with both a position and a heading or constraints)".into(),
+            ));
+        }
+        (Method::Helmert, _) if helmert_poses.is_empty() => {
+            return Err(Error::Invalid(
+                "georef: --method helmert needs the adjusted local poses (/poses from `stopgo adjust`) on at least two stations with fixes".into(),
+            ));
+        }
+        (Method::Helmert, _) => helmert_poses,
+    };
+    let heights = poses
+        .iter()
+        .map(|p| {
+            positions
+                .iter()
+                .filter(|m| m.station == p.station)
+                .map(|m| m.height - lever(&m.antenna)[2])
+                .next()
+                .unwrap_or(height)
+        })
+        .collect();
+    Ok(Outcome {
+        crs,
+        method: params.method,
+        point_scale,
+        convergence,
+        height,
+        scale_factor,
+        positions,
+        headings,
+        arm,
+        helmert_rigid,
+        helmert_similarity,
+        joint,
+        poses,
+        heights,
+        warnings,
+    })
+}
+
+fn cov2(c: &[f64]) -> Matrix2<f64> {
+    Matrix2::new(c[0], c[1], c[3], c[4])
+}
+
+fn mahalanobis(v: &Vector2<f64>, c: &Matrix2<f64>) -> f64 {
+    c.try_inverse().map_or(f64::NAN, |w| v.dot(&(w * v)).sqrt())
+}
+
+fn station_name(stations: &[Station], index: &HashMap<u32, usize>, id: u32) -> String {
+    index
+        .get(&id)
+        .map_or_else(|| format!("S{id}"), |&k| stations[k].name.clone())
+}
+
+fn record(s: &Station, crs: &str, p: [f64; 3], cov: &Matrix3<f64>) -> PoseRecord {
+    PoseRecord {
+        stamp_ns: s.start_ns,
+        station: s.id,
+        name: s.name.clone(),
+        frame_id: crs.to_string(),
+        x: p[0],
+        y: p[1],
+        theta: wrap_angle(p[2]),
+        covariance: mat3_to_array(cov),
+    }
+}
+
+/// A local pose moved by a rigid fit, its covariance carried through (the fit's own
+/// uncertainty added).
+fn helmert_pose(s: &Station, l: &PoseRecord, fit: &helmert::Fit, crs: &str) -> PoseRecord {
+    let t = Vector2::new(l.x, l.y);
+    let g = fit.apply(&t);
+    let sr = rot(fit.rotation) * fit.scale;
+    let mut jl = Matrix3::identity();
+    jl.fixed_view_mut::<2, 2>(0, 0).copy_from(&sr);
+    // ∂(grid, θ)/∂(tx, ty, φ).
+    let mut jp = Matrix3::identity();
+    let d = Matrix2::new(0.0, -1.0, 1.0, 0.0) * sr * t;
+    jp[(0, 2)] = d.x;
+    jp[(1, 2)] = d.y;
+    let cp = Matrix3::from_row_slice(&fit.covariance[..9]);
+    let cov = jl * l.cov() * jl.transpose() + jp * cp * jp.transpose();
+    record(s, crs, [g.x, g.y, l.theta + fit.rotation], &cov)
+}
+
+struct JointSetup<'a> {
+    crs: &'a str,
+    proj: &'a Projection,
+    height: f64,
+    positions: &'a [AntennaMean],
+    headings: &'a [HeadingMean],
+    initial: &'a [PoseRecord],
+    fallback: &'a [PoseRecord],
+    lever: &'a dyn Fn(&str) -> [f64; 3],
+    station_index: &'a HashMap<u32, usize>,
+}
+
+/// What one observation of the joint problem stands for.
+enum Source<'a> {
+    Constraint(&'a Constraint),
+    Antenna(&'a AntennaMean),
+    Heading(&'a HeadingMean),
+}
+
+fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<JointReport>> {
+    let initial: HashMap<u32, &PoseRecord> = setup
+        .fallback
+        .iter()
+        .chain(setup.initial)
+        .map(|p| (p.station, p))
+        .collect();
+    let stations: Vec<&Station> = input
+        .stations
+        .iter()
+        .filter(|s| initial.contains_key(&s.id))
+        .collect();
+    if stations.is_empty() {
+        return Ok(None);
+    }
+    let index: HashMap<u32, usize> = stations
+        .iter()
+        .enumerate()
+        .map(|(k, s)| (s.id, k))
+        .collect();
+    let n = stations.len() as f64;
+    // Grid coordinates reduced to a round origin keep the engine's numbers small.
+    let origin = Vector2::new(
+        (stations.iter().map(|s| initial[&s.id].x).sum::<f64>() / n).round(),
+        (stations.iter().map(|s| initial[&s.id].y).sum::<f64>() / n).round(),
+    );
+    let poses: Vec<[f64; 3]> = stations
+        .iter()
+        .map(|s| {
+            let p = initial[&s.id];
+            [p.x - origin.x, p.y - origin.y, p.theta]
+        })
+        .collect();
+    let k: Vec<f64> = stations
+        .iter()
+        .map(|s| {
+            let p = initial[&s.id];
+            factors(setup.proj, &Vector2::new(p.x, p.y), setup.height).map(|f| f.0)
+        })
+        .collect::<Result<_>>()?;
+    let mut observations = Vec::new();
+    let mut sources = Vec::new();
+    for c in input.constraints {
+        let (Some(&a), Some(&b)) = (index.get(&c.from), index.get(&c.to)) else {
+            continue;
+        };
+        if a == b {
+            continue;
+        }
+        let kc = 0.5 * (k[a] + k[b]);
+        let s_inv = Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0 / kc, 1.0 / kc, 1.0));
+        observations.push(Observation::Relative {
+            from: a,
+            to: b,
+            measured: [kc * c.x, kc * c.y, c.theta],
+            information: s_inv * c.information_matrix() * s_inv,
+        });
+        sources.push(Source::Constraint(c));
+    }
+    for p in setup.positions {
+        let Some(&i) = index.get(&p.station) else {
+            continue;
+        };
+        let Some(information) = cov2(&p.covariance).try_inverse() else {
+            continue;
+        };
+        let l = (setup.lever)(&p.antenna);
+        observations.push(Observation::LeverArm {
+            pose: i,
+            lever: Vector2::new(l[0], l[1]) * k[i],
+            measured: Vector2::new(p.x, p.y) - origin,
+            information,
+        });
+        sources.push(Source::Antenna(p));
+    }
+    for h in setup.headings {
+        let Some(&i) = index.get(&h.station) else {
+            continue;
+        };
+        observations.push(Observation::Heading {
+            pose: i,
+            measured: h.theta,
+            information: 1.0 / (h.sigma * h.sigma),
+        });
+        sources.push(Source::Heading(h));
+    }
+    let problem = adjust::Problem {
+        poses,
+        fixed: Vec::new(),
+        observations,
+    };
+    let outcome = adjust::solve(&problem, &params.adjust)?;
+    let name = |id: u32| station_name(input.stations, setup.station_index, id);
+    let mut residuals = Vec::new();
+    let mut rejected_constraints = Vec::new();
+    for ((obs, source), st) in problem
+        .observations
+        .iter()
+        .zip(&sources)
+        .zip(&outcome.observations)
+    {
+        let r = obs.residual(&outcome.poses);
+        let (station, observation, v, normalized) = match source {
+            Source::Constraint(c) => {
+                if st.rejected {
+                    rejected_constraints.push((c.from, c.to, st.w.unwrap_or(f64::NAN)));
+                }
+                continue;
+            }
+            Source::Antenna(p) => {
+                let v = Vector2::new(r.x, r.y);
+                (
+                    p.station,
+                    p.antenna.clone(),
+                    [v.x, v.y],
+                    mahalanobis(&v, &cov2(&p.covariance)),
+                )
+            }
+            Source::Heading(h) => (
+                h.station,
+                format!("heading:{}", h.antenna),
+                [r.x, 0.0],
+                (r.x / h.sigma).abs(),
+            ),
+        };
+        residuals.push(Residual {
+            station,
+            name: name(station),
+            observation,
+            v,
+            normalized,
+            w: st.w,
+            redundancy: Some(st.redundancy),
+            rejected: st.rejected,
+        });
+    }
+    let poses = stations
+        .iter()
+        .zip(outcome.poses.iter().zip(&outcome.covariances))
+        .map(|(s, (p, c))| {
+            record(
+                s,
+                setup.crs,
+                [p[0] + origin.x, p[1] + origin.y, p[2]],
+                &Matrix3::from_row_slice(c),
+            )
+        })
+        .collect();
+    Ok(Some(JointReport {
+        adjustment: outcome,
+        origin: [origin.x, origin.y],
+        residuals,
+        rejected_constraints,
+        poses,
+    }))
+}
