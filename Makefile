@@ -7,7 +7,7 @@ BIN := target/release/stopgo
 DEBS := libproj-dev libgdal-dev pkg-config clang gdal-bin proj-bin
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup setup-deps build test lint demo bench man clean sample-data
+.PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study
 
 ## Install the Debian packages stopgo links against (when missing), then build.
 setup: setup-deps build
@@ -38,6 +38,10 @@ lint: setup-deps
 
 bench: setup-deps
 	$(CARGO) bench --bench bench
+
+## Seed 000's Fig. 17 redone: the yard for arms of 3 … 0.5 m, ARM_STUDY_SEEDS seeds each.
+arm-study: setup-deps
+	$(CARGO) test --test tests georef::arm_study -- --ignored --nocapture --test-threads 1
 
 man: build
 	$(BIN) man target/man

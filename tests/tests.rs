@@ -5,6 +5,7 @@ mod util;
 mod adjust;
 mod features;
 mod formats;
+mod georef;
 mod info;
 mod mcap_io;
 mod register;

@@ -39,8 +39,9 @@ pub struct Rejected {
     #[serde(with = "crate::model::time")]
     pub stamp_ns: u64,
     pub reason: Reason,
-    /// Its squared distance from the median in its σ (χ² with D degrees of freedom).
-    pub chi2: f64,
+    /// Its squared distance from the median in its σ (χ² with D degrees of freedom);
+    /// `None` for an epoch left out for its quality.
+    pub chi2: Option<f64>,
 }
 
 /// How the series is combined.
@@ -106,7 +107,7 @@ pub fn mean<const D: usize>(epochs: &[Epoch<D>], params: &MeanParams) -> Option<
                 rejected.push(Rejected {
                     stamp_ns: e.stamp_ns,
                     reason: Reason::Quality,
-                    chi2: f64::NAN,
+                    chi2: None,
                 });
             }
             keep
@@ -126,7 +127,7 @@ pub fn mean<const D: usize>(epochs: &[Epoch<D>], params: &MeanParams) -> Option<
             rejected.push(Rejected {
                 stamp_ns: e.stamp_ns,
                 reason: Reason::Outlier,
-                chi2,
+                chi2: Some(chi2),
             });
         } else {
             kept.push(e);

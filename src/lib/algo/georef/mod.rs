@@ -68,6 +68,9 @@ pub struct Params {
     pub min_epochs: usize,
     /// Use the dual-antenna headings (`/gnss/<antenna>/heading`).
     pub use_headings: bool,
+    /// Multiply ground lengths by the ground-to-grid factor and turn true headings into
+    /// grid headings; off only when the local survey is in grid units already.
+    pub ground_to_grid: bool,
     /// The joint adjustment's engine.
     pub adjust: adjust::Params,
 }
@@ -87,6 +90,7 @@ impl Default for Params {
             heading_sigma_floor_deg: 0.01,
             min_epochs: 5,
             use_headings: true,
+            ground_to_grid: true,
             adjust: adjust::Params::default(),
         }
     }
@@ -222,12 +226,26 @@ fn rot(theta: f64) -> Matrix2<f64> {
     Matrix2::new(c, -s, s, c)
 }
 
-/// Ground-to-grid factor and convergence at a grid point, height h above the ellipsoid.
-fn factors(proj: &Projection, p: &Vector2<f64>, h: f64) -> Result<(f64, f64)> {
-    let (k, gamma) = proj.factors(p.x, p.y)?;
-    let (lat, _) = proj.to_geographic(p.x, p.y)?;
-    let r = mean_radius(lat);
-    Ok((k * r / (r + h), gamma))
+/// The projection's distortion where the survey is.
+struct Grid<'a> {
+    proj: &'a Projection,
+    /// Ellipsoidal height of the ground the laser measures on, m.
+    height: f64,
+    /// `false`: local distances and headings are taken as grid ones (k = 1, γ = 0).
+    correct: bool,
+}
+
+impl Grid<'_> {
+    /// Ground-to-grid factor k·R/(R+h) and meridian convergence γ (rad) at a grid point.
+    fn at(&self, p: &Vector2<f64>) -> Result<(f64, f64)> {
+        if !self.correct {
+            return Ok((1.0, 0.0));
+        }
+        let (k, gamma) = self.proj.factors(p.x, p.y)?;
+        let (lat, _) = self.proj.to_geographic(p.x, p.y)?;
+        let r = mean_radius(lat);
+        Ok((k * r / (r + self.height), gamma))
+    }
 }
 
 fn quality_rank(q: gnss::FixQuality) -> u8 {
@@ -368,7 +386,12 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
         .sum::<f64>()
         / n;
     let (point_scale, convergence) = proj.factors(centroid.x, centroid.y)?;
-    let (scale_factor, _) = factors(&proj, &centroid, height)?;
+    let grid = Grid {
+        proj: &proj,
+        height,
+        correct: params.ground_to_grid,
+    };
+    let (scale_factor, _) = grid.at(&centroid)?;
     let find = |station: u32, antenna: &str| {
         positions
             .iter()
@@ -451,8 +474,8 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
                     continue;
                 };
                 let gamma = match station_point(s.id) {
-                    Some(p) => proj.factors(p.x, p.y)?.1,
-                    None => convergence,
+                    Some(p) => grid.at(&p)?.1,
+                    None => grid.at(&centroid)?.1,
                 };
                 let azimuth = m.value[0];
                 headings.push(HeadingMean {
@@ -480,7 +503,7 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
         .collect();
     let station_k = |station: u32| -> Result<f64> {
         match station_point(station) {
-            Some(p) => Ok(factors(&proj, &p, height)?.0),
+            Some(p) => Ok(grid.at(&p)?.0),
             None => Ok(scale_factor),
         }
     };
@@ -603,8 +626,7 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
         params,
         &JointSetup {
             crs: &crs,
-            proj: &proj,
-            height,
+            grid: &grid,
             positions: &positions,
             headings: &headings,
             initial: if helmert_poses.is_empty() {
@@ -746,8 +768,7 @@ fn helmert_pose(s: &Station, l: &PoseRecord, fit: &helmert::Fit, crs: &str) -> P
 
 struct JointSetup<'a> {
     crs: &'a str,
-    proj: &'a Projection,
-    height: f64,
+    grid: &'a Grid<'a>,
     positions: &'a [AntennaMean],
     headings: &'a [HeadingMean],
     initial: &'a [PoseRecord],
@@ -800,7 +821,7 @@ fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<Jo
         .iter()
         .map(|s| {
             let p = initial[&s.id];
-            factors(setup.proj, &Vector2::new(p.x, p.y), setup.height).map(|f| f.0)
+            setup.grid.at(&Vector2::new(p.x, p.y)).map(|f| f.0)
         })
         .collect::<Result<_>>()?;
     let mut observations = Vec::new();

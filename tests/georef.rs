@@ -1,0 +1,643 @@
+//! `stopgo georef`: PROJ against published values, honest station means, the ground-to-grid
+//! correction, rejected epochs, the yard end to end, and the arm study (ignored; `make
+//! arm-study`).
+
+use crate::util::{repo, stopgo, validate_file};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use stopgo::algo::adjust::stats::chi2_quantile;
+use stopgo::algo::georef::mean::{self, Epoch, MeanParams};
+use stopgo::algo::georef::{self, Input, Instruments, Params, utm_zone_crs};
+use stopgo::algo::simulate::gnss::{ErrorProcess, GnssModel};
+use stopgo::geo::Projection;
+use stopgo::io::mcap::{SurveyFile, topics};
+use stopgo::model::*;
+
+/// PROJ's own documentation of `proj -S` and `kp --factors` (docs/source/apps/proj.rst,
+/// "echo 12 55 | proj -S +proj=utm +ellps=GRS80 +zone=32"): 12° E 55° N on GRS80 in UTM
+/// zone 32 is E 691875.63214, N 6098907.82501, point scale 1.0000516809 and meridian
+/// convergence 2.45820°.
+#[test]
+fn utm_matches_proj_published_example() {
+    let p = Projection::new("+proj=utm +ellps=GRS80 +zone=32").unwrap();
+    let (x, y) = p.to_projected(55.0, 12.0).unwrap();
+    assert!((x - 691_875.632_14).abs() < 1e-3, "E = {x}");
+    assert!((y - 6_098_907.825_01).abs() < 1e-3, "N = {y}");
+    let (k, gamma) = p.factors(x, y).unwrap();
+    // Finite differences of the projection: 2e-9 (2 µm per km) is their resolution.
+    assert!((k - 1.000_051_680_9).abs() < 5e-9, "k = {k}");
+    assert!((gamma.to_degrees() - 2.458_20).abs() < 1e-5, "γ = {gamma}");
+}
+
+#[test]
+fn projections_round_trip_in_national_grids() {
+    // WGS 84 / UTM 33N, RDN2008 / UTM 33N, ETRS89 / UTM 33N, Monte Mario / Italy zone 2
+    // (Gauss-Boaga, with a datum shift on the way).
+    for crs in ["EPSG:32633", "EPSG:6708", "EPSG:25833", "EPSG:3004"] {
+        let p = Projection::new(crs).unwrap();
+        for (lat, lon) in [(38.1210, 15.6657), (38.0, 15.0), (37.5, 14.2), (41.9, 12.5)] {
+            let (x, y) = p.to_projected(lat, lon).unwrap();
+            let (lat2, lon2) = p.to_geographic(x, y).unwrap();
+            let (x2, y2) = p.to_projected(lat2, lon2).unwrap();
+            // 1e-8° ≈ 1 mm: the inverse of a datum shift is PROJ's approximation of it.
+            let (dlat, dlon) = ((lat2 - lat).abs(), (lon2 - lon).abs());
+            assert!(dlat < 1e-8 && dlon < 1e-8, "{crs}: {dlat:e} {dlon:e}");
+            assert!((x2 - x).abs() < 1e-3 && (y2 - y).abs() < 1e-3, "{crs}");
+        }
+    }
+    assert_eq!(utm_zone_crs(38.121, 15.6657), "EPSG:32633");
+    assert_eq!(utm_zone_crs(-33.92, 18.42), "EPSG:32734");
+    assert_eq!(utm_zone_crs(51.5, -0.12), "EPSG:32630");
+}
+
+/// Over many rests of the simulator's own receiver model (Gauss-Markov, τ = 30 s), the
+/// error of each mean normalised by its covariance is χ²(2): the sum over 400 stations
+/// lies inside χ²(800)'s 99 % interval. σ/√n of the same epochs would be far outside.
+#[test]
+fn station_means_are_chi2_consistent_for_correlated_epochs() {
+    let model = GnssModel::preset("rtk-fixed").unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let (stations, epochs) = (400, 120);
+    let (mut honest, mut naive) = (0.0, 0.0);
+    for _ in 0..stations {
+        let mut process = ErrorProcess::new();
+        let series: Vec<Epoch<2>> = (0..epochs)
+            .map(|i| {
+                let e = process.next(&model, 1.0, &mut rng);
+                Epoch {
+                    stamp_ns: i as u64 * 1_000_000_000,
+                    value: [e.enu[0], e.enu[1]],
+                    sigma: [e.reported_sigma_h; 2],
+                    correlation: 0.0,
+                    quality: 4,
+                }
+            })
+            .collect();
+        let m = mean::mean(&series, &MeanParams::default()).unwrap();
+        honest += m.value[0].powi(2) / m.covariance[0] + m.value[1].powi(2) / m.covariance[3];
+        let v = model.sigma_h.powi(2) / m.used as f64;
+        naive += (m.value[0].powi(2) + m.value[1].powi(2)) / v;
+    }
+    let dof = 2.0 * stations as f64;
+    let (lo, hi) = (chi2_quantile(0.005, dof), chi2_quantile(0.995, dof));
+    assert!(
+        honest > lo && honest < hi,
+        "Σ NEES = {honest}, 99 % in [{lo}, {hi}]"
+    );
+    assert!(naive > 5.0 * hi, "σ/√n would pass: {naive}");
+}
+
+const SECOND: u64 = 1_000_000_000;
+
+/// A 200 m straight survey at the yard's latitude, 58 km east of the central meridian:
+/// 11 stations 20 m apart, constraints in ground metres, two antennas on a 3 m arm and HDT
+/// true headings, all from the exact truth plus white noise.
+struct Line {
+    truth: Vec<[f64; 3]>,
+    stations: Vec<Station>,
+    constraints: Vec<Constraint>,
+    fixes: Vec<GnssFix>,
+    headings: Vec<GnssHeading>,
+    instruments: Instruments,
+}
+
+fn line_survey(seed: u64) -> Line {
+    let proj = Projection::new("EPSG:32633").unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let noise = |s: f64| Normal::new(0.0, s).unwrap();
+    let dir: f64 = 0.5;
+    let truth: Vec<[f64; 3]> = (0..11)
+        .map(|i| {
+            let d = 20.0 * f64::from(i);
+            [558_300.0 + d * dir.cos(), 4_219_400.0 + d * dir.sin(), dir]
+        })
+        .collect();
+    let instruments = Instruments {
+        antennas: [("scanner", [0.0, 0.0, 0.25]), ("target", [3.0, 0.0, 0.25])]
+            .into_iter()
+            .map(|(n, l)| (n.to_string(), l))
+            .collect(),
+    };
+    let mut stations = Vec::new();
+    let mut fixes = Vec::new();
+    let mut headings = Vec::new();
+    for (i, t) in truth.iter().enumerate() {
+        let start = (1_000 + 100 * i as u64) * SECOND;
+        stations.push(Station {
+            id: i as u32,
+            name: format!("S{}", i + 1),
+            start_ns: start,
+            end_ns: start + 59 * SECOND,
+            scans_fused: 1,
+            scan: None,
+        });
+        let (k, gamma) = proj.factors(t[0], t[1]).unwrap();
+        let pose = pose2(t[0], t[1], t[2]);
+        for e in 0..60 {
+            let stamp = start + e * SECOND;
+            for (name, l) in &instruments.antennas {
+                let p = pose * nalgebra::Point2::new(k * l[0], k * l[1]);
+                let (lat, lon) = proj
+                    .to_geographic(
+                        p.x + noise(0.01).sample(&mut rng),
+                        p.y + noise(0.01).sample(&mut rng),
+                    )
+                    .unwrap();
+                fixes.push(GnssFix {
+                    stamp_ns: stamp,
+                    antenna: name.clone(),
+                    latitude: lat,
+                    longitude: lon,
+                    altitude: 71.25,
+                    position_covariance: [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 4e-4],
+                    position_covariance_type: gnss::covariance_type::DIAGONAL_KNOWN,
+                    quality: FixQuality::RtkFixed,
+                    satellites: 18,
+                    hdop: Some(0.7),
+                    sentence: String::new(),
+                });
+            }
+            let azimuth = std::f64::consts::FRAC_PI_2 - t[2] + gamma;
+            headings.push(GnssHeading {
+                stamp_ns: stamp,
+                antenna: "scanner".into(),
+                heading_deg: (azimuth.to_degrees() + noise(0.1).sample(&mut rng)).rem_euclid(360.0),
+                sigma_deg: None,
+                sentence: "HDT".into(),
+            });
+        }
+    }
+    let constraints = truth
+        .windows(2)
+        .enumerate()
+        .map(|(i, w)| {
+            let (k, _) = proj
+                .factors(0.5 * (w[0][0] + w[1][0]), 0.5 * (w[0][1] + w[1][1]))
+                .unwrap();
+            let rel = pose2(w[0][0], w[0][1], w[0][2]).inverse() * pose2(w[1][0], w[1][1], w[1][2]);
+            let r = xyt(&rel);
+            Constraint {
+                stamp_ns: stations[i + 1].start_ns,
+                from: i as u32,
+                to: i as u32 + 1,
+                x: r[0] / k + noise(0.002).sample(&mut rng),
+                y: r[1] / k + noise(0.002).sample(&mut rng),
+                theta: r[2] + noise(2e-4).sample(&mut rng),
+                information: [2.5e5, 0.0, 0.0, 0.0, 2.5e5, 0.0, 0.0, 0.0, 2.5e7],
+                method: "truth".into(),
+                iterations: 0,
+                inlier_ratio: 1.0,
+                rms: 0.0,
+                s0: 1.0,
+                correspondences: 0,
+                degenerate: false,
+            }
+        })
+        .collect();
+    Line {
+        truth,
+        stations,
+        constraints,
+        fixes,
+        headings,
+        instruments,
+    }
+}
+
+fn run_line(line: &Line, ground_to_grid: bool) -> georef::Outcome {
+    let mut params = Params {
+        crs: "auto".into(),
+        instruments: line.instruments.clone(),
+        ground_to_grid,
+        ..Params::default()
+    };
+    params.positions.correlation_s = 0.0;
+    params.adjust.snooping = false;
+    let input = Input {
+        stations: &line.stations,
+        constraints: &line.constraints,
+        local: &[],
+        fixes: &line.fixes,
+        headings: &line.headings,
+    };
+    georef::georef(&input, &params).unwrap()
+}
+
+/// The factor at the yard is 0.99963 (−37 cm/km) and γ = 0.41°: with both applied the
+/// 200 m survey passes the global test and every station's error is inside 3.5 σ of its
+/// covariance (χ²(3) at 0.99: 11.3); taking ground for grid distances and true for grid
+/// headings fails the global test and puts stations outside their budget.
+#[test]
+fn scale_factor_and_convergence_put_a_200_m_survey_on_the_grid() {
+    let line = line_survey(3);
+    let o = run_line(&line, true);
+    assert_eq!(o.crs, "EPSG:32633");
+    assert!(
+        (o.scale_factor - 0.99963).abs() < 2e-5,
+        "k = {}",
+        o.scale_factor
+    );
+    let test = o
+        .joint
+        .as_ref()
+        .unwrap()
+        .adjustment
+        .global_test
+        .clone()
+        .unwrap();
+    assert!(test.passed, "{test:?}");
+    for (p, t) in o.poses.iter().zip(&line.truth) {
+        let e = nalgebra::Vector3::new(p.x - t[0], p.y - t[1], wrap_angle(p.theta - t[2]));
+        let nees = e.dot(&(p.cov().try_inverse().unwrap() * e));
+        assert!(nees < 11.3, "{}: error {e:?}, NEES {nees}", p.name);
+    }
+    let wrong = run_line(&line, false);
+    let test = wrong
+        .joint
+        .as_ref()
+        .unwrap()
+        .adjustment
+        .global_test
+        .clone()
+        .unwrap();
+    assert!(!test.passed, "uncorrected passes: {test:?}");
+    let worst = wrong
+        .poses
+        .iter()
+        .zip(&line.truth)
+        .map(|(p, t)| {
+            let e = nalgebra::Vector3::new(p.x - t[0], p.y - t[1], wrap_angle(p.theta - t[2]));
+            e.dot(&(p.cov().try_inverse().unwrap() * e))
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        worst > 11.3,
+        "uncorrected stations within their budget: NEES {worst}"
+    );
+}
+
+/// Runs the real binary; returns its stderr and exit code.
+fn run(args: &[&str]) -> (String, i32) {
+    let out = stopgo().args(args).output().unwrap();
+    (
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        out.status.code().unwrap_or(-1),
+    )
+}
+
+fn truth_poses(path: &std::path::Path) -> Vec<(String, [f64; 3])> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let n = |k: usize| f[k].parse::<f64>().unwrap();
+            (f[0].to_string(), [n(2), n(3), n(4)])
+        })
+        .collect()
+}
+
+/// The largest position (m) and heading (rad) error of `poses` against the truth.
+fn worst_error(poses: &[PoseRecord], truth: &[(String, [f64; 3])]) -> (f64, f64) {
+    let mut worst = (0.0f64, 0.0f64);
+    for p in poses {
+        let t = &truth.iter().find(|t| t.0 == p.name).unwrap().1;
+        worst.0 = worst.0.max((p.x - t[0]).hypot(p.y - t[1]));
+        worst.1 = worst.1.max(wrap_angle(p.theta - t[2]).abs());
+    }
+    worst
+}
+
+const LEVERS: [&str; 4] = [
+    "--antenna",
+    "scanner=0,0,0.25",
+    "--antenna",
+    "target=3,0,0.25",
+];
+
+/// The full chain on the yard sample: error budget per station ≈ 2–7 mm (1σ, position)
+/// and 0.01–0.04° (heading) from the reported covariances; 3 cm and 0.1° is > 4σ of the
+/// worst of them.
+#[test]
+fn yard_end_to_end_lands_on_the_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
+    let raw = |n: &str| {
+        repo(&format!("sample-data/yard/raw/{n}"))
+            .to_string_lossy()
+            .into_owned()
+    };
+    for args in [
+        vec![
+            "ingest",
+            &raw("laser.scip"),
+            &raw("gnss-scanner.nmea"),
+            &raw("gnss-target.nmea"),
+            "-o",
+            &p("s.mcap"),
+        ],
+        vec!["features", &p("s.mcap"), "-o", &p("f.mcap")],
+        vec!["register", &p("f.mcap"), "-o", &p("r.mcap")],
+        vec!["adjust", &p("r.mcap"), "-o", &p("a.mcap")],
+    ] {
+        let (err, code) = run(&args.iter().map(|s| &**s).collect::<Vec<_>>());
+        assert_eq!(code, 0, "{args:?}: {err}");
+    }
+    let (a, g) = (p("a.mcap"), p("g.mcap"));
+    let mut args = vec!["georef", &a, "-o", &g, "-v"];
+    args.extend(LEVERS);
+    let (err, code) = run(&args);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("georef residuals (joint adjustment)"), "{err}");
+    let file = SurveyFile::from_bytes("g.mcap", &std::fs::read(p("g.mcap")).unwrap()).unwrap();
+    validate_file(&file);
+    assert_eq!(file.crs().as_deref(), Some("EPSG:32633"));
+    let poses: Vec<PoseRecord> = file.decode(topics::POSES).unwrap();
+    assert_eq!(poses.len(), 7);
+    assert!(poses.iter().all(|p| p.frame_id == "EPSG:32633"));
+    let (dp, dt) = worst_error(
+        &poses,
+        &truth_poses(&repo("sample-data/yard/raw/truth-poses.csv")),
+    );
+    assert!(
+        dp < 0.03 && dt < 0.1f64.to_radians(),
+        "worst {dp} m, {}°",
+        dt.to_degrees()
+    );
+    // A missing instrument file is named; the instruments given are in the metadata.
+    let (err, code) = run(&[
+        "georef",
+        &p("a.mcap"),
+        "-o",
+        &p("g2.mcap"),
+        "--instruments",
+        &p("none.json"),
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("none.json"), "{err}");
+    let meta = file.survey_metadata();
+    let instruments: Instruments = serde_json::from_str(&meta["instruments"]).unwrap();
+    assert_eq!(instruments.antennas["target"], [3.0, 0.0, 0.25]);
+}
+
+#[test]
+fn an_antenna_without_a_lever_arm_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let survey = dir.path().join("s.mcap");
+    std::fs::write(&survey, crate::util::tiny_survey()).unwrap();
+    let s = survey.to_string_lossy();
+    let out = dir.path().join("g.mcap");
+    let (err, code) = run(&[
+        "georef",
+        &s,
+        "-o",
+        &out.to_string_lossy(),
+        "--antenna",
+        "scanner=0,0,0.25",
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("antenna `target`") && err.contains("no lever arm"),
+        "{err}"
+    );
+    assert!(!out.exists());
+}
+
+/// Float and multipath epochs from `simulate --float-prob --outlier-prob` are left out of
+/// the means, named in the report, and the stations still land within 3 cm.
+#[test]
+fn float_and_multipath_epochs_are_rejected_and_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
+    let y = |n: &str| {
+        repo(&format!("sample-data/yard/{n}"))
+            .to_string_lossy()
+            .into_owned()
+    };
+    let sim = [
+        "simulate",
+        "--world",
+        &y("world.geojson"),
+        "--stations",
+        &y("stations.csv"),
+        "--laser",
+        "utm-30lx",
+        "--gnss",
+        "rtk-fixed",
+        "--arm",
+        "3",
+        "--heading",
+        "--ground-height",
+        "71",
+        "--seed",
+        "11",
+        "--float-prob",
+        "0.03",
+        "--outlier-prob",
+        "0.03",
+        "-o",
+        &p("raw"),
+    ];
+    let (err, code) = run(&sim);
+    assert_eq!(code, 0, "{err}");
+    let raw = |n: &str| format!("{}/{n}", p("raw"));
+    let (err, code) = run(&[
+        "ingest",
+        &raw("laser.scip"),
+        &raw("gnss-scanner.nmea"),
+        &raw("gnss-target.nmea"),
+        "-o",
+        &p("s.mcap"),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (s, g) = (p("s.mcap"), p("g.mcap"));
+    let mut args = vec!["georef", &s, "-o", &g];
+    args.extend(LEVERS);
+    let report = p("report.json");
+    args.extend(["--report", &report]);
+    let (err, code) = run(&args);
+    assert!(code == 0 || code == 3, "{err}");
+    assert!(
+        err.contains("of lower fix quality") && err.contains("outliers"),
+        "{err}"
+    );
+    let o: georef::Outcome =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let reasons: Vec<mean::Reason> = o
+        .positions
+        .iter()
+        .flat_map(|m| m.rejected.iter().map(|r| r.reason))
+        .collect();
+    assert!(reasons.contains(&mean::Reason::Quality) && reasons.contains(&mean::Reason::Outlier));
+    // Every float epoch during a rest is among the rejected.
+    let file = SurveyFile::from_bytes("s.mcap", &std::fs::read(p("s.mcap")).unwrap()).unwrap();
+    let stations: Vec<Station> = file.decode(topics::STATIONS).unwrap();
+    for (antenna, fixes) in file.gnss().unwrap() {
+        for f in fixes.iter().filter(|f| f.quality == FixQuality::RtkFloat) {
+            let Some(s) = stations.iter().find(|s| s.contains(f.stamp_ns)) else {
+                continue;
+            };
+            let m = o
+                .positions
+                .iter()
+                .find(|m| m.station == s.id && m.antenna == antenna)
+                .unwrap();
+            assert!(
+                m.rejected.iter().any(|r| r.stamp_ns == f.stamp_ns),
+                "float epoch {} kept",
+                f.stamp_ns
+            );
+        }
+    }
+    let (dp, _) = worst_error(
+        &o.poses,
+        &truth_poses(std::path::Path::new(&raw("truth-poses.csv"))),
+    );
+    assert!(dp < 0.03, "worst {dp} m");
+}
+
+/// Seed 000, Fig. 17: "deviations average positioning" by arm length.
+const SEED_000: [(f64, &str); 5] = [
+    (3.0, "11 %"),
+    (2.0, "19 %"),
+    (1.5, "37 %"),
+    (1.0, "> 65 %, only occasionally"),
+    (0.5, "not determined"),
+];
+
+/// The arm study (`make arm-study`): the yard for each arm length and several seeds,
+/// RMS over stations and seeds of the heading and position error of (i) the arm alone
+/// (scanner antenna + direction to the target antenna, station by station), (ii) the
+/// joint adjustment (constraints + both antennas), (iii) the joint adjustment with HDT
+/// headings; a Markdown table on stdout.
+#[test]
+#[ignore = "a study, not a test: make arm-study"]
+fn arm_study() {
+    let seeds: u64 = std::env::var("ARM_STUDY_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10);
+    let dir = tempfile::tempdir().unwrap();
+    let y = |n: &str| {
+        repo(&format!("sample-data/yard/{n}"))
+            .to_string_lossy()
+            .into_owned()
+    };
+    let (world, stations) = (y("world.geojson"), y("stations.csv"));
+    println!(
+        "| arm | seed 000 (Fig. 17) | arm alone: heading RMS | arm alone: position RMS | joint: heading RMS | joint: position RMS | joint + HDT: heading RMS | joint + HDT: position RMS | determined |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for (arm, paper) in SEED_000 {
+        let mut sums = [0.0f64; 6];
+        let mut counts = [0usize; 3];
+        let mut runs = 0;
+        let mut determined = 0;
+        for seed in 1..=seeds {
+            for heading in [false, true] {
+                let d = dir.path().join(format!("{arm}-{seed}-{heading}"));
+                let p = |n: &str| d.join(n).to_string_lossy().into_owned();
+                let arm_s = arm.to_string();
+                let out = d.to_string_lossy().into_owned();
+                let seed_s = seed.to_string();
+                let mut sim = vec![
+                    "simulate",
+                    "--world",
+                    &world,
+                    "--stations",
+                    &stations,
+                    "--laser",
+                    "utm-30lx",
+                    "--gnss",
+                    "rtk-fixed",
+                    "--arm",
+                    &arm_s,
+                    "--ground-height",
+                    "71",
+                    "--seed",
+                    &seed_s,
+                    "-o",
+                    &out,
+                ];
+                if heading {
+                    sim.push("--heading");
+                }
+                let _ = run(&sim);
+                let target = format!("target={arm},0,0.25");
+                let steps: [Vec<String>; 5] = [
+                    vec![
+                        "ingest".into(),
+                        p("laser.scip"),
+                        p("gnss-scanner.nmea"),
+                        p("gnss-target.nmea"),
+                        "-o".into(),
+                        p("s.mcap"),
+                    ],
+                    vec!["features".into(), p("s.mcap"), "-o".into(), p("f.mcap")],
+                    vec!["register".into(), p("f.mcap"), "-o".into(), p("r.mcap")],
+                    vec!["adjust".into(), p("r.mcap"), "-o".into(), p("a.mcap")],
+                    vec![
+                        "georef".into(),
+                        p("a.mcap"),
+                        "-o".into(),
+                        p("g.mcap"),
+                        "--antenna".into(),
+                        "scanner=0,0,0.25".into(),
+                        "--antenna".into(),
+                        target,
+                        "--report".into(),
+                        p("g.json"),
+                    ],
+                ];
+                let ok = steps.iter().all(|s| {
+                    let (_, code) = run(&s.iter().map(|a| a.as_str()).collect::<Vec<_>>());
+                    code == 0 || code == 3
+                });
+                if !heading {
+                    runs += 1;
+                }
+                if !ok {
+                    continue;
+                }
+                let Ok(o) = serde_json::from_str::<georef::Outcome>(
+                    &std::fs::read_to_string(p("g.json")).unwrap_or_default(),
+                ) else {
+                    continue;
+                };
+                let truth = truth_poses(&d.join("truth-poses.csv"));
+                let mut add = |poses: &[PoseRecord], slot: usize| {
+                    for q in poses {
+                        let t = &truth.iter().find(|t| t.0 == q.name).unwrap().1;
+                        sums[2 * slot] += wrap_angle(q.theta - t[2]).powi(2);
+                        sums[2 * slot + 1] += (q.x - t[0]).powi(2) + (q.y - t[1]).powi(2);
+                        counts[slot] += 1;
+                    }
+                };
+                if heading {
+                    add(&o.poses, 2);
+                } else {
+                    determined += 1;
+                    add(&o.arm, 0);
+                    add(&o.poses, 1);
+                }
+            }
+        }
+        let rms = |slot: usize| {
+            if counts[slot] == 0 {
+                return ("–".to_string(), "–".to_string());
+            }
+            let n = counts[slot] as f64;
+            (
+                format!("{:.3}°", (sums[2 * slot] / n).sqrt().to_degrees()),
+                format!("{:.1} mm", 1000.0 * (sums[2 * slot + 1] / n).sqrt()),
+            )
+        };
+        let (a, j, h) = (rms(0), rms(1), rms(2));
+        println!(
+            "| {arm} m | {paper} | {} | {} | {} | {} | {} | {} | {determined}/{runs} |",
+            a.0, a.1, j.0, j.1, h.0, h.1
+        );
+    }
+}
