@@ -286,6 +286,15 @@ fn run(args: &[&str]) -> (String, i32) {
     )
 }
 
+/// Runs a copy of the binary (a long study must not see it rebuilt under its feet).
+fn run_copy(bin: &std::path::Path, args: &[&str]) -> (String, i32) {
+    let out = std::process::Command::new(bin).args(args).output().unwrap();
+    (
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+        out.status.code().unwrap_or(-1),
+    )
+}
+
 fn truth_poses(path: &std::path::Path) -> Vec<(String, [f64; 3])> {
     std::fs::read_to_string(path)
         .unwrap()
@@ -520,6 +529,8 @@ fn arm_study() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(10);
     let dir = tempfile::tempdir().unwrap();
+    let bin = dir.path().join("stopgo");
+    std::fs::copy(assert_cmd::cargo::cargo_bin("stopgo"), &bin).unwrap();
     let y = |n: &str| {
         repo(&format!("sample-data/yard/{n}"))
             .to_string_lossy()
@@ -527,7 +538,7 @@ fn arm_study() {
     };
     let (world, stations) = (y("world.geojson"), y("stations.csv"));
     println!(
-        "| arm | seed 000 (Fig. 17) | arm alone: heading RMS | arm alone: position RMS | joint: heading RMS | joint: position RMS | joint + HDT: heading RMS | joint + HDT: position RMS | determined |"
+        "| arm | seed 000 (Fig. 17) | arm alone: heading RMS | arm alone: position RMS | joint: heading RMS | joint: position RMS | joint + HDT: heading RMS | joint + HDT: position RMS | determined (local adjustment connected) |"
     );
     println!("|---|---|---|---|---|---|---|---|---|");
     for (arm, paper) in SEED_000 {
@@ -535,6 +546,7 @@ fn arm_study() {
         let mut counts = [0usize; 3];
         let mut runs = 0;
         let mut determined = 0;
+        let mut locally_adjusted = 0;
         for seed in 1..=seeds {
             for heading in [false, true] {
                 let d = dir.path().join(format!("{arm}-{seed}-{heading}"));
@@ -564,9 +576,14 @@ fn arm_study() {
                 if heading {
                     sim.push("--heading");
                 }
-                let _ = run(&sim);
+                let _ = run_copy(&bin, &sim);
                 let target = format!("target={arm},0,0.25");
-                let steps: [Vec<String>; 5] = [
+                let ok = |args: &[String]| {
+                    let (_, code) =
+                        run_copy(&bin, &args.iter().map(|a| a.as_str()).collect::<Vec<_>>());
+                    code == 0 || code == 3
+                };
+                let steps: [Vec<String>; 3] = [
                     vec![
                         "ingest".into(),
                         p("laser.scip"),
@@ -577,10 +594,17 @@ fn arm_study() {
                     ],
                     vec!["features".into(), p("s.mcap"), "-o".into(), p("f.mcap")],
                     vec!["register".into(), p("f.mcap"), "-o".into(), p("r.mcap")],
-                    vec!["adjust".into(), p("r.mcap"), "-o".into(), p("a.mcap")],
-                    vec![
+                ];
+                let registered = steps.iter().all(|s| ok(s));
+                // A registration graph that falls apart cannot be adjusted locally; the
+                // antennas still hold every station in the joint adjustment.
+                let adjusted =
+                    registered && ok(&["adjust".into(), p("r.mcap"), "-o".into(), p("a.mcap")]);
+                let georef_input = if adjusted { p("a.mcap") } else { p("r.mcap") };
+                let ok = registered
+                    && ok(&[
                         "georef".into(),
-                        p("a.mcap"),
+                        georef_input,
                         "-o".into(),
                         p("g.mcap"),
                         "--antenna".into(),
@@ -589,12 +613,10 @@ fn arm_study() {
                         target,
                         "--report".into(),
                         p("g.json"),
-                    ],
-                ];
-                let ok = steps.iter().all(|s| {
-                    let (_, code) = run(&s.iter().map(|a| a.as_str()).collect::<Vec<_>>());
-                    code == 0 || code == 3
-                });
+                    ]);
+                if !heading && adjusted {
+                    locally_adjusted += 1;
+                }
                 if !heading {
                     runs += 1;
                 }
@@ -636,7 +658,7 @@ fn arm_study() {
         };
         let (a, j, h) = (rms(0), rms(1), rms(2));
         println!(
-            "| {arm} m | {paper} | {} | {} | {} | {} | {} | {} | {determined}/{runs} |",
+            "| {arm} m | {paper} | {} | {} | {} | {} | {} | {} | {determined}/{runs} ({locally_adjusted}) |",
             a.0, a.1, j.0, j.1, h.0, h.1
         );
     }
