@@ -73,3 +73,14 @@ out/%/survey.mcap: $$(filter-out --%,$$(INGEST_$$*)) $(BIN)
 
 out/%/info.txt: out/%/survey.mcap
 	$(BIN) info $< > $@
+
+# ---- grid: the occupancy grid of an adjusted (or georeferenced) survey, one rule per output ----
+
+out/%/grid.tif: out/%/adjusted.mcap $(BIN)
+	$(BIN) grid $< -o $@
+
+out/%/map.yaml: out/%/adjusted.mcap $(BIN)
+	$(BIN) grid $< -o $@
+
+out/%/grid.png: out/%/adjusted.mcap $(BIN)
+	$(BIN) grid $< -o $@

@@ -5,6 +5,7 @@
 mod adjust;
 mod features;
 mod formats;
+mod grid;
 mod harness;
 mod register;
 mod simulate;
@@ -21,6 +22,7 @@ fn main() {
         ("formats::carmen", formats::carmen_parse),
         ("formats::nmea", formats::nmea_parse),
         ("register::global", register::global),
+        ("grid", grid::interior),
     ];
     println!(
         "{:<58} {:>12} {:>12} {:>7}",

@@ -3,6 +3,7 @@
 mod util;
 
 mod adjust;
+mod export;
 mod features;
 mod formats;
 mod info;

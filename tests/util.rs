@@ -226,6 +226,35 @@ pub fn tiny_survey() -> Vec<u8> {
     )
     .unwrap();
     w.write(
+        topics::GRID,
+        &GridMessage {
+            timestamp: 1_020 * S,
+            frame_id: "local".into(),
+            pose: grid::GridPose {
+                position: scan::WireVec3 {
+                    x: -1.0,
+                    y: -1.0,
+                    z: 0.0,
+                },
+                orientation: scan::WireQuat::yaw(0.0),
+            },
+            column_count: 2,
+            cell_size: grid::CellSize { x: 0.05, y: 0.05 },
+            row_stride: 8,
+            cell_stride: 4,
+            fields: vec![grid::GridField {
+                name: "probability".into(),
+                offset: 0,
+                numeric_type: grid::FLOAT32,
+            }],
+            data: [0.12f32, 0.97, f32::NAN, 0.5]
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect(),
+        },
+    )
+    .unwrap();
+    w.write(
         topics::CONTROL,
         &ControlPoint {
             id: "C1".into(),

@@ -98,6 +98,8 @@ pub enum Command {
     Features(crate::cmd::features::FeaturesArgs),
     /// Global least-squares adjustment of the stations (or of a g2o pose graph).
     Adjust(crate::cmd::adjust::AdjustArgs),
+    /// Occupancy grid of every beam in the final frame → GeoTIFF, PGM + YAML, PNG, foxglove.Grid.
+    Grid(crate::cmd::grid::GridArgs),
     /// Print shell completions.
     Completions(crate::cmd::completions::CompletionsArgs),
     /// Write man pages for stopgo and every subcommand into a directory.

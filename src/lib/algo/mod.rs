@@ -2,6 +2,7 @@
 
 pub mod adjust;
 pub mod features;
+pub mod grid;
 pub mod ingest;
 pub mod register;
 pub mod simulate;

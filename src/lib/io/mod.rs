@@ -9,6 +9,7 @@ pub mod logs;
 pub mod mcap;
 pub mod nmea;
 pub mod path;
+pub mod raster;
 pub mod scip;
 pub mod simulation;
 pub mod text;

@@ -3,6 +3,7 @@
 pub mod adjust;
 pub mod completions;
 pub mod features;
+pub mod grid;
 pub mod info;
 pub mod ingest;
 pub mod register;
@@ -21,6 +22,7 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
         Command::Info(a) => info::run(ctx, a),
         Command::Features(a) => features::run(ctx, a),
         Command::Adjust(a) => adjust::run(ctx, a),
+        Command::Grid(a) => grid::run(ctx, a),
         Command::Completions(a) => completions::run(a),
         Command::Man(a) => completions::man(a),
     }

@@ -52,3 +52,4 @@ record!(model::PoseRecord, "stopgo.Pose", |s| s.stamp_ns);
 record!(model::ControlPoint, "stopgo.ControlPoint", |_s| 0);
 record!(model::RawLine, "stopgo.RawLine", |s| s.stamp_ns);
 record!(model::Odometry, "stopgo.Odometry", |s| s.stamp_ns);
+record!(model::GridMessage, "foxglove.Grid", |s| s.timestamp);

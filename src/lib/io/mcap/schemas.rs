@@ -31,6 +31,7 @@ schemas!(
     "stopgo.RawLine",
     "stopgo.Odometry",
     "stopgo.GnssHeading",
+    "foxglove.Grid",
 );
 
 /// The schema of that name, if we know it.

@@ -8,6 +8,7 @@ pub const POSES: &str = "/poses";
 pub const TF: &str = "/tf";
 pub const CONTROL: &str = "/control";
 pub const ODOM: &str = "/odom";
+pub const GRID: &str = "/grid";
 /// Prefix of the per-antenna fix channels, `/gnss/<antenna>`.
 pub const GNSS_PREFIX: &str = "/gnss/";
 /// Prefix of the raw text channels, `/raw/<source>`.

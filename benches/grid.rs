@@ -1,0 +1,64 @@
+//! Occupancy grid of the `interior/` sample survey (93 stations × 3600 beams) at 1 cm.
+
+use crate::harness::{best_of, report_rate};
+use stopgo::algo::grid::{Params, StationScan, build};
+use stopgo::algo::simulate::{Params as SimParams, laser::LaserModel, simulate, stations_along};
+use stopgo::io::world::{parse_waypoints, parse_world};
+use stopgo::model::Scan;
+
+pub fn interior() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let read =
+        |f: &str| std::fs::read_to_string(format!("{root}/sample-data/interior/{f}")).unwrap();
+    let world = parse_world("world", &read("world.geojson"), None).unwrap();
+    let path = parse_waypoints("path", &read("path.csv")).unwrap();
+    let stations = stations_along(&path, 1.6, 5.0).unwrap();
+    let params = SimParams::new(LaserModel::preset("bosch-3600").unwrap());
+    let sim = simulate(&world, &stations, &params).unwrap();
+    let layout = params.laser.layout();
+    // One sweep per station, placed by the true pose: the grid's input after `georef`.
+    let scans: Vec<(usize, Scan)> = sim
+        .stations
+        .iter()
+        .enumerate()
+        .filter_map(|(k, _)| sim.sweeps.iter().find(|s| s.station == k).map(|s| (k, s)))
+        .map(|(k, s)| {
+            let scan = Scan {
+                stamp_ns: s.stamp_ns,
+                frame_id: "laser".into(),
+                start_angle: layout.start_angle,
+                angle_step: layout.angle_step,
+                ranges: s.ranges.iter().map(|&r| r as f32).collect(),
+                intensities: Vec::new(),
+                range_min: params.laser.range_min as f32,
+                range_max: params.laser.range_max as f32,
+                range_sigma: Vec::new(),
+            };
+            (k, scan)
+        })
+        .collect();
+    let placed: Vec<StationScan<'_>> = scans
+        .iter()
+        .map(|(k, scan)| StationScan {
+            pose: sim.stations[*k].pose,
+            scan,
+        })
+        .collect();
+    let grid = Params {
+        resolution: 0.01,
+        ..Params::default()
+    };
+    let (t, out) = best_of(5, || build(&placed, &grid).unwrap());
+    assert!(out.known_cells > 0);
+    // The floor is for two cores; scale it to the machine's.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
+    report_rate(
+        &format!(
+            "grid interior/ at 1 cm: {} beams, {} × {} cells",
+            out.rays, out.grid.width, out.grid.height
+        ),
+        out.updates as f64 / t.as_secs_f64() / 1e6,
+        200.0 * cores / 2.0,
+        "M/s",
+    );
+}

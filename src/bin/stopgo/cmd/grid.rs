@@ -1,0 +1,250 @@
+//! `stopgo grid`: the occupancy grid of every station's beams in the final frame, written as
+//! GeoTIFF, ROS map_server PGM + YAML, a PNG preview, or a `foxglove.Grid` channel.
+
+use crate::Outcome;
+use crate::cli::Context;
+use clap::{Args, ValueEnum};
+use serde::Serialize;
+use std::path::Path;
+use stopgo::algo::grid::{self, Params, StationScan};
+use stopgo::io::mcap::{SurveyFile, topics};
+use stopgo::io::raster::{self, Thresholds, Values};
+use stopgo::io::{Input, Output};
+use stopgo::model::{PoseRecord, Station};
+use stopgo::stage::{Products, StageSpec, run_stage};
+
+#[derive(Args)]
+#[command(after_help = "Examples:\n  \
+    stopgo grid georef.mcap -o plan.tif --resolution 0.02\n  \
+    stopgo grid adjusted.mcap -o map.yaml          (writes map.yaml and map.pgm)\n  \
+    stopgo grid adjusted.mcap -o preview.png\n  \
+    stopgo grid adjusted.mcap -o with-grid.mcap    (adds /grid as foxglove.Grid)\n\n\
+    The format follows the extension of -o. Beams are placed by /poses; stations without a \
+    pose are left out (exit code 3).")]
+pub struct GridArgs {
+    /// Survey file with `/stations` and `/poses` (`-` for stdin).
+    #[arg(default_value = "-")]
+    pub input: String,
+    /// Output: `.tif`, `.yaml` (+ `.pgm`), `.png` or `.mcap`.
+    #[arg(short, long)]
+    pub output: String,
+    /// Cell size, m.
+    #[arg(long, default_value_t = Params::default().resolution)]
+    pub resolution: f64,
+    /// What GeoTIFF cells hold.
+    #[arg(long, value_enum, default_value_t = ValuesArg::Probability)]
+    pub values: ValuesArg,
+    /// Occupancy probability of a beam's end cell.
+    #[arg(long, default_value_t = Params::default().p_hit)]
+    pub p_hit: f64,
+    /// Occupancy probability of a cell a beam passes.
+    #[arg(long, default_value_t = Params::default().p_miss)]
+    pub p_miss: f64,
+    /// Probability above which a cell is occupied (trinary outputs).
+    #[arg(long, default_value_t = Thresholds::default().occupied)]
+    pub occupied: f64,
+    /// Probability below which a cell is free (trinary outputs).
+    #[arg(long, default_value_t = Thresholds::default().free)]
+    pub free: f64,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum ValuesArg {
+    Probability,
+    Logodds,
+    Trinary,
+}
+
+impl From<ValuesArg> for Values {
+    fn from(v: ValuesArg) -> Self {
+        match v {
+            ValuesArg::Probability => Values::Probability,
+            ValuesArg::Logodds => Values::Logodds,
+            ValuesArg::Trinary => Values::Trinary,
+        }
+    }
+}
+
+/// The stations and poses of a survey in its final frame.
+pub struct Placed {
+    pub stations: Vec<Station>,
+    pub poses: Vec<PoseRecord>,
+    /// The CRS, `None` for a local frame.
+    pub crs: Option<String>,
+    /// Names of stations without a pose.
+    pub unplaced: Vec<String>,
+}
+
+impl Placed {
+    /// Reads `/stations` and `/poses`; the CRS from the survey record or the poses' frame.
+    pub fn read(survey: &SurveyFile) -> anyhow::Result<Self> {
+        if !survey.has_topic(topics::POSES) {
+            anyhow::bail!(
+                "{}: no /poses channel; run `stopgo adjust` (and `stopgo georef`) first",
+                survey.source
+            );
+        }
+        let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
+        let poses: Vec<PoseRecord> = survey.decode(topics::POSES)?;
+        let frames: std::collections::BTreeSet<&str> =
+            poses.iter().map(|p| p.frame_id.as_str()).collect();
+        if frames.len() > 1 {
+            anyhow::bail!(
+                "{}: /poses mixes frames {:?}; expected one",
+                survey.source,
+                frames
+            );
+        }
+        let crs = survey.crs().or_else(|| {
+            frames
+                .first()
+                .filter(|f| **f != "local")
+                .map(|f| f.to_string())
+        });
+        let unplaced = stations
+            .iter()
+            .filter(|s| !poses.iter().any(|p| p.station == s.id))
+            .map(|s| s.name.clone())
+            .collect();
+        Ok(Placed {
+            stations,
+            poses,
+            crs,
+            unplaced,
+        })
+    }
+
+    /// Each placed station with its pose record, in station order.
+    pub fn pairs(&self) -> impl Iterator<Item = (&Station, &PoseRecord)> {
+        self.stations.iter().filter_map(|s| {
+            self.poses
+                .iter()
+                .find(|p| p.station == s.id)
+                .map(|p| (s, p))
+        })
+    }
+
+    /// The frame name for messages and outputs.
+    pub fn frame(&self) -> &str {
+        self.crs.as_deref().unwrap_or("local")
+    }
+
+    /// Warns about stations left out; whether any were.
+    pub fn warn_unplaced(&self, ctx: &Context, stage: &str) -> bool {
+        if !self.unplaced.is_empty() {
+            ctx.warn(&format!(
+                "{stage}: {} stations have no pose and are left out: {}",
+                self.unplaced.len(),
+                self.unplaced.join(", ")
+            ));
+        }
+        !self.unplaced.is_empty()
+    }
+}
+
+#[derive(Serialize)]
+struct Recorded<'a> {
+    #[serde(flatten)]
+    grid: &'a Params,
+    values: Values,
+    thresholds: Thresholds,
+}
+
+fn build(placed: &Placed, params: &Params) -> stopgo::Result<grid::Outcome> {
+    let scans: Vec<StationScan<'_>> = placed
+        .pairs()
+        .filter_map(|(s, p)| {
+            s.scan.as_ref().map(|scan| StationScan {
+                pose: p.pose(),
+                scan,
+            })
+        })
+        .collect();
+    grid::build(&scans, params)
+}
+
+pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
+    let params = Params {
+        resolution: args.resolution,
+        p_hit: args.p_hit,
+        p_miss: args.p_miss,
+        ..Params::default()
+    };
+    let thresholds = Thresholds {
+        occupied: args.occupied,
+        free: args.free,
+    };
+    let values = Values::from(args.values);
+    let path = Path::new(&args.output);
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_lowercase())
+        .unwrap_or_default();
+    if !["tif", "tiff", "yaml", "yml", "png", "mcap"].contains(&ext.as_str()) {
+        anyhow::bail!(
+            "{}: unknown grid format `.{ext}`; use .tif, .yaml, .png or .mcap",
+            args.output
+        );
+    }
+    let input = Input::from_arg(&args.input);
+    let report = |o: &grid::Outcome| {
+        let g = &o.grid;
+        if !ctx.quiet {
+            eprintln!(
+                "grid: {} × {} cells of {} m, {} beams, {} cell updates, {} cells known",
+                g.width, g.height, g.resolution, o.rays, o.updates, o.known_cells
+            );
+        }
+    };
+    if ext == "mcap" {
+        let spec = StageSpec::new(
+            "grid",
+            &Recorded {
+                grid: &params,
+                values,
+                thresholds,
+            },
+        )
+        .replacing(&[topics::GRID]);
+        let mut lost = false;
+        let stage_report = run_stage(&input, &Output::from_arg(&args.output), spec, |survey| {
+            let placed = Placed::read(survey).map_err(|e| stopgo::Error::Invalid(e.to_string()))?;
+            lost = placed.warn_unplaced(ctx, "grid");
+            let o = build(&placed, &params)?;
+            report(&o);
+            let stamp = placed.poses.iter().map(|p| p.stamp_ns).max().unwrap_or(0);
+            let mut products = Products::new();
+            products.push(
+                topics::GRID,
+                &raster::grid_message(&o.grid, placed.frame(), stamp),
+            )?;
+            products.dropped = placed.unplaced.len() as u64;
+            Ok(products)
+        })?;
+        let outcome = super::finish(ctx, &stage_report);
+        return Ok(if lost { Outcome::LostData } else { outcome });
+    }
+    let survey = SurveyFile::read(&input)?;
+    let placed = Placed::read(&survey)?;
+    let lost = placed.warn_unplaced(ctx, "grid");
+    if let Input::Path(p) = &input {
+        Output::Path(path.to_path_buf()).check_not_input(&[p.as_path()])?;
+    }
+    let o = build(&placed, &params)?;
+    report(&o);
+    match ext.as_str() {
+        "tif" | "tiff" => {
+            if placed.crs.is_none() {
+                ctx.warn("grid: the survey is in a local frame; the GeoTIFF has no CRS");
+            }
+            raster::write_geotiff(path, &o.grid, values, thresholds, placed.crs.as_deref())?
+        }
+        "yaml" | "yml" => raster::write_ros_map(path, &o.grid, thresholds)?,
+        _ => raster::write_png(path, &o.grid, thresholds)?,
+    }
+    Ok(if lost || survey.truncated.is_some() {
+        Outcome::LostData
+    } else {
+        Outcome::Ok
+    })
+}
