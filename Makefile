@@ -96,3 +96,14 @@ out/%/adjusted.mcap out/%/adjust-report.json: out/%/constraints.mcap
 
 out/%/info.txt: out/%/adjusted.mcap
 	$(BIN) info $< > $@
+
+# ---- grid: the occupancy grid of an adjusted (or georeferenced) survey, one rule per output ----
+
+out/%/grid.tif: out/%/adjusted.mcap $(BIN)
+	$(BIN) grid $< -o $@
+
+out/%/map.yaml: out/%/adjusted.mcap $(BIN)
+	$(BIN) grid $< -o $@
+
+out/%/grid.png: out/%/adjusted.mcap $(BIN)
+	$(BIN) grid $< -o $@

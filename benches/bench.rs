@@ -5,6 +5,7 @@
 mod adjust;
 mod features;
 mod formats;
+mod grid;
 mod harness;
 mod ingest;
 mod register;
@@ -23,6 +24,7 @@ fn main() {
         ("formats::nmea", formats::nmea_parse),
         ("register::global", register::global),
         ("ingest", ingest::intel_per_scan),
+        ("grid", grid::interior),
     ];
     println!(
         "{:<58} {:>12} {:>12} {:>7}",

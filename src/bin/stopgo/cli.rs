@@ -115,6 +115,8 @@ pub enum Command {
     Adjust(crate::cmd::adjust::AdjustArgs),
     /// Put the adjusted survey into a projected CRS from GNSS antennas and headings.
     Georef(crate::cmd::georef::GeorefArgs),
+    /// Occupancy grid of every beam in the final frame → GeoTIFF, PGM + YAML, PNG, foxglove.Grid.
+    Grid(crate::cmd::grid::GridArgs),
     /// Print shell completions.
     Completions(crate::cmd::completions::CompletionsArgs),
     /// Write man pages for stopgo and every subcommand into a directory.

@@ -3,6 +3,7 @@
 pub mod adjust;
 pub mod features;
 pub mod georef;
+pub mod grid;
 pub mod ingest;
 pub mod register;
 pub mod simulate;

@@ -9,6 +9,7 @@ pub mod logs;
 pub mod mcap;
 pub mod nmea;
 pub mod path;
+pub mod raster;
 pub mod ros;
 pub mod rosbag;
 pub mod scip;

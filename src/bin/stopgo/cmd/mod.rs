@@ -4,6 +4,7 @@ pub mod adjust;
 pub mod completions;
 pub mod features;
 pub mod georef;
+pub mod grid;
 pub mod info;
 pub mod ingest;
 pub mod register;
@@ -23,6 +24,7 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
         Command::Features(a) => features::run(ctx, a),
         Command::Adjust(a) => adjust::run(ctx, a),
         Command::Georef(a) => georef::run(ctx, a),
+        Command::Grid(a) => grid::run(ctx, a),
         Command::Completions(a) => completions::run(a),
         Command::Man(a) => completions::man(a),
     }
