@@ -5,5 +5,6 @@ pub mod features;
 pub mod georef;
 pub mod grid;
 pub mod ingest;
+pub mod placed;
 pub mod register;
 pub mod simulate;

@@ -7,10 +7,10 @@ use clap::{Args, ValueEnum};
 use serde::Serialize;
 use std::path::Path;
 use stopgo::algo::grid::{self, Params, StationScan};
+use stopgo::algo::placed::Placed;
 use stopgo::io::mcap::{SurveyFile, topics};
 use stopgo::io::raster::{self, Thresholds, Values};
 use stopgo::io::{Input, Output};
-use stopgo::model::{PoseRecord, Station};
 use stopgo::stage::{Products, StageSpec, run_stage};
 
 #[derive(Args)]
@@ -62,83 +62,6 @@ impl From<ValuesArg> for Values {
             ValuesArg::Logodds => Values::Logodds,
             ValuesArg::Trinary => Values::Trinary,
         }
-    }
-}
-
-/// The stations and poses of a survey in its final frame.
-pub struct Placed {
-    pub stations: Vec<Station>,
-    pub poses: Vec<PoseRecord>,
-    /// The CRS, `None` for a local frame.
-    pub crs: Option<String>,
-    /// Names of stations without a pose.
-    pub unplaced: Vec<String>,
-}
-
-impl Placed {
-    /// Reads `/stations` and `/poses`; the CRS from the survey record or the poses' frame.
-    pub fn read(survey: &SurveyFile) -> anyhow::Result<Self> {
-        if !survey.has_topic(topics::POSES) {
-            anyhow::bail!(
-                "{}: no /poses channel; run `stopgo adjust` (and `stopgo georef`) first",
-                survey.source
-            );
-        }
-        let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
-        let poses: Vec<PoseRecord> = survey.decode(topics::POSES)?;
-        let frames: std::collections::BTreeSet<&str> =
-            poses.iter().map(|p| p.frame_id.as_str()).collect();
-        if frames.len() > 1 {
-            anyhow::bail!(
-                "{}: /poses mixes frames {:?}; expected one",
-                survey.source,
-                frames
-            );
-        }
-        let crs = survey.crs().or_else(|| {
-            frames
-                .first()
-                .filter(|f| **f != "local")
-                .map(|f| f.to_string())
-        });
-        let unplaced = stations
-            .iter()
-            .filter(|s| !poses.iter().any(|p| p.station == s.id))
-            .map(|s| s.name.clone())
-            .collect();
-        Ok(Placed {
-            stations,
-            poses,
-            crs,
-            unplaced,
-        })
-    }
-
-    /// Each placed station with its pose record, in station order.
-    pub fn pairs(&self) -> impl Iterator<Item = (&Station, &PoseRecord)> {
-        self.stations.iter().filter_map(|s| {
-            self.poses
-                .iter()
-                .find(|p| p.station == s.id)
-                .map(|p| (s, p))
-        })
-    }
-
-    /// The frame name for messages and outputs.
-    pub fn frame(&self) -> &str {
-        self.crs.as_deref().unwrap_or("local")
-    }
-
-    /// Warns about stations left out; whether any were.
-    pub fn warn_unplaced(&self, ctx: &Context, stage: &str) -> bool {
-        if !self.unplaced.is_empty() {
-            ctx.warn(&format!(
-                "{stage}: {} stations have no pose and are left out: {}",
-                self.unplaced.len(),
-                self.unplaced.join(", ")
-            ));
-        }
-        !self.unplaced.is_empty()
     }
 }
 
@@ -208,8 +131,11 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
         .replacing(&[topics::GRID]);
         let mut lost = false;
         let stage_report = run_stage(&input, &Output::from_arg(&args.output), spec, |survey| {
-            let placed = Placed::read(survey).map_err(|e| stopgo::Error::Invalid(e.to_string()))?;
-            lost = placed.warn_unplaced(ctx, "grid");
+            let placed = Placed::read(survey)?;
+            if let Some(w) = placed.unplaced_warning("grid") {
+                ctx.warn(&w);
+                lost = true;
+            }
             let o = build(&placed, &params)?;
             report(&o);
             let stamp = placed.poses.iter().map(|p| p.stamp_ns).max().unwrap_or(0);
@@ -226,7 +152,10 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
     }
     let survey = SurveyFile::read(&input)?;
     let placed = Placed::read(&survey)?;
-    let lost = placed.warn_unplaced(ctx, "grid");
+    let lost = placed
+        .unplaced_warning("grid")
+        .inspect(|w| ctx.warn(w))
+        .is_some();
     if let Input::Path(p) = &input {
         Output::Path(path.to_path_buf()).check_not_input(&[p.as_path()])?;
     }
