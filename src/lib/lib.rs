@@ -14,6 +14,8 @@
 
 /// The algorithms, one module per stage.
 pub mod algo;
+/// Recording from the instruments over serial (`stopgo capture`), and device emulators.
+pub mod capture;
 /// The error type, with file, line and record context.
 pub mod error;
 /// Coordinate reference systems (PROJ).

@@ -98,6 +98,8 @@ pub enum Command {
     Features(crate::cmd::features::FeaturesArgs),
     /// Global least-squares adjustment of the stations (or of a g2o pose graph).
     Adjust(crate::cmd::adjust::AdjustArgs),
+    /// Record a survey from the instruments over serial (SCIP 2.0 laser, NMEA GNSS).
+    Capture(crate::cmd::capture::CaptureArgs),
     /// Print shell completions.
     Completions(crate::cmd::completions::CompletionsArgs),
     /// Write man pages for stopgo and every subcommand into a directory.

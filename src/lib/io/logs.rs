@@ -252,6 +252,21 @@ fn read_mcap(rec: &mut Recording, name: &str, bytes: &[u8]) -> Result<()> {
     for (antenna, fixes) in file.gnss()? {
         rec.fixes.entry(antenna).or_default().extend(fixes);
     }
+    // A capture's headings and raw instrument text travel on with its decode.
+    for topic in file.topics_under(topics::GNSS_PREFIX) {
+        if let Some(antenna) = topic[topics::GNSS_PREFIX.len()..].strip_suffix("/heading") {
+            let headings: Vec<GnssHeading> = file.decode(&topic)?;
+            rec.headings
+                .entry(antenna.to_string())
+                .or_default()
+                .extend(headings);
+        }
+    }
+    for topic in file.topics_under(topics::RAW_PREFIX) {
+        let lines: Vec<RawLine> = file.decode(&topic)?;
+        rec.raw
+            .extend(lines.into_iter().map(|l| (topic.clone(), l)));
+    }
     rec.files.push((
         name.to_string(),
         format!("MCAP: {n} scans, {} markers", rec.markers.len()),

@@ -1,6 +1,7 @@
 //! One module per subcommand: its arguments, their conversion to library parameters, `run`.
 
 pub mod adjust;
+pub mod capture;
 pub mod completions;
 pub mod features;
 pub mod info;
@@ -21,6 +22,7 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
         Command::Info(a) => info::run(ctx, a),
         Command::Features(a) => features::run(ctx, a),
         Command::Adjust(a) => adjust::run(ctx, a),
+        Command::Capture(a) => capture::run(ctx, a),
         Command::Completions(a) => completions::run(a),
         Command::Man(a) => completions::man(a),
     }
