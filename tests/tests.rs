@@ -3,6 +3,7 @@
 mod util;
 
 mod adjust;
+mod capture;
 mod features;
 mod formats;
 mod info;

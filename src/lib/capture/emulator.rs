@@ -32,8 +32,10 @@ pub struct EmulatorOptions {
     pub baud: u32,
     /// Time runs this much faster than the device's real rate (scan period, epoch rate).
     pub speed: f64,
-    /// Corrupt the checksum of this line (1-based, counting every line sent).
+    /// Receiver: corrupt the checksum of this line (1-based, counting every line sent).
     pub corrupt_line: Option<u64>,
+    /// Scanner: corrupt the checksum of a data line in this scan reply (1-based).
+    pub corrupt_scan: Option<u64>,
     /// Die in the middle of the reply after this many scans (laser) or epochs (receiver).
     pub cut_after: Option<u64>,
     /// Sensor clock drift, ppm (laser only), so the clock mapping has work to do.
@@ -46,6 +48,7 @@ impl Default for EmulatorOptions {
             baud: 115_200,
             speed: 1.0,
             corrupt_line: None,
+            corrupt_scan: None,
             cut_after: None,
             drift_ppm: 40.0,
         }
@@ -85,14 +88,19 @@ impl Emulator {
         name: &str,
         body: impl FnOnce(Link, Arc<AtomicBool>) + Send + 'static,
     ) -> Result<Emulator> {
-        let (master, slave) =
+        let (mut master, slave) =
             TTYPort::pair().map_err(|e| Error::Invalid(format!("{name} emulator: no pty: {e}")))?;
+        // Short reads keep the device loop responsive to commands, scan times and stop.
+        master
+            .set_timeout(Duration::from_millis(5))
+            .map_err(|e| Error::Invalid(format!("{name} emulator: {e}")))?;
         let path = slave
             .name()
             .ok_or_else(|| Error::Invalid(format!("{name} emulator: the pty has no path")))?;
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let link = Link {
+            initial_baud: slave.baud_rate().ok(),
             master,
             slave,
             sent_lines: 0,
@@ -121,10 +129,19 @@ struct Link {
     /// Held so the pty outlives the capture closing and reopening it; also where the
     /// capture's line settings are read from.
     slave: TTYPort,
+    /// The pty's baud rate before anyone opened it.
+    initial_baud: Option<u32>,
     sent_lines: u64,
 }
 
 impl Link {
+    /// Whether someone configured the pty (its settings left the initial ones): the
+    /// receiver streams only then, so its line count starts when the capture listens.
+    fn configured(&self, baud: u32) -> bool {
+        let now = self.slave.baud_rate().ok();
+        now != self.initial_baud || now == Some(baud)
+    }
+
     /// Whether the capture set the device's baud rate.
     fn baud_ok(&self, baud: u32) -> bool {
         self.slave.baud_rate().map_or(true, |b| b == baud)
@@ -403,8 +420,19 @@ impl ScipDevice {
             ranges_mm,
             intensities: Vec::new(),
         };
-        let text = scip::format_scan_reply(&reply);
+        let mut text = scip::format_scan_reply(&reply);
         self.served += 1;
+        if self.o.corrupt_scan == Some(self.served) {
+            // The 4th line is the first data line (echo, status, time stamp before it).
+            let mut lines: Vec<Vec<u8>> = text
+                .split_inclusive('\n')
+                .map(|l| l.as_bytes().to_vec())
+                .collect();
+            if let Some(l) = lines.get_mut(3) {
+                corrupt(l);
+            }
+            text = String::from_utf8(lines.concat()).unwrap_or_default();
+        }
         if self.o.cut_after.is_some_and(|n| self.served > n) {
             // Killed mid-scan: half a reply, then nothing.
             let _ = self.link.send(&text[..text.len() / 2], &self.o);
@@ -494,6 +522,11 @@ pub fn nmea(
                 Ok(_) => {}
                 Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
                 Err(_) => return,
+            }
+            if !link.configured(options.baud) {
+                // Nobody has opened the port yet: the cable is not plugged in.
+                next = Instant::now();
+                continue;
             }
             if Instant::now() < next {
                 continue;

@@ -32,6 +32,9 @@ pub struct NmeaReceiver<R: Read> {
     lines_read: u64,
     /// (arrival ns, line number, text) of the epoch being collected.
     pending: Vec<(u64, u64, String)>,
+    /// Lines of `pending` that came before the first valid sentence: the tail of whatever
+    /// was on the wire when the port opened. Kept raw, not decoded nor counted as bad.
+    unsynced: usize,
     /// The last date sentence, prepended to epochs that carry none.
     last_date: Option<String>,
     /// Valid sentences seen (for `--probe` and the wrong-baud diagnosis).
@@ -46,6 +49,7 @@ impl<R: Read> NmeaReceiver<R> {
             reader: LineReader::new(port),
             lines_read: 0,
             pending: Vec::new(),
+            unsynced: 0,
             last_date: None,
             sentences: BTreeMap::new(),
         }
@@ -81,6 +85,8 @@ impl<R: Read> NmeaReceiver<R> {
                         .and_then(|f| f.first().map(|a| a.get(2..).unwrap_or(a).to_string()));
                     if let Some(k) = &kind {
                         *self.sentences.entry(k.clone()).or_default() += 1;
+                    } else if self.sentences.is_empty() {
+                        self.unsynced += 1;
                     }
                     let starts_epoch = kind.as_deref() == Some("GGA")
                         && self.pending.iter().any(|(_, _, l)| is_type(l, "GGA"));
@@ -99,6 +105,7 @@ impl<R: Read> NmeaReceiver<R> {
 
     fn finish_epoch(&mut self) -> Epoch {
         let lines = std::mem::take(&mut self.pending);
+        let unsynced = std::mem::take(&mut self.unsynced).min(lines.len());
         let has_date = lines
             .iter()
             .any(|(_, _, l)| is_type(l, "RMC") || is_type(l, "ZDA"));
@@ -107,7 +114,7 @@ impl<R: Read> NmeaReceiver<R> {
             text.push_str(d);
             text.push('\n');
         }
-        for (_, _, l) in &lines {
+        for (_, _, l) in &lines[unsynced..] {
             text.push_str(l);
             text.push('\n');
         }

@@ -41,7 +41,7 @@ impl DeviceSpec {
     /// # Errors
     /// The device is missing, busy or not permitted; the message names the usual fix.
     pub fn open(&self) -> Result<Box<dyn serialport::SerialPort>> {
-        serialport::new(&self.path, self.baud)
+        let port = serialport::new(&self.path, self.baud)
             .timeout(Duration::from_millis(20))
             .open()
             .map_err(|e| {
@@ -54,8 +54,15 @@ impl DeviceSpec {
                     }
                     _ => "",
                 };
-                Error::file(&self.path, format!("cannot open at {} baud: {e}{hint}", self.baud))
-            })
+                Error::file(
+                    &self.path,
+                    format!("cannot open at {} baud: {e}{hint}", self.baud),
+                )
+            })?;
+        // Bytes from before the port was ours belong to no one's recording.
+        port.clear(serialport::ClearBuffer::Input)
+            .map_err(|e| Error::file(&self.path, format!("cannot clear the input: {e}")))?;
+        Ok(port)
     }
 }
 

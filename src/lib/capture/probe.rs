@@ -102,7 +102,7 @@ pub fn probe(path: &str, baud: Option<u32>, listen: Duration) -> Result<Probe> {
         }
         drop(rx);
         if let Ok(mut d) = ScipDriver::start(path, spec.open()?, b, "laser") {
-            d.quit();
+            let _ = d.quit();
             return Ok(Probe::Scanner {
                 baud: b,
                 version: d.version.clone(),

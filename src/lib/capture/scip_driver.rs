@@ -301,10 +301,18 @@ impl<P: Read + Write> ScipDriver<P> {
         })
     }
 
-    /// Stops scanning and switches the laser off (`QT`); a gone device is not an error here.
-    pub fn quit(&mut self) {
-        let _ = self.send("QT");
-        let _ = self.read_reply(Instant::now() + Duration::from_millis(300));
+    /// Stops scanning and switches the laser off (`QT`), returning its reply; a gone
+    /// device is not an error here.
+    pub fn quit(&mut self) -> Option<Reply> {
+        self.send("QT").ok()?;
+        let deadline = Instant::now() + Duration::from_millis(300);
+        // Scans of a running `MD` may still be in flight before the reply.
+        while let Ok(Some(r)) = self.read_reply(deadline) {
+            if r.lines[0] == "QT" {
+                return Some(r);
+            }
+        }
+        None
     }
 }
 

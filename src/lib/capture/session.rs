@@ -191,6 +191,11 @@ enum Event {
         antenna: String,
         epoch: Epoch,
     },
+    /// Wire text without a decode (the `QT` reply).
+    Raw {
+        device: String,
+        raw: Vec<RawLine>,
+    },
     Lost {
         device: String,
         reason: String,
@@ -329,7 +334,12 @@ fn laser_thread(params: &CaptureParams, spec: &DeviceSpec, sh: &Shared, wanted: 
         });
         let reason = match scan_loop(params, spec, sh, wanted, &mut d, &mut line) {
             Ok(()) => {
-                d.quit();
+                if let Some(r) = d.quit() {
+                    let _ = sh.tx.send(Event::Raw {
+                        device,
+                        raw: raw_lines(&spec.path, &r, &mut line),
+                    });
+                }
                 return;
             }
             Err(e) => e.to_string(),
@@ -510,6 +520,7 @@ struct Session<'a, 'c, W: Write + Seek> {
     recent_scans: std::collections::VecDeque<Instant>,
     device_info: BTreeMap<String, BTreeMap<String, String>>,
     ready: usize,
+    raw_lines: BTreeMap<String, u64>,
 }
 
 impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
@@ -549,6 +560,7 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
             recent_scans: Default::default(),
             device_info: BTreeMap::new(),
             ready: 0,
+            raw_lines: BTreeMap::new(),
         }
     }
 
@@ -722,9 +734,17 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
         Ok(())
     }
 
+    /// Writes raw lines numbered in the order the channel received them (across reopens,
+    /// and with the session's own `#` comments on gaps among them).
     fn write_raw(&mut self, topic: &str, raw: &[RawLine]) -> Result<()> {
         for l in raw {
-            self.w.write(topic, l)?;
+            let n = self.raw_lines.entry(topic.to_string()).or_default();
+            *n += 1;
+            let line = RawLine {
+                line: *n,
+                ..l.clone()
+            };
+            self.w.write(topic, &line)?;
         }
         Ok(())
     }
@@ -786,17 +806,21 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
                 *self.out.sensor_status.entry(message).or_default() += 1;
             }
             Event::Epoch { antenna, epoch } => self.epoch(&antenna, epoch)?,
+            Event::Raw { device, raw } => {
+                let topic = self.device_topic(&device);
+                self.write_raw(&topic, &raw)?;
+            }
             Event::Lost { device, reason } => {
                 let now = now_ns();
                 let topic = self.device_topic(&device);
-                self.w.write(
+                self.write_raw(
                     &topic,
-                    &RawLine {
+                    &[RawLine {
                         stamp_ns: now,
                         source: device.clone(),
                         line: 0,
                         text: format!("# stopgo capture: device lost: {reason}"),
-                    },
+                    }],
                 )?;
                 self.w.flush()?;
                 (self.c.message)(&format!("{device} lost ({reason}); reopening"));
@@ -819,14 +843,14 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
                     g.to_ns = Some(now);
                     let secs = (now - g.from_ns) as f64 / 1e9;
                     let topic = self.device_topic(&device);
-                    self.w.write(
+                    self.write_raw(
                         &topic,
-                        &RawLine {
+                        &[RawLine {
                             stamp_ns: now,
                             source: device.clone(),
                             line: 0,
                             text: format!("# stopgo capture: device back after {secs:.3} s"),
-                        },
+                        }],
                     )?;
                     (self.c.message)(&format!("{device} back after {secs:.1} s"));
                 }
