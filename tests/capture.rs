@@ -62,7 +62,7 @@ fn stations_file(dir: &tempfile::TempDir, names: &[&str]) -> String {
 }
 
 fn read(path: &std::path::Path) -> SurveyFile {
-    SurveyFile::from_bytes(&path.display().to_string(), &std::fs::read(path).unwrap()).unwrap()
+    SurveyFile::from_bytes(path.display().to_string(), &std::fs::read(path).unwrap()).unwrap()
 }
 
 #[test]
