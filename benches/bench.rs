@@ -3,6 +3,7 @@
 //! issues, and a table of figure against budget is what a reader checks.
 
 mod adjust;
+mod capture;
 mod features;
 mod formats;
 mod harness;
@@ -21,6 +22,7 @@ fn main() {
         ("formats::carmen", formats::carmen_parse),
         ("formats::nmea", formats::nmea_parse),
         ("register::global", register::global),
+        ("capture::scan", capture::scan),
     ];
     println!(
         "{:<58} {:>12} {:>12} {:>7}",

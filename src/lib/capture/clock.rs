@@ -45,7 +45,8 @@ pub struct ClockFit {
     pub pairs: u64,
     /// Host time (ns since 1970) at sensor time 0 of the unwrapped counter.
     pub offset_ns: f64,
-    /// Host ns per sensor ms minus 1e6, in parts per million: the sensor clock's drift.
+    /// Host ns per sensor ms minus 1e6, in parts per million: negative when the sensor
+    /// clock runs fast.
     pub drift_ppm: f64,
     /// Arrival delay above the envelope, ms: median and maximum (transfer jitter).
     pub delay_median_ms: f64,
