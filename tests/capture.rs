@@ -376,3 +376,81 @@ fn probe_tells_a_receiver_from_a_scanner() {
         ))
         .stdout(predicates::str::contains("model utm-30lx"));
 }
+
+/// A scanner unplugged mid-scan and plugged in again (a udev symlink pointing at the new
+/// device): the capture reopens it, records the gap and completes its stations.
+#[test]
+fn a_device_that_comes_back_is_reopened_and_the_gap_recorded() {
+    let _g = one_at_a_time();
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("lidar");
+    let first = laser(EmulatorOptions {
+        cut_after: Some(4),
+        ..fast()
+    });
+    std::os::unix::fs::symlink(first.path(), &link).unwrap();
+    let gnss = receiver(fast());
+    let out = dir.path().join("replug.mcap");
+    let names = stations_file(&dir, &["A", "B", "C"]);
+    let mut child = Command::new(assert_cmd::cargo::cargo_bin("stopgo"))
+        .args(["capture", "--lidar"])
+        .arg(&link)
+        .args(["--gnss", &format!("scanner={}", gnss.path())])
+        .args([
+            "--dwell",
+            "0.1s",
+            "--scans",
+            "3",
+            "--fixes",
+            "2",
+            "--stations",
+            &names,
+        ])
+        .args(["--reopen-timeout", "10s", "-o"])
+        .arg(&out)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    while first.is_running() {
+        assert!(t.elapsed() < Duration::from_secs(20), "the cut never came");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let second = laser(fast());
+    std::fs::remove_file(&link).unwrap();
+    std::os::unix::fs::symlink(second.path(), &link).unwrap();
+    let output = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr).to_string();
+    assert_eq!(output.status.code(), Some(0), "{stderr}");
+    assert!(stderr.contains("laser back after"), "{stderr}");
+    let capture = read(&out);
+    let markers: Vec<Station> = capture.decode(topics::STATIONS).unwrap();
+    assert_eq!(
+        markers.iter().map(|m| m.scans_fused).collect::<Vec<_>>(),
+        [3, 3, 3]
+    );
+    let raw: Vec<RawLine> = capture.decode("/raw/scip").unwrap();
+    let lost = raw.iter().position(|l| l.text.contains("device lost"));
+    let back = raw
+        .iter()
+        .position(|l| l.text.contains("device back after"));
+    assert!(
+        lost.is_some() && back > lost,
+        "the gap is in the raw channel"
+    );
+}
+
+#[test]
+fn a_recording_is_never_overwritten() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("site.mcap");
+    std::fs::write(&out, b"yesterday").unwrap();
+    stopgo()
+        .args(["capture", "--lidar", "/dev/null", "-o"])
+        .arg(&out)
+        .assert()
+        .code(1)
+        .stderr(predicates::str::contains("without --force"));
+    assert_eq!(std::fs::read(&out).unwrap(), b"yesterday");
+}

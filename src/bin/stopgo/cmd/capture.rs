@@ -293,10 +293,11 @@ pub fn run(ctx: &Context, a: CaptureArgs) -> anyhow::Result<Outcome> {
             b.set_message(status_line(s));
         }
     };
+    // indicatif draws nothing when stderr is no terminal: the messages must still show.
     let mut on_message = |m: &str| match &bar {
-        Some(b) => b.println(m),
-        None if !ctx.quiet => eprintln!("{m}"),
-        None => {}
+        Some(b) if !b.is_hidden() => b.println(m),
+        _ if !ctx.quiet => eprintln!("{m}"),
+        _ => {}
     };
     let result = record(
         &params,
