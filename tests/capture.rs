@@ -392,7 +392,7 @@ fn a_device_that_comes_back_is_reopened_and_the_gap_recorded() {
     let gnss = receiver(fast());
     let out = dir.path().join("replug.mcap");
     let names = stations_file(&dir, &["A", "B", "C"]);
-    let mut child = Command::new(assert_cmd::cargo::cargo_bin("stopgo"))
+    let child = Command::new(assert_cmd::cargo::cargo_bin("stopgo"))
         .args(["capture", "--lidar"])
         .arg(&link)
         .args(["--gnss", &format!("scanner={}", gnss.path())])
