@@ -3,6 +3,7 @@
 //! issues, and a table of figure against budget is what a reader checks.
 
 mod adjust;
+mod capture;
 mod features;
 mod formats;
 mod grid;
@@ -25,6 +26,7 @@ fn main() {
         ("register::global", register::global),
         ("ingest", ingest::intel_per_scan),
         ("grid", grid::interior),
+        ("capture::scan", capture::scan),
     ];
     println!(
         "{:<58} {:>12} {:>12} {:>7}",

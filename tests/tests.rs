@@ -3,6 +3,7 @@
 mod util;
 
 mod adjust;
+mod capture;
 mod export;
 mod features;
 mod formats;

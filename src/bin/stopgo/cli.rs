@@ -117,6 +117,8 @@ pub enum Command {
     Georef(crate::cmd::georef::GeorefArgs),
     /// Occupancy grid of every beam in the final frame → GeoTIFF, PGM + YAML, PNG, foxglove.Grid.
     Grid(crate::cmd::grid::GridArgs),
+    /// Record a survey from the instruments over serial (SCIP 2.0 laser, NMEA GNSS).
+    Capture(crate::cmd::capture::CaptureArgs),
     /// Print shell completions.
     Completions(crate::cmd::completions::CompletionsArgs),
     /// Write man pages for stopgo and every subcommand into a directory.

@@ -483,6 +483,22 @@ fn read_mcap(rec: &mut Recording, name: &str, bytes: &[u8], options: &LogOptions
                 .or_default() += 1;
         }
     }
+    // A capture's headings and raw instrument text travel on with its decode.
+    for topic in file.topics_under(topics::GNSS_PREFIX) {
+        if let Some(antenna) = topic[topics::GNSS_PREFIX.len()..].strip_suffix("/heading") {
+            let headings: Vec<GnssHeading> = file.decode(&topic)?;
+            rec.headings
+                .entry(antenna.to_string())
+                .or_default()
+                .extend(headings);
+            ignored.remove(topic.as_str());
+        }
+    }
+    for topic in file.topics_under(topics::RAW_PREFIX) {
+        let lines: Vec<RawLine> = file.decode(&topic)?;
+        ignored.remove(topic.as_str());
+        rec.raw.push((topic, lines));
+    }
     count_skipped(rec, name, &skipped);
     let mut summary = format!(
         "MCAP: {} scans, {} odometry readings, {} markers",
