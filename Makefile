@@ -67,11 +67,15 @@ INGEST_interior := sample-data/interior/raw/laser.clf.gz sample-data/interior/ra
 INGEST_intel := sample-data/real/carmen/intel-corrected.log.gz
 INGEST_FLAGS_intel := --stations per-scan
 REGISTER_intel := --range-sigma 0.02
+GEOREF_yard := --antenna scanner=0,0,0.25 --antenna target=3,0,0.25
 DEMO := yard interior intel
+# The survey's final stage: georeferenced where it has GNSS, else adjusted (local frame).
+final = $(if $(GEOREF_$(1)),georef.mcap,adjusted.mcap)
 
-DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-report.json
+DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-report.json \
+	grid.tif map.yaml grid.png
 
-demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f)))
+demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f))) out/yard/georef-report.json
 	@for s in $(DEMO); do echo "== out/$$s: $$(ls out/$$s | tr '\n' ' ')"; cat out/$$s/info.txt; echo; done
 
 # Exit code 3 means "finished, some records or pairs dropped" (reported on stderr): the
@@ -94,16 +98,19 @@ out/%/constraints.mcap: out/%/features.mcap
 out/%/adjusted.mcap out/%/adjust-report.json: out/%/constraints.mcap
 	$(BIN) adjust $< -o out/$*/adjusted.mcap --report out/$*/adjust-report.json $(OK3)
 
-out/%/info.txt: out/%/adjusted.mcap
+out/%/georef.mcap out/%/georef-report.json: out/%/adjusted.mcap
+	$(BIN) georef $(GEOREF_$*) $< -o out/$*/georef.mcap --report out/$*/georef-report.json $(OK3)
+
+out/%/info.txt: out/%/$$(call final,$$*)
 	$(BIN) info $< > $@
 
 # ---- grid: the occupancy grid of an adjusted (or georeferenced) survey, one rule per output ----
 
-out/%/grid.tif: out/%/adjusted.mcap $(BIN)
+out/%/grid.tif: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) grid $< -o $@
 
-out/%/map.yaml: out/%/adjusted.mcap $(BIN)
+out/%/map.yaml: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) grid $< -o $@
 
-out/%/grid.png: out/%/adjusted.mcap $(BIN)
+out/%/grid.png: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) grid $< -o $@
