@@ -5,12 +5,13 @@ use super::Params;
 use crate::model::{JumpEdge, Scan, Xy};
 use std::f64::consts::TAU;
 
-/// One valid beam: its index, bearing, range and range σ, and its point in the sensor frame.
+/// One valid beam: its index, direction, range and range σ, and its point in the sensor frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Beam {
     pub index: u32,
-    /// Bearing, rad.
-    pub bearing: f64,
+    /// Unit vector along the beam (cos, sin of its bearing).
+    pub ux: f64,
+    pub uy: f64,
     /// Range, m.
     pub range: f64,
     /// Range standard deviation, m.
@@ -46,19 +47,35 @@ pub struct Split {
 
 /// The scan's valid beams, with their σ (`sigma_default` where the scan has none).
 pub fn beams(scan: &Scan, sigma_default: f64) -> Vec<Beam> {
-    scan.points()
-        .map(|(i, p)| Beam {
+    // Beam directions by rotating the previous one (a sin_cos per beam would cost more
+    // than the rest of the extractor), re-anchored every 64 beams so rounding cannot grow.
+    let (ss, cs) = scan.angle_step.sin_cos();
+    let (mut uy, mut ux) = (0.0, 1.0);
+    let mut out = Vec::with_capacity(scan.ranges.len());
+    for i in 0..scan.ranges.len() {
+        if i % 64 == 0 {
+            (uy, ux) = scan.bearing(i).sin_cos();
+        } else {
+            (ux, uy) = (ux * cs - uy * ss, ux * ss + uy * cs);
+        }
+        if !scan.is_valid(i) {
+            continue;
+        }
+        let range = f64::from(scan.ranges[i]);
+        out.push(Beam {
             index: i as u32,
-            bearing: scan.bearing(i),
-            range: f64::from(scan.ranges[i]),
+            ux,
+            uy,
+            range,
             sigma: scan
                 .range_sigma
                 .get(i)
                 .map_or(sigma_default, |&s| f64::from(s)),
-            x: p.x,
-            y: p.y,
-        })
-        .collect()
+            x: range * ux,
+            y: range * uy,
+        });
+    }
+    out
 }
 
 /// Whether the scan's beams cover a full turn, so its last beam neighbours its first.
@@ -67,18 +84,24 @@ fn full_turn(scan: &Scan) -> bool {
     step > 0.0 && ((scan.ranges.len() as f64 + 0.5) * step) >= TAU
 }
 
-/// Whether consecutive points `a`, `b` (`gap` beams apart) lie on different surfaces: they
-/// are farther apart than a surface seen at incidence λ would put them, plus the noise.
-fn is_break(a: &Beam, b: &Beam, gap: usize, step: f64, params: &Params) -> bool {
+/// The breakpoint distance's growth with range for points `gap` beams apart: a surface
+/// seen at incidence λ puts them sin Δφ / sin(λ − Δφ) · range apart; `None` when Δφ ≥ λ
+/// (always a break).
+fn growth(gap: usize, step: f64, lambda: f64) -> Option<f64> {
     let dphi = step * gap as f64;
-    let lambda = params.breakpoint_lambda;
-    if dphi >= lambda {
+    (dphi < lambda).then(|| dphi.sin() / (lambda - dphi).sin())
+}
+
+/// Whether consecutive points `a`, `b` lie on different surfaces: farther apart than a
+/// surface seen at incidence λ would put them (`growth`), plus the noise.
+fn is_break(a: &Beam, b: &Beam, growth: Option<f64>, params: &Params) -> bool {
+    let Some(g) = growth else {
         return true;
-    }
+    };
     // The nearer range is the one the formula holds for in both beam directions.
-    let d_max = a.range.min(b.range) * dphi.sin() / (lambda - dphi).sin()
-        + params.breakpoint_sigma_factor * a.sigma.hypot(b.sigma);
-    (a.x - b.x).hypot(a.y - b.y) > d_max
+    let d_max = a.range.min(b.range) * g
+        + params.breakpoint_sigma_factor * (a.sigma * a.sigma + b.sigma * b.sigma).sqrt();
+    (a.x - b.x).powi(2) + (a.y - b.y).powi(2) > d_max * d_max
 }
 
 /// Splits the scan's valid `beams` into clusters and finds the jump edges.
@@ -93,12 +116,18 @@ pub fn split(beams: &[Beam], scan: &Scan, params: &Params) -> Split {
     let step = scan.angle_step.abs();
     let cyclic = full_turn(scan) && m > 1;
     let pairs = if cyclic { m } else { m.saturating_sub(1) };
+    let growth1 = growth(1, step, params.breakpoint_lambda);
     let mut jump_edges = Vec::new();
     let mut breaks = Vec::new();
     for k in 0..pairs {
         let (a, b) = (&beams[k], &beams[(k + 1) % m]);
         let gap = (b.index as usize + n - a.index as usize) % n;
-        if !is_break(a, b, gap, step, params) {
+        let g = if gap == 1 {
+            growth1
+        } else {
+            growth(gap, step, params.breakpoint_lambda)
+        };
+        if !is_break(a, b, g, params) {
             continue;
         }
         breaks.push(k);

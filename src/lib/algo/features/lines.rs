@@ -15,38 +15,77 @@ pub struct Fit {
     pub cov: [f64; 4],
 }
 
+/// A line without its covariance, with its normal `(c, s) = (cos α, sin α)` at hand.
+#[derive(Debug, Clone, Copy)]
+struct Line {
+    alpha: f64,
+    r: f64,
+    c: f64,
+    s: f64,
+}
+
+impl From<&Fit> for Line {
+    fn from(f: &Fit) -> Self {
+        let (s, c) = f.alpha.sin_cos();
+        Line {
+            alpha: f.alpha,
+            r: f.r,
+            c,
+            s,
+        }
+    }
+}
+
+impl Line {
+    /// Distance of `p` from the line, m.
+    fn distance(&self, p: &Beam) -> f64 {
+        (p.x * self.c + p.y * self.s - self.r).abs()
+    }
+}
+
 /// Wraps an angle to (−π, π].
 pub fn wrap(a: f64) -> f64 {
     let w = a.rem_euclid(2.0 * PI);
     if w > PI { w - 2.0 * PI } else { w }
 }
 
-/// The total-least-squares line through `pts` and its covariance; `None` for fewer than
-/// three points or a degenerate (point-like) set.
-pub fn fit(pts: &[Beam]) -> Option<Fit> {
+/// The total-least-squares line through `pts` (at least three), in one pass.
+fn line(pts: &[Beam]) -> Option<Line> {
     if pts.len() < 3 {
         return None;
     }
-    let n = pts.len() as f64;
-    let (mx, my) = pts
-        .iter()
-        .fold((0.0, 0.0), |(sx, sy), p| (sx + p.x, sy + p.y));
-    let (mx, my) = (mx / n, my / n);
-    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    // Sums about the first point keep the centred moments free of cancellation.
+    let (x0, y0) = (pts[0].x, pts[0].y);
+    let (mut sx, mut sy, mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for p in pts {
-        let (dx, dy) = (p.x - mx, p.y - my);
+        let (dx, dy) = (p.x - x0, p.y - y0);
+        sx += dx;
+        sy += dy;
         sxx += dx * dx;
         syy += dy * dy;
         sxy += dx * dy;
     }
+    let n = pts.len() as f64;
+    let (mx, my) = (sx / n, sy / n);
+    let (sxx, syy, sxy) = (sxx - sx * mx, syy - sy * my, sxy - sx * my);
     let mut alpha = 0.5 * (-2.0 * sxy).atan2(syy - sxx);
-    let mut r = mx * alpha.cos() + my * alpha.sin();
+    let (mut s, mut c) = alpha.sin_cos();
+    let mut r = (mx + x0) * c + (my + y0) * s;
     if r < 0.0 {
-        r = -r;
-        alpha += PI;
+        (r, alpha, s, c) = (-r, alpha + PI, -s, -c);
     }
-    let alpha = wrap(alpha);
-    let (s, c) = alpha.sin_cos();
+    Some(Line {
+        alpha: wrap(alpha),
+        r,
+        c,
+        s,
+    })
+}
+
+/// The total-least-squares line through `pts` and its covariance; `None` for fewer than
+/// three points or a degenerate (point-like) set.
+pub fn fit(pts: &[Beam]) -> Option<Fit> {
+    let Line { alpha, r, c, s } = line(pts)?;
     // The estimate zeroes the gradient g(α, r; ρ) of Σ dᵢ²/2 with dᵢ = pᵢ·n − r. By the
     // implicit function theorem dθ/dρᵢ = −H⁻¹ ∂g/∂ρᵢ, so Cov = H⁻¹ (Σ σᵢ² gᵢ gᵢᵀ) H⁻¹.
     let (mut h, mut m) = ([0.0; 3], [0.0; 3]);
@@ -57,9 +96,8 @@ pub fn fit(pts: &[Beam]) -> Option<Fit> {
         h[0] += pt * pt - d * pn;
         h[1] -= pt;
         h[2] += 1.0;
-        let (us, uc) = p.bearing.sin_cos();
-        let un = uc * c + us * s;
-        let ut = -uc * s + us * c;
+        let un = p.ux * c + p.uy * s;
+        let ut = -p.ux * s + p.uy * c;
         let g0 = un * pt + d * ut;
         let g1 = -un;
         let v = p.sigma * p.sigma;
@@ -108,11 +146,6 @@ pub fn chi2_between(a: &Fit, b: &Fit) -> f64 {
     (c[2] * da * da - 2.0 * c[1] * da * dr + c[0] * dr * dr) / det
 }
 
-/// Distance of `p` from the line `f`, m.
-fn distance(f: &Fit, p: &Beam) -> f64 {
-    (p.x * f.alpha.cos() + p.y * f.alpha.sin() - f.r).abs()
-}
-
 /// Splits `pts[lo..=hi]` at the point farthest from the chord while that is beyond
 /// `d_line`; pushes the split points (each the last point of one piece and the first of
 /// the next) into `cuts`.
@@ -150,17 +183,18 @@ fn refine(pts: &[Beam], pieces: &mut [(usize, usize)], d_line: f64) {
     for k in 1..pieces.len() {
         let (prev, next) = (pieces[k - 1], pieces[k]);
         // The point beside a cut may lie on the other line: judge by the lines without it.
-        let (Some(fa), Some(fb)) = (fit(&pts[prev.0..prev.1 - 1]), fit(&pts[next.0 + 1..next.1]))
-        else {
+        let (Some(fa), Some(fb)) = (
+            line(&pts[prev.0..prev.1 - 1]),
+            line(&pts[next.0 + 1..next.1]),
+        ) else {
             continue;
         };
-        let nearer_a = |p: &Beam| distance(&fa, p) < distance(&fb, p);
+        let nearer_a = |p: &Beam| fa.distance(p) < fb.distance(p);
         let (mut end, mut start) = (prev.1, next.0);
-        while end < start && nearer_a(&pts[end]) && distance(&fa, &pts[end]) <= d_line {
+        while end < start && nearer_a(&pts[end]) && fa.distance(&pts[end]) <= d_line {
             end += 1;
         }
-        while start > end && !nearer_a(&pts[start - 1]) && distance(&fb, &pts[start - 1]) <= d_line
-        {
+        while start > end && !nearer_a(&pts[start - 1]) && fb.distance(&pts[start - 1]) <= d_line {
             start -= 1;
         }
         if start == end {
@@ -232,8 +266,9 @@ fn seam_shift(pts: &[Beam], pieces: &[((usize, usize), Fit)], d_line: f64) -> is
     if pieces.len() < 2 || a0 != 0 || b1 != pts.len() {
         return 0;
     }
-    let belongs = |p: &Beam, to: &Fit, from: &Fit| {
-        distance(to, p) < distance(from, p) && distance(to, p) <= d_line
+    let (fa, fb) = (Line::from(&fa), Line::from(&fb));
+    let belongs = |p: &Beam, to: &Line, from: &Line| {
+        to.distance(p) < from.distance(p) && to.distance(p) <= d_line
     };
     let lead = pts.iter().take_while(|p| belongs(p, &fb, &fa)).count();
     if lead > 0 {
@@ -273,29 +308,27 @@ fn pieces(pts: &[Beam], params: &Params) -> Vec<((usize, usize), Fit)> {
             break;
         }
     }
-    let mut fits: Vec<((usize, usize), Fit)> = pieces
-        .into_iter()
-        .filter_map(|(a, b)| fit(&pts[a..b]).map(|f| ((a, b), f)))
-        .collect();
     // Merge neighbours (adjacent in the cluster) that estimate the same line. The split
     // chose the pieces' end points as extremes of the noise, so the test leaves them out.
     let trimmed = |(a, b): (usize, usize)| fit(&pts[a + 1..b - 1]);
-    let mut merged: Vec<((usize, usize), Fit)> = Vec::with_capacity(fits.len());
-    for (piece, f) in fits.drain(..) {
-        if let Some((last, lf)) = merged.last_mut() {
-            let same = match (trimmed(*last), trimmed(piece)) {
-                (Some(a), Some(b)) => chi2_between(&a, &b) < params.merge_chi2,
+    let mut merged: Vec<((usize, usize), Option<Fit>)> = Vec::with_capacity(pieces.len());
+    for piece in pieces {
+        let t = trimmed(piece);
+        if let Some((last, lt)) = merged.last_mut() {
+            let same = match (&*lt, &t) {
+                (Some(a), Some(b)) => chi2_between(a, b) < params.merge_chi2,
                 _ => false,
             };
             if last.1 == piece.0 && same {
-                if let Some(u) = fit(&pts[last.0..piece.1]) {
-                    *last = (last.0, piece.1);
-                    *lf = u;
-                    continue;
-                }
+                *last = (last.0, piece.1);
+                *lt = trimmed(*last);
+                continue;
             }
         }
-        merged.push((piece, f));
+        merged.push((piece, t));
     }
     merged
+        .into_iter()
+        .filter_map(|((a, b), _)| fit(&pts[a..b]).map(|f| ((a, b), f)))
+        .collect()
 }

@@ -95,7 +95,11 @@ pub fn extract(scan: &Scan, range_sigma_default: f64, params: &Params) -> Featur
     };
     for cluster in &split.clusters {
         let points = cluster.beams(&beams);
-        if let Some(pole) = poles::fit(&points, params) {
+        // A closed contour surrounds the sensor, so it is no pole.
+        if let Some(pole) = (!cluster.closed)
+            .then(|| poles::fit(&points, params))
+            .flatten()
+        {
             out.poles.push(pole);
             continue;
         }

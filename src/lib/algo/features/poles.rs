@@ -29,8 +29,12 @@ pub fn fit(pts: &[Beam], params: &Params) -> Option<Pole> {
     if n < params.pole_min_points.max(4) {
         return None;
     }
-    let (first, last) = (&pts[0], &pts[n - 1]);
-    if (last.x - first.x).hypot(last.y - first.y) > 2.0 * params.pole_max_radius {
+    // Small: every point within a diameter of the first (checked before any fitting).
+    let (first, d2) = (&pts[0], (2.0 * params.pole_max_radius).powi(2));
+    if pts
+        .iter()
+        .any(|p| (p.x - first.x).powi(2) + (p.y - first.y).powi(2) > d2)
+    {
         return None;
     }
     let ox = pts.iter().map(|p| p.x).sum::<f64>() / n as f64;
@@ -69,8 +73,7 @@ pub fn fit(pts: &[Beam], params: &Params) -> Option<Pole> {
         let (dx, dy) = (p.x - cx, p.y - cy);
         let d = dx.hypot(dy);
         let j = Vector3::new(-dx / d, -dy / d, -1.0);
-        let (us, uc) = p.bearing.sin_cos();
-        let g = (uc * dx + us * dy) / d;
+        let g = (p.ux * dx + p.uy * dy) / d;
         jtj += j * j.transpose();
         meat += j * j.transpose() * (g * g * p.sigma * p.sigma);
         ss += (d - radius).powi(2);
