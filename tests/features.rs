@@ -462,9 +462,50 @@ fn intel_scans_have_segments_and_corners_and_none_across_a_jump() {
     );
     assert_eq!(with_lines, with_walls, "a scan with walls gave no segment");
     // Many Intel scans look down corridors or at clutter where no two walls meet in view
-    // at 30° or more; 322 of 910 have a corner with the defaults. Guard that figure.
+    // at 30° or more; 348 of 910 have a corner with the defaults. Guard that figure.
     assert!(
         with_corners * 10 >= with_walls * 3,
         "only {with_corners} of {with_walls} scans gave a corner"
+    );
+}
+
+#[test]
+fn per_beam_sigma_scales_the_covariance_and_zero_sigma_falls_back() {
+    let room = Room::new(None);
+    let scan = room.scan(720, &mut ChaCha8Rng::seed_from_u64(1));
+    let params = Params::default();
+    let base = extract(&scan, SIGMA, &params);
+    let doubled = Scan {
+        range_sigma: vec![(2.0 * SIGMA) as f32; 720],
+        ..scan.clone()
+    };
+    let wide = extract(&doubled, SIGMA, &params);
+    assert_eq!(base.lines.len(), wide.lines.len());
+    for (a, b) in base.lines.iter().zip(&wide.lines) {
+        for k in 0..4 {
+            let ratio = b.covariance[k] / a.covariance[k];
+            assert!(
+                (ratio - 4.0).abs() < 1e-3,
+                "covariance ratio {ratio}, expected 4"
+            );
+        }
+    }
+    let zero = Scan {
+        range_sigma: vec![0.0; 720],
+        ..scan.clone()
+    };
+    let none = Scan {
+        range_sigma: Vec::new(),
+        ..scan
+    };
+    assert_eq!(
+        extract(&zero, SIGMA, &params),
+        extract(&none, SIGMA, &params)
+    );
+    // The per-beam σ is an f32: the same value as a default gives the same features.
+    assert_eq!(
+        extract(&none, f64::from(SIGMA as f32), &params),
+        base,
+        "per-beam σ differs from the same default"
     );
 }

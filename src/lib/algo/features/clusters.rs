@@ -67,10 +67,13 @@ pub fn beams(scan: &Scan, sigma_default: f64) -> Vec<Beam> {
             ux,
             uy,
             range,
+            // A σ of 0 (one sweep fused) or NaN says nothing: the instrument's σ applies.
             sigma: scan
                 .range_sigma
                 .get(i)
-                .map_or(sigma_default, |&s| f64::from(s)),
+                .map(|&s| f64::from(s))
+                .filter(|s| *s > 0.0)
+                .unwrap_or(sigma_default),
             x: range * ux,
             y: range * uy,
         });

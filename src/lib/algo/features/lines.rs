@@ -41,6 +41,12 @@ impl Line {
     fn distance(&self, p: &Beam) -> f64 {
         (p.x * self.c + p.y * self.s - self.r).abs()
     }
+
+    /// Whether `p` may belong to the line: within `d_line`, or within 3σ for a scanner
+    /// noisier than the one `d_line` was chosen for.
+    fn holds(&self, p: &Beam, d_line: f64) -> bool {
+        self.distance(p) <= d_line.max(3.0 * p.sigma)
+    }
 }
 
 /// Wraps an angle to (−π, π].
@@ -147,7 +153,7 @@ pub fn chi2_between(a: &Fit, b: &Fit) -> f64 {
 }
 
 /// Splits `pts[lo..=hi]` at the point farthest from the chord while that is beyond
-/// `d_line`; pushes the split points (each the last point of one piece and the first of
+/// `d_line` (or 3σ of its range, for a noisier scanner); pushes the split points (each the last point of one piece and the first of
 /// the next) into `cuts`.
 fn split(pts: &[Beam], lo: usize, hi: usize, params: &Params, cuts: &mut Vec<usize>) {
     if hi < lo + 2 {
@@ -168,7 +174,7 @@ fn split(pts: &[Beam], lo: usize, hi: usize, params: &Params, cuts: &mut Vec<usi
             at = k;
         }
     }
-    if worst > params.d_line {
+    if worst > params.d_line.max(3.0 * pts[at].sigma) {
         split(pts, lo, at, params, cuts);
         cuts.push(at);
         split(pts, at, hi, params, cuts);
@@ -176,7 +182,7 @@ fn split(pts: &[Beam], lo: usize, hi: usize, params: &Params, cuts: &mut Vec<usi
 }
 
 /// Settles the boundaries between consecutive pieces: each grows over the points between
-/// them (left by pieces too short to keep) that lie within `d_line` of its line and nearer
+/// them (left by pieces too short to keep) that its line holds (`Line::holds`) and nearer
 /// to it than to its neighbour's, then a shared boundary moves to where the two lines are
 /// equally near, so no point near a corner biases the wrong wall.
 fn refine(pts: &[Beam], pieces: &mut [(usize, usize)], d_line: f64) {
@@ -191,10 +197,10 @@ fn refine(pts: &[Beam], pieces: &mut [(usize, usize)], d_line: f64) {
         };
         let nearer_a = |p: &Beam| fa.distance(p) < fb.distance(p);
         let (mut end, mut start) = (prev.1, next.0);
-        while end < start && nearer_a(&pts[end]) && fa.distance(&pts[end]) <= d_line {
+        while end < start && nearer_a(&pts[end]) && fa.holds(&pts[end], d_line) {
             end += 1;
         }
-        while start > end && !nearer_a(&pts[start - 1]) && fb.distance(&pts[start - 1]) <= d_line {
+        while start > end && !nearer_a(&pts[start - 1]) && fb.holds(&pts[start - 1], d_line) {
             start -= 1;
         }
         if start == end {
@@ -267,9 +273,8 @@ fn seam_shift(pts: &[Beam], pieces: &[((usize, usize), Fit)], d_line: f64) -> is
         return 0;
     }
     let (fa, fb) = (Line::from(&fa), Line::from(&fb));
-    let belongs = |p: &Beam, to: &Line, from: &Line| {
-        to.distance(p) < from.distance(p) && to.distance(p) <= d_line
-    };
+    let belongs =
+        |p: &Beam, to: &Line, from: &Line| to.distance(p) < from.distance(p) && to.holds(p, d_line);
     let lead = pts.iter().take_while(|p| belongs(p, &fb, &fa)).count();
     if lead > 0 {
         return lead as isize;
