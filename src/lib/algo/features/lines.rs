@@ -153,8 +153,8 @@ pub fn chi2_between(a: &Fit, b: &Fit) -> f64 {
 }
 
 /// Splits `pts[lo..=hi]` at the point farthest from the chord while that is beyond
-/// `d_line` (or 3σ of its range, for a noisier scanner); pushes the split points (each the last point of one piece and the first of
-/// the next) into `cuts`.
+/// `d_line` (or 3σ of its range, for a noisier scanner); pushes the split points (each
+/// the last point of one piece and the first of the next) into `cuts`.
 fn split(pts: &[Beam], lo: usize, hi: usize, params: &Params, cuts: &mut Vec<usize>) {
     if hi < lo + 2 {
         return;

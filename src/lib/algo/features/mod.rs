@@ -11,7 +11,7 @@ mod corners;
 mod lines;
 mod poles;
 
-pub use clusters::{Beam, Cluster};
+use clusters::Beam;
 
 use crate::model::{Features, Scan, Station};
 use rayon::prelude::*;
