@@ -35,6 +35,8 @@ pub struct LineSegment {
     pub end: Xy,
     /// Number of scan points fitted.
     pub points: u32,
+    /// Beams of the first and last fitted point, in scan order; on a full-turn scan a
+    /// segment may wrap past the last beam (then `first_beam > last_beam`).
     pub first_beam: u32,
     pub last_beam: u32,
 }
