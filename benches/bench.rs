@@ -24,6 +24,7 @@ fn main() {
         ("formats::carmen", formats::carmen_parse),
         ("formats::nmea", formats::nmea_parse),
         ("register::global", register::global),
+        ("register::plicp", register::plicp),
         ("ingest", ingest::intel_per_scan),
         ("grid", grid::interior),
         ("capture::scan", capture::scan),

@@ -76,3 +76,138 @@ pub fn global() {
         Duration::from_millis(30),
     );
 }
+
+/// Stations of a CARMEN log, one per scan, with the log's FLASER odometry as the prior.
+fn carmen_stations(path: &str) -> (Vec<stopgo::model::Station>, Vec<Option<Pose2>>) {
+    let text =
+        stopgo::io::text::TextFile::from_bytes(path.into(), std::fs::read(path).expect("log"))
+            .expect("text");
+    let log = stopgo::io::carmen::read(path, text.lines(), &Default::default()).expect("CARMEN");
+    let stations = log
+        .scans
+        .iter()
+        .enumerate()
+        .map(|(k, s)| stopgo::model::Station {
+            id: k as u32,
+            name: format!("S{k}"),
+            start_ns: s.scan.stamp_ns,
+            end_ns: s.scan.stamp_ns,
+            scans_fused: 1,
+            scan: Some(s.scan.clone()),
+        })
+        .collect();
+    let poses = log
+        .scans
+        .iter()
+        .map(|s| Some(pose2(s.robot_pose[0], s.robot_pose[1], s.robot_pose[2])))
+        .collect();
+    (stations, poses)
+}
+
+/// `plicp` with a prior: a pair of 3600-beam stations of `interior/` (line extraction at
+/// every halving level included), and the Intel log's 909 consecutive pairs.
+pub fn plicp() {
+    use stopgo::algo::register::{self, Params, Prior, prior};
+    let root = env!("CARGO_MANIFEST_DIR");
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    let no_loops = Params {
+        loop_distance: 0.0,
+        ..Params::default()
+    };
+    // Two consecutive interior stations from the simulator, odometry-like prior.
+    let world = stopgo::io::world::read_world(
+        std::path::Path::new(&format!("{root}/sample-data/interior/world.geojson")),
+        None,
+    )
+    .expect("world");
+    let laser = LaserModel::preset("bosch-3600").expect("preset");
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let poses = [pose2(3.2, 5.0, 0.0), pose2(4.8, 5.05, 0.05)];
+    let stations: Vec<stopgo::model::Station> = poses
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let exact = world.cast(p, &laser.layout());
+            let ranges = laser.sweep(&exact, &mut rng);
+            stopgo::model::Station {
+                id: k as u32,
+                name: format!("S{k}"),
+                start_ns: k as u64,
+                end_ns: k as u64,
+                scans_fused: 1,
+                scan: Some(stopgo::model::Scan {
+                    stamp_ns: k as u64,
+                    frame_id: "laser".into(),
+                    start_angle: laser.start_angle(),
+                    angle_step: laser.angle_step(),
+                    ranges: ranges.iter().map(|&r| r as f32).collect(),
+                    intensities: Vec::new(),
+                    range_min: laser.range_min as f32,
+                    range_max: laser.range_max as f32,
+                    range_sigma: Vec::new(),
+                }),
+            }
+        })
+        .collect();
+    let guess = poses[0].inverse() * poses[1] * pose2(0.02, -0.01, 0.005);
+    let p = Params {
+        range_sigma: 0.002,
+        ..no_loops.clone()
+    };
+    let (t, out) = pool.install(|| {
+        best_of(5, || {
+            register::register(
+                &stations,
+                |_, _| Prior {
+                    pose: guess,
+                    covariance: prior::odometry_covariance(&guess),
+                    source: "odometry",
+                },
+                &p,
+            )
+        })
+    });
+    assert_eq!(out.constraints.len(), 1, "the pair registers");
+    report_time(
+        "register: plicp, 2 × 3600 beams with a prior (1 core)",
+        t,
+        Duration::from_millis(1),
+    );
+    let (stations, guesses) = carmen_stations(&format!(
+        "{root}/sample-data/real/carmen/intel-corrected.log.gz"
+    ));
+    let p = Params {
+        range_sigma: 0.01,
+        ..no_loops
+    };
+    let (t, out) = pool.install(|| {
+        best_of(2, || {
+            register::register(
+                &stations,
+                |i, j| {
+                    let pose = prior::relative(&guesses, i, j).unwrap_or_else(Pose2::identity);
+                    Prior {
+                        covariance: prior::odometry_covariance(&pose),
+                        pose,
+                        source: "odometry",
+                    }
+                },
+                &p,
+            )
+        })
+    });
+    let per_pair = t / (stations.len() as u32 - 1);
+    // Reference: the C implementation of PLICP (csm) took about 0.5 ms a pair here; the
+    // issue asks for 5× faster.
+    report_time(
+        &format!(
+            "register: Intel, 909 pairs with prior, per pair ({} kept, 1 core)",
+            out.constraints.len()
+        ),
+        per_pair,
+        Duration::from_micros(100),
+    );
+}

@@ -300,7 +300,9 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
                 reverse: true,
             },
         ];
-        match match_level(&coarse, &pose, anchor, &level(p, d)) {
+        // Pre-matching only has to bring the pose within the next level's reach.
+        let rough = level(p, d);
+        match match_level(&coarse, &pose, anchor, &rough) {
             Some(m) => pose = m.pose,
             None => return Err(format!("no overlap within {d} m of the prior")),
         }

@@ -99,7 +99,8 @@ impl<'a> SegmentIndex<'a> {
             // Walk the segment in half-cell steps and mark the cells within d_area of it.
             let len = (b - a).norm();
             let steps = ((len / (0.5 * cell)).ceil() as usize).max(1);
-            let reach = ((d_area / cell).ceil() as isize) + 1;
+            // A point within d_area of the segment is within d_area + cell/4 of a sample.
+            let reach = ((d_area + 0.25 * cell) / cell).ceil() as isize;
             for s in 0..=steps {
                 let p = a + (b - a) * (s as f64 / steps as f64);
                 let (cx, cy) = (
