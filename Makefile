@@ -107,3 +107,18 @@ out/%/map.yaml: out/%/adjusted.mcap $(BIN)
 
 out/%/grid.png: out/%/adjusted.mcap $(BIN)
 	$(BIN) grid $< -o $@
+
+# ---- compare: the accuracy report (exit 3 = a tolerance exceeded, which stops the demo) ----
+
+GEOREF_yard := --antenna scanner=0,0,0.25 --antenna target=3,0,0.25
+COMPARE_IN_interior := out/interior/adjusted.mcap
+COMPARE_interior := --control sample-data/interior/raw/control.csv --max-error 0.006
+COMPARE_IN_yard := out/yard/georef.mcap
+COMPARE_yard := --perimeter sample-data/yard/raw/perimeter.geojson
+
+out/%/georef.mcap: out/%/adjusted.mcap
+	$(BIN) georef $(GEOREF_$*) $< -o $@ $(OK3)
+
+out/%/report.html out/%/report.json out/%/report.md: $$(COMPARE_IN_$$*) out/%/adjust-report.json
+	$(BIN) compare $< $(COMPARE_$*) --adjust-report out/$*/adjust-report.json \
+	  --report out/$*/report.html --json out/$*/report.json --markdown out/$*/report.md

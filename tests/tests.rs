@@ -4,6 +4,7 @@ mod util;
 
 mod adjust;
 mod capture;
+mod compare;
 mod export;
 mod features;
 mod formats;

@@ -6,7 +6,10 @@ use stopgo::model::*;
 
 /// The `stopgo` binary under test.
 pub fn stopgo() -> assert_cmd::Command {
-    assert_cmd::Command::cargo_bin("stopgo").expect("the stopgo binary is built")
+    match std::env::var_os("STOPGO_BIN") {
+        Some(bin) => assert_cmd::Command::new(bin),
+        None => assert_cmd::Command::cargo_bin("stopgo").expect("the stopgo binary is built"),
+    }
 }
 
 /// A file under the repository root.

@@ -24,6 +24,8 @@ pub mod geo;
 pub mod io;
 /// The survey's plain data types.
 pub mod model;
+/// Accuracy reports of `stopgo compare`: JSON, Markdown, self-contained HTML.
+pub mod report;
 /// The stage frame: copy-through, provenance, atomic output.
 pub mod stage;
 /// One-screen summaries of survey files (`stopgo info`).

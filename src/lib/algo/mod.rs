@@ -1,6 +1,7 @@
 //! The algorithms, one module per stage: pure functions from `Params` to an `Outcome`, no I/O.
 
 pub mod adjust;
+pub mod compare;
 pub mod features;
 pub mod georef;
 pub mod grid;

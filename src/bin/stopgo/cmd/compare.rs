@@ -1,0 +1,372 @@
+//! `stopgo compare`: the placed survey against control points, a perimeter or truth poses;
+//! JSON / Markdown / HTML reports; exit code 3 when a tolerance is exceeded.
+
+use crate::Outcome;
+use crate::cli::Context;
+use clap::{Args, ValueEnum};
+use stopgo::algo::compare::{self, Align, Outline, Params, Plan, Target, TruthPose};
+use stopgo::algo::placed::Placed;
+use stopgo::io::mcap::{SurveyFile, topics};
+use stopgo::io::path::write_file_atomic;
+use stopgo::io::text::TextFile;
+use stopgo::io::{Input, carmen, csv, gsi};
+use stopgo::model::{ControlPoint, Features};
+use stopgo::report::{
+    self, Adjustment, ControlSection, PerimeterSection, PosesSection, Report, StationMark,
+    Tolerances,
+};
+
+#[derive(Args)]
+#[command(after_help = "Examples:\n  \
+    stopgo compare adjusted.mcap --control control.gsi --report report.html --max-error 0.006\n  \
+    stopgo compare georef.mcap --perimeter perimeter.geojson --align none --json report.json\n  \
+    stopgo compare adjusted.mcap --truth-poses truth-poses.csv --markdown report.md\n\n\
+    Without --control, the survey's own /control channel (from ingest) is used. Exit code 3 \
+    when --max-error or --max-rmse is exceeded.")]
+pub struct CompareArgs {
+    /// Survey file with `/poses` and `/features` (`-` for stdin).
+    #[arg(default_value = "-")]
+    pub input: String,
+    /// Control points: GSI-8/16 or CSV (`id,x,y[,…,code]`; code `wall` or a corner).
+    #[arg(long)]
+    pub control: Option<String>,
+    /// Perimeter: GeoJSON Polygon/LineString or CSV `id,x,y`.
+    #[arg(long)]
+    pub perimeter: Option<String>,
+    /// Reference trajectory: CSV `station,time,x,y,heading` or a CARMEN log (laser poses).
+    #[arg(long)]
+    pub truth_poses: Option<String>,
+    /// Datum transformation plan → truth.
+    #[arg(long, value_enum, default_value_t = AlignArg::Auto)]
+    pub align: AlignArg,
+    /// HTML report.
+    #[arg(long)]
+    pub report: Option<String>,
+    /// JSON report (stable keys).
+    #[arg(long)]
+    pub json: Option<String>,
+    /// Markdown report.
+    #[arg(long)]
+    pub markdown: Option<String>,
+    /// `adjust --report` JSON, for the adjustment's s0, redundancy and rejections.
+    #[arg(long)]
+    pub adjust_report: Option<String>,
+    /// Largest allowed difference, m (exit 3 beyond).
+    #[arg(long)]
+    pub max_error: Option<f64>,
+    /// Largest allowed RMSE, m (exit 3 beyond).
+    #[arg(long)]
+    pub max_rmse: Option<f64>,
+    /// Largest distance of a control point to its match, m.
+    #[arg(long, default_value_t = Params::default().match_radius)]
+    pub match_radius: f64,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum AlignArg {
+    Auto,
+    Helmert,
+    None,
+}
+
+fn control_points(path: &str) -> anyhow::Result<Vec<ControlPoint>> {
+    let text = TextFile::read(&Input::from_arg(path))?;
+    let first = text
+        .lines()
+        .map(|(_, l)| l.trim())
+        .find(|l| !l.is_empty() && !l.starts_with('#'));
+    let gsi = first.is_some_and(|l| l.starts_with('*') || l.starts_with("11"));
+    Ok(if gsi {
+        gsi::to_control_points(&gsi::read(&text.name, text.lines())?)
+    } else {
+        csv::read_control_points(&text.name, text.lines())?
+    })
+}
+
+fn outlines(path: &str) -> anyhow::Result<Vec<Outline>> {
+    let text = TextFile::read(&Input::from_arg(path))?;
+    let perimeters = if text.text.trim_start().starts_with('{') {
+        // The surveyed points themselves may sit beside the outline as Point features
+        // (yard/raw/perimeter.geojson); the outline is what is compared.
+        let mut v: serde_json::Value = serde_json::from_str(&text.text)
+            .map_err(|e| anyhow::anyhow!("{}: not GeoJSON: {e}", text.name))?;
+        if let Some(f) = v.get_mut("features").and_then(|f| f.as_array_mut()) {
+            f.retain(|f| f.pointer("/geometry/type").and_then(|t| t.as_str()) != Some("Point"));
+        }
+        csv::read_geojson_perimeters(&text.name, &v.to_string())?
+    } else {
+        csv::read_perimeters(&text.name, text.lines())?
+    };
+    Ok(perimeters
+        .into_iter()
+        .map(|p| Outline {
+            id: p.id,
+            vertices: p
+                .vertices
+                .iter()
+                .map(|v| nalgebra::Point2::new(v[0], v[1]))
+                .collect(),
+            closed: p.closed,
+        })
+        .collect())
+}
+
+fn truth_poses(path: &str) -> anyhow::Result<Vec<TruthPose>> {
+    let text = TextFile::read(&Input::from_arg(path))?;
+    let header = text
+        .lines()
+        .map(|(_, l)| l.trim())
+        .find(|l| !l.is_empty() && !l.starts_with('#'));
+    if header.is_some_and(|h| h.starts_with("station,")) {
+        let mut out = Vec::new();
+        for (line, l) in text
+            .lines()
+            .skip_while(|(_, l)| !l.trim().starts_with("station,"))
+            .skip(1)
+        {
+            if l.trim().is_empty() {
+                continue;
+            }
+            let f: Vec<&str> = l.split(',').map(str::trim).collect();
+            let num = |i: usize, what: &str| -> anyhow::Result<f64> {
+                f.get(i)
+                    .and_then(|v| v.parse::<f64>().ok())
+                    .ok_or_else(|| stopgo::Error::parse(&text.name, line, what, l).into())
+            };
+            out.push(TruthPose {
+                name: f[0].to_string(),
+                stamp_ns: stopgo::model::time::from_seconds(num(1, "time, s")?),
+                x: num(2, "x, m")?,
+                y: num(3, "y, m")?,
+                heading: num(4, "heading, rad")?,
+            });
+        }
+        return Ok(out);
+    }
+    let log = carmen::read(&text.name, text.lines(), &carmen::CarmenOptions::default())?;
+    Ok(log
+        .scans
+        .iter()
+        .map(|s| TruthPose {
+            name: String::new(),
+            stamp_ns: s.scan.stamp_ns,
+            x: s.laser_pose[0],
+            y: s.laser_pose[1],
+            heading: s.laser_pose[2],
+        })
+        .collect())
+}
+
+pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
+    let params = Params {
+        align: match args.align {
+            AlignArg::Auto => Align::Auto,
+            AlignArg::Helmert => Align::Helmert,
+            AlignArg::None => Align::None,
+        },
+        match_radius: args.match_radius,
+        ..Params::default()
+    };
+    let survey = SurveyFile::read(&Input::from_arg(&args.input))?;
+    let placed = Placed::read(&survey)?;
+    let features: Vec<Features> = if survey.has_topic(topics::FEATURES) {
+        survey.decode(topics::FEATURES)?
+    } else {
+        Vec::new()
+    };
+    let segments = placed.segments(&features);
+    let corners = placed.corners(&features);
+    let plan = Plan {
+        segments: &segments,
+        corners: &corners,
+        local: placed.crs.is_none(),
+    };
+    let mut control_source = args.control.clone();
+    let mut control: Option<Vec<ControlPoint>> = match &args.control {
+        Some(p) => Some(control_points(p)?),
+        None => None,
+    };
+    if control.is_none() && args.perimeter.is_none() && args.truth_poses.is_none() {
+        if !survey.has_topic(topics::CONTROL) {
+            anyhow::bail!(
+                "{}: compare: nothing to compare with: give --control, --perimeter or --truth-poses (the survey has no /control channel)",
+                survey.source
+            );
+        }
+        control = Some(survey.decode(topics::CONTROL)?);
+        control_source = Some(format!("{} /control", survey.source));
+    }
+    let mut r = Report {
+        survey: survey.source.clone(),
+        frame: placed.frame().to_string(),
+        pass: true,
+        tolerances: Tolerances {
+            max_error_m: args.max_error,
+            max_rmse_m: args.max_rmse,
+            exceeded: Vec::new(),
+        },
+        control: None,
+        perimeter: None,
+        poses: None,
+        adjustment: Adjustment::default(),
+        provenance: survey.provenance()?,
+        segments: Vec::new(),
+        stations: Vec::new(),
+        outlines: Vec::new(),
+    };
+    let mut datum = None;
+    if let Some(points) = &control {
+        let targets: Vec<Target> = points.iter().map(Target::from_control).collect();
+        let o = compare::control(&targets, &plan, &params)?;
+        if !o.unmatched.is_empty() {
+            ctx.warn(&format!(
+                "compare: {} control points unmatched: {}",
+                o.unmatched.len(),
+                o.unmatched.join(", ")
+            ));
+        }
+        if !o.outliers.is_empty() {
+            ctx.warn(&format!(
+                "compare: {} control points are outliers, left out of the figures: {}",
+                o.outliers.len(),
+                o.outliers
+                    .iter()
+                    .map(|d| format!("{} ({:.1} mm)", d.id, d.d * 1e3))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+        datum = datum.or(o.datum.clone());
+        r.control = Some(ControlSection::new(control_source.unwrap_or_default(), o));
+    }
+    if let Some(path) = &args.perimeter {
+        let lines = outlines(path)?;
+        let o = compare::perimeter(&lines, &plan, &params)?;
+        datum = datum.or(o.datum.clone());
+        r.outlines = lines
+            .iter()
+            .map(|l| {
+                let mut v: Vec<[f64; 2]> = l.vertices.iter().map(|p| [p.x, p.y]).collect();
+                if l.closed && v.first() != v.last() {
+                    if let Some(f) = v.first().copied() {
+                        v.push(f)
+                    }
+                }
+                v
+            })
+            .collect();
+        r.perimeter = Some(PerimeterSection {
+            source: path.clone(),
+            outcome: o,
+        });
+    }
+    if let Some(path) = &args.truth_poses {
+        let truth = truth_poses(path)?;
+        let o = compare::poses(&truth, &placed.poses, plan.local, &params)?;
+        datum = datum.or(o.datum.clone());
+        r.poses = Some(PosesSection {
+            source: path.clone(),
+            outcome: o,
+        });
+    }
+    // Plot geometry in the truth frame.
+    let t = datum
+        .as_ref()
+        .map(compare::Datum::pose)
+        .unwrap_or_else(stopgo::model::Pose2::identity);
+    let rot = t.rotation.to_rotation_matrix().into_inner();
+    r.segments = segments
+        .iter()
+        .map(|s| {
+            let (a, b) = (t * s.start, t * s.end);
+            [a.x, a.y, b.x, b.y]
+        })
+        .collect();
+    r.stations = placed
+        .poses
+        .iter()
+        .map(|p| {
+            let c = p.cov();
+            let c2 = rot * c.fixed_view::<2, 2>(0, 0) * rot.transpose();
+            let q = t * nalgebra::Point2::new(p.x, p.y);
+            StationMark {
+                name: p.name.clone(),
+                x: q.x,
+                y: q.y,
+                covariance: [c2[(0, 0)], c2[(0, 1)], c2[(1, 0)], c2[(1, 1)]],
+            }
+        })
+        .collect();
+    r.adjustment = match &args.adjust_report {
+        Some(path) => {
+            let bytes = Input::from_arg(path).read_all()?;
+            let v: serde_json::Value = serde_json::from_slice(&bytes)
+                .map_err(|e| anyhow::anyhow!("{path}: not an `adjust --report` JSON: {e}"))?;
+            Adjustment::from_report(&v)
+        }
+        None => Adjustment::default(),
+    };
+    r.check();
+    if let Some(p) = &args.json {
+        write_file_atomic(std::path::Path::new(p), r.to_json().as_bytes())?;
+    }
+    if let Some(p) = &args.markdown {
+        write_file_atomic(
+            std::path::Path::new(p),
+            report::markdown::render(&r).as_bytes(),
+        )?;
+    }
+    if let Some(p) = &args.report {
+        write_file_atomic(
+            std::path::Path::new(p),
+            report::html::render(&r)?.as_bytes(),
+        )?;
+    }
+    if !ctx.quiet {
+        if let Some(c) = &r.control {
+            let s = &c.outcome.stats;
+            eprintln!(
+                "compare: {} control points matched ({} corners, {} walls), {} unmatched; s0 = {} mm, RMSE = {} mm, max = {} mm ({}), CE95 = {} mm",
+                s.n,
+                s.corners,
+                s.walls,
+                c.outcome.unmatched.len(),
+                report::mm(s.s0_m),
+                report::mm(Some(s.rmse_m)),
+                report::mm(Some(s.max_m)),
+                s.max_id,
+                report::mm(s.ce95_m)
+            );
+        }
+        if let Some(p) = &r.perimeter {
+            let o = &p.outcome;
+            eprintln!(
+                "compare: perimeter: {} vertices, mean {} mm, max {} mm, Hausdorff {} mm, area difference {:+.3} m² of {:.3} m², {:.3} %",
+                o.differences.len(),
+                report::mm(Some(o.mean_m)),
+                report::mm(Some(o.max_m)),
+                report::mm(Some(o.hausdorff_m)),
+                o.area_difference_m2,
+                o.area_m2,
+                o.percent
+            );
+        }
+        if let Some(p) = &r.poses {
+            let o = &p.outcome;
+            eprintln!(
+                "compare: truth poses: {} stations, ATE RMSE {} mm, heading RMSE {:.4}°",
+                o.errors.len(),
+                report::mm(Some(o.ate_rmse_m)),
+                o.heading_rmse_deg
+            );
+        }
+    }
+    for e in &r.tolerances.exceeded {
+        ctx.warn(&format!("compare: {e}"));
+    }
+    Ok(if r.pass {
+        Outcome::Ok
+    } else {
+        Outcome::LostData
+    })
+}

@@ -1,0 +1,166 @@
+//! `stopgo compare`: known offsets are reported exactly; tolerances set the exit code; the
+//! HTML report is one self-contained file.
+
+use crate::util::{stopgo, tiny_survey};
+use nalgebra::{Matrix2, Point2};
+use stopgo::algo::compare::{self, Align, Kind, Params, Plan, Target};
+use stopgo::algo::placed::{PlacedCorner, PlacedSegment};
+use stopgo::model::{Pose2, pose2};
+
+/// A 6 × 4 m room: four walls and four corners, as placed by `t`.
+fn room(t: &Pose2) -> (Vec<PlacedSegment>, Vec<PlacedCorner>) {
+    let c = [(0.0, 0.0), (6.0, 0.0), (6.0, 4.0), (0.0, 4.0)].map(|(x, y)| t * Point2::new(x, y));
+    let segments = (0..4)
+        .map(|k| PlacedSegment {
+            station: 0,
+            start: c[k],
+            end: c[(k + 1) % 4],
+            line: k,
+            points: 100,
+        })
+        .collect();
+    let corners = c
+        .iter()
+        .map(|p| PlacedCorner {
+            station: 0,
+            position: *p,
+            covariance: Matrix2::identity() * 1e-6,
+        })
+        .collect();
+    (segments, corners)
+}
+
+fn targets() -> Vec<Target> {
+    let mut t: Vec<Target> = [(0.0, 0.0), (6.0, 0.0), (6.0, 4.0), (0.0, 4.0)]
+        .iter()
+        .enumerate()
+        .map(|(k, (x, y))| Target {
+            id: format!("C{k}"),
+            kind: Kind::Corner,
+            position: Point2::new(*x, *y),
+            sigma: [0.002; 2],
+        })
+        .collect();
+    for (k, (x, y)) in [(3.0, 0.0), (6.0, 2.0), (3.0, 4.0), (0.0, 2.0)]
+        .iter()
+        .enumerate()
+    {
+        t.push(Target {
+            id: format!("W{k}"),
+            kind: Kind::Wall,
+            position: Point2::new(*x, *y),
+            sigma: [0.002; 2],
+        });
+    }
+    t
+}
+
+#[test]
+fn an_injected_offset_is_reported_exactly_without_a_datum() {
+    let (s, c) = room(&pose2(0.003, -0.002, 0.0));
+    let plan = Plan {
+        segments: &s,
+        corners: &c,
+        local: false,
+    };
+    let o = compare::control(&targets(), &plan, &Params::default()).unwrap();
+    assert!(o.unmatched.is_empty() && o.outliers.is_empty());
+    let off = o.stats.offset.as_ref().unwrap();
+    assert!(
+        (off.dx_m - 0.003).abs() < 1e-12 && (off.dy_m + 0.002).abs() < 1e-12,
+        "{off:?}"
+    );
+    for d in o.differences.iter().filter(|d| d.kind == Kind::Corner) {
+        assert!((d.dx - 0.003).abs() < 1e-12 && (d.dy + 0.002).abs() < 1e-12);
+    }
+    // Corner |d| = √(3² + 2²) mm; the x walls see 3 mm, the y walls 2 mm.
+    assert!((o.stats.max_m - 0.003f64.hypot(0.002)).abs() < 1e-12);
+    assert!((o.stats.rmse_x_m.unwrap() - 0.003).abs() < 1e-12);
+}
+
+#[test]
+fn a_helmert_datum_recovers_a_rotated_local_plan() {
+    // The plan in a local frame: truth = datum · plan.
+    let datum = pose2(12.5, -3.25, 0.7);
+    let (s, c) = room(&datum.inverse());
+    let plan = Plan {
+        segments: &s,
+        corners: &c,
+        local: true,
+    };
+    let o = compare::control(
+        &targets(),
+        &plan,
+        &Params {
+            align: Align::Auto,
+            ..Params::default()
+        },
+    )
+    .unwrap();
+    let d = o.datum.unwrap();
+    assert!((d.tx_m - 12.5).abs() < 1e-9 && (d.ty_m + 3.25).abs() < 1e-9);
+    assert!((d.rotation_deg - 0.7f64.to_degrees()).abs() < 1e-9);
+    assert!(o.stats.max_m < 1e-9, "{}", o.stats.max_m);
+    assert_eq!(o.stats.dof, 4 * 2 + 4 - 3);
+}
+
+#[test]
+fn a_tolerance_exceeded_exits_3_and_writes_the_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let survey = dir.path().join("s.mcap");
+    std::fs::write(&survey, tiny_survey()).unwrap();
+    // Station 0 of the tiny survey places its corner (1.8, 1.0) by pose (0, 0.25, 0.5).
+    let p = pose2(0.0, 0.25, 0.5) * Point2::new(1.8, 1.0);
+    let control = dir.path().join("c.csv");
+    std::fs::write(
+        &control,
+        format!("id,x,y,code\nK1,{},{},corner\n", p.x + 0.004, p.y),
+    )
+    .unwrap();
+    let run = |max: &str| {
+        let (html, json) = (dir.path().join("r.html"), dir.path().join("r.json"));
+        let out = stopgo()
+            .args([
+                "compare",
+                survey.to_str().unwrap(),
+                "--control",
+                control.to_str().unwrap(),
+                "--align",
+                "none",
+            ])
+            .args([
+                "--report",
+                html.to_str().unwrap(),
+                "--json",
+                json.to_str().unwrap(),
+                "--max-error",
+                max,
+            ])
+            .output()
+            .unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        (out, v, std::fs::read_to_string(&html).unwrap())
+    };
+    let (out, v, html) = run("0.003");
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("exceeds --max-error"));
+    assert_eq!(v["pass"], false);
+    assert_eq!(v["control"]["n"], 1);
+    assert!((v["control"]["max_m"].as_f64().unwrap() - 0.004).abs() < 1e-4);
+    // Self-contained: inline SVG, no scripts, no external references.
+    assert!(html.contains("<svg") && !html.contains("<script"));
+    assert!(!html.contains("src=\"http") && !html.contains("href=\"http"));
+    let (out, v, _) = run("0.005");
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(v["pass"], true);
+}
