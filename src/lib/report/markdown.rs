@@ -71,7 +71,7 @@ pub fn render(r: &Report) -> String {
                 ),
             ),
             (
-                "max |d|, mm",
+                "max d, mm",
                 format!("{} ({})", mm(Some(s.max_m)), s.max_id),
             ),
             (
