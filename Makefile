@@ -75,8 +75,10 @@ final = $(if $(GEOREF_$(1)),georef.mcap,adjusted.mcap)
 DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-report.json \
 	grid.tif map.yaml grid.png
 
-demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f))) out/yard/georef-report.json
+demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f))) out/yard/georef-report.json \
+	out/interior/report.html out/yard/report.html
 	@for s in $(DEMO); do echo "== out/$$s: $$(ls out/$$s | tr '\n' ' ')"; cat out/$$s/info.txt; echo; done
+	@for s in interior yard; do echo "== out/$$s/report.md"; cat out/$$s/report.md; echo; done
 
 # Exit code 3 means "finished, some records or pairs dropped" (reported on stderr): the
 # output is complete, so the demo goes on; any other failure stops it.
@@ -117,14 +119,10 @@ out/%/grid.png: out/%/$$(call final,$$*) $(BIN)
 
 # ---- compare: the accuracy report (exit 3 = a tolerance exceeded, which stops the demo) ----
 
-GEOREF_yard := --antenna scanner=0,0,0.25 --antenna target=3,0,0.25
 COMPARE_IN_interior := out/interior/adjusted.mcap
 COMPARE_interior := --control sample-data/interior/raw/control.csv --max-error 0.006
 COMPARE_IN_yard := out/yard/georef.mcap
 COMPARE_yard := --perimeter sample-data/yard/raw/perimeter.geojson
-
-out/%/georef.mcap: out/%/adjusted.mcap
-	$(BIN) georef $(GEOREF_$*) $< -o $@ $(OK3)
 
 out/%/report.html out/%/report.json out/%/report.md: $$(COMPARE_IN_$$*) out/%/adjust-report.json
 	$(BIN) compare $< $(COMPARE_$*) --adjust-report out/$*/adjust-report.json \
