@@ -117,6 +117,8 @@ pub enum Command {
     Georef(crate::cmd::georef::GeorefArgs),
     /// Occupancy grid of every beam in the final frame → GeoTIFF, PGM + YAML, PNG, foxglove.Grid.
     Grid(crate::cmd::grid::GridArgs),
+    /// One layer (walls, points, stations, trajectory, features, poses) → GeoJSON, DXF, Shapefile, GeoPackage, CSV, g2o.
+    Export(crate::cmd::export::ExportArgs),
     /// Record a survey from the instruments over serial (SCIP 2.0 laser, NMEA GNSS).
     Capture(crate::cmd::capture::CaptureArgs),
     /// Print shell completions.

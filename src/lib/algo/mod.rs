@@ -8,3 +8,4 @@ pub mod ingest;
 pub mod placed;
 pub mod register;
 pub mod simulate;
+pub mod walls;

@@ -3,6 +3,7 @@
 pub mod carmen;
 pub mod csv;
 pub mod detect;
+pub mod export;
 pub mod g2o;
 pub mod gsi;
 pub mod logs;

@@ -3,6 +3,7 @@
 pub mod adjust;
 pub mod capture;
 pub mod completions;
+pub mod export;
 pub mod features;
 pub mod georef;
 pub mod grid;
@@ -26,6 +27,7 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
         Command::Adjust(a) => adjust::run(ctx, a),
         Command::Georef(a) => georef::run(ctx, a),
         Command::Grid(a) => grid::run(ctx, a),
+        Command::Export(a) => export::run(ctx, a),
         Command::Capture(a) => capture::run(ctx, a),
         Command::Completions(a) => completions::run(a),
         Command::Man(a) => completions::man(a),

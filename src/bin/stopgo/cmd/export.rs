@@ -1,0 +1,164 @@
+//! `stopgo export`: one layer of the survey in its final frame (walls, points, stations,
+//! trajectory, features, poses) written as GeoJSON, DXF, Shapefile, GeoPackage, CSV or g2o.
+
+use crate::Outcome;
+use crate::cli::Context;
+use clap::{Args, ValueEnum};
+use std::path::Path;
+use stopgo::algo::placed::Placed;
+use stopgo::algo::walls;
+use stopgo::io::export::{self, Format, LayerKind, Params};
+use stopgo::io::mcap::{SurveyFile, topics};
+use stopgo::io::{Input, Output};
+use stopgo::model::Features;
+
+#[derive(Args)]
+#[command(after_help = "Examples:\n  \
+    stopgo export georef.mcap --layer walls -o walls.geojson     (WGS 84 lon/lat)\n  \
+    stopgo export georef.mcap --layer stations -o stations.shp   (+ .shx .dbf .prj)\n  \
+    stopgo export adjusted.mcap --layer poses -o poses.csv\n\n\
+    The format follows the extension of -o (.geojson .dxf .shp .gpkg .csv .g2o) unless \
+    --format is given. Coordinates are the survey's CRS (or its local frame); GeoJSON is \
+    WGS 84 unless --projected. CSV holds poses or points, g2o poses. Stations without a \
+    pose are left out (exit code 3).")]
+pub struct ExportArgs {
+    /// Survey file with `/stations` and `/poses` (`/features` for walls and features; `-` for stdin).
+    #[arg(default_value = "-")]
+    pub input: String,
+    /// Which layer to write.
+    #[arg(long, value_enum)]
+    pub layer: LayerArg,
+    /// Output file.
+    #[arg(short, long)]
+    pub output: String,
+    /// Format, when the extension of -o does not say it.
+    #[arg(long, value_enum)]
+    pub format: Option<FormatArg>,
+    /// GeoJSON in the survey's CRS coordinates (named in a `crs` member) instead of WGS 84.
+    #[arg(long)]
+    pub projected: bool,
+    /// Smallest spacing of the points layer, m (0 keeps every point).
+    #[arg(long, default_value_t = Params::default().d_gap)]
+    pub d_gap: f64,
+    /// χ² bound (2 dof) on the (α, r) difference of two segments of one wall.
+    #[arg(long, default_value_t = walls::Params::default().chi2)]
+    pub wall_chi2: f64,
+    /// Largest gap along a wall between segments that are merged, m.
+    #[arg(long, default_value_t = walls::Params::default().max_gap)]
+    pub wall_gap: f64,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum LayerArg {
+    Walls,
+    Points,
+    Stations,
+    Trajectory,
+    Features,
+    Poses,
+}
+
+impl From<LayerArg> for LayerKind {
+    fn from(l: LayerArg) -> Self {
+        match l {
+            LayerArg::Walls => LayerKind::Walls,
+            LayerArg::Points => LayerKind::Points,
+            LayerArg::Stations => LayerKind::Stations,
+            LayerArg::Trajectory => LayerKind::Trajectory,
+            LayerArg::Features => LayerKind::Features,
+            LayerArg::Poses => LayerKind::Poses,
+        }
+    }
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum FormatArg {
+    Geojson,
+    Dxf,
+    Shp,
+    Gpkg,
+    Csv,
+    G2o,
+}
+
+impl From<FormatArg> for Format {
+    fn from(f: FormatArg) -> Self {
+        match f {
+            FormatArg::Geojson => Format::Geojson,
+            FormatArg::Dxf => Format::Dxf,
+            FormatArg::Shp => Format::Shp,
+            FormatArg::Gpkg => Format::Gpkg,
+            FormatArg::Csv => Format::Csv,
+            FormatArg::G2o => Format::G2o,
+        }
+    }
+}
+
+pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
+    let path = Path::new(&args.output);
+    let kind = LayerKind::from(args.layer);
+    let format = match args.format {
+        Some(f) => Format::from(f),
+        None => Format::from_path(path).ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: unknown export format; use .geojson, .dxf, .shp, .gpkg, .csv or .g2o, or --format",
+                args.output
+            )
+        })?,
+    };
+    if !format.fits(kind) {
+        anyhow::bail!(
+            "{}: a {} layer cannot be written as {format:?}; CSV holds poses or points, g2o poses",
+            args.output,
+            kind.name()
+        );
+    }
+    let input = Input::from_arg(&args.input);
+    if let Input::Path(p) = &input {
+        Output::Path(path.to_path_buf()).check_not_input(&[p.as_path()])?;
+    }
+    let survey = SurveyFile::read(&input)?;
+    let placed = Placed::read(&survey)?;
+    let lost = placed
+        .unplaced_warning("export")
+        .inspect(|w| ctx.warn(w))
+        .is_some();
+    let features: Vec<Features> = if kind.needs_features() {
+        if !survey.has_topic(topics::FEATURES) {
+            anyhow::bail!(
+                "{}: no /features channel for the {} layer; run `stopgo features` before `register`",
+                survey.source,
+                kind.name()
+            );
+        }
+        survey.decode(topics::FEATURES)?
+    } else {
+        Vec::new()
+    };
+    if placed.crs.is_none() && !ctx.quiet {
+        eprintln!("export: the survey is in a local frame; coordinates are local metres");
+    }
+    let params = Params {
+        walls: walls::Params {
+            chi2: args.wall_chi2,
+            max_gap: args.wall_gap,
+        },
+        d_gap: args.d_gap,
+    };
+    let layer = export::build(kind, &placed, &features, &params);
+    export::write(path, &layer, format, args.projected)?;
+    if !ctx.quiet {
+        eprintln!(
+            "export: {} {} features → {} ({format:?}, {})",
+            layer.features.len(),
+            kind.name(),
+            args.output,
+            placed.frame()
+        );
+    }
+    Ok(if lost || survey.truncated.is_some() {
+        Outcome::LostData
+    } else {
+        Outcome::Ok
+    })
+}

@@ -1,0 +1,858 @@
+//! The plan out to the vector formats GIS, CAD and spreadsheet users open: GeoJSON,
+//! Shapefile, GeoPackage, DXF, CSV and g2o. A layer (walls, points, stations, trajectory,
+//! features, poses) is built once as geometries with attributes, then written by format.
+
+use crate::algo::placed::Placed;
+use crate::algo::walls::{self, CloudPoint};
+use crate::error::{Error, Result};
+use crate::geo::Projection;
+use crate::io::g2o::Graph;
+use crate::io::path::{temporary_sibling, write_file_atomic};
+use crate::io::raster::crs_wkt;
+use crate::model::{Features, PoseRecord};
+use nalgebra::{Matrix2, Point2, SymmetricEigen};
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value as Json, json};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// What a layer holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LayerKind {
+    /// Line segments of all stations, merged across stations where they are one wall.
+    Walls,
+    /// The stations' scan points, thinned.
+    Points,
+    /// Station positions with heading, σ, 95 % error ellipse and scan count.
+    Stations,
+    /// One line through the stations in time order.
+    Trajectory,
+    /// Corners, jump edges and poles.
+    Features,
+    /// The poses, one point per station in time order.
+    Poses,
+}
+
+impl LayerKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            LayerKind::Walls => "walls",
+            LayerKind::Points => "points",
+            LayerKind::Stations => "stations",
+            LayerKind::Trajectory => "trajectory",
+            LayerKind::Features => "features",
+            LayerKind::Poses => "poses",
+        }
+    }
+
+    /// Whether the layer is drawn from `/features`.
+    pub fn needs_features(self) -> bool {
+        matches!(self, LayerKind::Walls | LayerKind::Features)
+    }
+}
+
+/// A file format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    Geojson,
+    Dxf,
+    Shp,
+    Gpkg,
+    Csv,
+    G2o,
+}
+
+impl Format {
+    /// The format an output name's extension stands for.
+    pub fn from_path(path: &Path) -> Option<Format> {
+        let ext = path.extension()?.to_string_lossy().to_lowercase();
+        Some(match ext.as_str() {
+            "geojson" | "json" => Format::Geojson,
+            "dxf" => Format::Dxf,
+            "shp" => Format::Shp,
+            "gpkg" => Format::Gpkg,
+            "csv" => Format::Csv,
+            "g2o" => Format::G2o,
+            _ => return None,
+        })
+    }
+
+    /// Whether the format can carry `layer`: CSV holds poses and points, g2o only poses.
+    pub fn fits(self, layer: LayerKind) -> bool {
+        match self {
+            Format::Csv => matches!(layer, LayerKind::Poses | LayerKind::Points),
+            Format::G2o => layer == LayerKind::Poses,
+            _ => true,
+        }
+    }
+}
+
+/// How layers are built.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Params {
+    pub walls: walls::Params,
+    /// Smallest spacing of the points layer, m (seed 001, Table 1: d_gap = 2 cm);
+    /// 0 keeps every point.
+    pub d_gap: f64,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            walls: walls::Params::default(),
+            d_gap: 0.02,
+        }
+    }
+}
+
+/// A geometry in the final frame, m.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Geometry {
+    Point([f64; 2]),
+    LineString(Vec<[f64; 2]>),
+}
+
+/// An attribute value.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Value {
+    Int(i64),
+    Real(f64),
+    Text(String),
+}
+
+/// One feature: a geometry, its attributes (in the layer's field order), a label for CAD.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Feature {
+    pub geometry: Geometry,
+    pub attributes: Vec<Value>,
+    pub label: Option<String>,
+}
+
+/// A layer ready to write.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layer {
+    pub kind: LayerKind,
+    pub fields: Vec<&'static str>,
+    pub features: Vec<Feature>,
+    /// The CRS, `None` for a local frame.
+    pub crs: Option<String>,
+}
+
+/// χ²(2 dof) 95 % quantile: scales σ axes to the 95 % error ellipse.
+const CHI2_2_95: f64 = 5.991_464_547_107_979;
+
+/// Semi-axes (95 %) and direction of the major axis (rad from the x axis, counter-clockwise,
+/// (-π/2, π/2]) of a 2×2 position covariance.
+pub fn ellipse95(c: &Matrix2<f64>) -> (f64, f64, f64) {
+    let e = SymmetricEigen::new(*c);
+    let (i, j) = if e.eigenvalues[0] >= e.eigenvalues[1] {
+        (0, 1)
+    } else {
+        (1, 0)
+    };
+    let v = e.eigenvectors.column(i);
+    let mut angle = v[1].atan2(v[0]);
+    if angle > std::f64::consts::FRAC_PI_2 {
+        angle -= std::f64::consts::PI;
+    } else if angle <= -std::f64::consts::FRAC_PI_2 {
+        angle += std::f64::consts::PI;
+    }
+    let k = CHI2_2_95.sqrt();
+    (
+        k * e.eigenvalues[i].max(0.0).sqrt(),
+        k * e.eigenvalues[j].max(0.0).sqrt(),
+        angle,
+    )
+}
+
+fn secs(ns: u64) -> f64 {
+    ns as f64 * 1e-9
+}
+
+/// The placed stations' poses in time order.
+fn in_time_order(placed: &Placed) -> Vec<&PoseRecord> {
+    let mut poses: Vec<&PoseRecord> = placed.pairs().map(|(_, p)| p).collect();
+    poses.sort_by_key(|p| (p.stamp_ns, p.station));
+    poses
+}
+
+fn name_of(placed: &Placed, station: u32) -> String {
+    placed
+        .stations
+        .iter()
+        .find(|s| s.id == station)
+        .map_or_else(|| format!("S{station}"), |s| s.name.clone())
+}
+
+fn sigmas(p: &PoseRecord) -> [f64; 3] {
+    let c = p.cov();
+    [
+        c[(0, 0)].max(0.0).sqrt(),
+        c[(1, 1)].max(0.0).sqrt(),
+        c[(2, 2)].max(0.0).sqrt(),
+    ]
+}
+
+/// Builds `kind` from the placed survey and its features (needed for walls and features).
+pub fn build(kind: LayerKind, placed: &Placed, features: &[Features], params: &Params) -> Layer {
+    let (fields, items): (Vec<&'static str>, Vec<Feature>) = match kind {
+        LayerKind::Walls => walls_layer(placed, features, &params.walls),
+        LayerKind::Points => points_layer(placed, params.d_gap),
+        LayerKind::Stations => stations_layer(placed),
+        LayerKind::Trajectory => trajectory_layer(placed),
+        LayerKind::Features => features_layer(placed, features),
+        LayerKind::Poses => poses_layer(placed),
+    };
+    Layer {
+        kind,
+        fields,
+        features: items,
+        crs: placed.crs.clone(),
+    }
+}
+
+fn walls_layer(
+    placed: &Placed,
+    features: &[Features],
+    params: &walls::Params,
+) -> (Vec<&'static str>, Vec<Feature>) {
+    let poses: Vec<PoseRecord> = placed.pairs().map(|(_, p)| p.clone()).collect();
+    let o = walls::walls(&poses, features, params);
+    let items = o
+        .walls
+        .iter()
+        .enumerate()
+        .map(|(k, w)| {
+            let names: Vec<String> = w.stations.iter().map(|&s| name_of(placed, s)).collect();
+            Feature {
+                geometry: Geometry::LineString(vec![w.start, w.end]),
+                attributes: vec![
+                    Value::Int(k as i64),
+                    Value::Real(w.length()),
+                    Value::Real(w.alpha),
+                    Value::Real(w.r),
+                    Value::Real(w.sigma_alpha),
+                    Value::Real(w.sigma_offset),
+                    Value::Int(w.segments as i64),
+                    Value::Int(i64::from(w.points)),
+                    Value::Text(names.join(",")),
+                ],
+                label: None,
+            }
+        })
+        .collect();
+    (
+        vec![
+            "id",
+            "length",
+            "alpha",
+            "r",
+            "sigma_alpha",
+            "sigma_offset",
+            "segments",
+            "points",
+            "stations",
+        ],
+        items,
+    )
+}
+
+fn points_layer(placed: &Placed, d_gap: f64) -> (Vec<&'static str>, Vec<Feature>) {
+    let cloud = placed.pairs().flat_map(|(s, p)| {
+        let t = p.pose();
+        s.scan.iter().flat_map(move |scan| {
+            scan.points().map(move |(_, q)| CloudPoint {
+                station: s.id,
+                position: t * q,
+            })
+        })
+    });
+    let items = walls::thin(cloud, d_gap)
+        .into_iter()
+        .map(|c| Feature {
+            geometry: Geometry::Point([c.position.x, c.position.y]),
+            attributes: vec![
+                Value::Text(name_of(placed, c.station)),
+                Value::Real(c.position.x),
+                Value::Real(c.position.y),
+            ],
+            label: None,
+        })
+        .collect();
+    (vec!["station", "x", "y"], items)
+}
+
+fn stations_layer(placed: &Placed) -> (Vec<&'static str>, Vec<Feature>) {
+    let items = placed
+        .pairs()
+        .map(|(s, p)| {
+            let [sx, sy, st] = sigmas(p);
+            let c = p.cov();
+            let (a, b, dir) = ellipse95(&c.fixed_view::<2, 2>(0, 0).into_owned());
+            Feature {
+                geometry: Geometry::Point([p.x, p.y]),
+                attributes: vec![
+                    Value::Text(s.name.clone()),
+                    Value::Int(i64::from(s.id)),
+                    Value::Real(secs(p.stamp_ns)),
+                    Value::Real(p.theta),
+                    Value::Real(sx),
+                    Value::Real(sy),
+                    Value::Real(st),
+                    Value::Real(a),
+                    Value::Real(b),
+                    Value::Real(dir),
+                    Value::Int(i64::from(s.scans_fused)),
+                ],
+                label: Some(s.name.clone()),
+            }
+        })
+        .collect();
+    (
+        vec![
+            "name",
+            "id",
+            "time",
+            "heading",
+            "sigma_x",
+            "sigma_y",
+            "sigma_heading",
+            "ellipse_a95",
+            "ellipse_b95",
+            "ellipse_dir",
+            "scans",
+        ],
+        items,
+    )
+}
+
+fn trajectory_layer(placed: &Placed) -> (Vec<&'static str>, Vec<Feature>) {
+    let poses = in_time_order(placed);
+    let line: Vec<[f64; 2]> = poses.iter().map(|p| [p.x, p.y]).collect();
+    let length: f64 = line
+        .windows(2)
+        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+        .sum();
+    let items = if line.len() < 2 {
+        Vec::new()
+    } else {
+        let names: Vec<&str> = poses.iter().map(|p| p.name.as_str()).collect();
+        vec![Feature {
+            geometry: Geometry::LineString(line),
+            attributes: vec![
+                Value::Int(poses.len() as i64),
+                Value::Real(length),
+                Value::Text(names.join(",")),
+            ],
+            label: None,
+        }]
+    };
+    (vec!["count", "length", "stations"], items)
+}
+
+fn features_layer(placed: &Placed, features: &[Features]) -> (Vec<&'static str>, Vec<Feature>) {
+    let mut items = Vec::new();
+    let sigma = |c: &[f64; 4]| {
+        let m = Matrix2::from_row_slice(c);
+        SymmetricEigen::new(m).eigenvalues.max().max(0.0).sqrt()
+    };
+    for (s, p) in placed.pairs() {
+        let Some(f) = features.iter().find(|f| f.station == s.id) else {
+            continue;
+        };
+        let t = p.pose();
+        let mut push = |kind: &str, at: Point2<f64>, sigma: Option<f64>, radius: Option<f64>| {
+            let at = t * at;
+            items.push(Feature {
+                geometry: Geometry::Point([at.x, at.y]),
+                attributes: vec![
+                    Value::Text(kind.into()),
+                    Value::Text(s.name.clone()),
+                    sigma.map_or(Value::Real(f64::NAN), Value::Real),
+                    radius.map_or(Value::Real(f64::NAN), Value::Real),
+                ],
+                label: Some(kind.into()),
+            });
+        };
+        for c in &f.corners {
+            push(
+                "corner",
+                Point2::new(c.position.x, c.position.y),
+                Some(sigma(&c.covariance)),
+                None,
+            );
+        }
+        for e in &f.jump_edges {
+            push(
+                "jump_edge",
+                Point2::new(e.position.x, e.position.y),
+                None,
+                None,
+            );
+        }
+        for q in &f.poles {
+            push(
+                "pole",
+                Point2::new(q.center.x, q.center.y),
+                Some(sigma(&q.covariance)),
+                Some(q.radius),
+            );
+        }
+    }
+    (vec!["kind", "station", "sigma", "radius"], items)
+}
+
+fn poses_layer(placed: &Placed) -> (Vec<&'static str>, Vec<Feature>) {
+    let items = in_time_order(placed)
+        .into_iter()
+        .map(|p| {
+            let [sx, sy, st] = sigmas(p);
+            Feature {
+                geometry: Geometry::Point([p.x, p.y]),
+                attributes: vec![
+                    Value::Text(name_of(placed, p.station)),
+                    Value::Real(secs(p.stamp_ns)),
+                    Value::Real(p.x),
+                    Value::Real(p.y),
+                    Value::Real(p.theta),
+                    Value::Real(sx),
+                    Value::Real(sy),
+                    Value::Real(st),
+                ],
+                label: Some(p.name.clone()),
+            }
+        })
+        .collect();
+    (
+        vec![
+            "station",
+            "time",
+            "x",
+            "y",
+            "heading",
+            "sigma_x",
+            "sigma_y",
+            "sigma_heading",
+        ],
+        items,
+    )
+}
+
+/// Writes `layer` to `path` in `format`; GeoJSON in WGS 84 unless `projected` (or local).
+///
+/// # Errors
+/// When the format cannot carry the layer, the CRS is unknown to PROJ/GDAL, or the file
+/// cannot be written; nothing is left at `path` then.
+pub fn write(path: &Path, layer: &Layer, format: Format, projected: bool) -> Result<()> {
+    let shown = path.display().to_string();
+    if !format.fits(layer.kind) {
+        return Err(Error::file(
+            shown,
+            format!(
+                "a {} layer cannot be written as {format:?}; CSV holds poses or points, g2o poses",
+                layer.kind.name()
+            ),
+        ));
+    }
+    match format {
+        Format::Geojson => write_file_atomic(path, geojson(layer, projected)?.as_bytes()),
+        Format::Csv => write_file_atomic(path, csv(layer).as_bytes()),
+        Format::G2o => write_file_atomic(path, g2o(layer).as_bytes()),
+        Format::Dxf => write_dxf(path, layer),
+        Format::Shp => write_shapefile(path, layer),
+        Format::Gpkg => write_gpkg(path, layer),
+    }
+}
+
+fn json_value(v: &Value) -> Json {
+    match v {
+        Value::Int(i) => json!(i),
+        // NaN (no value) has no JSON number: null.
+        Value::Real(x) => serde_json::Number::from_f64(*x).map_or(Json::Null, Json::Number),
+        Value::Text(s) => json!(s),
+    }
+}
+
+/// The layer as GeoJSON text.
+///
+/// # Errors
+/// When the CRS is unknown to PROJ or a point cannot be unprojected.
+pub fn geojson(layer: &Layer, projected: bool) -> Result<String> {
+    let projection = match (&layer.crs, projected) {
+        (Some(crs), false) => Some(Projection::new(crs)?),
+        _ => None,
+    };
+    let coord = |p: &[f64; 2]| -> Result<Json> {
+        Ok(match &projection {
+            Some(proj) => {
+                let (lat, lon) = proj.to_geographic(p[0], p[1])?;
+                json!([lon, lat])
+            }
+            None => json!([p[0], p[1]]),
+        })
+    };
+    let mut features = Vec::with_capacity(layer.features.len());
+    for f in &layer.features {
+        let geometry = match &f.geometry {
+            Geometry::Point(p) => json!({"type": "Point", "coordinates": coord(p)?}),
+            Geometry::LineString(l) => json!({
+                "type": "LineString",
+                "coordinates": l.iter().map(coord).collect::<Result<Vec<_>>>()?,
+            }),
+        };
+        let properties: Map<String, Json> = layer
+            .fields
+            .iter()
+            .zip(&f.attributes)
+            .map(|(k, v)| (k.to_string(), json_value(v)))
+            .collect();
+        features.push(json!({"type": "Feature", "geometry": geometry, "properties": properties}));
+    }
+    let mut doc = Map::new();
+    doc.insert("type".into(), json!("FeatureCollection"));
+    doc.insert("name".into(), json!(layer.kind.name()));
+    match (&layer.crs, projected) {
+        // RFC 7946 has no `crs` member; projected output is the 2008 format's named CRS,
+        // which GDAL and QGIS read.
+        (Some(crs), true) => {
+            doc.insert(
+                "crs".into(),
+                json!({"type": "name", "properties": {"name": crs_urn(crs)}}),
+            );
+        }
+        (None, _) => {
+            doc.insert(
+                "note".into(),
+                json!("local frame: coordinates are metres in the survey's own frame, not WGS 84"),
+            );
+        }
+        (Some(_), false) => {}
+    }
+    doc.insert("features".into(), Json::Array(features));
+    let mut s = serde_json::to_string_pretty(&Json::Object(doc))
+        .map_err(|e| Error::Invalid(format!("GeoJSON: {e}")))?;
+    s.push('\n');
+    Ok(s)
+}
+
+/// `EPSG:32633` → `urn:ogc:def:crs:EPSG::32633`; other definitions as given.
+fn crs_urn(crs: &str) -> String {
+    match crs.split_once(':') {
+        Some((auth, code)) if !code.contains(':') && !auth.contains(' ') => {
+            format!("urn:ogc:def:crs:{auth}::{code}")
+        }
+        _ => crs.to_string(),
+    }
+}
+
+fn text_value(v: &Value) -> String {
+    match v {
+        Value::Int(i) => i.to_string(),
+        Value::Real(x) if x.is_nan() => String::new(),
+        Value::Real(x) => x.to_string(),
+        Value::Text(s) if s.contains([',', '"', '\n']) => format!("\"{}\"", s.replace('"', "\"\"")),
+        Value::Text(s) => s.clone(),
+    }
+}
+
+/// The layer as CSV: a header of its fields, one row per feature.
+pub fn csv(layer: &Layer) -> String {
+    let mut s = layer.fields.join(",");
+    s.push('\n');
+    for f in &layer.features {
+        let row: Vec<String> = f.attributes.iter().map(text_value).collect();
+        let _ = writeln!(s, "{}", row.join(","));
+    }
+    s
+}
+
+/// The poses layer as g2o vertices, numbered 0, 1, … in time order.
+fn g2o(layer: &Layer) -> String {
+    let mut graph = Graph::default();
+    let mut poses = Vec::new();
+    for (k, f) in layer.features.iter().enumerate() {
+        let real = |i: usize| match f.attributes.get(i) {
+            Some(Value::Real(x)) => *x,
+            _ => f64::NAN,
+        };
+        let xyt = [real(2), real(3), real(4)];
+        graph.vertices.push((k as u64, xyt));
+        poses.push(xyt);
+    }
+    graph.to_text(&poses)
+}
+
+/// Layer of the DXF drawing each export layer goes to, and where its labels go.
+fn dxf_layer(kind: LayerKind) -> &'static str {
+    match kind {
+        LayerKind::Walls => "WALLS",
+        LayerKind::Points | LayerKind::Features => "POINTS",
+        LayerKind::Stations | LayerKind::Trajectory | LayerKind::Poses => "STATIONS",
+    }
+}
+
+const DXF_LAYERS: [(&str, u8); 4] = [("WALLS", 7), ("POINTS", 3), ("STATIONS", 1), ("LABELS", 5)];
+
+/// Label text height, m.
+const LABEL_HEIGHT: f64 = 0.1;
+
+fn write_dxf(path: &Path, layer: &Layer) -> Result<()> {
+    use dxf::entities::{Entity, EntityType, Line, LwPolyline, ModelPoint, Text};
+    use dxf::{Color, Drawing, LwPolylineVertex, Point, enums::AcadVersion, enums::Units, tables};
+    let mut d = Drawing::new();
+    d.header.version = AcadVersion::R2000;
+    d.header.default_drawing_units = Units::Meters;
+    d.header.drawing_units = dxf::enums::DrawingUnits::Metric;
+    for (name, color) in DXF_LAYERS {
+        d.add_layer(tables::Layer {
+            name: name.into(),
+            color: Color::from_index(color),
+            ..Default::default()
+        });
+    }
+    let on = |layer: &str, specific: EntityType| {
+        let mut e = Entity::new(specific);
+        e.common.layer = layer.into();
+        e
+    };
+    let target = dxf_layer(layer.kind);
+    for f in &layer.features {
+        let anchor = match &f.geometry {
+            Geometry::Point(p) => {
+                d.add_entity(on(
+                    target,
+                    EntityType::ModelPoint(ModelPoint::new(Point::new(p[0], p[1], 0.0))),
+                ));
+                *p
+            }
+            Geometry::LineString(l) if l.len() == 2 => {
+                d.add_entity(on(
+                    target,
+                    EntityType::Line(Line::new(
+                        Point::new(l[0][0], l[0][1], 0.0),
+                        Point::new(l[1][0], l[1][1], 0.0),
+                    )),
+                ));
+                l[0]
+            }
+            Geometry::LineString(l) => {
+                let pl = LwPolyline {
+                    vertices: l
+                        .iter()
+                        .map(|p| LwPolylineVertex {
+                            x: p[0],
+                            y: p[1],
+                            ..Default::default()
+                        })
+                        .collect(),
+                    ..Default::default()
+                };
+                d.add_entity(on(target, EntityType::LwPolyline(pl)));
+                l[0]
+            }
+        };
+        if let Some(label) = &f.label {
+            let text = Text {
+                location: Point::new(anchor[0], anchor[1], 0.0),
+                text_height: LABEL_HEIGHT,
+                value: label.clone(),
+                ..Default::default()
+            };
+            d.add_entity(on("LABELS", EntityType::Text(text)));
+        }
+    }
+    let tmp = temporary_sibling(path);
+    let result = d
+        .save_file(&tmp)
+        .map_err(|e| Error::file(path.display().to_string(), format!("DXF: {e}")))
+        .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// dBase field names have at most 10 characters (what GDAL truncates to as well).
+fn dbf_name(field: &str) -> String {
+    field.chars().take(10).collect()
+}
+
+/// The sibling files of a shapefile, by extension.
+fn shapefile_parts(base: &Path) -> [PathBuf; 4] {
+    ["shp", "shx", "dbf", "prj"].map(|e| base.with_extension(e))
+}
+
+fn write_shapefile(path: &Path, layer: &Layer) -> Result<()> {
+    use shapefile::dbase::{FieldName, FieldValue, Record, TableWriterBuilder};
+    let shown = path.display().to_string();
+    let fail = |e: String| Error::file(shown.clone(), format!("Shapefile: {e}"));
+    let prj = layer.crs.as_deref().map(crs_wkt).transpose()?;
+    let mut builder = TableWriterBuilder::new();
+    for (k, name) in layer.fields.iter().enumerate() {
+        let n = FieldName::try_from(dbf_name(name).as_str()).map_err(|e| fail(e.to_string()))?;
+        builder = match layer.features.first().map(|f| &f.attributes[k]) {
+            Some(Value::Text(_)) => builder.add_character_field(n, 254),
+            Some(Value::Int(_)) => builder.add_numeric_field(n, 18, 0),
+            _ => builder.add_numeric_field(n, 24, 10),
+        };
+    }
+    let tmp_base = temporary_sibling(path).with_extension("shp");
+    let tmp = shapefile_parts(&tmp_base);
+    let result = (|| -> Result<()> {
+        let mut w =
+            shapefile::Writer::from_path(&tmp_base, builder).map_err(|e| fail(e.to_string()))?;
+        for f in &layer.features {
+            let mut record = Record::default();
+            for (name, v) in layer.fields.iter().zip(&f.attributes) {
+                let value = match v {
+                    Value::Int(i) => FieldValue::Numeric(Some(*i as f64)),
+                    Value::Real(x) => FieldValue::Numeric(x.is_finite().then_some(*x)),
+                    Value::Text(s) => FieldValue::Character(Some(s.clone())),
+                };
+                record.insert(dbf_name(name), value);
+            }
+            let written = match &f.geometry {
+                Geometry::Point(p) => {
+                    w.write_shape_and_record(&shapefile::Point::new(p[0], p[1]), &record)
+                }
+                Geometry::LineString(l) => w.write_shape_and_record(
+                    &shapefile::Polyline::new(
+                        l.iter()
+                            .map(|p| shapefile::Point::new(p[0], p[1]))
+                            .collect(),
+                    ),
+                    &record,
+                ),
+            };
+            written.map_err(|e| fail(e.to_string()))?;
+        }
+        drop(w);
+        if let Some(wkt) = &prj {
+            write_file_atomic(&tmp[3], wkt.as_bytes())?;
+        }
+        let finals = shapefile_parts(path);
+        for (t, f) in tmp.iter().zip(&finals) {
+            if t.exists() {
+                std::fs::rename(t, f).map_err(|e| Error::io(f, e))?;
+            } else {
+                // A stale .prj of an earlier run in another CRS would mislabel the file.
+                let _ = std::fs::remove_file(f);
+            }
+        }
+        Ok(())
+    })();
+    if result.is_err() {
+        for t in &tmp {
+            let _ = std::fs::remove_file(t);
+        }
+    }
+    result
+}
+
+fn wkt(g: &Geometry) -> String {
+    let xy = |p: &[f64; 2]| format!("{} {}", p[0], p[1]);
+    match g {
+        Geometry::Point(p) => format!("POINT ({})", xy(p)),
+        Geometry::LineString(l) => format!(
+            "LINESTRING ({})",
+            l.iter().map(xy).collect::<Vec<_>>().join(", ")
+        ),
+    }
+}
+
+fn write_gpkg(path: &Path, layer: &Layer) -> Result<()> {
+    use gdal::vector::{Feature as OgrFeature, LayerAccess, LayerOptions, OGRFieldType};
+    use gdal::vector::{Geometry as OgrGeometry, OGRwkbGeometryType};
+    let shown = path.display().to_string();
+    let fail = |e: gdal::errors::GdalError| Error::file(shown.clone(), format!("GDAL: {e}"));
+    let srs = layer
+        .crs
+        .as_deref()
+        .map(|c| {
+            gdal::spatial_ref::SpatialRef::from_definition(c)
+                .map_err(|e| Error::Invalid(format!("CRS {c}: GDAL cannot use it: {e}")))
+        })
+        .transpose()?;
+    let ty = match layer.features.first().map(|f| &f.geometry) {
+        Some(Geometry::LineString(_)) => OGRwkbGeometryType::wkbLineString,
+        Some(Geometry::Point(_)) => OGRwkbGeometryType::wkbPoint,
+        None if matches!(layer.kind, LayerKind::Walls | LayerKind::Trajectory) => {
+            OGRwkbGeometryType::wkbLineString
+        }
+        None => OGRwkbGeometryType::wkbPoint,
+    };
+    let tmp = temporary_sibling(path).with_extension("gpkg");
+    let result = (|| -> Result<()> {
+        let driver = gdal::DriverManager::get_driver_by_name("GPKG").map_err(fail)?;
+        let mut ds = driver.create_vector_only(&tmp).map_err(fail)?;
+        let lyr = ds
+            .create_layer(LayerOptions {
+                name: layer.kind.name(),
+                srs: srs.as_ref(),
+                ty,
+                options: None,
+            })
+            .map_err(fail)?;
+        let defs: Vec<(&str, OGRFieldType::Type)> = layer
+            .fields
+            .iter()
+            .enumerate()
+            .map(|(k, name)| {
+                let t = match layer.features.first().map(|f| &f.attributes[k]) {
+                    Some(Value::Text(_)) => OGRFieldType::OFTString,
+                    Some(Value::Int(_)) => OGRFieldType::OFTInteger64,
+                    _ => OGRFieldType::OFTReal,
+                };
+                (*name, t)
+            })
+            .collect();
+        lyr.create_defn_fields(&defs).map_err(fail)?;
+        for f in &layer.features {
+            let mut feature = OgrFeature::new(lyr.defn()).map_err(fail)?;
+            feature
+                .set_geometry(OgrGeometry::from_wkt(&wkt(&f.geometry)).map_err(fail)?)
+                .map_err(fail)?;
+            for (k, v) in f.attributes.iter().enumerate() {
+                match v {
+                    Value::Int(i) => feature.set_field_integer64(k, *i),
+                    Value::Real(x) if x.is_nan() => feature.set_field_null(k),
+                    Value::Real(x) => feature.set_field_double(k, *x),
+                    Value::Text(s) => feature.set_field_string(k, s),
+                }
+                .map_err(fail)?;
+            }
+            feature.create(&lyr).map_err(fail)?;
+        }
+        ds.close().map_err(fail)?;
+        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ellipse_of_a_rotated_covariance_recovers_its_axes() {
+        let (a, b, t) = (0.03_f64, 0.01_f64, 0.4_f64);
+        let r = nalgebra::Rotation2::new(t).into_inner();
+        let c = r * Matrix2::new(a * a, 0.0, 0.0, b * b) * r.transpose();
+        let (a95, b95, dir) = ellipse95(&c);
+        let k = CHI2_2_95.sqrt();
+        assert!((a95 - k * a).abs() < 1e-12 && (b95 - k * b).abs() < 1e-12);
+        assert!((dir - t).abs() < 1e-9, "{dir}");
+    }
+
+    #[test]
+    fn crs_urn_names_an_authority_code() {
+        assert_eq!(crs_urn("EPSG:32633"), "urn:ogc:def:crs:EPSG::32633");
+        assert_eq!(crs_urn("+proj=utm +zone=33"), "+proj=utm +zone=33");
+    }
+}
