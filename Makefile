@@ -4,7 +4,7 @@
 SHELL := /bin/bash
 CARGO ?= cargo
 BIN := target/release/stopgo
-DEBS := libproj-dev libgdal-dev pkg-config clang gdal-bin proj-bin
+DEBS := libproj-dev libgdal-dev pkg-config clang gdal-bin proj-bin python3-venv
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study
@@ -28,7 +28,11 @@ $(BIN): $(SOURCES) | setup-deps
 
 build: $(BIN)
 
-test: setup-deps
+# ezdxf (PyPI) audits the DXF exports in the tests.
+target/venv/bin/ezdxf: | setup-deps
+	python3 -m venv target/venv && target/venv/bin/pip install -q ezdxf
+
+test: setup-deps target/venv/bin/ezdxf
 	$(CARGO) test --all-targets
 	$(CARGO) test --doc
 
@@ -69,7 +73,8 @@ INGEST_FLAGS_intel := --stations per-scan
 REGISTER_intel := --range-sigma 0.02
 DEMO := yard interior intel
 
-DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-report.json
+DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-report.json \
+  walls.geojson walls.dxf stations.shp poses.csv
 
 demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f)))
 	@for s in $(DEMO); do echo "== out/$$s: $$(ls out/$$s | tr '\n' ' ')"; cat out/$$s/info.txt; echo; done
@@ -107,3 +112,17 @@ out/%/map.yaml: out/%/adjusted.mcap $(BIN)
 
 out/%/grid.png: out/%/adjusted.mcap $(BIN)
 	$(BIN) grid $< -o $@
+
+# ---- export: vector layers of an adjusted (or georeferenced) survey, one rule per output ----
+
+out/%/walls.geojson: out/%/adjusted.mcap $(BIN)
+	$(BIN) export $< --layer walls -o $@ $(OK3)
+
+out/%/walls.dxf: out/%/adjusted.mcap $(BIN)
+	$(BIN) export $< --layer walls -o $@ $(OK3)
+
+out/%/stations.shp: out/%/adjusted.mcap $(BIN)
+	$(BIN) export $< --layer stations -o $@ $(OK3)
+
+out/%/poses.csv: out/%/adjusted.mcap $(BIN)
+	$(BIN) export $< --layer poses -o $@ $(OK3)

@@ -5,6 +5,7 @@ mod util;
 mod adjust;
 mod capture;
 mod export;
+mod export_vector;
 mod features;
 mod formats;
 mod georef;

@@ -4,9 +4,13 @@ use std::path::PathBuf;
 use stopgo::io::mcap::{SurveyFile, SurveyWriter, schema, topics};
 use stopgo::model::*;
 
-/// The `stopgo` binary under test.
+/// The `stopgo` binary under test: `STOPGO_BIN` when set (worktrees sharing one target
+/// directory overwrite each other's `target/debug/stopgo`), else cargo's.
 pub fn stopgo() -> assert_cmd::Command {
-    assert_cmd::Command::cargo_bin("stopgo").expect("the stopgo binary is built")
+    match std::env::var_os("STOPGO_BIN") {
+        Some(bin) => assert_cmd::Command::new(bin),
+        None => assert_cmd::Command::cargo_bin("stopgo").expect("the stopgo binary is built"),
+    }
 }
 
 /// A file under the repository root.

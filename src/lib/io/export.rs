@@ -169,7 +169,7 @@ pub fn ellipse95(c: &Matrix2<f64>) -> (f64, f64, f64) {
 }
 
 fn secs(ns: u64) -> f64 {
-    ns as f64 * 1e-9
+    ns as f64 / 1e9
 }
 
 /// The placed stations' poses in time order.

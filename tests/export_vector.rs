@@ -1,0 +1,620 @@
+//! `stopgo export`: walls fused across stations, and every vector format read back by the
+//! clients its users have (ogrinfo, ezdxf), golden files, and bad input through the binary.
+
+use crate::util::*;
+use nalgebra::{Isometry2, Point2, Vector2};
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use stopgo::algo::walls::{self, Params};
+use stopgo::io::mcap::{SURVEY_METADATA, SurveyWriter, topics};
+use stopgo::model::*;
+
+const S: u64 = 1_000_000_000;
+const CRS: &str = "EPSG:32633";
+/// The room's centre, UTM 33N.
+const ROOM: [f64; 2] = [500_100.0, 4_200_200.0];
+
+/// The line through two sensor-frame points as a segment, (α, r) with r ≥ 0.
+fn segment(p: Point2<f64>, q: Point2<f64>, covariance: [f64; 4]) -> LineSegment {
+    let d = (q - p).normalize();
+    let mut n = Vector2::new(d.y, -d.x);
+    if p.coords.dot(&n) < 0.0 {
+        n = -n;
+    }
+    LineSegment {
+        alpha: n.y.atan2(n.x),
+        r: p.coords.dot(&n),
+        covariance,
+        start: Xy { x: p.x, y: p.y },
+        end: Xy { x: q.x, y: q.y },
+        points: 100,
+        first_beam: 0,
+        last_beam: 99,
+    }
+}
+
+fn pose_record(id: u32, x: f64, y: f64, theta: f64, frame: &str) -> PoseRecord {
+    PoseRecord {
+        stamp_ns: (100 + 20 * u64::from(id)) * S,
+        station: id,
+        name: format!("P{id}"),
+        frame_id: frame.into(),
+        x,
+        y,
+        theta,
+        covariance: [4e-6, 1e-6, 0.0, 1e-6, 1e-6, 0.0, 0.0, 0.0, 1e-8],
+    }
+}
+
+/// The features of a station at `pose` seeing world segments `walls` (m, final frame).
+fn features_seen(pose: &PoseRecord, walls: &[[[f64; 2]; 2]], covariance: [f64; 4]) -> Features {
+    let inv = pose.pose().inverse();
+    let local = |p: [f64; 2]| inv * Point2::new(p[0], p[1]);
+    Features {
+        stamp_ns: pose.stamp_ns,
+        station: pose.station,
+        jump_edges: vec![JumpEdge {
+            position: Xy { x: 0.5, y: 0.0 },
+            beam: 10,
+            background_after: true,
+        }],
+        lines: walls
+            .iter()
+            .map(|w| segment(local(w[0]), local(w[1]), covariance))
+            .collect(),
+        corners: Vec::new(),
+        poles: vec![Pole {
+            center: Xy { x: 0.0, y: 1.0 },
+            radius: 0.05,
+            covariance: [1e-6, 0.0, 0.0, 1e-6],
+            points: 12,
+        }],
+    }
+}
+
+#[test]
+fn two_stations_seeing_one_wall_give_one_fused_wall_within_3_sigma_and_more_precise() {
+    // The wall y = 2 from x = -1 … 2.5, seen from two places with independent noise.
+    let truth = (std::f64::consts::FRAC_PI_2, 2.0);
+    // Exact poses (zero covariance): only the simulated line noise is in the σ.
+    let poses = [
+        pose_record(0, 0.0, 0.0, 0.0, "local"),
+        pose_record(1, 1.5, 0.5, 0.3, "local"),
+    ]
+    .map(|p| PoseRecord {
+        covariance: [0.0; 9],
+        ..p
+    });
+    let views = [[[-1.0, 2.0], [1.0, 2.0]], [[0.5, 2.0], [2.5, 2.0]]];
+    let cov = [1e-4, 0.0, 0.0, 4e-6];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let (na, nr) = (
+        Normal::new(0.0, 1e-2).unwrap(),
+        Normal::new(0.0, 2e-3).unwrap(),
+    );
+    let trials = 400;
+    let mut chi2_sum = 0.0;
+    let mut beyond_3_sigma = 0;
+    let mut split = 0;
+    for _ in 0..trials {
+        let features: Vec<Features> = poses
+            .iter()
+            .zip(&views)
+            .map(|(p, v)| {
+                let mut f = features_seen(p, std::slice::from_ref(v), cov);
+                f.lines[0].alpha += na.sample(&mut rng);
+                f.lines[0].r += nr.sample(&mut rng);
+                f
+            })
+            .collect();
+        let one = |k: usize| {
+            walls::walls(&poses[k..=k], &features[k..=k], &Params::default()).walls[0].clone()
+        };
+        let o = walls::walls(&poses, &features, &Params::default());
+        // The χ² gate at 99 % splits 1 % of true pairs.
+        if o.walls.len() != 1 {
+            split += 1;
+            continue;
+        }
+        let w = &o.walls[0];
+        assert_eq!(w.stations, vec![0, 1]);
+        for k in 0..2 {
+            let single = one(k);
+            assert!(w.sigma_alpha < single.sigma_alpha, "{w:?} vs {single:?}");
+            assert!(w.sigma_offset < single.sigma_offset, "{w:?} vs {single:?}");
+        }
+        // Not overdrawn: the union of the two views.
+        let (x0, x1) = (w.start[0].min(w.end[0]), w.start[0].max(w.end[0]));
+        assert!((x0 + 1.0).abs() < 0.05 && (x1 - 2.5).abs() < 0.05, "{w:?}");
+        // Offset error at the midpoint and direction error, each against its σ.
+        let mid = Point2::new(0.5 * (w.start[0] + w.end[0]), 0.5 * (w.start[1] + w.end[1]));
+        let ea = (w.alpha - truth.0) / w.sigma_alpha;
+        let eo = (mid.y - truth.1) / w.sigma_offset;
+        beyond_3_sigma += usize::from(ea.abs() > 3.0) + usize::from(eo.abs() > 3.0);
+        chi2_sum += ea * ea + eo * eo;
+    }
+    // Each normalised error has unit variance, so their squares sum to 2 on average; 400
+    // trials put the mean within ±0.3 (about 4σ of the mean). 3σ is passed by 0.27 % of
+    // normal errors: 2 of 800 expected, more than 8 means σ is too small.
+    // 4 of 400 splits expected (binomial σ 2).
+    assert!(split <= 12, "{split} of {trials} pairs not merged");
+    let mean = chi2_sum / (trials - split) as f64;
+    assert!(
+        (mean - 2.0).abs() < 0.3,
+        "mean of the squared normalised errors {mean}"
+    );
+    assert!(
+        beyond_3_sigma <= 8,
+        "{beyond_3_sigma} of {} beyond 3σ",
+        2 * trials
+    );
+}
+
+#[test]
+fn walls_at_different_offsets_stay_apart() {
+    let poses = [
+        pose_record(0, 0.0, 0.0, 0.0, "local"),
+        pose_record(1, 1.0, 0.0, 0.0, "local"),
+    ];
+    let features = [
+        features_seen(
+            &poses[0],
+            &[[[-1.0, 2.0], [1.0, 2.0]]],
+            [1e-6, 0.0, 0.0, 1e-6],
+        ),
+        features_seen(
+            &poses[1],
+            &[[[0.0, 2.05], [2.0, 2.05]]],
+            [1e-6, 0.0, 0.0, 1e-6],
+        ),
+    ];
+    assert_eq!(
+        walls::walls(&poses, &features, &Params::default())
+            .walls
+            .len(),
+        2
+    );
+}
+
+/// The fixture: a 4 m room seen from two stations, in UTM 33N (or local).
+fn room_survey(crs: Option<&str>) -> Vec<u8> {
+    let frame = crs.unwrap_or("local");
+    let (ox, oy) = if crs.is_some() {
+        (ROOM[0], ROOM[1])
+    } else {
+        (0.0, 0.0)
+    };
+    let poses = [
+        pose_record(0, ox, oy, 0.0, frame),
+        pose_record(1, ox + 0.4, oy + 0.1, 0.2, frame),
+    ];
+    let c = |x: f64, y: f64| [ox + x, oy + y];
+    let room = [
+        [c(-2.0, -2.0), c(2.0, -2.0)],
+        [c(2.0, -2.0), c(2.0, 2.0)],
+        [c(2.0, 2.0), c(-2.0, 2.0)],
+        [c(-2.0, 2.0), c(-2.0, -2.0)],
+    ];
+    let mut w = SurveyWriter::new().unwrap();
+    for p in &poses {
+        let iso: Isometry2<f64> = p.pose();
+        let n = 72;
+        let scan = Scan {
+            stamp_ns: p.stamp_ns,
+            frame_id: "laser".into(),
+            start_angle: -std::f64::consts::PI,
+            angle_step: std::f64::consts::TAU / n as f64,
+            ranges: (0..n)
+                .map(|i| {
+                    // Range to the square room along the beam's world direction.
+                    let b = -std::f64::consts::PI
+                        + std::f64::consts::TAU * i as f64 / n as f64
+                        + iso.rotation.angle();
+                    let (s, cs) = b.sin_cos();
+                    let (x, y) = (p.x - ox, p.y - oy);
+                    let tx = ((2.0 * cs.signum() - x) / cs).abs();
+                    let ty = ((2.0 * s.signum() - y) / s).abs();
+                    tx.min(ty) as f32
+                })
+                .collect(),
+            intensities: Vec::new(),
+            range_min: 0.05,
+            range_max: 10.0,
+            range_sigma: Vec::new(),
+        };
+        w.write(
+            topics::STATIONS,
+            &Station {
+                id: p.station,
+                name: p.name.clone(),
+                start_ns: p.stamp_ns,
+                end_ns: p.stamp_ns + 5 * S,
+                scans_fused: 3,
+                scan: Some(scan),
+            },
+        )
+        .unwrap();
+    }
+    for p in &poses {
+        w.write(
+            topics::FEATURES,
+            &features_seen(p, &room, [1e-6, 0.0, 0.0, 1e-6]),
+        )
+        .unwrap();
+    }
+    for p in &poses {
+        w.write(topics::POSES, p).unwrap();
+    }
+    if let Some(crs) = crs {
+        w.metadata(
+            SURVEY_METADATA,
+            [("crs".to_string(), crs.to_string())].into(),
+        )
+        .unwrap();
+    }
+    w.into_bytes().unwrap()
+}
+
+/// A client tool, or `None` with a note when it is missing outside CI (a failure in CI).
+fn client(program: &str, probe: &[&str]) -> Option<String> {
+    let found = Command::new(program)
+        .args(probe)
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if found {
+        return Some(program.to_string());
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "{program} is missing; CI must install it (.ci/run, make test)"
+    );
+    eprintln!("note: {program} not found; test skipped (CI fails instead)");
+    None
+}
+
+/// Exports `layer` of the room survey (UTM 33N unless `crs` is `None`) into `dir/name`.
+fn export(dir: &Path, crs: Option<&str>, layer: &str, name: &str, extra: &[&str]) -> PathBuf {
+    let input = dir.join(format!("room-{}.mcap", crs.is_some()));
+    if !input.exists() {
+        std::fs::write(&input, room_survey(crs)).unwrap();
+    }
+    let out = dir.join(name);
+    stopgo()
+        .arg("export")
+        .arg(&input)
+        .args(["--layer", layer, "-o"])
+        .arg(&out)
+        .args(extra)
+        .assert()
+        .success();
+    out
+}
+
+fn ogrinfo(path: &Path) -> Option<String> {
+    let bin = client("ogrinfo", &["--version"])?;
+    let out = Command::new(bin)
+        .args(["-al", "-so", "-ro"])
+        .arg(path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Some(String::from_utf8(out.stdout).unwrap())
+}
+
+fn assert_layer(info: &str, geometry: &str, count: usize, crs_id: Option<&str>) {
+    assert!(info.contains(&format!("Geometry: {geometry}")), "{info}");
+    assert!(info.contains(&format!("Feature Count: {count}")), "{info}");
+    if let Some(id) = crs_id {
+        assert!(info.contains(id), "no {id} in {info}");
+    }
+}
+
+/// Layer, output name, extra arguments, geometry, feature count, CRS text ogrinfo shows.
+type Case = (
+    &'static str,
+    &'static str,
+    &'static [&'static str],
+    &'static str,
+    usize,
+    &'static str,
+);
+
+#[test]
+fn ogrinfo_reads_every_vector_format_with_its_crs_geometry_and_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [Case; 6] = [
+        // GeoJSON is WGS 84 (RFC 7946); --projected names the survey's CRS.
+        (
+            "walls",
+            "walls.geojson",
+            &[],
+            "Line String",
+            4,
+            "ID[\"EPSG\",4326]]",
+        ),
+        (
+            "walls",
+            "walls-utm.geojson",
+            &["--projected"],
+            "Line String",
+            4,
+            "UTM zone 33N",
+        ),
+        ("stations", "stations.shp", &[], "Point", 2, "UTM zone 33N"),
+        (
+            "walls",
+            "walls.gpkg",
+            &[],
+            "Line String",
+            4,
+            "ID[\"EPSG\",32633]]",
+        ),
+        (
+            "trajectory",
+            "trajectory.gpkg",
+            &[],
+            "Line String",
+            1,
+            "ID[\"EPSG\",32633]]",
+        ),
+        ("features", "features.shp", &[], "Point", 4, "UTM zone 33N"),
+    ];
+    for (layer, name, extra, geometry, count, crs) in cases {
+        let out = export(dir.path(), Some(CRS), layer, name, extra);
+        let Some(info) = ogrinfo(&out) else { return };
+        assert_layer(&info, geometry, count, Some(crs));
+    }
+    for part in ["stations.shx", "stations.dbf", "stations.prj"] {
+        assert!(dir.path().join(part).exists(), "{part}");
+    }
+    // Attributes a surveyor expects, by name.
+    let info = ogrinfo(&dir.path().join("walls.gpkg")).unwrap();
+    for field in ["length", "sigma_offset", "stations"] {
+        assert!(info.contains(&format!("{field}: ")), "{field} in {info}");
+    }
+}
+
+#[test]
+fn geojson_in_wgs84_places_the_room_where_utm_33n_says() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = export(dir.path(), Some(CRS), "poses", "poses.geojson", &[]);
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap();
+    let c = &doc["features"][0]["geometry"]["coordinates"];
+    // UTM 33N (500 100, 4 200 200): east of the central meridian 15° E, about 37.95° N.
+    let p = stopgo::geo::Projection::new(CRS).unwrap();
+    let (lat, lon) = p.to_geographic(ROOM[0], ROOM[1]).unwrap();
+    assert!((c[0].as_f64().unwrap() - lon).abs() < 1e-9, "{c}");
+    assert!((c[1].as_f64().unwrap() - lat).abs() < 1e-9, "{c}");
+    assert!(
+        lon > 15.0 && lon < 15.01 && (lat - 37.95).abs() < 0.05,
+        "{lat} {lon}"
+    );
+    assert!(doc.get("crs").is_none());
+}
+
+#[test]
+fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = export(dir.path(), Some(CRS), "walls", "walls.dxf", &[]);
+    let stations = export(dir.path(), Some(CRS), "stations", "stations.dxf", &[]);
+    let python = std::env::var("STOPGO_EZDXF_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| repo("target/venv/bin/python"));
+    let script = "import sys, ezdxf\n\
+        for f in sys.argv[1:]:\n\
+        \x20   doc = ezdxf.readfile(f)\n\
+        \x20   a = doc.audit()\n\
+        \x20   msp = doc.modelspace()\n\
+        \x20   print(len(a.errors), doc.dxfversion, ','.join(sorted(l.dxf.name for l in doc.layers)),\n\
+        \x20         len(msp.query('LINE[layer==\"WALLS\"]')), len(msp.query('POINT[layer==\"STATIONS\"]')),\n\
+        \x20         len(msp.query('TEXT[layer==\"LABELS\"]')))\n";
+    if !python.exists()
+        || Command::new(&python)
+            .args(["-c", "import ezdxf"])
+            .status()
+            .map_or(true, |s| !s.success())
+    {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "ezdxf is missing at {}; `make target/venv/bin/ezdxf` installs it",
+            python.display()
+        );
+        eprintln!(
+            "note: ezdxf not found at {}; test skipped",
+            python.display()
+        );
+        return;
+    }
+    let o = Command::new(&python)
+        .args(["-c", script])
+        .arg(&out)
+        .arg(&stations)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8(o.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    // Errors, version (AC1015 = R2000), layers, walls, station points, labels.
+    assert_eq!(
+        lines[0], "0 AC1015 0,Defpoints,LABELS,POINTS,STATIONS,WALLS 4 0 0",
+        "{text}"
+    );
+    assert_eq!(
+        lines[1], "0 AC1015 0,Defpoints,LABELS,POINTS,STATIONS,WALLS 0 2 2",
+        "{text}"
+    );
+}
+
+/// Compares text with a golden file, numbers within a relative 1e-9 (floats printed by
+/// PROJ, GDAL or libm may differ in the last digits between machines).
+fn golden_close(name: &str, actual: &str) {
+    let path = repo("tests/golden").join(name);
+    if std::env::var_os("STOPGO_BLESS").is_some() {
+        std::fs::write(&path, actual).unwrap();
+        return;
+    }
+    let expected = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("{}: {e} (run with STOPGO_BLESS=1)", path.display()));
+    let split = |s: &str| -> Vec<String> {
+        s.split(|c: char| c.is_whitespace() || "[](){},:\"=".contains(c))
+            .filter(|t| !t.is_empty())
+            .map(String::from)
+            .collect()
+    };
+    let (a, e) = (split(actual), split(&expected));
+    assert_eq!(a.len(), e.len(), "{name}: token count differs:\n{actual}");
+    for (x, y) in a.iter().zip(&e) {
+        match (x.parse::<f64>(), y.parse::<f64>()) {
+            (Ok(u), Ok(v)) => assert!(
+                (u - v).abs() <= 1e-9 * u.abs().max(v.abs()).max(1e-3),
+                "{name}: {u} vs {v}"
+            ),
+            _ => assert_eq!(x, y, "{name}"),
+        }
+    }
+}
+
+/// ogrinfo's full listing, without the lines that change from run to run.
+fn listing(path: &Path) -> Option<String> {
+    let bin = client("ogrinfo", &["--version"])?;
+    let out = Command::new(bin)
+        .args(["-al", "-ro"])
+        .arg(path)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    Some(
+        text.lines()
+            .filter(|l| {
+                !l.contains("DBF_DATE") && !l.contains("Open of") && !l.contains("using driver")
+            })
+            .collect::<Vec<_>>()
+            .join("\n"),
+    )
+}
+
+#[test]
+fn every_format_matches_its_golden_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let read = |p: PathBuf| std::fs::read_to_string(p).unwrap();
+    golden_close(
+        "export-walls.geojson",
+        &read(export(d, Some(CRS), "walls", "walls.geojson", &[])),
+    );
+    golden_close(
+        "export-stations-utm.geojson",
+        &read(export(
+            d,
+            Some(CRS),
+            "stations",
+            "s.geojson",
+            &["--projected"],
+        )),
+    );
+    golden_close(
+        "export-trajectory-local.geojson",
+        &read(export(d, None, "trajectory", "t.geojson", &[])),
+    );
+    golden_close(
+        "export-poses.csv",
+        &read(export(d, Some(CRS), "poses", "poses.csv", &[])),
+    );
+    golden_close(
+        "export-points.csv",
+        &read(export(d, None, "points", "points.csv", &[])),
+    );
+    golden_close(
+        "export-poses.g2o",
+        &read(export(d, None, "poses", "poses.g2o", &[])),
+    );
+    // DXF: the entities; the header carries creation times.
+    let dxf = read(export(d, Some(CRS), "walls", "walls.dxf", &[]));
+    let start = dxf.find("ENTITIES").unwrap();
+    let end = start + dxf[start..].find("ENDSEC").unwrap();
+    golden_close("export-walls.dxf-entities", &dxf[start..end]);
+    let shp = export(d, Some(CRS), "stations", "stations.shp", &[]);
+    let gpkg = export(d, Some(CRS), "features", "features.gpkg", &[]);
+    if let (Some(a), Some(b)) = (listing(&shp), listing(&gpkg)) {
+        golden_close("export-stations.shp.txt", &a);
+        golden_close("export-features.gpkg.txt", &b);
+    }
+}
+
+#[test]
+fn poses_csv_has_the_exact_columns_one_row_per_station_in_time_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let text =
+        std::fs::read_to_string(export(dir.path(), Some(CRS), "poses", "p.csv", &[])).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(
+        lines[0],
+        "station,time,x,y,heading,sigma_x,sigma_y,sigma_heading"
+    );
+    assert_eq!(lines.len(), 3);
+    let row: Vec<f64> = lines[2]
+        .split(',')
+        .skip(1)
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert_eq!(row[0], 120.0);
+    assert!((row[1] - (ROOM[0] + 0.4)).abs() < 1e-9 && (row[3] - 0.2).abs() < 1e-15);
+    assert!((row[4] - 2e-3).abs() < 1e-15 && (row[6] - 1e-4).abs() < 1e-15);
+}
+
+#[test]
+fn export_refuses_a_survey_without_poses_and_a_layer_the_format_cannot_hold() {
+    let dir = tempfile::tempdir().unwrap();
+    let bare = dir.path().join("bare.mcap");
+    let mut w = SurveyWriter::new().unwrap();
+    w.write(
+        topics::STATIONS,
+        &Station {
+            id: 0,
+            name: "P0".into(),
+            start_ns: S,
+            end_ns: 2 * S,
+            scans_fused: 1,
+            scan: None,
+        },
+    )
+    .unwrap();
+    std::fs::write(&bare, w.into_bytes().unwrap()).unwrap();
+    stopgo()
+        .arg("export")
+        .arg(&bare)
+        .args(["--layer", "walls", "-o"])
+        .arg(dir.path().join("w.geojson"))
+        .assert()
+        .code(1)
+        .stderr(predicates::str::contains("no /poses channel"));
+    let room = dir.path().join("room.mcap");
+    std::fs::write(&room, room_survey(Some(CRS))).unwrap();
+    stopgo()
+        .arg("export")
+        .arg(&room)
+        .args(["--layer", "points", "-o"])
+        .arg(dir.path().join("p.g2o"))
+        .assert()
+        .code(1)
+        .stderr(predicates::str::contains(
+            "points layer cannot be written as G2o",
+        ));
+    stopgo()
+        .arg("export")
+        .arg(&room)
+        .args(["--layer", "walls", "-o"])
+        .arg(dir.path().join("w.xyz"))
+        .assert()
+        .code(1)
+        .stderr(predicates::str::contains("unknown export format"));
+    assert!(!dir.path().join("p.g2o").exists());
+}
