@@ -4,7 +4,7 @@
 SHELL := /bin/bash
 CARGO ?= cargo
 BIN := target/release/stopgo
-DEBS := libproj-dev libgdal-dev pkg-config clang gdal-bin proj-bin
+DEBS := libproj-dev libgdal-dev pkg-config clang gdal-bin proj-bin python3-venv
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study
@@ -28,7 +28,11 @@ $(BIN): $(SOURCES) | setup-deps
 
 build: $(BIN)
 
-test: setup-deps
+# ezdxf (PyPI) audits the DXF exports in the tests.
+target/venv/bin/ezdxf: | setup-deps
+	python3 -m venv target/venv && target/venv/bin/pip install -q ezdxf
+
+test: setup-deps target/venv/bin/ezdxf
 	$(CARGO) test --all-targets
 	$(CARGO) test --doc
 
@@ -73,7 +77,7 @@ DEMO := yard interior intel
 final = $(if $(GEOREF_$(1)),georef.mcap,adjusted.mcap)
 
 DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-report.json \
-	grid.tif map.yaml grid.png
+	grid.tif map.yaml grid.png walls.geojson walls.dxf stations.shp poses.csv
 
 demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f))) out/yard/georef-report.json \
 	out/interior/report.html out/yard/report.html
@@ -127,3 +131,17 @@ COMPARE_yard := --perimeter sample-data/yard/raw/perimeter.geojson
 out/%/report.html out/%/report.json out/%/report.md: $$(COMPARE_IN_$$*) out/%/adjust-report.json
 	$(BIN) compare $< $(COMPARE_$*) --adjust-report out/$*/adjust-report.json \
 	  --report out/$*/report.html --json out/$*/report.json --markdown out/$*/report.md
+
+# ---- export: vector layers of an adjusted (or georeferenced) survey, one rule per output ----
+
+out/%/walls.geojson: out/%/$$(call final,$$*) $(BIN)
+	$(BIN) export $< --layer walls -o $@ $(OK3)
+
+out/%/walls.dxf: out/%/$$(call final,$$*) $(BIN)
+	$(BIN) export $< --layer walls -o $@ $(OK3)
+
+out/%/stations.shp: out/%/$$(call final,$$*) $(BIN)
+	$(BIN) export $< --layer stations -o $@ $(OK3)
+
+out/%/poses.csv: out/%/$$(call final,$$*) $(BIN)
+	$(BIN) export $< --layer poses -o $@ $(OK3)

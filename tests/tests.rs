@@ -6,6 +6,7 @@ mod adjust;
 mod capture;
 mod compare;
 mod export;
+mod export_vector;
 mod features;
 mod formats;
 mod georef;

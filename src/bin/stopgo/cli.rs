@@ -119,6 +119,8 @@ pub enum Command {
     Grid(crate::cmd::grid::GridArgs),
     /// Accuracy check against control points, a perimeter or truth poses → HTML/JSON/Markdown.
     Compare(crate::cmd::compare::CompareArgs),
+    /// One layer (walls, points, stations, trajectory, features, poses) → GeoJSON, DXF, Shapefile, GeoPackage, CSV, g2o.
+    Export(crate::cmd::export::ExportArgs),
     /// Record a survey from the instruments over serial (SCIP 2.0 laser, NMEA GNSS).
     Capture(crate::cmd::capture::CaptureArgs),
     /// Print shell completions.
