@@ -70,10 +70,7 @@ pub fn render(r: &Report) -> String {
                     mm(s.rmse_r_m)
                 ),
             ),
-            (
-                "max d, mm",
-                format!("{} ({})", mm(Some(s.max_m)), s.max_id),
-            ),
+            ("max d, mm", format!("{} ({})", mm(Some(s.max_m)), s.max_id)),
             (
                 "CE90 / CE95 (NSSDA, corners), mm",
                 format!(
