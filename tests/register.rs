@@ -1,6 +1,6 @@
 //! `register` on simulated surveys: errors against the truth, and honest covariances.
 
-use crate::util::{repo, stopgo};
+use crate::util::{finishes, repo, stopgo};
 use stopgo::io::mcap::{SurveyFile, topics};
 use stopgo::model::{Constraint, Station, pose2, wrap_angle, xyt};
 
@@ -43,18 +43,13 @@ pub fn registered_with(ingest: &[&str], register: &[&str]) -> SurveyFile {
         .arg(&f)
         .assert()
         .success();
-    let out = stopgo()
-        .arg("register")
-        .args(register)
-        .arg(&f)
-        .arg("-o")
-        .arg(&r)
-        .output()
-        .unwrap();
-    assert!(
-        matches!(out.status.code(), Some(0 | 3)),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    finishes(
+        stopgo()
+            .arg("register")
+            .args(register)
+            .arg(&f)
+            .arg("-o")
+            .arg(&r),
     );
     SurveyFile::from_bytes("r", &std::fs::read(&r).unwrap()).unwrap()
 }
@@ -97,19 +92,14 @@ fn adjusted_poses_match_the_truth(survey: &SurveyFile, truth: &[[f64; 3]]) {
     }
     std::fs::write(&r, w.into_bytes().unwrap()).unwrap();
     let report = dir.path().join("report.json");
-    let out = stopgo()
-        .arg("adjust")
-        .arg(&r)
-        .arg("-o")
-        .arg(&a)
-        .arg("--report")
-        .arg(&report)
-        .output()
-        .unwrap();
-    assert!(
-        matches!(out.status.code(), Some(0 | 3)),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    finishes(
+        stopgo()
+            .arg("adjust")
+            .arg(&r)
+            .arg("-o")
+            .arg(&a)
+            .arg("--report")
+            .arg(&report),
     );
     let adjusted = SurveyFile::from_bytes("a", &std::fs::read(&a).unwrap()).unwrap();
     let poses: Vec<PoseRecord> = adjusted.decode(topics::POSES).unwrap();

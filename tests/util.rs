@@ -13,6 +13,17 @@ pub fn stopgo() -> assert_cmd::Command {
     }
 }
 
+/// Runs a stage that may finish with data dropped: exit 0 or 3, else the test fails
+/// with the stage's stderr.
+pub fn finishes(cmd: &mut assert_cmd::Command) {
+    let out = cmd.output().expect("the stage runs");
+    assert!(
+        matches!(out.status.code(), Some(0 | 3)),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// A file under the repository root.
 pub fn repo(path: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(path)
