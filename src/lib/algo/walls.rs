@@ -5,8 +5,8 @@
 //! Each segment's line `x cos α + y sin α = r` is carried into the final frame with its
 //! covariance propagated from the segment's own (α, r) covariance and its station's pose
 //! covariance. Two segments are the same wall when their (α, r) difference passes a χ² test
-//! and they overlap or leave only a small gap along the line; groups are the connected sets of
-//! such pairs. A group is fused by the information-weighted mean of its members' (α, r), and
+//! and they overlap or leave only a small gap along the line; each segment joins the wall
+//! whose fused line it fits best (tested against the fused line, so walls do not chain). A group is fused by the information-weighted mean of its members' (α, r), and
 //! its extent is the union of the members' end points projected onto the fused line.
 
 use crate::model::pose::wrap_angle;
@@ -133,29 +133,62 @@ fn along(alpha: f64, p: &Point2<f64>) -> f64 {
     -p.x * s + p.y * c
 }
 
-fn same_wall(a: &Segment, b: &Segment, params: &Params) -> bool {
-    let (alpha, r) = aligned(a.alpha, b.alpha, b.r);
-    let d = Vector2::new(alpha - a.alpha, r - a.r);
-    let Some(inv) = (a.covariance + b.covariance).try_inverse() else {
-        return false;
-    };
-    if (d.transpose() * inv * d)[0] > params.chi2 {
-        return false;
-    }
-    let span = |s: &Segment| {
-        let (u, v) = (along(a.alpha, &s.start), along(a.alpha, &s.end));
-        (u.min(v), u.max(v))
-    };
-    let ((a0, a1), (b0, b1)) = (span(a), span(b));
-    (b0 - a1).max(a0 - b1) <= params.max_gap
+/// A wall being built: its members and their information-weighted line so far, in the
+/// alignment of its first member.
+struct Group {
+    members: Vec<usize>,
+    info: Matrix2<f64>,
+    rhs: Vector2<f64>,
+    /// Extent along the first member's direction.
+    span: (f64, f64),
 }
 
-fn root(parent: &mut [usize], mut i: usize) -> usize {
-    while parent[i] != i {
-        parent[i] = parent[parent[i]];
-        i = parent[i];
+impl Group {
+    fn new(segments: &[Segment], i: usize) -> Option<Self> {
+        let s = &segments[i];
+        let info = s.covariance.try_inverse()?;
+        let (u, v) = (along(s.alpha, &s.start), along(s.alpha, &s.end));
+        Some(Group {
+            members: vec![i],
+            rhs: info * Vector2::new(s.alpha, s.r),
+            info,
+            span: (u.min(v), u.max(v)),
+        })
     }
-    i
+
+    /// χ² of `s` against the fused line, if it also overlaps the wall or leaves a small gap.
+    fn test(&self, segments: &[Segment], s: &Segment, params: &Params) -> Option<f64> {
+        let cov = self.info.try_inverse()?;
+        let x = cov * self.rhs;
+        let base = segments[self.members[0]].alpha;
+        let (alpha, r) = aligned(base, s.alpha, s.r);
+        let d = Vector2::new(alpha - x[0], r - x[1]);
+        // The stations' poses are correlated (one adjustment), so the fused line is no
+        // better known than its best member: test against that member's covariance.
+        let first = segments[self.members[0]].covariance;
+        let reference = if first.determinant() > cov.determinant() {
+            first
+        } else {
+            cov
+        };
+        let chi2 = (d.transpose() * (reference + s.covariance).try_inverse()? * d)[0];
+        let (u, v) = (along(base, &s.start), along(base, &s.end));
+        let gap = (u.min(v) - self.span.1).max(self.span.0 - u.max(v));
+        (chi2 <= params.chi2 && gap <= params.max_gap).then_some(chi2)
+    }
+
+    fn add(&mut self, segments: &[Segment], i: usize) -> Option<()> {
+        let s = &segments[i];
+        let base = segments[self.members[0]].alpha;
+        let (alpha, r) = aligned(base, s.alpha, s.r);
+        let w = s.covariance.try_inverse()?;
+        self.info += w;
+        self.rhs += w * Vector2::new(alpha, r);
+        let (u, v) = (along(base, &s.start), along(base, &s.end));
+        self.span = (self.span.0.min(u.min(v)), self.span.1.max(u.max(v)));
+        self.members.push(i);
+        Some(())
+    }
 }
 
 /// Fuses one group (indices into `segments`, ascending) into a wall.
@@ -234,25 +267,31 @@ pub fn walls(poses: &[PoseRecord], features: &[Features], params: &Params) -> Ou
         poses.iter().map(|p| p.y).sum::<f64>() / n,
     );
     let segs = segments(poses, features, &origin);
-    let mut parent: Vec<usize> = (0..segs.len()).collect();
-    for i in 0..segs.len() {
-        for j in i + 1..segs.len() {
-            if segs[i].station != segs[j].station && same_wall(&segs[i], &segs[j], params) {
-                let (a, b) = (root(&mut parent, i), root(&mut parent, j));
-                parent[a.max(b)] = a.min(b);
-            }
+    // Each segment joins the wall whose fused line it fits best, or starts one: tested
+    // against the fused line, not pairwise, so walls cannot chain through neighbours
+    // that each agree with the next. The best-determined segments go first.
+    let mut order: Vec<usize> = (0..segs.len()).collect();
+    order.sort_by(|&a, &b| segs[b].points.cmp(&segs[a].points).then(a.cmp(&b)));
+    let mut building: Vec<Group> = Vec::new();
+    for i in order {
+        let best = building
+            .iter()
+            .enumerate()
+            .filter_map(|(g, group)| group.test(&segs, &segs[i], params).map(|c| (g, c)))
+            .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+        let joined = best.is_some_and(|(g, _)| building[g].add(&segs, i).is_some());
+        if !joined {
+            building.extend(Group::new(&segs, i));
         }
     }
-    let mut groups: Vec<Vec<usize>> = Vec::new();
-    let mut slot: HashMap<usize, usize> = HashMap::new();
-    for i in 0..segs.len() {
-        let r = root(&mut parent, i);
-        let g = *slot.entry(r).or_insert_with(|| {
-            groups.push(Vec::new());
-            groups.len() - 1
-        });
-        groups[g].push(i);
-    }
+    let mut groups: Vec<Vec<usize>> = building
+        .into_iter()
+        .map(|mut g| {
+            g.members.sort_unstable();
+            g.members
+        })
+        .collect();
+    groups.sort_by_key(|g| g[0]);
     Outcome {
         walls: groups
             .iter()
