@@ -61,6 +61,20 @@ fn stations_file(dir: &tempfile::TempDir, names: &[&str]) -> String {
     p.display().to_string()
 }
 
+/// A short station plan: 0.1 s dwell, 3 scans and 2 fixes a station, names from `names`.
+fn quick_stations(names: &str) -> [&str; 8] {
+    [
+        "--dwell",
+        "0.1s",
+        "--scans",
+        "3",
+        "--fixes",
+        "2",
+        "--stations",
+        names,
+    ]
+}
+
 fn read(path: &std::path::Path) -> SurveyFile {
     SurveyFile::from_bytes(path.display().to_string(), &std::fs::read(path).unwrap()).unwrap()
 }
@@ -168,17 +182,8 @@ fn a_corrupted_checksum_is_counted_and_the_recording_goes_on() {
     let assert = stopgo()
         .args(["capture", "--lidar", lidar.path()])
         .args(["--gnss", &format!("scanner={}", gnss.path())])
-        .args([
-            "--dwell",
-            "0.1s",
-            "--scans",
-            "3",
-            "--fixes",
-            "2",
-            "--stations",
-            &names,
-            "-o",
-        ])
+        .args(quick_stations(&names))
+        .arg("-o")
         .arg(&out)
         .timeout(Duration::from_secs(30))
         .assert()
@@ -213,16 +218,7 @@ fn an_emulator_killed_mid_scan_leaves_everything_before_the_cut() {
     let assert = stopgo()
         .args(["capture", "--lidar", lidar.path()])
         .args(["--gnss", &format!("scanner={}", gnss.path())])
-        .args([
-            "--dwell",
-            "0.1s",
-            "--scans",
-            "3",
-            "--fixes",
-            "2",
-            "--stations",
-            &names,
-        ])
+        .args(quick_stations(&names))
         .args(["--reopen-timeout", "1s", "-o"])
         .arg(&out)
         .timeout(Duration::from_secs(30))
@@ -396,16 +392,7 @@ fn a_device_that_comes_back_is_reopened_and_the_gap_recorded() {
         .args(["capture", "--lidar"])
         .arg(&link)
         .args(["--gnss", &format!("scanner={}", gnss.path())])
-        .args([
-            "--dwell",
-            "0.1s",
-            "--scans",
-            "3",
-            "--fixes",
-            "2",
-            "--stations",
-            &names,
-        ])
+        .args(quick_stations(&names))
         .args(["--reopen-timeout", "10s", "-o"])
         .arg(&out)
         .stderr(Stdio::piped())
