@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
 use stopgo::algo::features;
 use stopgo::algo::register::features_match::{FeatureParams, feature_match, rigid_fit};
-use stopgo::algo::register::global::{GlobalParams, global_match};
+use stopgo::algo::register::global::{GlobalMatch, GlobalParams, global_match};
 use stopgo::algo::simulate::laser::LaserModel;
 use stopgo::algo::simulate::world::{Obstacle, Wall, World};
 use stopgo::model::{Pose2, Scan, pose2, wrap_angle, xyt};
@@ -184,10 +184,11 @@ fn global_recovers_rotations_up_to_half_a_turn_in_an_l_shaped_room() {
     );
 }
 
-#[test]
-fn global_flags_a_square_room_seen_from_its_centre_as_ambiguous() {
+/// A 6 m square room with `obstacles`, scanned twice from its centre a quarter turn
+/// apart (seed 7), the scans matched by `global_match` with default parameters.
+fn square_room_quarter_turn(obstacles: &[(f64, f64, f64)]) -> Option<GlobalMatch> {
     let square: &[(f64, f64)] = &[(0.0, 0.0), (6.0, 0.0), (6.0, 6.0), (0.0, 6.0)];
-    let w = world(&[square], &[]);
+    let w = world(&[square], obstacles);
     let laser = LaserModel::preset("bosch-3600").unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let a = pose2(3.0, 3.0, 0.0);
@@ -196,13 +197,17 @@ fn global_flags_a_square_room_seen_from_its_centre_as_ambiguous() {
         scan(&w, &a, &laser, &mut rng),
         scan(&w, &b, &laser, &mut rng),
     );
-    let m = global_match(
+    global_match(
         &points(&sa),
         &points(&sb),
         &Pose2::identity(),
         &GlobalParams::default(),
     )
-    .expect("the room fits at four rotations");
+}
+
+#[test]
+fn global_flags_a_square_room_seen_from_its_centre_as_ambiguous() {
+    let m = square_room_quarter_turn(&[]).expect("the room fits at four rotations");
     eprintln!(
         "square room: score {:.3}, runner-up {:.3} at {:?}",
         m.score,
@@ -224,23 +229,7 @@ fn global_flags_a_square_room_seen_from_its_centre_as_ambiguous() {
 #[test]
 fn global_is_not_ambiguous_once_a_pillar_breaks_the_symmetry() {
     // The same square, one pillar off the diagonals: the property above is not a constant.
-    let square: &[(f64, f64)] = &[(0.0, 0.0), (6.0, 0.0), (6.0, 6.0), (0.0, 6.0)];
-    let w = world(&[square], &[(4.5, 1.0, 0.3)]);
-    let laser = LaserModel::preset("bosch-3600").unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let a = pose2(3.0, 3.0, 0.0);
-    let b = pose2(3.0, 3.0, PI / 2.0);
-    let (sa, sb) = (
-        scan(&w, &a, &laser, &mut rng),
-        scan(&w, &b, &laser, &mut rng),
-    );
-    let m = global_match(
-        &points(&sa),
-        &points(&sb),
-        &Pose2::identity(),
-        &GlobalParams::default(),
-    )
-    .unwrap();
+    let m = square_room_quarter_turn(&[(4.5, 1.0, 0.3)]).unwrap();
     eprintln!(
         "square room with pillar: score {:.3}, runner-up {:.3}",
         m.score, m.runner_up
