@@ -5,7 +5,7 @@ use crate::util::*;
 use std::path::Path;
 use std::process::Command;
 use stopgo::algo::grid::{self, Params, StationScan};
-use stopgo::io::mcap::{SURVEY_METADATA, SurveyFile, SurveyWriter, topics};
+use stopgo::io::mcap::{SurveyFile, SurveyWriter, topics};
 use stopgo::model::*;
 
 const S: u64 = 1_000_000_000;
@@ -77,17 +77,7 @@ fn survey(poses: &[PoseRecord], crs: Option<&str>) -> Vec<u8> {
         )
         .unwrap();
     }
-    for p in poses {
-        w.write(topics::POSES, p).unwrap();
-    }
-    if let Some(crs) = crs {
-        w.metadata(
-            SURVEY_METADATA,
-            [("crs".to_string(), crs.to_string())].into(),
-        )
-        .unwrap();
-    }
-    w.into_bytes().unwrap()
+    finish_survey(w, poses, crs)
 }
 
 /// The grid the library makes of the same input, for expected figures.

@@ -8,7 +8,7 @@ use rand_distr::{Distribution, Normal};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use stopgo::algo::walls::{self, Params};
-use stopgo::io::mcap::{SURVEY_METADATA, SurveyWriter, topics};
+use stopgo::io::mcap::{SurveyWriter, topics};
 use stopgo::model::*;
 
 const S: u64 = 1_000_000_000;
@@ -244,17 +244,7 @@ fn room_survey(crs: Option<&str>) -> Vec<u8> {
         )
         .unwrap();
     }
-    for p in &poses {
-        w.write(topics::POSES, p).unwrap();
-    }
-    if let Some(crs) = crs {
-        w.metadata(
-            SURVEY_METADATA,
-            [("crs".to_string(), crs.to_string())].into(),
-        )
-        .unwrap();
-    }
-    w.into_bytes().unwrap()
+    finish_survey(w, &poses, crs)
 }
 
 /// A client tool, or `None` with a note when it is missing outside CI (a failure in CI).

@@ -24,6 +24,21 @@ pub fn finishes(cmd: &mut assert_cmd::Command) {
     );
 }
 
+/// Ends a survey being written: its poses, then its CRS as survey metadata when it has one.
+pub fn finish_survey(mut w: SurveyWriter, poses: &[PoseRecord], crs: Option<&str>) -> Vec<u8> {
+    for p in poses {
+        w.write(topics::POSES, p).unwrap();
+    }
+    if let Some(crs) = crs {
+        w.metadata(
+            stopgo::io::mcap::SURVEY_METADATA,
+            [("crs".to_string(), crs.to_string())].into(),
+        )
+        .unwrap();
+    }
+    w.into_bytes().unwrap()
+}
+
 /// A file under the repository root.
 pub fn repo(path: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(path)
