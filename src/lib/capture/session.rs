@@ -757,6 +757,20 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
         }
     }
 
+    /// Records a note of ours, `# stopgo capture: {note}`, in a device's raw channel.
+    fn write_note(&mut self, device: &str, stamp_ns: u64, note: &str) -> Result<()> {
+        let topic = self.device_topic(device);
+        self.write_raw(
+            &topic,
+            &[RawLine {
+                stamp_ns,
+                source: device.into(),
+                line: 0,
+                text: format!("# stopgo capture: {note}"),
+            }],
+        )
+    }
+
     fn handle(&mut self, e: Event) -> Result<()> {
         match e {
             Event::Failed { error } => return Err(error),
@@ -812,16 +826,7 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
             }
             Event::Lost { device, reason } => {
                 let now = now_ns();
-                let topic = self.device_topic(&device);
-                self.write_raw(
-                    &topic,
-                    &[RawLine {
-                        stamp_ns: now,
-                        source: device.as_str().into(),
-                        line: 0,
-                        text: format!("# stopgo capture: device lost: {reason}"),
-                    }],
-                )?;
+                self.write_note(&device, now, &format!("device lost: {reason}"))?;
                 self.w.flush()?;
                 (self.c.message)(&format!("{device} lost ({reason}); reopening"));
                 self.out.gaps.push(Gap {
@@ -842,16 +847,7 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
                 {
                     g.to_ns = Some(now);
                     let secs = (now - g.from_ns) as f64 / 1e9;
-                    let topic = self.device_topic(&device);
-                    self.write_raw(
-                        &topic,
-                        &[RawLine {
-                            stamp_ns: now,
-                            source: device.as_str().into(),
-                            line: 0,
-                            text: format!("# stopgo capture: device back after {secs:.3} s"),
-                        }],
-                    )?;
+                    self.write_note(&device, now, &format!("device back after {secs:.3} s"))?;
                     (self.c.message)(&format!("{device} back after {secs:.1} s"));
                 }
             }
