@@ -319,6 +319,13 @@ fn worst_error(poses: &[PoseRecord], truth: &[(String, [f64; 3])]) -> (f64, f64)
     worst
 }
 
+/// A file of the yard sample, as an argument.
+fn yard(n: &str) -> String {
+    repo(&format!("sample-data/yard/{n}"))
+        .to_string_lossy()
+        .into_owned()
+}
+
 const LEVERS: [&str; 4] = [
     "--antenna",
     "scanner=0,0,0.25",
@@ -333,11 +340,7 @@ const LEVERS: [&str; 4] = [
 fn yard_end_to_end_lands_on_the_truth() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
-    let raw = |n: &str| {
-        repo(&format!("sample-data/yard/raw/{n}"))
-            .to_string_lossy()
-            .into_owned()
-    };
+    let raw = |n: &str| yard(&format!("raw/{n}"));
     for args in [
         vec![
             "ingest",
@@ -420,17 +423,12 @@ fn an_antenna_without_a_lever_arm_is_an_error() {
 fn float_and_multipath_epochs_are_rejected_and_reported() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
-    let y = |n: &str| {
-        repo(&format!("sample-data/yard/{n}"))
-            .to_string_lossy()
-            .into_owned()
-    };
     let sim = [
         "simulate",
         "--world",
-        &y("world.geojson"),
+        &yard("world.geojson"),
         "--stations",
-        &y("stations.csv"),
+        &yard("stations.csv"),
         "--laser",
         "utm-30lx",
         "--gnss",
@@ -531,12 +529,7 @@ fn arm_study() {
     let dir = tempfile::tempdir().unwrap();
     let bin = dir.path().join("stopgo");
     std::fs::copy(assert_cmd::cargo::cargo_bin("stopgo"), &bin).unwrap();
-    let y = |n: &str| {
-        repo(&format!("sample-data/yard/{n}"))
-            .to_string_lossy()
-            .into_owned()
-    };
-    let (world, stations) = (y("world.geojson"), y("stations.csv"));
+    let (world, stations) = (yard("world.geojson"), yard("stations.csv"));
     println!(
         "| arm | seed 000 (Fig. 17) | arm alone: heading RMS | arm alone: position RMS | joint: heading RMS | joint: position RMS | joint + HDT: heading RMS | joint + HDT: position RMS | determined (local adjustment connected) |"
     );
