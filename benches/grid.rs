@@ -1,18 +1,12 @@
 //! Occupancy grid of the `interior/` sample survey (93 stations × 3600 beams) at 1 cm.
 
-use crate::harness::{best_of, report_rate};
+use crate::harness::{best_of, interior_plan, report_rate};
 use stopgo::algo::grid::{Params, StationScan, build};
-use stopgo::algo::simulate::{Params as SimParams, laser::LaserModel, simulate, stations_along};
-use stopgo::io::world::{parse_waypoints, parse_world};
+use stopgo::algo::simulate::{Params as SimParams, laser::LaserModel, simulate};
 use stopgo::model::Scan;
 
 pub fn interior() {
-    let root = env!("CARGO_MANIFEST_DIR");
-    let read =
-        |f: &str| std::fs::read_to_string(format!("{root}/sample-data/interior/{f}")).unwrap();
-    let world = parse_world("world", &read("world.geojson"), None).unwrap();
-    let path = parse_waypoints("path", &read("path.csv")).unwrap();
-    let stations = stations_along(&path, 1.6, 5.0).unwrap();
+    let (world, stations) = interior_plan();
     let params = SimParams::new(LaserModel::preset("bosch-3600").unwrap());
     let sim = simulate(&world, &stations, &params).unwrap();
     let layout = params.laser.layout();

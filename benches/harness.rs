@@ -1,6 +1,19 @@
 //! Timing helpers: best of several runs, printed against a budget.
 
 use std::time::{Duration, Instant};
+use stopgo::algo::simulate::{motion::StationPlan, stations_along, world::World};
+use stopgo::io::world::{parse_waypoints, parse_world};
+
+/// The `interior/` sample's world and the stations along its path (1.6 m apart, 5 s dwell).
+pub fn interior_plan() -> (World, Vec<StationPlan>) {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let read =
+        |f: &str| std::fs::read_to_string(format!("{root}/sample-data/interior/{f}")).unwrap();
+    let world = parse_world("world", &read("world.geojson"), None).unwrap();
+    let path = parse_waypoints("path", &read("path.csv")).unwrap();
+    let stations = stations_along(&path, 1.6, 5.0).unwrap();
+    (world, stations)
+}
 
 /// Runs `f` `runs` times and returns the fastest wall time (least disturbed by the machine).
 pub fn best_of<T>(runs: usize, mut f: impl FnMut() -> T) -> (Duration, T) {

@@ -1,20 +1,12 @@
 //! Simulating the `interior/` sample survey (93 stations × 3 sweeps × 3600 beams).
 
-use crate::harness::{best_of, report_time};
+use crate::harness::{best_of, interior_plan, report_time};
 use std::time::Duration;
-use stopgo::algo::simulate::{
-    Params, laser::LaserModel, motion::OdometryModel, simulate, stations_along,
-};
+use stopgo::algo::simulate::{Params, laser::LaserModel, motion::OdometryModel, simulate};
 use stopgo::io::simulation::{Formats, files};
-use stopgo::io::world::{parse_waypoints, parse_world};
 
 pub fn run() {
-    let root = env!("CARGO_MANIFEST_DIR");
-    let read =
-        |f: &str| std::fs::read_to_string(format!("{root}/sample-data/interior/{f}")).unwrap();
-    let world = parse_world("world", &read("world.geojson"), None).unwrap();
-    let path = parse_waypoints("path", &read("path.csv")).unwrap();
-    let stations = stations_along(&path, 1.6, 5.0).unwrap();
+    let (world, stations) = interior_plan();
     let mut params = Params::new(LaserModel::preset("bosch-3600").unwrap());
     params.odometry = Some(OdometryModel::default());
     let pool = rayon::ThreadPoolBuilder::new()
