@@ -224,16 +224,7 @@ impl System {
                 self.damped[d] += lambda * self.h[d].max(1e-12);
             }
         }
-        let a = SparseColMatRef::new(
-            SymbolicSparseColMatRef::new_checked(
-                self.n,
-                self.n,
-                &self.col_ptr,
-                None,
-                &self.row_idx,
-            ),
-            &self.damped,
-        );
+        let a = upper(self.n, &self.col_ptr, &self.row_idx, &self.damped);
         self.symbolic
             .factorize_numeric_llt::<f64>(
                 &mut self.l_values,
@@ -277,16 +268,7 @@ impl System {
         let mut mem = MemBuffer::new(
             symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
         );
-        let a = SparseColMatRef::new(
-            SymbolicSparseColMatRef::new_checked(
-                self.n,
-                self.n,
-                &self.col_ptr,
-                None,
-                &self.row_idx,
-            ),
-            &self.h,
-        );
+        let a = upper(self.n, &self.col_ptr, &self.row_idx, &self.h);
         Ok(symbolic
             .factorize_numeric_llt::<f64>(
                 values,
@@ -309,6 +291,19 @@ impl System {
             SymbolicCholeskyRaw::Supernodal(_) => None,
         }
     }
+}
+
+/// The matrix with `values` on the pattern (its upper triangle by columns), as faer reads it.
+fn upper<'a>(
+    n: usize,
+    col_ptr: &'a [usize],
+    row_idx: &'a [usize],
+    values: &'a [f64],
+) -> SparseColMatRef<'a, usize, f64> {
+    SparseColMatRef::new(
+        SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx),
+        values,
+    )
 }
 
 /// The symbolic analysis of the pattern, in the given (already fill-reducing) order.
