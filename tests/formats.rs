@@ -20,6 +20,14 @@ fn nmea_log(path: &str) -> nmea::NmeaLog {
     nmea::read(&t.name, t.lines(), &opts).unwrap()
 }
 
+/// Ours within `tol` of gpsd's figure, else fails naming the sentence and the quantity.
+fn assert_within(sentence: &str, what: &str, ours: f64, theirs: f64, tol: f64) {
+    assert!(
+        (ours - theirs).abs() <= tol,
+        "{sentence}: {what} {ours} vs {theirs}"
+    );
+}
+
 /// gpsd's status for our quality.
 fn gpsd_status(q: FixQuality) -> i64 {
     match q {
@@ -54,22 +62,10 @@ fn check_against_gpsd(log: &nmea::NmeaLog, chk: &str) -> (usize, usize, usize) {
                 let fix = &log.fixes[gga - 1];
                 let lat = v["lat"].as_f64().unwrap();
                 let lon = v["lon"].as_f64().unwrap();
-                assert!(
-                    (fix.latitude - lat).abs() <= 1e-9,
-                    "{last}: lat {} vs {lat}",
-                    fix.latitude
-                );
-                assert!(
-                    (fix.longitude - lon).abs() <= 1e-9,
-                    "{last}: lon {} vs {lon}",
-                    fix.longitude
-                );
+                assert_within(last, "lat", fix.latitude, lat, 1e-9);
+                assert_within(last, "lon", fix.longitude, lon, 1e-9);
                 let hae = v["altHAE"].as_f64().unwrap();
-                assert!(
-                    (fix.altitude - hae).abs() <= 1e-4,
-                    "{last}: h {} vs {hae}",
-                    fix.altitude
-                );
+                assert_within(last, "h", fix.altitude, hae, 1e-4);
                 assert_eq!(
                     gpsd_status(fix.quality),
                     v["status"].as_i64().unwrap(),
