@@ -445,13 +445,9 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
 /// Compares text with a golden file, numbers within a relative 1e-9 (floats printed by
 /// PROJ, GDAL or libm may differ in the last digits between machines).
 fn golden_close(name: &str, actual: &str) {
-    let path = repo("tests/golden").join(name);
-    if std::env::var_os("STOPGO_BLESS").is_some() {
-        std::fs::write(&path, actual).unwrap();
+    let Some(expected) = golden_expected(name, actual) else {
         return;
-    }
-    let expected = std::fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("{}: {e} (run with STOPGO_BLESS=1)", path.display()));
+    };
     let split = |s: &str| -> Vec<String> {
         s.split(|c: char| c.is_whitespace() || "[](){},:\"=".contains(c))
             .filter(|t| !t.is_empty())

@@ -46,14 +46,23 @@ pub fn repo(path: &str) -> PathBuf {
 
 /// Compares `actual` with a golden file; `STOPGO_BLESS=1` rewrites it instead.
 pub fn golden(name: &str, actual: &str) {
+    if let Some(expected) = golden_expected(name, actual) {
+        let path = repo("tests/golden").join(name);
+        assert_eq!(actual, expected, "differs from {}", path.display());
+    }
+}
+
+/// The text of a golden file to compare `actual` with, or `None` when `STOPGO_BLESS=1`
+/// and the file was rewritten with `actual` instead.
+pub fn golden_expected(name: &str, actual: &str) -> Option<String> {
     let path = repo("tests/golden").join(name);
     if std::env::var_os("STOPGO_BLESS").is_some() {
         std::fs::write(&path, actual).unwrap();
-        return;
+        return None;
     }
     let expected = std::fs::read_to_string(&path)
         .unwrap_or_else(|e| panic!("{}: {e} (run with STOPGO_BLESS=1)", path.display()));
-    assert_eq!(actual, expected, "differs from {}", path.display());
+    Some(expected)
 }
 
 /// Validates one JSON value against our schema of that name.
