@@ -8,6 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use std::f64::consts::{PI, TAU};
 use std::io::Read;
+use std::path::Path;
 use stopgo::algo::features::{Params, extract};
 use stopgo::io::mcap::{SurveyFile, SurveyWriter, topics};
 use stopgo::model::{Features, LineSegment, Scan, Station};
@@ -265,19 +266,25 @@ fn room_survey(dir: &std::path::Path) -> std::path::PathBuf {
     path
 }
 
+/// `stopgo features INPUT -o OUT`, to add options to.
+fn features_stage(input: &Path, out: &Path) -> assert_cmd::Command {
+    let mut cmd = stopgo();
+    cmd.args([
+        "features",
+        input.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    cmd
+}
+
 #[test]
 fn stage_writes_one_record_per_station_and_geojson() {
     let dir = tempfile::tempdir().unwrap();
     let input = room_survey(dir.path());
     let (out, geo) = (dir.path().join("f.mcap"), dir.path().join("f.geojson"));
     let run = || {
-        stopgo()
-            .args([
-                "features",
-                input.to_str().unwrap(),
-                "-o",
-                out.to_str().unwrap(),
-            ])
+        features_stage(&input, &out)
             .args(["--geojson", geo.to_str().unwrap()])
             .assert()
             // Station 1 has no scan: skipped, so the run finished with data dropped.
@@ -322,19 +329,12 @@ fn stage_writes_one_record_per_station_and_geojson() {
 fn stage_rejects_missing_input_and_bad_params() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("f.mcap");
-    stopgo()
-        .args(["features", "no-such.mcap", "-o", out.to_str().unwrap()])
+    features_stage(Path::new("no-such.mcap"), &out)
         .assert()
         .code(1)
         .stderr(predicates::str::contains("no-such.mcap"));
     let input = room_survey(dir.path());
-    stopgo()
-        .args([
-            "features",
-            input.to_str().unwrap(),
-            "-o",
-            out.to_str().unwrap(),
-        ])
+    features_stage(&input, &out)
         .args(["--params", r#"{"d_lin": 0.03}"#])
         .assert()
         .code(1)
