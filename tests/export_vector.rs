@@ -8,7 +8,7 @@ use rand_distr::{Distribution, Normal};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use stopgo::algo::walls::{self, Params};
-use stopgo::io::mcap::{SURVEY_METADATA, SurveyWriter, topics};
+use stopgo::io::mcap::{SurveyWriter, topics};
 use stopgo::model::*;
 
 const S: u64 = 1_000_000_000;
@@ -244,17 +244,7 @@ fn room_survey(crs: Option<&str>) -> Vec<u8> {
         )
         .unwrap();
     }
-    for p in &poses {
-        w.write(topics::POSES, p).unwrap();
-    }
-    if let Some(crs) = crs {
-        w.metadata(
-            SURVEY_METADATA,
-            [("crs".to_string(), crs.to_string())].into(),
-        )
-        .unwrap();
-    }
-    w.into_bytes().unwrap()
+    finish_survey(w, &poses, crs)
 }
 
 /// A client tool, or `None` with a note when it is missing outside CI (a failure in CI).
@@ -455,13 +445,9 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
 /// Compares text with a golden file, numbers within a relative 1e-9 (floats printed by
 /// PROJ, GDAL or libm may differ in the last digits between machines).
 fn golden_close(name: &str, actual: &str) {
-    let path = repo("tests/golden").join(name);
-    if std::env::var_os("STOPGO_BLESS").is_some() {
-        std::fs::write(&path, actual).unwrap();
+    let Some(expected) = golden_expected(name, actual) else {
         return;
-    }
-    let expected = std::fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("{}: {e} (run with STOPGO_BLESS=1)", path.display()));
+    };
     let split = |s: &str| -> Vec<String> {
         s.split(|c: char| c.is_whitespace() || "[](){},:\"=".contains(c))
             .filter(|t| !t.is_empty())
