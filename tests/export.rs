@@ -23,12 +23,7 @@ fn room_scan(stamp_ns: u64, x: f64, y: f64) -> Scan {
         start_angle: -std::f64::consts::PI,
         angle_step: step,
         ranges: (0..n)
-            .map(|i| {
-                let (s, c) = (-std::f64::consts::PI + step * i as f64).sin_cos();
-                let tx = ((2.0 * c.signum() - x) / c).abs();
-                let ty = ((2.0 * s.signum() - y) / s).abs();
-                tx.min(ty) as f32
-            })
+            .map(|i| square_room_range(x, y, -std::f64::consts::PI + step * i as f64))
             .collect(),
         intensities: Vec::new(),
         range_min: 0.05,

@@ -212,11 +212,7 @@ fn room_survey(crs: Option<&str>) -> Vec<u8> {
                     let b = -std::f64::consts::PI
                         + std::f64::consts::TAU * i as f64 / n as f64
                         + iso.rotation.angle();
-                    let (s, cs) = b.sin_cos();
-                    let (x, y) = (p.x - ox, p.y - oy);
-                    let tx = ((2.0 * cs.signum() - x) / cs).abs();
-                    let ty = ((2.0 * s.signum() - y) / s).abs();
-                    tx.min(ty) as f32
+                    square_room_range(p.x - ox, p.y - oy, b)
                 })
                 .collect(),
             intensities: Vec::new(),

@@ -39,6 +39,15 @@ pub fn finish_survey(mut w: SurveyWriter, poses: &[PoseRecord], crs: Option<&str
     w.into_bytes().unwrap()
 }
 
+/// Exact range from (x, y) along `bearing` to the walls of a 4 m square room centred on
+/// the origin: the test fixtures' scans.
+pub fn square_room_range(x: f64, y: f64, bearing: f64) -> f32 {
+    let (s, c) = bearing.sin_cos();
+    let tx = ((2.0 * c.signum() - x) / c).abs();
+    let ty = ((2.0 * s.signum() - y) / s).abs();
+    tx.min(ty) as f32
+}
+
 /// A file under the repository root.
 pub fn repo(path: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(path)
