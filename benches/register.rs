@@ -200,6 +200,21 @@ pub fn plicp() {
         })
     });
     let per_pair = t / (stations.len() as u32 - 1);
+    // Accuracy against the log's corrected poses, so that speed is not bought with it.
+    let close = out
+        .constraints
+        .iter()
+        .filter(|c| c.to == c.from + 1)
+        .filter(|c| {
+            let truth = prior::relative(&guesses, c.from as usize, c.to as usize).expect("pose");
+            let [x, y, t] = xyt(&truth);
+            (c.x - x).hypot(c.y - y) < 0.05 && wrap_angle(c.theta - t).abs() < 1f64.to_radians()
+        })
+        .count();
+    println!(
+        "register: Intel with prior, {close} of {} consecutive pairs within 5 cm and 1° of the corrected log",
+        stations.len() - 1
+    );
     // Reference: the C implementation of PLICP (csm) took about 0.5 ms a pair here; the
     // issue asks for 5× faster.
     report_time(

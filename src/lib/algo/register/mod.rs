@@ -10,11 +10,12 @@ pub mod prior;
 use crate::algo::features;
 use crate::model::pose::mat3_to_array as mat3;
 use crate::model::wrap_angle;
-use crate::model::{Constraint, LineSegment, Pose2, Station, xyt};
+use crate::model::{Constraint, LineSegment, Pose2, Scan, Station, xyt};
 use nalgebra::{Matrix3, Point2, Vector2, Vector3};
 use plicp::{LevelParams, Match, ScanPoint, Side, Weighting, match_level, orientation_spread};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::sync::OnceLock;
 
 /// How a pair is registered.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -61,8 +62,13 @@ pub struct Params {
     pub min_correspondences: usize,
     pub weighting: Weighting,
     pub max_iterations: u32,
-    /// Convergence threshold of a Gauss-Newton step, m (rotation in m at 1 m).
+    /// Convergence threshold of a Gauss-Newton step, m (rotation in m at 1 m) …
     pub tolerance: f64,
+    /// … or of the correction still to come, in standard deviations of the estimate.
+    pub step_sigma: f64,
+    /// Pre-matching levels stop at a step below this share of their d_area: they only
+    /// have to bring the pose well within the next level's reach.
+    pub coarse_tolerance: f64,
     /// Range σ of beams whose scan carries none, m.
     pub range_sigma: f64,
     /// Non-consecutive pairs are tried when their stations are estimated this close, m.
@@ -97,6 +103,8 @@ impl Default for Params {
             weighting: Weighting::Variance,
             max_iterations: 30,
             tolerance: 1e-7,
+            step_sigma: 0.01,
+            coarse_tolerance: 0.01,
             range_sigma: 0.01,
             loop_distance: 5.0,
             loop_partners: 4,
@@ -206,21 +214,43 @@ pub struct Outcome {
 }
 
 /// What registration needs of one station, computed once.
-struct Prepared {
+struct Prepared<'a> {
     id: u32,
     stamp_ns: u64,
+    scan: &'a Scan,
     points: Vec<ScanPoint>,
     /// Every 8th point, for the coarse levels.
     sparse: Vec<ScanPoint>,
-    /// Segments extracted with d_line halved 0, 1, … times.
-    lines: Vec<Vec<LineSegment>>,
-    /// The features at the first d_line (corners, jump edges, poles).
+    /// The features at the first d_line: its segments, corners, jump edges and poles.
     features: crate::model::Features,
+    /// Segments extracted with d_line halved 1, 2, … times, once a pair first reaches that
+    /// level: a noisy scanner's pairs stop before d_area cuts into the noise, and extracting
+    /// every level up front cost as much as the matching.
+    finer: Vec<OnceLock<Vec<LineSegment>>>,
     /// Typical point σ, m.
     sigma: f64,
 }
 
-fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
+/// The features of `scan` with d_line halved `k` times.
+fn features_at(scan: &Scan, k: u32, p: &Params) -> crate::model::Features {
+    let fp = features::Params {
+        d_line: p.d_line / f64::from(1u32 << k),
+        ..p.features.clone()
+    };
+    features::extract(scan, p.range_sigma, &fp)
+}
+
+impl Prepared<'_> {
+    /// The segments extracted with d_line halved `k` times.
+    fn lines(&self, k: u32, p: &Params) -> &[LineSegment] {
+        match k {
+            0 => &self.features.lines,
+            _ => self.finer[k as usize - 1].get_or_init(|| features_at(self.scan, k, p).lines),
+        }
+    }
+}
+
+fn prepare<'a>(station: &'a Station, p: &Params) -> Option<Prepared<'a>> {
     let scan = station.scan.as_ref()?;
     let points: Vec<ScanPoint> = scan
         .points()
@@ -245,23 +275,14 @@ fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
         .get(sigmas.len() / 2)
         .copied()
         .unwrap_or(p.range_sigma);
-    let at_level = |k: u32| {
-        let fp = features::Params {
-            d_line: p.d_line / f64::from(1u32 << k),
-            ..p.features.clone()
-        };
-        features::extract(scan, p.range_sigma, &fp)
-    };
-    let first = at_level(0);
-    let mut lines = vec![first.lines.clone()];
-    lines.extend((1..=p.halvings).map(|k| at_level(k).lines));
     Some(Prepared {
         id: station.id,
         stamp_ns: station.start_ns,
+        scan,
         sparse: points.iter().step_by(8).copied().collect(),
         points,
-        lines,
-        features: first,
+        features: features_at(scan, 0, p),
+        finer: (0..p.halvings).map(|_| OnceLock::new()).collect(),
         sigma,
     })
 }
@@ -273,6 +294,7 @@ fn level(p: &Params, d_area: f64) -> LevelParams {
         weighting: p.weighting,
         max_iterations: p.max_iterations,
         tolerance: p.tolerance,
+        step_sigma: p.step_sigma,
         huber_k: p.huber_k,
     }
 }
@@ -290,34 +312,41 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
     while d > p.d_area * 1.001 {
         let coarse = [
             Side {
-                reference: &from.lines[0],
+                reference: &from.features.lines,
                 points: &to.sparse,
                 reverse: false,
             },
             Side {
-                reference: &to.lines[0],
+                reference: &to.features.lines,
                 points: &from.sparse,
                 reverse: true,
             },
         ];
         // Pre-matching only has to bring the pose within the next level's reach.
-        let rough = level(p, d);
+        let rough = LevelParams {
+            tolerance: p.tolerance.max(p.coarse_tolerance * d),
+            ..level(p, d)
+        };
         match match_level(&coarse, &pose, anchor, &rough) {
             Some(m) => pose = m.pose,
             None => return Err(format!("no overlap within {d} m of the prior")),
         }
         d *= 0.5;
     }
-    let mut best: Option<Match> = None;
-    for (k, (lines, to_lines)) in from.lines.iter().zip(&to.lines).enumerate() {
+    let mut best: Option<plicp::Solved> = None;
+    for k in 0..=p.halvings {
         let d_area = p.d_area / f64::from(1u32 << k);
+        // Stop before the thresholds cut into the noise or leave a direction unfixed.
+        if best.is_some() && d_area < 4.0 * to.sigma.max(from.sigma) {
+            break;
+        }
+        let (lines, to_lines) = (from.lines(k, p), to.lines(k, p));
         let long: Vec<&LineSegment> = lines
             .iter()
             .filter(|l| l.length() >= p.min_segment_length)
             .collect();
-        // Stop before the thresholds cut into the noise or leave a direction unfixed.
         let enough = long.len() >= 3 && orientation_spread(&long) >= p.min_orientation_spread;
-        if best.is_some() && (!enough || d_area < 4.0 * to.sigma.max(from.sigma)) {
+        if best.is_some() && !enough {
             break;
         }
         let sides = [
@@ -342,7 +371,7 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
             None => return Err("too few correspondences at d_area".into()),
         }
     }
-    let m = best.ok_or("no level matched")?;
+    let m = best.ok_or("no level matched")?.statistics();
     if m.inlier_ratio < p.min_inlier_ratio || m.correspondences < p.min_correspondences {
         return Err(format!(
             "overlap too small: {} correspondences, {:.0} % of the points",

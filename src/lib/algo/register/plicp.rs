@@ -27,8 +27,11 @@ pub struct LevelParams {
     pub weighting: Weighting,
     /// Gauss-Newton iterations at most.
     pub max_iterations: u32,
-    /// Converged when a step moves less than this (m, and m at 1 m for rotation).
+    /// Converged when a step moves less than this (m, and m at 1 m for rotation) …
     pub tolerance: f64,
+    /// … or when the correction still to come is below this many standard deviations of
+    /// the estimate.
+    pub step_sigma: f64,
     /// Huber threshold in standard deviations: distances beyond it weigh less (points
     /// that found the wrong segment, mixed pixels); `None` for plain least squares.
     pub huber_k: Option<f64>,
@@ -62,14 +65,27 @@ pub struct Match {
     pub degenerate: bool,
 }
 
-/// Segments prepared for fast lookup: a uniform grid over their d_area neighbourhood.
+/// A segment's geometry in the form the lookup needs, computed once per index.
+struct Segment<'a> {
+    line: &'a LineSegment,
+    /// Unit normal (cos α, sin α).
+    n: Vector2<f64>,
+    start: Point2<f64>,
+    /// Unit direction from start to end.
+    t: Vector2<f64>,
+    len: f64,
+}
+
+/// Segments prepared for fast lookup: a uniform grid over their d_area neighbourhood,
+/// each cell's candidates stored contiguously (`cells[starts[c]..starts[c + 1]]`).
 struct SegmentIndex<'a> {
-    lines: Vec<&'a LineSegment>,
+    segments: Vec<Segment<'a>>,
     origin: Point2<f64>,
-    cell: f64,
+    inv_cell: f64,
     cols: usize,
     rows: usize,
-    cells: Vec<Vec<u32>>,
+    starts: Vec<u32>,
+    cells: Vec<u32>,
 }
 
 fn xy(p: &Xy) -> Point2<f64> {
@@ -78,13 +94,31 @@ fn xy(p: &Xy) -> Point2<f64> {
 
 impl<'a> SegmentIndex<'a> {
     fn new(lines: Vec<&'a LineSegment>, d_area: f64) -> Self {
-        let cell = (4.0 * d_area).clamp(0.05, 1.0);
+        let cell = (4.0 * d_area).clamp(0.25, 1.0);
+        let segments: Vec<Segment> = lines
+            .into_iter()
+            .map(|line| {
+                let (a, b) = (xy(&line.start), xy(&line.end));
+                let len = (b - a).norm();
+                Segment {
+                    line,
+                    n: Vector2::new(line.alpha.cos(), line.alpha.sin()),
+                    start: a,
+                    t: if len > 0.0 {
+                        (b - a) / len
+                    } else {
+                        Vector2::zeros()
+                    },
+                    len,
+                }
+            })
+            .collect();
         let (mut lo, mut hi) = (
             Point2::new(f64::MAX, f64::MAX),
             Point2::new(f64::MIN, f64::MIN),
         );
-        for l in &lines {
-            for p in [xy(&l.start), xy(&l.end)] {
+        for s in &segments {
+            for p in [s.start, s.start + s.t * s.len] {
                 lo = lo.inf(&p);
                 hi = hi.sup(&p);
             }
@@ -93,43 +127,51 @@ impl<'a> SegmentIndex<'a> {
         let origin = Point2::new(lo.x - pad, lo.y - pad);
         let cols = (((hi.x - lo.x + 2.0 * pad) / cell).ceil() as usize).clamp(1, 4096);
         let rows = (((hi.y - lo.y + 2.0 * pad) / cell).ceil() as usize).clamp(1, 4096);
-        let mut cells = vec![Vec::new(); cols * rows];
-        for (k, l) in lines.iter().enumerate() {
-            let (a, b) = (xy(&l.start), xy(&l.end));
-            // Walk the segment in half-cell steps and mark the cells within d_area of it.
-            let len = (b - a).norm();
-            let steps = ((len / (0.5 * cell)).ceil() as usize).max(1);
-            // A point within d_area of the segment is within d_area + cell/4 of a sample.
-            let reach = ((d_area + 0.25 * cell) / cell).ceil() as isize;
-            for s in 0..=steps {
-                let p = a + (b - a) * (s as f64 / steps as f64);
-                let (cx, cy) = (
-                    ((p.x - origin.x) / cell) as isize,
-                    ((p.y - origin.y) / cell) as isize,
-                );
-                for dy in -reach..=reach {
-                    for dx in -reach..=reach {
-                        let (x, y) = (cx + dx, cy + dy);
-                        if x >= 0 && y >= 0 && (x as usize) < cols && (y as usize) < rows {
-                            let c = &mut cells[y as usize * cols + x as usize];
-                            if c.last() != Some(&(k as u32)) {
-                                c.push(k as u32);
+        // A point within d_area of the segment is within d_area + cell/4 of a sample.
+        let reach = ((d_area + 0.25 * cell) / cell).ceil() as isize;
+        // Calls `f(cell, k)` once for every cell within reach of segment k, in order of k.
+        let visit = |f: &mut dyn FnMut(usize, u32)| {
+            let mut last = vec![u32::MAX; cols * rows];
+            for (k, s) in segments.iter().enumerate() {
+                // Walk the segment in half-cell steps and mark the cells around each step.
+                let steps = ((s.len / (0.5 * cell)).ceil() as usize).max(1);
+                for i in 0..=steps {
+                    let p = s.start + s.t * (s.len * i as f64 / steps as f64);
+                    let (cx, cy) = (
+                        ((p.x - origin.x) / cell) as isize,
+                        ((p.y - origin.y) / cell) as isize,
+                    );
+                    for y in (cy - reach).max(0)..=(cy + reach).min(rows as isize - 1) {
+                        for x in (cx - reach).max(0)..=(cx + reach).min(cols as isize - 1) {
+                            let c = y as usize * cols + x as usize;
+                            if last[c] != k as u32 {
+                                last[c] = k as u32;
+                                f(c, k as u32);
                             }
                         }
                     }
                 }
             }
+        };
+        // Count per cell, then fill: each cell's candidates contiguous and in order of k.
+        let mut starts = vec![0u32; cols * rows + 1];
+        visit(&mut |c, _| starts[c + 1] += 1);
+        for c in 0..cols * rows {
+            starts[c + 1] += starts[c];
         }
-        for c in &mut cells {
-            c.sort_unstable();
-            c.dedup();
-        }
+        let mut cells = vec![0u32; starts[cols * rows] as usize];
+        let mut next = starts.clone();
+        visit(&mut |c, k| {
+            cells[next[c] as usize] = k;
+            next[c] += 1;
+        });
         SegmentIndex {
-            lines,
+            segments,
             origin,
-            cell,
+            inv_cell: 1.0 / cell,
             cols,
             rows,
+            starts,
             cells,
         }
     }
@@ -137,24 +179,22 @@ impl<'a> SegmentIndex<'a> {
     /// The nearest segment to `q` within `d_area` whose extent (padded by d_area) covers
     /// the foot point: (index, signed distance).
     fn nearest(&self, q: &Point2<f64>, d_area: f64) -> Option<(usize, f64)> {
-        let x = ((q.x - self.origin.x) / self.cell).floor();
-        let y = ((q.y - self.origin.y) / self.cell).floor();
-        if x < 0.0 || y < 0.0 || x as usize >= self.cols || y as usize >= self.rows {
+        let x = (q.x - self.origin.x) * self.inv_cell;
+        let y = (q.y - self.origin.y) * self.inv_cell;
+        // Truncation is the floor for the non-negative cell coordinates that pass.
+        if !(x >= 0.0 && y >= 0.0) || x as usize >= self.cols || y as usize >= self.rows {
             return None;
         }
+        let c = y as usize * self.cols + x as usize;
         let mut best: Option<(usize, f64)> = None;
-        for &k in &self.cells[y as usize * self.cols + x as usize] {
-            let l = self.lines[k as usize];
-            let n = Vector2::new(l.alpha.cos(), l.alpha.sin());
-            let d = q.coords.dot(&n) - l.r;
+        for &k in &self.cells[self.starts[c] as usize..self.starts[c + 1] as usize] {
+            let s = &self.segments[k as usize];
+            let d = q.coords.dot(&s.n) - s.line.r;
             if d.abs() > d_area || best.is_some_and(|(_, b)| b.abs() <= d.abs()) {
                 continue;
             }
-            let (a, b) = (xy(&l.start), xy(&l.end));
-            let t = b - a;
-            let len = t.norm();
-            let along = (q - a).dot(&t) / len;
-            if along < -d_area || along > len + d_area {
+            let along = (q - s.start).dot(&s.t);
+            if along < -d_area || along > s.len + d_area {
                 continue;
             }
             best = Some((k as usize, d));
@@ -222,8 +262,8 @@ fn for_each_term(sides: &[Prepared], pose: &Pose2, p: &LevelParams, mut f: impl 
             let Some((k, d)) = side.index.nearest(&q, p.d_area) else {
                 continue;
             };
-            let l = side.index.lines[k];
-            let n = Vector2::new(l.alpha.cos(), l.alpha.sin());
+            let seg = &side.index.segments[k];
+            let n = seg.n;
             let a = if side.reverse {
                 // q = Rᵀ(p − t): ∂q/∂t = −Rᵀ, ∂q/∂θ = −Rᵀ·J·(p − t).
                 let rn = rot(&n);
@@ -234,7 +274,7 @@ fn for_each_term(sides: &[Prepared], pose: &Pose2, p: &LevelParams, mut f: impl 
                 let dq = Vector2::new(-s * sp.p.x - c * sp.p.y, c * sp.p.x - s * sp.p.y);
                 Vector3::new(n.x, n.y, n.dot(&dq))
             };
-            let w = weight(sp, &n, &beam, l, side.s_max, p.weighting) * huber(d, sp, &n, &beam, p);
+            let w = weight(d, sp, &n, &beam, seg.len, side.s_max, p);
             let tangent = Vector2::new(-n.y, n.x);
             f(Term {
                 a,
@@ -248,18 +288,47 @@ fn for_each_term(sides: &[Prepared], pose: &Pose2, p: &LevelParams, mut f: impl 
     }
 }
 
+/// A level's solution, with the segment indexes it was found with, so that the statistics
+/// are computed only for the level a pair ends at (each costs another pass over the points).
+pub struct Solved<'a> {
+    sides: Vec<Prepared<'a>>,
+    total: usize,
+    params: LevelParams,
+    pub pose: Pose2,
+    pub iterations: u32,
+}
+
+impl Solved<'_> {
+    /// Correspondences, residuals, s0 and an honest covariance at the solution.
+    pub fn statistics(&self) -> Match {
+        statistics(
+            &self.sides,
+            self.total,
+            &self.pose,
+            &self.params,
+            self.iterations,
+        )
+    }
+}
+
 /// Matches the sides' points against their segments, starting at `start`. The prior
 /// (pose and information) holds directions the segments barely observe (a corridor's
 /// axis) where it was, instead of letting them slide into a false minimum; the reported
 /// covariance is that of the measurements alone. `None` when too few correspondences
 /// remain to determine three parameters.
-pub fn match_level(
-    sides: &[Side],
+///
+/// Converged when a step moves less than `p.tolerance`, when the correction still to come
+/// (the step times ρ / (1 − ρ), ρ the ratio of the last two steps: the iteration converges
+/// linearly once the correspondences settle) is below `p.step_sigma` standard deviations of
+/// the estimate, or when the pose comes back to within that of one of the last few (a
+/// point at the edge of d_area going in and out: more iterations only go round the cycle).
+pub fn match_level<'a>(
+    sides: &[Side<'a>],
     start: &Pose2,
     prior: (&Pose2, &Matrix3<f64>),
     p: &LevelParams,
-) -> Option<Match> {
-    let prepared: Vec<Prepared> = sides
+) -> Option<Solved<'a>> {
+    let prepared: Vec<Prepared<'a>> = sides
         .iter()
         .filter_map(|side| {
             let lines: Vec<&LineSegment> = side
@@ -276,12 +345,20 @@ pub fn match_level(
             })
         })
         .collect();
-    if prepared.iter().map(|s| s.index.lines.len()).sum::<usize>() < 2 {
+    if prepared
+        .iter()
+        .map(|s| s.index.segments.len())
+        .sum::<usize>()
+        < 2
+    {
         return None;
     }
     let mut pose = *start;
     let [px, py, pt] = xyt(prior.0);
     let mut iterations = 0;
+    // The last few poses, for the cycle test, and the last step's length in σ.
+    let mut recent: Vec<Vector3<f64>> = Vec::with_capacity(CYCLE + 1);
+    let mut last_sigmas: Option<f64> = None;
     loop {
         iterations += 1;
         let mut h = Matrix3::zeros();
@@ -297,44 +374,68 @@ pub fn match_level(
         }
         let [tx, ty, th] = xyt(&pose);
         let off = Vector3::new(tx - px, ty - py, wrap_angle(th - pt));
-        let step = solve_truncated(&(h + prior.1), &(g + prior.1 * off))?;
+        let normal = h + prior.1;
+        let step = solve_truncated(&normal, &(g + prior.1 * off))?;
         pose = pose2(tx - step.x, ty - step.y, wrap_angle(th - step.z));
+        let now = Vector3::new(tx - step.x, ty - step.y, th - step.z);
+        // Lengths in standard deviations of the estimate (the normal matrix is its inverse
+        // covariance for unit weight).
+        let sigmas = |v: &Vector3<f64>| (v.transpose() * normal * v)[0].max(0.0).sqrt();
         let moved = step.x.hypot(step.y) + step.z.abs();
-        if moved < p.tolerance || iterations >= p.max_iterations {
+        let length = sigmas(&step);
+        let to_come = last_sigmas
+            .map(|last| length / last)
+            .filter(|rho| *rho < 1.0)
+            .map_or(f64::INFINITY, |rho| length * rho / (1.0 - rho));
+        let cycled = recent[..recent.len().saturating_sub(1)]
+            .iter()
+            .any(|old| sigmas(&(now - old)) < p.step_sigma);
+        if moved < p.tolerance || to_come < p.step_sigma || cycled || iterations >= p.max_iterations
+        {
             break;
         }
+        last_sigmas = Some(length);
+        if recent.len() > CYCLE {
+            recent.remove(0);
+        }
+        recent.push(now);
     }
     let total: usize = sides.iter().map(|s| s.points.len()).sum();
-    Some(statistics(&prepared, total, &pose, p, iterations))
+    Some(Solved {
+        sides: prepared,
+        total,
+        params: p.clone(),
+        pose,
+        iterations,
+    })
 }
 
-/// Weight of one distance.
+/// Longest cycle of poses the iteration is watched for.
+const CYCLE: usize = 4;
+
+/// Weight of one distance `d`: by `p.weighting`, times the Huber factor (1 inside k σ,
+/// k σ / |d| beyond: iteratively reweighted least squares).
 fn weight(
+    d: f64,
     sp: &ScanPoint,
     n: &Vector2<f64>,
     beam: &Vector2<f64>,
-    l: &LineSegment,
+    len: f64,
     s_max: f64,
-    w: Weighting,
+    p: &LevelParams,
 ) -> f64 {
-    match w {
-        Weighting::Length => l.length() / s_max,
-        Weighting::Variance => {
-            // The range error lies along the beam; its share across the line is the cosine
-            // of the incidence angle. A floor keeps grazing beams from weighing nothing.
-            let along = n.dot(beam);
-            1.0 / (sp.var_range * along * along).max(1e-10)
-        }
-    }
-}
-
-/// The Huber factor of a distance: 1 inside k σ, k σ / |d| beyond (iteratively
-/// reweighted least squares).
-fn huber(d: f64, sp: &ScanPoint, n: &Vector2<f64>, beam: &Vector2<f64>, p: &LevelParams) -> f64 {
-    let Some(k) = p.huber_k else { return 1.0 };
-    let sigma = (sp.var_range * n.dot(beam).powi(2)).sqrt().max(1e-5);
-    let z = d.abs() / sigma;
-    if z <= k { 1.0 } else { k / z }
+    // The range error lies along the beam; its share across the line is the cosine of the
+    // incidence angle. A floor keeps grazing beams from weighing nothing.
+    let along = n.dot(beam);
+    let inv_var = 1.0 / (sp.var_range * along * along).max(1e-10);
+    let w = match p.weighting {
+        Weighting::Length => len / s_max,
+        Weighting::Variance => inv_var,
+    };
+    let Some(k) = p.huber_k else { return w };
+    // (d / σ)², so the square root is only taken beyond k σ.
+    let z2 = d * d * inv_var;
+    if z2 <= k * k { w } else { w * k / z2.sqrt() }
 }
 
 /// Gauss-Newton step from normal equations, leaving directions with (almost) no
@@ -371,7 +472,7 @@ fn statistics(
     // the points on one segment, so it does not average out).
     let mut per_line: Vec<Vec<nalgebra::Matrix3x2<f64>>> = sides
         .iter()
-        .map(|s| vec![nalgebra::Matrix3x2::zeros(); s.index.lines.len()])
+        .map(|s| vec![nalgebra::Matrix3x2::zeros(); s.index.segments.len()])
         .collect();
     for_each_term(sides, pose, p, |t| {
         h += t.w * t.a * t.a.transpose();
@@ -405,7 +506,7 @@ fn statistics(
     let mut line_part = Matrix3::zeros();
     for (side, lines) in sides.iter().zip(&per_line) {
         for (k, m) in lines.iter().enumerate() {
-            let cov = Matrix2::from_row_slice(&side.index.lines[k].covariance);
+            let cov = Matrix2::from_row_slice(&side.index.segments[k].line.covariance);
             line_part += m * cov * m.transpose();
         }
     }
