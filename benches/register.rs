@@ -5,14 +5,18 @@ use nalgebra::Point2;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::time::Duration;
-use stopgo::algo::register::global::{GlobalParams, global_match};
+use stopgo::algo::features;
+use stopgo::algo::register::{
+    self,
+    global::{GlobalParams, global_match},
+};
 use stopgo::algo::simulate::laser::LaserModel;
 use stopgo::algo::simulate::world::{Obstacle, Wall, World};
-use stopgo::model::{Pose2, pose2, wrap_angle, xyt};
+use stopgo::model::{Pose2, Scan, pose2, wrap_angle, xyt};
 
 /// A 9 m × 6 m room with a pillar, seen by the bosch-3600 from two stations 2.2 m and
 /// 150° apart.
-fn pair() -> (Vec<Point2<f64>>, Vec<Point2<f64>>, Pose2) {
+fn pair() -> (Scan, Scan, Pose2) {
     let v = [(0.0, 0.0), (9.0, 0.0), (9.0, 6.0), (0.0, 6.0)];
     let walls = (0..4)
         .map(|k| {
@@ -38,25 +42,35 @@ fn pair() -> (Vec<Point2<f64>>, Vec<Point2<f64>>, Pose2) {
         pose2(2.5, 2.0, 0.3),
         pose2(4.0, 3.6, 0.3 + 150f64.to_radians()),
     );
-    let scan = |p: &Pose2, rng: &mut ChaCha8Rng| {
-        let layout = laser.layout();
-        let ranges = laser.sweep(&world.cast(p, &layout), rng);
-        ranges
+    let layout = laser.layout();
+    let scan = |p: &Pose2, rng: &mut ChaCha8Rng| Scan {
+        stamp_ns: 0,
+        frame_id: "laser".into(),
+        start_angle: layout.start_angle,
+        angle_step: layout.angle_step,
+        ranges: laser
+            .sweep(&world.cast(p, &layout), rng)
             .iter()
-            .enumerate()
-            .filter(|(_, r)| **r > laser.range_min && **r < laser.range_max)
-            .map(|(i, r)| {
-                let (s, c) = layout.bearing(i).sin_cos();
-                Point2::new(r * c, r * s)
-            })
-            .collect::<Vec<_>>()
+            .map(|&r| r as f32)
+            .collect(),
+        intensities: Vec::new(),
+        range_min: laser.range_min as f32,
+        range_max: laser.range_max as f32,
+        range_sigma: Vec::new(),
     };
-    let (sa, sb) = (scan(&a, &mut rng), scan(&b, &mut rng));
-    (sa, sb, a.inverse() * b)
+    (scan(&a, &mut rng), scan(&b, &mut rng), a.inverse() * b)
 }
 
 pub fn global() {
-    let (reference, points, truth) = pair();
+    let (sa, sb, truth) = pair();
+    let points = |s: &Scan| s.points().map(|(_, q)| q).collect::<Vec<_>>();
+    // The reference's segments as `register` extracts them (bosch-3600: σ 2 mm).
+    let params = features::Params {
+        d_line: register::Params::default().d_line,
+        ..Default::default()
+    };
+    let lines = features::extract(&sa, 0.002, &params).lines;
+    let (reference, points) = (points(&sa), points(&sb));
     let p = GlobalParams::default();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -64,7 +78,7 @@ pub fn global() {
         .expect("a thread pool");
     let (t, m) = pool.install(|| {
         best_of(10, || {
-            global_match(&reference, &points, &Pose2::identity(), &p)
+            global_match(&reference, &lines, &points, &Pose2::identity(), &p)
         })
     });
     let m = m.expect("the room matches");

@@ -230,18 +230,31 @@ fn interior_consecutive_pairs_to_a_millimetre_with_honest_covariance() {
 #[test]
 fn intel_consecutive_scans_without_prior() {
     let log = "sample-data/real/carmen/intel-corrected.log.gz";
-    // The corrected poses are the laser poses of the log's FLASER lines.
-    let text =
-        stopgo::io::text::TextFile::from_bytes(log.into(), std::fs::read(repo(log)).unwrap())
-            .unwrap();
-    let carmen = stopgo::io::carmen::read(log, text.lines(), &Default::default()).unwrap();
-    let truth: Vec<[f64; 3]> = carmen.scans.iter().map(|s| s.laser_pose).collect();
     let survey = registered_with(
         &["--stations", "per-scan", "--ignore-odometry", log],
         &["--range-sigma", "0.01", "--loop-distance", "0"],
     );
     let stations: Vec<Station> = survey.decode(topics::STATIONS).unwrap();
     assert_eq!(stations.len(), 910);
+    // The corrected poses are the laser poses of the log's FLASER lines. Four of those are
+    // stamped before the one above them (file lines 5638 and 5629, …) and the stations are
+    // in time order, so each station takes the pose of the scan with its stamp.
+    let text =
+        stopgo::io::text::TextFile::from_bytes(log.into(), std::fs::read(repo(log)).unwrap())
+            .unwrap();
+    let carmen = stopgo::io::carmen::read(log, text.lines(), &Default::default()).unwrap();
+    let truth: Vec<[f64; 3]> = stations
+        .iter()
+        .map(|s| {
+            let stamp = s.scan.as_ref().unwrap().stamp_ns;
+            carmen
+                .scans
+                .iter()
+                .find(|c| c.scan.stamp_ns == stamp)
+                .unwrap()
+                .laser_pose
+        })
+        .collect();
     let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS).unwrap();
     let e: Vec<_> = errors(&constraints, &truth, &stations)
         .into_iter()
@@ -258,17 +271,55 @@ fn intel_consecutive_scans_without_prior() {
         100.0 * good as f64 / pairs as f64,
         100.0 * good as f64 / e.len() as f64
     );
+    let quantiles = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        [0.5, 0.9, 0.95, 0.99].map(|q| v[((v.len() - 1) as f64 * q).round() as usize])
+    };
+    eprintln!(
+        "intel: error quantiles 50/90/95/99 % of the registered pairs: position {:.1?} mm, heading {:.2?}°",
+        quantiles(e.iter().map(|x| x.0[0].hypot(x.0[1]) * 1e3).collect()),
+        quantiles(e.iter().map(|x| x.0[2].abs().to_degrees()).collect())
+    );
+    let within = |x: &[f64; 3]| x[0].hypot(x[1]) < 0.05 && x[2].abs() < 1f64.to_radians();
+    let consecutive: Vec<&Constraint> = constraints.iter().filter(|c| c.to == c.from + 1).collect();
+    let mut methods = std::collections::BTreeMap::new();
+    for (x, c) in e.iter().zip(&consecutive) {
+        let m = methods.entry(c.method.as_str()).or_insert((0, 0));
+        m.0 += 1;
+        m.1 += usize::from(within(&x.0));
+    }
+    eprintln!("intel: (registered, within) by method: {methods:?}");
+    // How well the matches agree with each other, independent of the log's poses: the
+    // misclosure of i→i+1→i+2 against the direct i→i+2 match.
+    let by_pair: std::collections::BTreeMap<(u32, u32), &Constraint> =
+        constraints.iter().map(|c| ((c.from, c.to), c)).collect();
+    let pose = |c: &Constraint| pose2(c.x, c.y, c.theta);
+    let closures: Vec<[f64; 3]> = consecutive
+        .iter()
+        .filter_map(|a| {
+            let b = by_pair.get(&(a.to, a.to + 1))?;
+            let skip = by_pair.get(&(a.from, a.to + 1))?;
+            Some(xyt(&(pose(skip).inverse() * pose(a) * pose(b))))
+        })
+        .collect();
+    eprintln!(
+        "intel: misclosure quantiles 50/90/95/99 % of {} triples: position {:.1?} mm, heading {:.2?}°",
+        closures.len(),
+        quantiles(closures.iter().map(|x| x[0].hypot(x[1]) * 1e3).collect()),
+        quantiles(closures.iter().map(|x| x[2].abs().to_degrees()).collect())
+    );
     let mut bad: Vec<_> = e
         .iter()
-        .zip(&constraints)
-        .filter(|(x, _)| !(x.0[0].hypot(x.0[1]) < 0.05 && x.0[2].abs() < 1f64.to_radians()))
+        .zip(&consecutive)
+        .filter(|(x, _)| !within(&x.0))
         .collect();
     bad.sort_by(|a, b| b.0.1.total_cmp(&a.0.1));
-    // The goal is 99 % (issue 6); this pins what the matchers reach today so a change
-    // that loses pairs shows. Misses: ~60° turns the search calls ambiguous on 180-beam
-    // scans, and corridor moves a nearby start slides along.
+    // The goal is 99 % (issue 6); this pins what the matchers reach today (70.4 %) so a
+    // change that loses pairs shows. The misclosures above (median 4 mm, 0.05°) are a
+    // sixth of the errors against the log's poses (median 23 mm, 0.33°): 5 cm and 1° sit
+    // near the corrected log's own noise, and most misses are that, not wrong matches.
     assert!(
-        good * 100 >= pairs * 45,
+        good * 100 >= pairs * 67,
         "{good} of {pairs} pairs within 5 cm and 1°"
     );
     for (x, c) in bad.iter().take(10) {

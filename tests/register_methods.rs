@@ -11,7 +11,7 @@ use stopgo::algo::register::features_match::{FeatureParams, feature_match, rigid
 use stopgo::algo::register::global::{GlobalMatch, GlobalParams, global_match};
 use stopgo::algo::simulate::laser::LaserModel;
 use stopgo::algo::simulate::world::{Obstacle, Wall, World};
-use stopgo::model::{Pose2, Scan, pose2, wrap_angle, xyt};
+use stopgo::model::{LineSegment, Pose2, Scan, pose2, wrap_angle, xyt};
 
 /// A world of closed polygons (each a list of vertices) and round obstacles.
 fn world(polygons: &[&[(f64, f64)]], obstacles: &[(f64, f64, f64)]) -> World {
@@ -74,6 +74,16 @@ fn points(s: &Scan) -> Vec<Point2<f64>> {
     s.points().map(|(_, p)| p).collect()
 }
 
+/// The line segments `register` extracts from a scan of range noise `sigma` (its first
+/// d_line).
+fn lines(s: &Scan, sigma: f64) -> Vec<LineSegment> {
+    let params = features::Params {
+        d_line: stopgo::algo::register::Params::default().d_line,
+        ..Default::default()
+    };
+    features::extract(s, sigma, &params).lines
+}
+
 /// Inside exactly one closed outline (the hall, not a parked van) and clear of every wall
 /// and obstacle by `clear` m.
 fn free(w: &World, p: &Point2<f64>, clear: f64) -> bool {
@@ -133,7 +143,13 @@ fn global_success(w: &World, laser: &str, cases: u64, name: &str) -> (f64, usize
         let (a, b) = station_pair(w, &mut rng, 4.0);
         let truth = a.inverse() * b;
         let (sa, sb) = (scan(w, &a, &laser, &mut rng), scan(w, &b, &laser, &mut rng));
-        let m = global_match(&points(&sa), &points(&sb), &Pose2::identity(), &p);
+        let m = global_match(
+            &points(&sa),
+            &lines(&sa, laser.sigma),
+            &points(&sb),
+            &Pose2::identity(),
+            &p,
+        );
         let [tx, ty, tt] = xyt(&truth);
         let right = m.as_ref().is_some_and(|m| {
             let [x, y, t] = xyt(&m.pose);
@@ -152,7 +168,8 @@ fn global_success(w: &World, laser: &str, cases: u64, name: &str) -> (f64, usize
                     m.score,
                     m.runner_up,
                     m.runner_up_pose.map(|q| xyt(&q)),
-                    m.ambiguous
+                    m.ambiguous,
+                    m.points
                 ))
             );
         }
@@ -199,6 +216,7 @@ fn square_room_quarter_turn(obstacles: &[(f64, f64, f64)]) -> Option<GlobalMatch
     );
     global_match(
         &points(&sa),
+        &lines(&sa, laser.sigma),
         &points(&sb),
         &Pose2::identity(),
         &GlobalParams::default(),

@@ -13,7 +13,7 @@
 //! runner-up; a pair whose best is not clearly above it (a symmetric room, a corridor) is
 //! reported ambiguous rather than guessed.
 
-use crate::model::{Pose2, pose2, wrap_angle, xyt};
+use crate::model::{LineSegment, Pose2, pose2, wrap_angle, xyt};
 use nalgebra::{Point2, Vector2};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -52,10 +52,12 @@ pub struct GlobalParams {
     /// Lowest score accepted (mean over the scored points of the hit likelihood, less the
     /// free-space penalty; at most 1).
     pub min_score: f64,
-    /// The match is ambiguous unless the best beats the runner-up by this many points'
-    /// worth of score (points × score difference): evidence grows with the points, so a
-    /// margin in points, not a ratio, says whether the scene tells the two apart.
-    pub min_margin_points: f64,
+    /// The match is ambiguous unless the best beats the runner-up by this many times
+    /// √points worth of points (points × score difference): evidence grows with the
+    /// points, so a margin in points, not a ratio, says whether the scene tells the two
+    /// apart, and the chance agreement of two poses' sums of n per-point values grows
+    /// like √n, so a 3600-beam scan needs a larger margin than a 180-beam one.
+    pub min_margin: f64,
     /// The runner-up is the best pose farther than this from the best in translation, m …
     pub distinct_m: f64,
     /// … or farther than this in rotation, rad.
@@ -75,8 +77,8 @@ impl Default for GlobalParams {
             voxel_m: 0.1,
             max_points: 400,
             free_penalty: 0.5,
-            min_score: 0.3,
-            min_margin_points: 20.0,
+            min_score: 0.15,
+            min_margin: 1.1,
             distinct_m: 0.3,
             distinct_rad: 5f64.to_radians(),
         }
@@ -92,13 +94,13 @@ pub struct GlobalMatch {
     /// Mean over the scored points of the hit likelihood less the free-space penalty at
     /// `pose`, at most 1.
     pub score: f64,
-    /// Best score of a pose farther than `distinct_m` or `distinct_rad` from `pose`
-    /// (`min_score` when none reaches it: an upper bound then).
+    /// Best score of a pose farther than `distinct_m` or `distinct_rad` from `pose`; when
+    /// none reaches `score − min_margin / √points`, that bound.
     pub runner_up: f64,
-    /// That pose, when one reaches `min_score`.
+    /// That pose, when one reaches the bound.
     pub runner_up_pose: Option<Pose2>,
-    /// `points · (score − runner_up) < min_margin_points`: the scene does not tell the
-    /// two apart.
+    /// `points · (score − runner_up) < min_margin · √points`: the scene does not tell
+    /// the two apart.
     pub ambiguous: bool,
     /// Number of the new scan's points scored.
     pub points: usize,
@@ -127,16 +129,17 @@ struct Pyramid {
 }
 
 impl Pyramid {
-    /// `reference` is in its sensor's frame: the beams start at the origin.
+    /// `reference` and `segments` are in its sensor's frame: the beams start at the origin.
     fn new(
         reference: &[Point2<f64>],
+        segments: &[[Point2<f64>; 2]],
         resolution: f64,
         blur: f64,
         depth: u32,
         penalty: f64,
     ) -> Self {
         let (mut lo, mut hi) = (Vector2::zeros(), Vector2::zeros());
-        for p in reference {
+        for p in reference.iter().chain(segments.iter().flatten()) {
             lo = lo.inf(&p.coords);
             hi = hi.sup(&p.coords);
         }
@@ -163,16 +166,36 @@ impl Pyramid {
             }
         }
         let inv = 1.0 / (2.0 * blur * blur);
-        for p in reference {
-            let c = (p.coords - origin) / resolution;
+        // Each cell near a sample takes the likelihood of its distance to the segment the
+        // sample lies on (a point is a segment of length zero).
+        let mut spread = |a: Vector2<f64>, b: Vector2<f64>, along: Vector2<f64>| {
+            let ab = b - a;
+            let len2 = ab.norm_squared();
+            let c = (along - origin) / resolution;
             let (cx, cy) = (c.x.round() as i32, c.y.round() as i32);
             for y in cy - reach..=cy + reach {
                 for x in cx - reach..=cx + reach {
-                    let d = (Vector2::new(f64::from(x), f64::from(y)) - c) * resolution;
+                    let q = origin + Vector2::new(f64::from(x), f64::from(y)) * resolution;
+                    let t = if len2 > 0.0 {
+                        ((q - a).dot(&ab) / len2).clamp(0.0, 1.0)
+                    } else {
+                        0.0
+                    };
+                    let d = q - (a + ab * t);
                     let v = store((-d.norm_squared() * inv).exp());
                     let cell = &mut base[(y * width + x) as usize];
                     *cell = (*cell).max(v);
                 }
+            }
+        };
+        for p in reference {
+            spread(p.coords, p.coords, p.coords);
+        }
+        for [a, b] in segments {
+            let steps = ((b - a).norm() / resolution).ceil() as usize;
+            for k in 0..=steps {
+                let along = a.coords + (b - a) * (k as f64 / steps.max(1) as f64);
+                spread(a.coords, b.coords, along);
             }
         }
         let mut levels = vec![base];
@@ -380,10 +403,18 @@ pub fn thin(points: &[Point2<f64>], voxel: f64, max: usize) -> Vec<Point2<f64>> 
 }
 
 /// The pose within the window around `center` that best lays `points` (the new scan, its
-/// own frame) onto `reference` (the reference scan, its frame), with its runner-up.
-/// `None` when either scan is empty or no pose reaches `min_score`.
+/// own frame) onto `reference` (the reference scan, its frame) and the line segments
+/// fitted to it, with its runner-up. `None` when either scan is empty or no pose reaches
+/// `min_score`.
+///
+/// The segments matter where the reference's beams sample a surface sparsely (a wall seen
+/// at a grazing angle, a scanner of 1° steps): between its points, a blob per point scores
+/// the new scan's points on that wall as misses unless they fall on the same spots, which
+/// only the reference's own viewpoint gives — a bias towards no motion that slides matches
+/// along corridors.
 pub fn global_match(
     reference: &[Point2<f64>],
+    reference_lines: &[LineSegment],
     points: &[Point2<f64>],
     center: &Pose2,
     p: &GlobalParams,
@@ -398,8 +429,24 @@ pub fn global_match(
         return None;
     }
     let res = p.resolution_m;
+    let segments: Vec<[Point2<f64>; 2]> = reference_lines
+        .iter()
+        .map(|l| {
+            [
+                Point2::new(l.start.x, l.start.y),
+                Point2::new(l.end.x, l.end.y),
+            ]
+        })
+        .filter(|[a, b]| {
+            a.coords
+                .iter()
+                .chain(b.coords.iter())
+                .all(|v| v.is_finite())
+        })
+        .collect();
     let pyramid = Pyramid::new(
         &reference,
+        &segments,
         res,
         p.blur_m.unwrap_or(res),
         p.depth,
@@ -447,7 +494,14 @@ pub fn global_match(
         cells: p.distinct_m / res,
         angle: p.distinct_rad,
     };
-    let second = search.descend(&roots, p.depth, floor, Some(&exclusion));
+    let score = pyramid.score_of(best.score, n);
+    // Ambiguity asks whether a distinct pose comes within the margin of the best, so the
+    // runner-up is searched down to that and no further, below `min_score` if need be: a
+    // best that barely clears `min_score` is not ambiguous merely because nothing else does.
+    let margin = p.min_margin * (n as f64).sqrt();
+    let threshold = score - margin / n as f64;
+    let second_floor = pyramid.sum_of(threshold, n).saturating_sub(1);
+    let second = search.descend(&roots, p.depth, second_floor, Some(&exclusion));
     let pose_of = |c: &Candidate| {
         pose2(
             cx + f64::from(c.dx) * res,
@@ -455,14 +509,13 @@ pub fn global_match(
             search.angles[c.rotation as usize],
         )
     };
-    let score = pyramid.score_of(best.score, n);
-    let runner_up = second.map_or(p.min_score, |c| pyramid.score_of(c.score, n));
+    let runner_up = second.map_or(threshold, |c| pyramid.score_of(c.score, n));
     Some(GlobalMatch {
         pose: pose_of(&best),
         score,
         runner_up,
         runner_up_pose: second.as_ref().map(pose_of),
-        ambiguous: n as f64 * (score - runner_up) < p.min_margin_points,
+        ambiguous: second.is_some() && n as f64 * (score - runner_up) < margin,
         points: n,
         rotations: search.angles.len(),
     })

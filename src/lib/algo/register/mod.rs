@@ -52,9 +52,6 @@ pub struct Params {
     /// Halving stops when the remaining segments' orientation spread (smallest over
     /// largest eigenvalue of Σ len·n·nᵀ) falls below this.
     pub min_orientation_spread: f64,
-    /// Without a prior, a match from nearby (identity) is taken without a global search
-    /// when at least this share of the points match.
-    pub convincing_inlier_ratio: f64,
     /// A pair is rejected when fewer of the new scan's points than this share match.
     pub min_inlier_ratio: f64,
     /// … or fewer correspondences than this.
@@ -91,7 +88,6 @@ impl Default for Params {
             halvings: 3,
             min_segment_length: 0.2,
             min_orientation_spread: 0.02,
-            convincing_inlier_ratio: 0.6,
             min_inlier_ratio: 0.02,
             min_correspondences: 30,
             weighting: Weighting::Variance,
@@ -370,37 +366,8 @@ fn match_with_method(
     p: &Params,
 ) -> Result<(Match, &'static str), String> {
     let method = match p.method {
-        Method::Auto if prior.source == "identity" => {
-            // No prior: search; where the search is ambiguous, consecutive scans of a
-            // continuous log may still be close, so try from nearby and keep a convincing fit.
-            let searched = match_with_method(
-                from,
-                to,
-                prior,
-                &Params {
-                    method: Method::Global,
-                    ..p.clone()
-                },
-            );
-            if searched.is_ok() {
-                return searched;
-            }
-            let near = Prior {
-                pose: prior.pose,
-                covariance: Matrix3::from_diagonal(&Vector3::new(0.09, 0.09, 0.04)),
-                source: "nearby",
-            };
-            return match match_pair(from, to, &near, p) {
-                Ok(m)
-                    if m.inlier_ratio >= p.convincing_inlier_ratio
-                        && m.s0 <= 2.0
-                        && !m.degenerate =>
-                {
-                    Ok((m, "plicp"))
-                }
-                _ => searched,
-            };
-        }
+        // No prior: search.
+        Method::Auto if prior.source == "identity" => Method::Global,
         Method::Auto => Method::Plicp,
         m => m,
     };
@@ -417,17 +384,40 @@ fn match_with_method(
         Method::Auto | Method::Plicp => match_pair(from, to, prior, p).map(|m| (m, "plicp")),
         Method::Global => {
             let cloud = |q: &Prepared| q.points.iter().map(|s| s.p).collect::<Vec<_>>();
-            let g = global::global_match(&cloud(from), &cloud(to), &prior.pose, &p.global)
-                .ok_or("global search found no pose scoring above its minimum")?;
-            if g.ambiguous {
-                return Err(format!(
-                    "ambiguous: best score {:.3} vs runner-up {:.3} at a distinct pose",
-                    g.score, g.runner_up
-                ));
-            }
+            let g = global::global_match(
+                &cloud(from),
+                &from.lines[0],
+                &cloud(to),
+                &prior.pose,
+                &p.global,
+            )
+            .ok_or("global search found no pose scoring above its minimum")?;
             let step = p.global.resolution_m;
-            let seed = refine(g.pose, 2.0 * step, (2.0 * step / 5.0).max(0.01), "global");
-            match_pair(from, to, &seed, p).map(|m| (m, "global+plicp"))
+            let seeded = |pose| {
+                let seed = refine(pose, 2.0 * step, (2.0 * step / 5.0).max(0.01), "global");
+                match_pair(from, to, &seed, p)
+            };
+            let best = seeded(g.pose);
+            if g.ambiguous {
+                // On the grid, the runner-up is often the best's own shoulder (a few cells
+                // or degrees past the excluded neighbourhood, where near points still fit):
+                // refined, it comes back to the best, and then there is one pose, not two.
+                let same = match (&best, g.runner_up_pose.map(seeded)) {
+                    (Ok(a), Some(Ok(b))) => {
+                        let d = a.pose.inverse() * b.pose;
+                        d.translation.vector.norm() <= p.global.distinct_m
+                            && d.rotation.angle().abs() <= p.global.distinct_rad
+                    }
+                    _ => false,
+                };
+                if !same {
+                    return Err(format!(
+                        "ambiguous: best score {:.3} vs runner-up {:.3} at a distinct pose",
+                        g.score, g.runner_up
+                    ));
+                }
+            }
+            best.map(|m| (m, "global+plicp"))
         }
         Method::Features => {
             let f = features_match::feature_match(
