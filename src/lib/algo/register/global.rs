@@ -1,8 +1,8 @@
 //! Registration without a usable prior: correlative scan matching (Olson 2009) searched by
 //! multi-resolution branch-and-bound (Hess et al. 2016, Cartographer §V).
 //!
-//! The reference scan's points are rasterised into a likelihood grid (each point a
-//! Gaussian of σ `blur_m`); grid `h` of the pyramid holds, in each cell, the maximum of the
+//! The reference scan's points and the segments fitted to them are rasterised into a
+//! likelihood grid (each a Gaussian of σ `blur_m` in the distance to it); grid `h` of the pyramid holds, in each cell, the maximum of the
 //! finest grid over the 2ʰ × 2ʰ cells starting there, so the score of a 2ʰ-cell block of
 //! translations at one rotation is bounded from above by one lookup per point. The search
 //! scores the coarsest blocks of every rotation, then descends best first, pruning every
@@ -10,8 +10,9 @@
 //! maximum of the score over the discretised window, not a local optimum.
 //!
 //! A second search over the same tree, excluding the best pose's neighbourhood, gives the
-//! runner-up; a pair whose best is not clearly above it (a symmetric room, a corridor) is
-//! reported ambiguous rather than guessed.
+//! runner-up, searched only as far down as the margin that decides: a pair whose best is
+//! not clearly above it (a symmetric room, a corridor) is reported ambiguous rather than
+//! guessed.
 
 use crate::model::{LineSegment, Pose2, pose2, wrap_angle, xyt};
 use nalgebra::{Point2, Vector2};
