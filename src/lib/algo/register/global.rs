@@ -2,9 +2,10 @@
 //! multi-resolution branch-and-bound (Hess et al. 2016, Cartographer §V).
 //!
 //! The reference scan's points and the segments fitted to them are rasterised into a
-//! likelihood grid (each a Gaussian of σ `blur_m` in the distance to it); grid `h` of the pyramid holds, in each cell, the maximum of the
-//! finest grid over the 2ʰ × 2ʰ cells starting there, so the score of a 2ʰ-cell block of
-//! translations at one rotation is bounded from above by one lookup per point. The search
+//! likelihood grid (each a Gaussian of σ `blur_m` in the distance to it); grid `h` of the
+//! pyramid holds, in each cell, the maximum of the finest grid over the 2ʰ × 2ʰ cells
+//! starting there, so the score of a 2ʰ-cell block of translations at one rotation is
+//! bounded from above by one lookup per point. The search
 //! scores the coarsest blocks of every rotation, then descends best first, pruning every
 //! block whose bound does not beat the best pose found so far: the result is the exact
 //! maximum of the score over the discretised window, not a local optimum.
