@@ -314,12 +314,12 @@ fn intel_consecutive_scans_without_prior() {
         .filter(|(x, _)| !within(&x.0))
         .collect();
     bad.sort_by(|a, b| b.0.1.total_cmp(&a.0.1));
-    // The goal is 99 % (issue 6); this pins what the matchers reach today (70.4 %) so a
+    // The goal is 99 % (issue 6); this pins what the matchers reach today (71.0 %) so a
     // change that loses pairs shows. The misclosures above (median 4 mm, 0.05°) are a
     // sixth of the errors against the log's poses (median 23 mm, 0.33°): 5 cm and 1° sit
     // near the corrected log's own noise, and most misses are that, not wrong matches.
     assert!(
-        good * 100 >= pairs * 67,
+        good * 100 >= pairs * 68,
         "{good} of {pairs} pairs within 5 cm and 1°"
     );
     for (x, c) in bad.iter().take(10) {

@@ -402,15 +402,18 @@ fn match_with_method(
                 // On the grid, the runner-up is often the best's own shoulder (a few cells
                 // or degrees past the excluded neighbourhood, where near points still fit):
                 // refined, it comes back to the best, and then there is one pose, not two.
-                let same = match (&best, g.runner_up_pose.map(seeded)) {
+                // A runner-up that point-to-line matching cannot register from (too little
+                // overlap, or it walks off its seed) is no minimum of the fit: no alternative.
+                let one_pose = match (&best, g.runner_up_pose.map(seeded)) {
                     (Ok(a), Some(Ok(b))) => {
                         let d = a.pose.inverse() * b.pose;
                         d.translation.vector.norm() <= p.global.distinct_m
                             && d.rotation.angle().abs() <= p.global.distinct_rad
                     }
+                    (Ok(_), Some(Err(_))) => true,
                     _ => false,
                 };
-                if !same {
+                if !one_pose {
                     return Err(format!(
                         "ambiguous: best score {:.3} vs runner-up {:.3} at a distinct pose",
                         g.score, g.runner_up
