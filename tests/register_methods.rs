@@ -342,3 +342,61 @@ fn closed_form_rigid_fit_is_exact_and_inverts() {
     let p = [Point2::new(1.0, 2.0); 3];
     assert!(rigid_fit(&p, &p, &[1.0; 3]).is_none());
 }
+
+/// A corridor 2.4 m wide and 9 m long, closed at the far end, scanned by a SICK-like
+/// 180-beam scanner (1° steps, as in the Intel log) from two stations 1 m apart along it.
+fn corridor_step(lines_of: impl Fn(&Scan) -> Vec<LineSegment>) -> Option<GlobalMatch> {
+    let outline: &[(f64, f64)] = &[(0.0, -1.2), (9.0, -1.2), (9.0, 1.2), (0.0, 1.2)];
+    let w = world(&[outline], &[]);
+    let laser = LaserModel {
+        name: "custom".into(),
+        steps_per_turn: 360,
+        first_step: 0,
+        last_step: 179,
+        front_step: 90,
+        range_min: 0.1,
+        range_max: 30.0,
+        sigma: 0.01,
+        dropout_prob: 0.0,
+        mixed_pixel_prob: 0.0,
+        sweep_period_s: 0.0133,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (a, b) = (pose2(1.0, 0.1, 0.0), pose2(2.0, 0.1, 0.0));
+    let (sa, sb) = (
+        scan(&w, &a, &laser, &mut rng),
+        scan(&w, &b, &laser, &mut rng),
+    );
+    global_match(
+        &points(&sa),
+        &lines_of(&sa),
+        &points(&sb),
+        &Pose2::identity(),
+        &GlobalParams::default(),
+    )
+}
+
+#[test]
+fn global_finds_a_step_along_a_sparsely_sampled_corridor() {
+    // The far wall fixes the step; the side walls, sampled every 0.1–1 m by 1° beams, fit
+    // as blobs only where the beams repeat, at no motion: the segments remove that pull.
+    let m = corridor_step(|s| lines(s, 0.01)).expect("the corridor matches");
+    let [x, y, t] = xyt(&m.pose);
+    eprintln!(
+        "corridor: ({x:.2}, {y:.2}, {:.2}°) score {:.3} runner-up {:.3} ambiguous {}",
+        t.to_degrees(),
+        m.score,
+        m.runner_up,
+        m.ambiguous
+    );
+    assert!((x - 1.0).hypot(y) <= 0.1 && t.abs() < 1f64.to_radians());
+    assert!(!m.ambiguous);
+    // Without the segments the same pair lands at no motion: the fixture tests the pull.
+    let blobs = corridor_step(|_| Vec::new()).expect("the corridor matches");
+    eprintln!(
+        "corridor, points only: {:?} score {:.3}",
+        xyt(&blobs.pose),
+        blobs.score
+    );
+    assert!(xyt(&blobs.pose)[0].abs() < 0.5);
+}
