@@ -11,7 +11,7 @@ use stopgo::algo::register::features_match::{FeatureParams, feature_match, rigid
 use stopgo::algo::register::global::{GlobalMatch, GlobalParams, global_match};
 use stopgo::algo::simulate::laser::LaserModel;
 use stopgo::algo::simulate::world::{Obstacle, Wall, World};
-use stopgo::model::{Pose2, Scan, pose2, wrap_angle, xyt};
+use stopgo::model::{LineSegment, Pose2, Scan, pose2, wrap_angle, xyt};
 
 /// A world of closed polygons (each a list of vertices) and round obstacles.
 fn world(polygons: &[&[(f64, f64)]], obstacles: &[(f64, f64, f64)]) -> World {
@@ -74,6 +74,16 @@ fn points(s: &Scan) -> Vec<Point2<f64>> {
     s.points().map(|(_, p)| p).collect()
 }
 
+/// The line segments `register` extracts from a scan of range noise `sigma` (its first
+/// d_line).
+fn lines(s: &Scan, sigma: f64) -> Vec<LineSegment> {
+    let params = features::Params {
+        d_line: stopgo::algo::register::Params::default().d_line,
+        ..Default::default()
+    };
+    features::extract(s, sigma, &params).lines
+}
+
 /// Inside exactly one closed outline (the hall, not a parked van) and clear of every wall
 /// and obstacle by `clear` m.
 fn free(w: &World, p: &Point2<f64>, clear: f64) -> bool {
@@ -133,7 +143,13 @@ fn global_success(w: &World, laser: &str, cases: u64, name: &str) -> (f64, usize
         let (a, b) = station_pair(w, &mut rng, 4.0);
         let truth = a.inverse() * b;
         let (sa, sb) = (scan(w, &a, &laser, &mut rng), scan(w, &b, &laser, &mut rng));
-        let m = global_match(&points(&sa), &points(&sb), &Pose2::identity(), &p);
+        let m = global_match(
+            &points(&sa),
+            &lines(&sa, laser.sigma),
+            &points(&sb),
+            &Pose2::identity(),
+            &p,
+        );
         let [tx, ty, tt] = xyt(&truth);
         let right = m.as_ref().is_some_and(|m| {
             let [x, y, t] = xyt(&m.pose);
@@ -152,7 +168,8 @@ fn global_success(w: &World, laser: &str, cases: u64, name: &str) -> (f64, usize
                     m.score,
                     m.runner_up,
                     m.runner_up_pose.map(|q| xyt(&q)),
-                    m.ambiguous
+                    m.ambiguous,
+                    m.points
                 ))
             );
         }
@@ -199,6 +216,7 @@ fn square_room_quarter_turn(obstacles: &[(f64, f64, f64)]) -> Option<GlobalMatch
     );
     global_match(
         &points(&sa),
+        &lines(&sa, laser.sigma),
         &points(&sb),
         &Pose2::identity(),
         &GlobalParams::default(),
@@ -323,4 +341,62 @@ fn closed_form_rigid_fit_is_exact_and_inverts() {
     // Coincident points leave the rotation free.
     let p = [Point2::new(1.0, 2.0); 3];
     assert!(rigid_fit(&p, &p, &[1.0; 3]).is_none());
+}
+
+/// A corridor 2.4 m wide and 9 m long, closed at the far end, scanned by a SICK-like
+/// 180-beam scanner (1° steps, as in the Intel log) from two stations 1 m apart along it.
+fn corridor_step(lines_of: impl Fn(&Scan) -> Vec<LineSegment>) -> Option<GlobalMatch> {
+    let outline: &[(f64, f64)] = &[(0.0, -1.2), (9.0, -1.2), (9.0, 1.2), (0.0, 1.2)];
+    let w = world(&[outline], &[]);
+    let laser = LaserModel {
+        name: "custom".into(),
+        steps_per_turn: 360,
+        first_step: 0,
+        last_step: 179,
+        front_step: 90,
+        range_min: 0.1,
+        range_max: 30.0,
+        sigma: 0.01,
+        dropout_prob: 0.0,
+        mixed_pixel_prob: 0.0,
+        sweep_period_s: 0.0133,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let (a, b) = (pose2(1.0, 0.1, 0.0), pose2(2.0, 0.1, 0.0));
+    let (sa, sb) = (
+        scan(&w, &a, &laser, &mut rng),
+        scan(&w, &b, &laser, &mut rng),
+    );
+    global_match(
+        &points(&sa),
+        &lines_of(&sa),
+        &points(&sb),
+        &Pose2::identity(),
+        &GlobalParams::default(),
+    )
+}
+
+#[test]
+fn global_finds_a_step_along_a_sparsely_sampled_corridor() {
+    // The far wall fixes the step; the side walls, sampled every 0.1–1 m by 1° beams, fit
+    // as blobs only where the beams repeat, at no motion: the segments remove that pull.
+    let m = corridor_step(|s| lines(s, 0.01)).expect("the corridor matches");
+    let [x, y, t] = xyt(&m.pose);
+    eprintln!(
+        "corridor: ({x:.2}, {y:.2}, {:.2}°) score {:.3} runner-up {:.3} ambiguous {}",
+        t.to_degrees(),
+        m.score,
+        m.runner_up,
+        m.ambiguous
+    );
+    assert!((x - 1.0).hypot(y) <= 0.1 && t.abs() < 1f64.to_radians());
+    assert!(!m.ambiguous);
+    // Without the segments the same pair lands at no motion: the fixture tests the pull.
+    let blobs = corridor_step(|_| Vec::new()).expect("the corridor matches");
+    eprintln!(
+        "corridor, points only: {:?} score {:.3}",
+        xyt(&blobs.pose),
+        blobs.score
+    );
+    assert!(xyt(&blobs.pose)[0].abs() < 0.5);
 }
