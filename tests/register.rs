@@ -337,3 +337,59 @@ fn intel_consecutive_scans_without_prior() {
         );
     }
 }
+
+/// Seed 000's case through the binary: the yard's stations, turned by up to a half turn
+/// between stops, registered with no prior by the global search alone.
+#[test]
+fn yard_without_prior_by_global_search() {
+    let raw = |f: &str| format!("sample-data/yard/raw/{f}");
+    let survey = registered_with(
+        &[
+            &raw("laser.scip"),
+            &raw("gnss-scanner.nmea"),
+            &raw("gnss-target.nmea"),
+        ],
+        &[
+            "--no-prior",
+            "--method",
+            "global",
+            "--window",
+            "8",
+            "--loop-distance",
+            "0",
+        ],
+    );
+    let stations: Vec<Station> = survey.decode(topics::STATIONS).unwrap();
+    let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS).unwrap();
+    let consecutive: Vec<_> = errors(&constraints, &truth("yard"), &stations)
+        .into_iter()
+        .zip(&constraints)
+        .filter(|(e, _)| e.2)
+        .collect();
+    assert_eq!(
+        consecutive.len(),
+        stations.len() - 1,
+        "every consecutive pair"
+    );
+    for (e, c) in consecutive {
+        assert_eq!(c.method, "global+plicp");
+        // The utm-30lx's σ is 30 mm: a centimetre and a tenth of a degree at most.
+        assert!(
+            e.0[0].hypot(e.0[1]) < 0.02 && e.0[2].abs() < 0.1f64.to_radians(),
+            "{}→{}: {:?}",
+            c.from,
+            c.to,
+            e.0
+        );
+    }
+}
+
+/// A search window that is no window is refused by name.
+#[test]
+fn register_refuses_an_empty_search_window() {
+    stopgo()
+        .args(["register", "--window", "0", "in.mcap", "-o", "out.mcap"])
+        .assert()
+        .code(1)
+        .stderr(predicates::str::contains("--window"));
+}

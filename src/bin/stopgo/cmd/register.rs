@@ -18,7 +18,8 @@ use stopgo::stage::{Products, StageSpec, run_stage};
 Examples:\n  \
     stopgo register features.mcap -o constraints.mcap\n  \
     stopgo ingest raw/* | stopgo features | stopgo register | stopgo info -\n  \
-    stopgo register --weighting length --d-area 0.05 --d-line 0.02 in.mcap -o out.mcap"
+    stopgo register --weighting length --d-area 0.05 --d-line 0.02 in.mcap -o out.mcap\n  \
+    stopgo register --no-prior --method global --window 5 in.mcap -o out.mcap"
 )]
 pub struct RegisterArgs {
     /// Survey with /stations (`-` for stdin).
@@ -48,9 +49,27 @@ pub struct RegisterArgs {
     /// Do not use odometry or GNSS as priors.
     #[arg(long)]
     pub no_prior: bool,
+    /// `auto`: plicp from the prior where odometry or GNSS give one, else `global`;
+    /// `plicp`: from the prior (or identity) only; `features`: corners and jump edges
+    /// matched first (seed 000); `global`: correlative search over the window first.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "plicp", "features", "global"])]
+    pub method: String,
+    /// Half-width of the `global` search's window of translations about the prior, m.
+    #[arg(long, default_value_t = 5.0)]
+    pub window: f64,
+    /// Half-width of the `global` search's window of rotations, degrees (180: full turn).
+    #[arg(long, default_value_t = 180.0)]
+    pub window_angle: f64,
 }
 
 pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
+    if !(a.window > 0.0 && a.window_angle > 0.0) {
+        anyhow::bail!(
+            "--window {} m / --window-angle {}°: the search window must be positive",
+            a.window,
+            a.window_angle
+        );
+    }
     let output = Output::from_arg(&a.output);
     check_binary_output(&output)?;
     let params = register::Params {
@@ -64,6 +83,17 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
         },
         range_sigma: a.range_sigma,
         loop_distance: a.loop_distance,
+        method: match a.method.as_str() {
+            "plicp" => register::Method::Plicp,
+            "features" => register::Method::Features,
+            "global" => register::Method::Global,
+            _ => register::Method::Auto,
+        },
+        global: register::global::GlobalParams {
+            window_m: a.window,
+            angular_window_rad: a.window_angle.to_radians(),
+            ..Default::default()
+        },
         ..Default::default()
     };
     let spec = StageSpec::new("register", &params).replacing(&[topics::CONSTRAINTS]);

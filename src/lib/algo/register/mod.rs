@@ -415,7 +415,7 @@ fn match_with_method(
             let cloud = |q: &Prepared| q.points.iter().map(|s| s.p).collect::<Vec<_>>();
             let g = global::global_match(
                 &cloud(from),
-                &from.lines[0],
+                from.lines(0, p),
                 &cloud(to),
                 &prior.pose,
                 &p.global,
