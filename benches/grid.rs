@@ -9,27 +9,13 @@ pub fn interior() {
     let (world, stations) = interior_plan();
     let params = SimParams::new(LaserModel::preset("bosch-3600").unwrap());
     let sim = simulate(&world, &stations, &params).unwrap();
-    let layout = params.laser.layout();
     // One sweep per station, placed by the true pose: the grid's input after `georef`.
     let scans: Vec<(usize, Scan)> = sim
         .stations
         .iter()
         .enumerate()
         .filter_map(|(k, _)| sim.sweeps.iter().find(|s| s.station == k).map(|s| (k, s)))
-        .map(|(k, s)| {
-            let scan = Scan {
-                stamp_ns: s.stamp_ns,
-                frame_id: "laser".into(),
-                start_angle: layout.start_angle,
-                angle_step: layout.angle_step,
-                ranges: s.ranges.iter().map(|&r| r as f32).collect(),
-                intensities: Vec::new(),
-                range_min: params.laser.range_min as f32,
-                range_max: params.laser.range_max as f32,
-                range_sigma: Vec::new(),
-            };
-            (k, scan)
-        })
+        .map(|(k, s)| (k, params.laser.scan(&s.ranges, s.stamp_ns)))
         .collect();
     let placed: Vec<StationScan<'_>> = scans
         .iter()

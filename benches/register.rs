@@ -138,17 +138,7 @@ pub fn plicp() {
                 start_ns: k as u64,
                 end_ns: k as u64,
                 scans_fused: 1,
-                scan: Some(stopgo::model::Scan {
-                    stamp_ns: k as u64,
-                    frame_id: "laser".into(),
-                    start_angle: laser.start_angle(),
-                    angle_step: laser.angle_step(),
-                    ranges: ranges.iter().map(|&r| r as f32).collect(),
-                    intensities: Vec::new(),
-                    range_min: laser.range_min as f32,
-                    range_max: laser.range_max as f32,
-                    range_sigma: Vec::new(),
-                }),
+                scan: Some(laser.scan(&ranges, k as u64)),
             }
         })
         .collect();

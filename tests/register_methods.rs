@@ -55,19 +55,8 @@ fn l_room() -> World {
 
 /// The scan from `pose`: a noisy sweep of `laser`, as points in the sensor frame.
 fn scan(w: &World, pose: &Pose2, laser: &LaserModel, rng: &mut ChaCha8Rng) -> Scan {
-    let layout = laser.layout();
-    let ranges = laser.sweep(&w.cast(pose, &layout), rng);
-    Scan {
-        stamp_ns: 0,
-        frame_id: "laser".into(),
-        start_angle: layout.start_angle,
-        angle_step: layout.angle_step,
-        ranges: ranges.iter().map(|&r| r as f32).collect(),
-        intensities: Vec::new(),
-        range_min: laser.range_min as f32,
-        range_max: laser.range_max as f32,
-        range_sigma: Vec::new(),
-    }
+    let ranges = laser.sweep(&w.cast(pose, &laser.layout()), rng);
+    laser.scan(&ranges, 0)
 }
 
 fn points(s: &Scan) -> Vec<Point2<f64>> {

@@ -7,6 +7,7 @@ pub mod georef;
 pub mod grid;
 pub mod ingest;
 pub mod placed;
+pub mod plan;
 pub mod register;
 pub mod simulate;
 pub mod walls;

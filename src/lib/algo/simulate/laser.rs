@@ -1,6 +1,7 @@
 //! Laser scanner models: presets, beam layout, and the noise of a real sweep.
 
 use super::world::BeamLayout;
+use crate::model::Scan;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
@@ -75,6 +76,21 @@ impl LaserModel {
     /// Bearing of the first beam, rad.
     pub fn start_angle(&self) -> f64 {
         (f64::from(self.first_step) - f64::from(self.front_step)) * self.angle_step()
+    }
+
+    /// A sweep's ranges (m, 0 = no return) as the scan the scanner reports, in its frame.
+    pub fn scan(&self, ranges: &[f64], stamp_ns: u64) -> Scan {
+        Scan {
+            stamp_ns,
+            frame_id: "laser".into(),
+            start_angle: self.start_angle(),
+            angle_step: self.angle_step(),
+            ranges: ranges.iter().map(|&r| r as f32).collect(),
+            intensities: Vec::new(),
+            range_min: self.range_min as f32,
+            range_max: self.range_max as f32,
+            range_sigma: Vec::new(),
+        }
     }
 
     pub fn layout(&self) -> BeamLayout {

@@ -1,0 +1,147 @@
+//! Area of visibility of a gap (seed 001 §4 C): the ring sector [α1, α2] × [d1, d2] about
+//! the gap's normal from which it can be observed, on the side of the normal the fragment
+//! runs out to (beyond the normal from where it was seen, so the next view looks into the
+//! gap). The sector is cut into zones of equal angle; each zone is visible up to the first
+//! segment its central ray from the gap meets (an inverse visibility scan), and no farther
+//! than the scanner reaches the target density there: beams Δφ apart land r·Δφ / cos θ
+//! apart on a wall seen at incidence θ, so d_gap needs r ≤ d_gap · cos θ / Δφ.
+
+use super::gaps::Segment;
+use super::{Gap, Params};
+use nalgebra::{Point2, Vector2};
+
+/// The area of visibility of one gap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Area {
+    origin: Point2<f64>,
+    normal: Vector2<f64>,
+    along: Vector2<f64>,
+    alpha1: f64,
+    zone: f64,
+    d1: f64,
+    /// How far each zone is visible, m.
+    reach: Vec<f64>,
+}
+
+/// Rays start this far from the gap, so the gap's own segment (and others through the
+/// same point) do not stop them, m.
+const RAY_START: f64 = 0.05;
+
+fn cross(a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
+    a.x * b.y - a.y * b.x
+}
+
+/// Distance along the ray `o + t·d` (d unit) to segment `s`, if it meets it beyond `RAY_START`.
+pub fn hit(o: &Point2<f64>, d: &Vector2<f64>, s: &Segment) -> Option<f64> {
+    let e = s.1 - s.0;
+    let denom = cross(d, &e);
+    if denom.abs() < 1e-12 {
+        return None;
+    }
+    let a = s.0 - o;
+    let t = cross(&a, &e) / denom;
+    let u = cross(&a, d) / denom;
+    (t > RAY_START && (0.0..=1.0).contains(&u)).then_some(t)
+}
+
+impl Area {
+    /// The area of `gap` among `segments`, for a scanner of angular step `scanner_step` rad.
+    pub fn new(gap: &Gap, segments: &[Segment], scanner_step: f64, params: &Params) -> Self {
+        let zones = ((params.alpha2 - params.alpha1) / params.zone).ceil().max(1.0) as usize;
+        let zone = (params.alpha2 - params.alpha1) / zones as f64;
+        let reach = (0..zones)
+            .map(|j| {
+                let theta = params.alpha1 + (j as f64 + 0.5) * zone;
+                let d = gap.normal * theta.cos() + gap.direction * theta.sin();
+                let density = if scanner_step > 0.0 {
+                    params.d_gap * theta.cos() / scanner_step
+                } else {
+                    f64::INFINITY
+                };
+                segments
+                    .iter()
+                    .filter_map(|s| hit(&gap.position, &d, s))
+                    .fold(params.d2.min(density), f64::min)
+            })
+            .collect();
+        Area {
+            origin: gap.position,
+            normal: gap.normal,
+            along: gap.direction,
+            alpha1: params.alpha1,
+            zone,
+            d1: params.d1,
+            reach,
+        }
+    }
+
+    /// Whether the gap can be observed from `p`.
+    pub fn contains(&self, p: &Point2<f64>) -> bool {
+        let v = p - self.origin;
+        let r = v.norm();
+        if r < self.d1 {
+            return false;
+        }
+        let theta = v.dot(&self.along).atan2(v.dot(&self.normal));
+        let j = ((theta - self.alpha1) / self.zone).floor();
+        j >= 0.0 && (j as usize) < self.reach.len() && r <= self.reach[j as usize]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gap() -> Gap {
+        // A fragment along y = 0 ending at the origin, running out along +x, seen from +y.
+        Gap {
+            position: Point2::origin(),
+            direction: Vector2::new(1.0, 0.0),
+            normal: Vector2::new(0.0, 1.0),
+            fragment: 0,
+            counter: 0,
+            given_up: false,
+            partner: None,
+        }
+    }
+
+    fn at(theta_deg: f64, r: f64) -> Point2<f64> {
+        let t = theta_deg.to_radians();
+        Point2::new(r * t.sin(), r * t.cos())
+    }
+
+    #[test]
+    fn the_open_sector_is_the_ring_between_the_angles_on_the_gap_side() {
+        let p = Params::default();
+        let a = Area::new(&gap(), &[], 0.0, &p);
+        assert!(a.contains(&at(30.0, 3.0)));
+        assert!(a.contains(&at(6.0, 0.31)) && a.contains(&at(59.0, 7.49)));
+        assert!(!a.contains(&at(30.0, 0.29)), "inside d1");
+        assert!(!a.contains(&at(30.0, 7.51)), "beyond d2");
+        assert!(!a.contains(&at(4.0, 3.0)), "below α1");
+        assert!(!a.contains(&at(61.0, 3.0)), "beyond α2");
+        assert!(!a.contains(&at(-30.0, 3.0)), "the side the fragment was seen from");
+        assert!(!a.contains(&at(150.0, 3.0)), "behind the wall");
+    }
+
+    #[test]
+    fn a_segment_in_front_of_the_gap_cuts_its_zones() {
+        let p = Params::default();
+        // A segment at y = 2 from x = 0.5 to 1.5: directions 14°–37° from the normal meet it.
+        let wall = (Point2::new(0.5, 2.0), Point2::new(1.5, 2.0));
+        let a = Area::new(&gap(), &[wall], 0.0, &p);
+        assert!(a.contains(&at(25.0, 2.0)), "in front of the segment");
+        assert!(!a.contains(&at(25.0, 3.0)), "behind it");
+        assert!(a.contains(&at(45.0, 5.0)), "beside it");
+        assert!(a.contains(&at(10.0, 5.0)), "beside it, nearer the normal");
+    }
+
+    #[test]
+    fn the_density_bound_shortens_the_reach_at_grazing_angles() {
+        let p = Params::default();
+        // bosch-3600: 0.1° steps reach 2 cm spacing at 11.5 m · cos θ.
+        let a = Area::new(&gap(), &[], 0.1f64.to_radians(), &p);
+        assert!(a.contains(&at(20.0, 7.4)), "7.5 m limit: cos 20° · 11.46 = 10.8 m");
+        assert!(a.contains(&at(55.0, 6.4)) && !a.contains(&at(55.0, 6.8)), "cos 55° · 11.46 = 6.57 m");
+    }
+}
