@@ -121,6 +121,8 @@ pub enum Command {
     Compare(crate::cmd::compare::CompareArgs),
     /// One layer (walls, points, stations, trajectory, features, poses) → GeoJSON, DXF, Shapefile, GeoPackage, CSV, g2o.
     Export(crate::cmd::export::ExportArgs),
+    /// Next stations to close the gaps of the survey so far (or explore a simulated world) → GeoJSON.
+    Plan(crate::cmd::plan::PlanArgs),
     /// Record a survey from the instruments over serial (SCIP 2.0 laser, NMEA GNSS).
     Capture(crate::cmd::capture::CaptureArgs),
     /// Print shell completions.

@@ -511,26 +511,64 @@ pub fn geojson(layer: &Layer, projected: bool) -> Result<String> {
             .collect();
         features.push(json!({"type": "Feature", "geometry": geometry, "properties": properties}));
     }
+    let frame = match (&layer.crs, projected) {
+        (Some(crs), true) => Frame::Projected(crs),
+        (None, _) => Frame::Local,
+        (Some(_), false) => Frame::Wgs84,
+    };
+    feature_collection(layer.kind.name(), frame, Map::new(), features)
+}
+
+/// What a GeoJSON file's coordinates are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Frame<'a> {
+    /// Longitude, latitude (RFC 7946).
+    Wgs84,
+    /// Coordinates of a projected CRS, named in a `crs` member.
+    Projected(&'a str),
+    /// Metres in the survey's own frame.
+    Local,
+}
+
+impl<'a> Frame<'a> {
+    /// The frame of coordinates in a survey's CRS (or its local frame), not reprojected.
+    pub fn of_survey(crs: Option<&'a str>) -> Self {
+        crs.map_or(Frame::Local, Frame::Projected)
+    }
+}
+
+/// A FeatureCollection named `name` of `features`, with `members` added at the top level
+/// and the member that says what the coordinates are, as pretty-printed text.
+///
+/// # Errors
+/// When the JSON cannot be serialised (a non-finite number).
+pub fn feature_collection(
+    name: &str,
+    frame: Frame<'_>,
+    members: Map<String, Json>,
+    features: Vec<Json>,
+) -> Result<String> {
     let mut doc = Map::new();
     doc.insert("type".into(), json!("FeatureCollection"));
-    doc.insert("name".into(), json!(layer.kind.name()));
-    match (&layer.crs, projected) {
+    doc.insert("name".into(), json!(name));
+    match frame {
         // RFC 7946 has no `crs` member; projected output is the 2008 format's named CRS,
         // which GDAL and QGIS read.
-        (Some(crs), true) => {
+        Frame::Projected(crs) => {
             doc.insert(
                 "crs".into(),
                 json!({"type": "name", "properties": {"name": crs_urn(crs)}}),
             );
         }
-        (None, _) => {
+        Frame::Local => {
             doc.insert(
                 "note".into(),
                 json!("local frame: coordinates are metres in the survey's own frame, not WGS 84"),
             );
         }
-        (Some(_), false) => {}
+        Frame::Wgs84 => {}
     }
+    doc.extend(members);
     doc.insert("features".into(), Json::Array(features));
     let mut s = serde_json::to_string_pretty(&Json::Object(doc))
         .map_err(|e| Error::Invalid(format!("GeoJSON: {e}")))?;

@@ -10,6 +10,7 @@ pub mod logs;
 pub mod mcap;
 pub mod nmea;
 pub mod path;
+pub mod plan;
 pub mod raster;
 pub mod ros;
 pub mod rosbag;

@@ -192,24 +192,40 @@ pub fn ros_yaml(image: &str, grid: &Grid) -> String {
 /// # Errors
 /// When GDAL cannot write the file.
 pub fn write_png(path: &Path, grid: &Grid, thresholds: Thresholds) -> Result<()> {
+    let pixels = image_rows(grid, |i| {
+        trinary_pixel(grid, thresholds, i, [PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN])
+    });
+    write_png_bands(path, grid, &[pixels])
+}
+
+/// A colour picture of the grid (north up): `colour[i]` is cell i's RGB, row-major from row 0.
+///
+/// # Errors
+/// When GDAL cannot write the file; nothing is left at `path` then.
+pub fn write_rgb_png(path: &Path, grid: &Grid, colour: &[[u8; 3]]) -> Result<()> {
+    let bands: Vec<Vec<u8>> = (0..3).map(|k| image_rows(grid, |i| colour[i][k])).collect();
+    write_png_bands(path, grid, &bands)
+}
+
+/// A PNG of one (grey) or three (RGB) bands in image order, written atomically.
+fn write_png_bands(path: &Path, grid: &Grid, bands: &[Vec<u8>]) -> Result<()> {
     let tmp = temporary_sibling(path);
     let err = |e| gdal_error(path, e);
     let mem = DriverManager::get_driver_by_name("MEM").map_err(err)?;
     let ds = mem
-        .create_with_band_type::<u8, _>("", grid.width, grid.height, 1)
+        .create_with_band_type::<u8, _>("", grid.width, grid.height, bands.len())
         .map_err(err)?;
-    let pixels = image_rows(grid, |i| {
-        trinary_pixel(grid, thresholds, i, [PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN])
-    });
-    ds.rasterband(1)
-        .and_then(|mut band| {
-            band.write(
-                (0, 0),
-                (grid.width, grid.height),
-                &mut Buffer::new((grid.width, grid.height), pixels),
-            )
-        })
-        .map_err(err)?;
+    for (k, pixels) in bands.iter().enumerate() {
+        ds.rasterband(k + 1)
+            .and_then(|mut band| {
+                band.write(
+                    (0, 0),
+                    (grid.width, grid.height),
+                    &mut Buffer::new((grid.width, grid.height), pixels.clone()),
+                )
+            })
+            .map_err(err)?;
+    }
     let png = DriverManager::get_driver_by_name("PNG").map_err(err)?;
     ds.create_copy(&png, &tmp, &Default::default())
         .and_then(|d| d.close())

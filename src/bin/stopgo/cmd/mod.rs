@@ -10,6 +10,7 @@ pub mod georef;
 pub mod grid;
 pub mod info;
 pub mod ingest;
+pub mod plan;
 pub mod register;
 pub mod simulate;
 
@@ -30,6 +31,7 @@ pub fn dispatch(ctx: &Context, command: Command) -> anyhow::Result<Outcome> {
         Command::Grid(a) => grid::run(ctx, a),
         Command::Compare(a) => compare::run(ctx, a),
         Command::Export(a) => export::run(ctx, a),
+        Command::Plan(a) => plan::run(ctx, a),
         Command::Capture(a) => capture::run(ctx, a),
         Command::Completions(a) => completions::run(a),
         Command::Man(a) => completions::man(a),

@@ -114,9 +114,8 @@ pub fn path(
     let mut points = vec![origin];
     for (k, &c) in cells.iter().enumerate() {
         // Keep the cells where the direction changes, and the last.
-        let turns = k + 1 == cells.len()
-            || k == 0
-            || step(w, cells[k - 1], c) != step(w, c, cells[k + 1]);
+        let turns =
+            k + 1 == cells.len() || k == 0 || step(w, cells[k - 1], c) != step(w, c, cells[k + 1]);
         if turns {
             points.push(cell_centre(grid, c));
         }
@@ -175,8 +174,14 @@ mod tests {
         let (pts, len) = path(&g, &acc, from, to, cell_centre(&g, from)).unwrap();
         let expected = (2.0 * (4.0 * 2f64.sqrt() + 6.0) + 2.0) * 0.1;
         let dist = travel(&g, &acc, from)[to].unwrap();
-        assert!((dist - (2.0 * (4.0 * 1.414 + 6.0) + 2.0) * 0.1).abs() < 1e-9, "{dist}");
-        assert!((len - expected).abs() < 1e-9, "{len} vs {expected}: {pts:?}");
+        assert!(
+            (dist - (2.0 * (4.0 * 1.414 + 6.0) + 2.0) * 0.1).abs() < 1e-9,
+            "{dist}"
+        );
+        assert!(
+            (len - expected).abs() < 1e-9,
+            "{len} vs {expected}: {pts:?}"
+        );
         assert_eq!(pts.first(), Some(&cell_centre(&g, from)));
         assert_eq!(pts.last(), Some(&cell_centre(&g, to)));
         // The path never enters the wall.
@@ -187,6 +192,9 @@ mod tests {
                 assert!(acc[i], "{p:?}");
             }
         }
-        assert!(travel(&g, &acc, from)[10 * 20 + 10].is_none(), "inside the wall");
+        assert!(
+            travel(&g, &acc, from)[10 * 20 + 10].is_none(),
+            "inside the wall"
+        );
     }
 }

@@ -28,9 +28,7 @@ pub fn assign(gaps: &[(Point2<f64>, usize)]) -> Vec<Option<(usize, f64)>> {
     let (_, to) = kuhn_munkres_min(&costs);
     to.iter()
         .enumerate()
-        .map(|(i, &j)| {
-            (costs[(i, j)] < FORBIDDEN).then(|| (j, (gaps[i].0 - gaps[j].0).norm()))
-        })
+        .map(|(i, &j)| (costs[(i, j)] < FORBIDDEN).then(|| (j, (gaps[i].0 - gaps[j].0).norm())))
         .collect()
 }
 

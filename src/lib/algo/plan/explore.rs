@@ -12,7 +12,7 @@ use crate::algo::simulate::laser::LaserModel;
 use crate::algo::simulate::world::World;
 use crate::error::{Error, Result};
 use crate::model::{Features, Pose2, Scan, pose2};
-use nalgebra::Point2;
+use nalgebra::{Point2, Vector2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -127,7 +127,7 @@ pub fn explore(world: &World, start: Point2<f64>, p: &ExploreParams) -> Result<E
             let points = all_points(&stations);
             return Ok(Exploration {
                 path_length: visits.iter().map(|v| v.path_length).sum(),
-                completeness: completeness(world, &points, p.plan.d_gap),
+                completeness: completeness(world, start, &points, p.plan.d_gap),
                 visits,
                 last: out,
                 capped,
@@ -139,24 +139,136 @@ pub fn explore(world: &World, start: Point2<f64>, p: &ExploreParams) -> Result<E
             path: out.path.clone(),
             path_length: out.path_length,
         });
-        stations.push(observe(world, pose2(position.x, position.y, 0.0), p, &mut rng));
+        stations.push(observe(
+            world,
+            pose2(position.x, position.y, 0.0),
+            p,
+            &mut rng,
+        ));
     }
 }
 
-fn all_points(stations: &[Station]) -> Vec<Point2<f64>> {
+/// Every scan point in the frame with the position of the scanner that measured it.
+fn all_points(stations: &[Station]) -> Vec<(Point2<f64>, Point2<f64>)> {
     stations
         .iter()
-        .flat_map(|s| s.scan.points().map(move |(_, q)| s.pose * q))
+        .flat_map(|s| {
+            let sensor = Point2::from(s.pose.translation.vector);
+            s.scan.points().map(move |(_, q)| (sensor, s.pose * q))
+        })
         .collect()
 }
 
 /// Points farther than this from a wall are not on it, m (5σ of the bosch-class scanner).
 const ON_WALL: f64 = 0.01;
 
-/// The share of the world's wall length observed at the target density: a stretch of wall
-/// counts where consecutive points on it lie no more than `d_gap` apart (and so do a
-/// wall's ends and its first and last point).
-pub fn completeness(world: &World, points: &[Point2<f64>], d_gap: f64) -> Completeness {
+/// Cell size of the free-space raster that tells which faces of the walls face the space
+/// the survey moves in, m.
+const FACE_CELL: f64 = 0.02;
+
+/// Walls are judged in pieces of this length, m.
+const PIECE: f64 = 0.01;
+
+/// The world's free space connected to the start: where a face of a wall can be seen from.
+struct FreeSpace {
+    origin: Point2<f64>,
+    width: usize,
+    height: usize,
+    reachable: Vec<bool>,
+}
+
+impl FreeSpace {
+    /// Rasterises walls and obstacles over their bounding box (with a margin) and floods
+    /// the free cells from `start` (4-neighbours).
+    fn new(world: &World, start: Point2<f64>) -> Self {
+        let (mut lo, mut hi) = (start, start);
+        for w in &world.walls {
+            for p in [w.a, w.b] {
+                lo = lo.inf(&p);
+                hi = hi.sup(&p);
+            }
+        }
+        let margin = 5.0 * FACE_CELL;
+        let origin = lo - Vector2::repeat(margin);
+        let mut space = FreeSpace {
+            origin,
+            width: ((hi.x - origin.x + margin) / FACE_CELL).ceil() as usize,
+            height: ((hi.y - origin.y + margin) / FACE_CELL).ceil() as usize,
+            reachable: Vec::new(),
+        };
+        let mut blocked = vec![false; space.width * space.height];
+        for w in &world.walls {
+            let steps = ((w.b - w.a).norm() / (0.25 * FACE_CELL)).ceil() as usize;
+            for k in 0..=steps {
+                if let Some(i) = space.cell(&(w.a + (w.b - w.a) * (k as f64 / steps as f64))) {
+                    blocked[i] = true;
+                }
+            }
+        }
+        for o in &world.obstacles {
+            let n = (o.radius / FACE_CELL).ceil() as i64 + 1;
+            for dy in -n..=n {
+                for dx in -n..=n {
+                    let p = o.center + Vector2::new(dx as f64, dy as f64) * FACE_CELL;
+                    if let Some(i) = space.cell(&p) {
+                        blocked[i] |= (p - o.center).norm() <= o.radius + 0.5 * FACE_CELL;
+                    }
+                }
+            }
+        }
+        let mut reachable = vec![false; blocked.len()];
+        let mut todo: Vec<usize> = space
+            .cell(&start)
+            .filter(|&i| !blocked[i])
+            .into_iter()
+            .collect();
+        let w = space.width;
+        while let Some(i) = todo.pop() {
+            if reachable[i] {
+                continue;
+            }
+            reachable[i] = true;
+            let (c, r) = (i % w, i / w);
+            let next = [
+                (c > 0).then(|| i - 1),
+                (c + 1 < w).then(|| i + 1),
+                (r > 0).then(|| i - w),
+                (r + 1 < space.height).then(|| i + w),
+            ];
+            todo.extend(
+                next.into_iter()
+                    .flatten()
+                    .filter(|&j| !blocked[j] && !reachable[j]),
+            );
+        }
+        space.reachable = reachable;
+        space
+    }
+
+    fn cell(&self, p: &Point2<f64>) -> Option<usize> {
+        let c = ((p.x - self.origin.x) / FACE_CELL).floor();
+        let r = ((p.y - self.origin.y) / FACE_CELL).floor();
+        (c >= 0.0 && r >= 0.0 && (c as usize) < self.width && (r as usize) < self.height)
+            .then(|| r as usize * self.width + c as usize)
+    }
+
+    fn contains(&self, p: &Point2<f64>) -> bool {
+        self.cell(p).is_some_and(|i| self.reachable[i])
+    }
+}
+
+/// The share of the world's wall faces observed at the target density. Each wall has two
+/// faces; a piece of a face counts where the free space connected to `start` touches it
+/// (so the outside of the building and the inside of a cupboard do not), and is observed
+/// where consecutive points measured from that side lie no more than `d_gap` apart on it
+/// (and so do a face's ends and its first and last point). `points` are (scanner, point).
+pub fn completeness(
+    world: &World,
+    start: Point2<f64>,
+    points: &[(Point2<f64>, Point2<f64>)],
+    d_gap: f64,
+) -> Completeness {
+    let space = FreeSpace::new(world, start);
     let mut wall_length = 0.0;
     let mut observed = 0.0;
     for w in &world.walls {
@@ -166,33 +278,59 @@ pub fn completeness(world: &World, points: &[Point2<f64>], d_gap: f64) -> Comple
             continue;
         }
         let u = e / length;
-        let mut t: Vec<f64> = points
-            .iter()
-            .filter(|p| {
-                let v = *p - w.a;
-                (v.x * u.y - v.y * u.x).abs() <= ON_WALL
-            })
-            .map(|p| (p - w.a).dot(&u))
-            .filter(|t| (-d_gap..=length + d_gap).contains(t))
-            .map(|t| t.clamp(0.0, length))
-            .collect();
-        t.sort_by(f64::total_cmp);
-        wall_length += length;
-        let (Some(&lo), Some(&hi)) = (t.first(), t.last()) else {
-            continue;
+        let side = |p: &Point2<f64>| {
+            let v = p - w.a;
+            u.x * v.y - u.y * v.x
         };
-        let mut covered: f64 = t
-            .windows(2)
-            .map(|s| s[1] - s[0])
-            .filter(|&d| d <= d_gap)
-            .sum();
-        if lo <= d_gap {
-            covered += lo;
+        for sign in [1.0, -1.0] {
+            let m = Vector2::new(-u.y, u.x) * sign;
+            let mut t: Vec<f64> = points
+                .iter()
+                .filter(|(sensor, p)| side(sensor) * sign > 0.0 && side(p).abs() <= ON_WALL)
+                .map(|(_, p)| (p - w.a).dot(&u))
+                .filter(|t| (-d_gap..=length + d_gap).contains(t))
+                .map(|t| t.clamp(0.0, length))
+                .collect();
+            t.sort_by(f64::total_cmp);
+            // Observed stretches [from, to] along the face.
+            let mut stretches: Vec<(f64, f64)> = t
+                .windows(2)
+                .filter(|s| s[1] - s[0] <= d_gap)
+                .map(|s| (s[0], s[1]))
+                .collect();
+            if let (Some(&lo), Some(&hi)) = (t.first(), t.last()) {
+                if lo <= d_gap {
+                    stretches.push((0.0, lo));
+                }
+                if length - hi <= d_gap {
+                    stretches.push((hi, length));
+                }
+            }
+            stretches.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let mut merged: Vec<(f64, f64)> = Vec::with_capacity(stretches.len());
+            for s in stretches {
+                match merged.last_mut() {
+                    Some(last) if s.0 <= last.1 => last.1 = last.1.max(s.1),
+                    _ => merged.push(s),
+                }
+            }
+            let pieces = (length / PIECE).ceil() as usize;
+            let piece = length / pieces as f64;
+            let mut k = 0;
+            for j in 0..pieces {
+                let c = (j as f64 + 0.5) * piece;
+                if !space.contains(&(w.a + u * c + m * (1.5 * FACE_CELL))) {
+                    continue;
+                }
+                wall_length += piece;
+                while k < merged.len() && merged[k].1 < c {
+                    k += 1;
+                }
+                if k < merged.len() && merged[k].0 <= c {
+                    observed += piece;
+                }
+            }
         }
-        if length - hi <= d_gap {
-            covered += length - hi;
-        }
-        observed += covered;
     }
     Completeness {
         wall_length,
@@ -206,23 +344,39 @@ mod tests {
     use crate::algo::simulate::world::Wall;
 
     #[test]
-    fn completeness_counts_the_densely_observed_length_only() {
+    fn completeness_counts_the_densely_observed_length_of_the_faces_inside_only() {
+        // A closed 10 × 4 m room: its inner faces are 28 m long, the outer ones do not count.
+        let ring = [(0.0, 0.0), (10.0, 0.0), (10.0, 4.0), (0.0, 4.0), (0.0, 0.0)];
         let world = World {
-            walls: vec![Wall {
-                a: Point2::new(0.0, 0.0),
-                b: Point2::new(10.0, 0.0),
-            }],
+            walls: ring
+                .windows(2)
+                .map(|w| Wall {
+                    a: Point2::new(w[0].0, w[0].1),
+                    b: Point2::new(w[1].0, w[1].1),
+                })
+                .collect(),
             ..World::default()
         };
-        // Dense (1 cm) from 0 to 4 m, sparse (5 cm) from 4 to 7 m, nothing beyond; a point
-        // off the wall does not count.
-        let mut pts: Vec<Point2<f64>> = (0..=400).map(|i| Point2::new(i as f64 * 0.01, 0.001)).collect();
-        pts.extend((1..=60).map(|i| Point2::new(4.0 + i as f64 * 0.05, -0.002)));
-        pts.push(Point2::new(8.0, 0.5));
-        let c = completeness(&world, &pts, 0.02);
-        assert!((c.wall_length - 10.0).abs() < 1e-12);
-        assert!((c.observed - 4.0).abs() < 1e-6, "{c:?}");
-        assert!((c.share() - 0.4).abs() < 1e-6);
+        let inside = Point2::new(5.0, 2.0);
+        // On the south wall, seen from inside: dense (1 cm) from 0 to 4 m, sparse (5 cm)
+        // from 4 to 7 m; the same dense points seen from outside, and a point off the
+        // wall, count for nothing.
+        let mut pts: Vec<(Point2<f64>, Point2<f64>)> = (0..=400)
+            .map(|i| (inside, Point2::new(i as f64 * 0.01, 0.001)))
+            .collect();
+        pts.extend((1..=60).map(|i| (inside, Point2::new(4.0 + i as f64 * 0.05, -0.002))));
+        pts.extend((0..=400).map(|i| {
+            (
+                Point2::new(5.0, -2.0),
+                Point2::new(5.0 + i as f64 * 0.01, 0.0),
+            )
+        }));
+        pts.push((inside, Point2::new(8.0, 0.5)));
+        let c = completeness(&world, inside, &pts, 0.02);
+        // Less 2 cm at each end, where the probe off the face meets the next wall's cells.
+        assert!((c.wall_length - 28.0).abs() < 0.2, "{c:?}");
+        assert!((c.observed - 4.0).abs() < 0.03, "{c:?}");
+        assert!((c.share() - 4.0 / c.wall_length).abs() < 1e-3);
     }
 
     #[test]
@@ -256,7 +410,11 @@ mod tests {
         assert!(!e.capped, "{} stations", e.visits.len());
         assert_eq!(e.last.open_gaps(), 0, "{:?}", e.last.gaps);
         assert!(e.completeness.share() > 0.97, "{:?}", e.completeness);
-        assert!(e.visits.len() >= 2 && e.visits.len() <= 8, "{}", e.visits.len());
+        assert!(
+            e.visits.len() >= 2 && e.visits.len() <= 8,
+            "{}",
+            e.visits.len()
+        );
         // The path to each station runs over accessible cells and ends at it.
         for v in &e.visits[1..] {
             assert!((v.path.last().unwrap() - v.position).norm() < 1e-9);

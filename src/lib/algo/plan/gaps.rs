@@ -4,8 +4,8 @@
 //!
 //! The points are those of the stations' line segments, placed in the survey's frame and
 //! cut into runs wherever two consecutive beams lie more than d_gap apart (so a wall seen
-//! too sparsely leaves a gap too). Runs with points within d_gap of each other form one
-//! fragment. An end of a run is a gap when no point of another run lies within d_gap ahead
+//! too sparsely leaves a gap too). Runs with points within d_gap of each other, seen from
+//! the same side, form one fragment (the two faces of a thin wall are two surfaces). An end of a run is a gap when no point of another run lies within d_gap ahead
 //! of it, unless the grid shows free space just beyond it: then the wall itself ends there
 //! (a door jamb, the edge of a cupboard) and there is nothing left to see.
 
@@ -20,8 +20,16 @@ struct Run {
     points: Vec<Point2<f64>>,
     /// Unit direction of the segment, from the run's first point towards its last.
     direction: Vector2<f64>,
-    /// Where the station that saw it stood.
-    sensor: Point2<f64>,
+    /// Unit normal of the segment, on the side its station saw it from.
+    normal: Vector2<f64>,
+}
+
+impl Run {
+    /// Whether two runs were seen from the same side of the surface (or meet in a
+    /// corner), not from the two faces of one thin wall.
+    fn same_side(&self, other: &Run) -> bool {
+        self.normal.dot(&other.normal) > -0.5
+    }
 }
 
 /// A placed line segment, for the visibility casts.
@@ -64,7 +72,10 @@ fn runs(views: &[View<'_>], params: &Params) -> (Vec<Run>, Vec<Segment>) {
             let Some(direction) = (b - a).try_normalize(1e-9) else {
                 continue;
             };
-            let normal = Vector2::new(-direction.y, direction.x);
+            let mut normal = Vector2::new(-direction.y, direction.x);
+            if normal.dot(&(sensor - a)) < 0.0 {
+                normal = -normal;
+            }
             let (first, last) = (l.first_beam as usize, l.last_beam as usize);
             if first >= n || last >= n {
                 continue;
@@ -80,7 +91,7 @@ fn runs(views: &[View<'_>], params: &Params) -> (Vec<Run>, Vec<Segment>) {
                     runs.push(Run {
                         points: std::mem::take(run),
                         direction,
-                        sensor,
+                        normal,
                     });
                 } else {
                     run.clear();
@@ -118,10 +129,7 @@ impl<'a> Cloud<'a> {
         let mut cells: HashMap<(i64, i64), Vec<(usize, usize)>> = HashMap::new();
         for (r, run) in runs.iter().enumerate() {
             for (k, p) in run.points.iter().enumerate() {
-                cells
-                    .entry(Self::key(p, cell))
-                    .or_default()
-                    .push((r, k));
+                cells.entry(Self::key(p, cell)).or_default().push((r, k));
             }
         }
         Cloud { runs, cell, cells }
@@ -158,8 +166,7 @@ fn wall_ends(grid: &Grid, end: &Point2<f64>, direction: &Vector2<f64>, params: &
     [1.5, 2.5].iter().all(|k| {
         let p = end + direction * (k * grid.resolution);
         grid.cell_of(p.x, p.y).is_some_and(|i| {
-            grid.classify(i, params.thresholds.occupied, params.thresholds.free)
-                == Occupancy::Free
+            grid.classify(i, params.thresholds.occupied, params.thresholds.free) == Occupancy::Free
         })
     })
 }
@@ -172,6 +179,9 @@ pub fn find(views: &[View<'_>], grid: &Grid, params: &Params) -> Found {
     for (r, run) in runs.iter().enumerate() {
         for p in &run.points {
             for (s, _) in cloud.near(p, params.d_gap) {
+                if !run.same_side(&runs[s]) {
+                    continue;
+                }
                 let (a, b) = (root(&mut parent, r), root(&mut parent, s));
                 if a != b {
                     parent[a.max(b)] = a.min(b);
@@ -197,6 +207,7 @@ pub fn find(views: &[View<'_>], grid: &Grid, params: &Params) -> Found {
             // beside it leaves the same gap); a run at an angle meets it in a corner.
             let ahead = cloud.near(&end, params.d_gap).any(|(s, q)| {
                 s != r
+                    && run.same_side(&runs[s])
                     && ((q - end).dot(&out) > 0.0
                         || runs[s].direction.dot(&run.direction).abs() < CORNER_COS)
             });
@@ -211,14 +222,10 @@ pub fn find(views: &[View<'_>], grid: &Grid, params: &Params) -> Found {
             if duplicate {
                 continue;
             }
-            let mut normal = Vector2::new(-out.y, out.x);
-            if normal.dot(&(run.sensor - end)) < 0.0 {
-                normal = -normal;
-            }
             gaps.push(Gap {
                 position: end,
                 direction: out,
-                normal,
+                normal: run.normal,
                 fragment: fragment[r],
                 counter: 0,
                 given_up: false,
@@ -236,10 +243,10 @@ pub fn find(views: &[View<'_>], grid: &Grid, params: &Params) -> Found {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::algo::features;
     use crate::algo::grid::{self, StationScan};
     use crate::algo::simulate::laser::LaserModel;
     use crate::algo::simulate::world::{Wall, World};
-    use crate::algo::features;
     use crate::model::{Features, Scan, pose2};
 
     /// The noise-free scan and features of `world` from `pose`.
@@ -318,7 +325,11 @@ pub(crate) mod tests {
         // space beyond is unknown, not free.
         assert_eq!(found.gaps.len(), 4, "{:?}", found.gaps);
         // The screen's own ends are free ends (beams pass beside them): no gaps.
-        assert!(found.gaps.iter().all(|g| g.position.y < 0.5), "{:?}", found.gaps);
+        assert!(
+            found.gaps.iter().all(|g| g.position.y < 0.5),
+            "{:?}",
+            found.gaps
+        );
     }
 
     #[test]

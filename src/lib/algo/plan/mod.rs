@@ -12,8 +12,9 @@
 //! 5. [`score`]: the score map S_p (eq. 1) over the reachable cells; the best is the next
 //!    station.
 //!
-//! A gap's counter is the number of stations already inside its area of visibility: each
-//! such station was a try that did not close it. It is recomputed from the survey itself,
+//! A gap's counter is the number of stations already inside its area of visibility, as the
+//! walls alone would cut it (clutter such as radiator fins may or may not hide the gap):
+//! each such station was a try that did not close it. It is recomputed from the survey itself,
 //! so a plan needs no state beyond the survey file. [`explore`] runs the step in a closed
 //! loop with the simulator.
 
@@ -54,6 +55,9 @@ pub struct Params {
     pub d2: f64,
     /// Angular width of one zone of the inverse visibility scan, rad.
     pub zone: f64,
+    /// The area of visibility on both sides of the gap's normal (else beyond it only,
+    /// towards the gap's direction, as seed 001).
+    pub both_sides: bool,
     /// Reward per visible gap in eq. 1, m² (0 is the paper's equation; see `score`).
     pub f0: f64,
     /// Weight of the squared travel distance (per visible gap), 1/1.
@@ -62,8 +66,12 @@ pub struct Params {
     pub f2: f64,
     /// Weight of the gap assignment distance D_gg, m.
     pub f3: f64,
-    /// Tries (stations inside its area of visibility) after which a gap is given up.
+    /// Tries after which a gap is given up: stations inside its area of visibility as
+    /// walls alone would cut it.
     pub v_counter: u32,
+    /// Segments shorter than this are clutter, which may hide a gap from a station in its
+    /// area or not; longer ones are walls, which do, m.
+    pub clutter_length: f64,
     /// Candidates closer than this to a station already measured are left out: they
     /// would repeat its view, m.
     pub station_clearance: f64,
@@ -85,11 +93,13 @@ impl Default for Params {
             d1: 0.3,
             d2: 7.5,
             zone: 1f64.to_radians(),
+            both_sides: true,
             f0: 200.0,
             f1: 1.3,
             f2: 1.0,
             f3: 0.6,
             v_counter: 3,
+            clutter_length: 0.3,
             station_clearance: 0.5,
             candidates: 10,
             thresholds: Thresholds::default(),
@@ -226,14 +236,30 @@ pub fn plan(views: &[View<'_>], current: Point2<f64>, params: &Params) -> Result
         .iter()
         .map(|v| v.scan.angle_step.abs())
         .fold(0.0, f64::max);
-    let areas: Vec<visibility::Area> = found
+    // Walls hide a gap from a station; clutter (short segments: radiator fins, chair legs)
+    // only may, so a station behind clutter in the gap's area is a try that failed.
+    let walls: Vec<gaps::Segment> = found
+        .segments
+        .iter()
+        .filter(|s| (s.1 - s.0).norm() >= params.clutter_length)
+        .copied()
+        .collect();
+    let (areas, tried): (Vec<visibility::Area>, Vec<visibility::Area>) = found
         .gaps
         .par_iter()
-        .map(|g| visibility::Area::new(g, &found.segments, scanner_step, params))
-        .collect();
+        .map(|g| {
+            (
+                visibility::Area::new(g, &found.segments, scanner_step, params),
+                visibility::Area::new(g, &walls, scanner_step, params),
+            )
+        })
+        .unzip();
     let mut gaps = found.gaps;
-    for (g, area) in gaps.iter_mut().zip(&areas) {
-        g.counter = views.iter().filter(|v| area.contains(&v.position())).count() as u32;
+    for (g, area) in gaps.iter_mut().zip(&tried) {
+        g.counter = views
+            .iter()
+            .filter(|v| area.contains_firmly(&v.position()))
+            .count() as u32;
         g.given_up = g.counter >= params.v_counter;
     }
     let partners = assign::assign(

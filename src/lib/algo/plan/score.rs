@@ -44,10 +44,7 @@ pub fn map(
                 return (f64::NAN, Vec::new());
             };
             let p = cell_centre(grid, i);
-            if stations
-                .iter()
-                .any(|s| (s - p).norm_squared() < clearance2)
-            {
+            if stations.iter().any(|s| (s - p).norm_squared() < clearance2) {
                 return (f64::NAN, Vec::new());
             }
             let seen: Vec<usize> = (0..gaps.len())
@@ -61,8 +58,7 @@ pub fn map(
                 .map(|&g| {
                     let d_pg = (gaps[g].position - p).norm();
                     let d_gg = gaps[g].partner.map_or(0.0, |(_, d)| d);
-                    params.f0 - params.f1 * d_cp * d_cp - params.f2 * d_pg * d_pg
-                        + params.f3 * d_gg
+                    params.f0 - params.f1 * d_cp * d_cp - params.f2 * d_pg * d_pg + params.f3 * d_gg
                 })
                 .sum();
             (score, seen)
@@ -157,7 +153,10 @@ mod tests {
             assert!((c.score - expected).abs() < 1e-9);
         }
         // With the paper's f0 = 0 the nearest single-gap view wins instead.
-        let paper = Params { f0: 0.0, ..p.clone() };
+        let paper = Params {
+            f0: 0.0,
+            ..p.clone()
+        };
         let ranked = map(&g, &travel, &gaps, &areas, &[], &paper).ranked(&g, &travel);
         assert_eq!(ranked[0].gaps.len(), 1, "{:?}", ranked[0]);
         // A given-up gap is seen by no candidate, and cells by a station are left out.

@@ -1,7 +1,9 @@
 //! Area of visibility of a gap (seed 001 §4 C): the ring sector [α1, α2] × [d1, d2] about
-//! the gap's normal from which it can be observed, on the side of the normal the fragment
-//! runs out to (beyond the normal from where it was seen, so the next view looks into the
-//! gap). The sector is cut into zones of equal angle; each zone is visible up to the first
+//! the gap's normal from which it can be observed. Seed 001 spans it on one side of the
+//! normal only, beyond it from the robot (`both_sides: false`: the side the fragment runs
+//! out to, so the next view looks into the gap); by default both sides count, since a gap
+//! in a concave corner, whose neighbouring face was never seen, is visible only from the
+//! side it was seen from. The sector is cut into zones of equal angle; each zone is visible up to the first
 //! segment its central ray from the gap meets (an inverse visibility scan), and no farther
 //! than the scanner reaches the target density there: beams Δφ apart land r·Δφ / cos θ
 //! apart on a wall seen at incidence θ, so d_gap needs r ≤ d_gap · cos θ / Δφ.
@@ -18,8 +20,11 @@ pub struct Area {
     along: Vector2<f64>,
     alpha1: f64,
     zone: f64,
+    /// Zones on each side of the normal.
+    zones: usize,
     d1: f64,
-    /// How far each zone is visible, m.
+    /// How far each zone is visible, m: the zones beyond the normal (towards the gap's
+    /// direction) first, then those on the other side.
     reach: Vec<f64>,
 }
 
@@ -47,12 +52,21 @@ pub fn hit(o: &Point2<f64>, d: &Vector2<f64>, s: &Segment) -> Option<f64> {
 impl Area {
     /// The area of `gap` among `segments`, for a scanner of angular step `scanner_step` rad.
     pub fn new(gap: &Gap, segments: &[Segment], scanner_step: f64, params: &Params) -> Self {
-        let zones = ((params.alpha2 - params.alpha1) / params.zone).ceil().max(1.0) as usize;
+        let zones = ((params.alpha2 - params.alpha1) / params.zone)
+            .ceil()
+            .max(1.0) as usize;
         let zone = (params.alpha2 - params.alpha1) / zones as f64;
-        let reach = (0..zones)
-            .map(|j| {
+        let sides: &[f64] = if params.both_sides {
+            &[1.0, -1.0]
+        } else {
+            &[1.0]
+        };
+        let reach = sides
+            .iter()
+            .flat_map(|&side| (0..zones).map(move |j| (side, j)))
+            .map(|(side, j)| {
                 let theta = params.alpha1 + (j as f64 + 0.5) * zone;
-                let d = gap.normal * theta.cos() + gap.direction * theta.sin();
+                let d = gap.normal * theta.cos() + gap.direction * (side * theta.sin());
                 let density = if scanner_step > 0.0 {
                     params.d_gap * theta.cos() / scanner_step
                 } else {
@@ -70,21 +84,39 @@ impl Area {
             along: gap.direction,
             alpha1: params.alpha1,
             zone,
+            zones,
             d1: params.d1,
             reach,
         }
     }
 
-    /// Whether the gap can be observed from `p`.
-    pub fn contains(&self, p: &Point2<f64>) -> bool {
+    /// The zone `p` lies in (index into `reach`) and its distance, if inside the sector.
+    fn zone_of(&self, p: &Point2<f64>) -> Option<(usize, f64)> {
         let v = p - self.origin;
         let r = v.norm();
-        if r < self.d1 {
-            return false;
-        }
         let theta = v.dot(&self.along).atan2(v.dot(&self.normal));
-        let j = ((theta - self.alpha1) / self.zone).floor();
-        j >= 0.0 && (j as usize) < self.reach.len() && r <= self.reach[j as usize]
+        let j = ((theta.abs() - self.alpha1) / self.zone).floor();
+        if r < self.d1 || j < 0.0 || j as usize >= self.zones {
+            return None;
+        }
+        let side = if theta >= 0.0 { 0 } else { self.zones };
+        (side + (j as usize) < self.reach.len()).then_some((side + j as usize, r))
+    }
+
+    /// Whether the gap can be observed from `p`.
+    pub fn contains(&self, p: &Point2<f64>) -> bool {
+        self.zone_of(p).is_some_and(|(k, r)| r <= self.reach[k])
+    }
+
+    /// Whether `p` lies inside the area with its neighbouring zones on either side: off
+    /// the edges a ray that grazes an occluder draws, where the gap's own station stands.
+    pub fn contains_firmly(&self, p: &Point2<f64>) -> bool {
+        self.zone_of(p).is_some_and(|(k, r)| {
+            let side = k / self.zones * self.zones;
+            let lo = k.saturating_sub(1).max(side);
+            let hi = (k + 1).min(side + self.zones - 1);
+            self.reach[lo..=hi].iter().all(|&reach| r <= reach)
+        })
     }
 }
 
@@ -120,7 +152,10 @@ mod tests {
         assert!(!a.contains(&at(30.0, 7.51)), "beyond d2");
         assert!(!a.contains(&at(4.0, 3.0)), "below α1");
         assert!(!a.contains(&at(61.0, 3.0)), "beyond α2");
-        assert!(!a.contains(&at(-30.0, 3.0)), "the side the fragment was seen from");
+        assert!(
+            !a.contains(&at(-30.0, 3.0)),
+            "the side the fragment was seen from"
+        );
         assert!(!a.contains(&at(150.0, 3.0)), "behind the wall");
     }
 
@@ -141,7 +176,13 @@ mod tests {
         let p = Params::default();
         // bosch-3600: 0.1° steps reach 2 cm spacing at 11.5 m · cos θ.
         let a = Area::new(&gap(), &[], 0.1f64.to_radians(), &p);
-        assert!(a.contains(&at(20.0, 7.4)), "7.5 m limit: cos 20° · 11.46 = 10.8 m");
-        assert!(a.contains(&at(55.0, 6.4)) && !a.contains(&at(55.0, 6.8)), "cos 55° · 11.46 = 6.57 m");
+        assert!(
+            a.contains(&at(20.0, 7.4)),
+            "7.5 m limit: cos 20° · 11.46 = 10.8 m"
+        );
+        assert!(
+            a.contains(&at(55.0, 6.4)) && !a.contains(&at(55.0, 6.8)),
+            "cos 55° · 11.46 = 6.57 m"
+        );
     }
 }

@@ -1,0 +1,241 @@
+//! `stopgo plan`: the next station to close the gaps of a survey so far (seed 001 §4), or a
+//! closed-loop exploration of a simulated world that validates the planner.
+
+use crate::Outcome;
+use crate::cli::Context;
+use clap::Args;
+use nalgebra::Point2;
+use std::path::Path;
+use std::time::Instant;
+use stopgo::algo::features;
+use stopgo::algo::placed::Placed;
+use stopgo::algo::plan::explore::{ExploreParams, explore};
+use stopgo::algo::plan::{self, Params, View};
+use stopgo::algo::simulate::laser::{LASER_PRESETS, LaserModel};
+use stopgo::io::mcap::{SurveyFile, topics};
+use stopgo::io::path::write_file_atomic;
+use stopgo::io::plan::{exploration_geojson, plan_geojson, write_score_png};
+use stopgo::io::world::read_world;
+use stopgo::io::{Input, Output};
+use stopgo::model::Features;
+
+#[derive(Args)]
+#[command(after_help = "Examples:\n  \
+    stopgo plan adjusted.mcap -o next.geojson --png score.png\n  \
+    stopgo plan --explore sample-data/interior/world.geojson --start 0.8,5 -o explored.geojson\n\n\
+    The input needs /stations, /poses and /features (run `features`, `register`, `adjust`). \
+    The trolley stands at the last station. The GeoJSON holds the next station (rank 1), \
+    the ranked candidates with their score S_p and the gaps each sees, the A* path to the \
+    next station and every gap (direction, normal, counter), in the survey's frame. \
+    With --explore the world is explored from --start by simulated scans (true poses, the \
+    laser's noise) until no gap is left; stations, path length, completeness and time are \
+    printed on stdout.")]
+pub struct PlanArgs {
+    /// Survey file with `/stations`, `/poses` and `/features` (`-` for stdin).
+    #[arg(default_value = "-", conflicts_with = "explore")]
+    pub input: String,
+    /// Output GeoJSON.
+    #[arg(short, long)]
+    pub output: String,
+    /// Also write the score map over the occupancy grid as a PNG.
+    #[arg(long, value_name = "FILE.png")]
+    pub png: Option<String>,
+    /// Explore this simulated world (GeoJSON walls) in a closed loop instead.
+    #[arg(long, value_name = "WORLD.geojson", requires = "start")]
+    pub explore: Option<String>,
+    /// Where the exploration starts, m.
+    #[arg(long, value_name = "X,Y", value_parser = parse_xy)]
+    pub start: Option<Point2<f64>>,
+    /// Laser of the exploration.
+    #[arg(long, default_value = "bosch-3600", value_parser = clap::builder::PossibleValuesParser::new(LASER_PRESETS))]
+    pub laser: String,
+    /// Most stations of the exploration.
+    #[arg(long, default_value_t = 200)]
+    pub max_stations: usize,
+    /// Seed of the exploration's scan noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Largest spacing of points on one fragment (model density), m.
+    #[arg(long, default_value_t = Params::default().d_gap)]
+    pub d_gap: f64,
+    /// Grid cell size, m.
+    #[arg(long, default_value_t = Params::default().resolution)]
+    pub resolution: f64,
+    /// Trolley radius, m.
+    #[arg(long, default_value_t = Params::default().radius)]
+    pub radius: f64,
+    /// Reward per visible gap in the score, m² (0: seed 001's eq. 1 as printed).
+    #[arg(long, default_value_t = Params::default().f0)]
+    pub f0: f64,
+    /// Weight of the squared travel distance.
+    #[arg(long, default_value_t = Params::default().f1)]
+    pub f1: f64,
+    /// Weight of the squared distance to each gap.
+    #[arg(long, default_value_t = Params::default().f2)]
+    pub f2: f64,
+    /// Weight of the gap assignment distance.
+    #[arg(long, default_value_t = Params::default().f3)]
+    pub f3: f64,
+    /// Tries after which a gap is given up.
+    #[arg(long, default_value_t = Params::default().v_counter)]
+    pub v_counter: u32,
+    /// Ranked candidates written.
+    #[arg(long, default_value_t = Params::default().candidates)]
+    pub candidates: usize,
+}
+
+fn parse_xy(s: &str) -> Result<Point2<f64>, String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    match parts.as_slice() {
+        [x, y] => match (x.parse::<f64>(), y.parse::<f64>()) {
+            (Ok(x), Ok(y)) if x.is_finite() && y.is_finite() => Ok(Point2::new(x, y)),
+            _ => Err(format!("expected two numbers X,Y, got `{s}`")),
+        },
+        _ => Err(format!("expected X,Y, got `{s}`")),
+    }
+}
+
+impl PlanArgs {
+    fn params(&self) -> Params {
+        Params {
+            d_gap: self.d_gap,
+            resolution: self.resolution,
+            radius: self.radius,
+            f0: self.f0,
+            f1: self.f1,
+            f2: self.f2,
+            f3: self.f3,
+            v_counter: self.v_counter,
+            candidates: self.candidates,
+            ..Params::default()
+        }
+    }
+}
+
+pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
+    let output = Path::new(&args.output);
+    if let Some(world) = &args.explore {
+        return run_explore(ctx, &args, Path::new(world), output);
+    }
+    let input = Input::from_arg(&args.input);
+    if let Input::Path(p) = &input {
+        Output::Path(output.to_path_buf()).check_not_input(&[p.as_path()])?;
+    }
+    let survey = SurveyFile::read(&input)?;
+    let placed = Placed::read(&survey)?;
+    let lost = placed
+        .unplaced_warning("plan")
+        .inspect(|w| ctx.warn(w))
+        .is_some();
+    if !survey.has_topic(topics::FEATURES) {
+        anyhow::bail!(
+            "{}: no /features channel; run `stopgo features` before `register`",
+            survey.source
+        );
+    }
+    let features: Vec<Features> = survey.decode(topics::FEATURES)?;
+    let views: Vec<View<'_>> = placed
+        .pairs()
+        .filter_map(|(s, p)| {
+            let scan = s.scan.as_ref()?;
+            let f = features.iter().find(|f| f.station == s.id)?;
+            Some(View {
+                pose: p.pose(),
+                scan,
+                features: f,
+            })
+        })
+        .collect();
+    let Some(last) = views.last() else {
+        anyhow::bail!(
+            "{}: no station has a pose, a scan and features to plan from",
+            survey.source
+        );
+    };
+    let params = args.params();
+    let out = plan::plan(&views, last.position(), &params)?;
+    write_file_atomic(
+        output,
+        plan_geojson(&out, placed.crs.as_deref())?.as_bytes(),
+    )?;
+    if let Some(png) = &args.png {
+        write_score_png(Path::new(png), &out, params.thresholds)?;
+    }
+    if !ctx.quiet {
+        match out.next() {
+            Some(c) => eprintln!(
+                "plan: {} gaps ({} given up); next station ({:.2}, {:.2}) sees {} of them, \
+                 {:.2} m away → {}",
+                out.gaps.len(),
+                out.gaps.len() - out.open_gaps(),
+                c.position.x,
+                c.position.y,
+                c.gaps.len(),
+                out.path_length,
+                args.output
+            ),
+            None => eprintln!(
+                "plan: no gap left to close from a reachable cell ({} gaps, {} given up) → {}",
+                out.gaps.len(),
+                out.gaps.len() - out.open_gaps(),
+                args.output
+            ),
+        }
+    }
+    Ok(if lost || survey.truncated.is_some() {
+        Outcome::LostData
+    } else {
+        Outcome::Ok
+    })
+}
+
+fn run_explore(
+    ctx: &Context,
+    args: &PlanArgs,
+    world_path: &Path,
+    output: &Path,
+) -> anyhow::Result<Outcome> {
+    Output::Path(output.to_path_buf()).check_not_input(&[world_path])?;
+    let world = read_world(world_path, None)?;
+    let start = args.start.expect("clap requires --start with --explore");
+    let laser = LaserModel::preset(&args.laser).expect("clap checks the preset");
+    let params = ExploreParams {
+        plan: args.params(),
+        laser,
+        features: features::Params::default(),
+        max_stations: args.max_stations,
+        seed: args.seed,
+    };
+    let t = Instant::now();
+    let e = explore(&world, start, &params)?;
+    let elapsed = t.elapsed();
+    write_file_atomic(
+        output,
+        exploration_geojson(&e, world.crs.as_deref())?.as_bytes(),
+    )?;
+    if let Some(png) = &args.png {
+        write_score_png(Path::new(png), &e.last, params.plan.thresholds)?;
+    }
+    println!("stations      {}", e.visits.len());
+    println!("path length   {:.1} m", e.path_length);
+    println!(
+        "completeness  {:.2} % of {:.1} m of wall at ≤ {} m point spacing",
+        100.0 * e.completeness.share(),
+        e.completeness.wall_length,
+        params.plan.d_gap
+    );
+    println!(
+        "gaps left     {} open, {} given up",
+        e.last.open_gaps(),
+        e.last.gaps.len() - e.last.open_gaps()
+    );
+    println!("time          {:.2} s", elapsed.as_secs_f64());
+    if e.capped {
+        ctx.warn(&format!(
+            "plan: stopped at --max-stations {} with gaps left",
+            args.max_stations
+        ));
+        return Ok(Outcome::LostData);
+    }
+    Ok(Outcome::Ok)
+}

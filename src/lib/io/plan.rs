@@ -1,0 +1,243 @@
+//! What `stopgo plan` writes: the next station, the ranked candidates, the path and the
+//! open gaps as GeoJSON in the survey's frame (what a tablet in the field or QGIS shows),
+//! and a PNG of the score map over the occupancy grid.
+
+use super::export::{Frame, feature_collection};
+use super::raster::{Thresholds, write_rgb_png};
+use crate::algo::grid::Occupancy;
+use crate::algo::plan::explore::Exploration;
+use crate::algo::plan::{Candidate, Gap, Outcome};
+use crate::error::Result;
+use nalgebra::{Point2, Vector2};
+use serde_json::{Map, Value as Json, json};
+use std::path::Path;
+
+fn xy(p: &Point2<f64>) -> Json {
+    json!([p.x, p.y])
+}
+
+fn vector(v: &Vector2<f64>) -> Json {
+    json!([v.x, v.y])
+}
+
+fn feature(geometry: Json, properties: Json) -> Json {
+    json!({"type": "Feature", "geometry": geometry, "properties": properties})
+}
+
+fn point(p: &Point2<f64>, properties: Json) -> Json {
+    feature(json!({"type": "Point", "coordinates": xy(p)}), properties)
+}
+
+fn line(points: &[Point2<f64>], properties: Json) -> Json {
+    let coordinates: Vec<Json> = points.iter().map(xy).collect();
+    feature(
+        json!({"type": "LineString", "coordinates": coordinates}),
+        properties,
+    )
+}
+
+fn candidate(c: &Candidate, kind: &str, rank: usize) -> Json {
+    point(
+        &c.position,
+        json!({
+            "kind": kind,
+            "rank": rank,
+            "score": c.score,
+            "gaps_seen": c.gaps.len(),
+            "gaps": c.gaps,
+            "travel_m": c.travel,
+        }),
+    )
+}
+
+fn gap(id: usize, g: &Gap) -> Json {
+    point(
+        &g.position,
+        json!({
+            "kind": "gap",
+            "id": id,
+            "direction": vector(&g.direction),
+            "normal": vector(&g.normal),
+            "fragment": g.fragment,
+            "counter": g.counter,
+            "given_up": g.given_up,
+            "partner": g.partner.map(|p| p.0),
+            "d_gg_m": g.partner.map(|p| p.1),
+        }),
+    )
+}
+
+fn gaps(out: &Outcome) -> impl Iterator<Item = Json> + '_ {
+    out.gaps.iter().enumerate().map(|(i, g)| gap(i, g))
+}
+
+/// Summary members of a plan: counts a reader checks first.
+fn summary(out: &Outcome) -> Json {
+    json!({
+        "gaps": out.gaps.len(),
+        "open_gaps": out.open_gaps(),
+        "given_up": out.gaps.len() - out.open_gaps(),
+        "candidates": out.candidates.len(),
+        "path_length_m": out.path_length,
+    })
+}
+
+/// One plan step as GeoJSON: the next station (rank 1), the other candidates, the path to
+/// the next station and every gap, in that order.
+///
+/// # Errors
+/// When a number is not finite.
+pub fn plan_geojson(out: &Outcome, crs: Option<&str>) -> Result<String> {
+    let mut features = Vec::new();
+    for (k, c) in out.candidates.iter().enumerate() {
+        let kind = if k == 0 { "next_station" } else { "candidate" };
+        features.push(candidate(c, kind, k + 1));
+    }
+    if !out.path.is_empty() {
+        features.push(line(
+            &out.path,
+            json!({"kind": "path", "length_m": out.path_length}),
+        ));
+    }
+    features.extend(gaps(out));
+    let mut members = Map::new();
+    members.insert("plan".into(), summary(out));
+    feature_collection("plan", Frame::of_survey(crs), members, features)
+}
+
+/// An exploration as GeoJSON: its stations in order, the path through them, and the gaps
+/// of the last plan. Timing is left out, so the file depends on the inputs alone.
+///
+/// # Errors
+/// When a number is not finite.
+pub fn exploration_geojson(e: &Exploration, crs: Option<&str>) -> Result<String> {
+    let mut features: Vec<Json> = e
+        .visits
+        .iter()
+        .enumerate()
+        .map(|(k, v)| {
+            point(
+                &v.position,
+                json!({
+                    "kind": "station",
+                    "order": k + 1,
+                    "gaps_targeted": v.targeted,
+                    "leg_m": v.path_length,
+                }),
+            )
+        })
+        .collect();
+    let route: Vec<Point2<f64>> = e
+        .visits
+        .iter()
+        .flat_map(|v| {
+            if v.path.is_empty() {
+                vec![v.position]
+            } else {
+                v.path.clone()
+            }
+        })
+        .collect();
+    features.push(line(
+        &route,
+        json!({"kind": "path", "length_m": e.path_length}),
+    ));
+    features.extend(gaps(&e.last));
+    let mut members = Map::new();
+    members.insert(
+        "exploration".into(),
+        json!({
+            "stations": e.visits.len(),
+            "path_length_m": e.path_length,
+            "wall_length_m": e.completeness.wall_length,
+            "observed_m": e.completeness.observed,
+            "completeness": e.completeness.share(),
+            "capped": e.capped,
+            "open_gaps": e.last.open_gaps(),
+        }),
+    );
+    feature_collection("exploration", Frame::of_survey(crs), members, features)
+}
+
+const UNKNOWN: [u8; 3] = [205, 205, 205];
+const OCCUPIED: [u8; 3] = [0, 0, 0];
+const FREE: [u8; 3] = [254, 254, 254];
+/// Free but within the trolley's radius of an obstacle or unknown space.
+const BUFFER: [u8; 3] = [225, 232, 240];
+const GAP: [u8; 3] = [220, 20, 20];
+const OPEN_PATH: [u8; 3] = [200, 0, 200];
+const NEXT: [u8; 3] = [0, 170, 0];
+
+/// Low scores dark blue, high ones yellow (a short viridis-like ramp).
+fn ramp(t: f64) -> [u8; 3] {
+    const STOPS: [[f64; 3]; 4] = [
+        [68.0, 1.0, 84.0],
+        [49.0, 104.0, 142.0],
+        [53.0, 183.0, 121.0],
+        [253.0, 231.0, 37.0],
+    ];
+    let x = t.clamp(0.0, 1.0) * (STOPS.len() - 1) as f64;
+    let k = (x.floor() as usize).min(STOPS.len() - 2);
+    let f = x - k as f64;
+    let c = |j: usize| (STOPS[k][j] + f * (STOPS[k + 1][j] - STOPS[k][j])).round() as u8;
+    [c(0), c(1), c(2)]
+}
+
+/// The score map over the grid as a PNG: occupied black, free white, the trolley's buffer
+/// pale blue, unknown grey, candidates from dark blue (low S_p) to yellow (high), gaps
+/// red, the path magenta and the next station green.
+///
+/// # Errors
+/// When GDAL cannot write the file.
+pub fn write_score_png(path: &Path, out: &Outcome, thresholds: Thresholds) -> Result<()> {
+    let g = &out.grid;
+    let (lo, hi) = out
+        .scores
+        .iter()
+        .filter(|s| !s.is_nan())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &s| {
+            (a.min(s), b.max(s))
+        });
+    let span = (hi - lo).max(f64::MIN_POSITIVE);
+    let mut colour: Vec<[u8; 3]> = (0..g.log_odds.len())
+        .map(|i| {
+            if !out.scores[i].is_nan() {
+                return ramp((out.scores[i] - lo) / span);
+            }
+            match g.classify(i, thresholds.occupied, thresholds.free) {
+                Occupancy::Occupied => OCCUPIED,
+                Occupancy::Unknown => UNKNOWN,
+                Occupancy::Free if out.accessible[i] => FREE,
+                Occupancy::Free => BUFFER,
+            }
+        })
+        .collect();
+    let mut paint = |p: &Point2<f64>, c: [u8; 3]| {
+        if let Some(i) = g.cell_of(p.x, p.y) {
+            colour[i] = c;
+        }
+    };
+    for w in out.path.windows(2) {
+        let steps = ((w[1] - w[0]).norm() / (0.5 * g.resolution))
+            .ceil()
+            .max(1.0) as usize;
+        for k in 0..=steps {
+            paint(
+                &(w[0] + (w[1] - w[0]) * (k as f64 / steps as f64)),
+                OPEN_PATH,
+            );
+        }
+    }
+    for gp in &out.gaps {
+        paint(&gp.position, GAP);
+    }
+    if let Some(c) = out.next() {
+        for dx in [-1.0, 0.0, 1.0] {
+            for dy in [-1.0, 0.0, 1.0] {
+                let d = Vector2::new(dx, dy) * g.resolution;
+                paint(&(c.position + d), NEXT);
+            }
+        }
+    }
+    write_rgb_png(path, g, &colour)
+}
