@@ -125,14 +125,18 @@ mod tests {
     fn the_best_cell_sees_the_most_gaps() {
         let (g, travel) = setup();
         // Three gaps on the floor's south edge looking north, one on the west edge looking
-        // east: no cell sees all four, the best cell sees the three.
+        // east, each visible beyond its normal only: no cell sees all four, the best cell
+        // sees the three.
         let gaps = vec![
             gap(3.0, 0.5, (1.0, 0.0), (0.0, 1.0), 0),
             gap(4.0, 0.5, (1.0, 0.0), (0.0, 1.0), 1),
             gap(5.0, 0.5, (1.0, 0.0), (0.0, 1.0), 2),
             gap(0.5, 9.0, (0.0, 1.0), (1.0, 0.0), 3),
         ];
-        let p = Params::default();
+        let p = Params {
+            both_sides: false,
+            ..Params::default()
+        };
         let areas: Vec<Area> = gaps.iter().map(|g| Area::new(g, &[], 0.0, &p)).collect();
         let m = map(&g, &travel, &gaps, &areas, &[], &p);
         let ranked = m.ranked(&g, &travel);

@@ -144,7 +144,10 @@ mod tests {
 
     #[test]
     fn the_open_sector_is_the_ring_between_the_angles_on_the_gap_side() {
-        let p = Params::default();
+        let p = Params {
+            both_sides: false,
+            ..Params::default()
+        };
         let a = Area::new(&gap(), &[], 0.0, &p);
         assert!(a.contains(&at(30.0, 3.0)));
         assert!(a.contains(&at(6.0, 0.31)) && a.contains(&at(59.0, 7.49)));
@@ -157,6 +160,10 @@ mod tests {
             "the side the fragment was seen from"
         );
         assert!(!a.contains(&at(150.0, 3.0)), "behind the wall");
+        let both = Area::new(&gap(), &[], 0.0, &Params::default());
+        assert!(both.contains(&at(-30.0, 3.0)) && both.contains(&at(30.0, 3.0)));
+        assert!(!both.contains(&at(-4.0, 3.0)) && !both.contains(&at(-61.0, 3.0)));
+        assert!(!both.contains(&at(-150.0, 3.0)), "behind the wall");
     }
 
     #[test]
@@ -169,6 +176,9 @@ mod tests {
         assert!(!a.contains(&at(25.0, 3.0)), "behind it");
         assert!(a.contains(&at(45.0, 5.0)), "beside it");
         assert!(a.contains(&at(10.0, 5.0)), "beside it, nearer the normal");
+        // Firmly inside: off the zones whose neighbours the segment cuts.
+        assert!(a.contains(&at(40.0, 5.0)) && !a.contains_firmly(&at(37.5, 5.0)));
+        assert!(a.contains_firmly(&at(45.0, 5.0)) && a.contains_firmly(&at(25.0, 1.0)));
     }
 
     #[test]
