@@ -13,6 +13,7 @@ mod georef;
 mod info;
 mod ingest;
 mod mcap_io;
+mod plan;
 mod register;
 mod register_methods;
 mod ros;

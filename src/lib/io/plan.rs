@@ -12,12 +12,20 @@ use nalgebra::{Point2, Vector2};
 use serde_json::{Map, Value as Json, json};
 use std::path::Path;
 
-fn xy(p: &Point2<f64>) -> Json {
-    json!([p.x, p.y])
+/// `x` rounded to `digits` decimals: cell centres print as 1.05, not 1.0499999999999998.
+fn round(x: f64, digits: i32) -> f64 {
+    let scale = 10f64.powi(digits);
+    (x * scale).round() / scale
 }
 
+/// A position to 0.1 mm.
+fn xy(p: &Point2<f64>) -> Json {
+    json!([round(p.x, 4), round(p.y, 4)])
+}
+
+/// A unit vector to 1e-6.
 fn vector(v: &Vector2<f64>) -> Json {
-    json!([v.x, v.y])
+    json!([round(v.x, 6), round(v.y, 6)])
 }
 
 fn feature(geometry: Json, properties: Json) -> Json {
