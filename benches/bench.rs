@@ -9,6 +9,7 @@ mod formats;
 mod grid;
 mod harness;
 mod ingest;
+mod plan;
 mod register;
 mod simulate;
 
@@ -27,6 +28,7 @@ fn main() {
         ("register::plicp", register::plicp),
         ("ingest", ingest::intel_per_scan),
         ("grid", grid::interior),
+        ("plan", plan::step),
         ("capture::scan", capture::scan),
     ];
     println!(

@@ -47,6 +47,12 @@ pub struct Found {
 /// Farther than this from its own segment's line a beam is no part of it, m.
 const ON_LINE: f64 = 0.05;
 
+/// Points at each end of a run that are always tested for contact with other runs.
+const END_POINTS: usize = 3;
+
+/// Of a run's other points, every this-many-th is tested.
+const UNION_STRIDE: usize = 8;
+
 /// Runs whose directions differ by more than 30° meet in a corner (cosine).
 const CORNER_COS: f64 = 0.866;
 
@@ -177,7 +183,16 @@ pub fn find(views: &[View<'_>], grid: &Grid, params: &Params) -> Found {
     let cloud = Cloud::new(&runs, params.d_gap);
     let mut parent: Vec<usize> = (0..runs.len()).collect();
     for (r, run) in runs.iter().enumerate() {
-        for p in &run.points {
+        // Runs meet at their ends or overlap along a stretch: the ends and every
+        // `UNION_STRIDE`-th point find every contact (and spare the bulk of the queries
+        // where many stations saw one wall).
+        let n = run.points.len();
+        let queried = run
+            .points
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| *k < END_POINTS || *k + END_POINTS >= n || k % UNION_STRIDE == 0);
+        for (_, p) in queried {
             for (s, _) in cloud.near(p, params.d_gap) {
                 if !run.same_side(&runs[s]) {
                     continue;

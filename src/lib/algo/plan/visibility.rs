@@ -61,6 +61,19 @@ impl Area {
         } else {
             &[1.0]
         };
+        // Every ray leaves on the normal's side and ends within d2: other segments cannot
+        // cut it.
+        let near: Vec<Segment> = segments
+            .iter()
+            .filter(|s| {
+                let (a, b) = (s.0 - gap.position, s.1 - gap.position);
+                let e = b - a;
+                let t = (-a.dot(&e) / e.norm_squared().max(1e-18)).clamp(0.0, 1.0);
+                (a.dot(&gap.normal) > 0.0 || b.dot(&gap.normal) > 0.0)
+                    && (a + e * t).norm() <= params.d2
+            })
+            .copied()
+            .collect();
         let reach = sides
             .iter()
             .flat_map(|&side| (0..zones).map(move |j| (side, j)))
@@ -72,8 +85,7 @@ impl Area {
                 } else {
                     f64::INFINITY
                 };
-                segments
-                    .iter()
+                near.iter()
                     .filter_map(|s| hit(&gap.position, &d, s))
                     .fold(params.d2.min(density), f64::min)
             })
