@@ -270,9 +270,9 @@ fn bad_input_stops_with_a_message_and_exit_code_1() {
 
 /// Seed 001 §6: 93 stations and just over 160 m for its ≈ 150 m² interior. Our `interior/`
 /// world (15 × 10 m, five rooms and a corridor, radiators, a pillar and a cupboard) was
-/// explored from (0.8, 5) in 38 stations and 99 m at 95.5 % completeness when this test was
-/// written (stations every 25 cm over the whole floor reach 98.0 %: the back of the
-/// cupboard and the wall behind the radiators are out of sight).
+/// explored from (0.8, 5) in 36 stations and 76 m at 95.6 % completeness when this test was
+/// written, each room entered once (stations every 25 cm over the whole floor reach 98.0 %:
+/// the back of the cupboard and the wall behind the radiators are out of sight).
 #[test]
 fn exploring_the_interior_closes_its_gaps_in_fewer_stations_than_seed_001() {
     let dir = tempfile::tempdir().unwrap();

@@ -76,6 +76,9 @@ pub struct PlanArgs {
     /// Weight of the gap assignment distance.
     #[arg(long, default_value_t = Params::default().f3)]
     pub f3: f64,
+    /// Area of visibility beyond the gap's normal only, as seed 001 (default: both sides).
+    #[arg(long)]
+    pub one_sided: bool,
     /// Tries after which a gap is given up.
     #[arg(long, default_value_t = Params::default().v_counter)]
     pub v_counter: u32,
@@ -106,6 +109,7 @@ impl PlanArgs {
             f2: self.f2,
             f3: self.f3,
             v_counter: self.v_counter,
+            both_sides: !self.one_sided,
             candidates: self.candidates,
             ..Params::default()
         }
@@ -216,20 +220,26 @@ fn run_explore(
     if let Some(png) = &args.png {
         write_score_png(Path::new(png), &e.last, params.plan.thresholds)?;
     }
-    println!("stations      {}", e.visits.len());
-    println!("path length   {:.1} m", e.path_length);
-    println!(
-        "completeness  {:.2} % of {:.1} m of wall at ≤ {} m point spacing",
+    let report = format!(
+        "stations      {}\n\
+         path length   {:.1} m\n\
+         completeness  {:.2} % of {:.1} m of wall faces at ≤ {} m point spacing\n\
+         gaps left     {} open, {} given up\n\
+         time          {:.2} s\n",
+        e.visits.len(),
+        e.path_length,
         100.0 * e.completeness.share(),
         e.completeness.wall_length,
-        params.plan.d_gap
-    );
-    println!(
-        "gaps left     {} open, {} given up",
+        params.plan.d_gap,
         e.last.open_gaps(),
-        e.last.gaps.len() - e.last.open_gaps()
+        e.last.gaps.len() - e.last.open_gaps(),
+        elapsed.as_secs_f64()
     );
-    println!("time          {:.2} s", elapsed.as_secs_f64());
+    use std::io::Write;
+    std::io::stdout()
+        .lock()
+        .write_all(report.as_bytes())
+        .map_err(|e| stopgo::Error::io("<stdout>", e))?;
     if e.capped {
         ctx.warn(&format!(
             "plan: stopped at --max-stations {} with gaps left",

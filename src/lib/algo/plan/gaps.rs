@@ -204,13 +204,15 @@ pub fn find(views: &[View<'_>], grid: &Grid, params: &Params) -> Found {
             }
         }
     }
+    // Fragments numbered in the order of their first run.
     let mut fragment_of = HashMap::new();
-    let mut fragment = vec![0; runs.len()];
-    for r in 0..runs.len() {
-        let root = root(&mut parent, r);
-        let next = fragment_of.len();
-        fragment[r] = *fragment_of.entry(root).or_insert(next);
-    }
+    let fragment: Vec<usize> = (0..runs.len())
+        .map(|r| {
+            let root = root(&mut parent, r);
+            let next = fragment_of.len();
+            *fragment_of.entry(root).or_insert(next)
+        })
+        .collect();
     let mut gaps: Vec<Gap> = Vec::new();
     for (r, run) in runs.iter().enumerate() {
         let ends = [

@@ -94,7 +94,7 @@ impl Default for Params {
             d2: 7.5,
             zone: 1f64.to_radians(),
             both_sides: true,
-            f0: 200.0,
+            f0: 50.0,
             f1: 1.3,
             f2: 1.0,
             f3: 0.6,
