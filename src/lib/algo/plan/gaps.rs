@@ -258,16 +258,15 @@ pub fn find(views: &[View<'_>], grid: &Grid, params: &Params) -> Found {
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
+mod tests {
     use super::*;
     use crate::algo::features;
-    use crate::algo::grid::{self, StationScan};
     use crate::algo::simulate::laser::LaserModel;
     use crate::algo::simulate::world::{Wall, World};
     use crate::model::{Features, Scan, pose2};
 
     /// The noise-free scan and features of `world` from `pose`.
-    pub fn observe(world: &World, x: f64, y: f64) -> (crate::model::Pose2, Scan, Features) {
+    fn observe(world: &World, x: f64, y: f64) -> (crate::model::Pose2, Scan, Features) {
         let laser = LaserModel::preset("bosch-3600").unwrap();
         let pose = pose2(x, y, 0.0);
         let ranges: Vec<f64> = world
@@ -280,19 +279,20 @@ pub(crate) mod tests {
         (pose, scan, f)
     }
 
-    pub fn grid_of(views: &[View<'_>], params: &Params) -> Grid {
-        let scans: Vec<StationScan<'_>> = views
-            .iter()
-            .map(|v| StationScan {
-                pose: v.pose,
-                scan: v.scan,
-            })
-            .collect();
-        let p = grid::Params {
-            resolution: params.resolution,
-            ..grid::Params::default()
-        };
-        grid::build(&scans, &p).unwrap().grid
+    /// The gaps of one noise-free station of `world` at (x, y), default parameters.
+    fn gaps_seen(world: &World, x: f64, y: f64) -> Found {
+        let (pose, scan, f) = observe(world, x, y);
+        let views = [View {
+            pose,
+            scan: &scan,
+            features: &f,
+        }];
+        let params = Params::default();
+        find(
+            &views,
+            &super::super::occupancy(&views, &params).unwrap(),
+            &params,
+        )
     }
 
     fn wall(a: (f64, f64), b: (f64, f64)) -> Wall {
@@ -310,14 +310,7 @@ pub(crate) mod tests {
             walls: vec![wall((0.0, 0.0), (6.0, 0.0)), wall((2.8, 1.0), (3.2, 1.0))],
             ..World::default()
         };
-        let (pose, scan, f) = observe(&world, 3.0, 2.0);
-        let views = [View {
-            pose,
-            scan: &scan,
-            features: &f,
-        }];
-        let params = Params::default();
-        let found = find(&views, &grid_of(&views, &params), &params);
+        let found = gaps_seen(&world, 3.0, 2.0);
         let on_wall: Vec<&Gap> = found
             .gaps
             .iter()
@@ -350,20 +343,51 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn the_other_face_of_a_thin_wall_does_not_close_a_gap() {
+        // The wall y = 0 seen whole from (3, 2), and from (3, −2) past a screen at y = −1
+        // that hides its south face from x ≈ 2.6 to 3.4: the north face's points there
+        // do not close the south face's gaps.
+        let world = World {
+            walls: vec![wall((0.0, 0.0), (6.0, 0.0)), wall((2.8, -1.0), (3.2, -1.0))],
+            ..World::default()
+        };
+        let seen: Vec<_> = [(3.0, 2.0), (3.0, -2.0)]
+            .iter()
+            .map(|&(x, y)| observe(&world, x, y))
+            .collect();
+        let views: Vec<View<'_>> = seen
+            .iter()
+            .map(|(pose, scan, f)| View {
+                pose: *pose,
+                scan,
+                features: f,
+            })
+            .collect();
+        let params = Params::default();
+        let found = find(
+            &views,
+            &super::super::occupancy(&views, &params).unwrap(),
+            &params,
+        );
+        let south: Vec<&Gap> = found
+            .gaps
+            .iter()
+            .filter(|g| g.position.y.abs() < 0.01 && (1.0..5.0).contains(&g.position.x))
+            .collect();
+        assert_eq!(south.len(), 2, "{:?}", found.gaps);
+        for g in south {
+            assert!((g.normal - Vector2::new(0.0, -1.0)).norm() < 1e-3, "{g:?}");
+        }
+    }
+
+    #[test]
     fn a_closed_room_seen_whole_has_no_gap() {
         let c = [(0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0), (0.0, 0.0)];
         let world = World {
             walls: c.windows(2).map(|w| wall(w[0], w[1])).collect(),
             ..World::default()
         };
-        let (pose, scan, f) = observe(&world, 2.0, 1.5);
-        let views = [View {
-            pose,
-            scan: &scan,
-            features: &f,
-        }];
-        let params = Params::default();
-        let found = find(&views, &grid_of(&views, &params), &params);
+        let found = gaps_seen(&world, 2.0, 1.5);
         assert!(found.gaps.is_empty(), "{:?}", found.gaps);
         assert_eq!(found.fragments, 1);
     }

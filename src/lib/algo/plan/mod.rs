@@ -216,21 +216,7 @@ impl Outcome {
 /// within reach (the trolley stands outside the mapped free space).
 pub fn plan(views: &[View<'_>], current: Point2<f64>, params: &Params) -> Result<Outcome> {
     params.check()?;
-    let scans: Vec<StationScan<'_>> = views
-        .iter()
-        .map(|v| StationScan {
-            pose: v.pose,
-            scan: v.scan,
-        })
-        .collect();
-    let grid = grid::build(
-        &scans,
-        &grid::Params {
-            resolution: params.resolution,
-            ..grid::Params::default()
-        },
-    )?
-    .grid;
+    let grid = occupancy(views, params)?;
     let found = gaps::find(views, &grid, params);
     let scanner_step = views
         .iter()
@@ -298,6 +284,25 @@ pub fn plan(views: &[View<'_>], current: Point2<f64>, params: &Params) -> Result
         path,
         path_length,
     })
+}
+
+/// The occupancy grid of `views` at the planner's resolution.
+///
+/// # Errors
+/// When no view has a valid beam.
+pub fn occupancy(views: &[View<'_>], params: &Params) -> Result<Grid> {
+    let scans: Vec<StationScan<'_>> = views
+        .iter()
+        .map(|v| StationScan {
+            pose: v.pose,
+            scan: v.scan,
+        })
+        .collect();
+    let p = grid::Params {
+        resolution: params.resolution,
+        ..grid::Params::default()
+    };
+    Ok(grid::build(&scans, &p)?.grid)
 }
 
 /// Centre of cell `i`.
