@@ -206,6 +206,18 @@ fn a_plan_is_the_same_byte_for_byte_on_any_number_of_threads() {
     let again = plan(dir.path(), &[]);
     assert_eq!(one, two);
     assert_eq!(one, again);
+    let piped = stopgo()
+        .arg("plan")
+        .arg(dir.path().join("survey.mcap"))
+        .args(["-o", "-"])
+        .output()
+        .unwrap();
+    assert!(piped.status.success());
+    assert_eq!(
+        String::from_utf8(piped.stdout).unwrap(),
+        one,
+        "-o - writes the same to stdout"
+    );
 }
 
 #[test]

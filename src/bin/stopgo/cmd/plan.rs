@@ -13,7 +13,6 @@ use stopgo::algo::plan::explore::{ExploreParams, explore};
 use stopgo::algo::plan::{self, Params, View};
 use stopgo::algo::simulate::laser::{LASER_PRESETS, LaserModel};
 use stopgo::io::mcap::{SurveyFile, topics};
-use stopgo::io::path::write_file_atomic;
 use stopgo::io::plan::{exploration_geojson, plan_geojson, write_score_png};
 use stopgo::io::world::read_world;
 use stopgo::io::{Input, Output};
@@ -34,7 +33,7 @@ pub struct PlanArgs {
     /// Survey file with `/stations`, `/poses` and `/features` (`-` for stdin).
     #[arg(default_value = "-", conflicts_with = "explore")]
     pub input: String,
-    /// Output GeoJSON.
+    /// Output GeoJSON (`-` for stdout; with --explore the report then goes to stderr).
     #[arg(short, long)]
     pub output: String,
     /// Also write the score map over the occupancy grid as a PNG.
@@ -117,13 +116,13 @@ impl PlanArgs {
 }
 
 pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
-    let output = Path::new(&args.output);
+    let output = Output::from_arg(&args.output);
     if let Some(world) = &args.explore {
-        return run_explore(ctx, &args, Path::new(world), output);
+        return run_explore(ctx, &args, Path::new(world), &output);
     }
     let input = Input::from_arg(&args.input);
     if let Input::Path(p) = &input {
-        Output::Path(output.to_path_buf()).check_not_input(&[p.as_path()])?;
+        output.check_not_input(&[p.as_path()])?;
     }
     let survey = SurveyFile::read(&input)?;
     let placed = Placed::read(&survey)?;
@@ -158,10 +157,7 @@ pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
     };
     let params = args.params();
     let out = plan::plan(&views, last.position(), &params)?;
-    write_file_atomic(
-        output,
-        plan_geojson(&out, placed.crs.as_deref())?.as_bytes(),
-    )?;
+    output.write_atomic(plan_geojson(&out, placed.crs.as_deref())?.as_bytes())?;
     if let Some(png) = &args.png {
         write_score_png(Path::new(png), &out, params.thresholds)?;
     }
@@ -197,9 +193,9 @@ fn run_explore(
     ctx: &Context,
     args: &PlanArgs,
     world_path: &Path,
-    output: &Path,
+    output: &Output,
 ) -> anyhow::Result<Outcome> {
-    Output::Path(output.to_path_buf()).check_not_input(&[world_path])?;
+    output.check_not_input(&[world_path])?;
     let world = read_world(world_path, None)?;
     let start = args.start.expect("clap requires --start with --explore");
     let laser = LaserModel::preset(&args.laser).expect("clap checks the preset");
@@ -213,10 +209,7 @@ fn run_explore(
     let t = Instant::now();
     let e = explore(&world, start, &params)?;
     let elapsed = t.elapsed();
-    write_file_atomic(
-        output,
-        exploration_geojson(&e, world.crs.as_deref())?.as_bytes(),
-    )?;
+    output.write_atomic(exploration_geojson(&e, world.crs.as_deref())?.as_bytes())?;
     if let Some(png) = &args.png {
         write_score_png(Path::new(png), &e.last, params.plan.thresholds)?;
     }
@@ -235,11 +228,11 @@ fn run_explore(
         e.last.gaps.len() - e.last.open_gaps(),
         elapsed.as_secs_f64()
     );
-    use std::io::Write;
-    std::io::stdout()
-        .lock()
-        .write_all(report.as_bytes())
-        .map_err(|e| stopgo::Error::io("<stdout>", e))?;
+    if *output == Output::Stdout {
+        eprint!("{report}");
+    } else {
+        Output::Stdout.write_atomic(report.as_bytes())?;
+    }
     if e.capped {
         ctx.warn(&format!(
             "plan: stopped at --max-stations {} with gaps left",
