@@ -23,14 +23,7 @@ pub fn step() {
             (s.pose, scan, f)
         })
         .collect();
-    let views: Vec<View<'_>> = observed
-        .iter()
-        .map(|(pose, scan, f)| View {
-            pose: *pose,
-            scan,
-            features: f,
-        })
-        .collect();
+    let views: Vec<View<'_>> = observed.iter().map(View::from).collect();
     let here = Point2::from(stations.last().unwrap().pose.translation.vector);
     let (t, out) = best_of(3, || plan(&views, here, &Params::default()).unwrap());
     report_time(

@@ -281,12 +281,8 @@ mod tests {
 
     /// The gaps of one noise-free station of `world` at (x, y), default parameters.
     fn gaps_seen(world: &World, x: f64, y: f64) -> Found {
-        let (pose, scan, f) = observe(world, x, y);
-        let views = [View {
-            pose,
-            scan: &scan,
-            features: &f,
-        }];
+        let seen = observe(world, x, y);
+        let views = [View::from(&seen)];
         let params = Params::default();
         find(
             &views,
@@ -355,14 +351,7 @@ mod tests {
             .iter()
             .map(|&(x, y)| observe(&world, x, y))
             .collect();
-        let views: Vec<View<'_>> = seen
-            .iter()
-            .map(|(pose, scan, f)| View {
-                pose: *pose,
-                scan,
-                features: f,
-            })
-            .collect();
+        let views: Vec<View<'_>> = seen.iter().map(View::from).collect();
         let params = Params::default();
         let found = find(
             &views,

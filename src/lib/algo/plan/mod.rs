@@ -141,6 +141,16 @@ pub struct View<'a> {
     pub features: &'a Features,
 }
 
+impl<'a> From<&'a (Pose2, Scan, Features)> for View<'a> {
+    fn from((pose, scan, features): &'a (Pose2, Scan, Features)) -> Self {
+        View {
+            pose: *pose,
+            scan,
+            features,
+        }
+    }
+}
+
 impl View<'_> {
     /// Where the scanner stood.
     pub fn position(&self) -> Point2<f64> {
