@@ -105,7 +105,16 @@ fn a_plan_names_the_next_station_its_path_and_the_gaps_with_their_counters() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("survey.mcap"), corridor_survey(true, true)).unwrap();
     let png = dir.path().join("score.png");
-    let text = plan(dir.path(), &["--png", png.to_str().unwrap()]);
+    let html = dir.path().join("view.html");
+    let text = plan(
+        dir.path(),
+        &[
+            "--png",
+            png.to_str().unwrap(),
+            "--html",
+            html.to_str().unwrap(),
+        ],
+    );
     let doc: Value = serde_json::from_str(&text).unwrap();
     assert_eq!(doc["type"], "FeatureCollection");
     assert!(doc["note"].as_str().unwrap().contains("local frame"));
@@ -195,6 +204,18 @@ fn a_plan_names_the_next_station_its_path_and_the_gaps_with_their_counters() {
     }
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    // The HTML view embeds the same picture and lists the next station first.
+    let page = std::fs::read_to_string(&html).unwrap();
+    use base64::Engine;
+    let embedded = base64::engine::general_purpose::STANDARD.encode(&bytes);
+    assert!(page.contains(&format!("data:image/png;base64,{embedded}")));
+    let first_row = format!("<tr><td>1</td><td>{:.2}</td><td>{:.2}</td>", to[0], to[1]);
+    assert!(page.contains(&first_row), "{first_row}");
+    let leftovers = std::fs::read_dir(dir.path()).unwrap().count();
+    assert_eq!(
+        leftovers, 4,
+        "survey, GeoJSON, PNG, HTML and no temporary file"
+    );
 }
 
 #[test]

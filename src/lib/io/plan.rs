@@ -3,11 +3,13 @@
 //! and a PNG of the score map over the occupancy grid.
 
 use super::export::{Frame, feature_collection};
+use super::path::{temporary_sibling, write_file_atomic};
 use super::raster::{Thresholds, write_rgb_png};
 use crate::algo::grid::Occupancy;
 use crate::algo::plan::explore::Exploration;
 use crate::algo::plan::{Candidate, Gap, Outcome};
-use crate::error::Result;
+use crate::error::{Error, Result};
+use base64::Engine;
 use nalgebra::{Point2, Vector2};
 use serde_json::{Map, Value as Json, json};
 use std::path::Path;
@@ -248,4 +250,57 @@ pub fn write_score_png(path: &Path, out: &Outcome, thresholds: Thresholds) -> Re
         }
     }
     write_rgb_png(path, g, &colour)
+}
+
+/// Pixels per grid cell in the HTML view.
+const HTML_SCALE: usize = 6;
+
+/// A self-contained HTML view of one plan step: the score map (as `write_score_png` draws
+/// it, embedded), its legend, and the ranked candidates.
+///
+/// # Errors
+/// When the picture or the page cannot be written; nothing is left at `path` then.
+pub fn write_html(path: &Path, out: &Outcome, thresholds: Thresholds) -> Result<()> {
+    let png = temporary_sibling(path).with_extension("png");
+    write_score_png(&png, out, thresholds)?;
+    let bytes = std::fs::read(&png).map_err(|e| Error::io(&png, e));
+    std::fs::remove_file(&png).map_err(|e| Error::io(&png, e))?;
+    let picture = base64::engine::general_purpose::STANDARD.encode(bytes?);
+    let g = &out.grid;
+    let mut rows = String::new();
+    for (k, c) in out.candidates.iter().enumerate() {
+        rows.push_str(&format!(
+            "<tr><td>{}</td><td>{:.2}</td><td>{:.2}</td><td>{:.1}</td><td>{}</td><td>{:.2}</td></tr>\n",
+            k + 1,
+            c.position.x,
+            c.position.y,
+            c.score,
+            c.gaps.len(),
+            c.travel
+        ));
+    }
+    let html = format!(
+        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>stopgo plan</title>\n\
+         <style>body{{font-family:sans-serif;margin:1.5em}}img{{image-rendering:pixelated;\
+         border:1px solid #999}}td,th{{padding:0 .6em;text-align:right}}</style></head><body>\n\
+         <h1>Next station</h1>\n<p>{} gaps, {} given up; path {:.2} m. Grid {} × {} cells of \
+         {} m, lower-left corner ({:.2}, {:.2}), north up.</p>\n\
+         <img width=\"{}\" height=\"{}\" alt=\"score map\" src=\"data:image/png;base64,{picture}\">\n\
+         <p>Occupied black, free white, within the trolley's radius of an obstacle or unknown \
+         space pale blue, unknown grey; candidates from dark blue (low S<sub>p</sub>) to yellow \
+         (high); gaps red, the path magenta, the next station green.</p>\n\
+         <table><tr><th>rank</th><th>x, m</th><th>y, m</th><th>S<sub>p</sub></th>\
+         <th>gaps seen</th><th>travel, m</th></tr>\n{rows}</table>\n</body></html>\n",
+        out.gaps.len(),
+        out.gaps.len() - out.open_gaps(),
+        out.path_length,
+        g.width,
+        g.height,
+        g.resolution,
+        g.origin[0],
+        g.origin[1],
+        g.width * HTML_SCALE,
+        g.height * HTML_SCALE,
+    );
+    write_file_atomic(path, html.as_bytes())
 }

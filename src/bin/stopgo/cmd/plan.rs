@@ -13,14 +13,14 @@ use stopgo::algo::plan::explore::{ExploreParams, explore};
 use stopgo::algo::plan::{self, Params, View};
 use stopgo::algo::simulate::laser::{LASER_PRESETS, LaserModel};
 use stopgo::io::mcap::{SurveyFile, topics};
-use stopgo::io::plan::{exploration_geojson, plan_geojson, write_score_png};
+use stopgo::io::plan::{exploration_geojson, plan_geojson, write_html, write_score_png};
 use stopgo::io::world::read_world;
 use stopgo::io::{Input, Output};
 use stopgo::model::Features;
 
 #[derive(Args)]
 #[command(after_help = "Examples:\n  \
-    stopgo plan adjusted.mcap -o next.geojson --png score.png\n  \
+    stopgo plan adjusted.mcap -o next.geojson --png score.png --html view.html\n  \
     stopgo plan --explore sample-data/interior/world.geojson --start 0.8,5 -o explored.geojson\n\n\
     The input needs /stations, /poses and /features (run `features`, `register`, `adjust`). \
     The trolley stands at the last station. The GeoJSON holds the next station (rank 1), \
@@ -39,6 +39,9 @@ pub struct PlanArgs {
     /// Also write the score map over the occupancy grid as a PNG.
     #[arg(long, value_name = "FILE.png")]
     pub png: Option<String>,
+    /// Also write a self-contained HTML view: the score map and the ranked candidates.
+    #[arg(long, value_name = "FILE.html")]
+    pub html: Option<String>,
     /// Explore this simulated world (GeoJSON walls) in a closed loop instead.
     #[arg(long, value_name = "WORLD.geojson", requires = "start")]
     pub explore: Option<String>,
@@ -161,6 +164,9 @@ pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
     if let Some(png) = &args.png {
         write_score_png(Path::new(png), &out, params.thresholds)?;
     }
+    if let Some(html) = &args.html {
+        write_html(Path::new(html), &out, params.thresholds)?;
+    }
     if !ctx.quiet {
         match out.next() {
             Some(c) => eprintln!(
@@ -212,6 +218,9 @@ fn run_explore(
     output.write_atomic(exploration_geojson(&e, world.crs.as_deref())?.as_bytes())?;
     if let Some(png) = &args.png {
         write_score_png(Path::new(png), &e.last, params.plan.thresholds)?;
+    }
+    if let Some(html) = &args.html {
+        write_html(Path::new(html), &e.last, params.plan.thresholds)?;
     }
     let report = format!(
         "stations      {}\n\
