@@ -80,7 +80,7 @@ DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-repor
 	grid.tif map.yaml grid.png walls.geojson walls.dxf stations.shp poses.csv
 
 demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f))) out/yard/georef-report.json \
-	out/interior/report.html out/yard/report.html
+	out/interior/report.html out/yard/report.html out/interior/next.geojson
 	@for s in $(DEMO); do echo "== out/$$s: $$(ls out/$$s | tr '\n' ' ')"; cat out/$$s/info.txt; echo; done
 	@for s in interior yard; do echo "== out/$$s/report.md"; cat out/$$s/report.md; echo; done
 
@@ -120,6 +120,11 @@ out/%/map.yaml: out/%/$$(call final,$$*) $(BIN)
 
 out/%/grid.png: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) grid $< -o $@
+
+# ---- plan: where the next station would close the interior's remaining gaps ----
+
+out/%/next.geojson out/%/score.png: out/%/adjusted.mcap $(BIN)
+	$(BIN) plan $< -o out/$*/next.geojson --png out/$*/score.png
 
 # ---- compare: the accuracy report (exit 3 = a tolerance exceeded, which stops the demo) ----
 
