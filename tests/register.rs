@@ -308,16 +308,48 @@ fn intel_consecutive_scans_without_prior() {
         quantiles(closures.iter().map(|x| x[0].hypot(x[1]) * 1e3).collect()),
         quantiles(closures.iter().map(|x| x[2].abs().to_degrees()).collect())
     );
+    // Whose noise is it? An error n of one pose (the log's, or a scan's own distortion)
+    // enters the pair before it as +n and the pair after it as −n, so the heading errors of
+    // adjacent pairs correlate at ρ = −var(n) / (2·var(n) + var(m)), where m is the error
+    // of each match on its own: −2ρ is the share of the pose errors in the pairs' variance.
+    let heading: std::collections::BTreeMap<u32, f64> = e
+        .iter()
+        .zip(&consecutive)
+        .filter(|(x, _)| x.0[0].hypot(x.0[1]) < 0.15 && x.0[2].abs() < 3f64.to_radians())
+        .map(|(x, c)| (c.from, x.0[2]))
+        .collect();
+    let adjacent: Vec<(f64, f64)> = heading
+        .iter()
+        .filter_map(|(k, a)| Some((*a, *heading.get(&(k + 1))?)))
+        .collect();
+    let n = adjacent.len() as f64;
+    let (ma, mb) = adjacent
+        .iter()
+        .fold((0.0, 0.0), |(sa, sb), (a, b)| (sa + a / n, sb + b / n));
+    let mean = |f: &dyn Fn(&(f64, f64)) -> f64| adjacent.iter().map(f).sum::<f64>() / n;
+    let rho = mean(&|(a, b)| (a - ma) * (b - mb))
+        / (mean(&|(a, _)| (a - ma).powi(2)) * mean(&|(_, b)| (b - mb).powi(2))).sqrt();
+    eprintln!(
+        "intel: heading errors of adjacent pairs correlate at {rho:.2} over {} pairs: {:.0} % of their variance is per pose, {:.0} % per match",
+        adjacent.len(),
+        -200.0 * rho,
+        100.0 + 200.0 * rho
+    );
+    // Standard error of ρ over ~800 pairs is ~0.035: this is far from 0.
+    assert!(
+        rho < -0.15,
+        "the errors against the log are largely per pose, not per match: ρ = {rho:.2}"
+    );
     let mut bad: Vec<_> = e
         .iter()
         .zip(&consecutive)
         .filter(|(x, _)| !within(&x.0))
         .collect();
     bad.sort_by(|a, b| b.0.1.total_cmp(&a.0.1));
-    // The goal is 99 % (issue 6); this pins what the matchers reach today (71.0 %) so a
+    // The goal is 99 % (issue 6); this pins what the matchers reach today (71.1 %) so a
     // change that loses pairs shows. The misclosures above (median 4 mm, 0.05°) are a
-    // sixth of the errors against the log's poses (median 23 mm, 0.33°): 5 cm and 1° sit
-    // near the corrected log's own noise, and most misses are that, not wrong matches.
+    // sixth of the errors against the log's poses (median 23 mm, 0.33°), and over half of
+    // those errors' variance is per pose: 5 cm and 1° sit near the corrected log's own noise.
     assert!(
         good * 100 >= pairs * 68,
         "{good} of {pairs} pairs within 5 cm and 1°"
