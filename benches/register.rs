@@ -104,8 +104,30 @@ fn carmen_stations(path: &str) -> (Vec<stopgo::model::Station>, Vec<Option<Pose2
     (stations, poses)
 }
 
-/// `plicp` with a prior: a pair of 3600-beam stations of `interior/` (line extraction at
-/// every halving level included), and the Intel log's 909 consecutive pairs.
+/// Time to prepare `scans` as registration does (clusters, features at the first d_line,
+/// segments at the first `levels` d_line in all), best of `runs`, per scan.
+fn preparation(scans: &[&stopgo::model::Scan], sigma: f64, levels: u32, runs: usize) -> Duration {
+    use stopgo::algo::{features, register::Params};
+    let p = Params::default();
+    let fp = features::Params {
+        d_line: p.d_line,
+        ..p.features
+    };
+    let (t, _) = best_of(runs, || {
+        for scan in scans {
+            let c = features::Clustered::new(scan, sigma, &fp);
+            std::hint::black_box(c.features());
+            for k in 1..levels {
+                std::hint::black_box(c.lines(p.d_line / f64::from(1u32 << k)));
+            }
+        }
+    });
+    t / scans.len() as u32
+}
+
+/// `plicp` with a prior: a pair of 3600-beam stations of `interior/`, and the Intel log's
+/// 909 consecutive pairs. Each figure includes preparing the stations (line extraction);
+/// what that takes alone is printed beside it.
 pub fn plicp() {
     use stopgo::algo::register::{self, Params, Prior, prior};
     let root = env!("CARGO_MANIFEST_DIR");
@@ -113,8 +135,10 @@ pub fn plicp() {
         .num_threads(1)
         .build()
         .expect("pool");
-    let no_loops = Params {
+    // Consecutive pairs only: what the issue's figures are stated for.
+    let consecutive = Params {
         loop_distance: 0.0,
+        skip_one: false,
         ..Params::default()
     };
     // Two consecutive interior stations from the simulator, odometry-like prior.
@@ -152,13 +176,16 @@ pub fn plicp() {
             }
         })
         .collect();
+    let scans = |stations: &[stopgo::model::Station]| -> Vec<stopgo::model::Scan> {
+        stations.iter().filter_map(|s| s.scan.clone()).collect()
+    };
     let guess = poses[0].inverse() * poses[1] * pose2(0.02, -0.01, 0.005);
     let p = Params {
         range_sigma: 0.002,
-        ..no_loops.clone()
+        ..consecutive.clone()
     };
     let (t, out) = pool.install(|| {
-        best_of(5, || {
+        best_of(20, || {
             register::register(
                 &stations,
                 |_, _| Prior {
@@ -171,40 +198,45 @@ pub fn plicp() {
         })
     });
     assert_eq!(out.constraints.len(), 1, "the pair registers");
+    // The pair reaches d_area 12.5 mm (4 σ of 2 mm stops the next): three d_line levels.
+    let pair_scans = scans(&stations);
+    let refs: Vec<&stopgo::model::Scan> = pair_scans.iter().collect();
+    let prep = pool.install(|| preparation(&refs, 0.002, 3, 20));
+    println!(
+        "register: plicp 3600-beam pair: preparing a station {:.3} ms (3 d_line levels), matching alone {:.3} ms",
+        prep.as_secs_f64() * 1e3,
+        t.saturating_sub(prep * 2).as_secs_f64() * 1e3
+    );
     report_time(
-        "register: plicp, 2 × 3600 beams with a prior (1 core)",
+        "register: plicp, 2 × 3600 beams with a prior, both stations prepared (1 core)",
         t,
         Duration::from_millis(1),
     );
     let (stations, guesses) = carmen_stations(&format!(
         "{root}/sample-data/real/carmen/intel-corrected.log.gz"
     ));
-    let p = Params {
-        range_sigma: 0.01,
-        ..no_loops
+    let odometry = |i: usize, j: usize| {
+        let pose = prior::relative(&guesses, i, j).unwrap_or_else(Pose2::identity);
+        Prior {
+            covariance: prior::odometry_covariance(&pose),
+            pose,
+            source: "odometry",
+        }
     };
-    let (t, out) = pool.install(|| {
-        best_of(2, || {
-            register::register(
-                &stations,
-                |i, j| {
-                    let pose = prior::relative(&guesses, i, j).unwrap_or_else(Pose2::identity);
-                    Prior {
-                        covariance: prior::odometry_covariance(&pose),
-                        pose,
-                        source: "odometry",
-                    }
-                },
-                &p,
-            )
-        })
-    });
-    let per_pair = t / (stations.len() as u32 - 1);
+    let intel = |skip_one: bool| {
+        let p = Params {
+            range_sigma: 0.01,
+            skip_one,
+            ..consecutive.clone()
+        };
+        pool.install(|| best_of(3, || register::register(&stations, odometry, &p)))
+    };
+    let (t, out) = intel(false);
+    let pairs = stations.len() as u32 - 1;
     // Accuracy against the log's corrected poses, so that speed is not bought with it.
     let close = out
         .constraints
         .iter()
-        .filter(|c| c.to == c.from + 1)
         .filter(|c| {
             let truth = prior::relative(&guesses, c.from as usize, c.to as usize).expect("pose");
             let [x, y, t] = xyt(&truth);
@@ -212,17 +244,35 @@ pub fn plicp() {
         })
         .count();
     println!(
-        "register: Intel with prior, {close} of {} consecutive pairs within 5 cm and 1° of the corrected log",
-        stations.len() - 1
+        "register: Intel with prior, {close} of {pairs} consecutive pairs within 5 cm and 1° of the corrected log"
+    );
+    // Intel's 1 cm σ stops every pair at the first level: one d_line level.
+    let intel_scans = scans(&stations);
+    let refs: Vec<&stopgo::model::Scan> = intel_scans.iter().collect();
+    let prep = pool.install(|| preparation(&refs, 0.01, 1, 3));
+    let per_pair = t / pairs;
+    println!(
+        "register: Intel: preparing a station {:.4} ms, matching alone {:.4} ms a consecutive pair",
+        prep.as_secs_f64() * 1e3,
+        per_pair.saturating_sub(prep).as_secs_f64() * 1e3
     );
     // Reference: the C implementation of PLICP (csm) took about 0.5 ms a pair here; the
     // issue asks for 5× faster.
     report_time(
         &format!(
-            "register: Intel, 909 pairs with prior, per pair ({} kept, 1 core)",
+            "register: Intel, {pairs} consecutive pairs with prior, stations prepared, per pair ({} kept, 1 core)",
             out.constraints.len()
         ),
         per_pair,
         Duration::from_micros(100),
+    );
+    // The default also matches every skip-one pair (i → i + 2).
+    let (t, out) = intel(true);
+    let matches = 2 * pairs - 1;
+    println!(
+        "register: Intel with the skip-one pairs, {matches} matches: {:.4} ms a match, {:.4} ms a consecutive pair ({} kept)",
+        (t / matches).as_secs_f64() * 1e3,
+        (t / pairs).as_secs_f64() * 1e3,
+        out.constraints.len()
     );
 }

@@ -11,9 +11,9 @@ mod corners;
 mod lines;
 mod poles;
 
-use clusters::Beam;
+pub use clusters::Beam;
 
-use crate::model::{Features, Scan, Station};
+use crate::model::{Features, JumpEdge, LineSegment, Pole, Scan, Station};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -83,33 +83,87 @@ pub const DEFAULT_RANGE_SIGMA: f64 = 0.002;
 /// the scan has no per-beam `range_sigma`. The record's station is 0 and its time the
 /// scan's; [`extract_stations`] sets both.
 pub fn extract(scan: &Scan, range_sigma_default: f64, params: &Params) -> Features {
-    let beams = clusters::beams(scan, range_sigma_default);
-    let split = clusters::split(&beams, scan, params);
-    let mut out = Features {
-        stamp_ns: scan.stamp_ns,
-        station: 0,
-        jump_edges: split.jump_edges,
-        lines: Vec::new(),
-        corners: Vec::new(),
-        poles: Vec::new(),
-    };
-    for cluster in &split.clusters {
-        let points = cluster.beams(&beams);
-        // A closed contour surrounds the sensor, so it is no pole.
-        if let Some(pole) = (!cluster.closed)
-            .then(|| poles::fit(&points, params))
-            .flatten()
-        {
-            out.poles.push(pole);
-            continue;
+    Clustered::new(scan, range_sigma_default, params).features()
+}
+
+/// A scan's beams split into clusters and its poles fitted, kept so that line segments at
+/// several d_line reuse them: registration halves d_line level by level, and the beams,
+/// clusters and poles (none of which depend on d_line) cost as much as the lines.
+pub struct Clustered {
+    stamp_ns: u64,
+    params: Params,
+    beams: Vec<Beam>,
+    jump_edges: Vec<JumpEdge>,
+    /// Each cluster's beams in scan order, whether it is closed, and its pole if it is one.
+    clusters: Vec<(Vec<Beam>, bool, Option<Pole>)>,
+}
+
+impl Clustered {
+    pub fn new(scan: &Scan, range_sigma_default: f64, params: &Params) -> Self {
+        let beams = clusters::beams(scan, range_sigma_default);
+        let split = clusters::split(&beams, scan, params);
+        let clusters = split
+            .clusters
+            .iter()
+            .map(|cluster| {
+                let points = cluster.beams(&beams);
+                // A closed contour surrounds the sensor, so it is no pole.
+                let pole = (!cluster.closed)
+                    .then(|| poles::fit(&points, params))
+                    .flatten();
+                (points, cluster.closed, pole)
+            })
+            .collect();
+        Clustered {
+            stamp_ns: scan.stamp_ns,
+            params: params.clone(),
+            beams,
+            jump_edges: split.jump_edges,
+            clusters,
         }
-        let first = out.lines.len();
-        out.lines
-            .extend(lines::extract(&points, cluster.closed, params));
-        out.corners
-            .extend(corners::between(&out.lines, first, cluster.closed, params));
     }
-    out
+
+    /// The scan's valid beams in beam order.
+    pub fn beams(&self) -> &[Beam] {
+        &self.beams
+    }
+
+    /// All the features at the extractor's own d_line.
+    pub fn features(&self) -> Features {
+        let mut out = Features {
+            stamp_ns: self.stamp_ns,
+            station: 0,
+            jump_edges: self.jump_edges.clone(),
+            lines: Vec::new(),
+            corners: Vec::new(),
+            poles: Vec::new(),
+        };
+        for (points, closed, pole) in &self.clusters {
+            if let Some(pole) = pole {
+                out.poles.push(pole.clone());
+                continue;
+            }
+            let first = out.lines.len();
+            out.lines
+                .extend(lines::extract(points, *closed, &self.params));
+            out.corners
+                .extend(corners::between(&out.lines, first, *closed, &self.params));
+        }
+        out
+    }
+
+    /// Only the line segments, split at `d_line` instead of the extractor's own.
+    pub fn lines(&self, d_line: f64) -> Vec<LineSegment> {
+        let params = Params {
+            d_line,
+            ..self.params.clone()
+        };
+        self.clusters
+            .iter()
+            .filter(|(_, _, pole)| pole.is_none())
+            .flat_map(|(points, closed, _)| lines::extract(points, *closed, &params))
+            .collect()
+    }
 }
 
 /// What [`extract_stations`] found.

@@ -10,7 +10,7 @@ pub mod prior;
 use crate::algo::features;
 use crate::model::pose::mat3_to_array as mat3;
 use crate::model::wrap_angle;
-use crate::model::{Constraint, LineSegment, Pose2, Scan, Station, xyt};
+use crate::model::{Constraint, LineSegment, Pose2, Station, xyt};
 use nalgebra::{Matrix3, Point2, Vector2, Vector3};
 use plicp::{LevelParams, Match, ScanPoint, Side, Weighting, match_level, orientation_spread};
 use rayon::prelude::*;
@@ -79,6 +79,9 @@ pub struct Params {
     /// certain (position σ, m): a vaguer prior lets repeated structure (parallel walls,
     /// door rows) pull the match into a false minimum that fits as well as the true one.
     pub loop_max_sigma: f64,
+    /// Skip-one pairs (i → i + 2) are tried whatever their distance and certainty: they
+    /// bridge a consecutive pair that failed. Off, they are tried as any other loop pair.
+    pub skip_one: bool,
     /// Huber threshold of the distances, in σ.
     pub huber_k: Option<f64>,
     /// Line extraction (d_line is overridden per level).
@@ -109,6 +112,7 @@ impl Default for Params {
             loop_distance: 5.0,
             loop_partners: 4,
             loop_max_sigma: 0.05,
+            skip_one: true,
             huber_k: Some(2.0),
             features: features::Params::default(),
         }
@@ -214,15 +218,16 @@ pub struct Outcome {
 }
 
 /// What registration needs of one station, computed once.
-struct Prepared<'a> {
+struct Prepared {
     id: u32,
     stamp_ns: u64,
-    scan: &'a Scan,
     points: Vec<ScanPoint>,
     /// Every 8th point, for the coarse levels.
     sparse: Vec<ScanPoint>,
     /// The features at the first d_line: its segments, corners, jump edges and poles.
     features: crate::model::Features,
+    /// The scan's clusters, from which the finer levels' segments are split.
+    clustered: features::Clustered,
     /// Segments extracted with d_line halved 1, 2, … times, once a pair first reaches that
     /// level: a noisy scanner's pairs stop before d_area cuts into the noise, and extracting
     /// every level up front cost as much as the matching.
@@ -231,45 +236,35 @@ struct Prepared<'a> {
     sigma: f64,
 }
 
-/// The features of `scan` with d_line halved `k` times.
-fn features_at(scan: &Scan, k: u32, p: &Params) -> crate::model::Features {
-    let fp = features::Params {
-        d_line: p.d_line / f64::from(1u32 << k),
-        ..p.features.clone()
-    };
-    features::extract(scan, p.range_sigma, &fp)
-}
-
-impl Prepared<'_> {
+impl Prepared {
     /// The segments extracted with d_line halved `k` times.
     fn lines(&self, k: u32, p: &Params) -> &[LineSegment] {
         match k {
             0 => &self.features.lines,
-            _ => self.finer[k as usize - 1].get_or_init(|| features_at(self.scan, k, p).lines),
+            _ => self.finer[k as usize - 1]
+                .get_or_init(|| self.clustered.lines(p.d_line / f64::from(1u32 << k))),
         }
     }
 }
 
-fn prepare<'a>(station: &'a Station, p: &Params) -> Option<Prepared<'a>> {
+fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
     let scan = station.scan.as_ref()?;
-    let points: Vec<ScanPoint> = scan
-        .points()
-        .map(|(i, q)| {
-            let sigma = scan
-                .range_sigma
-                .get(i)
-                .map(|&s| f64::from(s))
-                .filter(|s| *s > 0.0)
-                .unwrap_or(p.range_sigma);
-            let (s, c) = scan.bearing(i).sin_cos();
-            ScanPoint {
-                p: q,
-                var_range: sigma * sigma,
-                beam: Vector2::new(c, s),
-            }
+    let fp = features::Params {
+        d_line: p.d_line,
+        ..p.features.clone()
+    };
+    let clustered = features::Clustered::new(scan, p.range_sigma, &fp);
+    // The extractor's beams carry the σ rule and the directions already.
+    let points: Vec<ScanPoint> = clustered
+        .beams()
+        .iter()
+        .map(|b| ScanPoint {
+            p: Point2::new(b.x, b.y),
+            var_range: b.sigma * b.sigma,
+            beam: Vector2::new(b.ux, b.uy),
         })
         .collect();
-    let mut sigmas: Vec<f64> = points.iter().map(|q| q.var_range.sqrt()).collect();
+    let mut sigmas: Vec<f64> = clustered.beams().iter().map(|b| b.sigma).collect();
     sigmas.sort_by(f64::total_cmp);
     let sigma = sigmas
         .get(sigmas.len() / 2)
@@ -278,10 +273,10 @@ fn prepare<'a>(station: &'a Station, p: &Params) -> Option<Prepared<'a>> {
     Some(Prepared {
         id: station.id,
         stamp_ns: station.start_ns,
-        scan,
         sparse: points.iter().step_by(8).copied().collect(),
         points,
-        features: features_at(scan, 0, p),
+        features: clustered.features(),
+        clustered,
         finer: (0..p.halvings).map(|_| OnceLock::new()).collect(),
         sigma,
     })
@@ -593,7 +588,7 @@ pub fn register(
             .collect();
         near.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut partners: Vec<usize> = near.iter().take(p.loop_partners).map(|&(_, j)| j).collect();
-        if i + 2 < stations.len() && !partners.contains(&(i + 2)) {
+        if p.skip_one && i + 2 < stations.len() && !partners.contains(&(i + 2)) {
             partners.push(i + 2);
         }
         loops.extend(partners.into_iter().map(|j| (i, j)));
@@ -603,7 +598,7 @@ pub fn register(
         .map(|(i, j)| (i, j, chained(i, j)))
         // Skip-one pairs always: they bridge a consecutive pair that failed.
         .filter(|(i, j, c)| {
-            *j == i + 2 || (c.covariance[(0, 0)] + c.covariance[(1, 1)]).sqrt() <= p.loop_max_sigma
+            (p.skip_one && *j == i + 2) || (c.covariance[(0, 0)] + c.covariance[(1, 1)]).sqrt() <= p.loop_max_sigma
         })
         .collect();
     let results: Vec<(usize, usize, PairResult)> = loops
