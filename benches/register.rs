@@ -185,7 +185,7 @@ pub fn plicp() {
         ..consecutive.clone()
     };
     let (t, out) = pool.install(|| {
-        best_of(20, || {
+        best_of(100, || {
             register::register(
                 &stations,
                 |_, _| Prior {
@@ -201,7 +201,7 @@ pub fn plicp() {
     // The pair reaches d_area 12.5 mm (4 σ of 2 mm stops the next): three d_line levels.
     let pair_scans = scans(&stations);
     let refs: Vec<&stopgo::model::Scan> = pair_scans.iter().collect();
-    let prep = pool.install(|| preparation(&refs, 0.002, 3, 20));
+    let prep = pool.install(|| preparation(&refs, 0.002, 3, 100));
     println!(
         "register: plicp 3600-beam pair: preparing a station {:.3} ms (3 d_line levels), matching alone {:.3} ms",
         prep.as_secs_f64() * 1e3,
@@ -229,7 +229,7 @@ pub fn plicp() {
             skip_one,
             ..consecutive.clone()
         };
-        pool.install(|| best_of(3, || register::register(&stations, odometry, &p)))
+        pool.install(|| best_of(5, || register::register(&stations, odometry, &p)))
     };
     let (t, out) = intel(false);
     let pairs = stations.len() as u32 - 1;
@@ -249,7 +249,7 @@ pub fn plicp() {
     // Intel's 1 cm σ stops every pair at the first level: one d_line level.
     let intel_scans = scans(&stations);
     let refs: Vec<&stopgo::model::Scan> = intel_scans.iter().collect();
-    let prep = pool.install(|| preparation(&refs, 0.01, 1, 3));
+    let prep = pool.install(|| preparation(&refs, 0.01, 1, 10));
     let per_pair = t / pairs;
     println!(
         "register: Intel: preparing a station {:.4} ms, matching alone {:.4} ms a consecutive pair",

@@ -12,7 +12,9 @@ use crate::model::pose::mat3_to_array as mat3;
 use crate::model::wrap_angle;
 use crate::model::{Constraint, LineSegment, Pose2, Station, xyt};
 use nalgebra::{Matrix3, Point2, Vector2, Vector3};
-use plicp::{LevelParams, Match, ScanPoint, Side, Weighting, match_level, orientation_spread};
+use plicp::{
+    LevelParams, Match, ScanPoint, SegmentIndex, Side, Weighting, match_level, orientation_spread,
+};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::sync::OnceLock;
@@ -232,6 +234,11 @@ struct Prepared {
     /// level: a noisy scanner's pairs stop before d_area cuts into the noise, and extracting
     /// every level up front cost as much as the matching.
     finer: Vec<OnceLock<Vec<LineSegment>>>,
+    /// The first level's segments indexed for the coarse levels (at `coarse_d_area`), and
+    /// each level's for its own d_area: built when first needed, shared by all the pairs
+    /// the station is in.
+    coarse_index: OnceLock<Option<SegmentIndex>>,
+    indexes: Vec<OnceLock<Option<SegmentIndex>>>,
     /// Typical point σ, m.
     sigma: f64,
 }
@@ -245,6 +252,25 @@ impl Prepared {
                 .get_or_init(|| self.clustered.lines(p.d_line / f64::from(1u32 << k))),
         }
     }
+
+    /// The first level's segments for lookups within any coarse level's d_area.
+    fn coarse_index(&self, p: &Params) -> Option<&SegmentIndex> {
+        self.coarse_index
+            .get_or_init(|| {
+                SegmentIndex::new(&self.features.lines, p.min_segment_length, p.coarse_d_area)
+            })
+            .as_ref()
+    }
+
+    /// Level `k`'s segments for lookups within its d_area.
+    fn index(&self, k: u32, p: &Params) -> Option<&SegmentIndex> {
+        self.indexes[k as usize]
+            .get_or_init(|| {
+                let d_area = p.d_area / f64::from(1u32 << k);
+                SegmentIndex::new(self.lines(k, p), p.min_segment_length, d_area)
+            })
+            .as_ref()
+    }
 }
 
 fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
@@ -254,14 +280,20 @@ fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
         ..p.features.clone()
     };
     let clustered = features::Clustered::new(scan, p.range_sigma, &fp);
-    // The extractor's beams carry the σ rule and the directions already.
+    // The extractor's beams carry the σ rule. Their directions, rotated beam to beam, differ
+    // from each bearing's own sin_cos in the 14th digit, and that alone changed which of the
+    // interior survey's loop pairs register (443 constraints → 448): the matcher keeps the
+    // exact bearings, so its results stay those of the scan.
     let points: Vec<ScanPoint> = clustered
         .beams()
         .iter()
-        .map(|b| ScanPoint {
-            p: Point2::new(b.x, b.y),
-            var_range: b.sigma * b.sigma,
-            beam: Vector2::new(b.ux, b.uy),
+        .map(|b| {
+            let (s, c) = scan.bearing(b.index as usize).sin_cos();
+            ScanPoint {
+                p: Point2::new(b.range * c, b.range * s),
+                var_range: b.sigma * b.sigma,
+                beam: Vector2::new(c, s),
+            }
         })
         .collect();
     let mut sigmas: Vec<f64> = clustered.beams().iter().map(|b| b.sigma).collect();
@@ -278,6 +310,8 @@ fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
         features: clustered.features(),
         clustered,
         finer: (0..p.halvings).map(|_| OnceLock::new()).collect(),
+        coarse_index: OnceLock::new(),
+        indexes: (0..=p.halvings).map(|_| OnceLock::new()).collect(),
         sigma,
     })
 }
@@ -285,7 +319,6 @@ fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
 fn level(p: &Params, d_area: f64) -> LevelParams {
     LevelParams {
         d_area,
-        min_segment_length: p.min_segment_length,
         weighting: p.weighting,
         max_iterations: p.max_iterations,
         tolerance: p.tolerance,
@@ -307,12 +340,12 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
     while d > p.d_area * 1.001 {
         let coarse = [
             Side {
-                reference: &from.features.lines,
+                reference: from.coarse_index(p),
                 points: &to.sparse,
                 reverse: false,
             },
             Side {
-                reference: &to.features.lines,
+                reference: to.coarse_index(p),
                 points: &from.sparse,
                 reverse: true,
             },
@@ -335,8 +368,8 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
         if best.is_some() && d_area < 4.0 * to.sigma.max(from.sigma) {
             break;
         }
-        let (lines, to_lines) = (from.lines(k, p), to.lines(k, p));
-        let long: Vec<&LineSegment> = lines
+        let long: Vec<&LineSegment> = from
+            .lines(k, p)
             .iter()
             .filter(|l| l.length() >= p.min_segment_length)
             .collect();
@@ -346,12 +379,12 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
         }
         let sides = [
             Side {
-                reference: lines,
+                reference: from.index(k, p),
                 points: &to.points,
                 reverse: false,
             },
             Side {
-                reference: to_lines,
+                reference: to.index(k, p),
                 points: &from.points,
                 reverse: true,
             },

@@ -22,8 +22,6 @@ pub enum Weighting {
 pub struct LevelParams {
     /// Points further than this from every segment are not used, m.
     pub d_area: f64,
-    /// Only segments at least this long are matched against, m.
-    pub min_segment_length: f64,
     pub weighting: Weighting,
     /// Gauss-Newton iterations at most.
     pub max_iterations: u32,
@@ -66,8 +64,10 @@ pub struct Match {
 }
 
 /// A segment's geometry in the form the lookup needs, computed once per index.
-struct Segment<'a> {
-    line: &'a LineSegment,
+struct Segment {
+    r: f64,
+    /// Covariance of (α, r).
+    covariance: Matrix2<f64>,
     /// Unit normal (cos α, sin α).
     n: Vector2<f64>,
     start: Point2<f64>,
@@ -76,10 +76,15 @@ struct Segment<'a> {
     len: f64,
 }
 
-/// Segments prepared for fast lookup: a uniform grid over their d_area neighbourhood,
-/// each cell's candidates stored contiguously (`cells[starts[c]..starts[c + 1]]`).
-struct SegmentIndex<'a> {
-    segments: Vec<Segment<'a>>,
+/// The segments of one scan at least a minimum length, prepared for fast lookup within
+/// some d_area: a uniform grid over their d_area neighbourhood, each cell's candidates
+/// stored contiguously (`cells[starts[c]..starts[c + 1]]`). It serves any level of that
+/// d_area or less, so a station's index is built once for all the pairs it is in.
+pub struct SegmentIndex {
+    segments: Vec<Segment>,
+    /// The longest segment's length, m.
+    s_max: f64,
+    d_area: f64,
     origin: Point2<f64>,
     inv_cell: f64,
     cols: usize,
@@ -92,16 +97,20 @@ fn xy(p: &Xy) -> Point2<f64> {
     Point2::new(p.x, p.y)
 }
 
-impl<'a> SegmentIndex<'a> {
-    fn new(lines: Vec<&'a LineSegment>, d_area: f64) -> Self {
+impl SegmentIndex {
+    /// The index of `lines` at least `min_length` long for lookups within `d_area`; `None`
+    /// when no segment is that long.
+    pub fn new(lines: &[LineSegment], min_length: f64, d_area: f64) -> Option<Self> {
         let cell = (4.0 * d_area).clamp(0.25, 1.0);
         let segments: Vec<Segment> = lines
-            .into_iter()
+            .iter()
+            .filter(|l| l.length() >= min_length)
             .map(|line| {
                 let (a, b) = (xy(&line.start), xy(&line.end));
                 let len = (b - a).norm();
                 Segment {
-                    line,
+                    r: line.r,
+                    covariance: Matrix2::from_row_slice(&line.covariance),
                     n: Vector2::new(line.alpha.cos(), line.alpha.sin()),
                     start: a,
                     t: if len > 0.0 {
@@ -113,6 +122,10 @@ impl<'a> SegmentIndex<'a> {
                 }
             })
             .collect();
+        if segments.is_empty() {
+            return None;
+        }
+        let s_max = segments.iter().map(|s| s.len).fold(0.0, f64::max);
         let (mut lo, mut hi) = (
             Point2::new(f64::MAX, f64::MAX),
             Point2::new(f64::MIN, f64::MIN),
@@ -165,15 +178,17 @@ impl<'a> SegmentIndex<'a> {
             cells[next[c] as usize] = k;
             next[c] += 1;
         });
-        SegmentIndex {
+        Some(SegmentIndex {
             segments,
+            s_max,
+            d_area,
             origin,
             inv_cell: 1.0 / cell,
             cols,
             rows,
             starts,
             cells,
-        }
+        })
     }
 
     /// The nearest segment to `q` within `d_area` whose extent (padded by d_area) covers
@@ -189,7 +204,7 @@ impl<'a> SegmentIndex<'a> {
         let mut best: Option<(usize, f64)> = None;
         for &k in &self.cells[self.starts[c] as usize..self.starts[c + 1] as usize] {
             let s = &self.segments[k as usize];
-            let d = q.coords.dot(&s.n) - s.line.r;
+            let d = q.coords.dot(&s.n) - s.r;
             if d.abs() > d_area || best.is_some_and(|(_, b)| b.abs() <= d.abs()) {
                 continue;
             }
@@ -217,19 +232,21 @@ pub fn orientation_spread(lines: &[&LineSegment]) -> f64 {
 }
 
 /// One side of a symmetric match: points of one scan against the other's segments.
+#[derive(Clone, Copy)]
 pub struct Side<'a> {
-    pub reference: &'a [LineSegment],
+    /// The other scan's segments; `None` when it has none long enough.
+    pub reference: Option<&'a SegmentIndex>,
     pub points: &'a [ScanPoint],
     /// `false`: the new scan's points against the reference's segments; `true`: the
     /// reference's points against the new scan's segments (the pose maps new → reference).
     pub reverse: bool,
 }
 
+/// A side with segments to match against.
 struct Prepared<'a> {
-    index: SegmentIndex<'a>,
+    index: &'a SegmentIndex,
     points: &'a [ScanPoint],
     reverse: bool,
-    s_max: f64,
 }
 
 /// One perpendicular distance and what the adjustment needs of it.
@@ -274,7 +291,7 @@ fn for_each_term(sides: &[Prepared], pose: &Pose2, p: &LevelParams, mut f: impl 
                 let dq = Vector2::new(-s * sp.p.x - c * sp.p.y, c * sp.p.x - s * sp.p.y);
                 Vector3::new(n.x, n.y, n.dot(&dq))
             };
-            let w = weight(d, sp, &n, &beam, seg.len, side.s_max, p);
+            let w = weight(d, sp, &n, &beam, seg.len, side.index.s_max, p);
             let tangent = Vector2::new(-n.y, n.x);
             f(Term {
                 a,
@@ -331,17 +348,13 @@ pub fn match_level<'a>(
     let prepared: Vec<Prepared<'a>> = sides
         .iter()
         .filter_map(|side| {
-            let lines: Vec<&LineSegment> = side
-                .reference
-                .iter()
-                .filter(|l| l.length() >= p.min_segment_length)
-                .collect();
-            let s_max = lines.iter().map(|l| l.length()).fold(0.0, f64::max);
-            (!lines.is_empty()).then(|| Prepared {
-                index: SegmentIndex::new(lines, p.d_area),
+            let index = side.reference?;
+            // A smaller index would miss segments within reach.
+            assert!(index.d_area >= p.d_area, "index for a smaller d_area");
+            Some(Prepared {
+                index,
                 points: side.points,
                 reverse: side.reverse,
-                s_max,
             })
         })
         .collect();
@@ -506,8 +519,7 @@ fn statistics(
     let mut line_part = Matrix3::zeros();
     for (side, lines) in sides.iter().zip(&per_line) {
         for (k, m) in lines.iter().enumerate() {
-            let cov = Matrix2::from_row_slice(&side.index.segments[k].line.covariance);
-            line_part += m * cov * m.transpose();
+            line_part += m * side.index.segments[k].covariance * m.transpose();
         }
     }
     // The a-posteriori covariance s0²·(AᵀGA)⁻¹, plus what the reference segments' own
