@@ -297,11 +297,12 @@ fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
         })
         .collect();
     let mut sigmas: Vec<f64> = clustered.beams().iter().map(|b| b.sigma).collect();
-    sigmas.sort_by(f64::total_cmp);
-    let sigma = sigmas
-        .get(sigmas.len() / 2)
-        .copied()
-        .unwrap_or(p.range_sigma);
+    let middle = sigmas.len() / 2;
+    let sigma = if sigmas.is_empty() {
+        p.range_sigma
+    } else {
+        *sigmas.select_nth_unstable_by(middle, f64::total_cmp).1
+    };
     Some(Prepared {
         id: station.id,
         stamp_ns: station.start_ns,
@@ -324,6 +325,15 @@ fn level(p: &Params, d_area: f64) -> LevelParams {
         tolerance: p.tolerance,
         step_sigma: p.step_sigma,
         huber_k: p.huber_k,
+    }
+}
+
+/// A pre-matching level's parameters: it stops at a step below `coarse_tolerance` of its
+/// d_area, which brings the pose well within the next level's reach.
+fn rough(p: &Params, d_area: f64) -> LevelParams {
+    LevelParams {
+        tolerance: p.tolerance.max(p.coarse_tolerance * d_area),
+        ..level(p, d_area)
     }
 }
 
@@ -350,33 +360,24 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
                 reverse: true,
             },
         ];
-        // Pre-matching only has to bring the pose within the next level's reach.
-        let rough = LevelParams {
-            tolerance: p.tolerance.max(p.coarse_tolerance * d),
-            ..level(p, d)
-        };
-        match match_level(&coarse, &pose, anchor, &rough) {
+        match match_level(&coarse, &pose, anchor, &rough(p, d)) {
             Some(m) => pose = m.pose,
             None => return Err(format!("no overlap within {d} m of the prior")),
         }
         d *= 0.5;
     }
-    let mut best: Option<plicp::Solved> = None;
-    for k in 0..=p.halvings {
-        let d_area = p.d_area / f64::from(1u32 << k);
-        // Stop before the thresholds cut into the noise or leave a direction unfixed.
-        if best.is_some() && d_area < 4.0 * to.sigma.max(from.sigma) {
-            break;
-        }
+    let d_area = |k: u32| p.d_area / f64::from(1u32 << k);
+    // Halving stops before the thresholds cut into the noise or leave a direction unfixed.
+    let noisy = |k: u32| d_area(k) < 4.0 * to.sigma.max(from.sigma);
+    let fixing = |k: u32| {
         let long: Vec<&LineSegment> = from
             .lines(k, p)
             .iter()
             .filter(|l| l.length() >= p.min_segment_length)
             .collect();
-        let enough = long.len() >= 3 && orientation_spread(&long) >= p.min_orientation_spread;
-        if best.is_some() && !enough {
-            break;
-        }
+        long.len() >= 3 && orientation_spread(&long) >= p.min_orientation_spread
+    };
+    let fine = |k: u32, pose: &Pose2, level: &LevelParams| {
         let sides = [
             Side {
                 reference: from.index(k, p),
@@ -389,17 +390,38 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
                 reverse: true,
             },
         ];
-        let r = match_level(&sides, &pose, anchor, &level(p, d_area));
-        match r {
+        match_level(&sides, pose, anchor, level)
+    };
+    let mut best: Option<(u32, plicp::Solved)> = None;
+    for k in 0..=p.halvings {
+        if best.is_some() && (noisy(k) || !fixing(k)) {
+            break;
+        }
+        // A level that a finer one follows, like pre-matching, only has to bring the pose
+        // well within the finer one's reach: the last level converges to its own minimum.
+        let finer_follows = k < p.halvings && !noisy(k + 1) && fixing(k + 1);
+        let params = if finer_follows {
+            rough(p, d_area(k))
+        } else {
+            level(p, d_area(k))
+        };
+        match fine(k, &pose, &params) {
             Some(m) => {
                 pose = m.pose;
-                best = Some(m);
+                best = Some((k, m));
             }
-            None if best.is_some() => break,
-            None => return Err("too few correspondences at d_area".into()),
+            None => match best {
+                // The finer level found too few correspondences: the last one is the result,
+                // converged after all.
+                Some((last, _)) => {
+                    best = fine(last, &pose, &level(p, d_area(last))).map(|m| (last, m));
+                    break;
+                }
+                None => return Err("too few correspondences at d_area".into()),
+            },
         }
     }
-    let m = best.ok_or("no level matched")?.statistics();
+    let m = best.ok_or("no level matched")?.1.statistics();
     if m.inlier_ratio < p.min_inlier_ratio || m.correspondences < p.min_correspondences {
         return Err(format!(
             "overlap too small: {} correspondences, {:.0} % of the points",
