@@ -653,7 +653,8 @@ pub fn register(
         .map(|(i, j)| (i, j, chained(i, j)))
         // Skip-one pairs always: they bridge a consecutive pair that failed.
         .filter(|(i, j, c)| {
-            (p.skip_one && *j == i + 2) || (c.covariance[(0, 0)] + c.covariance[(1, 1)]).sqrt() <= p.loop_max_sigma
+            (p.skip_one && *j == i + 2)
+                || (c.covariance[(0, 0)] + c.covariance[(1, 1)]).sqrt() <= p.loop_max_sigma
         })
         .collect();
     let results: Vec<(usize, usize, PairResult)> = loops
