@@ -10,9 +10,11 @@ pub mod prior;
 use crate::algo::features;
 use crate::model::pose::mat3_to_array as mat3;
 use crate::model::wrap_angle;
-use crate::model::{Constraint, LineSegment, Pose2, Scan, Station, xyt};
+use crate::model::{Constraint, LineSegment, Pose2, Station, xyt};
 use nalgebra::{Matrix3, Point2, Vector2, Vector3};
-use plicp::{LevelParams, Match, ScanPoint, Side, Weighting, match_level, orientation_spread};
+use plicp::{
+    LevelParams, Match, ScanPoint, SegmentIndex, Side, Weighting, match_level, orientation_spread,
+};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::sync::OnceLock;
@@ -76,6 +78,9 @@ pub struct Params {
     /// certain (position σ, m): a vaguer prior lets repeated structure (parallel walls,
     /// door rows) pull the match into a false minimum that fits as well as the true one.
     pub loop_max_sigma: f64,
+    /// Skip-one pairs (i → i + 2) are tried whatever their distance and certainty: they
+    /// bridge a consecutive pair that failed. Off, they are tried as any other loop pair.
+    pub skip_one: bool,
     /// Huber threshold of the distances, in σ.
     pub huber_k: Option<f64>,
     /// Line extraction (d_line is overridden per level).
@@ -105,6 +110,7 @@ impl Default for Params {
             loop_distance: 5.0,
             loop_partners: 4,
             loop_max_sigma: 0.05,
+            skip_one: true,
             huber_k: Some(2.0),
             features: features::Params::default(),
         }
@@ -210,75 +216,99 @@ pub struct Outcome {
 }
 
 /// What registration needs of one station, computed once.
-struct Prepared<'a> {
+struct Prepared {
     id: u32,
     stamp_ns: u64,
-    scan: &'a Scan,
     points: Vec<ScanPoint>,
     /// Every 8th point, for the coarse levels.
     sparse: Vec<ScanPoint>,
     /// The features at the first d_line: its segments, corners, jump edges and poles.
     features: crate::model::Features,
+    /// The scan's clusters, from which the finer levels' segments are split.
+    clustered: features::Clustered,
     /// Segments extracted with d_line halved 1, 2, … times, once a pair first reaches that
     /// level: a noisy scanner's pairs stop before d_area cuts into the noise, and extracting
     /// every level up front cost as much as the matching.
     finer: Vec<OnceLock<Vec<LineSegment>>>,
+    /// The first level's segments indexed for the coarse levels (at `coarse_d_area`), and
+    /// each level's for its own d_area: built when first needed, shared by all the pairs
+    /// the station is in.
+    coarse_index: OnceLock<Option<SegmentIndex>>,
+    indexes: Vec<OnceLock<Option<SegmentIndex>>>,
     /// Typical point σ, m.
     sigma: f64,
 }
 
-/// The features of `scan` with d_line halved `k` times.
-fn features_at(scan: &Scan, k: u32, p: &Params) -> crate::model::Features {
-    let fp = features::Params {
-        d_line: p.d_line / f64::from(1u32 << k),
-        ..p.features.clone()
-    };
-    features::extract(scan, p.range_sigma, &fp)
-}
-
-impl Prepared<'_> {
+impl Prepared {
     /// The segments extracted with d_line halved `k` times.
     fn lines(&self, k: u32, p: &Params) -> &[LineSegment] {
         match k {
             0 => &self.features.lines,
-            _ => self.finer[k as usize - 1].get_or_init(|| features_at(self.scan, k, p).lines),
+            _ => self.finer[k as usize - 1]
+                .get_or_init(|| self.clustered.lines(p.d_line / f64::from(1u32 << k))),
         }
+    }
+
+    /// The first level's segments for lookups within any coarse level's d_area.
+    fn coarse_index(&self, p: &Params) -> Option<&SegmentIndex> {
+        self.coarse_index
+            .get_or_init(|| {
+                SegmentIndex::new(&self.features.lines, p.min_segment_length, p.coarse_d_area)
+            })
+            .as_ref()
+    }
+
+    /// Level `k`'s segments for lookups within its d_area.
+    fn index(&self, k: u32, p: &Params) -> Option<&SegmentIndex> {
+        self.indexes[k as usize]
+            .get_or_init(|| {
+                let d_area = p.d_area / f64::from(1u32 << k);
+                SegmentIndex::new(self.lines(k, p), p.min_segment_length, d_area)
+            })
+            .as_ref()
     }
 }
 
-fn prepare<'a>(station: &'a Station, p: &Params) -> Option<Prepared<'a>> {
+fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
     let scan = station.scan.as_ref()?;
-    let points: Vec<ScanPoint> = scan
-        .points()
-        .map(|(i, q)| {
-            let sigma = scan
-                .range_sigma
-                .get(i)
-                .map(|&s| f64::from(s))
-                .filter(|s| *s > 0.0)
-                .unwrap_or(p.range_sigma);
-            let (s, c) = scan.bearing(i).sin_cos();
+    let fp = features::Params {
+        d_line: p.d_line,
+        ..p.features.clone()
+    };
+    let clustered = features::Clustered::new(scan, p.range_sigma, &fp);
+    // The extractor's beams carry the σ rule. Their directions, rotated beam to beam, differ
+    // from each bearing's own sin_cos in the 14th digit, and that alone changed which of the
+    // interior survey's loop pairs register (443 constraints → 448): the matcher keeps the
+    // exact bearings, so its results stay those of the scan.
+    let points: Vec<ScanPoint> = clustered
+        .beams()
+        .iter()
+        .map(|b| {
+            let (s, c) = scan.bearing(b.index as usize).sin_cos();
             ScanPoint {
-                p: q,
-                var_range: sigma * sigma,
+                p: Point2::new(b.range * c, b.range * s),
+                var_range: b.sigma * b.sigma,
                 beam: Vector2::new(c, s),
             }
         })
         .collect();
-    let mut sigmas: Vec<f64> = points.iter().map(|q| q.var_range.sqrt()).collect();
-    sigmas.sort_by(f64::total_cmp);
-    let sigma = sigmas
-        .get(sigmas.len() / 2)
-        .copied()
-        .unwrap_or(p.range_sigma);
+    let mut sigmas: Vec<f64> = clustered.beams().iter().map(|b| b.sigma).collect();
+    let middle = sigmas.len() / 2;
+    let sigma = if sigmas.is_empty() {
+        p.range_sigma
+    } else {
+        *sigmas.select_nth_unstable_by(middle, f64::total_cmp).1
+    };
     Some(Prepared {
         id: station.id,
         stamp_ns: station.start_ns,
-        scan,
         sparse: points.iter().step_by(8).copied().collect(),
         points,
-        features: features_at(scan, 0, p),
+        features: clustered.features(),
+        clustered,
         finer: (0..p.halvings).map(|_| OnceLock::new()).collect(),
+        coarse_index: OnceLock::new(),
+        indexes: (0..=p.halvings).map(|_| OnceLock::new()).collect(),
         sigma,
     })
 }
@@ -286,12 +316,20 @@ fn prepare<'a>(station: &'a Station, p: &Params) -> Option<Prepared<'a>> {
 fn level(p: &Params, d_area: f64) -> LevelParams {
     LevelParams {
         d_area,
-        min_segment_length: p.min_segment_length,
         weighting: p.weighting,
         max_iterations: p.max_iterations,
         tolerance: p.tolerance,
         step_sigma: p.step_sigma,
         huber_k: p.huber_k,
+    }
+}
+
+/// A pre-matching level's parameters: it stops at a step below `coarse_tolerance` of its
+/// d_area, which brings the pose well within the next level's reach.
+fn rough(p: &Params, d_area: f64) -> LevelParams {
+    LevelParams {
+        tolerance: p.tolerance.max(p.coarse_tolerance * d_area),
+        ..level(p, d_area)
     }
 }
 
@@ -308,66 +346,78 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
     while d > p.d_area * 1.001 {
         let coarse = [
             Side {
-                reference: &from.features.lines,
+                reference: from.coarse_index(p),
                 points: &to.sparse,
                 reverse: false,
             },
             Side {
-                reference: &to.features.lines,
+                reference: to.coarse_index(p),
                 points: &from.sparse,
                 reverse: true,
             },
         ];
-        // Pre-matching only has to bring the pose within the next level's reach.
-        let rough = LevelParams {
-            tolerance: p.tolerance.max(p.coarse_tolerance * d),
-            ..level(p, d)
-        };
-        match match_level(&coarse, &pose, anchor, &rough) {
+        match match_level(&coarse, &pose, anchor, &rough(p, d)) {
             Some(m) => pose = m.pose,
             None => return Err(format!("no overlap within {d} m of the prior")),
         }
         d *= 0.5;
     }
-    let mut best: Option<plicp::Solved> = None;
-    for k in 0..=p.halvings {
-        let d_area = p.d_area / f64::from(1u32 << k);
-        // Stop before the thresholds cut into the noise or leave a direction unfixed.
-        if best.is_some() && d_area < 4.0 * to.sigma.max(from.sigma) {
-            break;
-        }
-        let (lines, to_lines) = (from.lines(k, p), to.lines(k, p));
-        let long: Vec<&LineSegment> = lines
+    let d_area = |k: u32| p.d_area / f64::from(1u32 << k);
+    // Halving stops before the thresholds cut into the noise or leave a direction unfixed.
+    let noisy = |k: u32| d_area(k) < 4.0 * to.sigma.max(from.sigma);
+    let fixing = |k: u32| {
+        let long: Vec<&LineSegment> = from
+            .lines(k, p)
             .iter()
             .filter(|l| l.length() >= p.min_segment_length)
             .collect();
-        let enough = long.len() >= 3 && orientation_spread(&long) >= p.min_orientation_spread;
-        if best.is_some() && !enough {
-            break;
-        }
+        long.len() >= 3 && orientation_spread(&long) >= p.min_orientation_spread
+    };
+    let fine = |k: u32, pose: &Pose2, level: &LevelParams| {
         let sides = [
             Side {
-                reference: lines,
+                reference: from.index(k, p),
                 points: &to.points,
                 reverse: false,
             },
             Side {
-                reference: to_lines,
+                reference: to.index(k, p),
                 points: &from.points,
                 reverse: true,
             },
         ];
-        let r = match_level(&sides, &pose, anchor, &level(p, d_area));
-        match r {
+        match_level(&sides, pose, anchor, level)
+    };
+    let mut best: Option<(u32, plicp::Solved)> = None;
+    for k in 0..=p.halvings {
+        if best.is_some() && (noisy(k) || !fixing(k)) {
+            break;
+        }
+        // A level that a finer one follows, like pre-matching, only has to bring the pose
+        // well within the finer one's reach: the last level converges to its own minimum.
+        let finer_follows = k < p.halvings && !noisy(k + 1) && fixing(k + 1);
+        let params = if finer_follows {
+            rough(p, d_area(k))
+        } else {
+            level(p, d_area(k))
+        };
+        match fine(k, &pose, &params) {
             Some(m) => {
                 pose = m.pose;
-                best = Some(m);
+                best = Some((k, m));
             }
-            None if best.is_some() => break,
-            None => return Err("too few correspondences at d_area".into()),
+            None => match best {
+                // The finer level found too few correspondences: the last one is the result,
+                // converged after all.
+                Some((last, _)) => {
+                    best = fine(last, &pose, &level(p, d_area(last))).map(|m| (last, m));
+                    break;
+                }
+                None => return Err("too few correspondences at d_area".into()),
+            },
         }
     }
-    let m = best.ok_or("no level matched")?.statistics();
+    let m = best.ok_or("no level matched")?.1.statistics();
     if m.inlier_ratio < p.min_inlier_ratio || m.correspondences < p.min_correspondences {
         return Err(format!(
             "overlap too small: {} correspondences, {:.0} % of the points",
@@ -586,7 +636,7 @@ pub fn register(
             .collect();
         near.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut partners: Vec<usize> = near.iter().take(p.loop_partners).map(|&(_, j)| j).collect();
-        if i + 2 < stations.len() && !partners.contains(&(i + 2)) {
+        if p.skip_one && i + 2 < stations.len() && !partners.contains(&(i + 2)) {
             partners.push(i + 2);
         }
         loops.extend(partners.into_iter().map(|j| (i, j)));
@@ -596,7 +646,8 @@ pub fn register(
         .map(|(i, j)| (i, j, chained(i, j)))
         // Skip-one pairs always: they bridge a consecutive pair that failed.
         .filter(|(i, j, c)| {
-            *j == i + 2 || (c.covariance[(0, 0)] + c.covariance[(1, 1)]).sqrt() <= p.loop_max_sigma
+            (p.skip_one && *j == i + 2)
+                || (c.covariance[(0, 0)] + c.covariance[(1, 1)]).sqrt() <= p.loop_max_sigma
         })
         .collect();
     let results: Vec<(usize, usize, PairResult)> = loops
