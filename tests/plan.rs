@@ -247,57 +247,38 @@ fn bad_input_stops_with_a_message_and_exit_code_1() {
     let out = dir.path().join("next.geojson");
     let no_features = dir.path().join("no-features.mcap");
     std::fs::write(&no_features, corridor_survey(false, true)).unwrap();
-    stopgo()
-        .args(["plan"])
-        .arg(&no_features)
-        .arg("-o")
-        .arg(&out)
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains("no /features channel"));
     let no_poses = dir.path().join("no-poses.mcap");
     std::fs::write(&no_poses, corridor_survey(true, false)).unwrap();
-    stopgo()
-        .args(["plan"])
-        .arg(&no_poses)
-        .arg("-o")
-        .arg(&out)
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains("no /poses channel"));
-    stopgo()
-        .args(["plan", "missing.mcap", "-o"])
-        .arg(&out)
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains("missing.mcap"));
     let world = dir.path().join("world.geojson");
     std::fs::write(&world, r#"{"type": "FeatureCollection", "features": []}"#).unwrap();
-    stopgo()
-        .args(["plan", "--explore"])
-        .arg(&world)
-        .args(["--start", "1,1", "-o"])
-        .arg(&out)
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains("no walls or obstacles"));
-    stopgo()
-        .args(["plan", "--explore"])
-        .arg(repo("sample-data/interior/world.geojson"))
-        .args(["--start", "1;1", "-o"])
-        .arg(&out)
-        .assert()
-        .code(2)
-        .stderr(predicates::str::contains("X,Y"));
-    // Outside the building the start sees no wall (or stands in no free space).
-    stopgo()
-        .args(["plan", "--explore"])
-        .arg(repo("sample-data/interior/world.geojson"))
-        .args(["--start=-40,-40", "-o"])
-        .arg(&out)
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains("-40"));
+    let interior = repo("sample-data/interior/world.geojson");
+    let survey = |f: &std::path::Path| vec![f.as_os_str().to_owned()];
+    let explore = |w: &std::path::Path, start: &str| {
+        vec![
+            "--explore".into(),
+            w.as_os_str().to_owned(),
+            format!("--start={start}").into(),
+        ]
+    };
+    let cases: Vec<(Vec<std::ffi::OsString>, i32, &str)> = vec![
+        (survey(&no_features), 1, "no /features channel"),
+        (survey(&no_poses), 1, "no /poses channel"),
+        (vec!["missing.mcap".into()], 1, "missing.mcap"),
+        (explore(&world, "1,1"), 1, "no walls or obstacles"),
+        (explore(&interior, "1;1"), 2, "X,Y"),
+        // Outside the building the start sees no wall (or stands in no free space).
+        (explore(&interior, "-40,-40"), 1, "-40"),
+    ];
+    for (args, code, message) in cases {
+        stopgo()
+            .arg("plan")
+            .args(&args)
+            .arg("-o")
+            .arg(&out)
+            .assert()
+            .code(code)
+            .stderr(predicates::str::contains(message));
+    }
     assert!(!out.exists(), "nothing written on failure");
 }
 
