@@ -425,3 +425,44 @@ fn register_refuses_an_empty_search_window() {
         .code(1)
         .stderr(predicates::str::contains("--window"));
 }
+
+/// Pairs are matched in parallel and the search itself is parallel: the constraints must
+/// not depend on how many threads did the work.
+#[test]
+fn register_output_is_byte_identical_on_any_number_of_threads() {
+    let dir = tempfile::tempdir().unwrap();
+    let (s, f) = (dir.path().join("s.mcap"), dir.path().join("f.mcap"));
+    let raw = |name: &str| repo("sample-data/yard/raw").join(name);
+    stopgo()
+        .arg("ingest")
+        .args([
+            raw("laser.scip"),
+            raw("gnss-scanner.nmea"),
+            raw("gnss-target.nmea"),
+        ])
+        .arg("-o")
+        .arg(&s)
+        .assert()
+        .success();
+    stopgo()
+        .arg("features")
+        .arg(&s)
+        .arg("-o")
+        .arg(&f)
+        .assert()
+        .success();
+    let run = |threads: &str, method: &str| {
+        let out = dir.path().join(format!("r-{threads}-{method}.mcap"));
+        finishes(
+            stopgo()
+                .args(["--threads", threads, "register", "--method", method])
+                .arg(&f)
+                .arg("-o")
+                .arg(&out),
+        );
+        std::fs::read(&out).unwrap()
+    };
+    for method in ["auto", "global"] {
+        assert_eq!(run("1", method), run("2", method), "--method {method}");
+    }
+}
