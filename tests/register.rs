@@ -416,14 +416,29 @@ fn yard_without_prior_by_global_search() {
     }
 }
 
-/// A search window that is no window is refused by name.
+/// A search window that is no window, or one the search cannot cover, is refused by name.
 #[test]
-fn register_refuses_an_empty_search_window() {
-    stopgo()
-        .args(["register", "--window", "0", "in.mcap", "-o", "out.mcap"])
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains("--window"));
+fn register_refuses_an_empty_or_endless_search_window() {
+    for (flag, value) in [
+        ("--window", "0"),
+        ("--window", "inf"),
+        ("--window", "1e12"),
+        ("--window-angle", "-5"),
+        ("--window-angle", "NaN"),
+    ] {
+        stopgo()
+            .args([
+                "register",
+                &format!("{flag}={value}"),
+                "in.mcap",
+                "-o",
+                "out.mcap",
+            ])
+            .assert()
+            .code(1)
+            .stderr(predicates::str::contains("global search:"))
+            .stderr(predicates::str::contains(flag));
+    }
 }
 
 /// Pairs are matched in parallel and the search itself is parallel: the constraints must

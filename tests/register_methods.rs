@@ -389,3 +389,36 @@ fn global_finds_a_step_along_a_sparsely_sampled_corridor() {
     );
     assert!(xyt(&blobs.pose)[0].abs() < 0.5);
 }
+
+/// The defaults pass the search's own check; sizes that would overflow its integer grid
+/// and scores, or make it endless, do not.
+#[test]
+fn global_params_refuse_what_the_search_cannot_honour() {
+    let ok = GlobalParams::default();
+    assert_eq!(ok.check(), Ok(()));
+    let bad = [
+        GlobalParams {
+            max_points: 70_000,
+            ..ok.clone()
+        },
+        GlobalParams {
+            depth: 31,
+            ..ok.clone()
+        },
+        GlobalParams {
+            blur_m: Some(0.0),
+            ..ok.clone()
+        },
+        GlobalParams {
+            resolution_m: f64::NAN,
+            ..ok.clone()
+        },
+        GlobalParams {
+            window_m: 51.0,
+            ..ok.clone()
+        },
+    ];
+    for p in bad {
+        assert!(p.check().is_err(), "{p:?}");
+    }
+}

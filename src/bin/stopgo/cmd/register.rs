@@ -54,7 +54,8 @@ pub struct RegisterArgs {
     /// matched first (seed 000); `global`: correlative search over the window first.
     #[arg(long, default_value = "auto", value_parser = ["auto", "plicp", "features", "global"])]
     pub method: String,
-    /// Half-width of the `global` search's window of translations about the prior, m.
+    /// Half-width of the `global` search's window of translations about the prior, m (at
+    /// most 50). Used by `global`, and by `auto` for pairs without a prior.
     #[arg(long, default_value_t = 5.0)]
     pub window: f64,
     /// Half-width of the `global` search's window of rotations, degrees (180: full turn).
@@ -63,13 +64,6 @@ pub struct RegisterArgs {
 }
 
 pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
-    if !(a.window > 0.0 && a.window_angle > 0.0) {
-        anyhow::bail!(
-            "--window {} m / --window-angle {}°: the search window must be positive",
-            a.window,
-            a.window_angle
-        );
-    }
     let output = Output::from_arg(&a.output);
     check_binary_output(&output)?;
     let params = register::Params {
@@ -96,6 +90,13 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
         },
         ..Default::default()
     };
+    params.global.check().map_err(|e| {
+        anyhow::anyhow!(
+            "--window {} / --window-angle {}: {e}",
+            a.window,
+            a.window_angle
+        )
+    })?;
     let spec = StageSpec::new("register", &params).replacing(&[topics::CONSTRAINTS]);
     let mut rejected_consecutive = 0u64;
     let report = run_stage(&Input::from_arg(&a.input), &output, spec, |survey| {

@@ -66,6 +66,64 @@ pub struct GlobalParams {
     pub distinct_rad: f64,
 }
 
+/// The widest window searched, m: the search grows with its area, and a trolley or robot
+/// between two stops of one survey is not farther apart than this.
+pub const MAX_WINDOW_M: f64 = 50.0;
+
+impl GlobalParams {
+    /// Refuses parameters the search cannot honour (infinite or empty windows, sizes that
+    /// overflow its integer grid and scores), naming the parameter.
+    pub fn check(&self) -> Result<(), String> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!(
+                    "global search: {name} = {v} must be finite and positive"
+                ))
+            }
+        };
+        positive("window", self.window_m)?;
+        if self.window_m > MAX_WINDOW_M {
+            return Err(format!(
+                "global search: window = {} m is wider than {MAX_WINDOW_M} m",
+                self.window_m
+            ));
+        }
+        positive("window angle", self.angular_window_rad)?;
+        positive("resolution", self.resolution_m)?;
+        positive("voxel", self.voxel_m)?;
+        positive("min angular step", self.min_angular_step_rad)?;
+        if let Some(step) = self.angular_step_rad {
+            positive("angular step", step)?;
+        }
+        if let Some(blur) = self.blur_m {
+            positive("blur", blur)?;
+        }
+        // Scores are summed in u32 at u16 scale per point, blocks are 2^depth cells in i32.
+        if self.max_points == 0 || self.max_points > usize::from(u16::MAX) {
+            return Err(format!(
+                "global search: max points = {} must be 1 … {}",
+                self.max_points,
+                u16::MAX
+            ));
+        }
+        if self.depth > 16 {
+            return Err(format!(
+                "global search: depth = {} must be at most 16",
+                self.depth
+            ));
+        }
+        if !(self.free_penalty.is_finite() && self.free_penalty >= 0.0) {
+            return Err(format!(
+                "global search: free penalty = {} must be finite and not negative",
+                self.free_penalty
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for GlobalParams {
     fn default() -> Self {
         GlobalParams {
@@ -101,8 +159,8 @@ pub struct GlobalMatch {
     pub runner_up: f64,
     /// That pose, when one reaches the bound.
     pub runner_up_pose: Option<Pose2>,
-    /// `points · (score − runner_up) < min_margin · √points`: the scene does not tell
-    /// the two apart.
+    /// A distinct pose (`runner_up_pose`) comes within `min_margin · √points` points'
+    /// worth of score of the best: the scene does not tell the two apart.
     pub ambiguous: bool,
     /// Number of the new scan's points scored.
     pub points: usize,
@@ -517,7 +575,9 @@ pub fn global_match(
         score,
         runner_up,
         runner_up_pose: second.as_ref().map(pose_of),
-        ambiguous: second.is_some() && n as f64 * (score - runner_up) < margin,
+        // The runner-up search stops at the margin: finding one at all is the verdict
+        // (the same integer comparison the search made, free of rounding at the bound).
+        ambiguous: second.is_some(),
         points: n,
         rotations: search.angles.len(),
     })

@@ -476,21 +476,21 @@ fn match_with_method(
                 let seed = refine(pose, 2.0 * step, (2.0 * step / 5.0).max(0.01), "global");
                 match_pair(from, to, &seed, p)
             };
-            let best = seeded(g.pose);
+            // Where the best itself does not register, that is the reason, ambiguous or not.
+            let best = seeded(g.pose)?;
             if g.ambiguous {
                 // On the grid, the runner-up is often the best's own shoulder (a few cells
                 // or degrees past the excluded neighbourhood, where near points still fit):
                 // refined, it comes back to the best, and then there is one pose, not two.
                 // A runner-up that point-to-line matching cannot register from (too little
                 // overlap, or it walks off its seed) is no minimum of the fit: no alternative.
-                let one_pose = match (&best, g.runner_up_pose.map(seeded)) {
-                    (Ok(a), Some(Ok(b))) => {
-                        let d = a.pose.inverse() * b.pose;
+                let one_pose = match g.runner_up_pose.map(seeded) {
+                    Some(Ok(b)) => {
+                        let d = best.pose.inverse() * b.pose;
                         d.translation.vector.norm() <= p.global.distinct_m
                             && d.rotation.angle().abs() <= p.global.distinct_rad
                     }
-                    (Ok(_), Some(Err(_))) => true,
-                    _ => false,
+                    Some(Err(_)) | None => true,
                 };
                 if !one_pose {
                     return Err(format!(
@@ -499,7 +499,7 @@ fn match_with_method(
                     ));
                 }
             }
-            best.map(|m| (m, "global+plicp"))
+            Ok((best, "global+plicp"))
         }
         Method::Features => {
             let f = features_match::feature_match(
