@@ -19,8 +19,8 @@ fn interior() -> World {
 
 /// Stations in the interior's corridor, placed by their true poses, with scans (the
 /// bosch-3600's noise) and features: what `adjust` hands on (less the features or the
-/// poses when asked).
-fn corridor_survey(with_features: bool, with_poses: bool) -> Vec<u8> {
+/// poses when asked; features only for the stations `featured` picks).
+fn corridor_survey(featured: impl Fn(u32) -> bool, with_poses: bool) -> Vec<u8> {
     let world = interior();
     let laser = LaserModel::preset("bosch-3600").unwrap();
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(4);
@@ -32,7 +32,7 @@ fn corridor_survey(with_features: bool, with_poses: bool) -> Vec<u8> {
         let pose = pose2(x, y, 0.0);
         let ranges = laser.sweep(&world.cast(&pose, &laser.layout()), &mut rng);
         let scan = laser.scan(&ranges, t);
-        if with_features {
+        if featured(id) {
             let f = features::extract(&scan, laser.sigma, &features::Params::default());
             w.write(
                 topics::FEATURES,
@@ -103,7 +103,11 @@ fn plan(dir: &std::path::Path, args: &[&str]) -> String {
 #[test]
 fn a_plan_names_the_next_station_its_path_and_the_gaps_with_their_counters() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("survey.mcap"), corridor_survey(true, true)).unwrap();
+    std::fs::write(
+        dir.path().join("survey.mcap"),
+        corridor_survey(|_| true, true),
+    )
+    .unwrap();
     let png = dir.path().join("score.png");
     let html = dir.path().join("view.html");
     let text = plan(
@@ -221,7 +225,11 @@ fn a_plan_names_the_next_station_its_path_and_the_gaps_with_their_counters() {
 #[test]
 fn a_plan_is_the_same_byte_for_byte_on_any_number_of_threads() {
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("survey.mcap"), corridor_survey(true, true)).unwrap();
+    std::fs::write(
+        dir.path().join("survey.mcap"),
+        corridor_survey(|_| true, true),
+    )
+    .unwrap();
     let one = plan(dir.path(), &["--threads", "1"]);
     let two = plan(dir.path(), &["--threads", "2"]);
     let again = plan(dir.path(), &[]);
@@ -246,9 +254,9 @@ fn bad_input_stops_with_a_message_and_exit_code_1() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("next.geojson");
     let no_features = dir.path().join("no-features.mcap");
-    std::fs::write(&no_features, corridor_survey(false, true)).unwrap();
+    std::fs::write(&no_features, corridor_survey(|_| false, true)).unwrap();
     let no_poses = dir.path().join("no-poses.mcap");
-    std::fs::write(&no_poses, corridor_survey(true, false)).unwrap();
+    std::fs::write(&no_poses, corridor_survey(|_| true, false)).unwrap();
     let world = dir.path().join("world.geojson");
     std::fs::write(&world, r#"{"type": "FeatureCollection", "features": []}"#).unwrap();
     let interior = repo("sample-data/interior/world.geojson");
@@ -282,11 +290,116 @@ fn bad_input_stops_with_a_message_and_exit_code_1() {
     assert!(!out.exists(), "nothing written on failure");
 }
 
+#[test]
+fn outputs_that_would_overwrite_the_input_or_each_other_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let survey = dir.path().join("survey.mcap");
+    let bytes = corridor_survey(|_| true, true);
+    std::fs::write(&survey, &bytes).unwrap();
+    let world = dir.path().join("world.geojson");
+    std::fs::copy(repo("sample-data/interior/world.geojson"), &world).unwrap();
+    let world_bytes = std::fs::read(&world).unwrap();
+    let out = dir.path().join("next.geojson");
+    let png = dir.path().join("score.png");
+    let s = |p: &std::path::Path| p.as_os_str().to_owned();
+    // Planning `survey` or exploring `world`, to -o `out` and the extra outputs given.
+    let from_survey = |extra: &[(&str, &std::path::Path)]| {
+        let mut args = vec![s(&survey), "-o".into(), s(&out)];
+        args.extend(extra.iter().flat_map(|(f, p)| [f.into(), s(p)]));
+        args
+    };
+    let exploring = |extra: &[(&str, &std::path::Path)]| {
+        let mut args = vec!["--explore".into(), s(&world), "--start=0.8,5".into()];
+        args.extend(from_survey(extra).into_iter().skip(1));
+        args
+    };
+    let cases: Vec<(Vec<std::ffi::OsString>, &str)> = vec![
+        (from_survey(&[("--png", &survey)]), "overwrite an input"),
+        (from_survey(&[("--html", &survey)]), "overwrite an input"),
+        (from_survey(&[("--png", &out)]), "two outputs"),
+        (
+            from_survey(&[("--png", &png), ("--html", &png)]),
+            "two outputs",
+        ),
+        (exploring(&[("--png", &world)]), "overwrite an input"),
+        (exploring(&[("--html", &world)]), "overwrite an input"),
+    ];
+    for (args, message) in cases {
+        stopgo()
+            .arg("plan")
+            .args(&args)
+            .assert()
+            .code(1)
+            .stderr(predicates::str::contains(message));
+    }
+    assert_eq!(
+        std::fs::read(&survey).unwrap(),
+        bytes,
+        "the survey is unchanged"
+    );
+    assert_eq!(
+        std::fs::read(&world).unwrap(),
+        world_bytes,
+        "the world is unchanged"
+    );
+    assert!(!out.exists() && !png.exists(), "nothing written");
+}
+
+#[test]
+fn parameters_out_of_range_are_refused_naming_the_flag() {
+    let dir = tempfile::tempdir().unwrap();
+    let survey = dir.path().join("survey.mcap");
+    std::fs::write(&survey, corridor_survey(|_| true, true)).unwrap();
+    let out = dir.path().join("next.geojson");
+    for (flag, value) in [
+        ("--radius", "inf"),
+        ("--radius", "11"),
+        ("--d-gap", "NaN"),
+        ("--d-gap", "2"),
+        ("--resolution", "inf"),
+        ("--candidates", "0"),
+        ("--v-counter", "0"),
+    ] {
+        stopgo()
+            .arg("plan")
+            .arg(&survey)
+            .arg("-o")
+            .arg(&out)
+            .arg(format!("{flag}={value}"))
+            .timeout(std::time::Duration::from_secs(60))
+            .assert()
+            .code(1)
+            .stderr(predicates::str::contains(flag));
+    }
+    assert!(!out.exists());
+}
+
+#[test]
+fn stations_without_features_are_named_and_the_exit_code_says_data_was_lost() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("survey.mcap"),
+        corridor_survey(|id| id != 0, true),
+    )
+    .unwrap();
+    let out = dir.path().join("next.geojson");
+    stopgo()
+        .arg("plan")
+        .arg(dir.path().join("survey.mcap"))
+        .arg("-o")
+        .arg(&out)
+        .assert()
+        .code(3)
+        .stderr(predicates::str::contains("S0"))
+        .stderr(predicates::str::contains("no scan or features"));
+    assert!(out.exists(), "the plan of the other stations is written");
+}
+
 /// Seed 001 §6: 93 stations and just over 160 m for its ≈ 150 m² interior. Our `interior/`
 /// world (15 × 10 m, five rooms and a corridor, radiators, a pillar and a cupboard) was
-/// explored from (0.8, 5) in 36 stations and 76 m at 95.6 % completeness when this test was
-/// written, each room entered once (stations every 25 cm over the whole floor reach 98.0 %:
-/// the back of the cupboard and the wall behind the radiators are out of sight).
+/// explored from (0.8, 5) in 43 stations and 87 m at 95.6 % completeness when this test was
+/// last measured (stations every 25 cm over the whole floor reach 98.0 %: the back of the
+/// cupboard and the wall behind the radiators are out of sight).
 #[test]
 fn exploring_the_interior_closes_its_gaps_in_fewer_stations_than_seed_001() {
     let dir = tempfile::tempdir().unwrap();

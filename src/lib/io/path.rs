@@ -92,6 +92,27 @@ impl Output {
         Ok(())
     }
 
+    /// Refuses two outputs of one run that name the same file: the later would overwrite
+    /// the earlier. Standard output may appear once too.
+    pub fn check_distinct(outputs: &[&Output]) -> Result<()> {
+        let key = |o: &Output| match o {
+            Output::Stdout => None,
+            Output::Path(p) => Some(
+                p.canonicalize()
+                    .or_else(|_| std::path::absolute(p))
+                    .unwrap_or_else(|_| p.clone()),
+            ),
+        };
+        for (k, a) in outputs.iter().enumerate() {
+            if let Some(b) = outputs[..k].iter().find(|b| key(a) == key(b)) {
+                return Err(Error::Invalid(format!(
+                    "{b}: given as two outputs; choose distinct output paths"
+                )));
+            }
+        }
+        Ok(())
+    }
+
     /// Writes `bytes` whole: a file through a temporary sibling renamed into place, so a
     /// failed run leaves no half-written file; standard output in one write.
     pub fn write_atomic(&self, bytes: &[u8]) -> Result<()> {

@@ -3,6 +3,7 @@
 
 use crate::Outcome;
 use crate::cli::Context;
+use anyhow::Context as _;
 use clap::Args;
 use nalgebra::Point2;
 use std::path::Path;
@@ -116,6 +117,21 @@ impl PlanArgs {
             ..Params::default()
         }
     }
+
+    /// Refuses outputs (-o, --png, --html) that would overwrite `input` or one another.
+    fn check_outputs(&self, output: &Output, input: Option<&Path>) -> anyhow::Result<()> {
+        let extra: Vec<Output> = [&self.png, &self.html]
+            .into_iter()
+            .flatten()
+            .map(|p| Output::Path(p.into()))
+            .collect();
+        let inputs: Vec<&Path> = input.into_iter().collect();
+        for o in std::iter::once(output).chain(&extra) {
+            o.check_not_input(&inputs)?;
+        }
+        Output::check_distinct(&std::iter::once(output).chain(&extra).collect::<Vec<_>>())?;
+        Ok(())
+    }
 }
 
 pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
@@ -124,9 +140,11 @@ pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
         return run_explore(ctx, &args, Path::new(world), &output);
     }
     let input = Input::from_arg(&args.input);
-    if let Input::Path(p) = &input {
-        output.check_not_input(&[p.as_path()])?;
-    }
+    let input_path = match &input {
+        Input::Path(p) => Some(p.as_path()),
+        Input::Stdin => None,
+    };
+    args.check_outputs(&output, input_path)?;
     let survey = SurveyFile::read(&input)?;
     let placed = Placed::read(&survey)?;
     let lost = placed
@@ -140,18 +158,31 @@ pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
         );
     }
     let features: Vec<Features> = survey.decode(topics::FEATURES)?;
+    let mut unplannable = Vec::new();
     let views: Vec<View<'_>> = placed
         .pairs()
         .filter_map(|(s, p)| {
-            let scan = s.scan.as_ref()?;
-            let f = features.iter().find(|f| f.station == s.id)?;
-            Some(View {
-                pose: p.pose(),
-                scan,
-                features: f,
-            })
+            let view = s.scan.as_ref().and_then(|scan| {
+                let f = features.iter().find(|f| f.station == s.id)?;
+                Some(View {
+                    pose: p.pose(),
+                    scan,
+                    features: f,
+                })
+            });
+            if view.is_none() {
+                unplannable.push(s.name.clone());
+            }
+            view
         })
         .collect();
+    if !unplannable.is_empty() {
+        ctx.warn(&format!(
+            "plan: {} station(s) with a pose but no scan or features left out: {}",
+            unplannable.len(),
+            unplannable.join(", ")
+        ));
+    }
     let Some(last) = views.last() else {
         anyhow::bail!(
             "{}: no station has a pose, a scan and features to plan from",
@@ -159,7 +190,8 @@ pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
         );
     };
     let params = args.params();
-    let out = plan::plan(&views, last.position(), &params)?;
+    let out =
+        plan::plan(&views, last.position(), &params).with_context(|| survey.source.clone())?;
     output.write_atomic(plan_geojson(&out, placed.crs.as_deref())?.as_bytes())?;
     if let Some(png) = &args.png {
         write_score_png(Path::new(png), &out, params.thresholds)?;
@@ -188,11 +220,13 @@ pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
             ),
         }
     }
-    Ok(if lost || survey.truncated.is_some() {
-        Outcome::LostData
-    } else {
-        Outcome::Ok
-    })
+    Ok(
+        if lost || !unplannable.is_empty() || survey.truncated.is_some() {
+            Outcome::LostData
+        } else {
+            Outcome::Ok
+        },
+    )
 }
 
 fn run_explore(
@@ -201,7 +235,7 @@ fn run_explore(
     world_path: &Path,
     output: &Output,
 ) -> anyhow::Result<Outcome> {
-    output.check_not_input(&[world_path])?;
+    args.check_outputs(output, Some(world_path))?;
     let world = read_world(world_path, None)?;
     let start = args.start.expect("clap requires --start with --explore");
     let laser = LaserModel::preset(&args.laser).expect("clap checks the preset");

@@ -39,12 +39,17 @@ pub fn accessible(grid: &Grid, radius: f64, t: Thresholds) -> Vec<bool> {
         .collect()
 }
 
-/// The accessible cell nearest to `p` (centre distance; lowest index on ties).
-pub fn nearest(grid: &Grid, accessible: &[bool], p: Point2<f64>) -> Option<usize> {
+/// The accessible cell nearest to `p` (centre distance; lowest index on ties), if it lies
+/// within `radius` plus a cell's diagonal: the trolley stands where the radius buffer
+/// starts. A farther cell may lie past a wall (in the next room, beyond a corridor
+/// narrower than the trolley), so a path from it would not start where the trolley is.
+pub fn nearest(grid: &Grid, accessible: &[bool], p: Point2<f64>, radius: f64) -> Option<usize> {
+    let reach = radius + std::f64::consts::SQRT_2 * grid.resolution;
     (0..accessible.len())
         .filter(|&i| accessible[i])
         .map(|i| ((cell_centre(grid, i) - p).norm_squared(), i))
         .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)))
+        .filter(|(d2, _)| *d2 <= reach * reach)
         .map(|(_, i)| i)
 }
 
@@ -196,5 +201,24 @@ mod tests {
             travel(&g, &acc, from)[10 * 20 + 10].is_none(),
             "inside the wall"
         );
+    }
+
+    #[test]
+    fn the_start_does_not_snap_past_a_wall_into_another_room() {
+        // Columns 0–3 are a corridor 0.4 m wide, too narrow for a trolley of radius 0.3 m;
+        // column 4 is a wall; the room beyond is accessible from column 7 on, 0.5 m from
+        // the trolley in the corridor.
+        let g = grid(|c, _| c == 4);
+        let acc = accessible(&g, 0.3, Thresholds::default());
+        let corridor = Point2::new(0.25, 1.0);
+        assert!(
+            (0..20 * 20).any(|i| acc[i]),
+            "the room has accessible cells"
+        );
+        assert_eq!(nearest(&g, &acc, corridor, 0.3), None);
+        // Beside the room's buffer the trolley snaps to the cell at the buffer's edge.
+        let room = Point2::new(0.65, 1.05);
+        let i = nearest(&g, &acc, room, 0.3).expect("within reach");
+        assert!((cell_centre(&g, i) - room).norm() <= 0.3 + 0.15, "{i}");
     }
 }

@@ -4,7 +4,9 @@
 //!
 //! The points are those of the stations' line segments, placed in the survey's frame and
 //! cut into runs wherever two consecutive beams lie more than d_gap apart (so a wall seen
-//! too sparsely leaves a gap too). Runs with points within d_gap of each other, seen from
+//! too sparsely leaves a gap too). A segment seen only sparsely (no dense run at all: a
+//! far wall) is one sparse run whose two ends are gaps; its points never close the gap of
+//! a dense run, which the sparse stretch does not continue at the model density. Runs with points within d_gap of each other, seen from
 //! the same side, form one fragment (the two faces of a thin wall are two surfaces). An end of a run is a gap when no point of another run lies within d_gap ahead
 //! of it, unless the grid shows free space just beyond it: then the wall itself ends there
 //! (a door jamb, the edge of a cupboard) and there is nothing left to see.
@@ -22,6 +24,8 @@ struct Run {
     direction: Vector2<f64>,
     /// Unit normal of the segment, on the side its station saw it from.
     normal: Vector2<f64>,
+    /// The whole segment seen below the model density (its points > d_gap apart).
+    sparse: bool,
 }
 
 impl Run {
@@ -72,6 +76,12 @@ fn runs(views: &[View<'_>], params: &Params) -> (Vec<Run>, Vec<Segment>) {
             v.pose * Point2::new(r * c, r * s)
         };
         for l in &v.features.lines {
+            let finite = [l.start.x, l.start.y, l.end.x, l.end.y]
+                .iter()
+                .all(|c| c.is_finite());
+            if !finite {
+                continue;
+            }
             let a = v.pose * Point2::new(l.start.x, l.start.y);
             let b = v.pose * Point2::new(l.end.x, l.end.y);
             segments.push((a, b));
@@ -92,12 +102,15 @@ fn runs(views: &[View<'_>], params: &Params) -> (Vec<Run>, Vec<Segment>) {
                 n - first + last + 1
             };
             let mut run: Vec<Point2<f64>> = Vec::new();
-            let mut flush = |run: &mut Vec<Point2<f64>>| {
+            let mut seen: Vec<Point2<f64>> = Vec::new();
+            let dense_before = runs.len();
+            let flush = |run: &mut Vec<Point2<f64>>, runs: &mut Vec<Run>| {
                 if run.len() >= params.min_run_points {
                     runs.push(Run {
                         points: std::mem::take(run),
                         direction,
                         normal,
+                        sparse: false,
                     });
                 } else {
                     run.clear();
@@ -113,11 +126,20 @@ fn runs(views: &[View<'_>], params: &Params) -> (Vec<Run>, Vec<Segment>) {
                     continue;
                 }
                 if run.last().is_some_and(|q| (p - q).norm() > params.d_gap) {
-                    flush(&mut run);
+                    flush(&mut run, &mut runs);
                 }
                 run.push(p);
+                seen.push(p);
             }
-            flush(&mut run);
+            flush(&mut run, &mut runs);
+            if runs.len() == dense_before && !seen.is_empty() {
+                runs.push(Run {
+                    points: seen,
+                    direction,
+                    normal,
+                    sparse: true,
+                });
+            }
         }
     }
     (runs, segments)
@@ -224,6 +246,7 @@ pub fn find(views: &[View<'_>], grid: &Grid, params: &Params) -> Found {
             // beside it leaves the same gap); a run at an angle meets it in a corner.
             let ahead = cloud.near(&end, params.d_gap).any(|(s, q)| {
                 s != r
+                    && (run.sparse || !runs[s].sparse)
                     && run.same_side(&runs[s])
                     && ((q - end).dot(&out) > 0.0
                         || runs[s].direction.dot(&run.direction).abs() < CORNER_COS)
@@ -267,7 +290,15 @@ mod tests {
 
     /// The noise-free scan and features of `world` from `pose`.
     fn observe(world: &World, x: f64, y: f64) -> (crate::model::Pose2, Scan, Features) {
-        let laser = LaserModel::preset("bosch-3600").unwrap();
+        observe_with(world, x, y, LaserModel::preset("bosch-3600").unwrap())
+    }
+
+    fn observe_with(
+        world: &World,
+        x: f64,
+        y: f64,
+        laser: LaserModel,
+    ) -> (crate::model::Pose2, Scan, Features) {
         let pose = pose2(x, y, 0.0);
         let ranges: Vec<f64> = world
             .cast(&pose, &laser.layout())
@@ -279,16 +310,21 @@ mod tests {
         (pose, scan, f)
     }
 
+    /// The gaps of `views` with default parameters.
+    fn find_default(views: &[View<'_>]) -> Found {
+        let params = Params::default();
+        find(
+            views,
+            &super::super::occupancy(views, &params).unwrap(),
+            &params,
+        )
+    }
+
     /// The gaps of one noise-free station of `world` at (x, y), default parameters.
     fn gaps_seen(world: &World, x: f64, y: f64) -> Found {
         let seen = observe(world, x, y);
         let views = [View::from(&seen)];
-        let params = Params::default();
-        find(
-            &views,
-            &super::super::occupancy(&views, &params).unwrap(),
-            &params,
-        )
+        find_default(&views)
     }
 
     fn wall(a: (f64, f64), b: (f64, f64)) -> Wall {
@@ -352,12 +388,7 @@ mod tests {
             .map(|&(x, y)| observe(&world, x, y))
             .collect();
         let views: Vec<View<'_>> = seen.iter().map(View::from).collect();
-        let params = Params::default();
-        let found = find(
-            &views,
-            &super::super::occupancy(&views, &params).unwrap(),
-            &params,
-        );
+        let found = find_default(&views);
         let south: Vec<&Gap> = found
             .gaps
             .iter()
@@ -379,5 +410,59 @@ mod tests {
         let found = gaps_seen(&world, 2.0, 1.5);
         assert!(found.gaps.is_empty(), "{:?}", found.gaps);
         assert_eq!(found.fragments, 1);
+    }
+
+    #[test]
+    fn a_wall_seen_only_below_the_model_density_leaves_gaps_at_its_ends() {
+        // At 15 m a 0.1° step spaces the beams 2.6 cm apart, beyond d_gap = 2 cm: no dense
+        // run, yet the wall is data that needs a closer station.
+        let world = World {
+            walls: vec![wall((-3.0, 15.0), (3.0, 15.0))],
+            ..World::default()
+        };
+        let laser = LaserModel {
+            range_max: 30.0,
+            ..LaserModel::preset("bosch-3600").unwrap()
+        };
+        let seen = observe_with(&world, 0.0, 0.0, laser);
+        assert!(!seen.2.lines.is_empty(), "the far wall is a line feature");
+        let views = [View::from(&seen)];
+        let found = find_default(&views);
+        let on_wall: Vec<&Gap> = found
+            .gaps
+            .iter()
+            .filter(|g| (g.position.y - 15.0).abs() < 0.05)
+            .collect();
+        assert_eq!(on_wall.len(), 2, "{:?}", found.gaps);
+        let (xs, xe) = (on_wall[0].position.x, on_wall[1].position.x);
+        assert!(xs.min(xe) < -2.5 && xs.max(xe) > 2.5, "{xs} {xe}");
+        for g in on_wall {
+            assert!((g.normal - Vector2::new(0.0, -1.0)).norm() < 1e-3, "{g:?}");
+            assert!(g.direction.x.abs() > 0.999, "{g:?}");
+            assert_eq!(g.direction.x.signum(), g.position.x.signum(), "{g:?}");
+        }
+    }
+
+    #[test]
+    fn a_line_with_non_finite_ends_is_skipped() {
+        let world = World {
+            walls: vec![wall((0.0, 0.0), (6.0, 0.0))],
+            ..World::default()
+        };
+        let mut seen = observe(&world, 3.0, 2.0);
+        let clean = find_default(&[View::from(&seen)]).gaps;
+        let mut bad = seen.2.lines[0].clone();
+        bad.start.x = f64::NAN;
+        seen.2.lines.push(bad);
+        let found = find_default(&[View::from(&seen)]);
+        assert_eq!(found.gaps, clean);
+        assert!(
+            found
+                .gaps
+                .iter()
+                .all(|g| g.normal.iter().all(|c| c.is_finite())),
+            "{:?}",
+            found.gaps
+        );
     }
 }

@@ -107,27 +107,120 @@ impl Default for Params {
     }
 }
 
+/// Largest trolley radius accepted, m: beyond it no interior has accessible cells (and
+/// the buffer disc grows without bound).
+const RADIUS_MAX: f64 = 10.0;
+
+/// Largest fragment spacing accepted, m: beyond it a plan no longer models walls.
+const D_GAP_MAX: f64 = 1.0;
+
+/// Narrowest zone of the inverse visibility scan, rad (0.01°; narrower only costs time).
+const ZONE_MIN: f64 = 0.01 * std::f64::consts::PI / 180.0;
+
 impl Params {
+    /// The first parameter out of its range, named as its command-line flag.
     fn check(&self) -> Result<()> {
-        let ok = self.d_gap > 0.0
-            && self.resolution > 0.0
-            && self.radius >= 0.0
-            && 0.0 <= self.alpha1
-            && self.alpha1 < self.alpha2
-            && self.alpha2 < std::f64::consts::FRAC_PI_2
-            && 0.0 <= self.d1
-            && self.d1 < self.d2
-            && self.zone > 0.0
-            && [self.f0, self.f1, self.f2, self.f3]
-                .iter()
-                .all(|f| f.is_finite());
-        if ok {
-            Ok(())
-        } else {
-            Err(Error::Invalid(format!(
-                "plan: need d_gap > 0, resolution > 0, radius ≥ 0, 0 ≤ α1 < α2 < 90°, \
-                 0 ≤ d1 < d2, zone > 0 and finite weights; got {self:?}"
-            )))
+        let length = |v: f64, lo: f64, hi: f64, strict: bool| {
+            v.is_finite() && (if strict { v > lo } else { v >= lo }) && v <= hi
+        };
+        let big = f64::MAX;
+        let checks: [(bool, &str, &str, String); 14] = [
+            (
+                length(self.d_gap, 0.0, D_GAP_MAX, true),
+                "--d-gap",
+                "0 < d_gap ≤ 1 m",
+                self.d_gap.to_string(),
+            ),
+            (
+                length(self.resolution, 0.0, big, true),
+                "--resolution",
+                "a finite resolution > 0 m",
+                self.resolution.to_string(),
+            ),
+            (
+                length(self.radius, 0.0, RADIUS_MAX, false),
+                "--radius",
+                "0 ≤ radius ≤ 10 m",
+                self.radius.to_string(),
+            ),
+            (
+                length(self.alpha1, 0.0, big, false)
+                    && self.alpha1 < self.alpha2
+                    && self.alpha2 < std::f64::consts::FRAC_PI_2,
+                "alpha1/alpha2",
+                "0 ≤ α1 < α2 < 90°",
+                format!(
+                    "{}°, {}°",
+                    self.alpha1.to_degrees(),
+                    self.alpha2.to_degrees()
+                ),
+            ),
+            (
+                length(self.d1, 0.0, big, false) && self.d1 < self.d2 && self.d2.is_finite(),
+                "d1/d2",
+                "finite 0 ≤ d1 < d2",
+                format!("{} m, {} m", self.d1, self.d2),
+            ),
+            (
+                length(self.zone, ZONE_MIN, big, false),
+                "zone",
+                "a finite zone ≥ 0.01°",
+                format!("{}°", self.zone.to_degrees()),
+            ),
+            (
+                self.f0.is_finite(),
+                "--f0",
+                "a finite weight",
+                self.f0.to_string(),
+            ),
+            (
+                self.f1.is_finite(),
+                "--f1",
+                "a finite weight",
+                self.f1.to_string(),
+            ),
+            (
+                self.f2.is_finite(),
+                "--f2",
+                "a finite weight",
+                self.f2.to_string(),
+            ),
+            (
+                self.f3.is_finite(),
+                "--f3",
+                "a finite weight",
+                self.f3.to_string(),
+            ),
+            (
+                length(self.clutter_length, 0.0, big, false),
+                "clutter_length",
+                "a finite length ≥ 0 m",
+                self.clutter_length.to_string(),
+            ),
+            (
+                length(self.station_clearance, 0.0, big, false),
+                "station_clearance",
+                "a finite length ≥ 0 m",
+                self.station_clearance.to_string(),
+            ),
+            (
+                self.v_counter >= 1,
+                "--v-counter",
+                "at least 1 try",
+                self.v_counter.to_string(),
+            ),
+            (
+                self.candidates >= 1,
+                "--candidates",
+                "at least 1 candidate",
+                self.candidates.to_string(),
+            ),
+        ];
+        match checks.iter().find(|(ok, ..)| !ok) {
+            None => Ok(()),
+            Some((_, name, need, got)) => Err(Error::Invalid(format!(
+                "plan: {name} {got} is out of range: need {need}"
+            ))),
         }
     }
 }
@@ -268,10 +361,11 @@ pub fn plan(views: &[View<'_>], current: Point2<f64>, params: &Params) -> Result
         g.partner = p;
     }
     let accessible = access::accessible(&grid, params.radius, params.thresholds);
-    let start = access::nearest(&grid, &accessible, current).ok_or_else(|| {
+    let start = access::nearest(&grid, &accessible, current, params.radius).ok_or_else(|| {
         Error::Invalid(format!(
-            "plan: no accessible cell near the current position ({:.2}, {:.2}); the trolley \
-             stands outside the mapped free space or the radius {} m is too large",
+            "plan: no accessible cell within reach of the current position ({:.2}, {:.2}); \
+             the trolley stands outside the mapped free space or the radius {} m is too \
+             large for the space it stands in",
             current.x, current.y, params.radius
         ))
     })?;

@@ -108,7 +108,8 @@ impl Area {
         let r = v.norm();
         let theta = v.dot(&self.along).atan2(v.dot(&self.normal));
         let j = ((theta.abs() - self.alpha1) / self.zone).floor();
-        if r < self.d1 || j < 0.0 || j as usize >= self.zones {
+        // Negated so that a NaN distance or angle is outside too.
+        if !(r >= self.d1 && j >= 0.0) || j as usize >= self.zones {
             return None;
         }
         let side = if theta >= 0.0 { 0 } else { self.zones };
@@ -206,5 +207,18 @@ mod tests {
             a.contains(&at(55.0, 6.4)) && !a.contains(&at(55.0, 6.8)),
             "cos 55° · 11.46 = 6.57 m"
         );
+    }
+
+    #[test]
+    fn a_gap_with_a_non_finite_normal_is_seen_from_nowhere() {
+        let nan = Gap {
+            normal: Vector2::new(f64::NAN, f64::NAN),
+            ..gap()
+        };
+        let a = Area::new(&nan, &[], 0.0, &Params::default());
+        for (theta, r) in [(30.0, 3.0), (-30.0, 1.0), (150.0, 5.0)] {
+            assert!(!a.contains(&at(theta, r)), "{theta}° {r} m");
+            assert!(!a.contains_firmly(&at(theta, r)), "{theta}° {r} m");
+        }
     }
 }
