@@ -25,9 +25,23 @@ pub fn registered(ingest: &[&str]) -> SurveyFile {
 /// The same with arguments for `register`.
 pub fn registered_with(ingest: &[&str], register: &[&str]) -> SurveyFile {
     let dir = tempfile::tempdir().unwrap();
-    let s = dir.path().join("s.mcap");
-    let f = dir.path().join("f.mcap");
+    let f = featured(dir.path(), ingest);
     let r = dir.path().join("r.mcap");
+    finishes(
+        stopgo()
+            .arg("register")
+            .args(register)
+            .arg(&f)
+            .arg("-o")
+            .arg(&r),
+    );
+    SurveyFile::from_bytes("r", &std::fs::read(&r).unwrap()).unwrap()
+}
+
+/// Runs ingest → features on raw logs (paths relative to the repository) into `dir`;
+/// returns the features file.
+fn featured(dir: &std::path::Path, ingest: &[&str]) -> std::path::PathBuf {
+    let (s, f) = (dir.join("s.mcap"), dir.join("f.mcap"));
     stopgo()
         .current_dir(repo(""))
         .arg("ingest")
@@ -43,15 +57,7 @@ pub fn registered_with(ingest: &[&str], register: &[&str]) -> SurveyFile {
         .arg(&f)
         .assert()
         .success();
-    finishes(
-        stopgo()
-            .arg("register")
-            .args(register)
-            .arg(&f)
-            .arg("-o")
-            .arg(&r),
-    );
-    SurveyFile::from_bytes("r", &std::fs::read(&r).unwrap()).unwrap()
+    f
 }
 
 /// Error of each constraint against the truth: (dx, dy, dθ) in the `from` frame, and the
@@ -370,17 +376,19 @@ fn intel_consecutive_scans_without_prior() {
     }
 }
 
+/// The yard's raw logs: the laser and both GNSS antennas.
+const YARD_LOGS: [&str; 3] = [
+    "sample-data/yard/raw/laser.scip",
+    "sample-data/yard/raw/gnss-scanner.nmea",
+    "sample-data/yard/raw/gnss-target.nmea",
+];
+
 /// Seed 000's case through the binary: the yard's stations, turned by up to a half turn
 /// between stops, registered with no prior by the global search alone.
 #[test]
 fn yard_without_prior_by_global_search() {
-    let raw = |f: &str| format!("sample-data/yard/raw/{f}");
     let survey = registered_with(
-        &[
-            &raw("laser.scip"),
-            &raw("gnss-scanner.nmea"),
-            &raw("gnss-target.nmea"),
-        ],
+        &YARD_LOGS,
         &[
             "--no-prior",
             "--method",
@@ -446,26 +454,7 @@ fn register_refuses_an_empty_or_endless_search_window() {
 #[test]
 fn register_output_is_byte_identical_on_any_number_of_threads() {
     let dir = tempfile::tempdir().unwrap();
-    let (s, f) = (dir.path().join("s.mcap"), dir.path().join("f.mcap"));
-    let raw = |name: &str| repo("sample-data/yard/raw").join(name);
-    stopgo()
-        .arg("ingest")
-        .args([
-            raw("laser.scip"),
-            raw("gnss-scanner.nmea"),
-            raw("gnss-target.nmea"),
-        ])
-        .arg("-o")
-        .arg(&s)
-        .assert()
-        .success();
-    stopgo()
-        .arg("features")
-        .arg(&s)
-        .arg("-o")
-        .arg(&f)
-        .assert()
-        .success();
+    let f = featured(dir.path(), &YARD_LOGS);
     let run = |threads: &str, method: &str| {
         let out = dir.path().join(format!("r-{threads}-{method}.mcap"));
         finishes(
