@@ -205,6 +205,17 @@ fn line_survey(seed: u64) -> Line {
     }
 }
 
+/// The global test of a georeferencing's joint adjustment.
+fn joint_global_test(o: &georef::Outcome) -> stopgo::algo::adjust::GlobalTest {
+    o.joint
+        .as_ref()
+        .unwrap()
+        .adjustment
+        .global_test
+        .clone()
+        .unwrap()
+}
+
 fn run_line(line: &Line, ground_to_grid: bool) -> georef::Outcome {
     let mut params = Params {
         crs: "auto".into(),
@@ -238,14 +249,7 @@ fn scale_factor_and_convergence_put_a_200_m_survey_on_the_grid() {
         "k = {}",
         o.scale_factor
     );
-    let test = o
-        .joint
-        .as_ref()
-        .unwrap()
-        .adjustment
-        .global_test
-        .clone()
-        .unwrap();
+    let test = joint_global_test(&o);
     assert!(test.passed, "{test:?}");
     for (p, t) in o.poses.iter().zip(&line.truth) {
         let e = nalgebra::Vector3::new(p.x - t[0], p.y - t[1], wrap_angle(p.theta - t[2]));
@@ -253,14 +257,7 @@ fn scale_factor_and_convergence_put_a_200_m_survey_on_the_grid() {
         assert!(nees < 11.3, "{}: error {e:?}, NEES {nees}", p.name);
     }
     let wrong = run_line(&line, false);
-    let test = wrong
-        .joint
-        .as_ref()
-        .unwrap()
-        .adjustment
-        .global_test
-        .clone()
-        .unwrap();
+    let test = joint_global_test(&wrong);
     assert!(!test.passed, "uncorrected passes: {test:?}");
     let worst = wrong
         .poses
