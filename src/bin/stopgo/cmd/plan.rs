@@ -79,7 +79,8 @@ pub struct PlanArgs {
     /// Weight of the gap assignment distance.
     #[arg(long, default_value_t = Params::default().f3)]
     pub f3: f64,
-    /// Area of visibility beyond the gap's normal only, as seed 001 (default: both sides).
+    /// Area of visibility on the side the fragment runs out to only (seed 001 takes the
+    /// side from the robot's position; default: both sides).
     #[arg(long)]
     pub one_sided: bool,
     /// Tries after which a gap is given up.

@@ -55,8 +55,8 @@ pub struct Params {
     pub d2: f64,
     /// Angular width of one zone of the inverse visibility scan, rad.
     pub zone: f64,
-    /// The area of visibility on both sides of the gap's normal (else beyond it only,
-    /// towards the gap's direction, as seed 001).
+    /// The area of visibility on both sides of the gap's normal (else on the side of the
+    /// gap's direction only; seed 001 picks the side from the robot's position).
     pub both_sides: bool,
     /// Reward per visible gap in eq. 1, m² (0 is the paper's equation; see `score`).
     pub f0: f64,

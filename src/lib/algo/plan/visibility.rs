@@ -1,7 +1,8 @@
 //! Area of visibility of a gap (seed 001 §4 C): the ring sector [α1, α2] × [d1, d2] about
 //! the gap's normal from which it can be observed. Seed 001 spans it on one side of the
-//! normal only, beyond it from the robot (`both_sides: false`: the side the fragment runs
-//! out to, so the next view looks into the gap); by default both sides count, since a gap
+//! normal only, beyond it as seen from the robot; `both_sides: false` takes the side the
+//! fragment runs out to instead (so the next view looks into the gap, wherever the robot
+//! stands). By default both sides count, since a gap
 //! in a concave corner, whose neighbouring face was never seen, is visible only from the
 //! side it was seen from. The sector is cut into zones of equal angle; each zone is visible up to the first
 //! segment its central ray from the gap meets (an inverse visibility scan), and no farther
