@@ -100,22 +100,6 @@ fn expected_grid(poses: &[PoseRecord], resolution: f64) -> grid::Grid {
     .grid
 }
 
-/// A client tool, or `None` with a note when it is missing outside CI (a failure in CI).
-fn client(program: &str, probe: &[&str]) -> Option<String> {
-    let found = Command::new(program)
-        .args(probe)
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if found {
-        return Some(program.to_string());
-    }
-    if std::env::var_os("CI").is_some() {
-        panic!("{program} is needed for this test (`make setup-deps` installs it)");
-    }
-    eprintln!("note: {program} not found; test skipped (CI fails instead)");
-    None
-}
-
 fn write(dir: &Path, name: &str, bytes: &[u8]) -> std::path::PathBuf {
     let p = dir.join(name);
     std::fs::write(&p, bytes).unwrap();

@@ -243,23 +243,6 @@ fn room_survey(crs: Option<&str>) -> Vec<u8> {
     finish_survey(w, &poses, crs)
 }
 
-/// A client tool, or `None` with a note when it is missing outside CI (a failure in CI).
-fn client(program: &str, probe: &[&str]) -> Option<String> {
-    let found = Command::new(program)
-        .args(probe)
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if found {
-        return Some(program.to_string());
-    }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "{program} is missing; CI must install it (.ci/run, make test)"
-    );
-    eprintln!("note: {program} not found; test skipped (CI fails instead)");
-    None
-}
-
 /// Exports `layer` of the room survey (UTM 33N unless `crs` is `None`) into `dir/name`.
 fn export(dir: &Path, crs: Option<&str>, layer: &str, name: &str, extra: &[&str]) -> PathBuf {
     let input = dir.join(format!("room-{}.mcap", crs.is_some()));

@@ -331,3 +331,21 @@ pub fn tiny_survey() -> Vec<u8> {
     .unwrap();
     w.into_bytes().unwrap()
 }
+
+/// A client tool (gdalinfo, ogrinfo), or `None` with a note when it is missing outside CI;
+/// in CI a missing tool fails the test, since `.ci/run` installs it.
+pub fn client(program: &str, probe: &[&str]) -> Option<String> {
+    let found = std::process::Command::new(program)
+        .args(probe)
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if found {
+        return Some(program.to_string());
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "{program} is missing; CI must install it (.ci/run, make test)"
+    );
+    eprintln!("note: {program} not found; test skipped (CI fails instead)");
+    None
+}
