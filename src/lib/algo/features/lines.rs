@@ -4,8 +4,10 @@
 //! Siegwart do), and neighbours merged only when their (α, r) agree by a χ² test.
 
 use super::{Beam, Params};
+use crate::algo::adjust::stats::normal_quantile;
 use crate::model::{LineSegment, Xy};
 use std::f64::consts::PI;
+use std::sync::OnceLock;
 
 /// A line `x cos α + y sin α = r` with the covariance of (α, r), row-major.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -152,9 +154,31 @@ pub fn chi2_between(a: &Fit, b: &Fit) -> f64 {
     (c[2] * da * da - 2.0 * c[1] * da * dr + c[0] * dr * dr) / det
 }
 
+/// Chance that noise alone puts the farthest of a straight run's points beyond the split
+/// threshold.
+const SPLIT_ALPHA: f64 = 0.01;
+
+/// How many σ the farthest of `n` points may lie from their line by noise alone: the
+/// two-sided Šidák bound at `SPLIT_ALPHA`, at least 3. A fixed 3 σ splits a long wall at
+/// its noise (a thousand points put about three beyond it), pieces that the merge then
+/// has to join again. The chord through two noisy end points adds its own error, so a
+/// straight run of a thousand still splits about one time in five (the test below); the
+/// merge joins those.
+fn noise_bound(n: usize) -> f64 {
+    let bound = |n: usize| normal_quantile(1.0 - SPLIT_ALPHA / (2.0 * n.max(1) as f64)).max(3.0);
+    // Tabled for the runs of one scan: the quantile costs as much as a split's pass.
+    static TABLE: OnceLock<Vec<f64>> = OnceLock::new();
+    let table = TABLE.get_or_init(|| (0..NOISE_TABLE).map(bound).collect());
+    table.get(n).copied().unwrap_or_else(|| bound(n))
+}
+
+/// Run lengths `noise_bound` keeps in its table.
+const NOISE_TABLE: usize = 4096;
+
 /// Splits `pts[lo..=hi]` at the point farthest from the chord while that is beyond
-/// `d_line` (or 3σ of its range, for a noisier scanner); pushes the split points (each
-/// the last point of one piece and the first of the next) into `cuts`.
+/// `d_line`, or beyond what noise explains for that many points (`noise_bound` σ of its
+/// range) where the scanner is noisier than `d_line` was chosen for; pushes the split
+/// points (each the last point of one piece and the first of the next) into `cuts`.
 fn split(pts: &[Beam], lo: usize, hi: usize, params: &Params, cuts: &mut Vec<usize>) {
     if hi < lo + 2 {
         return;
@@ -174,7 +198,7 @@ fn split(pts: &[Beam], lo: usize, hi: usize, params: &Params, cuts: &mut Vec<usi
             at = k;
         }
     }
-    if worst > params.d_line.max(3.0 * pts[at].sigma) {
+    if worst > params.d_line.max(noise_bound(hi - lo - 1) * pts[at].sigma) {
         split(pts, lo, at, params, cuts);
         cuts.push(at);
         split(pts, at, hi, params, cuts);
@@ -336,4 +360,69 @@ fn pieces(pts: &[Beam], params: &Params) -> Vec<((usize, usize), Fit)> {
         .into_iter()
         .filter_map(|((a, b), _)| fit(&pts[a..b]).map(|f| ((a, b), f)))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    #[test]
+    fn noise_bound_is_the_sidak_quantile_above_three_sigma() {
+        // Φ⁻¹(1 − 0.01 / 2000) = 4.4172.
+        assert!(
+            (noise_bound(1000) - 4.4172).abs() < 1e-3,
+            "{}",
+            noise_bound(1000)
+        );
+        assert_eq!(noise_bound(2), 3.0);
+        // The table and the direct quantile agree across its end.
+        for n in [NOISE_TABLE - 1, NOISE_TABLE, 2 * NOISE_TABLE] {
+            let direct = normal_quantile(1.0 - SPLIT_ALPHA / (2.0 * n as f64));
+            assert!((noise_bound(n) - direct).abs() < 1e-12);
+        }
+        assert!(noise_bound(NOISE_TABLE - 1) < noise_bound(2 * NOISE_TABLE));
+    }
+
+    /// A straight run of 1000 points, σ 2 mm across it, with d_line below the noise: a
+    /// fixed 3σ splits nearly every trial at its noise; the bound keeps most runs whole
+    /// (the chord through two noisy end points adds its own error, so not 99 %).
+    #[test]
+    fn noise_alone_seldom_splits_a_straight_run() {
+        let sigma = 0.002;
+        let params = Params {
+            d_line: 0.0,
+            ..Params::default()
+        };
+        let noise = Normal::new(0.0, sigma).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let trials = 200;
+        let mut split_runs = 0;
+        for _ in 0..trials {
+            let pts: Vec<Beam> = (0..1000)
+                .map(|i| {
+                    let (x, y) = (-3.0 + 0.006 * i as f64, 2.0 + noise.sample(&mut rng));
+                    let range = x.hypot(y);
+                    Beam {
+                        index: i,
+                        ux: x / range,
+                        uy: y / range,
+                        range,
+                        sigma,
+                        x,
+                        y,
+                    }
+                })
+                .collect();
+            let mut cuts = Vec::new();
+            split(&pts, 0, pts.len() - 1, &params, &mut cuts);
+            split_runs += usize::from(!cuts.is_empty());
+        }
+        eprintln!("noise split {split_runs} of {trials} straight runs");
+        assert!(
+            split_runs * 2 < trials,
+            "{split_runs} of {trials} runs split"
+        );
+    }
 }

@@ -199,6 +199,12 @@ fn defer_to_prior(mut m: Match, prior: &Prior) -> Match {
 /// χ²₃ at 99.9 %.
 const CHI2_3_999: f64 = 16.27;
 
+/// The coarse levels match every 8th point of each scan, and the fine levels a finer one
+/// follows every 4th: they only bring the pose within the next level's reach (every 8th
+/// there costs the last level more iterations than it saves, and worse minima).
+const COARSE_STRIDE: usize = 8;
+const ROUGH_STRIDE: usize = 4;
+
 /// A pair that could not be registered.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Rejected {
@@ -220,8 +226,6 @@ struct Prepared {
     id: u32,
     stamp_ns: u64,
     points: Vec<ScanPoint>,
-    /// Every 8th point, for the coarse levels.
-    sparse: Vec<ScanPoint>,
     /// The features at the first d_line: its segments, corners, jump edges and poles.
     features: crate::model::Features,
     /// The scan's clusters, from which the finer levels' segments are split.
@@ -276,20 +280,14 @@ fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
         ..p.features.clone()
     };
     let clustered = features::Clustered::new(scan, p.range_sigma, &fp);
-    // The extractor's beams carry the σ rule. Their directions, rotated beam to beam, differ
-    // from each bearing's own sin_cos in the 14th digit, and that alone changed which of the
-    // interior survey's loop pairs register (443 constraints → 448): the matcher keeps the
-    // exact bearings, so its results stay those of the scan.
+    // The extractor's beams carry the σ rule and the beam directions.
     let points: Vec<ScanPoint> = clustered
         .beams()
         .iter()
-        .map(|b| {
-            let (s, c) = scan.bearing(b.index as usize).sin_cos();
-            ScanPoint {
-                p: Point2::new(b.range * c, b.range * s),
-                var_range: b.sigma * b.sigma,
-                beam: Vector2::new(c, s),
-            }
+        .map(|b| ScanPoint {
+            p: Point2::new(b.x, b.y),
+            var_range: b.sigma * b.sigma,
+            beam: Vector2::new(b.ux, b.uy),
         })
         .collect();
     let mut sigmas: Vec<f64> = clustered.beams().iter().map(|b| b.sigma).collect();
@@ -302,7 +300,6 @@ fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
     Some(Prepared {
         id: station.id,
         stamp_ns: station.start_ns,
-        sparse: points.iter().step_by(8).copied().collect(),
         points,
         features: clustered.features(),
         clustered,
@@ -347,16 +344,18 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
         let coarse = [
             Side {
                 reference: from.coarse_index(p),
-                points: &to.sparse,
+                points: &to.points,
+                stride: COARSE_STRIDE,
                 reverse: false,
             },
             Side {
                 reference: to.coarse_index(p),
-                points: &from.sparse,
+                points: &from.points,
+                stride: COARSE_STRIDE,
                 reverse: true,
             },
         ];
-        match match_level(&coarse, &pose, anchor, &rough(p, d)) {
+        match match_level(&coarse, &pose, anchor, &rough(p, d), false) {
             Some(m) => pose = m.pose,
             None => return Err(format!("no overlap within {d} m of the prior")),
         }
@@ -373,35 +372,38 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
             .collect();
         long.len() >= 3 && orientation_spread(&long) >= p.min_orientation_spread
     };
-    let fine = |k: u32, pose: &Pose2, level: &LevelParams| {
+    // A level that a finer one follows, like pre-matching, only has to bring the pose
+    // well within the finer one's reach: it stops early, on every `ROUGH_STRIDE`-th point,
+    // and reports nothing. The last level converges to its own minimum on every point.
+    let fine = |k: u32, pose: &Pose2, is_rough: bool| {
+        let (params, stride) = if is_rough {
+            (rough(p, d_area(k)), ROUGH_STRIDE)
+        } else {
+            (level(p, d_area(k)), 1)
+        };
         let sides = [
             Side {
                 reference: from.index(k, p),
                 points: &to.points,
+                stride,
                 reverse: false,
             },
             Side {
                 reference: to.index(k, p),
                 points: &from.points,
+                stride,
                 reverse: true,
             },
         ];
-        match_level(&sides, pose, anchor, level)
+        match_level(&sides, pose, anchor, &params, !is_rough)
     };
     let mut best: Option<(u32, plicp::Solved)> = None;
     for k in 0..=p.halvings {
         if best.is_some() && (noisy(k) || !fixing(k)) {
             break;
         }
-        // A level that a finer one follows, like pre-matching, only has to bring the pose
-        // well within the finer one's reach: the last level converges to its own minimum.
         let finer_follows = k < p.halvings && !noisy(k + 1) && fixing(k + 1);
-        let params = if finer_follows {
-            rough(p, d_area(k))
-        } else {
-            level(p, d_area(k))
-        };
-        match fine(k, &pose, &params) {
+        match fine(k, &pose, finer_follows) {
             Some(m) => {
                 pose = m.pose;
                 best = Some((k, m));
@@ -410,7 +412,7 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
                 // The finer level found too few correspondences: the last one is the result,
                 // converged after all.
                 Some((last, _)) => {
-                    best = fine(last, &pose, &level(p, d_area(last))).map(|m| (last, m));
+                    best = fine(last, &pose, false).map(|m| (last, m));
                     break;
                 }
                 None => return Err("too few correspondences at d_area".into()),

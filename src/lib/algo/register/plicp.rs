@@ -237,6 +237,9 @@ pub struct Side<'a> {
     /// The other scan's segments; `None` when it has none long enough.
     pub reference: Option<&'a SegmentIndex>,
     pub points: &'a [ScanPoint],
+    /// Every `stride`-th point is matched: levels that only bring the pose within a finer
+    /// one's reach need not pay for all of them.
+    pub stride: usize,
     /// `false`: the new scan's points against the reference's segments; `true`: the
     /// reference's points against the new scan's segments (the pose maps new → reference).
     pub reverse: bool,
@@ -246,7 +249,14 @@ pub struct Side<'a> {
 struct Prepared<'a> {
     index: &'a SegmentIndex,
     points: &'a [ScanPoint],
+    stride: usize,
     reverse: bool,
+}
+
+impl Prepared<'_> {
+    fn matched(&self) -> impl Iterator<Item = &ScanPoint> {
+        self.points.iter().step_by(self.stride)
+    }
 }
 
 /// One perpendicular distance and what the adjustment needs of it.
@@ -269,7 +279,7 @@ fn for_each_term(sides: &[Prepared], pose: &Pose2, p: &LevelParams, mut f: impl 
     let rot_t = |v: &Vector2<f64>| Vector2::new(c * v.x + s * v.y, -s * v.x + c * v.y);
     let t = Vector2::new(tx, ty);
     for (side_index, side) in sides.iter().enumerate() {
-        for sp in side.points {
+        for sp in side.matched() {
             // The point in the segments' frame, and its beam direction there.
             let (q, beam) = if side.reverse {
                 (Point2::from(rot_t(&(sp.p.coords - t))), rot_t(&sp.beam))
@@ -305,24 +315,95 @@ fn for_each_term(sides: &[Prepared], pose: &Pose2, p: &LevelParams, mut f: impl 
     }
 }
 
-/// A level's solution, with the segment indexes it was found with, so that the statistics
-/// are computed only for the level a pair ends at (each costs another pass over the points).
+/// What one pass over the correspondences sums: the normal equations, and, where the
+/// level reports, what its statistics need.
+struct Sums {
+    h: Matrix3<f64>,
+    g: Vector3<f64>,
+    used: usize,
+    /// Σ w·d² and Σ d².
+    vtpv: f64,
+    sum_d2: f64,
+    per_side: Vec<usize>,
+    /// Per side and segment: Σ w·a·∂d/∂(α, r), for the segments' own error (it is common
+    /// to all the points on one segment, so it does not average out); empty unless the
+    /// level reports.
+    per_line: Vec<Vec<nalgebra::Matrix3x2<f64>>>,
+}
+
+impl Sums {
+    fn new(sides: &[Prepared], report: bool) -> Self {
+        Sums {
+            h: Matrix3::zeros(),
+            g: Vector3::zeros(),
+            used: 0,
+            vtpv: 0.0,
+            sum_d2: 0.0,
+            per_side: vec![0; sides.len()],
+            per_line: if report {
+                sides
+                    .iter()
+                    .map(|s| vec![nalgebra::Matrix3x2::zeros(); s.index.segments.len()])
+                    .collect()
+            } else {
+                Vec::new()
+            },
+        }
+    }
+
+    /// Sums one pass at `pose`, replacing the last.
+    fn pass(&mut self, sides: &[Prepared], pose: &Pose2, p: &LevelParams) {
+        self.h = Matrix3::zeros();
+        self.g = Vector3::zeros();
+        (self.used, self.vtpv, self.sum_d2) = (0, 0.0, 0.0);
+        self.per_side.fill(0);
+        for lines in &mut self.per_line {
+            lines.fill(nalgebra::Matrix3x2::zeros());
+        }
+        let report = !self.per_line.is_empty();
+        for_each_term(sides, pose, p, |t| {
+            let wa = t.w * t.a;
+            self.h += wa * t.a.transpose();
+            self.g += wa * t.d;
+            self.used += 1;
+            self.vtpv += t.w * t.d * t.d;
+            self.sum_d2 += t.d * t.d;
+            self.per_side[t.side] += 1;
+            if report {
+                self.per_line[t.side][t.line] += wa * t.dd_dline;
+            }
+        });
+    }
+}
+
+/// A level's solution, with the segment indexes it was found with and the sums of its
+/// last pass.
 pub struct Solved<'a> {
     sides: Vec<Prepared<'a>>,
     total: usize,
-    params: LevelParams,
+    sums: Sums,
+    /// The step taken after the last pass: the solution is the pass's pose less it.
+    step: Vector3<f64>,
     pub pose: Pose2,
     pub iterations: u32,
 }
 
 impl Solved<'_> {
-    /// Correspondences, residuals, s0 and an honest covariance at the solution.
+    /// Correspondences, residuals, s0 and an honest covariance at the solution, from the
+    /// last pass (its step is below the convergence threshold, a hundredth of σ by default,
+    /// so the correspondences are those of the solution). Only for a level matched with
+    /// `report`.
     pub fn statistics(&self) -> Match {
+        assert!(
+            self.sums.per_line.len() == self.sides.len(),
+            "statistics of a level matched without report"
+        );
         statistics(
             &self.sides,
+            &self.sums,
+            &self.step,
             self.total,
             &self.pose,
-            &self.params,
             self.iterations,
         )
     }
@@ -339,11 +420,14 @@ impl Solved<'_> {
 /// linearly once the correspondences settle) is below `p.step_sigma` standard deviations of
 /// the estimate, or when the pose comes back to within that of one of the last few (a
 /// point at the edge of d_area going in and out: more iterations only go round the cycle).
+/// With `report`, each pass also sums what [`Solved::statistics`] needs, so that they come
+/// from the last pass instead of one more.
 pub fn match_level<'a>(
     sides: &[Side<'a>],
     start: &Pose2,
     prior: (&Pose2, &Matrix3<f64>),
     p: &LevelParams,
+    report: bool,
 ) -> Option<Solved<'a>> {
     let prepared: Vec<Prepared<'a>> = sides
         .iter()
@@ -354,6 +438,7 @@ pub fn match_level<'a>(
             Some(Prepared {
                 index,
                 points: side.points,
+                stride: side.stride.max(1),
                 reverse: side.reverse,
             })
         })
@@ -372,23 +457,17 @@ pub fn match_level<'a>(
     // The last few poses, for the cycle test, and the last step's length in σ.
     let mut recent: Vec<Vector3<f64>> = Vec::with_capacity(CYCLE + 1);
     let mut last_sigmas: Option<f64> = None;
-    loop {
+    let mut sums = Sums::new(&prepared, report);
+    let step = loop {
         iterations += 1;
-        let mut h = Matrix3::zeros();
-        let mut g = Vector3::zeros();
-        let mut used = 0usize;
-        for_each_term(&prepared, &pose, p, |t| {
-            h += t.w * t.a * t.a.transpose();
-            g += t.w * t.a * t.d;
-            used += 1;
-        });
-        if used < 3 {
+        sums.pass(&prepared, &pose, p);
+        if sums.used < 3 {
             return None;
         }
         let [tx, ty, th] = xyt(&pose);
         let off = Vector3::new(tx - px, ty - py, wrap_angle(th - pt));
-        let normal = h + prior.1;
-        let step = solve_truncated(&normal, &(g + prior.1 * off))?;
+        let normal = sums.h + prior.1;
+        let step = solve_truncated(&normal, &(sums.g + prior.1 * off))?;
         pose = pose2(tx - step.x, ty - step.y, wrap_angle(th - step.z));
         let now = Vector3::new(tx - step.x, ty - step.y, th - step.z);
         // Lengths in standard deviations of the estimate (the normal matrix is its inverse
@@ -405,19 +484,23 @@ pub fn match_level<'a>(
             .any(|old| sigmas(&(now - old)) < p.step_sigma);
         if moved < p.tolerance || to_come < p.step_sigma || cycled || iterations >= p.max_iterations
         {
-            break;
+            break step;
         }
         last_sigmas = Some(length);
         if recent.len() > CYCLE {
             recent.remove(0);
         }
         recent.push(now);
-    }
-    let total: usize = sides.iter().map(|s| s.points.len()).sum();
+    };
+    let total: usize = sides
+        .iter()
+        .map(|s| s.points.len().div_ceil(s.stride.max(1)))
+        .sum();
     Some(Solved {
         sides: prepared,
         total,
-        params: p.clone(),
+        sums,
+        step,
         pose,
         iterations,
     })
@@ -470,31 +553,27 @@ fn solve_truncated(h: &Matrix3<f64>, g: &Vector3<f64>) -> Option<Vector3<f64>> {
     Some(step)
 }
 
-/// Final correspondences, residuals, s0 and an honest covariance at `pose`.
+/// Correspondences, residuals, s0 and an honest covariance at `pose`, from the sums of
+/// the pass the last `step` was solved from.
 fn statistics(
     sides: &[Prepared],
+    sums: &Sums,
+    step: &Vector3<f64>,
     total: usize,
     pose: &Pose2,
-    p: &LevelParams,
     iterations: u32,
 ) -> Match {
-    let mut h = Matrix3::zeros();
-    let (mut vtpv, mut sum_d2, mut used) = (0.0, 0.0, 0usize);
-    let mut per_side = vec![0usize; sides.len()];
-    // Per segment: Σ w·a·∂d/∂(α, r), for the segments' own error (it is common to all
-    // the points on one segment, so it does not average out).
-    let mut per_line: Vec<Vec<nalgebra::Matrix3x2<f64>>> = sides
-        .iter()
-        .map(|s| vec![nalgebra::Matrix3x2::zeros(); s.index.segments.len()])
-        .collect();
-    for_each_term(sides, pose, p, |t| {
-        h += t.w * t.a * t.a.transpose();
-        vtpv += t.w * t.d * t.d;
-        sum_d2 += t.d * t.d;
-        used += 1;
-        per_side[t.side] += 1;
-        per_line[t.side][t.line] += t.w * t.a * t.dd_dline;
-    });
+    let Sums {
+        h,
+        g,
+        used,
+        sum_d2,
+        ref per_side,
+        ref per_line,
+        ..
+    } = *sums;
+    // The residuals after the step, d − a·step: Σ w·d² less what the step removed.
+    let vtpv = (sums.vtpv - 2.0 * step.dot(&g) + (step.transpose() * h * step)[0]).max(0.0);
     let redundancy = used.saturating_sub(3).max(1) as f64;
     let s0 = (vtpv / redundancy).sqrt();
     let e = SymmetricEigen::new(h);
@@ -517,7 +596,7 @@ fn statistics(
         h_inv += v * v.transpose() * inv;
     }
     let mut line_part = Matrix3::zeros();
-    for (side, lines) in sides.iter().zip(&per_line) {
+    for (side, lines) in sides.iter().zip(per_line) {
         for (k, m) in lines.iter().enumerate() {
             line_part += m * side.index.segments[k].covariance * m.transpose();
         }
