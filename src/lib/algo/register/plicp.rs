@@ -390,9 +390,10 @@ pub struct Solved<'a> {
 
 impl Solved<'_> {
     /// Correspondences, residuals, s0 and an honest covariance at the solution, from the
-    /// last pass (its step is below the convergence threshold, a hundredth of σ by default,
-    /// so the correspondences are those of the solution). Only for a level matched with
-    /// `report`.
+    /// last pass: one at the solution, or the one before a step below a hundredth of σ (by
+    /// default), whose correspondences are those of the solution and whose Σw·d² is
+    /// carried across the step (the rms is that of the pass). Only for a level matched
+    /// with `report`.
     pub fn statistics(&self) -> Match {
         assert!(
             self.sums.per_line.len() == self.sides.len(),
@@ -458,7 +459,7 @@ pub fn match_level<'a>(
     let mut recent: Vec<Vector3<f64>> = Vec::with_capacity(CYCLE + 1);
     let mut last_sigmas: Option<f64> = None;
     let mut sums = Sums::new(&prepared, report);
-    let step = loop {
+    let (mut step, small) = loop {
         iterations += 1;
         sums.pass(&prepared, &pose, p);
         if sums.used < 3 {
@@ -484,7 +485,7 @@ pub fn match_level<'a>(
             .any(|old| sigmas(&(now - old)) < p.step_sigma);
         if moved < p.tolerance || to_come < p.step_sigma || cycled || iterations >= p.max_iterations
         {
-            break step;
+            break (step, moved < p.tolerance || length < p.step_sigma);
         }
         last_sigmas = Some(length);
         if recent.len() > CYCLE {
@@ -492,6 +493,13 @@ pub fn match_level<'a>(
         }
         recent.push(now);
     };
+    // The statistics come from the last pass where its step is negligible; after a stop on
+    // a cycle, on the iteration cap or on a large step that was predicted to converge,
+    // the correspondences may differ at the solution, so they get a pass of their own.
+    if report && !small {
+        sums.pass(&prepared, &pose, p);
+        step = Vector3::zeros();
+    }
     let total: usize = sides
         .iter()
         .map(|s| s.points.len().div_ceil(s.stride.max(1)))
