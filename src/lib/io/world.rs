@@ -206,3 +206,60 @@ pub fn parse_waypoints(name: &str, text: &str) -> Result<Vec<Point2<f64>>> {
     }
     Ok(out)
 }
+
+/// Coordinates rounded to 0.1 mm: a world file is read by people too, and the ray caster
+/// needs no more.
+fn round_mm(v: f64) -> f64 {
+    (v * 1e4).round() / 1e4
+}
+
+/// A world as GeoJSON in the conventions [`parse_world`] reads: each wall a LineString,
+/// each obstacle a Point with its `radius`. The perimeter is not written: read back, its
+/// ring would be walls too.
+pub fn world_geojson(world: &World) -> String {
+    use geojson::{Feature, FeatureCollection, Geometry, JsonObject};
+    let xy = |p: &Point2<f64>| [round_mm(p.x), round_mm(p.y)];
+    let feature = |g: GeometryValue, props: JsonObject| Feature {
+        geometry: Some(Geometry::new(g)),
+        properties: Some(props),
+        ..Feature::default()
+    };
+    let named = |name: &str| {
+        let mut m = JsonObject::new();
+        m.insert("name".into(), name.into());
+        m
+    };
+    let mut features: Vec<Feature> = world
+        .walls
+        .iter()
+        .map(|w| feature(GeometryValue::new_line_string([xy(&w.a), xy(&w.b)]), named("wall")))
+        .collect();
+    for o in &world.obstacles {
+        let mut props = named("obstacle");
+        props.insert("radius".into(), round_mm(o.radius).into());
+        features.push(feature(GeometryValue::new_point(xy(&o.center)), props));
+    }
+    let mut fc = FeatureCollection::from_iter(features);
+    if let Some(crs) = &world.crs {
+        let mut m = JsonObject::new();
+        m.insert("crs".into(), crs.as_str().into());
+        fc.foreign_members = Some(m);
+    }
+    fc.to_string() + "\n"
+}
+
+/// A station list as [`parse_stations`] reads it (heading in degrees).
+pub fn stations_csv(stations: &[StationPlan]) -> String {
+    let mut s = String::from("name,x,y,heading_deg,dwell_s\n");
+    for st in stations {
+        s.push_str(&format!(
+            "{},{:.4},{:.4},{:.4},{}\n",
+            st.name,
+            st.pose.translation.x,
+            st.pose.translation.y,
+            st.pose.rotation.angle().to_degrees(),
+            st.dwell_s
+        ));
+    }
+    s
+}

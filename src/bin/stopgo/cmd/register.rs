@@ -4,7 +4,7 @@ use super::{check_binary_output, finish};
 use crate::Outcome;
 use crate::cli::Context;
 use clap::Args;
-use stopgo::algo::register::{self, Prior, prior};
+use stopgo::algo::register::{self, PriorSource, Priors, prior};
 use stopgo::io::mcap::topics;
 use stopgo::io::{Input, Output};
 use stopgo::model::{GnssHeading, Odometry, Station};
@@ -43,9 +43,20 @@ pub struct RegisterArgs {
     /// Range σ for scans that carry none, m.
     #[arg(long, default_value_t = 0.01)]
     pub range_sigma: f64,
-    /// Try non-consecutive pairs whose stations lie within this distance, m.
-    #[arg(long, default_value_t = 5.0)]
-    pub loop_distance: f64,
+    /// Which pairs to register: `consecutive`, `skip-one` (and i → i + 2), `loops` (also
+    /// every pair the network's poses say overlap, and the pairs that could join its
+    /// blocks; without a prior, every pair of a survey of up to 40 stations), `all`.
+    #[arg(long, default_value = "loops", value_parser = ["consecutive", "skip-one", "loops", "all"])]
+    pub pairs: String,
+    /// Odometry noise σ_xy = T + T/m·d and σ_θ = R + R/rad·|turn| + R/m·d, as
+    /// T,T/m,R,R/rad,R/m (m, rad); default: the model's shape scaled to the survey's own
+    /// matches.
+    #[arg(long, value_name = "T,T/m,R,R/rad,R/m")]
+    pub odometry_sigma: Option<String>,
+    /// Write the network as JSON: each station's block and the constraints that hold it,
+    /// every rejected pair and hypothesis with why.
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<String>,
     /// Do not use odometry or GNSS as priors.
     #[arg(long)]
     pub no_prior: bool,
@@ -63,9 +74,53 @@ pub struct RegisterArgs {
     pub window_angle: f64,
 }
 
+fn noise_model(text: &str) -> anyhow::Result<prior::NoiseModel> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .ok()
+        .filter(|v: &Vec<f64>| v.len() == 5 && v.iter().all(|x| x.is_finite() && *x >= 0.0))
+        .ok_or_else(|| {
+            anyhow::anyhow!("--odometry-sigma {text}: expected five numbers ≥ 0, T,T/m,R,R/rad,R/m")
+        })?;
+    if v[0] == 0.0 || v[2] == 0.0 {
+        anyhow::bail!("--odometry-sigma {text}: the constant terms T and R must be positive");
+    }
+    Ok(prior::NoiseModel {
+        translation_m: v[0],
+        translation_per_m: v[1],
+        rotation_rad: v[2],
+        rotation_per_rad: v[3],
+        rotation_per_m: v[4],
+    })
+}
+
+/// Station ids as a short list: `3, 4, 7–12`.
+fn id_list(ids: &[u32]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut k = 0;
+    while k < ids.len() {
+        let mut e = k;
+        while e + 1 < ids.len() && ids[e + 1] == ids[e] + 1 {
+            e += 1;
+        }
+        parts.push(if e > k + 1 {
+            format!("{}–{}", ids[k], ids[e])
+        } else if e == k + 1 {
+            format!("{}, {}", ids[k], ids[e])
+        } else {
+            ids[k].to_string()
+        });
+        k = e + 1;
+    }
+    parts.join(", ")
+}
+
 pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
     let output = Output::from_arg(&a.output);
     check_binary_output(&output)?;
+    let noise = a.odometry_sigma.as_deref().map(noise_model).transpose()?;
     let params = register::Params {
         d_area: a.d_area,
         d_line: a.d_line,
@@ -76,7 +131,12 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
             register::plicp::Weighting::Variance
         },
         range_sigma: a.range_sigma,
-        loop_distance: a.loop_distance,
+        pairs: match a.pairs.as_str() {
+            "consecutive" => register::Pairs::Consecutive,
+            "skip-one" => register::Pairs::SkipOne,
+            "all" => register::Pairs::All,
+            _ => register::Pairs::Loops,
+        },
         method: match a.method.as_str() {
             "plicp" => register::Method::Plicp,
             "features" => register::Method::Features,
@@ -98,67 +158,114 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
         )
     })?;
     let spec = StageSpec::new("register", &params).replacing(&[topics::CONSTRAINTS]);
-    let mut rejected_consecutive = 0u64;
+    let mut network = None;
     let report = run_stage(&Input::from_arg(&a.input), &output, spec, |survey| {
         let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
         let odometry: Vec<Odometry> = survey.decode(topics::ODOM)?;
         let gnss = survey.gnss()?;
-        let guesses: Vec<Option<stopgo::model::Pose2>>;
-        let source: &'static str;
-        if a.no_prior {
-            guesses = vec![None; stations.len()];
-            source = "identity";
+        let priors = if a.no_prior {
+            Priors::none(stations.len())
         } else if !odometry.is_empty() {
-            guesses = prior::odometry_poses(&stations, &odometry);
-            source = "odometry";
+            Priors {
+                poses: prior::odometry_poses(&stations, &odometry),
+                source: PriorSource::Odometry,
+                noise: noise.clone(),
+            }
         } else if let Some((antenna, fixes)) = gnss.iter().next() {
             let headings: Vec<GnssHeading> = survey.decode(&topics::gnss_heading(antenna))?;
             let target = gnss.iter().nth(1).map(|(_, f)| f.as_slice());
-            guesses = prior::gnss_poses(&stations, fixes, target, &headings);
-            source = "gnss";
+            Priors {
+                poses: prior::gnss_poses(&stations, fixes, target, &headings),
+                source: PriorSource::Gnss,
+                noise: None,
+            }
         } else {
-            guesses = vec![None; stations.len()];
-            source = "identity";
-        }
-        let outcome = register::register(
-            &stations,
-            |i, j| match prior::relative(&guesses, i, j) {
-                Some(pose) => Prior {
-                    covariance: if source == "gnss" {
-                        prior::gnss_covariance()
-                    } else {
-                        prior::odometry_covariance(&pose)
-                    },
-                    pose,
-                    source,
-                },
-                None => Prior {
-                    pose: stopgo::model::Pose2::identity(),
-                    covariance: prior::unknown_covariance(),
-                    source: "identity",
-                },
-            },
-            &params,
-        );
+            Priors::none(stations.len())
+        };
+        let outcome = register::register(&stations, &priors, &params);
         let mut products = Products::new();
         products.extend(topics::CONSTRAINTS, &outcome.constraints)?;
-        for r in &outcome.rejected {
-            let msg = format!("pair {}→{} rejected: {}", r.from, r.to, r.reason);
-            if r.consecutive {
-                rejected_consecutive += 1;
-                products.warnings.push(msg);
-            } else {
-                ctx.info(&msg);
-            }
+        let single: Vec<u32> = outcome
+            .stations
+            .iter()
+            .filter(|s| s.block == 0 && s.support == 1)
+            .map(|s| s.station)
+            .collect();
+        let ambiguous: Vec<u32> = outcome
+            .stations
+            .iter()
+            .filter(|s| s.ambiguous)
+            .map(|s| s.station)
+            .collect();
+        if outcome.blocks > 1 {
+            let blocks: Vec<String> = (0..outcome.blocks)
+                .map(|b| {
+                    let ids: Vec<u32> = outcome
+                        .stations
+                        .iter()
+                        .filter(|s| s.block == b)
+                        .map(|s| s.station)
+                        .collect();
+                    format!("[{}]", id_list(&ids))
+                })
+                .collect();
+            products.warnings.push(format!(
+                "the network falls into {} blocks that share no frame: {} (adjust holds each on its own; plan proposes stations that join them)",
+                outcome.blocks,
+                blocks.join(" ")
+            ));
+            products.dropped = outcome.stations.iter().filter(|s| s.block != 0).count() as u64;
         }
-        // Only a failed consecutive pair loses data; loop candidates are tries.
-        products.dropped = rejected_consecutive;
+        if !ambiguous.is_empty() {
+            products.warnings.push(format!(
+                "stations {} could be placed two ways; the larger agreeing set was taken",
+                id_list(&ambiguous)
+            ));
+        }
+        let (failed, contradicted): (Vec<_>, Vec<_>) = outcome
+            .rejected
+            .iter()
+            .partition(|r| r.stage == "registration");
         ctx.info(&format!(
-            "{} constraints ({} pairs rejected), priors from {source}",
+            "register: {} stations, {} pairs tried, {} constraints, {} block{}; {} pairs gave no pose, {} hypotheses rejected by the network{}; {} station{} held by one constraint{}; priors from {}{}",
+            stations.len(),
+            outcome.pairs_tried,
             outcome.constraints.len(),
-            outcome.rejected.len()
+            outcome.blocks,
+            if outcome.blocks == 1 { "" } else { "s" },
+            failed.len(),
+            contradicted.len(),
+            if a.report.is_some() { " (listed in --report)" } else { "" },
+            single.len(),
+            if single.len() == 1 { "" } else { "s" },
+            if single.is_empty() { String::new() } else { format!(" ({})", id_list(&single)) },
+            match priors.source {
+                PriorSource::None => "none".to_string(),
+                PriorSource::Gnss => "GNSS".to_string(),
+                PriorSource::Odometry => "odometry".to_string(),
+            },
+            match &outcome.noise {
+                Some(n) if noise.is_none() => format!(
+                    " (noise estimated: σ_xy {:.3} m + {:.3}·d, σ_θ {:.4} rad + {:.3}·|turn| + {:.4}·d)",
+                    n.translation_m, n.translation_per_m, n.rotation_rad, n.rotation_per_rad, n.rotation_per_m
+                ),
+                _ => String::new(),
+            }
         ));
+        network = Some(outcome);
         Ok(products)
     })?;
+    if let (Some(path), Some(outcome)) = (&a.report, &network) {
+        let json = serde_json::json!({
+            "stations": outcome.stations,
+            "blocks": outcome.blocks,
+            "pairs_tried": outcome.pairs_tried,
+            "constraints": outcome.constraints.len(),
+            "odometry_noise": outcome.noise,
+            "rejected": outcome.rejected,
+        });
+        let text = serde_json::to_string_pretty(&json)? + "\n";
+        stopgo::io::path::write_file_atomic(std::path::Path::new(path), text.as_bytes())?;
+    }
     Ok(finish(ctx, &report))
 }

@@ -10,7 +10,8 @@ use stopgo::algo::simulate::laser::{LASER_PRESETS, LaserModel};
 use stopgo::algo::simulate::motion::OdometryModel;
 use stopgo::algo::simulate::{Antenna, Params, simulate, stations_along};
 use stopgo::io::simulation::{Formats, files};
-use stopgo::io::world::{parse_stations, parse_waypoints, parse_world};
+use stopgo::algo::simulate::scene::{SceneParams, generate};
+use stopgo::io::world::{parse_stations, parse_waypoints, parse_world, stations_csv, world_geojson};
 
 #[derive(Args)]
 #[command(
@@ -32,8 +33,22 @@ Examples:\n  \
 )]
 pub struct SimulateArgs {
     /// The world: GeoJSON walls (LineString/Polygon) and obstacles (Point + radius).
-    #[arg(long)]
-    pub world: PathBuf,
+    #[arg(long, required_unless_present = "scene")]
+    pub world: Option<PathBuf>,
+    /// Draw a random floor plan and its stations instead of reading them: rooms split from
+    /// a rectangle, thick walls with doorways, a pillar, furniture; stations placed by hand
+    /// room by room at any heading. Writes world.geojson and stations.csv too.
+    #[arg(long, conflicts_with_all = ["world", "path"])]
+    pub scene: bool,
+    /// Seed of the --scene plan (--seed draws the instruments' noise).
+    #[arg(long, default_value_t = 1, requires = "scene")]
+    pub scene_seed: u64,
+    /// Rooms of the --scene plan.
+    #[arg(long, default_value_t = SceneParams::default().rooms, requires = "scene")]
+    pub rooms: usize,
+    /// Floor area of the --scene plan, m².
+    #[arg(long, default_value_t = SceneParams::default().area_m2, requires = "scene")]
+    pub area: f64,
     /// CRS of the world's coordinates (overrides its `crs` member), e.g. EPSG:32633.
     #[arg(long)]
     pub crs: Option<String>,
@@ -52,6 +67,15 @@ pub struct SimulateArgs {
     /// Laser preset.
     #[arg(long, default_value = "bosch-3600", value_parser = clap::builder::PossibleValuesParser::new(LASER_PRESETS))]
     pub laser: String,
+    /// Override the preset's beams: this many, evenly over --fov.
+    #[arg(long, requires = "fov")]
+    pub beams: Option<u32>,
+    /// Field of view of --beams, degrees (360: a full turn).
+    #[arg(long, requires = "beams")]
+    pub fov: Option<f64>,
+    /// Override the preset's longest range, m.
+    #[arg(long)]
+    pub range_max: Option<f64>,
     /// Override the preset's range σ, m.
     #[arg(long)]
     pub sigma: Option<f64>,
@@ -118,21 +142,45 @@ fn read(path: &PathBuf) -> anyhow::Result<String> {
 }
 
 pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
-    let world_text = read(&a.world)?;
-    let world = parse_world(
-        &a.world.display().to_string(),
-        &world_text,
-        a.crs.as_deref(),
-    )?;
-    let stations = match (&a.stations, &a.path) {
-        (Some(p), _) => parse_stations(&p.display().to_string(), &read(p)?, a.dwell)?,
-        (None, Some(p)) => {
+    // A generated scene's world and stations are outputs too.
+    let mut extra: Vec<(String, Vec<u8>)> = Vec::new();
+    let (world, world_text, scene_stations) = match &a.world {
+        Some(path) => {
+            let text = read(path)?;
+            let world = parse_world(&path.display().to_string(), &text, a.crs.as_deref())?;
+            (world, text, None)
+        }
+        None => {
+            let params = SceneParams {
+                rooms: a.rooms,
+                area_m2: a.area,
+                ..SceneParams::default()
+            };
+            let mut scene = generate(a.scene_seed, &params).map_err(|e| anyhow::anyhow!("--scene: {e}"))?;
+            for s in &mut scene.stations {
+                s.dwell_s = a.dwell;
+            }
+            let text = world_geojson(&scene.world);
+            extra.push(("stations.csv".into(), stations_csv(&scene.stations).into_bytes()));
+            (scene.world, text, Some(scene.stations))
+        }
+    };
+    let stations = match (&a.stations, &a.path, scene_stations) {
+        (Some(p), _, _) => parse_stations(&p.display().to_string(), &read(p)?, a.dwell)?,
+        (None, Some(p), _) => {
             let waypoints = parse_waypoints(&p.display().to_string(), &read(p)?)?;
             stations_along(&waypoints, a.spacing.unwrap_or(1.0), a.dwell)?
         }
-        (None, None) => bail!("give --stations FILE or --path FILE --spacing M"),
+        (None, None, Some(generated)) => generated,
+        (None, None, None) => bail!("give --stations FILE, --path FILE --spacing M, or --scene"),
     };
     let mut laser = LaserModel::preset(&a.laser).context("laser preset")?;
+    if let (Some(beams), Some(fov)) = (a.beams, a.fov) {
+        laser = laser
+            .with_layout(beams, fov)
+            .map_err(|e| anyhow::anyhow!("--beams/--fov: {e}"))?;
+    }
+    laser.range_max = a.range_max.unwrap_or(laser.range_max);
     laser.sigma = a.sigma.unwrap_or(laser.sigma);
     laser.dropout_prob = a.dropout.unwrap_or(laser.dropout_prob);
     laser.mixed_pixel_prob = a.mixed_pixel.unwrap_or(laser.mixed_pixel_prob);
@@ -218,7 +266,8 @@ pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
         }
     }
     let sim = simulate(&world, &stations, &params)?;
-    let out = files(&sim, &world_text, formats)?;
+    let mut out = files(&sim, &world_text, formats)?;
+    out.extend(extra);
     std::fs::create_dir_all(&a.output).map_err(|e| stopgo::Error::io(&a.output, e))?;
     for (name, bytes) in &out {
         stopgo::io::path::write_file_atomic(&a.output.join(name), bytes)?;

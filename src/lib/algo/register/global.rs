@@ -136,7 +136,7 @@ impl Default for GlobalParams {
             depth: 6,
             voxel_m: 0.1,
             max_points: 400,
-            free_penalty: 0.5,
+            free_penalty: 2.0,
             min_score: 0.15,
             min_margin: 1.1,
             distinct_m: 0.3,
@@ -166,6 +166,59 @@ pub struct GlobalMatch {
     pub points: usize,
     /// Number of rotations searched.
     pub rotations: usize,
+}
+
+/// Where the search looks: translations of the new scan's origin in a rectangle of the
+/// reference's frame, rotations in a set of intervals.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Window {
+    /// Lower and upper corners of the translations, m.
+    pub lo: Vector2<f64>,
+    pub hi: Vector2<f64>,
+    /// Rotation intervals as (centre, half-width), rad; a half-width of π or more is the
+    /// full turn.
+    pub rotations: Vec<(f64, f64)>,
+}
+
+impl Window {
+    /// The square of half-width `window_m` around `center`'s position and the rotations
+    /// within `angular_window_rad` of its heading.
+    pub fn around(center: &Pose2, p: &GlobalParams) -> Window {
+        let [x, y, t] = xyt(center);
+        let half = Vector2::repeat(p.window_m);
+        Window {
+            lo: Vector2::new(x, y) - half,
+            hi: Vector2::new(x, y) + half,
+            rotations: vec![(t, p.angular_window_rad)],
+        }
+    }
+
+    /// The rotations searched at `step`, each interval sampled on its own grid about its
+    /// centre, in increasing order with near-duplicates (closer than half a step) dropped.
+    fn angles(&self, step: f64) -> Vec<f64> {
+        let mut angles: Vec<f64> = Vec::new();
+        for &(centre, half) in &self.rotations {
+            if half >= PI {
+                let n = (TAU / step).ceil() as usize;
+                angles.extend((0..n).map(|k| wrap_angle(centre + TAU * k as f64 / n as f64)));
+            } else {
+                let n = (half / step).ceil() as i64;
+                angles.extend((-n..=n).map(|k| wrap_angle(centre + k as f64 * step)));
+            }
+        }
+        angles.sort_by(f64::total_cmp);
+        let mut kept: Vec<f64> = Vec::with_capacity(angles.len());
+        for a in angles {
+            if kept.last().is_none_or(|&b| a - b >= 0.5 * step) {
+                kept.push(a);
+            }
+        }
+        // The circle closes: the last may duplicate the first.
+        if kept.len() > 1 && kept[0] + TAU - kept[kept.len() - 1] < 0.5 * step {
+            kept.pop();
+        }
+        kept
+    }
 }
 
 /// Full scale of a grid cell's value.
@@ -362,25 +415,24 @@ impl Exclusion {
 struct Search<'a> {
     pyramid: &'a Pyramid,
     angles: Vec<f64>,
-    /// The new scan's points at each rotation, moved by the centre's translation, as cells.
+    /// The new scan's points at each rotation, moved to the window's lower corner, as cells.
     cells: Vec<Vec<(i32, i32)>>,
-    /// Half-width of the translation window, cells.
-    window: i32,
+    /// Offsets of the translation window from its lower corner, cells: 0 ..= this.
+    extent: (i32, i32),
 }
 
 impl Search<'_> {
     /// The blocks of the coarsest level over every rotation, best first.
     fn roots(&self, depth: u32) -> Vec<Candidate> {
         let step = 1 << depth;
-        let starts: Vec<i32> = (-self.window..=self.window)
-            .step_by(step as usize)
-            .collect();
+        let xs: Vec<i32> = (0..=self.extent.0).step_by(step as usize).collect();
+        let ys: Vec<i32> = (0..=self.extent.1).step_by(step as usize).collect();
         let mut roots: Vec<Candidate> = (0..self.angles.len())
             .into_par_iter()
             .flat_map_iter(|r| {
-                let starts = &starts;
-                starts.iter().flat_map(move |&dy| {
-                    starts.iter().map(move |&dx| Candidate {
+                let xs = &xs;
+                ys.iter().flat_map(move |&dy| {
+                    xs.iter().map(move |&dx| Candidate {
                         rotation: r as u32,
                         dx,
                         dy,
@@ -421,7 +473,7 @@ impl Search<'_> {
             let mut children = Vec::with_capacity(4);
             for (ox, oy) in [(0, 0), (half, 0), (0, half), (half, half)] {
                 let (dx, dy) = (c.dx + ox, c.dy + oy);
-                if dx > self.window || dy > self.window {
+                if dx > self.extent.0 || dy > self.extent.1 {
                     continue;
                 }
                 let cells = &self.cells[c.rotation as usize];
@@ -476,7 +528,7 @@ pub fn global_match(
     reference: &[Point2<f64>],
     reference_lines: &[LineSegment],
     points: &[Point2<f64>],
-    center: &Pose2,
+    window: &Window,
     p: &GlobalParams,
 ) -> Option<GlobalMatch> {
     let reference: Vec<Point2<f64>> = reference
@@ -516,17 +568,11 @@ pub fn global_match(
     let step = p
         .angular_step_rad
         .unwrap_or_else(|| (res / reach.max(res)).max(p.min_angular_step_rad));
-    let [cx, cy, ct] = xyt(center);
-    let angles: Vec<f64> = if p.angular_window_rad >= PI {
-        let n = (TAU / step).ceil() as usize;
-        (0..n)
-            .map(|k| wrap_angle(ct + TAU * k as f64 / n as f64))
-            .collect()
-    } else {
-        let n = (p.angular_window_rad / step).ceil() as i64;
-        (-n..=n).map(|k| wrap_angle(ct + k as f64 * step)).collect()
-    };
-    let t = Vector2::new(cx, cy);
+    let angles = window.angles(step);
+    if angles.is_empty() {
+        return None;
+    }
+    let t = window.lo;
     let cells: Vec<Vec<(i32, i32)>> = angles
         .par_iter()
         .map(|&a| {
@@ -537,11 +583,15 @@ pub fn global_match(
                 .collect()
         })
         .collect();
+    let span = (window.hi - window.lo).sup(&Vector2::zeros());
     let search = Search {
         pyramid: &pyramid,
         angles,
         cells,
-        window: (p.window_m / res).ceil() as i32,
+        extent: (
+            (span.x / res).ceil() as i32,
+            (span.y / res).ceil() as i32,
+        ),
     };
     let n = points.len();
     let floor = pyramid.sum_of(p.min_score, n).saturating_sub(1);
@@ -564,8 +614,8 @@ pub fn global_match(
     let second = search.descend(&roots, p.depth, second_floor, Some(&exclusion));
     let pose_of = |c: &Candidate| {
         pose2(
-            cx + f64::from(c.dx) * res,
-            cy + f64::from(c.dy) * res,
+            t.x + f64::from(c.dx) * res,
+            t.y + f64::from(c.dy) * res,
             search.angles[c.rotation as usize],
         )
     };

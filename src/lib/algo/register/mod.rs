@@ -4,8 +4,10 @@
 
 pub mod features_match;
 pub mod global;
+pub mod network;
 pub mod plicp;
 pub mod prior;
+pub mod search;
 
 use crate::algo::features;
 use crate::model::pose::mat3_to_array as mat3;
@@ -17,6 +19,7 @@ use plicp::{
 };
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::sync::OnceLock;
 
 /// How a pair is registered.
@@ -70,17 +73,35 @@ pub struct Params {
     pub coarse_tolerance: f64,
     /// Range σ of beams whose scan carries none, m.
     pub range_sigma: f64,
-    /// Non-consecutive pairs are tried when their stations are estimated this close, m.
-    pub loop_distance: f64,
-    /// At most this many non-consecutive partners per station (the nearest).
+    /// A pose that puts more than this share of one scan's points where the other scan's
+    /// beams passed (free space) is no hypothesis.
+    pub max_free_share: f64,
+    /// A match whose position σ (largest axis) or heading σ exceeds these is no hypothesis:
+    /// m, rad.
+    pub max_sigma_m: f64,
+    pub max_sigma_rad: f64,
+    /// Which pairs are registered.
+    pub pairs: Pairs,
+    /// With [`Pairs::Loops`] and no prior, surveys of up to this many stations have every
+    /// pair searched.
+    pub all_pairs_up_to: usize,
+    /// At most this many pairs a station from the network's poses (the largest overlaps).
     pub loop_partners: usize,
-    /// Non-consecutive pairs are tried only when the chained estimate between them is this
-    /// certain (position σ, m): a vaguer prior lets repeated structure (parallel walls,
-    /// door rows) pull the match into a false minimum that fits as well as the true one.
-    pub loop_max_sigma: f64,
-    /// Skip-one pairs (i → i + 2) are tried whatever their distance and certainty: they
-    /// bridge a consecutive pair that failed. Off, they are tried as any other loop pair.
-    pub skip_one: bool,
+    /// … whose predicted overlap (share of one scan's points the other measured too) is at
+    /// least this.
+    pub loop_min_overlap: f64,
+    /// σ of the network's relative pose as the prior of such a pair: m, rad.
+    pub loop_prior_sigma_m: f64,
+    pub loop_prior_sigma_rad: f64,
+    /// To join blocks, each station outside the largest is searched against this many
+    /// stations of other blocks, those its descriptor ranks first.
+    pub descriptor_partners: usize,
+    /// Rounds of new pairs from the grown network, at most.
+    pub rounds: u32,
+    /// What the search without a prior looks at.
+    pub search: search::SearchParams,
+    /// How hypotheses must agree.
+    pub network: network::GrowParams,
     /// Huber threshold of the distances, in σ.
     pub huber_k: Option<f64>,
     /// Line extraction (d_line is overridden per level).
@@ -107,10 +128,19 @@ impl Default for Params {
             step_sigma: 0.01,
             coarse_tolerance: 0.01,
             range_sigma: 0.01,
-            loop_distance: 5.0,
-            loop_partners: 4,
-            loop_max_sigma: 0.05,
-            skip_one: true,
+            max_free_share: 0.05,
+            max_sigma_m: 0.1,
+            max_sigma_rad: 1f64.to_radians(),
+            pairs: Pairs::Loops,
+            all_pairs_up_to: 40,
+            loop_partners: 8,
+            loop_min_overlap: 0.2,
+            loop_prior_sigma_m: 0.05,
+            loop_prior_sigma_rad: 1f64.to_radians(),
+            descriptor_partners: 5,
+            rounds: 4,
+            search: search::SearchParams::default(),
+            network: network::GrowParams::default(),
             huber_k: Some(2.0),
             features: features::Params::default(),
         }
@@ -205,22 +235,6 @@ const CHI2_3_999: f64 = 16.27;
 const COARSE_STRIDE: usize = 8;
 const ROUGH_STRIDE: usize = 4;
 
-/// A pair that could not be registered.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Rejected {
-    pub from: u32,
-    pub to: u32,
-    pub consecutive: bool,
-    pub reason: String,
-}
-
-/// All constraints found and the pairs rejected.
-#[derive(Debug, Clone, Default)]
-pub struct Outcome {
-    pub constraints: Vec<Constraint>,
-    pub rejected: Vec<Rejected>,
-}
-
 /// What registration needs of one station, computed once.
 struct Prepared {
     id: u32,
@@ -241,6 +255,15 @@ struct Prepared {
     indexes: Vec<OnceLock<Option<SegmentIndex>>>,
     /// Typical point σ, m.
     sigma: f64,
+    /// The points alone, for the correlative search.
+    cloud: Vec<Point2<f64>>,
+    /// What the search without a prior and the ranking of pairs use.
+    normals: search::NormalHistogram,
+    descriptor: search::Descriptor,
+    /// The ranges measured bearing by bearing: what the station saw of another's points.
+    polar: search::Polar,
+    /// Longest range measured, m.
+    reach: f64,
 }
 
 impl Prepared {
@@ -297,11 +320,19 @@ fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
     } else {
         *sigmas.select_nth_unstable_by(middle, f64::total_cmp).1
     };
+    let features = clustered.features();
+    let cloud: Vec<Point2<f64>> = points.iter().map(|s| s.p).collect();
+    let reach = cloud.iter().map(|q| q.coords.norm()).fold(0.0, f64::max);
     Some(Prepared {
         id: station.id,
         stamp_ns: station.start_ns,
+        normals: search::NormalHistogram::new(&features.lines, &p.search),
+        descriptor: search::Descriptor::new(&features.lines, &p.search),
+        polar: search::Polar::new(&cloud),
+        cloud,
+        reach,
         points,
-        features: clustered.features(),
+        features,
         clustered,
         finer: (0..p.halvings).map(|_| OnceLock::new()).collect(),
         coarse_index: OnceLock::new(),
@@ -427,121 +458,174 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
             100.0 * m.inlier_ratio
         ));
     }
-    let m = defer_to_prior(m, prior);
-    let m2 = prior_disagreement(&m, prior);
-    if m2 > CHI2_3_999 {
-        return Err(format!(
-            "the match contradicts its {} prior (Mahalanobis² {m2:.0} > {CHI2_3_999})",
-            prior.source
-        ));
-    }
-    Ok(m)
+    Ok(defer_to_prior(m, prior))
 }
 
-/// Registers a pair by `p.method`: a search without prior (`global`, `features`) first
-/// where asked, or in `auto` where the prior is no more than a guess, then `plicp`.
-fn match_with_method(
+/// Where a pair's search starts: from the prior, or from nothing.
+fn search_window(from: &Prepared, to: &Prepared, prior: Option<&Prior>, p: &Params) -> Option<global::Window> {
+    match prior {
+        Some(prior) => {
+            // Three σ of the prior, within what the search can do.
+            let c = &prior.covariance;
+            let st = 3.0 * c[(0, 0)].max(c[(1, 1)]).sqrt();
+            let sr = 3.0 * c[(2, 2)].sqrt();
+            let g = global::GlobalParams {
+                window_m: st.clamp(4.0 * p.global.resolution_m, global::MAX_WINDOW_M),
+                angular_window_rad: sr.clamp(p.search.rotation_half_width_rad, std::f64::consts::PI),
+                ..p.global.clone()
+            };
+            Some(global::Window::around(&prior.pose, &g))
+        }
+        None => {
+            let (lo, hi) = search::extent_window(&from.cloud, &p.search)?;
+            let rotations = match search::rotation_candidates(&from.normals, &to.normals, &p.search) {
+                Some(angles) => angles
+                    .into_iter()
+                    .map(|a| (a, p.search.rotation_half_width_rad))
+                    .collect(),
+                None => vec![(0.0, std::f64::consts::PI)],
+            };
+            Some(global::Window { lo, hi, rotations })
+        }
+    }
+}
+
+/// The correlative search over `window`, each pose it finds refined by `plicp`: the best,
+/// and the runner-up where the search could not tell it from the best and it refines to a
+/// distinct pose of its own.
+fn global_hypotheses(
     from: &Prepared,
     to: &Prepared,
-    prior: &Prior,
+    window: &global::Window,
     p: &Params,
-) -> Result<(Match, &'static str), String> {
-    let method = match p.method {
-        // No prior: search.
-        Method::Auto if prior.source == "identity" => Method::Global,
-        Method::Auto => Method::Plicp,
-        m => m,
+) -> Result<Vec<Match>, String> {
+    let cloud = |q: &Prepared| q.points.iter().map(|s| s.p).collect::<Vec<_>>();
+    let g = global::global_match(&cloud(from), from.lines(0, p), &cloud(to), window, &p.global)
+        .ok_or("global search found no pose scoring above its minimum")?;
+    let step = p.global.resolution_m;
+    let seeded = |pose| {
+        let sigma_t = 2.0 * step;
+        let sigma_r = (2.0 * step / 5.0).max(0.01);
+        let seed = Prior {
+            pose,
+            covariance: Matrix3::from_diagonal(&Vector3::new(
+                sigma_t * sigma_t,
+                sigma_t * sigma_t,
+                sigma_r * sigma_r,
+            )),
+            source: "global",
+        };
+        match_pair(from, to, &seed, p)
     };
-    let refine = |pose: Pose2, sigma_t: f64, sigma_r: f64, source: &'static str| Prior {
-        pose,
-        covariance: Matrix3::from_diagonal(&Vector3::new(
-            sigma_t * sigma_t,
-            sigma_t * sigma_t,
-            sigma_r * sigma_r,
-        )),
-        source,
-    };
-    match method {
-        Method::Auto | Method::Plicp => match_pair(from, to, prior, p).map(|m| (m, "plicp")),
-        Method::Global => {
-            let cloud = |q: &Prepared| q.points.iter().map(|s| s.p).collect::<Vec<_>>();
-            let g = global::global_match(
-                &cloud(from),
-                from.lines(0, p),
-                &cloud(to),
-                &prior.pose,
-                &p.global,
-            )
-            .ok_or("global search found no pose scoring above its minimum")?;
-            let step = p.global.resolution_m;
-            let seeded = |pose| {
-                let seed = refine(pose, 2.0 * step, (2.0 * step / 5.0).max(0.01), "global");
-                match_pair(from, to, &seed, p)
-            };
-            // Where the best itself does not register, that is the reason, ambiguous or not.
-            let best = seeded(g.pose)?;
-            if g.ambiguous {
-                // On the grid, the runner-up is often the best's own shoulder (a few cells
-                // or degrees past the excluded neighbourhood, where near points still fit):
-                // refined, it comes back to the best, and then there is one pose, not two.
-                // A runner-up that point-to-line matching cannot register from (too little
-                // overlap, or it walks off its seed) is no minimum of the fit: no alternative.
-                let one_pose = match g.runner_up_pose.map(seeded) {
-                    Some(Ok(b)) => {
-                        let d = best.pose.inverse() * b.pose;
-                        d.translation.vector.norm() <= p.global.distinct_m
-                            && d.rotation.angle().abs() <= p.global.distinct_rad
-                    }
-                    Some(Err(_)) | None => true,
-                };
-                if !one_pose {
-                    return Err(format!(
-                        "ambiguous: best score {:.3} vs runner-up {:.3} at a distinct pose",
-                        g.score, g.runner_up
-                    ));
-                }
+    // Where the best itself does not register, that is the reason, ambiguous or not.
+    let best = seeded(g.pose)?;
+    let mut found = vec![best];
+    if g.ambiguous {
+        // On the grid, the runner-up is often the best's own shoulder (a few cells or
+        // degrees past the excluded neighbourhood, where near points still fit): refined, it
+        // comes back to the best, and then there is one pose, not two. A runner-up that
+        // point-to-line matching cannot register from is no minimum of the fit.
+        if let Some(Ok(b)) = g.runner_up_pose.map(seeded) {
+            if distinct(&found[0].pose, &b.pose, &p.global) {
+                found.push(b);
             }
-            Ok((best, "global+plicp"))
         }
-        Method::Features => {
+    }
+    Ok(found)
+}
+
+/// Whether two poses of a pair are two minima, not one.
+fn distinct(a: &Pose2, b: &Pose2, g: &global::GlobalParams) -> bool {
+    let d = a.inverse() * b;
+    d.translation.vector.norm() > g.distinct_m || d.rotation.angle().abs() > g.distinct_rad
+}
+
+/// The hypotheses of one pair by `p.method` (see [`Method`]), with how each was found.
+/// With a prior, `plicp` starts from it; where the match fails or contradicts the prior
+/// (a wrong minimum, or a poor prior), the correlative search over the prior's own
+/// uncertainty adds what it finds, and the network decides.
+fn pair_hypotheses(
+    from: &Prepared,
+    to: &Prepared,
+    prior: Option<&Prior>,
+    p: &Params,
+) -> Result<Vec<(Match, &'static str)>, String> {
+    let identity = Prior {
+        pose: Pose2::identity(),
+        covariance: prior::unknown_covariance(),
+        source: "identity",
+    };
+    match (p.method, prior) {
+        (Method::Plicp, _) => {
+            match_pair(from, to, prior.unwrap_or(&identity), p).map(|m| vec![(m, "plicp")])
+        }
+        (Method::Features, _) => {
+            let start = prior.unwrap_or(&identity);
             let f = features_match::feature_match(
                 &from.features,
                 &to.features,
-                &prior.pose,
+                &start.pose,
                 &p.feature_match,
             )
             .ok_or("too few corners and jump edges pair up")?;
-            let seed = refine(f.pose, 0.02 + 3.0 * f.rms, 0.01, "features");
-            match_pair(from, to, &seed, p).map(|m| (m, "features+plicp"))
+            let sigma_t = 0.02 + 3.0 * f.rms;
+            let seed = Prior {
+                pose: f.pose,
+                covariance: Matrix3::from_diagonal(&Vector3::new(
+                    sigma_t * sigma_t,
+                    sigma_t * sigma_t,
+                    1e-4,
+                )),
+                source: "features",
+            };
+            match_pair(from, to, &seed, p).map(|m| vec![(m, "features+plicp")])
+        }
+        (Method::Global, _) | (Method::Auto, None) => {
+            let window = search_window(from, to, prior, p).ok_or("a scan has no points")?;
+            global_hypotheses(from, to, &window, p)
+                .map(|ms| ms.into_iter().map(|m| (m, "global+plicp")).collect())
+        }
+        (Method::Auto, Some(prior)) => {
+            let direct = match_pair(from, to, prior, p);
+            if let Ok(m) = &direct {
+                if prior_disagreement(m, prior) <= CHI2_3_999 {
+                    return Ok(vec![(m.clone(), "plicp")]);
+                }
+            }
+            let window = search_window(from, to, Some(prior), p).ok_or("a scan has no points")?;
+            let searched = global_hypotheses(from, to, &window, p);
+            let mut found: Vec<(Match, &'static str)> = Vec::new();
+            if let Ok(m) = direct {
+                found.push((m, "plicp"));
+            }
+            for m in searched.iter().flatten() {
+                if found.iter().all(|(f, _)| distinct(&f.pose, &m.pose, &p.global)) {
+                    found.push((m.clone(), "global+plicp"));
+                }
+            }
+            if found.is_empty() {
+                return Err(searched.err().unwrap_or_else(|| "no match".into()));
+            }
+            Ok(found)
         }
     }
 }
 
-/// A constraint that is only the prior (odometry), for a pair the scans could not register.
-fn prior_constraint(from: &Prepared, to: &Prepared, prior: &Prior) -> Constraint {
-    let m = Match {
-        pose: prior.pose,
-        covariance: prior.covariance,
-        iterations: 0,
-        correspondences: 0,
-        inlier_ratio: 0.0,
-        rms: 0.0,
-        s0: 1.0,
-        degenerate: false,
-    };
-    constraint(from, to, &m, prior.source)
+/// The information of a relative pose measured with `covariance` (of (x, y, θ) in the
+/// `from` frame) as the error in the measurement's own frame, as g2o and the adjustment
+/// define it (T ∘ exp(ε)): ε_xy = Rᵀ·δ_xy.
+pub fn measurement_information(pose: &Pose2, covariance: &Matrix3<f64>) -> Matrix3<f64> {
+    let theta = pose.rotation.angle();
+    let (s, c) = theta.sin_cos();
+    let j = Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0);
+    let info = (j * covariance * j.transpose())
+        .try_inverse()
+        .unwrap_or_else(Matrix3::zeros);
+    0.5 * (info + info.transpose())
 }
 
 fn constraint(from: &Prepared, to: &Prepared, m: &Match, method: &str) -> Constraint {
     let [x, y, theta] = xyt(&m.pose);
-    // The match's covariance is of (x, y, θ) in `from`'s frame; a constraint's information
-    // is of the error in the measurement's own frame, as g2o and the adjustment define it
-    // (T ∘ exp(ε)): ε_xy = Rᵀ·δ_xy.
-    let (s, c) = theta.sin_cos();
-    let j = Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0);
-    let info = (j * m.covariance * j.transpose())
-        .try_inverse()
-        .unwrap_or_else(nalgebra::Matrix3::zeros);
     Constraint {
         stamp_ns: to.stamp_ns,
         from: from.id,
@@ -549,7 +633,7 @@ fn constraint(from: &Prepared, to: &Prepared, m: &Match, method: &str) -> Constr
         x,
         y,
         theta,
-        information: mat3(&(0.5 * (info + info.transpose()))),
+        information: mat3(&measurement_information(&m.pose, &m.covariance)),
         method: method.to_string(),
         iterations: m.iterations,
         inlier_ratio: m.inlier_ratio,
@@ -560,112 +644,516 @@ fn constraint(from: &Prepared, to: &Prepared, m: &Match, method: &str) -> Constr
     }
 }
 
-/// A registered pair (its constraint and match) or why it was rejected.
-type PairResult = Result<(Constraint, Match), String>;
+/// Which pairs of stations are registered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pairs {
+    /// Each station with the next.
+    Consecutive,
+    /// … and with the one after.
+    SkipOne,
+    /// … and every pair the network's poses say overlap, and, to join blocks that nothing
+    /// links, the pairs the descriptor ranks first; without a prior in a small survey,
+    /// every pair.
+    Loops,
+    /// Every pair of stations.
+    All,
+}
 
-/// Registers the stations: consecutive pairs from `prior(i, j)`, then the overlapping
-/// non-consecutive pairs from the poses and covariances chained along the consecutive ones.
-pub fn register(
-    stations: &[Station],
-    prior: impl Fn(usize, usize) -> Prior + Sync,
-    p: &Params,
-) -> Outcome {
-    let prepared: Vec<Option<Prepared>> = stations.par_iter().map(|s| prepare(s, p)).collect();
-    let mut out = Outcome::default();
-    let run = |i: usize, j: usize, guess: &Prior| -> PairResult {
-        let (Some(a), Some(b)) = (&prepared[i], &prepared[j]) else {
-            return Err("a station has no scan".into());
+/// Where a survey's priors come from and how far off they may be.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Priors {
+    /// Each station's pose in the prior's frame (odometry or local east-north), if known.
+    pub poses: Vec<Option<Pose2>>,
+    pub source: PriorSource,
+    /// The odometry's noise; `None`: estimated from the survey (see [`prior::NoiseModel`]).
+    pub noise: Option<prior::NoiseModel>,
+}
+
+impl Priors {
+    /// No prior at all: every pair is searched.
+    pub fn none(stations: usize) -> Self {
+        Priors {
+            poses: vec![None; stations],
+            source: PriorSource::None,
+            noise: None,
+        }
+    }
+
+    fn between(&self, i: usize, j: usize, noise: &prior::NoiseModel) -> Option<Prior> {
+        let pose = prior::relative(&self.poses, i, j)?;
+        let (covariance, source) = match self.source {
+            PriorSource::None => return None,
+            PriorSource::Gnss => (prior::gnss_covariance(), "gnss"),
+            PriorSource::Odometry => (noise.covariance(&pose), "odometry"),
         };
-        let (m, method) = match_with_method(a, b, guess, p)?;
-        Ok((constraint(a, b, &m, method), m))
-    };
-    let consecutive: Vec<(usize, Prior, PairResult)> = (1..stations.len())
-        .into_par_iter()
-        .map(|j| {
-            let guess = prior(j - 1, j);
-            let r = run(j - 1, j, &guess);
-            (j, guess, r)
+        Some(Prior {
+            pose,
+            covariance,
+            source,
         })
-        .collect();
-    // Each step of the chain: the match where it succeeded, else its prior.
-    let mut steps: Vec<(Pose2, Matrix3<f64>)> = vec![(Pose2::identity(), Matrix3::zeros())];
-    for (j, guess, r) in consecutive {
-        steps.push(match r {
-            Ok((c, m)) => {
-                out.constraints.push(c);
-                (m.pose, m.covariance)
+    }
+}
+
+/// The sensor behind the priors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PriorSource {
+    None,
+    Odometry,
+    Gnss,
+}
+
+/// A pair that gave no constraint, or a hypothesis the network did not accept.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Rejected {
+    pub from: u32,
+    pub to: u32,
+    pub consecutive: bool,
+    /// `registration`: the scans gave no pose; `network`: the pose contradicts the others;
+    /// `unused`: it links stations nothing else placed.
+    pub stage: &'static str,
+    pub reason: String,
+}
+
+/// How a station is held in the network.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StationNetwork {
+    pub station: u32,
+    /// Its block: 0 is the largest; stations of different blocks share no frame.
+    pub block: usize,
+    /// Agreeing constraints that placed it.
+    pub support: usize,
+    /// Constraints of its in the output.
+    pub constraints: usize,
+    /// Two disjoint sets of constraints would place it differently.
+    pub ambiguous: bool,
+}
+
+/// All constraints found, the pairs rejected, and how each station is held.
+#[derive(Debug, Clone, Default)]
+pub struct Outcome {
+    pub constraints: Vec<Constraint>,
+    pub rejected: Vec<Rejected>,
+    pub stations: Vec<StationNetwork>,
+    /// Number of blocks (1: one connected network).
+    pub blocks: usize,
+    /// The odometry noise used (given, or estimated from the survey).
+    pub noise: Option<prior::NoiseModel>,
+    /// Pairs registered.
+    pub pairs_tried: usize,
+}
+
+/// One pair's result.
+struct PairRecord {
+    i: usize,
+    j: usize,
+    found: Result<Vec<(Match, &'static str)>, String>,
+}
+
+/// Registers the pairs in parallel, in the order given.
+fn register_pairs(
+    prepared: &[Option<Prepared>],
+    pairs: &[(usize, usize, Option<Prior>)],
+    p: &Params,
+) -> Vec<PairRecord> {
+    pairs
+        .par_iter()
+        .map(|(i, j, prior)| {
+            let found = match (&prepared[*i], &prepared[*j]) {
+                (Some(a), Some(b)) => pair_hypotheses(a, b, prior.as_ref(), p).and_then(|found| {
+                    if std::env::var_os("STOPGO_DEBUG_FREE").is_some() {
+                        for (m, _) in &found {
+                            let [x, y, t] = xyt(&m.pose);
+                            eprintln!("FREE {} {} {x:.4} {y:.4} {t:.6} {:.4} {:.3}", a.id, b.id, free_space_conflict(a, b, &m.pose), m.inlier_ratio);
+                        }
+                    }
+                    let mut why = String::new();
+                    let kept: Vec<_> = found
+                        .into_iter()
+                        .filter(|(m, _)| match weak_or_conflicting(a, b, m, p) {
+                            Some(reason) => {
+                                why = reason;
+                                false
+                            }
+                            None => true,
+                        })
+                        .collect();
+                    if kept.is_empty() { Err(why) } else { Ok(kept) }
+                }),
+                _ => Err("a station has no scan".into()),
+            };
+            PairRecord {
+                i: *i,
+                j: *j,
+                found,
             }
-            Err(reason) => {
-                out.rejected.push(Rejected {
-                    from: stations[j - 1].id,
-                    to: stations[j].id,
-                    consecutive: true,
-                    reason,
-                });
-                // Wheel odometry is a measurement in its own right: with its honest
-                // covariance it keeps the network connected where the scans could not.
-                if guess.source == "odometry" {
-                    if let (Some(a), Some(b)) = (&prepared[j - 1], &prepared[j]) {
-                        out.constraints.push(prior_constraint(a, b, &guess));
+        })
+        .collect()
+}
+
+/// The hypotheses (one per match) and the odometry's, in a fixed order.
+struct Hypotheses {
+    list: Vec<network::Hypothesis>,
+    /// Per hypothesis: the match and how it was found.
+    matches: Vec<(Match, &'static str)>,
+    /// Pairs tried, with their registration failures.
+    tried: BTreeMap<(usize, usize), Option<String>>,
+}
+
+impl Hypotheses {
+    fn add(&mut self, records: Vec<PairRecord>) {
+        for r in records {
+            let pair = self.tried.len();
+            match r.found {
+                Ok(found) => {
+                    self.tried.insert((r.i, r.j), None);
+                    for (m, how) in found {
+                        self.list.push(network::Hypothesis {
+                            from: r.i,
+                            to: r.j,
+                            pose: m.pose,
+                            covariance: m.covariance,
+                            pair,
+                            weight: m.correspondences as f64 * m.inlier_ratio,
+                        });
+                        self.matches.push((m, how));
                     }
                 }
-                (guess.pose, guess.covariance)
+                Err(reason) => {
+                    self.tried.insert((r.i, r.j), Some(reason));
+                }
             }
+        }
+    }
+
+    /// A prior as a hypothesis of its own (odometry is a measurement in its own right):
+    /// it keeps the network connected where the scans could not register.
+    fn add_prior(&mut self, i: usize, j: usize, prior: &Prior) {
+        let pair = usize::MAX - self.list.len();
+        self.list.push(network::Hypothesis {
+            from: i,
+            to: j,
+            pose: prior.pose,
+            covariance: prior.covariance,
+            pair,
+            // Less than any match: the scans win a tie.
+            weight: 0.5,
         });
+        self.matches.push((
+            Match {
+                pose: prior.pose,
+                covariance: prior.covariance,
+                iterations: 0,
+                correspondences: 0,
+                inlier_ratio: 0.0,
+                rms: 0.0,
+                s0: 1.0,
+                degenerate: false,
+            },
+            prior.source,
+        ));
     }
-    let mut poses = vec![Pose2::identity(); stations.len()];
-    for j in 1..stations.len() {
-        poses[j] = poses[j - 1] * steps[j].0;
+}
+
+/// The share of `b`'s scan points that `a` measured too, with `b` at `pose` in `a`'s
+/// frame: a station's ranges are compared, bearing by bearing, with the distances of the
+/// other's points.
+fn predicted_overlap(a: &Prepared, b: &Prepared, pose: &Pose2) -> f64 {
+    let step = (b.cloud.len() / 64).max(1);
+    let (mut seen, mut total) = (0usize, 0usize);
+    for q in b.cloud.iter().step_by(step) {
+        let q = pose * q;
+        total += 1;
+        if a.polar.measured(&q) {
+            seen += 1;
+        }
     }
-    let chained = |i: usize, j: usize| -> Prior {
-        let (mut pose, mut cov) = (Pose2::identity(), Matrix3::zeros());
-        for (step, step_cov) in &steps[i + 1..=j] {
-            cov = compose_covariance(&pose, &cov, step, step_cov);
-            pose *= step;
+    if total == 0 {
+        0.0
+    } else {
+        seen as f64 / total as f64
+    }
+}
+
+/// The share of `b`'s points (a sample) that land, with `b` at `pose` in `a`'s frame,
+/// where `a` saw free space, and the same the other way round: the larger of the two. A
+/// right pose puts no surface where a beam passed; a wrong one that lays a room onto
+/// another of like shape cannot help it.
+fn free_space_conflict(a: &Prepared, b: &Prepared, pose: &Pose2) -> f64 {
+    let share = |a: &Prepared, b: &Prepared, pose: &Pose2| {
+        let step = (b.cloud.len() / 256).max(1);
+        let (mut free, mut total) = (0usize, 0usize);
+        for q in b.cloud.iter().step_by(step) {
+            total += 1;
+            if a.polar.free(&(pose * q)) {
+                free += 1;
+            }
         }
-        Prior {
-            pose,
-            covariance: cov,
-            source: "chain",
-        }
+        if total == 0 { 0.0 } else { free as f64 / total as f64 }
     };
-    let mut loops = Vec::new();
-    for i in 0..stations.len() {
-        let pi = Point2::from(poses[i].translation.vector);
-        let mut near: Vec<(f64, usize)> = (i + 2..stations.len())
-            .map(|j| ((Point2::from(poses[j].translation.vector) - pi).norm(), j))
-            .filter(|(d, _)| *d <= p.loop_distance)
-            .collect();
-        near.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut partners: Vec<usize> = near.iter().take(p.loop_partners).map(|&(_, j)| j).collect();
-        if p.skip_one && i + 2 < stations.len() && !partners.contains(&(i + 2)) {
-            partners.push(i + 2);
-        }
-        loops.extend(partners.into_iter().map(|j| (i, j)));
+    share(a, b, pose).max(share(b, a, &pose.inverse()))
+}
+
+/// Why a match is no hypothesis: it leaves a direction too uncertain to place a station
+/// by (the scans saw only parallel walls and no prior fixes the rest), or it puts too
+/// many points where the other scan saw free space.
+fn weak_or_conflicting(a: &Prepared, b: &Prepared, m: &Match, p: &Params) -> Option<String> {
+    let c = &m.covariance;
+    let sigma_xy = (0.5 * (c[(0, 0)] + c[(1, 1)]) + (0.25 * (c[(0, 0)] - c[(1, 1)]).powi(2) + c[(0, 1)].powi(2)).sqrt()).sqrt();
+    let sigma_theta = c[(2, 2)].sqrt();
+    if !(sigma_xy <= p.max_sigma_m && sigma_theta <= p.max_sigma_rad) {
+        return Some(format!(
+            "too weak: σ {sigma_xy:.3} m, {:.2}° (at most {} m, {:.2}°): the scans leave a direction unobserved",
+            sigma_theta.to_degrees(),
+            p.max_sigma_m,
+            p.max_sigma_rad.to_degrees()
+        ));
     }
-    let loops: Vec<(usize, usize, Prior)> = loops
-        .into_iter()
-        .map(|(i, j)| (i, j, chained(i, j)))
-        // Skip-one pairs always: they bridge a consecutive pair that failed.
-        .filter(|(i, j, c)| {
-            (p.skip_one && *j == i + 2)
-                || (c.covariance[(0, 0)] + c.covariance[(1, 1)]).sqrt() <= p.loop_max_sigma
+    let conflict = free_space_conflict(a, b, &m.pose);
+    (conflict > p.max_free_share).then(|| {
+        format!(
+            "{:.0} % of one scan's points lie where the other saw free space (at most {:.0} %)",
+            100.0 * conflict,
+            100.0 * p.max_free_share
+        )
+    })
+}
+
+/// Pairs within each block the placements say overlap and that were not tried, with the
+/// placements' relative pose as their prior: up to `loop_partners` a station, the largest
+/// predicted overlaps first.
+fn loop_pairs(
+    prepared: &[Option<Prepared>],
+    grown: &network::Grown,
+    tried: &BTreeMap<(usize, usize), Option<String>>,
+    p: &Params,
+) -> Vec<(usize, usize, Option<Prior>)> {
+    let n = prepared.len();
+    let place = &grown.placements;
+    let candidates: Vec<(usize, usize, f64)> = (0..n)
+        .into_par_iter()
+        .flat_map_iter(|i| {
+            let mut near: Vec<(usize, usize, f64)> = (i + 1..n)
+                .filter(|&j| place[i].block == place[j].block && !tried.contains_key(&(i, j)))
+                .filter_map(|j| {
+                    let (a, b) = (prepared[i].as_ref()?, prepared[j].as_ref()?);
+                    let rel = place[i].pose.inverse() * place[j].pose;
+                    if rel.translation.vector.norm() > a.reach + b.reach {
+                        return None;
+                    }
+                    let overlap = predicted_overlap(a, b, &rel).min(predicted_overlap(b, a, &rel.inverse()));
+                    (overlap >= p.loop_min_overlap).then_some((i, j, overlap))
+                })
+                .collect();
+            near.sort_by(|a, b| b.2.total_cmp(&a.2).then(a.1.cmp(&b.1)));
+            near.truncate(p.loop_partners);
+            near
         })
         .collect();
-    let results: Vec<(usize, usize, PairResult)> = loops
+    candidates
+        .into_iter()
+        .map(|(i, j, _)| {
+            let pose = place[i].pose.inverse() * place[j].pose;
+            let prior = Prior {
+                pose,
+                covariance: Matrix3::from_diagonal(&Vector3::new(
+                    p.loop_prior_sigma_m.powi(2),
+                    p.loop_prior_sigma_m.powi(2),
+                    p.loop_prior_sigma_rad.powi(2),
+                )),
+                source: "network",
+            };
+            (i, j, Some(prior))
+        })
+        .collect()
+}
+
+/// Pairs that could join the blocks: for each station outside the largest block, the
+/// stations of other blocks its descriptor ranks first, not yet tried.
+fn joining_pairs(
+    prepared: &[Option<Prepared>],
+    grown: &network::Grown,
+    tried: &BTreeMap<(usize, usize), Option<String>>,
+    p: &Params,
+) -> Vec<(usize, usize, Option<Prior>)> {
+    let n = prepared.len();
+    let place = &grown.placements;
+    let mut pairs: Vec<(usize, usize)> = (0..n)
         .into_par_iter()
-        .map(|(i, j, c)| (i, j, run(i, j, &c)))
+        .filter(|&i| place[i].block != 0)
+        .flat_map_iter(|i| {
+            let mut ranked: Vec<(f64, usize)> = (0..n)
+                .filter(|&j| place[j].block != place[i].block)
+                .filter(|&j| !tried.contains_key(&(i.min(j), i.max(j))))
+                .filter_map(|j| {
+                    let (a, b) = (prepared[i].as_ref()?, prepared[j].as_ref()?);
+                    Some((a.descriptor.similarity(&b.descriptor), j))
+                })
+                .collect();
+            ranked.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+            ranked
+                .into_iter()
+                .take(p.descriptor_partners)
+                .map(move |(_, j)| (i.min(j), i.max(j)))
+        })
         .collect();
-    for (i, j, r) in results {
-        match r {
-            Ok((c, _)) => out.constraints.push(c),
-            Err(reason) => out.rejected.push(Rejected {
-                from: stations[i].id,
-                to: stations[j].id,
-                consecutive: false,
-                reason,
-            }),
+    pairs.sort_unstable();
+    pairs.dedup();
+    pairs.into_iter().map(|(i, j)| (i, j, None)).collect()
+}
+
+/// Registers the stations (see the module doc): the pairs the walk and the priors
+/// suggest, then the network grown from them decides which to believe; with
+/// [`Pairs::Loops`], the pairs its poses say overlap and those that could join its blocks
+/// are registered in turn, and the network grown again, until nothing new is found.
+pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
+    let n = stations.len();
+    let prepared: Vec<Option<Prepared>> = stations.par_iter().map(|s| prepare(s, p)).collect();
+    let mut hyps = Hypotheses {
+        list: Vec::new(),
+        matches: Vec::new(),
+        tried: BTreeMap::new(),
+    };
+    let has_prior = priors.source != PriorSource::None;
+    let mut initial: Vec<(usize, usize)> = match p.pairs {
+        Pairs::Consecutive => (1..n).map(|j| (j - 1, j)).collect(),
+        Pairs::SkipOne | Pairs::Loops => (1..n)
+            .map(|j| (j - 1, j))
+            .chain((2..n).map(|j| (j - 2, j)))
+            .collect(),
+        Pairs::All => (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).collect(),
+    };
+    // Without a prior a small survey is searched pair by pair: it costs seconds, and no
+    // ranking can be surer than the search itself.
+    if p.pairs == Pairs::Loops && !has_prior && n <= p.all_pairs_up_to {
+        initial = (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).collect();
+    }
+    initial.sort_unstable();
+    initial.dedup();
+    // The odometry's noise: given, or estimated from the consecutive pairs' matches.
+    let default_noise = priors.noise.clone().unwrap_or_default();
+    let with_prior = |list: &[(usize, usize)], noise: &prior::NoiseModel| {
+        list.iter()
+            .map(|&(i, j)| (i, j, priors.between(i, j, noise)))
+            .collect::<Vec<_>>()
+    };
+    let records = register_pairs(&prepared, &with_prior(&initial, &default_noise), p);
+    let noise = if priors.source == PriorSource::Odometry && priors.noise.is_none() {
+        let residuals: Vec<(Pose2, Pose2)> = records
+            .iter()
+            .filter(|r| r.j == r.i + 1)
+            .filter_map(|r| {
+                let (m, _) = r.found.as_ref().ok()?.first()?;
+                Some((prior::relative(&priors.poses, r.i, r.j)?, m.pose))
+            })
+            .collect();
+        prior::NoiseModel::estimate(&residuals)
+    } else {
+        default_noise
+    };
+    hyps.add(records);
+    if has_prior {
+        for j in 1..n {
+            if let Some(prior) = priors.between(j - 1, j, &noise) {
+                hyps.add_prior(j - 1, j, &prior);
+            }
         }
     }
+    let mut grown = network::grow(n, &hyps.list, &p.network);
+    if p.pairs == Pairs::Loops {
+        for _ in 0..p.rounds {
+            let mut more = loop_pairs(&prepared, &grown, &hyps.tried, p);
+            if grown.blocks > 1 {
+                more.extend(joining_pairs(&prepared, &grown, &hyps.tried, p));
+            }
+            if more.is_empty() {
+                break;
+            }
+            hyps.add(register_pairs(&prepared, &more, p));
+            grown = network::grow(n, &hyps.list, &p.network);
+        }
+    }
+    outcome(stations, &prepared, &hyps, &grown, Some(noise).filter(|_| priors.source == PriorSource::Odometry))
+}
+
+/// The constraints the network accepted (a prior only where no match of its pair was),
+/// every pair and hypothesis that gave none with why, and each station's place.
+fn outcome(
+    stations: &[Station],
+    prepared: &[Option<Prepared>],
+    hyps: &Hypotheses,
+    grown: &network::Grown,
+    noise: Option<prior::NoiseModel>,
+) -> Outcome {
+    let id = |k: usize| stations[k].id;
+    let mut out = Outcome {
+        blocks: grown.blocks,
+        noise,
+        pairs_tried: hyps.tried.len(),
+        ..Outcome::default()
+    };
+    let matched: std::collections::BTreeSet<(usize, usize)> = hyps
+        .list
+        .iter()
+        .zip(&grown.verdicts)
+        .zip(&hyps.matches)
+        .filter(|((_, v), (m, _))| **v == network::Verdict::Accepted && m.correspondences > 0)
+        .map(|((h, _), _)| (h.from, h.to))
+        .collect();
+    let mut per_station = vec![0usize; stations.len()];
+    for ((h, verdict), (m, how)) in hyps.list.iter().zip(&grown.verdicts).zip(&hyps.matches) {
+        let consecutive = h.to == h.from + 1;
+        match verdict {
+            network::Verdict::Accepted => {
+                let is_prior = m.correspondences == 0;
+                if is_prior && matched.contains(&(h.from, h.to)) {
+                    continue;
+                }
+                let (Some(a), Some(b)) = (&prepared[h.from], &prepared[h.to]) else {
+                    continue;
+                };
+                per_station[h.from] += 1;
+                per_station[h.to] += 1;
+                out.constraints.push(constraint(a, b, m, how));
+            }
+            network::Verdict::Rejected(reason) | network::Verdict::Unused(reason) => {
+                out.rejected.push(Rejected {
+                    from: id(h.from),
+                    to: id(h.to),
+                    consecutive,
+                    stage: if matches!(verdict, network::Verdict::Rejected(_)) {
+                        "network"
+                    } else {
+                        "unused"
+                    },
+                    reason: format!("{how}: {reason}"),
+                });
+            }
+        }
+    }
+    for (&(i, j), failure) in &hyps.tried {
+        if let Some(reason) = failure {
+            out.rejected.push(Rejected {
+                from: id(i),
+                to: id(j),
+                consecutive: j == i + 1,
+                stage: "registration",
+                reason: reason.clone(),
+            });
+        }
+    }
+    out.stations = grown
+        .placements
+        .iter()
+        .enumerate()
+        .map(|(k, pl)| StationNetwork {
+            station: id(k),
+            block: pl.block,
+            support: pl.support,
+            constraints: per_station[k],
+            ambiguous: pl.ambiguous,
+        })
+        .collect();
     out
 }

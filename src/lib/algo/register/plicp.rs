@@ -192,8 +192,10 @@ impl SegmentIndex {
     }
 
     /// The nearest segment to `q` within `d_area` whose extent (padded by d_area) covers
-    /// the foot point: (index, signed distance).
-    fn nearest(&self, q: &Point2<f64>, d_area: f64) -> Option<(usize, f64)> {
+    /// the foot point and that faces `beam` (the direction `q` was measured along): (index,
+    /// signed distance). A beam that reaches a segment from behind sees the other face of
+    /// a wall: matched to this one, the scan would slide by the wall's thickness.
+    fn nearest(&self, q: &Point2<f64>, beam: &Vector2<f64>, d_area: f64) -> Option<(usize, f64)> {
         let x = (q.x - self.origin.x) * self.inv_cell;
         let y = (q.y - self.origin.y) * self.inv_cell;
         // Truncation is the floor for the non-negative cell coordinates that pass.
@@ -205,7 +207,10 @@ impl SegmentIndex {
         for &k in &self.cells[self.starts[c] as usize..self.starts[c + 1] as usize] {
             let s = &self.segments[k as usize];
             let d = q.coords.dot(&s.n) - s.r;
-            if d.abs() > d_area || best.is_some_and(|(_, b)| b.abs() <= d.abs()) {
+            if d.abs() > d_area
+                || best.is_some_and(|(_, b)| b.abs() <= d.abs())
+                || beam.dot(&s.n) <= 0.0
+            {
                 continue;
             }
             let along = (q - s.start).dot(&s.t);
@@ -286,7 +291,7 @@ fn for_each_term(sides: &[Prepared], pose: &Pose2, p: &LevelParams, mut f: impl 
             } else {
                 (Point2::from(rot(&sp.p.coords) + t), rot(&sp.beam))
             };
-            let Some((k, d)) = side.index.nearest(&q, p.d_area) else {
+            let Some((k, d)) = side.index.nearest(&q, &beam, p.d_area) else {
                 continue;
             };
             let seg = &side.index.segments[k];

@@ -4,6 +4,7 @@
 use crate::algo::simulate::radii;
 use crate::model::{GnssFix, GnssHeading, Odometry, Pose2, Station, pose2};
 use nalgebra::{Matrix3, Point2, Vector3};
+use serde::{Deserialize, Serialize};
 
 /// The odometry pose at `t` (the reading at or before it).
 fn odometry_at(odometry: &[Odometry], t: u64) -> Option<Pose2> {
@@ -73,14 +74,83 @@ pub fn relative(poses: &[Option<Pose2>], i: usize, j: usize) -> Option<Pose2> {
     Some(poses[i]?.inverse() * poses[j]?)
 }
 
-/// How far a relative guess may be off: wheel odometry drifts with distance and turn
-/// (wheel-diameter and track-width errors of a few per mille to a per cent).
-pub fn odometry_covariance(rel: &Pose2) -> Matrix3<f64> {
-    let d = rel.translation.vector.norm();
-    let turn = rel.rotation.angle().abs();
-    let st = 0.02 + 0.02 * d;
-    let sr = 0.005 + 0.02 * turn + 0.005 * d;
-    Matrix3::from_diagonal(&Vector3::new(st * st, st * st, sr * sr))
+/// How far off a relative odometry guess may be: wheel odometry drifts with distance and
+/// turn (wheel-diameter and track-width errors of a few per mille to a per cent).
+/// σ_xy = translation + translation_per_m · d; σ_θ = rotation + rotation_per_rad · |turn|
+/// + rotation_per_m · d.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NoiseModel {
+    pub translation_m: f64,
+    pub translation_per_m: f64,
+    pub rotation_rad: f64,
+    pub rotation_per_rad: f64,
+    pub rotation_per_m: f64,
+}
+
+impl Default for NoiseModel {
+    fn default() -> Self {
+        NoiseModel {
+            translation_m: 0.02,
+            translation_per_m: 0.02,
+            rotation_rad: 0.005,
+            rotation_per_rad: 0.02,
+            rotation_per_m: 0.005,
+        }
+    }
+}
+
+/// Median of a Rayleigh variable of unit σ (a 2D error's length) and of |N(0, 1)|.
+const RAYLEIGH_MEDIAN: f64 = 1.177_410_022_515_474_6;
+const HALF_NORMAL_MEDIAN: f64 = 0.674_489_750_196_081_7;
+
+impl NoiseModel {
+    /// σ of translation (each axis) and rotation of a relative guess.
+    pub fn sigmas(&self, rel: &Pose2) -> (f64, f64) {
+        let d = rel.translation.vector.norm();
+        let turn = rel.rotation.angle().abs();
+        (
+            self.translation_m + self.translation_per_m * d,
+            self.rotation_rad + self.rotation_per_rad * turn + self.rotation_per_m * d,
+        )
+    }
+
+    pub fn covariance(&self, rel: &Pose2) -> Matrix3<f64> {
+        let (st, sr) = self.sigmas(rel);
+        Matrix3::from_diagonal(&Vector3::new(st * st, st * st, sr * sr))
+    }
+
+    /// The default model's shape scaled to the survey: from (guess, match) pairs of the
+    /// same moves, the median of each error over the σ the default gives it, which is
+    /// blind to the matches that went wrong as long as they are fewer than half. With
+    /// fewer than 5 pairs the default is kept.
+    pub fn estimate(pairs: &[(Pose2, Pose2)]) -> Self {
+        let base = NoiseModel::default();
+        if pairs.len() < 5 {
+            return base;
+        }
+        let mut ut = Vec::with_capacity(pairs.len());
+        let mut ur = Vec::with_capacity(pairs.len());
+        for (guess, matched) in pairs {
+            let e = guess.inverse() * matched;
+            let (st, sr) = base.sigmas(guess);
+            ut.push(e.translation.vector.norm() / st);
+            ur.push(crate::model::wrap_angle(e.rotation.angle()).abs() / sr);
+        }
+        let median = |v: &mut Vec<f64>| {
+            let m = v.len() / 2;
+            *v.select_nth_unstable_by(m, f64::total_cmp).1
+        };
+        let kt = (median(&mut ut) / RAYLEIGH_MEDIAN).clamp(0.02, 100.0);
+        let kr = (median(&mut ur) / HALF_NORMAL_MEDIAN).clamp(0.02, 100.0);
+        NoiseModel {
+            translation_m: base.translation_m * kt,
+            translation_per_m: base.translation_per_m * kt,
+            rotation_rad: base.rotation_rad * kr,
+            rotation_per_rad: base.rotation_per_rad * kr,
+            rotation_per_m: base.rotation_per_m * kr,
+        }
+    }
 }
 
 /// How far a GNSS guess may be off: a few centimetres, and the heading's error.
@@ -95,4 +165,40 @@ pub fn gnss_covariance() -> Matrix3<f64> {
 /// No guess at all: anywhere within metres, any heading.
 pub fn unknown_covariance() -> Matrix3<f64> {
     Matrix3::from_diagonal(&Vector3::new(4.0, 4.0, 10.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    #[test]
+    fn the_noise_is_estimated_from_the_matches_that_agree_and_not_the_ones_that_went_wrong() {
+        // Odometry three times worse than the default, a third of the matches far off.
+        let truth = NoiseModel::default();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let unit = Normal::new(0.0, 1.0).unwrap();
+        let mut pairs = Vec::new();
+        for k in 0..600 {
+            let guess = pose2(0.5 + (k % 7) as f64 * 0.3, 0.1, 0.05 * (k % 5) as f64);
+            let (st, sr) = truth.sigmas(&guess);
+            let e = if k % 3 == 0 {
+                pose2(2.0, -1.0, 1.0)
+            } else {
+                pose2(
+                    3.0 * st * unit.sample(&mut rng),
+                    3.0 * st * unit.sample(&mut rng),
+                    3.0 * sr * unit.sample(&mut rng),
+                )
+            };
+            pairs.push((guess, guess * e));
+        }
+        let m = NoiseModel::estimate(&pairs);
+        // Outliers make the median err high, by less than half.
+        let kt = m.translation_m / truth.translation_m;
+        let kr = m.rotation_rad / truth.rotation_rad;
+        assert!((3.0..4.5).contains(&kt), "{kt}");
+        assert!((3.0..4.5).contains(&kr), "{kr}");
+    }
 }

@@ -63,6 +63,32 @@ impl LaserModel {
         })
     }
 
+    /// The same scanner with `beams` beams evenly over `fov_deg` degrees, centred on the
+    /// x axis (a full turn when `fov_deg` is 360): a scanner no preset describes.
+    ///
+    /// # Errors
+    /// When the layout is not 2 … 100 000 beams over 1 … 360°.
+    pub fn with_layout(self, beams: u32, fov_deg: f64) -> Result<Self, String> {
+        if !(2..=100_000).contains(&beams) || !(fov_deg.is_finite() && (1.0..=360.0).contains(&fov_deg)) {
+            return Err(format!(
+                "a scanner of {beams} beams over {fov_deg}°: expected 2 … 100000 beams over 1 … 360°"
+            ));
+        }
+        let full = fov_deg >= 360.0;
+        // SCIP describes a layout in steps of a full turn: the step is the beam spacing.
+        let spacing = if full { 360.0 / f64::from(beams) } else { fov_deg / f64::from(beams - 1) };
+        let steps_per_turn = (360.0 / spacing).round() as u32;
+        let front = if full { beams / 2 } else { (beams - 1) / 2 };
+        Ok(LaserModel {
+            name: "custom".into(),
+            steps_per_turn,
+            first_step: 0,
+            last_step: beams - 1,
+            front_step: front,
+            ..self
+        })
+    }
+
     /// Number of beams in a sweep.
     pub fn beams(&self) -> usize {
         (self.last_step - self.first_step + 1) as usize

@@ -7,6 +7,7 @@ pub mod gnss;
 pub mod laser;
 pub mod motion;
 pub mod total_station;
+pub mod scene;
 pub mod world;
 
 use crate::error::{Error, Result};

@@ -1,0 +1,759 @@
+//! From pairwise hypotheses to a consistent network: which registrations to believe.
+//!
+//! Every registered pair gives one hypothesis of the relative pose of its stations (two
+//! where the scans alone cannot tell two poses apart: a symmetric room, a corridor), and
+//! odometry gives one for each move. Some are wrong, and a wrong one can be confident.
+//! None of them is judged alone: a hypothesis is believed when the other stations agree
+//! with it.
+//!
+//! The network is grown station by station, the way a surveyor checks a traverse by its
+//! closures. It starts from the hypothesis that closes the most triangles with others
+//! (stations a, b, c with T_ab·T_bc ≈ T_ac within their covariances). Then, repeatedly, of
+//! the stations not yet placed, the one whose hypotheses to placed stations agree best is
+//! placed: each hypothesis predicts its pose; predictions that agree (χ²₃ of their
+//! difference within the gate) support each other; the largest agreeing set, counted in
+//! distinct placed partners, places the station and is accepted, and every other
+//! hypothesis between it and the placed stations is rejected with its misclosure as the
+//! evidence. A station that two disjoint agreeing sets would place differently is
+//! ambiguous and waits while other stations can be placed. A station with a single
+//! hypothesis to the network is placed by it only when that pair is unambiguous, and is
+//! marked as held by one constraint. What cannot be placed starts a block of its own.
+//!
+//! This is a consensus method on cycles (as Zach, Klopschitz and Pollefeys 2010, and
+//! Enqvist, Kahl and Olsson 2011, prune pairwise relations by the loops they close) rather
+//! than pairwise consistency maximisation (Mangelson et al. 2018), which measures the
+//! consistency of two loop closures along an odometry backbone a survey without odometry
+//! does not have, or graduated non-convexity (Yang et al. 2020), which needs a solver
+//! that reaches the outlier-free optimum from any start, and whose outliers here are not
+//! random: the wrong poses of a symmetric room agree with each other.
+
+use super::compose_covariance;
+use crate::algo::adjust::{self, Observation, Problem};
+use crate::model::{Pose2, wrap_angle, xyt};
+use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+
+/// One hypothesis of `to`'s pose in `from`'s frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hypothesis {
+    pub from: usize,
+    pub to: usize,
+    pub pose: Pose2,
+    /// Covariance of (x, y, θ) of `pose`, in `from`'s frame.
+    pub covariance: Matrix3<f64>,
+    /// Hypotheses of one pair share this: at most one of them is accepted.
+    pub pair: usize,
+    /// Evidence behind it (correspondences of the match): breaks ties.
+    pub weight: f64,
+}
+
+/// How strictly hypotheses must agree.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GrowParams {
+    /// χ²₃ bound on the disagreement of two predictions (or a triangle's misclosure).
+    pub gate: f64,
+    /// Added to every hypothesis' covariance: σ of (x, y) in m and of θ in rad. Matches are
+    /// surer of themselves than their model errors (edges, mixed pixels) allow.
+    pub floor_m: f64,
+    pub floor_rad: f64,
+    /// Networks grown from this many seeds (at distinct stations), the best kept.
+    pub seeds: usize,
+}
+
+impl Default for GrowParams {
+    fn default() -> Self {
+        GrowParams {
+            gate: 16.27,
+            floor_m: 0.005,
+            floor_rad: 0.05f64.to_radians(),
+            seeds: 8,
+        }
+    }
+}
+
+impl GrowParams {
+    fn floor(&self) -> Matrix3<f64> {
+        Matrix3::from_diagonal(&Vector3::new(
+            self.floor_m.powi(2),
+            self.floor_m.powi(2),
+            self.floor_rad.powi(2),
+        ))
+    }
+}
+
+/// What became of a hypothesis.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Verdict {
+    Accepted,
+    /// Contradicted by the network: why, with the numbers.
+    Rejected(String),
+    /// Never decided: it links stations no block joined.
+    Unused(String),
+}
+
+/// A station's place in the network.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Placement {
+    /// Its block (0: the largest).
+    pub block: usize,
+    /// Its pose in the block's frame (the block's first placed station at the origin).
+    pub pose: Pose2,
+    /// Hypotheses to the network that placed it (0 for a block's first station).
+    pub support: usize,
+    /// Two disjoint agreeing sets would place it differently; it took the larger.
+    pub ambiguous: bool,
+}
+
+/// The grown network.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Grown {
+    /// Per station.
+    pub placements: Vec<Placement>,
+    /// Per hypothesis.
+    pub verdicts: Vec<Verdict>,
+    /// Number of blocks.
+    pub blocks: usize,
+}
+
+/// A prediction of an unplaced station's pose from one hypothesis to a placed station.
+#[derive(Debug, Clone)]
+struct Prediction {
+    hypothesis: usize,
+    partner: usize,
+    pose: Pose2,
+    covariance: Matrix3<f64>,
+}
+
+/// The covariance of a pose's inverse from its own (first order).
+pub fn inverse_covariance(pose: &Pose2, c: &Matrix3<f64>) -> Matrix3<f64> {
+    let [x, y, t] = xyt(pose);
+    let (s, co) = t.sin_cos();
+    // T⁻¹ = (−Rᵀ·t, −θ): its Jacobian with respect to (x, y, θ).
+    let j = Matrix3::new(
+        -co,
+        -s,
+        -s * x + co * y,
+        s,
+        -co,
+        -co * x - s * y,
+        0.0,
+        0.0,
+        -1.0,
+    );
+    j * c * j.transpose()
+}
+
+/// χ² of the difference of two poses under the sum of their covariances.
+fn disagreement(a: &Pose2, ca: &Matrix3<f64>, b: &Pose2, cb: &Matrix3<f64>) -> f64 {
+    let [xa, ya, ta] = xyt(a);
+    let [xb, yb, tb] = xyt(b);
+    let d = Vector3::new(xa - xb, ya - yb, wrap_angle(ta - tb));
+    (ca + cb)
+        .try_inverse()
+        .map_or(f64::INFINITY, |inv| (d.transpose() * inv * d)[0])
+}
+
+/// `h` seen from `station`'s side: `(partner, pose of partner in station's frame, cov)`.
+fn seen_from(h: &Hypothesis, station: usize) -> (usize, Pose2, Matrix3<f64>) {
+    if h.from == station {
+        (h.to, h.pose, h.covariance)
+    } else {
+        (h.from, h.pose.inverse(), inverse_covariance(&h.pose, &h.covariance))
+    }
+}
+
+/// The largest set of agreeing predictions: one per partner, counted in partners, ties by
+/// weight then by order. Returns (members, support, weight).
+fn best_agreement(
+    preds: &[Prediction],
+    hyps: &[Hypothesis],
+    gate: f64,
+) -> (Vec<usize>, usize, f64) {
+    let mut best: (Vec<usize>, usize, f64) = (Vec::new(), 0, 0.0);
+    for (k, q) in preds.iter().enumerate() {
+        // Agreeing with q, the strongest hypothesis of each partner.
+        let mut per_partner: BTreeMap<usize, usize> = BTreeMap::new();
+        for (m, r) in preds.iter().enumerate() {
+            let agrees = m == k
+                || disagreement(&q.pose, &q.covariance, &r.pose, &r.covariance) <= gate;
+            if agrees {
+                let e = per_partner.entry(r.partner).or_insert(m);
+                if hyps[r.hypothesis].weight > hyps[preds[*e].hypothesis].weight {
+                    *e = m;
+                }
+            }
+        }
+        let members: Vec<usize> = per_partner.values().copied().collect();
+        let weight: f64 = members.iter().map(|&m| hyps[preds[m].hypothesis].weight).sum();
+        let support = members.len();
+        if support > best.1 || (support == best.1 && weight > best.2) {
+            best = (members, support, weight);
+        }
+    }
+    best
+}
+
+/// The pose the agreeing predictions give together (information-weighted, on the
+/// tangent space of the first) and its covariance.
+fn combine(preds: &[&Prediction]) -> (Pose2, Matrix3<f64>) {
+    let base = preds[0].pose;
+    let [bx, by, bt] = xyt(&base);
+    let mut info = Matrix3::zeros();
+    let mut rhs = Vector3::zeros();
+    for q in preds {
+        let Some(w) = q.covariance.try_inverse() else {
+            continue;
+        };
+        let [x, y, t] = xyt(&q.pose);
+        let d = Vector3::new(x - bx, y - by, wrap_angle(t - bt));
+        info += w;
+        rhs += w * d;
+    }
+    match info.try_inverse() {
+        Some(cov) => {
+            let d = cov * rhs;
+            (
+                crate::model::pose2(bx + d.x, by + d.y, wrap_angle(bt + d.z)),
+                cov,
+            )
+        }
+        None => (base, preds[0].covariance),
+    }
+}
+
+/// Number of triangles each hypothesis closes within the gate.
+fn triangle_support(n: usize, hyps: &[Hypothesis], p: &GrowParams) -> Vec<usize> {
+    let floor = p.floor();
+    let mut by_station: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for (k, h) in hyps.iter().enumerate() {
+        by_station[h.from].push(k);
+        by_station[h.to].push(k);
+    }
+    hyps.iter()
+        .map(|h| {
+            let (a, b) = (h.from, h.to);
+            let mut closed = std::collections::BTreeSet::new();
+            for &k1 in &by_station[a] {
+                let (c, t_ac, c_ac) = seen_from(&hyps[k1], a);
+                if c == b || closed.contains(&c) {
+                    continue;
+                }
+                for &k2 in &by_station[b] {
+                    let (c2, t_bc, c_bc) = seen_from(&hyps[k2], b);
+                    if c2 != c {
+                        continue;
+                    }
+                    // c predicted from a directly and through b.
+                    let via = h.pose * t_bc;
+                    let c_via = compose_covariance(&h.pose, &(h.covariance + floor), &t_bc, &(c_bc + floor));
+                    if disagreement(&t_ac, &(c_ac + floor), &via, &c_via) <= p.gate {
+                        closed.insert(c);
+                        break;
+                    }
+                }
+            }
+            closed.len()
+        })
+        .collect()
+}
+
+/// A placed station: its block, pose, the covariance of its placement, its support and
+/// whether a rival set would have placed it elsewhere.
+#[derive(Debug, Clone, Copy)]
+struct Placed {
+    block: usize,
+    pose: Pose2,
+    covariance: Matrix3<f64>,
+    support: usize,
+    ambiguous: bool,
+}
+
+/// A station that could be placed next, and by what.
+struct Candidate {
+    station: usize,
+    preds: Vec<Prediction>,
+    agreeing: Vec<usize>,
+    support: usize,
+    weight: f64,
+    ambiguous: bool,
+}
+
+impl Candidate {
+    /// Two agreeing hypotheses, unambiguous, before two ambiguous, before one; then by
+    /// support and weight.
+    fn rank(&self) -> (u8, usize, f64) {
+        let class = match (self.support >= 2, self.ambiguous) {
+            (true, false) => 2,
+            (true, true) => 1,
+            _ => 0,
+        };
+        (class, self.support, self.weight)
+    }
+
+    fn beats(&self, other: &Candidate) -> bool {
+        let (a, b) = (self.rank(), other.rank());
+        (a.0, a.1).cmp(&(b.0, b.1)).then(a.2.total_cmp(&b.2)) == std::cmp::Ordering::Greater
+    }
+}
+
+/// What growing needs of the hypotheses, computed once for every seed tried.
+struct Growth<'a> {
+    n: usize,
+    hyps: &'a [Hypothesis],
+    p: &'a GrowParams,
+    floor: Matrix3<f64>,
+    triangles: Vec<usize>,
+    by_station: Vec<Vec<usize>>,
+    /// The hypotheses of each pair.
+    by_pair: BTreeMap<usize, Vec<usize>>,
+}
+
+impl Growth<'_> {
+    fn alternatives(&self, k: usize) -> usize {
+        self.by_pair[&self.hyps[k].pair].len()
+    }
+
+    /// Seeds by the triangles they close, unambiguous first, then by weight; the order
+    /// of the index breaks ties.
+    fn seed_order(&self, k: &usize) -> (usize, std::cmp::Reverse<usize>, u64) {
+        (
+            self.triangles[*k],
+            std::cmp::Reverse(self.alternatives(*k)),
+            self.hyps[*k].weight.to_bits(),
+        )
+    }
+
+    /// The best placement of station `s` from its undecided hypotheses to `block`.
+    fn candidate(
+        &self,
+        s: usize,
+        block: usize,
+        placed: &[Option<Placed>],
+        verdicts: &[Option<Verdict>],
+    ) -> Option<Candidate> {
+        let hyps = self.hyps;
+        let preds: Vec<Prediction> = self.by_station[s]
+            .iter()
+            .filter(|&&k| verdicts[k].is_none())
+            .filter_map(|&k| {
+                let h = &hyps[k];
+                let partner = if h.from == s { h.to } else { h.from };
+                let q = placed[partner].filter(|q| q.block == block)?;
+                // The partner's pose ∘ s in the partner's frame.
+                let (_, t, c) = seen_from(h, partner);
+                Some(Prediction {
+                    hypothesis: k,
+                    partner,
+                    pose: q.pose * t,
+                    covariance: compose_covariance(&q.pose, &q.covariance, &t, &(c + self.floor)),
+                })
+            })
+            .collect();
+        if preds.is_empty() {
+            return None;
+        }
+        let (agreeing, support, weight) = best_agreement(&preds, hyps, self.p.gate);
+        // A disjoint set that agrees as well would place the station elsewhere.
+        let rest: Vec<Prediction> = preds
+            .iter()
+            .enumerate()
+            .filter(|(m, q)| {
+                !agreeing.contains(m)
+                    && agreeing.iter().all(|&a| {
+                        disagreement(&q.pose, &q.covariance, &preds[a].pose, &preds[a].covariance)
+                            > self.p.gate
+                    })
+            })
+            .map(|(_, q)| q.clone())
+            .collect();
+        let (_, rival, _) = best_agreement(&rest, hyps, self.p.gate);
+        let ambiguous = rival >= 2 && rival + 1 >= support;
+        // One hypothesis places a station only where its pair has no other pose.
+        let single_ok =
+            support >= 2 || agreeing.iter().all(|&a| self.alternatives(preds[a].hypothesis) == 1);
+        single_ok.then_some(Candidate {
+            station: s,
+            preds,
+            agreeing,
+            support,
+            weight,
+            ambiguous,
+        })
+    }
+
+    /// Grows every block, the first from `first` (a hypothesis), the others each from the
+    /// best seed left. Returns the network and its score: the hypotheses it accepts, then
+    /// their weight.
+    fn run(&self, first: Option<usize>) -> (Grown, (usize, f64)) {
+        let (n, hyps, p) = (self.n, self.hyps, self.p);
+        let mut verdicts: Vec<Option<Verdict>> = vec![None; hyps.len()];
+        let mut placed: Vec<Option<Placed>> = vec![None; n];
+        let mut blocks = 0;
+        loop {
+            let seed = first.filter(|_| blocks == 0).or_else(|| {
+                (0..hyps.len())
+                    .filter(|&k| {
+                        verdicts[k].is_none()
+                            && placed[hyps[k].from].is_none()
+                            && placed[hyps[k].to].is_none()
+                    })
+                    .max_by(|a, b| self.seed_order(a).cmp(&self.seed_order(b)).then(b.cmp(a)))
+            });
+            let start = match seed {
+                Some(k) => hyps[k].from,
+                None => match placed.iter().position(Option::is_none) {
+                    Some(s) => s,
+                    None => break,
+                },
+            };
+            let block = blocks;
+            blocks += 1;
+            placed[start] = Some(Placed {
+                block,
+                pose: Pose2::identity(),
+                covariance: Matrix3::zeros(),
+                support: 0,
+                ambiguous: false,
+            });
+            let mut members = vec![start];
+            let mut last_adjusted = 1usize;
+            loop {
+                let frontier: std::collections::BTreeSet<usize> = members
+                    .iter()
+                    .flat_map(|&m| self.by_station[m].iter())
+                    .filter(|&&k| verdicts[k].is_none())
+                    .map(|&k| if placed[hyps[k].from].is_some() { hyps[k].to } else { hyps[k].from })
+                    .filter(|&s| placed[s].is_none())
+                    .collect();
+                let mut best: Option<Candidate> = None;
+                for s in frontier {
+                    if let Some(c) = self.candidate(s, block, &placed, &verdicts) {
+                        if best.as_ref().is_none_or(|b| c.beats(b)) {
+                            best = Some(c);
+                        }
+                    }
+                }
+                let Some(c) = best else { break };
+                let chosen: Vec<&Prediction> = c.agreeing.iter().map(|&a| &c.preds[a]).collect();
+                let (pose, cov) = combine(&chosen);
+                for q in &c.preds {
+                    let k = q.hypothesis;
+                    if chosen.iter().any(|a| a.hypothesis == k) {
+                        verdicts[k] = Some(Verdict::Accepted);
+                    } else {
+                        let [x, y, t] = xyt(&(pose.inverse() * q.pose));
+                        verdicts[k] = Some(Verdict::Rejected(format!(
+                            "misclosure {:.3} m, {:.2}° against the pose {} agreeing constraint{} give (χ² {:.0} > {:.1})",
+                            x.hypot(y),
+                            t.to_degrees(),
+                            c.support,
+                            if c.support == 1 { "" } else { "s" },
+                            disagreement(&pose, &cov, &q.pose, &q.covariance),
+                            p.gate
+                        )));
+                    }
+                }
+                // The other hypotheses of accepted pairs are out.
+                for q in &chosen {
+                    for &k in &self.by_pair[&hyps[q.hypothesis].pair] {
+                        if verdicts[k].is_none() {
+                            verdicts[k] = Some(Verdict::Rejected(
+                                "the other pose of an ambiguous pair was accepted".into(),
+                            ));
+                        }
+                    }
+                }
+                placed[c.station] = Some(Placed {
+                    block,
+                    pose,
+                    covariance: cov,
+                    support: c.support,
+                    ambiguous: c.ambiguous,
+                });
+                members.push(c.station);
+                // Chained predictions drift: adjust the block now and then (each time it
+                // has grown by a quarter), so the next predictions start from its poses.
+                if members.len() >= 4 && members.len() * 4 >= last_adjusted * 5 {
+                    readjust(&members, hyps, &verdicts, &mut placed);
+                    last_adjusted = members.len();
+                }
+            }
+            if members.len() > 1 {
+                readjust(&members, hyps, &verdicts, &mut placed);
+            }
+        }
+        let accepted: Vec<usize> = (0..hyps.len())
+            .filter(|&k| verdicts[k] == Some(Verdict::Accepted))
+            .collect();
+        let score = (accepted.len(), accepted.iter().map(|&k| hyps[k].weight).sum());
+        (finish(n, blocks, placed, verdicts), score)
+    }
+}
+
+/// Blocks renumbered by size, largest first (ties: the lowest station), and every
+/// hypothesis given a verdict.
+fn finish(
+    n: usize,
+    blocks: usize,
+    placed: Vec<Option<Placed>>,
+    verdicts: Vec<Option<Verdict>>,
+) -> Grown {
+    let mut sizes: Vec<(usize, usize, usize)> = (0..blocks)
+        .map(|b| {
+            let stations: Vec<usize> =
+                (0..n).filter(|&s| placed[s].is_some_and(|p| p.block == b)).collect();
+            (b, stations.len(), stations[0])
+        })
+        .collect();
+    sizes.sort_by(|a, b| b.1.cmp(&a.1).then(a.2.cmp(&b.2)));
+    let mut renumber = vec![0; blocks];
+    for (new, &(old, _, _)) in sizes.iter().enumerate() {
+        renumber[old] = new;
+    }
+    let placements = placed
+        .into_iter()
+        .map(|p| {
+            let p = p.expect("every station is placed");
+            Placement {
+                block: renumber[p.block],
+                pose: p.pose,
+                support: p.support,
+                ambiguous: p.ambiguous,
+            }
+        })
+        .collect();
+    let verdicts = verdicts
+        .into_iter()
+        .map(|v| {
+            v.unwrap_or_else(|| {
+                Verdict::Unused("its stations were never placed by agreeing constraints".into())
+            })
+        })
+        .collect();
+    Grown {
+        placements,
+        verdicts,
+        blocks,
+    }
+}
+
+/// Grows the network of `n` stations from `hyps` (see the module doc), from each of the
+/// `p.seeds` best seeds at distinct stations in turn, and keeps the network that accepts
+/// the most hypotheses: the order a network grows in decides which of two conflicting
+/// placements comes first, and the right one makes more of the rest agree.
+pub fn grow(n: usize, hyps: &[Hypothesis], p: &GrowParams) -> Grown {
+    let mut by_station: Vec<Vec<usize>> = vec![Vec::new(); n];
+    let mut by_pair: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for (k, h) in hyps.iter().enumerate() {
+        by_station[h.from].push(k);
+        by_station[h.to].push(k);
+        by_pair.entry(h.pair).or_default().push(k);
+    }
+    let growth = Growth {
+        n,
+        hyps,
+        p,
+        floor: p.floor(),
+        triangles: triangle_support(n, hyps, p),
+        by_station,
+        by_pair,
+    };
+    let mut order: Vec<usize> = (0..hyps.len()).collect();
+    order.sort_by(|a, b| growth.seed_order(b).cmp(&growth.seed_order(a)).then(a.cmp(b)));
+    let mut seeds: Vec<usize> = Vec::new();
+    let mut used = std::collections::BTreeSet::new();
+    for k in order {
+        if seeds.len() >= p.seeds.max(1) {
+            break;
+        }
+        if used.insert(hyps[k].from) {
+            seeds.push(k);
+        }
+    }
+    let tries: Vec<Option<usize>> = if seeds.is_empty() {
+        vec![None]
+    } else {
+        seeds.into_iter().map(Some).collect()
+    };
+    tries
+        .into_par_iter()
+        .map(|seed| growth.run(seed))
+        .reduce_with(|a, b| {
+            // The first of equals, so the result does not depend on the threads.
+            if b.1.0 > a.1.0 || (b.1.0 == a.1.0 && b.1.1 > a.1.1) { b } else { a }
+        })
+        .expect("at least one try")
+        .0
+}
+
+/// Least squares over a block's accepted hypotheses, its first member held: the poses
+/// later predictions start from. Covariances stay those of the placements.
+fn readjust(
+    members: &[usize],
+    hyps: &[Hypothesis],
+    verdicts: &[Option<Verdict>],
+    placed: &mut [Option<Placed>],
+) {
+    let index: BTreeMap<usize, usize> = members.iter().enumerate().map(|(k, &s)| (s, k)).collect();
+    let mut observations = Vec::new();
+    for (k, h) in hyps.iter().enumerate() {
+        if verdicts[k] != Some(Verdict::Accepted) {
+            continue;
+        }
+        let (Some(&from), Some(&to)) = (index.get(&h.from), index.get(&h.to)) else {
+            continue;
+        };
+        observations.push(Observation::Relative {
+            from,
+            to,
+            measured: xyt(&h.pose),
+            information: super::measurement_information(&h.pose, &h.covariance),
+        });
+    }
+    let poses: Vec<[f64; 3]> = members
+        .iter()
+        .map(|&s| xyt(&placed[s].expect("a member is placed").pose))
+        .collect();
+    let mut fixed = vec![false; members.len()];
+    fixed[0] = true;
+    let problem = Problem {
+        poses,
+        fixed,
+        observations,
+    };
+    let params = adjust::Params {
+        snooping: false,
+        statistics: false,
+        max_iterations: 20,
+        ..adjust::Params::default()
+    };
+    if let Ok(out) = adjust::solve(&problem, &params) {
+        for (k, &s) in members.iter().enumerate() {
+            if let Some(entry) = placed[s].as_mut() {
+                let [x, y, t] = out.poses[k];
+                entry.pose = crate::model::pose2(x, y, t);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::pose2;
+
+    fn hyp(from: usize, to: usize, truth: &[Pose2], error: Pose2, pair: usize) -> Hypothesis {
+        Hypothesis {
+            from,
+            to,
+            pose: truth[from].inverse() * truth[to] * error,
+            covariance: Matrix3::from_diagonal(&Vector3::new(1e-6, 1e-6, 1e-8)),
+            pair,
+            weight: 100.0,
+        }
+    }
+
+    fn stations(n: usize) -> Vec<Pose2> {
+        (0..n)
+            .map(|k| {
+                let a = k as f64 * 0.7;
+                pose2(3.0 * a.cos() + 0.5 * k as f64, 3.0 * a.sin(), 1.3 * k as f64)
+            })
+            .collect()
+    }
+
+    /// The placed poses agree with the truth up to the block's frame.
+    fn assert_placed_like(g: &Grown, truth: &[Pose2], stations: &[usize]) {
+        let s0 = stations[0];
+        for &s in stations {
+            let est = g.placements[s0].pose.inverse() * g.placements[s].pose;
+            let tru = truth[s0].inverse() * truth[s];
+            let d = est.inverse() * tru;
+            assert!(d.translation.vector.norm() < 1e-3, "station {s}: {d:?}");
+            assert!(d.rotation.angle().abs() < 1e-4, "station {s}");
+        }
+    }
+
+    #[test]
+    fn a_confident_wrong_match_in_a_loop_is_rejected_by_the_stations_that_agree() {
+        let truth = stations(8);
+        let mut hyps = Vec::new();
+        let mut pair = 0;
+        for i in 0..8 {
+            for j in i + 1..(i + 4).min(8) {
+                hyps.push(hyp(i, j, &truth, Pose2::identity(), pair));
+                pair += 1;
+            }
+        }
+        // 2 → 4 off by a metre and 30°, as sure of itself as the rest.
+        let wrong = hyps.iter().position(|h| h.from == 2 && h.to == 4).unwrap();
+        hyps[wrong].pose *= pose2(1.0, 0.2, 0.5);
+        let g = grow(8, &hyps, &GrowParams::default());
+        assert_eq!(g.blocks, 1);
+        assert_placed_like(&g, &truth, &(0..8).collect::<Vec<_>>());
+        assert!(matches!(g.verdicts[wrong], Verdict::Rejected(ref why) if why.contains("misclosure")));
+        let accepted = g.verdicts.iter().filter(|v| **v == Verdict::Accepted).count();
+        assert_eq!(accepted, hyps.len() - 1);
+    }
+
+    #[test]
+    fn of_an_ambiguous_pair_the_pose_the_loop_agrees_with_is_taken() {
+        let truth = stations(5);
+        let mut hyps = Vec::new();
+        let mut pair = 0;
+        for i in 0..5 {
+            for j in i + 1..5 {
+                hyps.push(hyp(i, j, &truth, Pose2::identity(), pair));
+                // Every pair also has a rival elsewhere, weighing more.
+                let off = pose2(0.5 + 0.1 * j as f64, -0.3 * i as f64, 0.2 + 0.4 * (i + j) as f64);
+                let mut rival = hyp(i, j, &truth, off, pair);
+                rival.weight = 200.0;
+                hyps.push(rival);
+                pair += 1;
+            }
+        }
+        let g = grow(5, &hyps, &GrowParams::default());
+        assert_eq!(g.blocks, 1);
+        assert_placed_like(&g, &truth, &[0, 1, 2, 3, 4]);
+    }
+
+    #[test]
+    fn stations_no_hypothesis_reaches_make_blocks_of_their_own() {
+        let truth = stations(6);
+        let hyps = vec![
+            hyp(0, 1, &truth, Pose2::identity(), 0),
+            hyp(1, 2, &truth, Pose2::identity(), 1),
+            hyp(0, 2, &truth, Pose2::identity(), 2),
+            hyp(3, 4, &truth, Pose2::identity(), 3),
+        ];
+        let g = grow(6, &hyps, &GrowParams::default());
+        assert_eq!(g.blocks, 3);
+        let blocks: Vec<usize> = g.placements.iter().map(|p| p.block).collect();
+        assert_eq!(blocks, vec![0, 0, 0, 1, 1, 2]);
+        assert_placed_like(&g, &truth, &[0, 1, 2]);
+        assert_placed_like(&g, &truth, &[3, 4]);
+        assert_eq!(g.placements[4].support, 1);
+    }
+
+    #[test]
+    fn inverse_covariance_matches_a_numerical_jacobian() {
+        let t = pose2(1.2, -0.7, 0.9);
+        let c = Matrix3::new(2.0, 0.3, 0.1, 0.3, 1.0, -0.2, 0.1, -0.2, 0.5);
+        let f = |v: Vector3<f64>| {
+            let q = pose2(v.x, v.y, v.z).inverse();
+            let [x, y, th] = xyt(&q);
+            Vector3::new(x, y, th)
+        };
+        let x0 = Vector3::new(1.2, -0.7, 0.9);
+        let mut j = Matrix3::zeros();
+        for k in 0..3 {
+            let mut dx = Vector3::zeros();
+            dx[k] = 1e-6;
+            j.set_column(k, &((f(x0 + dx) - f(x0 - dx)) / 2e-6));
+        }
+        let expected = j * c * j.transpose();
+        assert!((inverse_covariance(&t, &c) - expected).norm() < 1e-6);
+    }
+}
