@@ -10,6 +10,7 @@ use crate::io::g2o::Graph;
 use crate::io::path::{temporary_sibling, write_file_atomic};
 use crate::io::raster::crs_wkt;
 use crate::model::{Features, PoseRecord};
+use crate::model::pose::ellipse95;
 use nalgebra::{Matrix2, Point2, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value as Json, json};
@@ -139,33 +140,6 @@ pub struct Layer {
     pub features: Vec<Feature>,
     /// The CRS, `None` for a local frame.
     pub crs: Option<String>,
-}
-
-/// χ²(2 dof) 95 % quantile: scales σ axes to the 95 % error ellipse.
-const CHI2_2_95: f64 = 5.991_464_547_107_979;
-
-/// Semi-axes (95 %) and direction of the major axis (rad from the x axis, counter-clockwise,
-/// (-π/2, π/2]) of a 2×2 position covariance.
-pub fn ellipse95(c: &Matrix2<f64>) -> (f64, f64, f64) {
-    let e = SymmetricEigen::new(*c);
-    let (i, j) = if e.eigenvalues[0] >= e.eigenvalues[1] {
-        (0, 1)
-    } else {
-        (1, 0)
-    };
-    let v = e.eigenvectors.column(i);
-    let mut angle = v[1].atan2(v[0]);
-    if angle > std::f64::consts::FRAC_PI_2 {
-        angle -= std::f64::consts::PI;
-    } else if angle <= -std::f64::consts::FRAC_PI_2 {
-        angle += std::f64::consts::PI;
-    }
-    let k = CHI2_2_95.sqrt();
-    (
-        k * e.eigenvalues[i].max(0.0).sqrt(),
-        k * e.eigenvalues[j].max(0.0).sqrt(),
-        angle,
-    )
 }
 
 fn secs(ns: u64) -> f64 {
@@ -876,17 +850,6 @@ fn write_gpkg(path: &Path, layer: &Layer) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn ellipse_of_a_rotated_covariance_recovers_its_axes() {
-        let (a, b, t) = (0.03_f64, 0.01_f64, 0.4_f64);
-        let r = nalgebra::Rotation2::new(t).into_inner();
-        let c = r * Matrix2::new(a * a, 0.0, 0.0, b * b) * r.transpose();
-        let (a95, b95, dir) = ellipse95(&c);
-        let k = CHI2_2_95.sqrt();
-        assert!((a95 - k * a).abs() < 1e-12 && (b95 - k * b).abs() < 1e-12);
-        assert!((dir - t).abs() < 1e-9, "{dir}");
-    }
 
     #[test]
     fn crs_urn_names_an_authority_code() {

@@ -1,6 +1,6 @@
 //! Estimated station poses with covariance.
 
-use nalgebra::{Isometry2, Matrix3, Vector2};
+use nalgebra::{Isometry2, Matrix2, Matrix3, SymmetricEigen, Vector2};
 use serde::{Deserialize, Serialize};
 
 /// A rigid motion in the plane: sensor frame → local (or CRS) frame.
@@ -48,6 +48,33 @@ pub fn array_to_mat3(a: &[f64; 9]) -> Matrix3<f64> {
     Matrix3::from_row_slice(a)
 }
 
+/// χ²(2 dof) 95 % quantile: scales σ axes to the 95 % error ellipse.
+pub const CHI2_2_95: f64 = 5.991_464_547_107_979;
+
+/// Semi-axes (95 %) and direction of the major axis (rad from the x axis, counter-clockwise,
+/// (-π/2, π/2]) of a 2×2 position covariance.
+pub fn ellipse95(c: &Matrix2<f64>) -> (f64, f64, f64) {
+    let e = SymmetricEigen::new(*c);
+    let (i, j) = if e.eigenvalues[0] >= e.eigenvalues[1] {
+        (0, 1)
+    } else {
+        (1, 0)
+    };
+    let v = e.eigenvectors.column(i);
+    let mut angle = v[1].atan2(v[0]);
+    if angle > std::f64::consts::FRAC_PI_2 {
+        angle -= std::f64::consts::PI;
+    } else if angle <= -std::f64::consts::FRAC_PI_2 {
+        angle += std::f64::consts::PI;
+    }
+    let k = CHI2_2_95.sqrt();
+    (
+        k * e.eigenvalues[i].max(0.0).sqrt(),
+        k * e.eigenvalues[j].max(0.0).sqrt(),
+        angle,
+    )
+}
+
 /// The estimated pose of one station (`stopgo.Pose` on `/poses`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -64,6 +91,17 @@ pub struct PoseRecord {
     pub theta: f64,
     /// Covariance of (x, y, θ), row-major.
     pub covariance: [f64; 9],
+    /// The block of stations the pose shares a frame with: 0 holds the datum; stations of
+    /// other blocks are each in their own block's frame, which no observation ties to it.
+    #[serde(default)]
+    pub block: u32,
+    /// Constraints that hold the station.
+    #[serde(default)]
+    pub constraints: u32,
+    /// No single constraint's loss would cut the station from its block's datum: an error
+    /// in any one of them shows in the adjustment's residuals.
+    #[serde(default)]
+    pub controlled: bool,
 }
 
 impl PoseRecord {
@@ -101,5 +139,21 @@ impl FrameTransform {
             },
             rotation: super::scan::WireQuat::yaw(record.theta),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ellipse_of_a_rotated_covariance_recovers_its_axes() {
+        let (a, b, t) = (0.03_f64, 0.01_f64, 0.4_f64);
+        let r = nalgebra::Rotation2::new(t).into_inner();
+        let c = r * Matrix2::new(a * a, 0.0, 0.0, b * b) * r.transpose();
+        let (a95, b95, dir) = ellipse95(&c);
+        let k = CHI2_2_95.sqrt();
+        assert!((a95 - k * a).abs() < 1e-12 && (b95 - k * b).abs() < 1e-12);
+        assert!((dir - t).abs() < 1e-9, "{dir}");
     }
 }

@@ -2,6 +2,7 @@
 //! with stable keys (for scripts and CI), Markdown (for a README or a ticket) and one
 //! self-contained HTML file with inline SVG plots (for the client).
 
+pub mod adjustment;
 pub mod html;
 pub mod markdown;
 

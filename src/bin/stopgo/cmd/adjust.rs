@@ -122,10 +122,42 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
             ));
         }
         products.dropped = result.outcome.rejected.len() as u64;
-        summary = Some(result);
+        if result.datums.len() > 1 {
+            let names: Vec<String> = (0..result.datums.len())
+                .map(|b| {
+                    let ids: Vec<String> = result
+                        .poses
+                        .iter()
+                        .filter(|p| p.block as usize == b)
+                        .map(|p| p.station.to_string())
+                        .collect();
+                    format!("block {b} [{}]", ids.join(", "))
+                })
+                .collect();
+            products.warnings.push(format!(
+                "adjust: the constraints fall into {} blocks that no observation ties together: {}; each is adjusted in its own frame (frame_id local, local-block-1, …), held at its first station",
+                result.datums.len(),
+                names.join("; ")
+            ));
+            products.dropped += result.poses.iter().filter(|p| p.block != 0).count() as u64;
+        }
+        let uncontrolled: Vec<String> = result
+            .poses
+            .iter()
+            .zip(&result.control)
+            .filter(|(p, c)| p.block == 0 && !c.controlled && p.station != result.datums[0])
+            .map(|(p, _)| p.station.to_string())
+            .collect();
+        if !uncontrolled.is_empty() {
+            products.warnings.push(format!(
+                "adjust: stations {} are uncontrolled: each hangs on a constraint whose error nothing would show",
+                uncontrolled.join(", ")
+            ));
+        }
+        summary = Some((result, constraints));
         Ok(products)
     })?;
-    let result = summary.expect("the stage ran");
+    let (result, constraints) = summary.expect("the stage ran");
     let o = &result.outcome;
     if !ctx.quiet {
         let held = match &o.datum {
@@ -153,7 +185,9 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
         o.initial_chi2, o.final_chi2, o.solve_ms, o.statistics_ms
     ));
     if let Some(path) = &args.report {
-        write_report(path, o)?;
+        let v = stopgo::report::adjustment::survey_report(&result, &constraints)?;
+        let text = serde_json::to_string_pretty(&v)? + "\n";
+        write_file_atomic(std::path::Path::new(path), text.as_bytes())?;
     }
     Ok(super::finish(ctx, &report))
 }

@@ -7,6 +7,7 @@
 //! Baarda's data snooping, and the global χ² test, redundancy numbers, normalised
 //! residuals and pose covariances ([`marginals`], [`stats`]).
 
+pub mod control;
 pub mod graph;
 pub mod marginals;
 pub mod solver;

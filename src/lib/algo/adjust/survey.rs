@@ -1,7 +1,7 @@
 //! The adjustment of a survey: stations and the registration's constraints turned into a
 //! [`Problem`], initial values chained along a spanning tree, the result as pose records.
 
-use super::{Datum, Observation, Outcome, Params, Problem, solve};
+use super::{Datum, Observation, Outcome, Params, Problem, control, solve};
 use crate::error::{Error, Result};
 use crate::model::{Constraint, PoseRecord, Station, pose2, xyt};
 use serde::{Deserialize, Serialize};
@@ -27,6 +27,11 @@ pub struct SurveyOutcome {
     pub station_ids: Vec<u32>,
     /// The constraints that became observations, by index into the input.
     pub constraints: Vec<usize>,
+    /// How each station is held (in the order of `/stations`), from the constraints data
+    /// snooping kept.
+    pub control: Vec<control::Control>,
+    /// Each block's datum station (block 0: the one held).
+    pub datums: Vec<u32>,
 }
 
 /// Adjusts the stations' poses from the constraints. Initial values come from `initial`
@@ -82,41 +87,67 @@ pub fn adjust_survey(
         });
         used.push(k);
     }
+    // A network that falls apart is adjusted block by block, each held at its own first
+    // station (the datum's block at the datum): one solve, independent blocks.
+    let edges: Vec<(usize, usize)> = observations
+        .iter()
+        .map(|o| {
+            let (a, b) = o.poses();
+            (a, b.expect("relative observations"))
+        })
+        .collect();
+    let (block, datums) = control::blocks(stations.len(), &edges, datum);
     let mut poses: Vec<Option<[f64; 3]>> = vec![None; stations.len()];
     for p in initial {
         if let Some(&k) = index.get(&p.station) {
-            poses[k] = Some([p.x, p.y, p.theta]);
+            // Initial values from another frame would be wrong for another block.
+            if block[k] == 0 {
+                poses[k] = Some([p.x, p.y, p.theta]);
+            }
         }
     }
-    if poses[datum].is_none() {
-        poses[datum] = Some([0.0, 0.0, 0.0]);
-    }
-    chain_initial_values(&mut poses, &links, &observations, datum);
     let mut fixed = vec![false; stations.len()];
-    fixed[datum] = true;
+    for &d in &datums {
+        if poses[d].is_none() {
+            poses[d] = Some([0.0, 0.0, 0.0]);
+        }
+        fixed[d] = true;
+        chain_initial_values(&mut poses, &links, &observations, d);
+    }
     let problem = Problem {
-        // Unreached stations are reported by the engine's connectivity check.
         poses: poses.iter().map(|p| p.unwrap_or([0.0; 3])).collect(),
         fixed,
         observations,
     };
     let outcome = solve(&problem, &params.adjust)?;
-    let frame_id = match outcome.datum {
-        Datum::Absolute => "absolute",
-        Datum::Fixed { .. } => "local",
+    let kept: Vec<(usize, usize)> = edges
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| !outcome.observations.get(*k).is_some_and(|o| o.rejected))
+        .map(|(_, e)| *e)
+        .collect();
+    let control = control::control(stations.len(), &kept, &block, &datums);
+    let frame_of = |b: usize| match (&outcome.datum, b) {
+        (Datum::Absolute, _) => "absolute".to_string(),
+        (Datum::Fixed { .. }, 0) => "local".to_string(),
+        (Datum::Fixed { .. }, b) => format!("local-block-{b}"),
     };
     let records = stations
         .iter()
         .zip(outcome.poses.iter().zip(&outcome.covariances))
-        .map(|(s, (p, cov))| PoseRecord {
+        .zip(&control)
+        .map(|((s, (p, cov)), c)| PoseRecord {
             stamp_ns: s.start_ns,
             station: s.id,
             name: s.name.clone(),
-            frame_id: frame_id.to_string(),
+            frame_id: frame_of(c.block),
             x: p[0],
             y: p[1],
             theta: p[2],
             covariance: *cov,
+            block: c.block as u32,
+            constraints: c.constraints as u32,
+            controlled: c.controlled,
         })
         .collect();
     Ok(SurveyOutcome {
@@ -124,6 +155,8 @@ pub fn adjust_survey(
         outcome,
         station_ids: stations.iter().map(|s| s.id).collect(),
         constraints: used,
+        control,
+        datums: datums.iter().map(|&d| stations[d].id).collect(),
     })
 }
 

@@ -691,6 +691,17 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
         }
         (Method::Helmert, _) => helmert_poses,
     };
+    // How the local network holds each station goes with it into the CRS.
+    let local: HashMap<u32, &PoseRecord> = input.local.iter().map(|p| (p.station, p)).collect();
+    let poses: Vec<PoseRecord> = poses
+        .into_iter()
+        .map(|mut p| {
+            if let Some(l) = local.get(&p.station) {
+                (p.block, p.constraints, p.controlled) = (l.block, l.constraints, l.controlled);
+            }
+            p
+        })
+        .collect();
     let heights = poses
         .iter()
         .map(|p| {
@@ -745,6 +756,9 @@ fn record(s: &Station, crs: &str, p: [f64; 3], cov: &Matrix3<f64>) -> PoseRecord
         y: p[1],
         theta: wrap_angle(p[2]),
         covariance: mat3_to_array(cov),
+        block: 0,
+        constraints: 0,
+        controlled: false,
     }
 }
 

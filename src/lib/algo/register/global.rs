@@ -60,6 +60,8 @@ pub struct GlobalParams {
     /// apart, and the chance agreement of two poses' sums of n per-point values grows
     /// like √n, so a 3600-beam scan needs a larger margin than a 180-beam one.
     pub min_margin: f64,
+    /// At most this many distinct poses are reported: the best and its alternatives.
+    pub candidates: usize,
     /// The runner-up is the best pose farther than this from the best in translation, m …
     pub distinct_m: f64,
     /// … or farther than this in rotation, rad.
@@ -129,7 +131,7 @@ impl Default for GlobalParams {
         GlobalParams {
             window_m: 5.0,
             angular_window_rad: PI,
-            resolution_m: 0.05,
+            resolution_m: 0.1,
             angular_step_rad: None,
             min_angular_step_rad: 0.2f64.to_radians(),
             blur_m: None,
@@ -139,6 +141,7 @@ impl Default for GlobalParams {
             free_penalty: 2.0,
             min_score: 0.15,
             min_margin: 1.1,
+            candidates: 4,
             distinct_m: 0.3,
             distinct_rad: 5f64.to_radians(),
         }
@@ -162,6 +165,9 @@ pub struct GlobalMatch {
     /// A distinct pose (`runner_up_pose`) comes within `min_margin · √points` points'
     /// worth of score of the best: the scene does not tell the two apart.
     pub ambiguous: bool,
+    /// Distinct poses after the best (the runner-up first where it is one), best first,
+    /// scoring at least `min_score`: up to `candidates − 1`.
+    pub alternatives: Vec<(Pose2, f64)>,
     /// Number of the new scan's points scored.
     pub points: usize,
     /// Number of rotations searched.
@@ -447,13 +453,13 @@ impl Search<'_> {
     }
 
     /// Best-first descent below `candidates` (at `level`, sorted best first): the best
-    /// leaf scoring more than `floor` outside `exclude`.
+    /// leaf scoring more than `floor` outside every region of `exclude`.
     fn descend(
         &self,
         candidates: &[Candidate],
         level: u32,
         mut floor: u32,
-        exclude: Option<&Exclusion>,
+        exclude: &[Exclusion],
     ) -> Option<Candidate> {
         let mut best = None;
         for c in candidates {
@@ -461,7 +467,7 @@ impl Search<'_> {
                 break;
             }
             let angle = self.angles[c.rotation as usize];
-            if exclude.is_some_and(|e| e.covers(angle, c.dx, c.dy, 1 << level)) {
+            if exclude.iter().any(|e| e.covers(angle, c.dx, c.dy, 1 << level)) {
                 continue;
             }
             if level == 0 {
@@ -596,14 +602,15 @@ pub fn global_match(
     let n = points.len();
     let floor = pyramid.sum_of(p.min_score, n).saturating_sub(1);
     let roots = search.roots(p.depth);
-    let best = search.descend(&roots, p.depth, floor, None)?;
-    let exclusion = Exclusion {
-        rotation: search.angles[best.rotation as usize],
-        dx: best.dx,
-        dy: best.dy,
+    let best = search.descend(&roots, p.depth, floor, &[])?;
+    let exclusion = |c: &Candidate| Exclusion {
+        rotation: search.angles[c.rotation as usize],
+        dx: c.dx,
+        dy: c.dy,
         cells: p.distinct_m / res,
         angle: p.distinct_rad,
     };
+    let mut excluded = vec![exclusion(&best)];
     let score = pyramid.score_of(best.score, n);
     // Ambiguity asks whether a distinct pose comes within the margin of the best, so the
     // runner-up is searched down to that and no further, below `min_score` if need be: a
@@ -611,7 +618,7 @@ pub fn global_match(
     let margin = p.min_margin * (n as f64).sqrt();
     let threshold = score - margin / n as f64;
     let second_floor = pyramid.sum_of(threshold, n).saturating_sub(1);
-    let second = search.descend(&roots, p.depth, second_floor, Some(&exclusion));
+    let second = search.descend(&roots, p.depth, second_floor, &excluded);
     let pose_of = |c: &Candidate| {
         pose2(
             t.x + f64::from(c.dx) * res,
@@ -619,6 +626,18 @@ pub fn global_match(
             search.angles[c.rotation as usize],
         )
     };
+    // Further distinct poses above `min_score`, best first: the best may be a wrong
+    // minimum that a test the score does not make (free space seen by both) rules out.
+    let mut alternatives = Vec::new();
+    let mut next = second;
+    while alternatives.len() + 1 < p.candidates {
+        let Some(c) = next.or_else(|| search.descend(&roots, p.depth, floor, &excluded)) else {
+            break;
+        };
+        alternatives.push((pose_of(&c), pyramid.score_of(c.score, n)));
+        excluded.push(exclusion(&c));
+        next = None;
+    }
     let runner_up = second.map_or(threshold, |c| pyramid.score_of(c.score, n));
     Some(GlobalMatch {
         pose: pose_of(&best),
@@ -628,6 +647,7 @@ pub fn global_match(
         // The runner-up search stops at the margin: finding one at all is the verdict
         // (the same integer comparison the search made, free of rounding at the bound).
         ambiguous: second.is_some(),
+        alternatives,
         points: n,
         rotations: search.angles.len(),
     })

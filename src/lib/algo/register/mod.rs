@@ -128,7 +128,7 @@ impl Default for Params {
             step_sigma: 0.01,
             coarse_tolerance: 0.01,
             range_sigma: 0.01,
-            max_free_share: 0.05,
+            max_free_share: 0.005,
             max_sigma_m: 0.1,
             max_sigma_rad: 1f64.to_radians(),
             pairs: Pairs::Loops,
@@ -517,19 +517,37 @@ fn global_hypotheses(
         };
         match_pair(from, to, &seed, p)
     };
-    // Where the best itself does not register, that is the reason, ambiguous or not.
-    let best = seeded(g.pose)?;
-    let mut found = vec![best];
-    if g.ambiguous {
-        // On the grid, the runner-up is often the best's own shoulder (a few cells or
-        // degrees past the excluded neighbourhood, where near points still fit): refined, it
-        // comes back to the best, and then there is one pose, not two. A runner-up that
-        // point-to-line matching cannot register from is no minimum of the fit.
-        if let Some(Ok(b)) = g.runner_up_pose.map(seeded) {
-            if distinct(&found[0].pose, &b.pose, &p.global) {
-                found.push(b);
+    // The poses in order of score, each refined and tested: the first that holds is the
+    // pair's (a wrong minimum that scores best is ruled out by the free space the other
+    // scan saw); where the best holds and the search could not tell the runner-up from
+    // it, the runner-up too if it holds and refines to a pose of its own (on the grid it is
+    // often the best's shoulder, which refines back onto the best). Where none holds, the
+    // first reason is the pair's.
+    let mut found: Vec<Match> = Vec::new();
+    let mut reason = None;
+    let poses = std::iter::once(g.pose).chain(g.alternatives.iter().map(|(pose, _)| *pose));
+    for (k, pose) in poses.enumerate() {
+        let tried = seeded(pose).and_then(|m| match weak_or_conflicting(from, to, &m, p) {
+            Some(why) => Err(why),
+            None => Ok(m),
+        });
+        match tried {
+            Ok(m) => {
+                if found.iter().all(|f| distinct(&f.pose, &m.pose, &p.global)) {
+                    found.push(m);
+                }
+            }
+            Err(e) => {
+                reason.get_or_insert(e);
             }
         }
+        let runner_up_next = k == 0 && g.ambiguous && !found.is_empty();
+        if !found.is_empty() && !runner_up_next {
+            break;
+        }
+    }
+    if found.is_empty() {
+        return Err(reason.unwrap_or_else(|| "no pose registers".into()));
     }
     Ok(found)
 }
@@ -876,21 +894,20 @@ fn predicted_overlap(a: &Prepared, b: &Prepared, pose: &Pose2) -> f64 {
     }
 }
 
-/// The share of `b`'s points (a sample) that land, with `b` at `pose` in `a`'s frame,
-/// where `a` saw free space, and the same the other way round: the larger of the two. A
-/// right pose puts no surface where a beam passed; a wrong one that lays a room onto
-/// another of like shape cannot help it.
+/// The share of `b`'s points that land, with `b` at `pose` in `a`'s frame, where `a` saw
+/// free space, and the same the other way round: the larger of the two. A right pose puts
+/// no surface where a beam passed; a wrong one that lays a room onto another of like shape
+/// cannot help it, if only through a doorway. Only points of a run (a point and the next or
+/// the one before in scan order) count: an isolated one is a mixed pixel or noise, a run
+/// is a surface.
 fn free_space_conflict(a: &Prepared, b: &Prepared, pose: &Pose2) -> f64 {
     let share = |a: &Prepared, b: &Prepared, pose: &Pose2| {
-        let step = (b.cloud.len() / 256).max(1);
-        let (mut free, mut total) = (0usize, 0usize);
-        for q in b.cloud.iter().step_by(step) {
-            total += 1;
-            if a.polar.free(&(pose * q)) {
-                free += 1;
-            }
-        }
-        if total == 0 { 0.0 } else { free as f64 / total as f64 }
+        let free: Vec<bool> = b.cloud.iter().map(|q| a.polar.free(&(pose * q))).collect();
+        let n = free.len();
+        let runs = (0..n)
+            .filter(|&k| free[k] && ((k > 0 && free[k - 1]) || (k + 1 < n && free[k + 1])))
+            .count();
+        if n == 0 { 0.0 } else { runs as f64 / n as f64 }
     };
     share(a, b, pose).max(share(b, a, &pose.inverse()))
 }
@@ -1060,7 +1077,24 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
             }
         }
     }
-    let mut grown = network::grow(n, &hyps.list, &p.network);
+    // Placed stations must not see through each other's surfaces.
+    let check = |a: usize, pa: &Pose2, b: usize, pb: &Pose2| -> Option<String> {
+        let (Some(sa), Some(sb)) = (&prepared[a], &prepared[b]) else {
+            return None;
+        };
+        let rel = pa.inverse() * pb;
+        if rel.translation.vector.norm() > sa.reach + sb.reach {
+            return None;
+        }
+        let conflict = free_space_conflict(sa, sb, &rel);
+        (conflict > p.max_free_share).then(|| {
+            format!(
+                "{:.0} % of one scan's points lie where the other saw free space",
+                100.0 * conflict
+            )
+        })
+    };
+    let mut grown = network::grow(n, &hyps.list, &p.network, &check);
     if p.pairs == Pairs::Loops {
         for _ in 0..p.rounds {
             let mut more = loop_pairs(&prepared, &grown, &hyps.tried, p);
@@ -1071,7 +1105,7 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
                 break;
             }
             hyps.add(register_pairs(&prepared, &more, p));
-            grown = network::grow(n, &hyps.list, &p.network);
+            grown = network::grow(n, &hyps.list, &p.network, &check);
         }
     }
     outcome(stations, &prepared, &hyps, &grown, Some(noise).filter(|_| priors.source == PriorSource::Odometry))

@@ -298,10 +298,15 @@ impl Candidate {
     }
 }
 
+/// Whether two stations at the given poses (one frame) are consistent with what each saw:
+/// `None`, or why not.
+pub type Check<'a> = dyn Fn(usize, &Pose2, usize, &Pose2) -> Option<String> + Sync + 'a;
+
 /// What growing needs of the hypotheses, computed once for every seed tried.
 struct Growth<'a> {
     n: usize,
     hyps: &'a [Hypothesis],
+    check: &'a Check<'a>,
     p: &'a GrowParams,
     floor: Matrix3<f64>,
     triangles: Vec<usize>,
@@ -438,6 +443,23 @@ impl Growth<'_> {
                 let Some(c) = best else { break };
                 let chosen: Vec<&Prediction> = c.agreeing.iter().map(|&a| &c.preds[a]).collect();
                 let (pose, cov) = combine(&chosen);
+                // The pose the agreeing set gives must fit what every placed station saw:
+                // hypotheses that agree because their stations saw alike (neighbours that
+                // made the same wrong match) put the station where another saw free space.
+                let conflict = members.iter().find_map(|&m| {
+                    let q = placed[m].expect("a member is placed");
+                    (self.check)(c.station, &pose, m, &q.pose).map(|why| (m, why))
+                });
+                if let Some((m, why)) = conflict {
+                    for q in &chosen {
+                        verdicts[q.hypothesis] = Some(Verdict::Rejected(format!(
+                            "with the {} agreeing constraint{} it places its station where station {m} contradicts it: {why}",
+                            c.support,
+                            if c.support == 1 { "" } else { "s" },
+                        )));
+                    }
+                    continue;
+                }
                 for q in &c.preds {
                     let k = q.hypothesis;
                     if chosen.iter().any(|a| a.hypothesis == k) {
@@ -543,7 +565,7 @@ fn finish(
 /// `p.seeds` best seeds at distinct stations in turn, and keeps the network that accepts
 /// the most hypotheses: the order a network grows in decides which of two conflicting
 /// placements comes first, and the right one makes more of the rest agree.
-pub fn grow(n: usize, hyps: &[Hypothesis], p: &GrowParams) -> Grown {
+pub fn grow(n: usize, hyps: &[Hypothesis], p: &GrowParams, check: &Check) -> Grown {
     let mut by_station: Vec<Vec<usize>> = vec![Vec::new(); n];
     let mut by_pair: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
     for (k, h) in hyps.iter().enumerate() {
@@ -554,6 +576,7 @@ pub fn grow(n: usize, hyps: &[Hypothesis], p: &GrowParams) -> Grown {
     let growth = Growth {
         n,
         hyps,
+        check,
         p,
         floor: p.floor(),
         triangles: triangle_support(n, hyps, p),
@@ -690,7 +713,7 @@ mod tests {
         // 2 → 4 off by a metre and 30°, as sure of itself as the rest.
         let wrong = hyps.iter().position(|h| h.from == 2 && h.to == 4).unwrap();
         hyps[wrong].pose *= pose2(1.0, 0.2, 0.5);
-        let g = grow(8, &hyps, &GrowParams::default());
+        let g = grow(8, &hyps, &GrowParams::default(), &|_, _, _, _| None);
         assert_eq!(g.blocks, 1);
         assert_placed_like(&g, &truth, &(0..8).collect::<Vec<_>>());
         assert!(matches!(g.verdicts[wrong], Verdict::Rejected(ref why) if why.contains("misclosure")));
@@ -714,7 +737,7 @@ mod tests {
                 pair += 1;
             }
         }
-        let g = grow(5, &hyps, &GrowParams::default());
+        let g = grow(5, &hyps, &GrowParams::default(), &|_, _, _, _| None);
         assert_eq!(g.blocks, 1);
         assert_placed_like(&g, &truth, &[0, 1, 2, 3, 4]);
     }
@@ -728,7 +751,7 @@ mod tests {
             hyp(0, 2, &truth, Pose2::identity(), 2),
             hyp(3, 4, &truth, Pose2::identity(), 3),
         ];
-        let g = grow(6, &hyps, &GrowParams::default());
+        let g = grow(6, &hyps, &GrowParams::default(), &|_, _, _, _| None);
         assert_eq!(g.blocks, 3);
         let blocks: Vec<usize> = g.placements.iter().map(|p| p.block).collect();
         assert_eq!(blocks, vec![0, 0, 0, 1, 1, 2]);
