@@ -2,7 +2,7 @@
 
 use crate::error::Result;
 use crate::io::mcap::{Provenance, Record, SurveyFile, topics};
-use crate::model::{ControlPoint, FixQuality, Scan, Station, time};
+use crate::model::{ControlPoint, FixQuality, PoseRecord, Scan, Station, time};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -37,6 +37,12 @@ pub struct Summary {
     pub gnss: BTreeMap<String, BTreeMap<String, u64>>,
     /// `None` while the survey is in a local frame.
     pub crs: Option<String>,
+    /// Where the odometry came from (set by ingest), if any was read.
+    pub odometry: Option<String>,
+    /// Of the adjusted stations (`/poses`): how many blocks they fall into, and how many
+    /// of the datum's block hang on a single constraint.
+    pub blocks: Option<usize>,
+    pub uncontrolled: Option<usize>,
     pub provenance: Vec<Provenance>,
     /// Set when the file was cut short.
     pub truncated: Option<String>,
@@ -85,6 +91,17 @@ impl Summary {
             }
             gnss.insert(antenna, by_quality);
         }
+        let poses: Vec<PoseRecord> = file.decode(topics::POSES)?;
+        // Stations that a registration placed; a georeferenced survey has one frame.
+        let (blocks, uncontrolled) = if poses.iter().any(|p| p.constraints > 0) {
+            let blocks = poses.iter().map(|p| p.block as usize + 1).max().unwrap_or(0);
+            let datum_block = poses.iter().filter(|p| p.block == 0);
+            // The datum itself is held, not controlled.
+            let uncontrolled = datum_block.filter(|p| !p.controlled).count().saturating_sub(1);
+            (Some(blocks), Some(uncontrolled))
+        } else {
+            (None, None)
+        };
         Ok(Summary {
             file: file.source.clone(),
             channels,
@@ -99,6 +116,9 @@ impl Summary {
             beams_per_scan,
             gnss,
             crs: file.crs(),
+            odometry: file.survey_metadata().get("odometry").cloned(),
+            blocks,
+            uncontrolled,
             provenance: file.provenance()?,
             truncated: file.truncated.clone(),
         })
@@ -142,6 +162,18 @@ impl Summary {
             }
         }
         s.push('\n');
+        if let Some(o) = &self.odometry {
+            let _ = writeln!(s, "Odometry:  {o}");
+        }
+        if let (Some(b), Some(u)) = (self.blocks, self.uncontrolled) {
+            let _ = writeln!(
+                s,
+                "Network:   {b} block{}{}; {u} station{} uncontrolled (joined by a single constraint)",
+                if b == 1 { "" } else { "s" },
+                if b > 1 { " that share no frame" } else { "" },
+                if u == 1 { "" } else { "s" }
+            );
+        }
         if !self.gnss.is_empty() {
             let _ = writeln!(s, "GNSS:");
             for (antenna, q) in &self.gnss {

@@ -14,6 +14,9 @@ pub struct Placed {
     pub crs: Option<String>,
     /// Names of stations without a pose.
     pub unplaced: Vec<String>,
+    /// Names of stations in blocks of the network other than the datum's: each is in a
+    /// frame of its own that nothing ties to this one, so they are left out.
+    pub other_blocks: Vec<String>,
 }
 
 impl Placed {
@@ -26,7 +29,10 @@ impl Placed {
             ));
         }
         let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
-        let poses: Vec<PoseRecord> = survey.decode(topics::POSES)?;
+        let (poses, others): (Vec<PoseRecord>, Vec<PoseRecord>) = survey
+            .decode::<PoseRecord>(topics::POSES)?
+            .into_iter()
+            .partition(|p| p.block == 0);
         let frames: std::collections::BTreeSet<&str> =
             poses.iter().map(|p| p.frame_id.as_str()).collect();
         if frames.len() > 1 {
@@ -43,7 +49,7 @@ impl Placed {
         });
         let unplaced = stations
             .iter()
-            .filter(|s| !poses.iter().any(|p| p.station == s.id))
+            .filter(|s| !poses.iter().chain(&others).any(|p| p.station == s.id))
             .map(|s| s.name.clone())
             .collect();
         Ok(Placed {
@@ -51,6 +57,7 @@ impl Placed {
             poses,
             crs,
             unplaced,
+            other_blocks: others.into_iter().map(|p| p.name).collect(),
         })
     }
 
@@ -71,13 +78,22 @@ impl Placed {
 
     /// What to tell the user about stations left out, if any were.
     pub fn unplaced_warning(&self, stage: &str) -> Option<String> {
-        (!self.unplaced.is_empty()).then(|| {
-            format!(
-                "{stage}: {} stations have no pose and are left out: {}",
+        let mut parts = Vec::new();
+        if !self.unplaced.is_empty() {
+            parts.push(format!(
+                "{} stations have no pose and are left out: {}",
                 self.unplaced.len(),
                 self.unplaced.join(", ")
-            )
-        })
+            ));
+        }
+        if !self.other_blocks.is_empty() {
+            parts.push(format!(
+                "{} stations lie in blocks of the network that share no frame with the datum's and are left out: {} (`stopgo plan` proposes stations that join them)",
+                self.other_blocks.len(),
+                self.other_blocks.join(", ")
+            ));
+        }
+        (!parts.is_empty()).then(|| format!("{stage}: {}", parts.join("; ")))
     }
 }
 

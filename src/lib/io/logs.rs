@@ -21,8 +21,26 @@ pub struct LogOptions {
     pub antennas: BTreeMap<String, String>,
     /// Skip bad records instead of stopping, and count them.
     pub lenient: bool,
-    /// Treat every log as carrying no odometry.
-    pub ignore_odometry: bool,
+    /// Which odometry to read.
+    pub odometry: OdometrySource,
+}
+
+/// Where the odometry comes from: a CARMEN log carries it twice, as the pose logged with
+/// each scan (`FLASER`, `ROBOTLASER1`) and as the `ODOM` stream; a pose-corrected log has
+/// the corrected pose in the first and the raw odometry in the second.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OdometrySource {
+    /// The poses logged with the scans where they are not all zero, else the odometry
+    /// stream (ODOM lines, ROS odometry).
+    #[default]
+    Auto,
+    /// The poses logged with the scans.
+    Scans,
+    /// The odometry stream.
+    Stream,
+    /// None: registration from the scans alone.
+    None,
 }
 
 /// What the logs held, merged and in time order.
@@ -37,6 +55,8 @@ pub struct Recording {
     pub control: Vec<ControlPoint>,
     /// Station markers from a `capture` recording.
     pub markers: Vec<Station>,
+    /// Where the odometry came from, per file that gave some: `FILE: scan records`, …
+    pub odometry_sources: Vec<String>,
     /// Per file: its format and what it gave.
     pub files: Vec<(String, String)>,
     /// Records skipped in lenient mode: (file, reason) → count.
@@ -118,21 +138,37 @@ pub fn read_logs(inputs: &[(String, Vec<u8>)], options: &LogOptions) -> Result<R
                     },
                 )?;
                 count_skipped(&mut rec, name, &log.skipped);
-                let mut odometry = log.odometry.clone();
-                if odometry.is_empty() {
-                    // FLASER carries the robot's odometry at each scan.
-                    odometry = log
-                        .scans
-                        .iter()
-                        .map(|s| Odometry {
-                            stamp_ns: s.scan.stamp_ns,
-                            x: s.robot_pose[0],
-                            y: s.robot_pose[1],
-                            theta: s.robot_pose[2],
-                        })
-                        .collect();
+                // FLASER and ROBOTLASER1 carry the robot's pose at each scan.
+                let with_scans: Vec<Odometry> = log
+                    .scans
+                    .iter()
+                    .map(|s| Odometry {
+                        stamp_ns: s.scan.stamp_ns,
+                        x: s.robot_pose[0],
+                        y: s.robot_pose[1],
+                        theta: s.robot_pose[2],
+                    })
+                    .collect();
+                let messages: std::collections::BTreeSet<&str> =
+                    log.scans.iter().map(|s| s.message.as_str()).collect();
+                let scans_label = format!(
+                    "the poses of the {} records",
+                    messages.into_iter().collect::<Vec<_>>().join(", ")
+                );
+                let source = match options.odometry {
+                    OdometrySource::Auto if moves(&with_scans) => OdometrySource::Scans,
+                    OdometrySource::Auto => OdometrySource::Stream,
+                    other => other,
+                };
+                match source {
+                    OdometrySource::Scans => {
+                        add_odometry(&mut rec, name, &scans_label, with_scans);
+                    }
+                    OdometrySource::Stream => {
+                        add_odometry(&mut rec, name, "the ODOM lines", log.odometry.clone());
+                    }
+                    _ => {}
                 }
-                add_odometry(&mut rec, odometry, options);
                 let n = log.scans.len();
                 rec.scans.extend(log.scans.into_iter().map(|s| s.scan));
                 format!(
@@ -241,14 +277,27 @@ pub fn read_logs(inputs: &[(String, Vec<u8>)], options: &LogOptions) -> Result<R
     Ok(rec)
 }
 
-/// Odometry of one log, unless it is all zero (a hand-pushed trolley has none) or
-/// `--ignore-odometry` was given.
-fn add_odometry(rec: &mut Recording, odometry: Vec<Odometry>, options: &LogOptions) {
-    let has_odometry = odometry
+/// Whether odometry readings ever leave the origin (a hand-pushed trolley logs zeros).
+fn moves(odometry: &[Odometry]) -> bool {
+    odometry
         .iter()
-        .any(|o| o.x != 0.0 || o.y != 0.0 || o.theta != 0.0);
-    if has_odometry && !options.ignore_odometry {
+        .any(|o| o.x != 0.0 || o.y != 0.0 || o.theta != 0.0)
+}
+
+/// One file's odometry, unless it is all zero, with where it came from.
+fn add_odometry(rec: &mut Recording, file: &str, source: &str, odometry: Vec<Odometry>) {
+    if moves(&odometry) {
+        rec.odometry_sources
+            .push(format!("{file}: {} readings, {source}", odometry.len()));
         rec.odometry.extend(odometry);
+    }
+}
+
+/// A log's odometry stream, unless `--odometry` asked for none (or for the scan records'
+/// poses, which a stream does not have).
+fn add_stream(rec: &mut Recording, file: &str, odometry: Vec<Odometry>, options: &LogOptions) {
+    if matches!(options.odometry, OdometrySource::Auto | OdometrySource::Stream) {
+        add_odometry(rec, file, "the odometry messages", odometry);
     }
 }
 
@@ -276,7 +325,7 @@ fn read_bag(rec: &mut Recording, name: &str, bytes: &[u8], options: &LogOptions)
     for f in bag.fixes {
         rec.fixes.entry(f.antenna.clone()).or_default().push(f);
     }
-    add_odometry(rec, bag.odometry, options);
+    add_stream(rec, name, bag.odometry, options);
     rec.files.push((name.to_string(), summary));
     Ok(())
 }
@@ -506,7 +555,7 @@ fn read_mcap(rec: &mut Recording, name: &str, bytes: &[u8], options: &LogOptions
         odometry.len(),
         rec.markers.len() - n_markers
     );
-    add_odometry(rec, odometry, options);
+    add_stream(rec, name, odometry, options);
     for (topic, n) in ignored {
         summary.push_str(&format!("; {topic}: {n} messages not read"));
     }

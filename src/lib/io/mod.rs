@@ -12,6 +12,7 @@ pub mod nmea;
 pub mod path;
 pub mod plan;
 pub mod raster;
+pub mod relations;
 pub mod ros;
 pub mod rosbag;
 pub mod scip;

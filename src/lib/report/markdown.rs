@@ -142,6 +142,22 @@ pub fn render(r: &Report) -> String {
             o.percent
         );
     }
+    if let Some(rel) = &r.relations {
+        let o = &rel.outcome;
+        let _ = writeln!(out, "\n## Ground-truth relations ({})", rel.source);
+        out.push_str("| figure | value |\n|---|---|\n");
+        let _ = writeln!(out, "| relations scored / in the file | {} / {} |", o.scored, o.relations);
+        let _ = writeln!(
+            out,
+            "| translation error, m: mean ± σ (max) | {:.4} ± {:.4} ({:.4}) |",
+            o.translation_m.mean, o.translation_m.sd, o.translation_m.max
+        );
+        let _ = writeln!(
+            out,
+            "| rotation error, deg: mean ± σ (max) | {:.3} ± {:.3} ({:.3}) |",
+            o.rotation_deg.mean, o.rotation_deg.sd, o.rotation_deg.max
+        );
+    }
     if let Some(p) = &r.poses {
         let o = &p.outcome;
         let _ = writeln!(out, "\n## Truth poses ({})", p.source);

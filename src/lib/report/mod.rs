@@ -6,6 +6,7 @@ pub mod adjustment;
 pub mod html;
 pub mod markdown;
 
+use crate::algo::compare::relations::RelationsOutcome;
 use crate::algo::compare::{ControlOutcome, PerimeterOutcome, PosesOutcome};
 use crate::io::mcap::Provenance;
 use serde::{Deserialize, Serialize};
@@ -76,6 +77,8 @@ pub struct Report {
     pub perimeter: Option<PerimeterSection>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub poses: Option<PosesSection>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub relations: Option<RelationsSection>,
     pub adjustment: Adjustment,
     pub provenance: Vec<Provenance>,
     /// The plan's segments in the truth frame, for the plot (not in the JSON).
@@ -134,6 +137,14 @@ pub struct PosesSection {
     pub source: String,
     #[serde(flatten)]
     pub outcome: PosesOutcome,
+}
+
+/// The survey's relative poses against ground-truth relations between its scans.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RelationsSection {
+    pub source: String,
+    #[serde(flatten)]
+    pub outcome: RelationsOutcome,
 }
 
 impl Report {

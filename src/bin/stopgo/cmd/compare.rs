@@ -12,7 +12,8 @@ use stopgo::io::text::TextFile;
 use stopgo::io::{Input, carmen, csv, gsi};
 use stopgo::model::{ControlPoint, Features};
 use stopgo::report::{
-    self, Adjustment, ControlSection, PerimeterSection, PosesSection, Report, StationMark,
+    self, Adjustment, ControlSection, PerimeterSection, PosesSection, RelationsSection, Report,
+    StationMark,
     Tolerances,
 };
 
@@ -36,6 +37,17 @@ pub struct CompareArgs {
     /// Reference trajectory: CSV `station,time,x,y,heading` or a CARMEN log (laser poses).
     #[arg(long)]
     pub truth_poses: Option<String>,
+    /// Ground-truth relations between scans (Kümmerle et al. 2009): lines
+    /// `t_i t_j dx dy dz roll pitch yaw`; the relative poses of the stations at those times
+    /// are scored (mean ± σ of the translation and rotation errors).
+    #[arg(long, value_name = "FILE")]
+    pub relations: Option<String>,
+    /// Seconds added to the survey's time stamps to give the relations' clock.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub relations_offset: f64,
+    /// A station matches a relation's time within this, s.
+    #[arg(long, default_value_t = 0.01)]
+    pub relations_tolerance: f64,
     /// Datum transformation plan → truth.
     #[arg(long, value_enum, default_value_t = AlignArg::Auto)]
     pub align: AlignArg,
@@ -186,10 +198,14 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
         Some(p) => Some(control_points(p)?),
         None => None,
     };
-    if control.is_none() && args.perimeter.is_none() && args.truth_poses.is_none() {
+    if control.is_none()
+        && args.perimeter.is_none()
+        && args.truth_poses.is_none()
+        && args.relations.is_none()
+    {
         if !survey.has_topic(topics::CONTROL) {
             anyhow::bail!(
-                "{}: compare: nothing to compare with: give --control, --perimeter or --truth-poses (the survey has no /control channel)",
+                "{}: compare: nothing to compare with: give --control, --perimeter, --truth-poses or --relations (the survey has no /control channel)",
                 survey.source
             );
         }
@@ -208,6 +224,7 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
         control: None,
         perimeter: None,
         poses: None,
+        relations: None,
         adjustment: Adjustment::default(),
         provenance: survey.provenance()?,
         segments: Vec::new(),
@@ -265,6 +282,33 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
         let o = compare::poses(&truth, &placed.poses, plan.local, &params)?;
         datum = datum.or(o.datum.clone());
         r.poses = Some(PosesSection {
+            source: path.clone(),
+            outcome: o,
+        });
+    }
+    if let Some(path) = &args.relations {
+        if !(args.relations_offset.is_finite() && args.relations_tolerance > 0.0) {
+            anyhow::bail!("--relations-offset must be finite and --relations-tolerance positive");
+        }
+        let text = TextFile::read(&Input::from_arg(path))?;
+        let relations = stopgo::io::relations::parse(&text.name, &text.text)?;
+        let stamped: Vec<(u32, u64, stopgo::model::Pose2)> = placed
+            .pairs()
+            .map(|(s, p)| (s.id, s.start_ns, p.pose()))
+            .collect();
+        let o = compare::relations::score(
+            &relations,
+            &stamped,
+            args.relations_offset,
+            args.relations_tolerance,
+        );
+        if o.scored == 0 {
+            anyhow::bail!(
+                "{path}: none of its {} relations has both scans among the survey's stations (check --relations-offset)",
+                o.relations
+            );
+        }
+        r.relations = Some(RelationsSection {
             source: path.clone(),
             outcome: o,
         });
@@ -349,6 +393,18 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
                 o.area_difference_m2,
                 o.area_m2,
                 o.percent
+            );
+        }
+        if let Some(rel) = &r.relations {
+            let o = &rel.outcome;
+            eprintln!(
+                "compare: relations: {} of {} scored, translation {:.4} ± {:.4} m, rotation {:.3} ± {:.3}°",
+                o.scored,
+                o.relations,
+                o.translation_m.mean,
+                o.translation_m.sd,
+                o.rotation_deg.mean,
+                o.rotation_deg.sd
             );
         }
         if let Some(p) = &r.poses {

@@ -8,7 +8,7 @@ use clap::Args;
 use std::collections::BTreeMap;
 use stopgo::algo::ingest::{self, StationMode};
 use stopgo::io::detect::Format;
-use stopgo::io::logs::{LogOptions, read_logs};
+use stopgo::io::logs::{LogOptions, OdometrySource, read_logs};
 use stopgo::io::mcap::topics;
 use stopgo::io::{Input, Output};
 use stopgo::stage::{Products, StageSpec, write_new};
@@ -41,8 +41,13 @@ pub struct IngestArgs {
     /// Name the antenna of an NMEA file: NAME=FILE (repeatable).
     #[arg(long = "gnss", value_name = "NAME=FILE")]
     pub gnss: Vec<String>,
-    /// Ignore odometry in the logs (register from scratch).
-    #[arg(long)]
+    /// Which odometry to read: `auto` (the poses logged with the scans, FLASER or
+    /// ROBOTLASER1, where they move, else the odometry stream: ODOM lines, ROS odometry),
+    /// `scans`, `stream`, or `none` (register from the scans alone).
+    #[arg(long, default_value = "auto", value_parser = ["auto", "scans", "stream", "none"])]
+    pub odometry: String,
+    /// The same as `--odometry none`.
+    #[arg(long, conflicts_with = "odometry")]
     pub ignore_odometry: bool,
     /// Range σ of the scanner for rest detection, m.
     #[arg(long, default_value_t = 0.03)]
@@ -61,7 +66,7 @@ struct Provenance<'a> {
     stations: &'a StationMode,
     format: &'a Option<String>,
     gnss: &'a [String],
-    ignore_odometry: bool,
+    odometry: OdometrySource,
     lenient: bool,
     params: &'a ingest::Params,
 }
@@ -88,7 +93,16 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
         }),
         antennas: BTreeMap::new(),
         lenient: a.lenient,
-        ignore_odometry: a.ignore_odometry,
+        odometry: if a.ignore_odometry {
+            OdometrySource::None
+        } else {
+            match a.odometry.as_str() {
+                "scans" => OdometrySource::Scans,
+                "stream" => OdometrySource::Stream,
+                "none" => OdometrySource::None,
+                _ => OdometrySource::Auto,
+            }
+        },
     };
     for g in &a.gnss {
         let (name, file) = g
@@ -139,6 +153,9 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
         products.extend(&topics::gnss_heading(antenna), headings)?;
     }
     products.extend(topics::ODOM, &rec.odometry)?;
+    if !rec.odometry_sources.is_empty() {
+        products.set_survey("odometry", rec.odometry_sources.join("; "));
+    }
     products.extend(topics::CONTROL, &rec.control)?;
     for (topic, lines) in &rec.raw {
         products.extend(topic, lines)?;
@@ -159,7 +176,7 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
             stations: &a.stations,
             format: &a.format,
             gnss: &a.gnss,
-            ignore_odometry: a.ignore_odometry,
+            odometry: options.odometry,
             lenient: a.lenient,
             params: &params,
         },

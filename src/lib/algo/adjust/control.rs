@@ -19,9 +19,10 @@ pub struct Control {
 }
 
 /// The blocks of `n` stations linked by `edges` (pairs of station indices), numbered with
-/// the block of `datum` first, then by size (ties: the lowest station); and each block's
-/// datum: `datum` for block 0, the lowest station of each other block.
-pub fn blocks(n: usize, edges: &[(usize, usize)], datum: usize) -> (Vec<usize>, Vec<usize>) {
+/// the block of `datum` first (the largest where none is given), then by size (ties: the
+/// lowest station); and each block's datum: `datum` for block 0, else the lowest station
+/// of each block.
+pub fn blocks(n: usize, edges: &[(usize, usize)], datum: Option<usize>) -> (Vec<usize>, Vec<usize>) {
     let mut parent: Vec<usize> = (0..n).collect();
     fn root(parent: &mut [usize], mut a: usize) -> usize {
         while parent[a] != a {
@@ -42,10 +43,10 @@ pub fn blocks(n: usize, edges: &[(usize, usize)], datum: usize) -> (Vec<usize>, 
         groups.entry(r).or_default().push(s);
     }
     let mut order: Vec<Vec<usize>> = groups.into_values().collect();
-    let datum_root = roots[datum];
+    let datum_root = datum.map(|d| roots[d]);
     order.sort_by(|a, b| {
-        let da = roots[a[0]] == datum_root;
-        let db = roots[b[0]] == datum_root;
+        let da = Some(roots[a[0]]) == datum_root;
+        let db = Some(roots[b[0]]) == datum_root;
         db.cmp(&da).then(b.len().cmp(&a.len())).then(a[0].cmp(&b[0]))
     });
     let mut block = vec![0; n];
@@ -54,7 +55,10 @@ pub fn blocks(n: usize, edges: &[(usize, usize)], datum: usize) -> (Vec<usize>, 
         for &s in members {
             block[s] = k;
         }
-        datums.push(if k == 0 { datum } else { members[0] });
+        datums.push(match datum {
+            Some(d) if k == 0 => d,
+            _ => members[0],
+        });
     }
     (block, datums)
 }
@@ -158,7 +162,7 @@ mod tests {
         // 0-1-2-0 a loop, 2-3 a spur, 3-4 twice (two constraints), 5-6 a block of its own,
         // 7 alone.
         let edges = [(0, 1), (1, 2), (2, 0), (2, 3), (3, 4), (3, 4), (5, 6)];
-        let (block, datums) = blocks(8, &edges, 0);
+        let (block, datums) = blocks(8, &edges, Some(0));
         assert_eq!(block, vec![0, 0, 0, 0, 0, 1, 1, 2]);
         assert_eq!(datums, vec![0, 5, 7]);
         let c = control(8, &edges, &block, &datums);
@@ -176,9 +180,13 @@ mod tests {
     #[test]
     fn the_datum_block_comes_first_then_by_size() {
         let edges = [(1, 2), (2, 3), (4, 5)];
-        let (block, datums) = blocks(6, &edges, 4);
+        let (block, datums) = blocks(6, &edges, Some(4));
         assert_eq!(block, vec![2, 1, 1, 1, 0, 0]);
         assert_eq!(datums, vec![4, 1, 0]);
+        // Without a datum, the largest block holds it at its lowest station.
+        let (block, datums) = blocks(6, &edges, None);
+        assert_eq!(block, vec![2, 0, 0, 0, 1, 1]);
+        assert_eq!(datums, vec![1, 4, 0]);
     }
 
     #[test]
@@ -201,7 +209,7 @@ mod tests {
                     .filter(|(i, _)| *i != k)
                     .map(|(_, e)| *e)
                     .collect();
-                let (block, _) = blocks(n, &rest, 0);
+                let (block, _) = blocks(n, &rest, Some(0));
                 let split = block[edges[k].0] != block[edges[k].1];
                 assert_eq!(fast[k], split, "{edges:?} edge {k}");
             }

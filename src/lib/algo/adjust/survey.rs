@@ -13,7 +13,8 @@ use std::collections::{HashMap, VecDeque};
 pub struct SurveyParams {
     #[serde(flatten)]
     pub adjust: Params,
-    /// Station id held fixed (the datum of the local frame); the first station if unset.
+    /// Station id held fixed (the datum of the local frame); if unset, the first station of
+    /// the largest block.
     pub fix: Option<u32>,
 }
 
@@ -54,10 +55,15 @@ pub fn adjust_survey(
         .enumerate()
         .map(|(k, s)| (s.id, k))
         .collect();
-    let datum_station = params.fix.unwrap_or(stations[0].id);
-    let datum = *index
-        .get(&datum_station)
-        .ok_or_else(|| Error::Invalid(format!("adjust: --fix {datum_station}: no such station")))?;
+    let datum = params
+        .fix
+        .map(|id| {
+            index
+                .get(&id)
+                .copied()
+                .ok_or_else(|| Error::Invalid(format!("adjust: --fix {id}: no such station")))
+        })
+        .transpose()?;
     let mut observations = Vec::with_capacity(constraints.len());
     let mut used = Vec::with_capacity(constraints.len());
     let mut links: Vec<Vec<(usize, usize, bool)>> = vec![Vec::new(); stations.len()];

@@ -128,7 +128,7 @@ impl Default for Params {
             step_sigma: 0.01,
             coarse_tolerance: 0.01,
             range_sigma: 0.01,
-            max_free_share: 0.005,
+            max_free_share: 0.015,
             max_sigma_m: 0.1,
             max_sigma_rad: 1f64.to_radians(),
             pairs: Pairs::Loops,
@@ -783,7 +783,7 @@ fn register_pairs(
                     if std::env::var_os("STOPGO_DEBUG_FREE").is_some() {
                         for (m, _) in &found {
                             let [x, y, t] = xyt(&m.pose);
-                            eprintln!("FREE {} {} {x:.4} {y:.4} {t:.6} {:.4} {:.3}", a.id, b.id, free_space_conflict(a, b, &m.pose), m.inlier_ratio);
+                            eprintln!("FREE {} {} {x:.4} {y:.4} {t:.6} {:.4} {:.3}", a.id, b.id, free_space_conflict(a, b, &m.pose, PAIR_TEST_POINTS), m.inlier_ratio);
                         }
                     }
                     let mut why = String::new();
@@ -894,20 +894,51 @@ fn predicted_overlap(a: &Prepared, b: &Prepared, pose: &Pose2) -> f64 {
     }
 }
 
-/// The share of `b`'s points that land, with `b` at `pose` in `a`'s frame, where `a` saw
-/// free space, and the same the other way round: the larger of the two. A right pose puts
-/// no surface where a beam passed; a wrong one that lays a room onto another of like shape
-/// cannot help it, if only through a doorway. Only points of a run (a point and the next or
-/// the one before in scan order) count: an isolated one is a mixed pixel or noise, a run
-/// is a surface.
-fn free_space_conflict(a: &Prepared, b: &Prepared, pose: &Pose2) -> f64 {
+/// Points of a scan the free-space test of a pair looks at, and of a placement against
+/// every placed station: a pair's pose is decided by it, a placement only has to show a
+/// gross misplacement, and is tested against every station it might see.
+const PAIR_TEST_POINTS: usize = 1024;
+const NETWORK_TEST_POINTS: usize = 256;
+
+/// Fewer conflicting bearings than this are no conflict: a thin post seen from afar, or
+/// missed between two beams, spans one or two.
+const MIN_CONFLICT_BEARINGS: usize = 3;
+
+/// How much of what `b` saw lands, with `b` at `pose` in `a`'s frame, where `a` saw free
+/// space, and the same the other way round: the larger of the two. A right pose puts no
+/// surface where a beam passed; a wrong one that lays a room onto another of like shape
+/// cannot help it, if only through a doorway.
+///
+/// Measured in `a`'s bearings: the share of the half-degree bearings in which `a` sees
+/// `b`'s points that hold a conflicting run of them (a point and the next or the one before
+/// in scan order): an isolated point is a mixed pixel or noise, a run is a surface, and a
+/// thin post that `a` saw from afar in one bearing, or missed between two beams, weighs one
+/// bearing however many of `b`'s points it holds from close by.
+fn free_space_conflict(a: &Prepared, b: &Prepared, pose: &Pose2, points: usize) -> f64 {
     let share = |a: &Prepared, b: &Prepared, pose: &Pose2| {
-        let free: Vec<bool> = b.cloud.iter().map(|q| a.polar.free(&(pose * q))).collect();
-        let n = free.len();
-        let runs = (0..n)
-            .filter(|&k| free[k] && ((k > 0 && free[k - 1]) || (k + 1 < n && free[k + 1])))
-            .count();
-        if n == 0 { 0.0 } else { runs as f64 / n as f64 }
+        // A dense scan is thinned to about `points` in scan order: runs remain runs.
+        let stride = (b.cloud.len() / points.max(1)).max(1);
+        let looks: Vec<(usize, bool)> = b
+            .cloud
+            .iter()
+            .step_by(stride)
+            .map(|q| a.polar.look(&(pose * q)))
+            .collect();
+        let n = looks.len();
+        let mut seen = std::collections::BTreeSet::new();
+        let mut conflicting = std::collections::BTreeSet::new();
+        for k in 0..n {
+            let (bin, free) = looks[k];
+            seen.insert(bin);
+            if free && ((k > 0 && looks[k - 1].1) || (k + 1 < n && looks[k + 1].1)) {
+                conflicting.insert(bin);
+            }
+        }
+        if seen.is_empty() || conflicting.len() < MIN_CONFLICT_BEARINGS {
+            0.0
+        } else {
+            conflicting.len() as f64 / seen.len() as f64
+        }
     };
     share(a, b, pose).max(share(b, a, &pose.inverse()))
 }
@@ -927,7 +958,7 @@ fn weak_or_conflicting(a: &Prepared, b: &Prepared, m: &Match, p: &Params) -> Opt
             p.max_sigma_rad.to_degrees()
         ));
     }
-    let conflict = free_space_conflict(a, b, &m.pose);
+    let conflict = free_space_conflict(a, b, &m.pose, PAIR_TEST_POINTS);
     (conflict > p.max_free_share).then(|| {
         format!(
             "{:.0} % of one scan's points lie where the other saw free space (at most {:.0} %)",
@@ -938,16 +969,24 @@ fn weak_or_conflicting(a: &Prepared, b: &Prepared, m: &Match, p: &Params) -> Opt
 }
 
 /// Pairs within each block the placements say overlap and that were not tried, with the
-/// placements' relative pose as their prior: up to `loop_partners` a station, the largest
-/// predicted overlaps first.
+/// placements' relative pose as their prior: the largest predicted overlaps first, until a
+/// station has `loop_partners` accepted constraints (more add little but time).
 fn loop_pairs(
     prepared: &[Option<Prepared>],
     grown: &network::Grown,
-    tried: &BTreeMap<(usize, usize), Option<String>>,
+    hyps: &Hypotheses,
     p: &Params,
 ) -> Vec<(usize, usize, Option<Prior>)> {
     let n = prepared.len();
     let place = &grown.placements;
+    let tried = &hyps.tried;
+    let mut have = vec![0usize; n];
+    for (h, v) in hyps.list.iter().zip(&grown.verdicts) {
+        if *v == network::Verdict::Accepted {
+            have[h.from] += 1;
+            have[h.to] += 1;
+        }
+    }
     let candidates: Vec<(usize, usize, f64)> = (0..n)
         .into_par_iter()
         .flat_map_iter(|i| {
@@ -964,7 +1003,7 @@ fn loop_pairs(
                 })
                 .collect();
             near.sort_by(|a, b| b.2.total_cmp(&a.2).then(a.1.cmp(&b.1)));
-            near.truncate(p.loop_partners);
+            near.truncate(p.loop_partners.saturating_sub(have[i]));
             near
         })
         .collect();
@@ -1027,6 +1066,22 @@ fn joining_pairs(
 pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
     let n = stations.len();
     let prepared: Vec<Option<Prepared>> = stations.par_iter().map(|s| prepare(s, p)).collect();
+    if let Ok(spec) = std::env::var("STOPGO_DEBUG_PAIR") {
+        let v: Vec<f64> = spec.split(',').map(|x| x.parse().unwrap()).collect();
+        let (a, b) = (prepared[v[0] as usize].as_ref().unwrap(), prepared[v[1] as usize].as_ref().unwrap());
+        let pose = crate::model::pose2(v[2], v[3], v[4]);
+        eprintln!("PAIR conflict {:.4} overlap {:.3}/{:.3}", free_space_conflict(a, b, &pose, PAIR_TEST_POINTS), predicted_overlap(a, b, &pose), predicted_overlap(b, a, &pose.inverse()));
+        let seed = Prior { pose, covariance: Matrix3::from_diagonal(&Vector3::new(0.01, 0.01, 1e-4)), source: "global" };
+        match match_pair(a, b, &seed, p) {
+            Ok(m) => eprintln!("PAIR plicp {:?} inl {:.3} corr {} cov {:?} conflict {:.4}", xyt(&m.pose), m.inlier_ratio, m.correspondences, m.covariance.diagonal(), free_space_conflict(a, b, &m.pose, PAIR_TEST_POINTS)),
+            Err(e) => eprintln!("PAIR plicp failed {e}"),
+        }
+        let w = search_window(a, b, None, p).unwrap();
+        eprintln!("PAIR window {:?}", w);
+        let cloud = |q: &Prepared| q.points.iter().map(|s| s.p).collect::<Vec<_>>();
+        let g = global::global_match(&cloud(a), a.lines(0, p), &cloud(b), &w, &p.global);
+        eprintln!("PAIR global {:?}", g.map(|g| (xyt(&g.pose), g.score, g.alternatives)));
+    }
     let mut hyps = Hypotheses {
         list: Vec::new(),
         matches: Vec::new(),
@@ -1077,27 +1132,31 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
             }
         }
     }
-    // Placed stations must not see through each other's surfaces.
-    let check = |a: usize, pa: &Pose2, b: usize, pb: &Pose2| -> Option<String> {
+    // Placed stations must not see through each other's surfaces; those that see each
+    // other's agree with a placement silently.
+    let check = |a: usize, pa: &Pose2, b: usize, pb: &Pose2| -> network::Seen {
         let (Some(sa), Some(sb)) = (&prepared[a], &prepared[b]) else {
-            return None;
+            return network::Seen::Overlap(0.0);
         };
         let rel = pa.inverse() * pb;
         if rel.translation.vector.norm() > sa.reach + sb.reach {
-            return None;
+            return network::Seen::Overlap(0.0);
         }
-        let conflict = free_space_conflict(sa, sb, &rel);
-        (conflict > p.max_free_share).then(|| {
-            format!(
+        let conflict = free_space_conflict(sa, sb, &rel, NETWORK_TEST_POINTS);
+        if conflict > p.max_free_share {
+            return network::Seen::Conflict(format!(
                 "{:.0} % of one scan's points lie where the other saw free space",
                 100.0 * conflict
-            )
-        })
+            ));
+        }
+        network::Seen::Overlap(
+            predicted_overlap(sa, sb, &rel).min(predicted_overlap(sb, sa, &rel.inverse())),
+        )
     };
     let mut grown = network::grow(n, &hyps.list, &p.network, &check);
     if p.pairs == Pairs::Loops {
         for _ in 0..p.rounds {
-            let mut more = loop_pairs(&prepared, &grown, &hyps.tried, p);
+            let mut more = loop_pairs(&prepared, &grown, &hyps, p);
             if grown.blocks > 1 {
                 more.extend(joining_pairs(&prepared, &grown, &hyps.tried, p));
             }

@@ -259,6 +259,13 @@ fn triangle_support(n: usize, hyps: &[Hypothesis], p: &GrowParams) -> Vec<usize>
         .collect()
 }
 
+/// Disjoint placements a station's predictions are sorted into, at most.
+const MAX_CLUSTERS: usize = 3;
+
+/// A placed station whose scan overlaps the new one's by this share, without conflict,
+/// agrees with the placement silently.
+const SILENT_OVERLAP: f64 = 0.2;
+
 /// A placed station: its block, pose, the covariance of its placement, its support and
 /// whether a rival set would have placed it elsewhere.
 #[derive(Debug, Clone, Copy)]
@@ -274,7 +281,9 @@ struct Placed {
 struct Candidate {
     station: usize,
     preds: Vec<Prediction>,
-    agreeing: Vec<usize>,
+    /// Disjoint sets of agreeing predictions (indices into `preds`), the largest first,
+    /// each with its support and weight: where the station could stand.
+    clusters: Vec<(Vec<usize>, usize, f64)>,
     support: usize,
     weight: f64,
     ambiguous: bool,
@@ -298,9 +307,17 @@ impl Candidate {
     }
 }
 
-/// Whether two stations at the given poses (one frame) are consistent with what each saw:
-/// `None`, or why not.
-pub type Check<'a> = dyn Fn(usize, &Pose2, usize, &Pose2) -> Option<String> + Sync + 'a;
+/// What two stations at the given poses (one frame) make of each other's scans.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Seen {
+    /// One puts surfaces where the other saw free space: why.
+    Conflict(String),
+    /// The share of one's points the other measured too (the smaller both ways).
+    Overlap(f64),
+}
+
+/// Checks two stations at the given poses against what each saw.
+pub type Check<'a> = dyn Fn(usize, &Pose2, usize, &Pose2) -> Seen + Sync + 'a;
 
 /// What growing needs of the hypotheses, computed once for every seed tried.
 struct Growth<'a> {
@@ -359,33 +376,99 @@ impl Growth<'_> {
         if preds.is_empty() {
             return None;
         }
-        let (agreeing, support, weight) = best_agreement(&preds, hyps, self.p.gate);
-        // A disjoint set that agrees as well would place the station elsewhere.
-        let rest: Vec<Prediction> = preds
-            .iter()
-            .enumerate()
-            .filter(|(m, q)| {
-                !agreeing.contains(m)
-                    && agreeing.iter().all(|&a| {
-                        disagreement(&q.pose, &q.covariance, &preds[a].pose, &preds[a].covariance)
+        // Where the station could stand: the largest agreeing set, then the largest of the
+        // predictions that disagree with it, and so on.
+        let mut clusters: Vec<(Vec<usize>, usize, f64)> = Vec::new();
+        let mut left: Vec<usize> = (0..preds.len()).collect();
+        while !left.is_empty() && clusters.len() < MAX_CLUSTERS {
+            let subset: Vec<Prediction> = left.iter().map(|&m| preds[m].clone()).collect();
+            let (members, support, weight) = best_agreement(&subset, hyps, self.p.gate);
+            let members: Vec<usize> = members.into_iter().map(|m| left[m]).collect();
+            left.retain(|&m| {
+                !members.contains(&m)
+                    && members.iter().all(|&a| {
+                        disagreement(&preds[m].pose, &preds[m].covariance, &preds[a].pose, &preds[a].covariance)
                             > self.p.gate
                     })
-            })
-            .map(|(_, q)| q.clone())
-            .collect();
-        let (_, rival, _) = best_agreement(&rest, hyps, self.p.gate);
+            });
+            clusters.push((members, support, weight));
+        }
+        let (support, weight) = (clusters[0].1, clusters[0].2);
+        let rival = clusters.get(1).map_or(0, |c| c.1);
         let ambiguous = rival >= 2 && rival + 1 >= support;
-        // One hypothesis places a station only where its pair has no other pose.
-        let single_ok =
-            support >= 2 || agreeing.iter().all(|&a| self.alternatives(preds[a].hypothesis) == 1);
-        single_ok.then_some(Candidate {
+        Some(Candidate {
             station: s,
             preds,
-            agreeing,
+            clusters,
             support,
             weight,
             ambiguous,
         })
+    }
+
+    /// Of a candidate's clusters, the one the placed stations agree with best: each
+    /// cluster's pose is held against every member of the block, and one that puts the
+    /// station where a placed station saw free space is out (its hypotheses are rejected
+    /// in `verdicts`); of the rest, the most support counting the stations that saw the
+    /// new one's surfaces too without a registered pair (they agree silently). A single
+    /// hypothesis of a pair that has another pose places a station only when some placed
+    /// station agrees silently. Returns the cluster, its pose and covariance, its support
+    /// and whether another cluster did as well.
+    #[allow(clippy::type_complexity)]
+    fn choose(
+        &self,
+        c: &Candidate,
+        members: &[usize],
+        placed: &[Option<Placed>],
+        verdicts: &mut [Option<Verdict>],
+    ) -> Option<(Vec<usize>, Pose2, Matrix3<f64>, usize, bool)> {
+        let mut best: Option<(usize, Vec<usize>, Pose2, Matrix3<f64>, usize)> = None;
+        let mut tied = false;
+        for (cluster, support, _) in &c.clusters {
+            let chosen: Vec<&Prediction> = cluster.iter().map(|&a| &c.preds[a]).collect();
+            let (pose, cov) = combine(&chosen);
+            let partners: Vec<usize> = chosen.iter().map(|q| q.partner).collect();
+            let mut silent = 0;
+            let mut conflict = None;
+            for &m in members {
+                let q = placed[m].expect("a member is placed");
+                match (self.check)(c.station, &pose, m, &q.pose) {
+                    Seen::Conflict(why) => {
+                        conflict = Some((m, why));
+                        break;
+                    }
+                    Seen::Overlap(o) if o >= SILENT_OVERLAP && !partners.contains(&m) => {
+                        silent += 1;
+                    }
+                    Seen::Overlap(_) => {}
+                }
+            }
+            if let Some((m, why)) = conflict {
+                for q in &chosen {
+                    verdicts[q.hypothesis] = Some(Verdict::Rejected(format!(
+                        "with the {support} agreeing constraint{} it places its station where station {m} contradicts it: {why}",
+                        if *support == 1 { "" } else { "s" },
+                    )));
+                }
+                continue;
+            }
+            let single_ok = *support >= 2
+                || silent > 0
+                || chosen.iter().all(|q| self.alternatives(q.hypothesis) == 1);
+            if !single_ok {
+                continue;
+            }
+            let score = support + silent;
+            match &best {
+                Some((b, ..)) if score < *b => {}
+                Some((b, ..)) if score == *b => tied = true,
+                _ => {
+                    tied = false;
+                    best = Some((score, cluster.clone(), pose, cov, *support));
+                }
+            }
+        }
+        best.map(|(_, cluster, pose, cov, support)| (cluster, pose, cov, support, tied || c.ambiguous))
     }
 
     /// Grows every block, the first from `first` (a hypothesis), the others each from the
@@ -441,27 +524,27 @@ impl Growth<'_> {
                     }
                 }
                 let Some(c) = best else { break };
-                let chosen: Vec<&Prediction> = c.agreeing.iter().map(|&a| &c.preds[a]).collect();
-                let (pose, cov) = combine(&chosen);
-                // The pose the agreeing set gives must fit what every placed station saw:
-                // hypotheses that agree because their stations saw alike (neighbours that
-                // made the same wrong match) put the station where another saw free space.
-                let conflict = members.iter().find_map(|&m| {
-                    let q = placed[m].expect("a member is placed");
-                    (self.check)(c.station, &pose, m, &q.pose).map(|why| (m, why))
-                });
-                if let Some((m, why)) = conflict {
-                    for q in &chosen {
-                        verdicts[q.hypothesis] = Some(Verdict::Rejected(format!(
-                            "with the {} agreeing constraint{} it places its station where station {m} contradicts it: {why}",
-                            c.support,
-                            if c.support == 1 { "" } else { "s" },
-                        )));
+                let Some((cluster, pose, cov, support, ambiguous)) =
+                    self.choose(&c, &members, &placed, &mut verdicts)
+                else {
+                    // Nothing placed the station: what conflicted is rejected; a single
+                    // hypothesis of an ambiguous pair that no placed station confirms is
+                    // left unused.
+                    for q in &c.preds {
+                        if verdicts[q.hypothesis].is_none() {
+                            verdicts[q.hypothesis] = Some(Verdict::Unused(
+                                "one pose of an ambiguous pair that no other station confirms".into(),
+                            ));
+                        }
                     }
                     continue;
-                }
+                };
+                let chosen: Vec<&Prediction> = cluster.iter().map(|&a| &c.preds[a]).collect();
                 for q in &c.preds {
                     let k = q.hypothesis;
+                    if verdicts[k].is_some() {
+                        continue;
+                    }
                     if chosen.iter().any(|a| a.hypothesis == k) {
                         verdicts[k] = Some(Verdict::Accepted);
                     } else {
@@ -470,8 +553,8 @@ impl Growth<'_> {
                             "misclosure {:.3} m, {:.2}° against the pose {} agreeing constraint{} give (χ² {:.0} > {:.1})",
                             x.hypot(y),
                             t.to_degrees(),
-                            c.support,
-                            if c.support == 1 { "" } else { "s" },
+                            support,
+                            if support == 1 { "" } else { "s" },
                             disagreement(&pose, &cov, &q.pose, &q.covariance),
                             p.gate
                         )));
@@ -491,8 +574,8 @@ impl Growth<'_> {
                     block,
                     pose,
                     covariance: cov,
-                    support: c.support,
-                    ambiguous: c.ambiguous,
+                    support,
+                    ambiguous,
                 });
                 members.push(c.station);
                 // Chained predictions drift: adjust the block now and then (each time it
@@ -713,7 +796,7 @@ mod tests {
         // 2 → 4 off by a metre and 30°, as sure of itself as the rest.
         let wrong = hyps.iter().position(|h| h.from == 2 && h.to == 4).unwrap();
         hyps[wrong].pose *= pose2(1.0, 0.2, 0.5);
-        let g = grow(8, &hyps, &GrowParams::default(), &|_, _, _, _| None);
+        let g = grow(8, &hyps, &GrowParams::default(), &|_, _, _, _| Seen::Overlap(0.0));
         assert_eq!(g.blocks, 1);
         assert_placed_like(&g, &truth, &(0..8).collect::<Vec<_>>());
         assert!(matches!(g.verdicts[wrong], Verdict::Rejected(ref why) if why.contains("misclosure")));
@@ -737,7 +820,7 @@ mod tests {
                 pair += 1;
             }
         }
-        let g = grow(5, &hyps, &GrowParams::default(), &|_, _, _, _| None);
+        let g = grow(5, &hyps, &GrowParams::default(), &|_, _, _, _| Seen::Overlap(0.0));
         assert_eq!(g.blocks, 1);
         assert_placed_like(&g, &truth, &[0, 1, 2, 3, 4]);
     }
@@ -751,7 +834,7 @@ mod tests {
             hyp(0, 2, &truth, Pose2::identity(), 2),
             hyp(3, 4, &truth, Pose2::identity(), 3),
         ];
-        let g = grow(6, &hyps, &GrowParams::default(), &|_, _, _, _| None);
+        let g = grow(6, &hyps, &GrowParams::default(), &|_, _, _, _| Seen::Overlap(0.0));
         assert_eq!(g.blocks, 3);
         let blocks: Vec<usize> = g.placements.iter().map(|p| p.block).collect();
         assert_eq!(blocks, vec![0, 0, 0, 1, 1, 2]);

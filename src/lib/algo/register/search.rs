@@ -211,6 +211,30 @@ impl Descriptor {
     }
 }
 
+/// The bearing of (x, y) in [0, 2π), to within 2·10⁻⁵ rad (a bin is 9·10⁻³): a polynomial
+/// for atan on the first octant, the others by symmetry. The free-space tests look up
+/// millions of points, and `atan2` was most of their time.
+fn bearing(x: f64, y: f64) -> f64 {
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = if ax >= ay { (ay, ax) } else { (ax, ay) };
+    if hi == 0.0 {
+        return 0.0;
+    }
+    let z = lo / hi;
+    let z2 = z * z;
+    let mut a = z * (0.999_866 + z2 * (-0.330_299_5 + z2 * (0.180_141 + z2 * (-0.085_133 + z2 * 0.020_835_1))));
+    if ay > ax {
+        a = std::f64::consts::FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    if y < 0.0 {
+        a = TAU - a;
+    }
+    if a >= TAU { 0.0 } else { a }
+}
+
 /// Bins of the polar table over the full turn.
 const POLAR_BINS: usize = 720;
 
@@ -235,7 +259,7 @@ impl Polar {
     }
 
     fn bin(q: &Point2<f64>) -> usize {
-        let a = q.y.atan2(q.x).rem_euclid(TAU);
+        let a = bearing(q.x, q.y);
         ((a / TAU * POLAR_BINS as f64) as usize).min(POLAR_BINS - 1)
     }
 
@@ -243,12 +267,18 @@ impl Polar {
     /// frame) passed beyond `q` by more than 5 cm and 1 % of |q|: `q` lies in space the
     /// station saw free, not at the edge of something a beam just missed.
     pub fn free(&self, q: &Point2<f64>) -> bool {
+        self.look(q).1
+    }
+
+    /// The bearing bin of `q` and whether it lies in free space ([`Polar::free`]).
+    pub fn look(&self, q: &Point2<f64>) -> (usize, bool) {
         let d = q.coords.norm() as f32;
         let k = Self::bin(q);
-        [POLAR_BINS - 1, 0, 1].iter().all(|&o| {
+        let free = [POLAR_BINS - 1, 0, 1].iter().all(|&o| {
             let (lo, _) = self.ranges[(k + o) % POLAR_BINS];
             lo.is_finite() && lo > d + 0.05 + 0.01 * d
-        })
+        });
+        (k, free)
     }
 
     /// Whether the station measured a surface at `q` (its frame): a range within 5 cm and
@@ -348,6 +378,20 @@ mod tests {
         assert_eq!(lo, Vector2::new(-5.0, -4.0));
         assert_eq!(hi, Vector2::new(3.0, 6.0));
         assert!(extent_window(&[], &p).is_none());
+    }
+
+    #[test]
+    fn the_fast_bearing_matches_atan2() {
+        for k in 0..10_000 {
+            let a = k as f64 * 0.000_7 - 0.3;
+            for r in [1e-3, 1.0, 40.0] {
+                let (x, y) = (r * a.cos(), r * a.sin());
+                let exact = y.atan2(x).rem_euclid(TAU);
+                let d = (bearing(x, y) - exact).abs();
+                assert!(d.min(TAU - d) < 2e-5, "{a}: {} vs {exact}", bearing(x, y));
+            }
+        }
+        assert_eq!(bearing(0.0, 0.0), 0.0);
     }
 
     #[test]

@@ -13,6 +13,8 @@
 //! trace, a wall the segment fitted with the most points. Perimeter vertices, whose
 //! deviation is by definition the distance to the plan, take the nearest segment point.
 
+pub mod relations;
+
 use super::georef::helmert;
 use super::placed::{PlacedCorner, PlacedSegment};
 use crate::algo::adjust::stats::chi2_quantile;
