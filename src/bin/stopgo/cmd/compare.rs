@@ -45,8 +45,9 @@ pub struct CompareArgs {
     /// Seconds added to the survey's time stamps to give the relations' clock.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub relations_offset: f64,
-    /// A station matches a relation's time within this, s.
-    #[arg(long, default_value_t = 0.01)]
+    /// A station matches a relation's time within this, s (Intel's corrected log meets
+    /// the relations' clock to within ±5 ms).
+    #[arg(long, default_value_t = 0.005)]
     pub relations_tolerance: f64,
     /// Datum transformation plan → truth.
     #[arg(long, value_enum, default_value_t = AlignArg::Auto)]

@@ -45,7 +45,7 @@ pub struct RelationError {
 /// The metric over the relations that could be scored.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RelationsOutcome {
-    /// Relations in the file, and those whose two scans are stations of the survey.
+    /// Relations in the file, and those whose two scans are two stations of the survey.
     pub relations: usize,
     pub scored: usize,
     pub translation_m: Spread,
@@ -82,6 +82,10 @@ pub fn score(
         .filter_map(|r| {
             let (si, pi) = find(r.t_i)?;
             let (sj, pj) = find(r.t_j)?;
+            // Both ends on one station: the survey has one scan where the relation has two.
+            if si == sj {
+                return None;
+            }
             let e = pose2(r.dx, r.dy, r.dyaw).inverse() * (pi.inverse() * pj);
             Some(RelationError {
                 station_i: si,

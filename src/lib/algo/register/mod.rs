@@ -76,10 +76,12 @@ pub struct Params {
     /// A pose that puts more than this share of one scan's points where the other scan's
     /// beams passed (free space) is no hypothesis.
     pub max_free_share: f64,
-    /// A match whose position σ (largest axis) or heading σ exceeds these is no hypothesis:
-    /// m, rad.
+    /// A match whose position σ (largest axis) and heading σ are within these can place a
+    /// station: m, rad; one looser in position, up to `max_weak_sigma_m`, only checks and
+    /// adds to placements (a corridor); beyond, or looser in heading, it is no hypothesis.
     pub max_sigma_m: f64,
     pub max_sigma_rad: f64,
+    pub max_weak_sigma_m: f64,
     /// Which pairs are registered.
     pub pairs: Pairs,
     /// With [`Pairs::Loops`] and no prior, surveys of up to this many stations have every
@@ -131,6 +133,7 @@ impl Default for Params {
             max_free_share: 0.015,
             max_sigma_m: 0.1,
             max_sigma_rad: 1f64.to_radians(),
+            max_weak_sigma_m: 2.0,
             pairs: Pairs::Loops,
             all_pairs_up_to: 40,
             loop_partners: 8,
@@ -527,9 +530,9 @@ fn global_hypotheses(
     let mut reason = None;
     let poses = std::iter::once(g.pose).chain(g.alternatives.iter().map(|(pose, _)| *pose));
     for (k, pose) in poses.enumerate() {
-        let tried = seeded(pose).and_then(|m| match weak_or_conflicting(from, to, &m, p) {
-            Some(why) => Err(why),
-            None => Ok(m),
+        let tried = seeded(pose).and_then(|m| match worth(from, to, &m, p) {
+            Worth::Out(why) => Err(why),
+            _ => Ok(m),
         });
         match tried {
             Ok(m) => {
@@ -766,7 +769,8 @@ pub struct Outcome {
 struct PairRecord {
     i: usize,
     j: usize,
-    found: Result<Vec<(Match, &'static str)>, String>,
+    /// Each match, how it was found, and whether it is strong enough to place a station.
+    found: Result<Vec<(Match, &'static str, bool)>, String>,
 }
 
 /// Registers the pairs in parallel, in the order given.
@@ -789,12 +793,16 @@ fn register_pairs(
                     let mut why = String::new();
                     let kept: Vec<_> = found
                         .into_iter()
-                        .filter(|(m, _)| match weak_or_conflicting(a, b, m, p) {
-                            Some(reason) => {
+                        .filter(|(m, _)| match worth(a, b, m, p) {
+                            Worth::Out(reason) => {
                                 why = reason;
                                 false
                             }
-                            None => true,
+                            _ => true,
+                        })
+                        .map(|(m, how)| {
+                            let strong = worth(a, b, &m, p) == Worth::Strong;
+                            (m, how, strong)
                         })
                         .collect();
                     if kept.is_empty() { Err(why) } else { Ok(kept) }
@@ -826,7 +834,7 @@ impl Hypotheses {
             match r.found {
                 Ok(found) => {
                     self.tried.insert((r.i, r.j), None);
-                    for (m, how) in found {
+                    for (m, how, strong) in found {
                         self.list.push(network::Hypothesis {
                             from: r.i,
                             to: r.j,
@@ -834,6 +842,7 @@ impl Hypotheses {
                             covariance: m.covariance,
                             pair,
                             weight: m.correspondences as f64 * m.inlier_ratio,
+                            strong,
                         });
                         self.matches.push((m, how));
                     }
@@ -857,6 +866,7 @@ impl Hypotheses {
             pair,
             // Less than any match: the scans win a tie.
             weight: 0.5,
+            strong: true,
         });
         self.matches.push((
             Match {
@@ -925,47 +935,67 @@ fn free_space_conflict(a: &Prepared, b: &Prepared, pose: &Pose2, points: usize) 
             .map(|q| a.polar.look(&(pose * q)))
             .collect();
         let n = looks.len();
-        let mut seen = std::collections::BTreeSet::new();
-        let mut conflicting = std::collections::BTreeSet::new();
+        let mut seen = vec![false; search::POLAR_BINS];
+        let mut conflicting = vec![false; search::POLAR_BINS];
         for k in 0..n {
             let (bin, free) = looks[k];
-            seen.insert(bin);
+            seen[bin] = true;
             if free && ((k > 0 && looks[k - 1].1) || (k + 1 < n && looks[k + 1].1)) {
-                conflicting.insert(bin);
+                conflicting[bin] = true;
             }
         }
-        if seen.is_empty() || conflicting.len() < MIN_CONFLICT_BEARINGS {
+        let count = |v: &[bool]| v.iter().filter(|&&b| b).count();
+        let (seen, conflicting) = (count(&seen), count(&conflicting));
+        if seen == 0 || conflicting < MIN_CONFLICT_BEARINGS {
             0.0
         } else {
-            conflicting.len() as f64 / seen.len() as f64
+            conflicting as f64 / seen as f64
         }
     };
     share(a, b, pose).max(share(b, a, &pose.inverse()))
 }
 
-/// Why a match is no hypothesis: it leaves a direction too uncertain to place a station
-/// by (the scans saw only parallel walls and no prior fixes the rest), or it puts too
-/// many points where the other scan saw free space.
-fn weak_or_conflicting(a: &Prepared, b: &Prepared, m: &Match, p: &Params) -> Option<String> {
+/// What a match is worth as a hypothesis.
+#[derive(Debug, Clone, PartialEq)]
+enum Worth {
+    /// Every direction fixed to within `max_sigma_m` and `max_sigma_rad`: it can place a
+    /// station.
+    Strong,
+    /// A direction the scans saw too little of (a corridor, parallel walls) is looser,
+    /// within `max_weak_sigma_m`: it checks and adds to a placement, but places nothing.
+    Weak,
+    /// No hypothesis: why.
+    Out(String),
+}
+
+/// How far a match's covariance and the free space both scans saw let it be believed.
+fn worth(a: &Prepared, b: &Prepared, m: &Match, p: &Params) -> Worth {
     let c = &m.covariance;
-    let sigma_xy = (0.5 * (c[(0, 0)] + c[(1, 1)]) + (0.25 * (c[(0, 0)] - c[(1, 1)]).powi(2) + c[(0, 1)].powi(2)).sqrt()).sqrt();
+    let sigma_xy = (0.5 * (c[(0, 0)] + c[(1, 1)])
+        + (0.25 * (c[(0, 0)] - c[(1, 1)]).powi(2) + c[(0, 1)].powi(2)).sqrt())
+    .sqrt();
     let sigma_theta = c[(2, 2)].sqrt();
-    if !(sigma_xy <= p.max_sigma_m && sigma_theta <= p.max_sigma_rad) {
-        return Some(format!(
+    if !(sigma_xy <= p.max_weak_sigma_m && sigma_theta <= p.max_sigma_rad) {
+        return Worth::Out(format!(
             "too weak: σ {sigma_xy:.3} m, {:.2}° (at most {} m, {:.2}°): the scans leave a direction unobserved",
             sigma_theta.to_degrees(),
-            p.max_sigma_m,
+            p.max_weak_sigma_m,
             p.max_sigma_rad.to_degrees()
         ));
     }
     let conflict = free_space_conflict(a, b, &m.pose, PAIR_TEST_POINTS);
-    (conflict > p.max_free_share).then(|| {
-        format!(
+    if conflict > p.max_free_share {
+        return Worth::Out(format!(
             "{:.0} % of one scan's points lie where the other saw free space (at most {:.0} %)",
             100.0 * conflict,
             100.0 * p.max_free_share
-        )
-    })
+        ));
+    }
+    if sigma_xy <= p.max_sigma_m {
+        Worth::Strong
+    } else {
+        Worth::Weak
+    }
 }
 
 /// Pairs within each block the placements say overlap and that were not tried, with the
@@ -1116,7 +1146,7 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
             .iter()
             .filter(|r| r.j == r.i + 1)
             .filter_map(|r| {
-                let (m, _) = r.found.as_ref().ok()?.first()?;
+                let (m, _, _) = r.found.as_ref().ok()?.first()?;
                 Some((prior::relative(&priors.poses, r.i, r.j)?, m.pose))
             })
             .collect();

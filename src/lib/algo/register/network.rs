@@ -46,6 +46,9 @@ pub struct Hypothesis {
     pub pair: usize,
     /// Evidence behind it (correspondences of the match): breaks ties.
     pub weight: f64,
+    /// It fixes every direction well enough to place a station; a weak one (a corridor)
+    /// is accepted or rejected by the placement the strong ones make.
+    pub strong: bool,
 }
 
 /// How strictly hypotheses must agree.
@@ -259,6 +262,9 @@ fn triangle_support(n: usize, hyps: &[Hypothesis], p: &GrowParams) -> Vec<usize>
         .collect()
 }
 
+/// A placement is held against this many of the nearest placed stations.
+const NETWORK_CHECKS: usize = 24;
+
 /// Disjoint placements a station's predictions are sorted into, at most.
 const MAX_CLUSTERS: usize = 3;
 
@@ -379,7 +385,12 @@ impl Growth<'_> {
         // Where the station could stand: the largest agreeing set, then the largest of the
         // predictions that disagree with it, and so on.
         let mut clusters: Vec<(Vec<usize>, usize, f64)> = Vec::new();
-        let mut left: Vec<usize> = (0..preds.len()).collect();
+        let mut left: Vec<usize> = (0..preds.len())
+            .filter(|&m| hyps[preds[m].hypothesis].strong)
+            .collect();
+        if left.is_empty() {
+            return None;
+        }
         while !left.is_empty() && clusters.len() < MAX_CLUSTERS {
             let subset: Vec<Prediction> = left.iter().map(|&m| preds[m].clone()).collect();
             let (members, support, weight) = best_agreement(&subset, hyps, self.p.gate);
@@ -430,7 +441,21 @@ impl Growth<'_> {
             let partners: Vec<usize> = chosen.iter().map(|q| q.partner).collect();
             let mut silent = 0;
             let mut conflict = None;
-            for &m in members {
+            // The nearest placed stations: those most likely to have seen this one's
+            // surroundings, and a bound on the work in a large survey.
+            let mut near: Vec<(f64, usize)> = members
+                .iter()
+                .map(|&m| {
+                    let q = placed[m].expect("a member is placed");
+                    ((q.pose.translation.vector - pose.translation.vector).norm(), m)
+                })
+                .collect();
+            if near.len() > NETWORK_CHECKS {
+                near.select_nth_unstable_by(NETWORK_CHECKS, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                near.truncate(NETWORK_CHECKS);
+            }
+            near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            for &(_, m) in &near {
                 let q = placed[m].expect("a member is placed");
                 match (self.check)(c.station, &pose, m, &q.pose) {
                     Seen::Conflict(why) => {
@@ -483,7 +508,8 @@ impl Growth<'_> {
             let seed = first.filter(|_| blocks == 0).or_else(|| {
                 (0..hyps.len())
                     .filter(|&k| {
-                        verdicts[k].is_none()
+                        hyps[k].strong
+                            && verdicts[k].is_none()
                             && placed[hyps[k].from].is_none()
                             && placed[hyps[k].to].is_none()
                     })
@@ -545,7 +571,9 @@ impl Growth<'_> {
                     if verdicts[k].is_some() {
                         continue;
                     }
-                    if chosen.iter().any(|a| a.hypothesis == k) {
+                    let weak_agrees = !hyps[k].strong
+                        && disagreement(&pose, &cov, &q.pose, &q.covariance) <= p.gate;
+                    if weak_agrees || chosen.iter().any(|a| a.hypothesis == k) {
                         verdicts[k] = Some(Verdict::Accepted);
                     } else {
                         let [x, y, t] = xyt(&(pose.inverse() * q.pose));
@@ -666,7 +694,7 @@ pub fn grow(n: usize, hyps: &[Hypothesis], p: &GrowParams, check: &Check) -> Gro
         by_station,
         by_pair,
     };
-    let mut order: Vec<usize> = (0..hyps.len()).collect();
+    let mut order: Vec<usize> = (0..hyps.len()).filter(|&k| hyps[k].strong).collect();
     order.sort_by(|a, b| growth.seed_order(b).cmp(&growth.seed_order(a)).then(a.cmp(b)));
     let mut seeds: Vec<usize> = Vec::new();
     let mut used = std::collections::BTreeSet::new();
@@ -758,6 +786,7 @@ mod tests {
             covariance: Matrix3::from_diagonal(&Vector3::new(1e-6, 1e-6, 1e-8)),
             pair,
             weight: 100.0,
+            strong: true,
         }
     }
 

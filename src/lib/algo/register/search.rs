@@ -236,7 +236,7 @@ fn bearing(x: f64, y: f64) -> f64 {
 }
 
 /// Bins of the polar table over the full turn.
-const POLAR_BINS: usize = 720;
+pub const POLAR_BINS: usize = 720;
 
 /// What a station measured, bearing by bearing: the shortest and longest range of its
 /// points in each half-degree of bearing.
