@@ -80,9 +80,10 @@ DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-repor
 	grid.tif map.yaml grid.png walls.geojson walls.dxf stations.shp poses.csv
 
 demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f))) out/yard/georef-report.json \
-	out/interior/report.html out/yard/report.html out/interior/next.geojson
+	out/interior/report.html out/yard/report.html out/interior/next.geojson out/intel/relations.md
 	@for s in $(DEMO); do echo "== out/$$s: $$(ls out/$$s | tr '\n' ' ')"; cat out/$$s/info.txt; echo; done
 	@for s in interior yard; do echo "== out/$$s/report.md"; cat out/$$s/report.md; echo; done
+	@echo "== out/intel/relations.md"; sed -n '/^## Ground-truth/,/^## Adjustment/p' out/intel/relations.md | sed '$$d'
 
 # Exit code 3 means "finished, some records or pairs dropped" (reported on stderr): the
 # output is complete, so the demo goes on; any other failure stops it.
@@ -136,6 +137,14 @@ COMPARE_yard := --perimeter sample-data/yard/raw/perimeter.geojson
 out/%/report.html out/%/report.json out/%/report.md: $$(COMPARE_IN_$$*) out/%/adjust-report.json
 	$(BIN) compare $< $(COMPARE_$*) --adjust-report out/$*/adjust-report.json \
 	  --report out/$*/report.html --json out/$*/report.json --markdown out/$*/report.md
+
+# Intel scored with Kümmerle et al.'s ground-truth relations; their clock is the corrected
+# log's plus this offset (../shared/data/README.md).
+INTEL_RELATIONS_OFFSET := 976052857.337
+
+out/intel/relations.md out/intel/relations.json: out/intel/adjusted.mcap sample-data/real/relations/intel.relations
+	$(BIN) compare $< --relations sample-data/real/relations/intel.relations \
+	  --relations-offset $(INTEL_RELATIONS_OFFSET) --markdown out/intel/relations.md --json out/intel/relations.json
 
 # ---- export: vector layers of an adjusted (or georeferenced) survey, one rule per output ----
 

@@ -8,7 +8,7 @@ use std::time::Duration;
 use stopgo::algo::features;
 use stopgo::algo::register::{
     self,
-    global::{GlobalParams, global_match},
+    global::{GlobalParams, Window, global_match},
 };
 use stopgo::algo::simulate::laser::LaserModel;
 use stopgo::algo::simulate::world::{Obstacle, Wall, World};
@@ -78,7 +78,13 @@ pub fn global() {
         .expect("a thread pool");
     let (t, m) = pool.install(|| {
         best_of(10, || {
-            global_match(&reference, &lines, &points, &Pose2::identity(), &p)
+            global_match(
+                &reference,
+                &lines,
+                &points,
+                &Window::around(&Pose2::identity(), &p),
+                &p,
+            )
         })
     });
     let m = m.expect("the room matches");
@@ -143,7 +149,7 @@ fn preparation(scans: &[&stopgo::model::Scan], sigma: f64, levels: u32, runs: us
 /// 909 consecutive pairs. Each figure includes preparing the stations (line extraction);
 /// what that takes alone is printed beside it.
 pub fn plicp() {
-    use stopgo::algo::register::{self, Params, Prior, prior};
+    use stopgo::algo::register::{self, Pairs, Params, PriorSource, Priors, prior};
     let root = env!("CARGO_MANIFEST_DIR");
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -151,8 +157,7 @@ pub fn plicp() {
         .expect("pool");
     // Consecutive pairs only: what the figures are stated for.
     let consecutive = Params {
-        loop_distance: 0.0,
-        skip_one: false,
+        pairs: Pairs::Consecutive,
         ..Params::default()
     };
     // Two consecutive interior stations from the simulator, odometry-like prior.
@@ -188,19 +193,13 @@ pub fn plicp() {
         range_sigma: 0.002,
         ..consecutive.clone()
     };
-    let (t, out) = pool.install(|| {
-        best_of(100, || {
-            register::register(
-                &stations,
-                |_, _| Prior {
-                    pose: guess,
-                    covariance: prior::odometry_covariance(&guess),
-                    source: "odometry",
-                },
-                &p,
-            )
-        })
-    });
+    let odometry = |poses: Vec<Option<Pose2>>| Priors {
+        poses,
+        source: PriorSource::Odometry,
+        noise: Some(prior::NoiseModel::default()),
+    };
+    let pair_prior = odometry(vec![Some(Pose2::identity()), Some(guess)]);
+    let (t, out) = pool.install(|| best_of(100, || register::register(&stations, &pair_prior, &p)));
     assert_eq!(out.constraints.len(), 1, "the pair registers");
     // The pair reaches d_area 12.5 mm (4 σ of 2 mm stops the next): three d_line levels.
     let pair_scans = scans(&stations);
@@ -219,23 +218,16 @@ pub fn plicp() {
     let (stations, guesses) = carmen_stations(&format!(
         "{root}/sample-data/real/carmen/intel-corrected.log.gz"
     ));
-    let odometry = |i: usize, j: usize| {
-        let pose = prior::relative(&guesses, i, j).unwrap_or_else(Pose2::identity);
-        Prior {
-            covariance: prior::odometry_covariance(&pose),
-            pose,
-            source: "odometry",
-        }
-    };
-    let intel = |skip_one: bool| {
+    let intel_prior = odometry(guesses.clone());
+    let intel = |pairs: Pairs| {
         let p = Params {
             range_sigma: 0.01,
-            skip_one,
+            pairs,
             ..consecutive.clone()
         };
-        pool.install(|| best_of(5, || register::register(&stations, odometry, &p)))
+        pool.install(|| best_of(5, || register::register(&stations, &intel_prior, &p)))
     };
-    let (t, out) = intel(false);
+    let (t, out) = intel(Pairs::Consecutive);
     let pairs = stations.len() as u32 - 1;
     // Accuracy against the log's corrected poses, so that speed is not bought with it.
     let close = out
@@ -271,7 +263,7 @@ pub fn plicp() {
         Duration::from_micros(100),
     );
     // The default also matches every skip-one pair (i → i + 2).
-    let (t, out) = intel(true);
+    let (t, out) = intel(Pairs::SkipOne);
     let matches = 2 * pairs - 1;
     println!(
         "register: Intel with the skip-one pairs, {matches} matches: {:.4} ms a match, {:.4} ms a consecutive pair ({} kept)",

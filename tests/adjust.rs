@@ -385,7 +385,10 @@ fn stage_exits_3_when_snooping_rejects_a_constraint() {
         .arg(dir.path().join("out.mcap"))
         .assert()
         .code(3)
-        .stderr(predicate::str::contains("rejected by data snooping (w = "));
+        .stderr(
+            predicate::str::is_match(r"1 constraint rejected by data snooping: \d+ → \d+ \(w = ")
+                .unwrap(),
+        );
 }
 
 #[test]

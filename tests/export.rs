@@ -45,6 +45,9 @@ fn poses(frame: &str) -> Vec<PoseRecord> {
             y: ROOM[1] + y,
             theta: 0.0,
             covariance: [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-8],
+            block: 0,
+            constraints: 0,
+            controlled: false,
         })
         .collect()
 }

@@ -45,6 +45,9 @@ fn pose_record(id: u32, x: f64, y: f64, theta: f64, frame: &str) -> PoseRecord {
         y,
         theta,
         covariance: [4e-6, 1e-6, 0.0, 1e-6, 1e-6, 0.0, 0.0, 0.0, 1e-8],
+        block: 0,
+        constraints: 0,
+        controlled: false,
     }
 }
 

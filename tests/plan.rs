@@ -65,6 +65,9 @@ fn corridor_survey(featured: impl Fn(u32) -> bool, with_poses: bool) -> Vec<u8> 
             y,
             theta: 0.0,
             covariance: [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-8],
+            block: 0,
+            constraints: 0,
+            controlled: false,
         });
     }
     if !with_poses {

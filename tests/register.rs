@@ -238,7 +238,7 @@ fn intel_consecutive_scans_without_prior() {
     let log = "sample-data/real/carmen/intel-corrected.log.gz";
     let survey = registered_with(
         &["--stations", "per-scan", "--ignore-odometry", log],
-        &["--range-sigma", "0.01", "--loop-distance", "0"],
+        &["--range-sigma", "0.01", "--pairs", "consecutive"],
     );
     let stations: Vec<Station> = survey.decode(topics::STATIONS).unwrap();
     assert_eq!(stations.len(), 910);
@@ -295,25 +295,6 @@ fn intel_consecutive_scans_without_prior() {
         m.1 += usize::from(within(&x.0));
     }
     eprintln!("intel: (registered, within) by method: {methods:?}");
-    // How well the matches agree with each other, independent of the log's poses: the
-    // misclosure of i→i+1→i+2 against the direct i→i+2 match.
-    let by_pair: std::collections::BTreeMap<(u32, u32), &Constraint> =
-        constraints.iter().map(|c| ((c.from, c.to), c)).collect();
-    let pose = |c: &Constraint| pose2(c.x, c.y, c.theta);
-    let closures: Vec<[f64; 3]> = consecutive
-        .iter()
-        .filter_map(|a| {
-            let b = by_pair.get(&(a.to, a.to + 1))?;
-            let skip = by_pair.get(&(a.from, a.to + 1))?;
-            Some(xyt(&(pose(skip).inverse() * pose(a) * pose(b))))
-        })
-        .collect();
-    eprintln!(
-        "intel: misclosure quantiles 50/90/95/99 % of {} triples: position {:.1?} mm, heading {:.2?}°",
-        closures.len(),
-        quantiles(closures.iter().map(|x| x[0].hypot(x[1]) * 1e3).collect()),
-        quantiles(closures.iter().map(|x| x[2].abs().to_degrees()).collect())
-    );
     // Whose noise is it? An error n of one pose (the log's, or a scan's own distortion)
     // enters the pair before it as +n and the pair after it as −n, so the heading errors of
     // adjacent pairs correlate at ρ = −var(n) / (2·var(n) + var(m)), where m is the error
@@ -352,10 +333,10 @@ fn intel_consecutive_scans_without_prior() {
         .filter(|(x, _)| !within(&x.0))
         .collect();
     bad.sort_by(|a, b| b.0.1.total_cmp(&a.0.1));
-    // The goal is 99 % (issue 6); this pins what the matchers reach today (71.1 %) so a
-    // change that loses pairs shows. The misclosures above (median 4 mm, 0.05°) are a
-    // sixth of the errors against the log's poses (median 23 mm, 0.33°), and over half of
-    // those errors' variance is per pose: 5 cm and 1° sit near the corrected log's own noise.
+    // The goal is 90 % (issue 17); this pins what the search reaches today (70.2 %) so a
+    // change that loses pairs shows. Over half of the errors' variance against the log's
+    // poses (median 24 mm, 0.35°) is per pose: 5 cm and 1° sit near the corrected log's
+    // own noise.
     assert!(
         good * 100 >= pairs * 68,
         "{good} of {pairs} pairs within 5 cm and 1°"
@@ -395,8 +376,8 @@ fn yard_without_prior_by_global_search() {
             "global",
             "--window",
             "8",
-            "--loop-distance",
-            "0",
+            "--pairs",
+            "consecutive",
         ],
     );
     let stations: Vec<Station> = survey.decode(topics::STATIONS).unwrap();

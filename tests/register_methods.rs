@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
 use stopgo::algo::features;
 use stopgo::algo::register::features_match::{FeatureParams, feature_match, rigid_fit};
-use stopgo::algo::register::global::{GlobalMatch, GlobalParams, global_match};
+use stopgo::algo::register::global::{GlobalMatch, GlobalParams, Window, global_match};
 use stopgo::algo::simulate::laser::LaserModel;
 use stopgo::algo::simulate::world::{Obstacle, Wall, World};
 use stopgo::model::{LineSegment, Pose2, Scan, pose2, wrap_angle, xyt};
@@ -136,7 +136,7 @@ fn global_success(w: &World, laser: &str, cases: u64, name: &str) -> (f64, usize
             &points(&sa),
             &lines(&sa, laser.sigma),
             &points(&sb),
-            &Pose2::identity(),
+            &Window::around(&Pose2::identity(), &p),
             &p,
         );
         let [tx, ty, tt] = xyt(&truth);
@@ -207,7 +207,7 @@ fn square_room_quarter_turn(obstacles: &[(f64, f64, f64)]) -> Option<GlobalMatch
         &points(&sa),
         &lines(&sa, laser.sigma),
         &points(&sb),
-        &Pose2::identity(),
+        &Window::around(&Pose2::identity(), &GlobalParams::default()),
         &GlobalParams::default(),
     )
 }
@@ -334,7 +334,10 @@ fn closed_form_rigid_fit_is_exact_and_inverts() {
 
 /// A corridor 2.4 m wide and 9 m long, closed at the far end, scanned by a SICK-like
 /// 180-beam scanner (1° steps, as in the Intel log) from two stations 1 m apart along it.
-fn corridor_step(lines_of: impl Fn(&Scan) -> Vec<LineSegment>) -> Option<GlobalMatch> {
+fn corridor_step(
+    lines_of: impl Fn(&Scan) -> Vec<LineSegment>,
+    p: &GlobalParams,
+) -> Option<GlobalMatch> {
     let outline: &[(f64, f64)] = &[(0.0, -1.2), (9.0, -1.2), (9.0, 1.2), (0.0, 1.2)];
     let w = world(&[outline], &[]);
     let laser = LaserModel {
@@ -360,8 +363,8 @@ fn corridor_step(lines_of: impl Fn(&Scan) -> Vec<LineSegment>) -> Option<GlobalM
         &points(&sa),
         &lines_of(&sa),
         &points(&sb),
-        &Pose2::identity(),
-        &GlobalParams::default(),
+        &Window::around(&Pose2::identity(), p),
+        p,
     )
 }
 
@@ -369,7 +372,8 @@ fn corridor_step(lines_of: impl Fn(&Scan) -> Vec<LineSegment>) -> Option<GlobalM
 fn global_finds_a_step_along_a_sparsely_sampled_corridor() {
     // The far wall fixes the step; the side walls, sampled every 0.1–1 m by 1° beams, fit
     // as blobs only where the beams repeat, at no motion: the segments remove that pull.
-    let m = corridor_step(|s| lines(s, 0.01)).expect("the corridor matches");
+    let p = GlobalParams::default();
+    let m = corridor_step(|s| lines(s, 0.01), &p).expect("the corridor matches");
     let [x, y, t] = xyt(&m.pose);
     eprintln!(
         "corridor: ({x:.2}, {y:.2}, {:.2}°) score {:.3} runner-up {:.3} ambiguous {}",
@@ -380,14 +384,22 @@ fn global_finds_a_step_along_a_sparsely_sampled_corridor() {
     );
     assert!((x - 1.0).hypot(y) <= 0.1 && t.abs() < 1f64.to_radians());
     assert!(!m.ambiguous);
-    // Without the segments the same pair lands at no motion: the fixture tests the pull.
-    let blobs = corridor_step(|_| Vec::new()).expect("the corridor matches");
+    // Points alone on a 5 cm grid land at no motion: the fixture tests the pull. On the
+    // default 10 cm grid the far wall's few points weigh enough to find the step.
+    let fine = GlobalParams {
+        resolution_m: 0.05,
+        ..p.clone()
+    };
+    let blobs = corridor_step(|_| Vec::new(), &fine).expect("the corridor matches");
     eprintln!(
-        "corridor, points only: {:?} score {:.3}",
+        "corridor, points only, 5 cm: {:?} score {:.3}",
         xyt(&blobs.pose),
         blobs.score
     );
     assert!(xyt(&blobs.pose)[0].abs() < 0.5);
+    let coarse = corridor_step(|_| Vec::new(), &p).expect("the corridor matches");
+    eprintln!("corridor, points only, 10 cm: {:?}", xyt(&coarse.pose));
+    assert!((xyt(&coarse.pose)[0] - 1.0).abs() <= 0.1);
 }
 
 /// The defaults pass the search's own check; sizes that would overflow its integer grid

@@ -229,6 +229,9 @@ pub fn tiny_survey() -> Vec<u8> {
             y: 0.25,
             theta: 0.5,
             covariance: [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-8],
+            block: 0,
+            constraints: 0,
+            controlled: false,
         };
         w.write(topics::POSES, &pose).unwrap();
         w.write(topics::TF, &FrameTransform::of(&pose)).unwrap();

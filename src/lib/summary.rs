@@ -94,10 +94,17 @@ impl Summary {
         let poses: Vec<PoseRecord> = file.decode(topics::POSES)?;
         // Stations that a registration placed; a georeferenced survey has one frame.
         let (blocks, uncontrolled) = if poses.iter().any(|p| p.constraints > 0) {
-            let blocks = poses.iter().map(|p| p.block as usize + 1).max().unwrap_or(0);
+            let blocks = poses
+                .iter()
+                .map(|p| p.block as usize + 1)
+                .max()
+                .unwrap_or(0);
             let datum_block = poses.iter().filter(|p| p.block == 0);
             // The datum itself is held, not controlled.
-            let uncontrolled = datum_block.filter(|p| !p.controlled).count().saturating_sub(1);
+            let uncontrolled = datum_block
+                .filter(|p| !p.controlled)
+                .count()
+                .saturating_sub(1);
             (Some(blocks), Some(uncontrolled))
         } else {
             (None, None)

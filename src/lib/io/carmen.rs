@@ -129,7 +129,37 @@ pub fn read<'a>(
         }
     }
     log.skipped = recovery.skipped;
+    mark_no_return(&mut log.scans);
     Ok(log)
+}
+
+/// Readings of one exact value, at the top of the log's FLASER scans, at least this many
+/// times, are the scanner's no-echo code (a SICK LMS logs 81.83 m), not a range.
+const NO_RETURN_REPEATS: usize = 10;
+
+/// FLASER logs no maximum range: each scan's is the longest reading of the log that is a
+/// measurement. A value that tops the log and repeats exactly is the scanner's no-echo
+/// code; its beams fall outside `range_max`, so no stage draws them as a surface or
+/// carves free space to them.
+fn mark_no_return(scans: &mut [CarmenScan]) {
+    let flaser = |s: &CarmenScan| s.message != "ROBOTLASER1";
+    let readings = || {
+        scans
+            .iter()
+            .filter(|s| flaser(s))
+            .flat_map(|s| s.scan.ranges.iter().copied())
+            .filter(|r| r.is_finite())
+    };
+    let top = readings().fold(0.0f32, f32::max);
+    let repeats = readings().filter(|&r| r == top).count();
+    let max = if repeats >= NO_RETURN_REPEATS {
+        readings().filter(|&r| r < top).fold(0.0f32, f32::max)
+    } else {
+        top
+    };
+    for s in scans.iter_mut().filter(|s| flaser(s)) {
+        s.scan.range_max = max;
+    }
 }
 
 fn pose_at(f: &[&str], i: usize, what: &str) -> Result<[f64; 3], FieldError> {
@@ -202,7 +232,6 @@ fn flaser(f: &[&str], frame_id: &str) -> Result<Decoded, FieldError> {
     let r = ranges(f, 2, n)?;
     let laser = pose_at(f, 2 + n, "laser")?;
     let robot = pose_at(f, 5 + n, "odometry")?;
-    let max = r.iter().copied().fold(0.0f32, f32::max);
     let scan = Scan {
         stamp_ns,
         frame_id: frame_id.to_string(),
@@ -211,8 +240,8 @@ fn flaser(f: &[&str], frame_id: &str) -> Result<Decoded, FieldError> {
         ranges: r,
         intensities: Vec::new(),
         range_min: 0.0,
-        // FLASER logs no maximum range; the longest reading is the best lower bound.
-        range_max: max,
+        // FLASER logs no maximum range: set from the whole log (`mark_no_return`).
+        range_max: f32::INFINITY,
         range_sigma: Vec::new(),
     };
     Ok((scan, laser, robot))

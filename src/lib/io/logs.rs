@@ -296,7 +296,10 @@ fn add_odometry(rec: &mut Recording, file: &str, source: &str, odometry: Vec<Odo
 /// A log's odometry stream, unless `--odometry` asked for none (or for the scan records'
 /// poses, which a stream does not have).
 fn add_stream(rec: &mut Recording, file: &str, odometry: Vec<Odometry>, options: &LogOptions) {
-    if matches!(options.odometry, OdometrySource::Auto | OdometrySource::Stream) {
+    if matches!(
+        options.odometry,
+        OdometrySource::Auto | OdometrySource::Stream
+    ) {
         add_odometry(rec, file, "the odometry messages", odometry);
     }
 }

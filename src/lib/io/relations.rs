@@ -59,8 +59,14 @@ mod tests {
     fn reads_relations_and_names_a_bad_line() {
         let r = parse("r", "# c\n1.5 2.5 0.1 -0.2 0 0 0 0.3\n\n").unwrap();
         assert_eq!(r.len(), 1);
-        assert_eq!((r[0].t_i, r[0].t_j, r[0].dx, r[0].dy, r[0].dyaw), (1.5, 2.5, 0.1, -0.2, 0.3));
+        assert_eq!(
+            (r[0].t_i, r[0].t_j, r[0].dx, r[0].dy, r[0].dyaw),
+            (1.5, 2.5, 0.1, -0.2, 0.3)
+        );
         let e = parse("rel.txt", "1 2 3\n").unwrap_err().to_string();
-        assert!(e.contains("rel.txt") && e.contains("line 1"), "{e}");
+        assert!(
+            e.starts_with("rel.txt:1:") && e.contains("eight numbers"),
+            "{e}"
+        );
     }
 }

@@ -232,7 +232,12 @@ pub fn world_geojson(world: &World) -> String {
     let mut features: Vec<Feature> = world
         .walls
         .iter()
-        .map(|w| feature(GeometryValue::new_line_string([xy(&w.a), xy(&w.b)]), named("wall")))
+        .map(|w| {
+            feature(
+                GeometryValue::new_line_string([xy(&w.a), xy(&w.b)]),
+                named("wall"),
+            )
+        })
         .collect();
     for o in &world.obstacles {
         let mut props = named("obstacle");

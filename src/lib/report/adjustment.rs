@@ -3,13 +3,16 @@
 //! 95 % ellipse and how the network holds it, and the blocks the network falls into.
 
 use crate::algo::adjust::survey::SurveyOutcome;
-use crate::model::pose::ellipse95;
 use crate::model::Constraint;
+use crate::model::pose::ellipse95;
 use nalgebra::Matrix2;
 use serde_json::{Value, json};
 
 /// The report as JSON; `constraints` are the survey's, in the order the adjustment read them.
-pub fn survey_report(result: &SurveyOutcome, constraints: &[Constraint]) -> serde_json::Result<Value> {
+pub fn survey_report(
+    result: &SurveyOutcome,
+    constraints: &[Constraint],
+) -> serde_json::Result<Value> {
     let o = &result.outcome;
     let mut v = serde_json::to_value(o)?;
     let named = |k: usize| {
@@ -45,7 +48,12 @@ pub fn survey_report(result: &SurveyOutcome, constraints: &[Constraint]) -> serd
         .zip(&result.control)
         .map(|(p, c)| {
             let cov = p.cov();
-            let (a, b, dir) = ellipse95(&Matrix2::new(cov[(0, 0)], cov[(0, 1)], cov[(1, 0)], cov[(1, 1)]));
+            let (a, b, dir) = ellipse95(&Matrix2::new(
+                cov[(0, 0)],
+                cov[(0, 1)],
+                cov[(1, 0)],
+                cov[(1, 1)],
+            ));
             json!({
                 "station": p.station,
                 "name": p.name,

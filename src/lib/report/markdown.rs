@@ -146,7 +146,11 @@ pub fn render(r: &Report) -> String {
         let o = &rel.outcome;
         let _ = writeln!(out, "\n## Ground-truth relations ({})", rel.source);
         out.push_str("| figure | value |\n|---|---|\n");
-        let _ = writeln!(out, "| relations scored / in the file | {} / {} |", o.scored, o.relations);
+        let _ = writeln!(
+            out,
+            "| relations scored / in the file | {} / {} |",
+            o.scored, o.relations
+        );
         let _ = writeln!(
             out,
             "| translation error, m: mean ± σ (max) | {:.4} ± {:.4} ({:.4}) |",

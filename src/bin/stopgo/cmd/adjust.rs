@@ -13,6 +13,9 @@ use stopgo::io::{Input, Output};
 use stopgo::model::{Constraint, FrameTransform, PoseRecord, Station};
 use stopgo::stage::{Products, StageSpec, run_stage};
 
+/// Rejected constraints named in the warning; the report has the rest.
+const REJECTIONS_LISTED: usize = 5;
+
 #[derive(Args)]
 #[command(after_help = "Examples:\n  \
     stopgo register survey.mcap | stopgo adjust -o adjusted.mcap --report adjust.json\n  \
@@ -114,11 +117,34 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
         products.extend(topics::POSES, &result.poses)?;
         let tf: Vec<FrameTransform> = result.poses.iter().map(FrameTransform::of).collect();
         products.extend(topics::TF, &tf)?;
-        for r in &result.outcome.rejected {
-            let c = &constraints[result.constraints[r.observation]];
+        // A long list is one line, the largest |w| first; the report lists every one.
+        let mut rejected: Vec<(f64, String)> = result
+            .outcome
+            .rejected
+            .iter()
+            .map(|r| {
+                let c = &constraints[result.constraints[r.observation]];
+                (r.w, format!("{} → {} (w = {:.2})", c.from, c.to, r.w))
+            })
+            .collect();
+        rejected.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
+        if !rejected.is_empty() {
+            let shown: Vec<&str> = rejected
+                .iter()
+                .take(REJECTIONS_LISTED)
+                .map(|r| r.1.as_str())
+                .collect();
+            let more = rejected.len().saturating_sub(REJECTIONS_LISTED);
             products.warnings.push(format!(
-                "adjust: constraint {} → {} rejected by data snooping (w = {:.2})",
-                c.from, c.to, r.w
+                "adjust: {} constraint{} rejected by data snooping: {}{}",
+                rejected.len(),
+                if rejected.len() == 1 { "" } else { "s" },
+                shown.join(", "),
+                if more > 0 {
+                    format!(", and {more} more (--report lists them all)")
+                } else {
+                    String::new()
+                }
             ));
         }
         products.dropped = result.outcome.rejected.len() as u64;

@@ -13,8 +13,7 @@ use stopgo::io::{Input, carmen, csv, gsi};
 use stopgo::model::{ControlPoint, Features};
 use stopgo::report::{
     self, Adjustment, ControlSection, PerimeterSection, PosesSection, RelationsSection, Report,
-    StationMark,
-    Tolerances,
+    StationMark, Tolerances,
 };
 
 #[derive(Args)]

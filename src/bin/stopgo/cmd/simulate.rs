@@ -8,10 +8,12 @@ use std::path::PathBuf;
 use stopgo::algo::simulate::gnss::{GNSS_PRESETS, GnssModel};
 use stopgo::algo::simulate::laser::{LASER_PRESETS, LaserModel};
 use stopgo::algo::simulate::motion::OdometryModel;
+use stopgo::algo::simulate::scene::{SceneParams, generate};
 use stopgo::algo::simulate::{Antenna, Params, simulate, stations_along};
 use stopgo::io::simulation::{Formats, files};
-use stopgo::algo::simulate::scene::{SceneParams, generate};
-use stopgo::io::world::{parse_stations, parse_waypoints, parse_world, stations_csv, world_geojson};
+use stopgo::io::world::{
+    parse_stations, parse_waypoints, parse_world, stations_csv, world_geojson,
+};
 
 #[derive(Args)]
 #[command(
@@ -156,12 +158,16 @@ pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
                 area_m2: a.area,
                 ..SceneParams::default()
             };
-            let mut scene = generate(a.scene_seed, &params).map_err(|e| anyhow::anyhow!("--scene: {e}"))?;
+            let mut scene =
+                generate(a.scene_seed, &params).map_err(|e| anyhow::anyhow!("--scene: {e}"))?;
             for s in &mut scene.stations {
                 s.dwell_s = a.dwell;
             }
             let text = world_geojson(&scene.world);
-            extra.push(("stations.csv".into(), stations_csv(&scene.stations).into_bytes()));
+            extra.push((
+                "stations.csv".into(),
+                stations_csv(&scene.stations).into_bytes(),
+            ));
             (scene.world, text, Some(scene.stations))
         }
     };

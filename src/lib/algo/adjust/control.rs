@@ -22,7 +22,11 @@ pub struct Control {
 /// the block of `datum` first (the largest where none is given), then by size (ties: the
 /// lowest station); and each block's datum: `datum` for block 0, else the lowest station
 /// of each block.
-pub fn blocks(n: usize, edges: &[(usize, usize)], datum: Option<usize>) -> (Vec<usize>, Vec<usize>) {
+pub fn blocks(
+    n: usize,
+    edges: &[(usize, usize)],
+    datum: Option<usize>,
+) -> (Vec<usize>, Vec<usize>) {
     let mut parent: Vec<usize> = (0..n).collect();
     fn root(parent: &mut [usize], mut a: usize) -> usize {
         while parent[a] != a {
@@ -47,7 +51,9 @@ pub fn blocks(n: usize, edges: &[(usize, usize)], datum: Option<usize>) -> (Vec<
     order.sort_by(|a, b| {
         let da = Some(roots[a[0]]) == datum_root;
         let db = Some(roots[b[0]]) == datum_root;
-        db.cmp(&da).then(b.len().cmp(&a.len())).then(a[0].cmp(&b[0]))
+        db.cmp(&da)
+            .then(b.len().cmp(&a.len()))
+            .then(a[0].cmp(&b[0]))
     });
     let mut block = vec![0; n];
     let mut datums = Vec::with_capacity(order.len());
@@ -115,7 +121,12 @@ fn bridges(n: usize, edges: &[(usize, usize)]) -> Vec<bool> {
 
 /// How each of `n` stations is held by `edges`, given each station's block and the
 /// blocks' datums (from [`blocks`]).
-pub fn control(n: usize, edges: &[(usize, usize)], block: &[usize], datums: &[usize]) -> Vec<Control> {
+pub fn control(
+    n: usize,
+    edges: &[(usize, usize)],
+    block: &[usize],
+    datums: &[usize],
+) -> Vec<Control> {
     let is_bridge = bridges(n, edges);
     let mut constraints = vec![0; n];
     let mut on_loop = vec![false; n];
@@ -172,7 +183,10 @@ mod tests {
             vec![false, true, true, false, false, false, false, false]
         );
         let on_loop: Vec<bool> = c.iter().map(|c| c.on_loop).collect();
-        assert_eq!(on_loop, vec![true, true, true, true, true, false, false, false]);
+        assert_eq!(
+            on_loop,
+            vec![true, true, true, true, true, false, false, false]
+        );
         assert_eq!(c[3].constraints, 3);
         assert_eq!(c[7].constraints, 0);
     }

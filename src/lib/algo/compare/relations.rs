@@ -115,7 +115,11 @@ mod tests {
         let truth: Vec<(u32, u64, Pose2)> = (0..20)
             .map(|k| {
                 let a = k as f64 * 0.3;
-                (k, k as u64 * 1_000_000_000, pose2(3.0 * a.cos(), 2.0 * a.sin(), a + 0.2))
+                (
+                    k,
+                    k as u64 * 1_000_000_000,
+                    pose2(3.0 * a.cos(), 2.0 * a.sin(), a + 0.2),
+                )
             })
             .collect();
         let offset = 1000.0;
@@ -139,7 +143,13 @@ mod tests {
         let turned: Vec<(u32, u64, Pose2)> = truth
             .iter()
             .enumerate()
-            .map(|(k, &(s, t, p))| (s, t, p * pose2(0.0, 0.0, if k % 2 == 0 { 0.01 } else { 0.0 })))
+            .map(|(k, &(s, t, p))| {
+                (
+                    s,
+                    t,
+                    p * pose2(0.0, 0.0, if k % 2 == 0 { 0.01 } else { 0.0 }),
+                )
+            })
             .collect();
         let off = score(&relations, &turned, offset, 1e-3);
         assert!((off.rotation_deg.mean - 0.01f64.to_degrees()).abs() < 1e-9);

@@ -467,7 +467,10 @@ impl Search<'_> {
                 break;
             }
             let angle = self.angles[c.rotation as usize];
-            if exclude.iter().any(|e| e.covers(angle, c.dx, c.dy, 1 << level)) {
+            if exclude
+                .iter()
+                .any(|e| e.covers(angle, c.dx, c.dy, 1 << level))
+            {
                 continue;
             }
             if level == 0 {
@@ -594,10 +597,7 @@ pub fn global_match(
         pyramid: &pyramid,
         angles,
         cells,
-        extent: (
-            (span.x / res).ceil() as i32,
-            (span.y / res).ceil() as i32,
-        ),
+        extent: ((span.x / res).ceil() as i32, (span.y / res).ceil() as i32),
     };
     let n = points.len();
     let floor = pyramid.sum_of(p.min_score, n).saturating_sub(1);

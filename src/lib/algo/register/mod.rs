@@ -465,7 +465,12 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
 }
 
 /// Where a pair's search starts: from the prior, or from nothing.
-fn search_window(from: &Prepared, to: &Prepared, prior: Option<&Prior>, p: &Params) -> Option<global::Window> {
+fn search_window(
+    from: &Prepared,
+    to: &Prepared,
+    prior: Option<&Prior>,
+    p: &Params,
+) -> Option<global::Window> {
     match prior {
         Some(prior) => {
             // Three σ of the prior, within what the search can do.
@@ -474,14 +479,16 @@ fn search_window(from: &Prepared, to: &Prepared, prior: Option<&Prior>, p: &Para
             let sr = 3.0 * c[(2, 2)].sqrt();
             let g = global::GlobalParams {
                 window_m: st.clamp(4.0 * p.global.resolution_m, global::MAX_WINDOW_M),
-                angular_window_rad: sr.clamp(p.search.rotation_half_width_rad, std::f64::consts::PI),
+                angular_window_rad: sr
+                    .clamp(p.search.rotation_half_width_rad, std::f64::consts::PI),
                 ..p.global.clone()
             };
             Some(global::Window::around(&prior.pose, &g))
         }
         None => {
             let (lo, hi) = search::extent_window(&from.cloud, &p.search)?;
-            let rotations = match search::rotation_candidates(&from.normals, &to.normals, &p.search) {
+            let rotations = match search::rotation_candidates(&from.normals, &to.normals, &p.search)
+            {
                 Some(angles) => angles
                     .into_iter()
                     .map(|a| (a, p.search.rotation_half_width_rad))
@@ -503,8 +510,14 @@ fn global_hypotheses(
     p: &Params,
 ) -> Result<Vec<Match>, String> {
     let cloud = |q: &Prepared| q.points.iter().map(|s| s.p).collect::<Vec<_>>();
-    let g = global::global_match(&cloud(from), from.lines(0, p), &cloud(to), window, &p.global)
-        .ok_or("global search found no pose scoring above its minimum")?;
+    let g = global::global_match(
+        &cloud(from),
+        from.lines(0, p),
+        &cloud(to),
+        window,
+        &p.global,
+    )
+    .ok_or("global search found no pose scoring above its minimum")?;
     let step = p.global.resolution_m;
     let seeded = |pose| {
         let sigma_t = 2.0 * step;
@@ -620,7 +633,10 @@ fn pair_hypotheses(
                 found.push((m, "plicp"));
             }
             for m in searched.iter().flatten() {
-                if found.iter().all(|(f, _)| distinct(&f.pose, &m.pose, &p.global)) {
+                if found
+                    .iter()
+                    .all(|(f, _)| distinct(&f.pose, &m.pose, &p.global))
+                {
                     found.push((m.clone(), "global+plicp"));
                 }
             }
@@ -784,12 +800,6 @@ fn register_pairs(
         .map(|(i, j, prior)| {
             let found = match (&prepared[*i], &prepared[*j]) {
                 (Some(a), Some(b)) => pair_hypotheses(a, b, prior.as_ref(), p).and_then(|found| {
-                    if std::env::var_os("STOPGO_DEBUG_FREE").is_some() {
-                        for (m, _) in &found {
-                            let [x, y, t] = xyt(&m.pose);
-                            eprintln!("FREE {} {} {x:.4} {y:.4} {t:.6} {:.4} {:.3}", a.id, b.id, free_space_conflict(a, b, &m.pose, PAIR_TEST_POINTS), m.inlier_ratio);
-                        }
-                    }
                     let mut why = String::new();
                     let kept: Vec<_> = found
                         .into_iter()
@@ -1028,7 +1038,8 @@ fn loop_pairs(
                     if rel.translation.vector.norm() > a.reach + b.reach {
                         return None;
                     }
-                    let overlap = predicted_overlap(a, b, &rel).min(predicted_overlap(b, a, &rel.inverse()));
+                    let overlap =
+                        predicted_overlap(a, b, &rel).min(predicted_overlap(b, a, &rel.inverse()));
                     (overlap >= p.loop_min_overlap).then_some((i, j, overlap))
                 })
                 .collect();
@@ -1096,22 +1107,6 @@ fn joining_pairs(
 pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
     let n = stations.len();
     let prepared: Vec<Option<Prepared>> = stations.par_iter().map(|s| prepare(s, p)).collect();
-    if let Ok(spec) = std::env::var("STOPGO_DEBUG_PAIR") {
-        let v: Vec<f64> = spec.split(',').map(|x| x.parse().unwrap()).collect();
-        let (a, b) = (prepared[v[0] as usize].as_ref().unwrap(), prepared[v[1] as usize].as_ref().unwrap());
-        let pose = crate::model::pose2(v[2], v[3], v[4]);
-        eprintln!("PAIR conflict {:.4} overlap {:.3}/{:.3}", free_space_conflict(a, b, &pose, PAIR_TEST_POINTS), predicted_overlap(a, b, &pose), predicted_overlap(b, a, &pose.inverse()));
-        let seed = Prior { pose, covariance: Matrix3::from_diagonal(&Vector3::new(0.01, 0.01, 1e-4)), source: "global" };
-        match match_pair(a, b, &seed, p) {
-            Ok(m) => eprintln!("PAIR plicp {:?} inl {:.3} corr {} cov {:?} conflict {:.4}", xyt(&m.pose), m.inlier_ratio, m.correspondences, m.covariance.diagonal(), free_space_conflict(a, b, &m.pose, PAIR_TEST_POINTS)),
-            Err(e) => eprintln!("PAIR plicp failed {e}"),
-        }
-        let w = search_window(a, b, None, p).unwrap();
-        eprintln!("PAIR window {:?}", w);
-        let cloud = |q: &Prepared| q.points.iter().map(|s| s.p).collect::<Vec<_>>();
-        let g = global::global_match(&cloud(a), a.lines(0, p), &cloud(b), &w, &p.global);
-        eprintln!("PAIR global {:?}", g.map(|g| (xyt(&g.pose), g.score, g.alternatives)));
-    }
     let mut hyps = Hypotheses {
         list: Vec::new(),
         matches: Vec::new(),
@@ -1124,12 +1119,16 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
             .map(|j| (j - 1, j))
             .chain((2..n).map(|j| (j - 2, j)))
             .collect(),
-        Pairs::All => (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).collect(),
+        Pairs::All => (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .collect(),
     };
     // Without a prior a small survey is searched pair by pair: it costs seconds, and no
     // ranking can be surer than the search itself.
     if p.pairs == Pairs::Loops && !has_prior && n <= p.all_pairs_up_to {
-        initial = (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).collect();
+        initial = (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .collect();
     }
     initial.sort_unstable();
     initial.dedup();
@@ -1179,9 +1178,11 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
                 100.0 * conflict
             ));
         }
-        network::Seen::Overlap(
-            predicted_overlap(sa, sb, &rel).min(predicted_overlap(sb, sa, &rel.inverse())),
-        )
+        network::Seen::Overlap(predicted_overlap(sa, sb, &rel).min(predicted_overlap(
+            sb,
+            sa,
+            &rel.inverse(),
+        )))
     };
     let mut grown = network::grow(n, &hyps.list, &p.network, &check);
     if p.pairs == Pairs::Loops {
@@ -1197,7 +1198,13 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
             grown = network::grow(n, &hyps.list, &p.network, &check);
         }
     }
-    outcome(stations, &prepared, &hyps, &grown, Some(noise).filter(|_| priors.source == PriorSource::Odometry))
+    outcome(
+        stations,
+        &prepared,
+        &hyps,
+        &grown,
+        Some(noise).filter(|_| priors.source == PriorSource::Odometry),
+    )
 }
 
 /// The constraints the network accepted (a prior only where no match of its pair was),

@@ -137,10 +137,10 @@ pub fn inverse_covariance(pose: &Pose2, c: &Matrix3<f64>) -> Matrix3<f64> {
     let j = Matrix3::new(
         -co,
         -s,
-        -s * x + co * y,
+        s * x - co * y,
         s,
         -co,
-        -co * x - s * y,
+        co * x + s * y,
         0.0,
         0.0,
         -1.0,
@@ -163,7 +163,11 @@ fn seen_from(h: &Hypothesis, station: usize) -> (usize, Pose2, Matrix3<f64>) {
     if h.from == station {
         (h.to, h.pose, h.covariance)
     } else {
-        (h.from, h.pose.inverse(), inverse_covariance(&h.pose, &h.covariance))
+        (
+            h.from,
+            h.pose.inverse(),
+            inverse_covariance(&h.pose, &h.covariance),
+        )
     }
 }
 
@@ -179,8 +183,8 @@ fn best_agreement(
         // Agreeing with q, the strongest hypothesis of each partner.
         let mut per_partner: BTreeMap<usize, usize> = BTreeMap::new();
         for (m, r) in preds.iter().enumerate() {
-            let agrees = m == k
-                || disagreement(&q.pose, &q.covariance, &r.pose, &r.covariance) <= gate;
+            let agrees =
+                m == k || disagreement(&q.pose, &q.covariance, &r.pose, &r.covariance) <= gate;
             if agrees {
                 let e = per_partner.entry(r.partner).or_insert(m);
                 if hyps[r.hypothesis].weight > hyps[preds[*e].hypothesis].weight {
@@ -189,7 +193,10 @@ fn best_agreement(
             }
         }
         let members: Vec<usize> = per_partner.values().copied().collect();
-        let weight: f64 = members.iter().map(|&m| hyps[preds[m].hypothesis].weight).sum();
+        let weight: f64 = members
+            .iter()
+            .map(|&m| hyps[preds[m].hypothesis].weight)
+            .sum();
         let support = members.len();
         if support > best.1 || (support == best.1 && weight > best.2) {
             best = (members, support, weight);
@@ -250,7 +257,12 @@ fn triangle_support(n: usize, hyps: &[Hypothesis], p: &GrowParams) -> Vec<usize>
                     }
                     // c predicted from a directly and through b.
                     let via = h.pose * t_bc;
-                    let c_via = compose_covariance(&h.pose, &(h.covariance + floor), &t_bc, &(c_bc + floor));
+                    let c_via = compose_covariance(
+                        &h.pose,
+                        &(h.covariance + floor),
+                        &t_bc,
+                        &(c_bc + floor),
+                    );
                     if disagreement(&t_ac, &(c_ac + floor), &via, &c_via) <= p.gate {
                         closed.insert(c);
                         break;
@@ -343,6 +355,17 @@ impl Growth<'_> {
         self.by_pair[&self.hyps[k].pair].len()
     }
 
+    /// The other hypotheses of accepted `k`'s pair are out.
+    fn reject_rivals(&self, k: usize, verdicts: &mut [Option<Verdict>]) {
+        for &r in &self.by_pair[&self.hyps[k].pair] {
+            if verdicts[r].is_none() {
+                verdicts[r] = Some(Verdict::Rejected(
+                    "the other pose of an ambiguous pair was accepted".into(),
+                ));
+            }
+        }
+    }
+
     /// Seeds by the triangles they close, unambiguous first, then by weight; the order
     /// of the index breaks ties.
     fn seed_order(&self, k: &usize) -> (usize, std::cmp::Reverse<usize>, u64) {
@@ -398,8 +421,12 @@ impl Growth<'_> {
             left.retain(|&m| {
                 !members.contains(&m)
                     && members.iter().all(|&a| {
-                        disagreement(&preds[m].pose, &preds[m].covariance, &preds[a].pose, &preds[a].covariance)
-                            > self.p.gate
+                        disagreement(
+                            &preds[m].pose,
+                            &preds[m].covariance,
+                            &preds[a].pose,
+                            &preds[a].covariance,
+                        ) > self.p.gate
                     })
             });
             clusters.push((members, support, weight));
@@ -447,11 +474,16 @@ impl Growth<'_> {
                 .iter()
                 .map(|&m| {
                     let q = placed[m].expect("a member is placed");
-                    ((q.pose.translation.vector - pose.translation.vector).norm(), m)
+                    (
+                        (q.pose.translation.vector - pose.translation.vector).norm(),
+                        m,
+                    )
                 })
                 .collect();
             if near.len() > NETWORK_CHECKS {
-                near.select_nth_unstable_by(NETWORK_CHECKS, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                near.select_nth_unstable_by(NETWORK_CHECKS, |a, b| {
+                    a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
+                });
                 near.truncate(NETWORK_CHECKS);
             }
             near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
@@ -493,7 +525,9 @@ impl Growth<'_> {
                 }
             }
         }
-        best.map(|(_, cluster, pose, cov, support)| (cluster, pose, cov, support, tied || c.ambiguous))
+        best.map(|(_, cluster, pose, cov, support)| {
+            (cluster, pose, cov, support, tied || c.ambiguous)
+        })
     }
 
     /// Grows every block, the first from `first` (a hypothesis), the others each from the
@@ -532,13 +566,34 @@ impl Growth<'_> {
                 ambiguous: false,
             });
             let mut members = vec![start];
-            let mut last_adjusted = 1usize;
+            // The seed's closed triangles are its evidence: it places its other station,
+            // unless it closes none and its pair has another pose.
+            if let Some(k) = seed.filter(|&k| self.triangles[k] > 0 || self.alternatives(k) == 1) {
+                let h = &hyps[k];
+                verdicts[k] = Some(Verdict::Accepted);
+                self.reject_rivals(k, &mut verdicts);
+                placed[h.to] = Some(Placed {
+                    block,
+                    pose: h.pose,
+                    covariance: h.covariance + self.floor,
+                    support: 1,
+                    ambiguous: false,
+                });
+                members.push(h.to);
+            }
+            let mut last_adjusted = members.len();
             loop {
                 let frontier: std::collections::BTreeSet<usize> = members
                     .iter()
                     .flat_map(|&m| self.by_station[m].iter())
                     .filter(|&&k| verdicts[k].is_none())
-                    .map(|&k| if placed[hyps[k].from].is_some() { hyps[k].to } else { hyps[k].from })
+                    .map(|&k| {
+                        if placed[hyps[k].from].is_some() {
+                            hyps[k].to
+                        } else {
+                            hyps[k].from
+                        }
+                    })
                     .filter(|&s| placed[s].is_none())
                     .collect();
                 let mut best: Option<Candidate> = None;
@@ -559,7 +614,8 @@ impl Growth<'_> {
                     for q in &c.preds {
                         if verdicts[q.hypothesis].is_none() {
                             verdicts[q.hypothesis] = Some(Verdict::Unused(
-                                "one pose of an ambiguous pair that no other station confirms".into(),
+                                "one pose of an ambiguous pair that no other station confirms"
+                                    .into(),
                             ));
                         }
                     }
@@ -588,15 +644,8 @@ impl Growth<'_> {
                         )));
                     }
                 }
-                // The other hypotheses of accepted pairs are out.
                 for q in &chosen {
-                    for &k in &self.by_pair[&hyps[q.hypothesis].pair] {
-                        if verdicts[k].is_none() {
-                            verdicts[k] = Some(Verdict::Rejected(
-                                "the other pose of an ambiguous pair was accepted".into(),
-                            ));
-                        }
-                    }
+                    self.reject_rivals(q.hypothesis, &mut verdicts);
                 }
                 placed[c.station] = Some(Placed {
                     block,
@@ -620,7 +669,10 @@ impl Growth<'_> {
         let accepted: Vec<usize> = (0..hyps.len())
             .filter(|&k| verdicts[k] == Some(Verdict::Accepted))
             .collect();
-        let score = (accepted.len(), accepted.iter().map(|&k| hyps[k].weight).sum());
+        let score = (
+            accepted.len(),
+            accepted.iter().map(|&k| hyps[k].weight).sum(),
+        );
         (finish(n, blocks, placed, verdicts), score)
     }
 }
@@ -635,8 +687,9 @@ fn finish(
 ) -> Grown {
     let mut sizes: Vec<(usize, usize, usize)> = (0..blocks)
         .map(|b| {
-            let stations: Vec<usize> =
-                (0..n).filter(|&s| placed[s].is_some_and(|p| p.block == b)).collect();
+            let stations: Vec<usize> = (0..n)
+                .filter(|&s| placed[s].is_some_and(|p| p.block == b))
+                .collect();
             (b, stations.len(), stations[0])
         })
         .collect();
@@ -695,7 +748,12 @@ pub fn grow(n: usize, hyps: &[Hypothesis], p: &GrowParams, check: &Check) -> Gro
         by_pair,
     };
     let mut order: Vec<usize> = (0..hyps.len()).filter(|&k| hyps[k].strong).collect();
-    order.sort_by(|a, b| growth.seed_order(b).cmp(&growth.seed_order(a)).then(a.cmp(b)));
+    order.sort_by(|a, b| {
+        growth
+            .seed_order(b)
+            .cmp(&growth.seed_order(a))
+            .then(a.cmp(b))
+    });
     let mut seeds: Vec<usize> = Vec::new();
     let mut used = std::collections::BTreeSet::new();
     for k in order {
@@ -716,7 +774,11 @@ pub fn grow(n: usize, hyps: &[Hypothesis], p: &GrowParams, check: &Check) -> Gro
         .map(|seed| growth.run(seed))
         .reduce_with(|a, b| {
             // The first of equals, so the result does not depend on the threads.
-            if b.1.0 > a.1.0 || (b.1.0 == a.1.0 && b.1.1 > a.1.1) { b } else { a }
+            if b.1.0 > a.1.0 || (b.1.0 == a.1.0 && b.1.1 > a.1.1) {
+                b
+            } else {
+                a
+            }
         })
         .expect("at least one try")
         .0
@@ -794,7 +856,11 @@ mod tests {
         (0..n)
             .map(|k| {
                 let a = k as f64 * 0.7;
-                pose2(3.0 * a.cos() + 0.5 * k as f64, 3.0 * a.sin(), 1.3 * k as f64)
+                pose2(
+                    3.0 * a.cos() + 0.5 * k as f64,
+                    3.0 * a.sin(),
+                    1.3 * k as f64,
+                )
             })
             .collect()
     }
@@ -825,11 +891,19 @@ mod tests {
         // 2 → 4 off by a metre and 30°, as sure of itself as the rest.
         let wrong = hyps.iter().position(|h| h.from == 2 && h.to == 4).unwrap();
         hyps[wrong].pose *= pose2(1.0, 0.2, 0.5);
-        let g = grow(8, &hyps, &GrowParams::default(), &|_, _, _, _| Seen::Overlap(0.0));
+        let g = grow(8, &hyps, &GrowParams::default(), &|_, _, _, _| {
+            Seen::Overlap(0.0)
+        });
         assert_eq!(g.blocks, 1);
         assert_placed_like(&g, &truth, &(0..8).collect::<Vec<_>>());
-        assert!(matches!(g.verdicts[wrong], Verdict::Rejected(ref why) if why.contains("misclosure")));
-        let accepted = g.verdicts.iter().filter(|v| **v == Verdict::Accepted).count();
+        assert!(
+            matches!(g.verdicts[wrong], Verdict::Rejected(ref why) if why.contains("misclosure"))
+        );
+        let accepted = g
+            .verdicts
+            .iter()
+            .filter(|v| **v == Verdict::Accepted)
+            .count();
         assert_eq!(accepted, hyps.len() - 1);
     }
 
@@ -842,14 +916,20 @@ mod tests {
             for j in i + 1..5 {
                 hyps.push(hyp(i, j, &truth, Pose2::identity(), pair));
                 // Every pair also has a rival elsewhere, weighing more.
-                let off = pose2(0.5 + 0.1 * j as f64, -0.3 * i as f64, 0.2 + 0.4 * (i + j) as f64);
+                let off = pose2(
+                    0.5 + 0.1 * j as f64,
+                    -0.3 * i as f64,
+                    0.2 + 0.4 * (i + j) as f64,
+                );
                 let mut rival = hyp(i, j, &truth, off, pair);
                 rival.weight = 200.0;
                 hyps.push(rival);
                 pair += 1;
             }
         }
-        let g = grow(5, &hyps, &GrowParams::default(), &|_, _, _, _| Seen::Overlap(0.0));
+        let g = grow(5, &hyps, &GrowParams::default(), &|_, _, _, _| {
+            Seen::Overlap(0.0)
+        });
         assert_eq!(g.blocks, 1);
         assert_placed_like(&g, &truth, &[0, 1, 2, 3, 4]);
     }
@@ -863,7 +943,9 @@ mod tests {
             hyp(0, 2, &truth, Pose2::identity(), 2),
             hyp(3, 4, &truth, Pose2::identity(), 3),
         ];
-        let g = grow(6, &hyps, &GrowParams::default(), &|_, _, _, _| Seen::Overlap(0.0));
+        let g = grow(6, &hyps, &GrowParams::default(), &|_, _, _, _| {
+            Seen::Overlap(0.0)
+        });
         assert_eq!(g.blocks, 3);
         let blocks: Vec<usize> = g.placements.iter().map(|p| p.block).collect();
         assert_eq!(blocks, vec![0, 0, 0, 1, 1, 2]);

@@ -120,10 +120,11 @@ impl NoiseModel {
         Matrix3::from_diagonal(&Vector3::new(st * st, st * st, sr * sr))
     }
 
-    /// The default model's shape scaled to the survey: from (guess, match) pairs of the
-    /// same moves, the median of each error over the σ the default gives it, which is
-    /// blind to the matches that went wrong as long as they are fewer than half. With
-    /// fewer than 5 pairs the default is kept.
+    /// The default model's shape scaled to the survey, from (guess, match) pairs of the
+    /// same moves: each error over the σ the default gives it, scaled first by its median
+    /// (blind to the matches that went wrong while they are fewer than half) and then by
+    /// the RMS of the errors within 3 σ of that scale, so that the wrong matches, which
+    /// lie far beyond, do not bias it. With fewer than 5 pairs the default is kept.
     pub fn estimate(pairs: &[(Pose2, Pose2)]) -> Self {
         let base = NoiseModel::default();
         if pairs.len() < 5 {
@@ -137,12 +138,9 @@ impl NoiseModel {
             ut.push(e.translation.vector.norm() / st);
             ur.push(crate::model::wrap_angle(e.rotation.angle()).abs() / sr);
         }
-        let median = |v: &mut Vec<f64>| {
-            let m = v.len() / 2;
-            *v.select_nth_unstable_by(m, f64::total_cmp).1
-        };
-        let kt = (median(&mut ut) / RAYLEIGH_MEDIAN).clamp(0.02, 100.0);
-        let kr = (median(&mut ur) / HALF_NORMAL_MEDIAN).clamp(0.02, 100.0);
+        // A 2D error's length is Rayleigh (2 degrees of freedom), |rotation| half-normal.
+        let kt = robust_scale(&mut ut, RAYLEIGH_MEDIAN, 2.0);
+        let kr = robust_scale(&mut ur, HALF_NORMAL_MEDIAN, 1.0);
         NoiseModel {
             translation_m: base.translation_m * kt,
             translation_per_m: base.translation_per_m * kt,
@@ -152,6 +150,30 @@ impl NoiseModel {
         }
     }
 }
+
+/// σ of errors `u` whose lengths have `dof` normal components of that σ: the median
+/// over `unit_median` (the median of a unit-σ length) as a start, then twice the RMS of
+/// those within 3 σ, corrected for the cut.
+fn robust_scale(u: &mut [f64], unit_median: f64, dof: f64) -> f64 {
+    let m = u.len() / 2;
+    let mut k = *u.select_nth_unstable_by(m, f64::total_cmp).1 / unit_median;
+    for _ in 0..2 {
+        let cut = 3.0 * k;
+        let (sum, n) = u
+            .iter()
+            .filter(|&&v| v <= cut)
+            .fold((0.0, 0usize), |(s, n), &v| (s + v * v, n + 1));
+        if n < 5 || sum <= 0.0 {
+            break;
+        }
+        k = (sum / (n as f64 * dof * TRUNCATED_SECOND_MOMENT[dof as usize - 1])).sqrt();
+    }
+    k.clamp(0.02, 100.0)
+}
+
+/// E[u² | u ≤ 3σ] / (dof σ²) for one and two normal components (|N| and Rayleigh), so
+/// that the RMS of the errors kept by a 3 σ cut estimates σ without bias.
+const TRUNCATED_SECOND_MOMENT: [f64; 2] = [0.973_337, 0.949_448];
 
 /// How far a GNSS guess may be off: a few centimetres, and the heading's error.
 pub fn gnss_covariance() -> Matrix3<f64> {
@@ -195,10 +217,10 @@ mod tests {
             pairs.push((guess, guess * e));
         }
         let m = NoiseModel::estimate(&pairs);
-        // Outliers make the median err high, by less than half.
+        // The far-off third is cut; the scale is the inliers' own.
         let kt = m.translation_m / truth.translation_m;
         let kr = m.rotation_rad / truth.rotation_rad;
-        assert!((3.0..4.5).contains(&kt), "{kt}");
-        assert!((3.0..4.5).contains(&kr), "{kr}");
+        assert!((2.7..3.3).contains(&kt), "{kt}");
+        assert!((2.7..3.3).contains(&kr), "{kr}");
     }
 }

@@ -167,7 +167,10 @@ pub struct Descriptor {
 
 impl Descriptor {
     pub fn new(lines: &[LineSegment], p: &SearchParams) -> Self {
-        let long: Vec<&LineSegment> = lines.iter().filter(|l| l.length() >= p.min_length).collect();
+        let long: Vec<&LineSegment> = lines
+            .iter()
+            .filter(|l| l.length() >= p.min_length)
+            .collect();
         let mut bins = vec![0.0; 2 * WIDTH_BINS];
         let scale = WIDTH_BINS as f64 / (WIDTH_MAX / WIDTH_MIN).ln();
         let tolerance = 3f64.to_radians();
@@ -222,7 +225,9 @@ fn bearing(x: f64, y: f64) -> f64 {
     }
     let z = lo / hi;
     let z2 = z * z;
-    let mut a = z * (0.999_866 + z2 * (-0.330_299_5 + z2 * (0.180_141 + z2 * (-0.085_133 + z2 * 0.020_835_1))));
+    let mut a = z
+        * (0.999_866
+            + z2 * (-0.330_299_5 + z2 * (0.180_141 + z2 * (-0.085_133 + z2 * 0.020_835_1))));
     if ay > ax {
         a = std::f64::consts::FRAC_PI_2 - a;
     }
@@ -347,7 +352,10 @@ mod tests {
                 .iter()
                 .map(|t| crate::model::wrap_angle(t - truth).abs())
                 .fold(f64::INFINITY, f64::min);
-            assert!(best < 0.2f64.to_radians(), "{ta} {tb}: {found:?} vs {truth}");
+            assert!(
+                best < 0.2f64.to_radians(),
+                "{ta} {tb}: {found:?} vs {truth}"
+            );
             // A rectangle: four candidates, a quarter turn apart.
             assert_eq!(found.len(), 4, "{found:?}");
         }
@@ -373,7 +381,11 @@ mod tests {
     #[test]
     fn the_window_is_the_extent_grown_by_the_margin() {
         let p = SearchParams::default();
-        let pts = [Point2::new(1.0, -2.0), Point2::new(-3.0, 4.0), Point2::new(f64::NAN, 0.0)];
+        let pts = [
+            Point2::new(1.0, -2.0),
+            Point2::new(-3.0, 4.0),
+            Point2::new(f64::NAN, 0.0),
+        ];
         let (lo, hi) = extent_window(&pts, &p).unwrap();
         assert_eq!(lo, Vector2::new(-5.0, -4.0));
         assert_eq!(hi, Vector2::new(3.0, 6.0));
@@ -396,12 +408,21 @@ mod tests {
 
     #[test]
     fn a_point_is_measured_where_the_station_saw_a_surface_not_in_front_or_behind_it() {
-        let wall: Vec<Point2<f64>> = (0..100).map(|k| Point2::new(3.0, -2.0 + 0.04 * k as f64)).collect();
+        // 1 cm apart: a return in every 0.5° bearing bin, as a 0.25° scanner gives.
+        let wall: Vec<Point2<f64>> = (0..400)
+            .map(|k| Point2::new(3.0, -2.0 + 0.01 * k as f64))
+            .collect();
         let polar = Polar::new(&wall);
         assert!(polar.measured(&Point2::new(3.01, 0.5)));
-        assert!(!polar.measured(&Point2::new(2.0, 0.5)), "in front: seen through");
+        assert!(
+            !polar.measured(&Point2::new(2.0, 0.5)),
+            "in front: seen through"
+        );
         assert!(!polar.measured(&Point2::new(4.0, 0.5)), "behind: hidden");
-        assert!(!polar.measured(&Point2::new(-3.0, 0.5)), "never looked there");
+        assert!(
+            !polar.measured(&Point2::new(-3.0, 0.5)),
+            "never looked there"
+        );
         assert!(polar.free(&Point2::new(2.0, 0.5)));
         assert!(!polar.free(&Point2::new(3.02, 0.5)));
         assert!(!polar.free(&Point2::new(4.0, 0.5)));

@@ -69,14 +69,19 @@ impl LaserModel {
     /// # Errors
     /// When the layout is not 2 … 100 000 beams over 1 … 360°.
     pub fn with_layout(self, beams: u32, fov_deg: f64) -> Result<Self, String> {
-        if !(2..=100_000).contains(&beams) || !(fov_deg.is_finite() && (1.0..=360.0).contains(&fov_deg)) {
+        let layout_ok = (2..=100_000).contains(&beams) && (1.0..=360.0).contains(&fov_deg);
+        if !layout_ok {
             return Err(format!(
                 "a scanner of {beams} beams over {fov_deg}°: expected 2 … 100000 beams over 1 … 360°"
             ));
         }
         let full = fov_deg >= 360.0;
         // SCIP describes a layout in steps of a full turn: the step is the beam spacing.
-        let spacing = if full { 360.0 / f64::from(beams) } else { fov_deg / f64::from(beams - 1) };
+        let spacing = if full {
+            360.0 / f64::from(beams)
+        } else {
+            fov_deg / f64::from(beams - 1)
+        };
         let steps_per_turn = (360.0 / spacing).round() as u32;
         let front = if full { beams / 2 } else { (beams - 1) / 2 };
         Ok(LaserModel {

@@ -6,8 +6,8 @@
 pub mod gnss;
 pub mod laser;
 pub mod motion;
-pub mod total_station;
 pub mod scene;
+pub mod total_station;
 pub mod world;
 
 use crate::error::{Error, Result};

@@ -71,7 +71,9 @@ impl SceneParams {
             if a.is_finite() && b.is_finite() && a > 0.0 && a <= b && b <= 5.0 {
                 Ok(())
             } else {
-                Err(format!("scene: {name} = {a}…{b} must be 0 < min ≤ max ≤ 5 m"))
+                Err(format!(
+                    "scene: {name} = {a}…{b} must be 0 < min ≤ max ≤ 5 m"
+                ))
             }
         };
         if !(self.area_m2.is_finite() && (10.0..=1e6).contains(&self.area_m2)) {
@@ -225,15 +227,9 @@ fn partition(outline: Rect, p: &SceneParams, rng: &mut ChaCha8Rng) -> (Vec<Rect>
             break;
         };
         let (a, b) = if vertical {
-            (
-                Rect { x1: at, ..r },
-                Rect { x0: at, ..r },
-            )
+            (Rect { x1: at, ..r }, Rect { x0: at, ..r })
         } else {
-            (
-                Rect { y1: at, ..r },
-                Rect { y0: at, ..r },
-            )
+            (Rect { y1: at, ..r }, Rect { y0: at, ..r })
         };
         rooms[k] = a;
         rooms.push(b);
@@ -256,7 +252,10 @@ fn partition(outline: Rect, p: &SceneParams, rng: &mut ChaCha8Rng) -> (Vec<Rect>
             }
             let start = uniform(
                 rng,
-                (s0 + 0.4 + thickness / 2.0, s1 - 0.4 - thickness / 2.0 - width),
+                (
+                    s0 + 0.4 + thickness / 2.0,
+                    s1 - 0.4 - thickness / 2.0 - width,
+                ),
             );
             doors.push((start, start + width));
         }
@@ -413,15 +412,36 @@ pub fn generate(seed: u64, p: &SceneParams) -> Result<Scene, String> {
     // largest room, small round objects anywhere free.
     for room in &rooms {
         for _ in 0..rng.random_range(0..=p.furniture_per_room) {
-            let h = Vector2::new(
-                rng.random_range(0.25..1.0),
-                rng.random_range(0.2..0.35),
-            );
+            let h = Vector2::new(rng.random_range(0.25..1.0), rng.random_range(0.2..0.35));
             let (c, h) = match rng.random_range(0..4) {
-                0 => (Point2::new(uniform(&mut rng, (room.x0 + 1.0, room.x1 - 1.0)), room.y0 + 0.2 + h.y), h),
-                1 => (Point2::new(uniform(&mut rng, (room.x0 + 1.0, room.x1 - 1.0)), room.y1 - 0.2 - h.y), h),
-                2 => (Point2::new(room.x0 + 0.2 + h.y, uniform(&mut rng, (room.y0 + 1.0, room.y1 - 1.0))), Vector2::new(h.y, h.x)),
-                _ => (Point2::new(room.x1 - 0.2 - h.y, uniform(&mut rng, (room.y0 + 1.0, room.y1 - 1.0))), Vector2::new(h.y, h.x)),
+                0 => (
+                    Point2::new(
+                        uniform(&mut rng, (room.x0 + 1.0, room.x1 - 1.0)),
+                        room.y0 + 0.2 + h.y,
+                    ),
+                    h,
+                ),
+                1 => (
+                    Point2::new(
+                        uniform(&mut rng, (room.x0 + 1.0, room.x1 - 1.0)),
+                        room.y1 - 0.2 - h.y,
+                    ),
+                    h,
+                ),
+                2 => (
+                    Point2::new(
+                        room.x0 + 0.2 + h.y,
+                        uniform(&mut rng, (room.y0 + 1.0, room.y1 - 1.0)),
+                    ),
+                    Vector2::new(h.y, h.x),
+                ),
+                _ => (
+                    Point2::new(
+                        room.x1 - 0.2 - h.y,
+                        uniform(&mut rng, (room.y0 + 1.0, room.y1 - 1.0)),
+                    ),
+                    Vector2::new(h.y, h.x),
+                ),
             };
             // Not in front of a doorway: nothing within 1 m of the box's centre line
             // may be open wall.
