@@ -14,6 +14,12 @@ mod register;
 mod simulate;
 
 fn main() {
+    // `cargo test --all-targets` runs this binary too, without `--bench`: checking that it
+    // builds is all a test run wants of it; its figures come from `cargo bench`.
+    if !std::env::args().any(|a| a == "--bench") {
+        println!("benchmarks run with `make bench` (cargo bench passes --bench)");
+        return;
+    }
     let filter: Option<String> = std::env::args().skip(1).find(|a| !a.starts_with('-'));
     let benches: &[(&str, fn())] = &[
         ("simulate", simulate::run),
@@ -26,6 +32,7 @@ fn main() {
         ("formats::nmea", formats::nmea_parse),
         ("register::global", register::global),
         ("register::plicp", register::plicp),
+        ("register::survey", register::survey),
         ("ingest", ingest::intel_per_scan),
         ("grid", grid::interior),
         ("plan", plan::step),

@@ -272,3 +272,71 @@ pub fn plicp() {
         out.constraints.len()
     );
 }
+
+/// Registration of a whole survey without any prior: a generated floor plan of about a
+/// hundred stations (28 rooms, 1700 m², 1440 beams over 360°, σ 2.5 mm, one sweep a
+/// station), every pair the search proposes, both cores. The goal for a
+/// thousand stations is 30 s; a hundred is measured here.
+pub fn survey() {
+    use stopgo::algo::register::{Params, Priors};
+    use stopgo::algo::simulate::scene::{SceneParams, generate};
+    let scene = generate(
+        3,
+        &SceneParams {
+            rooms: 28,
+            area_m2: 1700.0,
+            ..SceneParams::default()
+        },
+    )
+    .expect("scene");
+    let laser = LaserModel::preset("utm-30lx")
+        .expect("preset")
+        .with_layout(1440, 360.0)
+        .expect("layout");
+    let laser = LaserModel {
+        sigma: 0.0025,
+        range_max: 30.0,
+        ..laser
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let stations: Vec<stopgo::model::Station> = scene
+        .stations
+        .iter()
+        .enumerate()
+        .map(|(k, plan)| {
+            let exact = scene.world.cast(&plan.pose, &laser.layout());
+            let ranges = laser.sweep(&exact, &mut rng);
+            stopgo::model::Station {
+                id: k as u32,
+                name: plan.name.clone(),
+                start_ns: k as u64,
+                end_ns: k as u64,
+                scans_fused: 1,
+                scan: Some(laser.scan(&ranges, k as u64)),
+            }
+        })
+        .collect();
+    let p = Params {
+        range_sigma: 0.0025,
+        ..Params::default()
+    };
+    let (t, out) = best_of(1, || {
+        register::register(&stations, &Priors::none(stations.len()), &p)
+    });
+    let placed = out.stations.iter().filter(|s| s.block == 0).count();
+    println!(
+        "register: survey of {} stations without a prior: {} pairs tried, {} constraints, {} blocks, {placed} stations in the largest",
+        stations.len(),
+        out.pairs_tried,
+        out.constraints.len(),
+        out.blocks
+    );
+    report_time(
+        &format!(
+            "register: {} stations, no prior, end to end (2 cores)",
+            stations.len()
+        ),
+        t,
+        Duration::from_secs(3),
+    );
+}

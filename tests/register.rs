@@ -25,25 +25,34 @@ pub fn registered(ingest: &[&str]) -> SurveyFile {
 /// The same with arguments for `register`.
 pub fn registered_with(ingest: &[&str], register: &[&str]) -> SurveyFile {
     let dir = tempfile::tempdir().unwrap();
-    let f = featured(dir.path(), ingest);
+    let f = featured(&repo(""), dir.path(), ingest);
     let r = dir.path().join("r.mcap");
-    finishes(
-        stopgo()
-            .arg("register")
-            .args(register)
-            .arg(&f)
-            .arg("-o")
-            .arg(&r),
-    );
+    register_file(&f, register, &r);
     SurveyFile::from_bytes("r", &std::fs::read(&r).unwrap()).unwrap()
 }
 
-/// Runs ingest → features on raw logs (paths relative to the repository) into `dir`;
-/// returns the features file.
-fn featured(dir: &std::path::Path, ingest: &[&str]) -> std::path::PathBuf {
+/// Runs `register` with `args` on a features file; exit 0 or 3.
+pub fn register_file(features: &std::path::Path, args: &[&str], out: &std::path::Path) {
+    finishes(
+        stopgo()
+            .arg("register")
+            .args(args)
+            .arg(features)
+            .arg("-o")
+            .arg(out),
+    );
+}
+
+/// Runs ingest → features on raw logs (paths relative to `cwd`) into `dir`; returns the
+/// features file.
+pub fn featured(
+    cwd: &std::path::Path,
+    dir: &std::path::Path,
+    ingest: &[&str],
+) -> std::path::PathBuf {
     let (s, f) = (dir.join("s.mcap"), dir.join("f.mcap"));
     stopgo()
-        .current_dir(repo(""))
+        .current_dir(cwd)
         .arg("ingest")
         .args(ingest)
         .arg("-o")
@@ -435,7 +444,7 @@ fn register_refuses_an_empty_or_endless_search_window() {
 #[test]
 fn register_output_is_byte_identical_on_any_number_of_threads() {
     let dir = tempfile::tempdir().unwrap();
-    let f = featured(dir.path(), &YARD_LOGS);
+    let f = featured(&repo(""), dir.path(), &YARD_LOGS);
     let run = |threads: &str, method: &str| {
         let out = dir.path().join(format!("r-{threads}-{method}.mcap"));
         finishes(

@@ -18,3 +18,4 @@ mod register;
 mod register_methods;
 mod ros;
 mod simulate;
+mod unseen;

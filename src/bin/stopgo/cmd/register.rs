@@ -188,7 +188,7 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
         let single: Vec<u32> = outcome
             .stations
             .iter()
-            .filter(|s| s.block == 0 && s.support == 1)
+            .filter(|s| s.block == 0 && s.constraints == 1)
             .map(|s| s.station)
             .collect();
         let ambiguous: Vec<u32> = outcome
@@ -209,10 +209,19 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
                     format!("[{}]", id_list(&ids))
                 })
                 .collect();
+            // Where the trolley went from one block to another: a station set up between
+            // the two would see what both saw.
+            let crossings: Vec<String> = outcome
+                .stations
+                .windows(2)
+                .filter(|w| w[0].block != w[1].block)
+                .map(|w| format!("{}–{}", w[0].station, w[1].station))
+                .collect();
             products.warnings.push(format!(
-                "the network falls into {} blocks that share no frame: {} (adjust holds each on its own; plan proposes stations that join them)",
+                "the network falls into {} blocks that share no frame: {} (adjust holds each on its own); a station set up between stations {} would join them",
                 outcome.blocks,
-                blocks.join(" ")
+                blocks.join(" "),
+                crossings.join(", ")
             ));
             products.dropped = outcome.stations.iter().filter(|s| s.block != 0).count() as u64;
         }

@@ -761,7 +761,7 @@ pub struct StationNetwork {
     pub block: usize,
     /// Agreeing constraints that placed it.
     pub support: usize,
-    /// Constraints of its in the output.
+    /// Its constraints in the output.
     pub constraints: usize,
     /// Two disjoint sets of constraints would place it differently.
     pub ambiguous: bool,

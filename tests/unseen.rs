@@ -1,0 +1,194 @@
+//! Registration on surveys it was not tuned on: floor plans from the scene generator
+//! (no prior at all) and the sample interior simulated with other seeds, through the
+//! binary from `simulate` to `adjust`, scored against the simulator's truth.
+
+use crate::util::{finishes, repo, stopgo};
+use stopgo::io::mcap::{SurveyFile, topics};
+use stopgo::model::{PoseRecord, wrap_angle};
+
+/// What a survey's adjusted poses make of the truth.
+#[derive(Debug)]
+struct Score {
+    stations: usize,
+    blocks: u32,
+    /// Of the stations in block 0, the share within 3 mm and 0.02° of the truth.
+    within: f64,
+    rms_mm: f64,
+    worst_mm: f64,
+    /// Stations more than 10 cm off without being flagged (another block, held by one
+    /// constraint, or placed two ways).
+    unflagged_far: Vec<u32>,
+}
+
+/// Runs simulate → ingest → features → register (its defaults) → adjust in a temporary
+/// folder and scores the adjusted poses against the truth, after the rigid fit of block
+/// 0's stations on the truth (the datum is arbitrary).
+fn survey(simulate: &[&str], ingest: &[&str]) -> Score {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let raw = d.join("raw");
+    stopgo()
+        .current_dir(repo(""))
+        .arg("simulate")
+        .args(simulate)
+        .arg("-o")
+        .arg(&raw)
+        .assert()
+        .success();
+    let f = crate::register::featured(&raw, d, ingest);
+    let (c, a) = (d.join("c.mcap"), d.join("a.mcap"));
+    let report = d.join("register.json");
+    crate::register::register_file(&f, &["--report", report.to_str().unwrap()], &c);
+    finishes(stopgo().arg("adjust").arg(&c).arg("-o").arg(&a));
+    let poses: Vec<PoseRecord> = SurveyFile::from_bytes("a", &std::fs::read(&a).unwrap())
+        .unwrap()
+        .decode(topics::POSES)
+        .unwrap();
+    let network: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let truth: Vec<[f64; 3]> = std::fs::read_to_string(raw.join("truth-poses.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').skip(2).map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    assert_eq!(poses.len(), truth.len(), "every station has a pose");
+    let flagged = |p: &PoseRecord| {
+        let s = &network["stations"][p.station as usize];
+        p.block != 0 || s["support"].as_u64() < Some(2) || s["ambiguous"] == true
+    };
+    let block0: Vec<usize> = (0..poses.len()).filter(|&k| poses[k].block == 0).collect();
+    let (rotation, shift) = rigid_fit(&block0, &poses, &truth);
+    let (sr, cr) = rotation.sin_cos();
+    let errors: Vec<(f64, f64)> = poses
+        .iter()
+        .zip(&truth)
+        .map(|(p, t)| {
+            let x = cr * p.x - sr * p.y + shift[0];
+            let y = sr * p.x + cr * p.y + shift[1];
+            (
+                (x - t[0]).hypot(y - t[1]),
+                wrap_angle(p.theta + rotation - t[2]).abs().to_degrees(),
+            )
+        })
+        .collect();
+    let in_block0: Vec<(f64, f64)> = block0.iter().map(|&k| errors[k]).collect();
+    let n = in_block0.len() as f64;
+    Score {
+        stations: poses.len(),
+        blocks: poses.iter().map(|p| p.block + 1).max().unwrap_or(0),
+        within: in_block0
+            .iter()
+            .filter(|e| e.0 < 0.003 && e.1 < 0.02)
+            .count() as f64
+            / n,
+        rms_mm: (in_block0.iter().map(|e| e.0 * e.0).sum::<f64>() / n).sqrt() * 1e3,
+        worst_mm: in_block0.iter().map(|e| e.0).fold(0.0, f64::max) * 1e3,
+        unflagged_far: block0
+            .iter()
+            .filter(|&&k| errors[k].0 > 0.1 && !flagged(&poses[k]))
+            .map(|&k| poses[k].station)
+            .collect(),
+    }
+}
+
+/// The rotation and shift that carry the stations `use_` of `poses` onto the truth in the
+/// least-squares sense (2D Procrustes), refitted once without the stations more than
+/// 5 cm off, so that one station placed wrong does not drag the others.
+fn rigid_fit(use_: &[usize], poses: &[PoseRecord], truth: &[[f64; 3]]) -> (f64, [f64; 2]) {
+    let fit = |idx: &[usize]| {
+        let n = idx.len() as f64;
+        let mean = |f: &dyn Fn(usize) -> f64| idx.iter().map(|&k| f(k)).sum::<f64>() / n;
+        let (px, py) = (mean(&|k| poses[k].x), mean(&|k| poses[k].y));
+        let (tx, ty) = (mean(&|k| truth[k][0]), mean(&|k| truth[k][1]));
+        let (mut dot, mut cross) = (0.0, 0.0);
+        for &k in idx {
+            let (ax, ay) = (poses[k].x - px, poses[k].y - py);
+            let (bx, by) = (truth[k][0] - tx, truth[k][1] - ty);
+            dot += ax * bx + ay * by;
+            cross += ax * by - ay * bx;
+        }
+        let r = cross.atan2(dot);
+        let (s, c) = r.sin_cos();
+        (r, [tx - (c * px - s * py), ty - (s * px + c * py)])
+    };
+    let (r, t) = fit(use_);
+    let (s, c) = r.sin_cos();
+    let kept: Vec<usize> = use_
+        .iter()
+        .copied()
+        .filter(|&k| {
+            let x = c * poses[k].x - s * poses[k].y + t[0];
+            let y = s * poses[k].x + c * poses[k].y + t[1];
+            (x - truth[k][0]).hypot(y - truth[k][1]) < 0.05
+        })
+        .collect();
+    if kept.len() >= 2 { fit(&kept) } else { (r, t) }
+}
+
+/// A generated floor plan (rotated, rooms behind thick walls with doors, furniture, a
+/// pillar), stations placed by hand room by room 1–8 m apart at any heading, no
+/// odometry, no GNSS, three sweeps a station.
+fn scene(seed: &str, scanner: &[&str]) -> Score {
+    let mut args = vec!["--scene", "--scene-seed", seed, "--laser", "utm-30lx"];
+    args.extend_from_slice(scanner);
+    args.extend_from_slice(&["--range-max", "30", "--formats", "clf,truth"]);
+    let score = survey(&args, &["laser.clf"]);
+    eprintln!("scene {seed} {scanner:?}: {score:?}");
+    score
+}
+
+fn holds_together(score: &Score) {
+    eprintln!(
+        "  {} stations, {} block(s), {:.0} % within 3 mm and 0.02°, position RMS {:.2} mm, worst {:.2} mm",
+        score.stations,
+        score.blocks,
+        score.within * 100.0,
+        score.rms_mm,
+        score.worst_mm
+    );
+    assert_eq!(score.blocks, 1, "one network: {score:?}");
+    assert!(
+        score.within >= 0.95,
+        "95 % within 3 mm and 0.02°: {score:?}"
+    );
+    assert!(
+        score.unflagged_far.is_empty(),
+        "no confident wrong station: {score:?}"
+    );
+}
+
+#[test]
+fn a_generated_floor_plan_holds_together_without_any_prior_360_scanner() {
+    holds_together(&scene(
+        "12",
+        &["--beams", "1440", "--fov", "360", "--sigma", "0.0025"],
+    ));
+}
+
+#[test]
+fn a_generated_floor_plan_holds_together_without_any_prior_270_scanner() {
+    holds_together(&scene(
+        "11",
+        &["--beams", "1081", "--fov", "270", "--sigma", "0.003"],
+    ));
+}
+
+/// The sample interior with the seeds that once drifted by 240 mm and 91 mm (seeds 2
+/// and 6): the same path, odometry and scanner, other noise.
+#[test]
+fn the_sample_interior_with_other_seeds_holds_to_3_mm() {
+    let args = std::fs::read_to_string(repo("sample-data/interior/simulate.args")).unwrap();
+    for seed in ["2", "6"] {
+        let mut a: Vec<&str> = args.split_whitespace().collect();
+        let k = a.iter().position(|&x| x == "--seed").unwrap();
+        a[k + 1] = seed;
+        let score = survey(&a, &["laser.clf.gz"]);
+        eprintln!("interior seed {seed}: {score:?}");
+        assert_eq!(score.stations, 93);
+        holds_together(&score);
+    }
+}
