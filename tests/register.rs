@@ -460,3 +460,48 @@ fn register_output_is_byte_identical_on_any_number_of_threads() {
         assert_eq!(run("1", method), run("2", method), "--method {method}");
     }
 }
+
+/// `--g2o` writes the constraints on their own: every constraint an edge with its
+/// measurement and information, a vertex per station chained along them, the first
+/// station fixed; the graph adjusts where the survey does.
+#[test]
+fn constraints_export_on_their_own_as_a_g2o_graph() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = featured(&repo(""), dir.path(), &YARD_LOGS);
+    let (c, g) = (dir.path().join("c.mcap"), dir.path().join("c.g2o"));
+    register_file(&f, &["--g2o", g.to_str().unwrap()], &c);
+    let survey = SurveyFile::from_bytes("c", &std::fs::read(&c).unwrap()).unwrap();
+    let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS).unwrap();
+    let stations: Vec<Station> = survey.decode(topics::STATIONS).unwrap();
+    let graph =
+        stopgo::io::g2o::Graph::parse("c.g2o", &std::fs::read_to_string(&g).unwrap()).unwrap();
+    assert_eq!(graph.vertices.len(), stations.len());
+    assert_eq!(graph.edges.len(), constraints.len());
+    assert_eq!(graph.fixed, vec![u64::from(stations[0].id)]);
+    for (e, c) in graph.edges.iter().zip(&constraints) {
+        assert_eq!((e.from, e.to), (u64::from(c.from), u64::from(c.to)));
+        assert_eq!(e.measured, [c.x, c.y, c.theta]);
+        let i = c.information_matrix();
+        assert_eq!(e.information[1], i[(0, 1)]);
+        assert_eq!(e.information[5], i[(2, 2)]);
+    }
+    // Chained, not adjusted: the first edge out of the fixed station holds exactly.
+    let e = &graph.edges[0];
+    let v = |id: u64| graph.vertices.iter().find(|v| v.0 == id).unwrap().1;
+    assert_eq!(
+        e.from, graph.fixed[0],
+        "the first constraint leaves the first station"
+    );
+    let [x, y, t] = v(e.to);
+    assert!((x - e.measured[0]).abs() < 1e-9 && (y - e.measured[1]).abs() < 1e-9);
+    assert!(wrap_angle(t - e.measured[2]).abs() < 1e-9);
+    let adjusted = dir.path().join("a.g2o");
+    stopgo()
+        .arg("adjust")
+        .arg("--g2o")
+        .arg(&g)
+        .arg("--out-g2o")
+        .arg(&adjusted)
+        .assert()
+        .success();
+}

@@ -179,6 +179,51 @@ impl Graph {
         }
     }
 
+    /// A problem's poses and relative observations as a graph, vertex k named `ids[k]`;
+    /// its fixed poses become `FIX` lines. Observations that are not relative are left out.
+    pub fn from_problem(ids: &[u32], problem: &Problem) -> Graph {
+        let edges = problem
+            .observations
+            .iter()
+            .filter_map(|o| match o {
+                Observation::Relative {
+                    from,
+                    to,
+                    measured,
+                    information: i,
+                } => Some(Edge {
+                    from: u64::from(ids[*from]),
+                    to: u64::from(ids[*to]),
+                    measured: *measured,
+                    information: [
+                        i[(0, 0)],
+                        i[(0, 1)],
+                        i[(0, 2)],
+                        i[(1, 1)],
+                        i[(1, 2)],
+                        i[(2, 2)],
+                    ],
+                    line: 0,
+                }),
+                _ => None,
+            })
+            .collect();
+        Graph {
+            vertices: ids
+                .iter()
+                .zip(&problem.poses)
+                .map(|(&id, p)| (u64::from(id), *p))
+                .collect(),
+            edges,
+            fixed: ids
+                .iter()
+                .zip(&problem.fixed)
+                .filter(|(_, f)| **f)
+                .map(|(&id, _)| u64::from(id))
+                .collect(),
+        }
+    }
+
     /// The graph as g2o text, with the vertices at `poses` (in vertex order).
     pub fn to_text(&self, poses: &[Xyt]) -> String {
         let mut s = String::new();

@@ -4,6 +4,7 @@ use super::{check_binary_output, finish};
 use crate::Outcome;
 use crate::cli::Context;
 use clap::Args;
+use stopgo::algo::adjust;
 use stopgo::algo::register::{self, PriorSource, Priors, prior};
 use stopgo::io::mcap::topics;
 use stopgo::io::{Input, Output};
@@ -57,6 +58,11 @@ pub struct RegisterArgs {
     /// every rejected pair and hypothesis with why.
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<String>,
+    /// Write the constraints on their own as a g2o pose graph: `EDGE_SE2` with their
+    /// information, `VERTEX_SE2` at the poses chained along them from each block's first
+    /// station (not adjusted), `FIX` on those.
+    #[arg(long, value_name = "FILE.g2o")]
+    pub g2o: Option<String>,
     /// Do not use odometry or GNSS as priors.
     #[arg(long)]
     pub no_prior: bool,
@@ -261,10 +267,19 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
                 _ => String::new(),
             }
         ));
-        network = Some(outcome);
+        network = Some((stations, outcome));
         Ok(products)
     })?;
-    if let (Some(path), Some(outcome)) = (&a.report, &network) {
+    if let (Some(path), Some((stations, outcome))) = (&a.g2o, &network) {
+        let graph = adjust::survey::survey_problem(stations, &outcome.constraints, &[], None)?;
+        let ids: Vec<u32> = stations.iter().map(|s| s.id).collect();
+        let g = stopgo::io::g2o::Graph::from_problem(&ids, &graph.problem);
+        stopgo::io::path::write_file_atomic(
+            std::path::Path::new(path),
+            g.to_text(&graph.problem.poses).as_bytes(),
+        )?;
+    }
+    if let (Some(path), Some((_, outcome))) = (&a.report, &network) {
         let json = serde_json::json!({
             "stations": outcome.stations,
             "blocks": outcome.blocks,

@@ -35,18 +35,35 @@ pub struct SurveyOutcome {
     pub datums: Vec<u32>,
 }
 
-/// Adjusts the stations' poses from the constraints. Initial values come from `initial`
-/// where a station has one, else from chaining constraints from the held station.
+/// A survey as the engine's problem, before it is solved.
+#[derive(Debug, Clone)]
+pub struct SurveyProblem {
+    /// One pose per station (order of `/stations`), the blocks' datums fixed; initial
+    /// values from the survey's poses (block 0) or chained along the constraints.
+    pub problem: Problem,
+    /// The constraints that became observations, by index into the input.
+    pub constraints: Vec<usize>,
+    /// (from, to) pose indices of each observation.
+    pub edges: Vec<(usize, usize)>,
+    /// Each station's block (0: the datum's).
+    pub block: Vec<usize>,
+    /// Each block's datum, a pose index.
+    pub datums: Vec<usize>,
+}
+
+/// The stations and constraints as a problem. Initial values come from `initial` where a
+/// station of the datum's block has one, else from chaining constraints from each block's
+/// datum: `fix` (a station id) or the first station of the largest block.
 ///
 /// # Errors
-/// When a constraint names a station that is not in `stations`, the held station does not
-/// exist, or the engine fails.
-pub fn adjust_survey(
+/// When there are no stations, a constraint names a station that is not in `stations`
+/// or links one to itself, or the held station does not exist.
+pub fn survey_problem(
     stations: &[Station],
     constraints: &[Constraint],
     initial: &[PoseRecord],
-    params: &SurveyParams,
-) -> Result<SurveyOutcome> {
+    fix: Option<u32>,
+) -> Result<SurveyProblem> {
     if stations.is_empty() {
         return Err(Error::Invalid("adjust: the survey has no stations".into()));
     }
@@ -55,8 +72,7 @@ pub fn adjust_survey(
         .enumerate()
         .map(|(k, s)| (s.id, k))
         .collect();
-    let datum = params
-        .fix
+    let datum = fix
         .map(|id| {
             index
                 .get(&id)
@@ -120,11 +136,36 @@ pub fn adjust_survey(
         fixed[d] = true;
         chain_initial_values(&mut poses, &links, &observations, d);
     }
-    let problem = Problem {
-        poses: poses.iter().map(|p| p.unwrap_or([0.0; 3])).collect(),
-        fixed,
-        observations,
-    };
+    Ok(SurveyProblem {
+        problem: Problem {
+            poses: poses.iter().map(|p| p.unwrap_or([0.0; 3])).collect(),
+            fixed,
+            observations,
+        },
+        constraints: used,
+        edges,
+        block,
+        datums,
+    })
+}
+
+/// Adjusts the stations' poses from the constraints ([`survey_problem`], then the engine).
+///
+/// # Errors
+/// As [`survey_problem`], or when the engine fails.
+pub fn adjust_survey(
+    stations: &[Station],
+    constraints: &[Constraint],
+    initial: &[PoseRecord],
+    params: &SurveyParams,
+) -> Result<SurveyOutcome> {
+    let SurveyProblem {
+        problem,
+        constraints: used,
+        edges,
+        block,
+        datums,
+    } = survey_problem(stations, constraints, initial, params.fix)?;
     let outcome = solve(&problem, &params.adjust)?;
     let kept: Vec<(usize, usize)> = edges
         .iter()
