@@ -192,17 +192,7 @@ fn best_agreement(
                 }
             }
         }
-        // Agreeing with q is not agreeing with each other: a loose prediction (odometry)
-        // agrees with a precise right one and a precise wrong one alike. Members must
-        // agree with the pose the set gives together, which the precise ones dominate.
-        let mut members: Vec<usize> = per_partner.values().copied().collect();
-        if members.len() > 2 {
-            let chosen: Vec<&Prediction> = members.iter().map(|&m| &preds[m]).collect();
-            let (pose, cov) = combine(&chosen);
-            members.retain(|&m| {
-                m == k || disagreement(&preds[m].pose, &preds[m].covariance, &pose, &cov) <= gate
-            });
-        }
+        let members: Vec<usize> = per_partner.values().copied().collect();
         let weight: f64 = members
             .iter()
             .map(|&m| hyps[preds[m].hypothesis].weight)
