@@ -139,7 +139,7 @@ out/%/report.html out/%/report.json out/%/report.md: $$(COMPARE_IN_$$*) out/%/ad
 	  --report out/$*/report.html --json out/$*/report.json --markdown out/$*/report.md
 
 # Intel scored with Kümmerle et al.'s ground-truth relations; their clock is the corrected
-# log's plus this offset (../shared/data/README.md).
+# log's plus this offset (sample-data/README.md, `real/relations/intel.relations`).
 INTEL_RELATIONS_OFFSET := 976052857.337
 
 out/intel/relations.md out/intel/relations.json: out/intel/adjusted.mcap sample-data/real/relations/intel.relations

@@ -3,8 +3,10 @@
 //! binary from `simulate` to `adjust`, scored against the simulator's truth.
 
 use crate::util::{finishes, repo, stopgo};
+use nalgebra::Point2;
+use stopgo::algo::register::features_match::rigid_fit;
 use stopgo::io::mcap::{SurveyFile, topics};
-use stopgo::model::{PoseRecord, wrap_angle};
+use stopgo::model::{Pose2, PoseRecord, wrap_angle};
 
 /// What a survey's adjusted poses make of the truth.
 #[derive(Debug)]
@@ -61,17 +63,15 @@ fn survey(simulate: &[&str], ingest: &[&str]) -> Score {
         p.block != 0 || s["support"].as_u64() < Some(2) || s["ambiguous"] == true
     };
     let block0: Vec<usize> = (0..poses.len()).filter(|&k| poses[k].block == 0).collect();
-    let (rotation, shift) = rigid_fit(&block0, &poses, &truth);
-    let (sr, cr) = rotation.sin_cos();
+    let fit = onto_truth(&block0, &poses, &truth);
     let errors: Vec<(f64, f64)> = poses
         .iter()
         .zip(&truth)
         .map(|(p, t)| {
-            let x = cr * p.x - sr * p.y + shift[0];
-            let y = sr * p.x + cr * p.y + shift[1];
+            let q = fit * p.pose();
             (
-                (x - t[0]).hypot(y - t[1]),
-                wrap_angle(p.theta + rotation - t[2]).abs().to_degrees(),
+                (q.translation.x - t[0]).hypot(q.translation.y - t[1]),
+                wrap_angle(q.rotation.angle() - t[2]).abs().to_degrees(),
             )
         })
         .collect();
@@ -95,38 +95,25 @@ fn survey(simulate: &[&str], ingest: &[&str]) -> Score {
     }
 }
 
-/// The rotation and shift that carry the stations `use_` of `poses` onto the truth in the
-/// least-squares sense (2D Procrustes), refitted once without the stations more than
-/// 5 cm off, so that one station placed wrong does not drag the others.
-fn rigid_fit(use_: &[usize], poses: &[PoseRecord], truth: &[[f64; 3]]) -> (f64, [f64; 2]) {
-    let fit = |idx: &[usize]| {
-        let n = idx.len() as f64;
-        let mean = |f: &dyn Fn(usize) -> f64| idx.iter().map(|&k| f(k)).sum::<f64>() / n;
-        let (px, py) = (mean(&|k| poses[k].x), mean(&|k| poses[k].y));
-        let (tx, ty) = (mean(&|k| truth[k][0]), mean(&|k| truth[k][1]));
-        let (mut dot, mut cross) = (0.0, 0.0);
-        for &k in idx {
-            let (ax, ay) = (poses[k].x - px, poses[k].y - py);
-            let (bx, by) = (truth[k][0] - tx, truth[k][1] - ty);
-            dot += ax * bx + ay * by;
-            cross += ax * by - ay * bx;
-        }
-        let r = cross.atan2(dot);
-        let (s, c) = r.sin_cos();
-        (r, [tx - (c * px - s * py), ty - (s * px + c * py)])
-    };
-    let (r, t) = fit(use_);
-    let (s, c) = r.sin_cos();
-    let kept: Vec<usize> = use_
+/// The rigid transform that carries the stations `use_` of `poses` onto the truth in the
+/// least-squares sense, refitted once without the stations more than 5 cm off, so that
+/// one station placed wrong does not drag the others.
+fn onto_truth(use_: &[usize], poses: &[PoseRecord], truth: &[[f64; 3]]) -> Pose2 {
+    let at = |k: usize| Point2::new(poses[k].x, poses[k].y);
+    let truth_at = |k: usize| Point2::new(truth[k][0], truth[k][1]);
+    let new: Vec<Point2<f64>> = use_.iter().map(|&k| at(k)).collect();
+    let reference: Vec<Point2<f64>> = use_.iter().map(|&k| truth_at(k)).collect();
+    let fit = |w: &[f64]| rigid_fit(&reference, &new, w).expect("two stations to fit");
+    let first = fit(&vec![1.0; use_.len()]);
+    let kept: Vec<f64> = use_
         .iter()
-        .copied()
-        .filter(|&k| {
-            let x = c * poses[k].x - s * poses[k].y + t[0];
-            let y = s * poses[k].x + c * poses[k].y + t[1];
-            (x - truth[k][0]).hypot(y - truth[k][1]) < 0.05
-        })
+        .map(|&k| f64::from(u8::from((first * at(k) - truth_at(k)).norm() < 0.05)))
         .collect();
-    if kept.len() >= 2 { fit(&kept) } else { (r, t) }
+    if kept.iter().sum::<f64>() >= 2.0 {
+        fit(&kept)
+    } else {
+        first
+    }
 }
 
 /// A generated floor plan (rotated, rooms behind thick walls with doors, furniture, a

@@ -2,7 +2,7 @@
 //! between two scans, the error of the estimated relative pose, δ* ⊖ δ; reported as the
 //! mean and standard deviation of its translation (m) and rotation (deg) over the
 //! relations whose two scans are stations of the survey — the figures the SLAM benchmark
-//! tables give (Cartographer on Intel: 0.0229 ± 0.0239 m, 0.453 ± 1.335°).
+//! tables give (Cartographer on Intel: 0.0229 m, 0.453°).
 
 use crate::io::relations::Relation;
 use crate::model::{Pose2, pose2, wrap_angle};
