@@ -7,7 +7,7 @@ BIN := target/release/stopgo
 DEBS := libproj-dev libgdal-dev pkg-config clang gdal-bin proj-bin python3-venv
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study
+.PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study fuzz
 
 ## Install the Debian packages stopgo links against (when missing), then build.
 setup: setup-deps build
@@ -42,6 +42,34 @@ lint: setup-deps
 
 bench: setup-deps
 	$(CARGO) bench --bench bench
+
+# ---- fuzzing: every reader under libFuzzer (nightly toolchain; cargo-fuzz built on first use) ----
+
+FUZZ_TARGETS := logs mcap geojson tables g2o
+FUZZ_SECONDS ?= 60
+# The seeds: the head of each sample file a target reads (libFuzzer works on small inputs).
+FUZZ_SEEDS_logs := sample-data/yard/raw/laser.clf sample-data/yard/raw/laser.scip \
+	sample-data/yard/raw/gnss-scanner.nmea sample-data/yard/raw/control.gsi \
+	sample-data/yard/raw/control.csv sample-data/real/nmea/nmea-rtk.log \
+	sample-data/real/rosbag/laser_scan_matcher_demo.bag sample-data/real/carmen/aces-corrected.log.gz
+FUZZ_SEEDS_mcap := tests/fixtures/tiny.mcap
+FUZZ_SEEDS_geojson := sample-data/yard/world.geojson sample-data/yard/raw/perimeter.geojson
+FUZZ_SEEDS_tables := sample-data/yard/stations.csv sample-data/real/relations/intel.relations
+FUZZ_SEEDS_g2o := sample-data/real/g2o/input_INTEL.g2o
+
+# One target: its seeds refreshed, then FUZZ_SECONDS of libFuzzer on its corpus.
+define fuzz_one
+	@mkdir -p target/fuzz-seeds/$(1) target/fuzz-corpus/$(1)
+	@for f in $(FUZZ_SEEDS_$(1)); do head -c 65536 $$f > target/fuzz-seeds/$(1)/$$(basename $$f); done
+	$(CARGO) +nightly fuzz run $(1) target/fuzz-corpus/$(1) target/fuzz-seeds/$(1) -- \
+	  -max_total_time=$(FUZZ_SECONDS) -timeout=20 -rss_limit_mb=4096 -max_len=65536 -print_final_stats=1
+
+endef
+
+## Fuzz each reader for FUZZ_SECONDS s; a crash stops with its input under fuzz/artifacts/.
+fuzz: setup-deps
+	@command -v cargo-fuzz >/dev/null || $(CARGO) install cargo-fuzz --locked
+	$(foreach t,$(FUZZ_TARGETS),$(call fuzz_one,$(t)))
 
 ## Seed 000's Fig. 17 redone: the yard for arms of 3 … 0.5 m, ARM_STUDY_SEEDS seeds each.
 arm-study: setup-deps

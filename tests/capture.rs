@@ -307,12 +307,47 @@ fn a_killed_recording_keeps_all_but_its_last_second() {
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
+        // The recording's own messages pace the test, not the machine's speed.
+        let (tx, lines) = std::sync::mpsc::channel::<String>();
+        let stderr = child.stderr.take().unwrap();
+        let reader = std::thread::spawn(move || {
+            use std::io::BufRead;
+            let mut all = String::new();
+            for line in std::io::BufReader::new(stderr)
+                .lines()
+                .map_while(Result::ok)
+            {
+                all.push_str(&line);
+                all.push('\n');
+                let _ = tx.send(line);
+            }
+            all
+        });
+        let wait_for = |prefix: &str| -> String {
+            loop {
+                let line = lines
+                    .recv_timeout(Duration::from_secs(60))
+                    .unwrap_or_else(|_| panic!("{signal}: no line starting `{prefix}`"));
+                if line.starts_with(prefix) {
+                    return line;
+                }
+            }
+        };
         let mut stdin = child.stdin.take().unwrap();
         use std::io::Write;
-        std::thread::sleep(Duration::from_millis(1500));
+        wait_for("recording");
         writeln!(stdin, "tree by the gate").unwrap();
+        wait_for("station tree by the gate: started");
         std::thread::sleep(Duration::from_millis(1200));
         writeln!(stdin).unwrap();
+        let ended = wait_for("station tree by the gate: ");
+        let scans_said: u32 = ended
+            .trim_start_matches("station tree by the gate: ")
+            .split(' ')
+            .next()
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("{signal}: `{ended}`"));
+        // Recorded after the station: what a kill may lose at most is the last second.
         std::thread::sleep(Duration::from_millis(1500));
         let killed_ns = stopgo::capture::port::now_ns();
         Command::new("kill")
@@ -321,15 +356,14 @@ fn a_killed_recording_keeps_all_but_its_last_second() {
             .unwrap();
         let t = Instant::now();
         let status = child.wait().unwrap();
+        let said = reader.join().unwrap();
         assert!(t.elapsed() < Duration::from_secs(10));
         let file = read(&out);
         let markers: Vec<Station> = file.decode(topics::STATIONS).unwrap();
         assert_eq!(markers.len(), 1, "{signal}");
         assert_eq!(markers[0].name, "tree by the gate");
-        assert!(
-            markers[0].scans_fused >= 20,
-            "40 scans/s for about a second"
-        );
+        assert_eq!(markers[0].scans_fused, scans_said, "{said}");
+        assert!(scans_said > 0, "{said}");
         let scans: Vec<Scan> = file.decode(topics::SCAN).unwrap();
         let last = scans.last().unwrap().stamp_ns;
         if signal == "-KILL" {
@@ -340,7 +374,13 @@ fn a_killed_recording_keeps_all_but_its_last_second() {
                 (killed_ns - last) as f64 / 1e9
             );
         } else {
-            assert_eq!(status.code(), Some(0));
+            // Exit 3 only when a device dropped out during the run (a loaded machine can
+            // starve the emulator), and then the recording says so.
+            match status.code() {
+                Some(0) => {}
+                Some(3) => assert!(said.contains(" lost ("), "{said}"),
+                other => panic!("{signal}: exit {other:?}: {said}"),
+            }
             assert!(file.truncated.is_none(), "{:?}", file.truncated);
             validate_file(&file);
         }

@@ -317,15 +317,15 @@ fn outputs_that_would_overwrite_the_input_or_each_other_are_refused() {
         args
     };
     let cases: Vec<(Vec<std::ffi::OsString>, &str)> = vec![
-        (from_survey(&[("--png", &survey)]), "overwrite an input"),
-        (from_survey(&[("--html", &survey)]), "overwrite an input"),
+        (from_survey(&[("--png", &survey)]), "overwrite the input"),
+        (from_survey(&[("--html", &survey)]), "overwrite the input"),
         (from_survey(&[("--png", &out)]), "two outputs"),
         (
             from_survey(&[("--png", &png), ("--html", &png)]),
             "two outputs",
         ),
-        (exploring(&[("--png", &world)]), "overwrite an input"),
-        (exploring(&[("--html", &world)]), "overwrite an input"),
+        (exploring(&[("--png", &world)]), "overwrite the input"),
+        (exploring(&[("--html", &world)]), "overwrite the input"),
     ];
     for (args, message) in cases {
         stopgo()
@@ -354,14 +354,16 @@ fn parameters_out_of_range_are_refused_naming_the_flag() {
     let survey = dir.path().join("survey.mcap");
     std::fs::write(&survey, corridor_survey(|_| true, true)).unwrap();
     let out = dir.path().join("next.geojson");
-    for (flag, value) in [
-        ("--radius", "inf"),
-        ("--radius", "11"),
-        ("--d-gap", "NaN"),
-        ("--d-gap", "2"),
-        ("--resolution", "inf"),
-        ("--candidates", "0"),
-        ("--v-counter", "0"),
+    // Not a finite number of the right sign: a usage error (2); finite but beyond what
+    // the planner can use: an error of the run (1). Both name the flag.
+    for (flag, value, code) in [
+        ("--radius", "inf", 2),
+        ("--radius", "11", 1),
+        ("--d-gap", "NaN", 2),
+        ("--d-gap", "2", 1),
+        ("--resolution", "inf", 2),
+        ("--candidates", "0", 1),
+        ("--v-counter", "0", 1),
     ] {
         stopgo()
             .arg("plan")
@@ -371,7 +373,7 @@ fn parameters_out_of_range_are_refused_naming_the_flag() {
             .arg(format!("{flag}={value}"))
             .timeout(std::time::Duration::from_secs(60))
             .assert()
-            .code(1)
+            .code(code)
             .stderr(predicates::str::contains(flag));
     }
     assert!(!out.exists());

@@ -417,12 +417,13 @@ fn yard_without_prior_by_global_search() {
 /// A search window that is no window, or one the search cannot cover, is refused by name.
 #[test]
 fn register_refuses_an_empty_or_endless_search_window() {
-    for (flag, value) in [
-        ("--window", "0"),
-        ("--window", "inf"),
-        ("--window", "1e12"),
-        ("--window-angle", "-5"),
-        ("--window-angle", "NaN"),
+    // Not a positive finite number: a usage error (2); finite but endless: the search's.
+    for (flag, value, code, says) in [
+        ("--window", "0", 2, "expected a finite number > 0"),
+        ("--window", "inf", 2, "expected a finite number > 0"),
+        ("--window", "1e12", 1, "global search:"),
+        ("--window-angle", "-5", 2, "expected a finite number > 0"),
+        ("--window-angle", "NaN", 2, "expected a finite number > 0"),
     ] {
         stopgo()
             .args([
@@ -433,8 +434,8 @@ fn register_refuses_an_empty_or_endless_search_window() {
                 "out.mcap",
             ])
             .assert()
-            .code(1)
-            .stderr(predicates::str::contains("global search:"))
+            .code(code)
+            .stderr(predicates::str::contains(says))
             .stderr(predicates::str::contains(flag));
     }
 }

@@ -64,12 +64,24 @@ impl Error {
             path: path.into(),
             line,
             expected: expected.into(),
-            found: found.into(),
+            found: shortened(&found.into()),
         }
     }
 
     /// Whether this is a closed pipe on output, which a Unix tool treats as success.
     pub fn is_broken_pipe(&self) -> bool {
         matches!(self, Error::Io { source, .. } if source.kind() == std::io::ErrorKind::BrokenPipe)
+    }
+}
+
+/// How much of an offending line an error quotes: enough to recognise it, never a whole
+/// megabyte line on a terminal.
+const QUOTED_CHARS: usize = 80;
+
+/// `text` cut to [`QUOTED_CHARS`] characters, with `…` where it was cut.
+pub fn shortened(text: &str) -> String {
+    match text.char_indices().nth(QUOTED_CHARS) {
+        None => text.to_string(),
+        Some((cut, _)) => format!("{}…", &text[..cut]),
     }
 }

@@ -3,7 +3,7 @@
 
 use crate::error::{Error, Result};
 use crate::io::mcap::{PROVENANCE, Record, SURVEY_METADATA, SurveyFile, SurveyWriter, topics};
-use crate::io::{Input, Output};
+use crate::io::{Files, Input, Output};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -169,18 +169,19 @@ fn provenance_record(spec: &StageSpec) -> BTreeMap<String, String> {
 }
 
 /// Runs a stage on a survey file: reads `input`, calls `stage`, writes `output` atomically.
+/// `side` declares the other files the stage reads and writes (reports, parameter files),
+/// checked with `input` and `output` before anything is read.
 ///
 /// # Errors
-/// Whatever reading, the stage or writing returns; nothing is written then.
+/// Whatever the check, reading, the stage or writing returns; nothing is written then.
 pub fn run_stage(
     input: &Input,
     output: &Output,
+    side: Files,
     mut spec: StageSpec,
     stage: impl FnOnce(&SurveyFile) -> Result<Products>,
 ) -> Result<StageReport> {
-    if let Input::Path(p) = input {
-        output.check_not_input(&[p.as_path()])?;
-    }
+    side.reads_input(input).writes(output).check()?;
     let survey = SurveyFile::read(input)?;
     if spec.inputs.is_empty() {
         spec.inputs = vec![input.name()];

@@ -130,3 +130,118 @@ pub enum Command {
     /// Write man pages for stopgo and every subcommand into a directory.
     Man(crate::cmd::completions::ManArgs),
 }
+
+/// The range a numeric option accepts: clap refuses anything else (NaN, infinities,
+/// negative sigmas, probabilities above 1) as a usage error before a stage runs, so no
+/// algorithm meets a number it was not written for.
+#[derive(Clone, Copy, Debug)]
+pub struct Bounds {
+    min: f64,
+    max: f64,
+    /// Whether `min` itself is refused.
+    min_open: bool,
+    /// Whether `max` itself is refused.
+    max_open: bool,
+}
+
+/// Any finite number.
+pub const FINITE: Bounds = Bounds::closed(f64::MIN, f64::MAX);
+/// A finite number > 0.
+pub const POSITIVE: Bounds = Bounds::above(0.0, f64::MAX);
+/// A finite number ≥ 0.
+pub const NON_NEGATIVE: Bounds = Bounds::closed(0.0, f64::MAX);
+/// A probability or share, 0 … 1.
+pub const PROBABILITY: Bounds = Bounds::closed(0.0, 1.0);
+/// A probability strictly between 0 and 1 (a test level, a sensor model's odds).
+pub const OPEN_PROBABILITY: Bounds = Bounds::open(0.0, 1.0);
+
+impl Bounds {
+    /// `min` ≤ x ≤ `max`.
+    pub const fn closed(min: f64, max: f64) -> Self {
+        Bounds {
+            min,
+            max,
+            min_open: false,
+            max_open: false,
+        }
+    }
+
+    /// `min` < x ≤ `max`.
+    pub const fn above(min: f64, max: f64) -> Self {
+        Bounds {
+            min,
+            max,
+            min_open: true,
+            max_open: false,
+        }
+    }
+
+    /// `min` < x < `max`.
+    pub const fn open(min: f64, max: f64) -> Self {
+        Bounds {
+            min,
+            max,
+            min_open: true,
+            max_open: true,
+        }
+    }
+
+    fn describe(&self) -> String {
+        let lower = match (self.min_open, self.min == f64::MIN) {
+            (_, true) => String::new(),
+            (true, false) => format!(" > {}", self.min),
+            (false, false) => format!(" ≥ {}", self.min),
+        };
+        let joint = if lower.is_empty() { "" } else { " and" };
+        let upper = match (self.max_open, self.max == f64::MAX) {
+            (_, true) => String::new(),
+            (true, false) => format!("{joint} < {}", self.max),
+            (false, false) => format!("{joint} ≤ {}", self.max),
+        };
+        format!("a finite number{lower}{upper}")
+    }
+
+    /// The number in `text`, or what was expected.
+    pub fn parse(&self, text: &str) -> Result<f64, String> {
+        let v: f64 = text
+            .trim()
+            .parse()
+            .map_err(|_| format!("expected {}", self.describe()))?;
+        let above_min = if self.min_open {
+            v > self.min
+        } else {
+            v >= self.min
+        };
+        let below_max = if self.max_open {
+            v < self.max
+        } else {
+            v <= self.max
+        };
+        if v.is_finite() && above_min && below_max {
+            Ok(v)
+        } else {
+            Err(format!("expected {}", self.describe()))
+        }
+    }
+}
+
+impl clap::builder::TypedValueParser for Bounds {
+    type Value = f64;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<f64, clap::Error> {
+        let text = value.to_string_lossy();
+        self.parse(&text).map_err(|why| {
+            let name = arg.map(|a| a.to_string()).unwrap_or_default();
+            clap::Error::raw(
+                clap::error::ErrorKind::InvalidValue,
+                format!("invalid value '{text}' for '{name}': {why}\n"),
+            )
+            .with_cmd(cmd)
+        })
+    }
+}

@@ -17,6 +17,10 @@ pub enum Outcome {
 
 fn main() -> ExitCode {
     let cli = cli::Cli::parse();
+    // Before any output exists: an interrupt then removes the temporaries of this run.
+    if let Err(e) = stopgo::io::path::install_interrupt_handler() {
+        eprintln!("warning: {e}");
+    }
     let ctx = cli::Context::from(&cli.global);
     if let Some(n) = cli.global.threads {
         // Only fails if a pool exists already, which cannot happen this early.

@@ -17,7 +17,7 @@
 //!   `rtk-float`, `rtk-fixed`) or a GGA indicator digit; the σ (m, east/north/up) give a
 //!   diagonal covariance, else it is unknown.
 
-use super::text::excerpt;
+use super::text::{Recovery, excerpt};
 use crate::error::{Error, Result};
 use crate::model::gnss::covariance_type;
 use crate::model::time::from_seconds;
@@ -46,12 +46,15 @@ impl Columns {
 /// A data row: its line number and fields.
 type Row<'a> = (u64, Vec<&'a str>);
 
-/// Data rows of a CSV text: (line, fields) after the header, plus the header.
+/// Data rows of a CSV text: (line, fields) after the header, plus the header. A row with
+/// another number of fields than the header stops the read or, lenient, is skipped.
 fn rows<'a>(
-    name: &str,
+    recovery: &mut Recovery,
     lines: impl IntoIterator<Item = (u64, &'a str)>,
     required: &[&str],
 ) -> Result<(Columns, Vec<Row<'a>>)> {
+    let name = recovery.name().to_string();
+    let name = name.as_str();
     let mut header = None;
     let mut out = Vec::new();
     for (line, text) in lines {
@@ -78,15 +81,16 @@ fn rows<'a>(
                 header = Some(cols);
             }
             Some(cols) => {
-                if fields.len() != cols.names.len() {
-                    return Err(Error::parse(
-                        name,
+                if fields.len() == cols.names.len() {
+                    out.push((line, fields));
+                } else {
+                    recovery.bad(
                         line,
-                        format!("{} fields as in the header", cols.names.len()),
-                        format!("{} in {}", fields.len(), excerpt(t)),
-                    ));
+                        "CSV rows with another number of fields than the header",
+                        &format!("{} fields as in the header", cols.names.len()),
+                        &format!("{} in {}", fields.len(), excerpt(t)),
+                    )?;
                 }
-                out.push((line, fields));
             }
         }
     }
@@ -100,6 +104,47 @@ fn number(name: &str, line: u64, fields: &[&str], i: usize, what: &str) -> Resul
         .ok()
         .filter(|v| v.is_finite())
         .ok_or_else(|| Error::parse(name, line, what, format!("'{}'", fields[i])))
+}
+
+/// A coordinate: a number within [`COORDINATE_LIMIT`](crate::io::world::COORDINATE_LIMIT).
+fn coordinate(name: &str, line: u64, fields: &[&str], i: usize, what: &str) -> Result<f64> {
+    let limit = crate::io::world::COORDINATE_LIMIT;
+    number(name, line, fields, i, what).and_then(|v| {
+        if v.abs() <= limit {
+            Ok(v)
+        } else {
+            Err(Error::parse(
+                name,
+                line,
+                format!("{what} within ±{limit:e}"),
+                fields[i],
+            ))
+        }
+    })
+}
+
+/// Converts each row with `convert`: a row that does not convert stops the read (strict)
+/// or is skipped and counted under `reason` (lenient).
+fn each_row<'a, T>(
+    recovery: &mut Recovery,
+    rows: &[Row<'a>],
+    reason: &str,
+    mut convert: impl FnMut(&Row<'a>) -> Result<T>,
+) -> Result<Vec<T>> {
+    let mut out = Vec::with_capacity(rows.len());
+    for row in rows {
+        match convert(row) {
+            Ok(v) => out.push(v),
+            Err(Error::Parse {
+                line,
+                expected,
+                found,
+                ..
+            }) => recovery.bad(line, reason, &expected, &found)?,
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(out)
 }
 
 fn optional(
@@ -117,27 +162,27 @@ fn optional(
 
 /// Reads control points.
 pub fn read_control_points<'a>(
-    name: &str,
+    recovery: &mut Recovery,
     lines: impl IntoIterator<Item = (u64, &'a str)>,
 ) -> Result<Vec<ControlPoint>> {
-    let (cols, rows) = rows(name, lines, &["id", "x", "y"])?;
+    let (cols, rows) = rows(recovery, lines, &["id", "x", "y"])?;
+    let name = recovery.name().to_string();
+    let name = name.as_str();
     let [id, x, y] = ["id", "x", "y"].map(|c| cols.index(c).unwrap_or_default());
     let [z, sx, sy, sz, code] =
         ["z", "sigma_x", "sigma_y", "sigma_z", "code"].map(|c| cols.index(c));
-    rows.iter()
-        .map(|(line, f)| {
-            Ok(ControlPoint {
-                id: f[id].to_string(),
-                x: number(name, *line, f, x, "x, m")?,
-                y: number(name, *line, f, y, "y, m")?,
-                z: optional(name, *line, f, z, "z, m")?,
-                sigma_x: optional(name, *line, f, sx, "sigma_x, m")?.unwrap_or(0.0),
-                sigma_y: optional(name, *line, f, sy, "sigma_y, m")?.unwrap_or(0.0),
-                sigma_z: optional(name, *line, f, sz, "sigma_z, m")?,
-                code: code.map(|c| f[c].to_string()).unwrap_or_default(),
-            })
+    each_row(recovery, &rows, "malformed control points", |(line, f)| {
+        Ok(ControlPoint {
+            id: f[id].to_string(),
+            x: coordinate(name, *line, f, x, "x, m")?,
+            y: coordinate(name, *line, f, y, "y, m")?,
+            z: optional(name, *line, f, z, "z, m")?,
+            sigma_x: optional(name, *line, f, sx, "sigma_x, m")?.unwrap_or(0.0),
+            sigma_y: optional(name, *line, f, sy, "sigma_y, m")?.unwrap_or(0.0),
+            sigma_z: optional(name, *line, f, sz, "sigma_z, m")?,
+            code: code.map(|c| f[c].to_string()).unwrap_or_default(),
         })
-        .collect()
+    })
 }
 
 /// Writes control points with every column, so [`read_control_points`] reads them back.
@@ -165,14 +210,14 @@ pub fn read_perimeters<'a>(
     name: &str,
     lines: impl IntoIterator<Item = (u64, &'a str)>,
 ) -> Result<Vec<Perimeter>> {
-    let (cols, rows) = rows(name, lines, &["id", "x", "y"])?;
+    let (cols, rows) = rows(&mut Recovery::new(name, false), lines, &["id", "x", "y"])?;
     let [id, x, y] = ["id", "x", "y"].map(|c| cols.index(c).unwrap_or_default());
     let z = cols.index("z");
     let mut out: Vec<Perimeter> = Vec::new();
     for (line, f) in &rows {
         let v = [
-            number(name, *line, f, x, "x, m")?,
-            number(name, *line, f, y, "y, m")?,
+            coordinate(name, *line, f, x, "x, m")?,
+            coordinate(name, *line, f, y, "y, m")?,
             optional(name, *line, f, z, "z, m")?.unwrap_or(0.0),
         ];
         match out.last_mut() {
@@ -198,26 +243,32 @@ pub fn read_geojson_perimeters(name: &str, text: &str) -> Result<Vec<Perimeter>>
         .map_err(|e| Error::file(name, format!("not GeoJSON: {e}")))?;
     let mut out = Vec::new();
     let mut add = |id: String, g: &geojson::Geometry| -> Result<()> {
-        let to3 = |p: &geojson::Position| {
-            let s = p.as_slice();
-            [s[0], s[1], s.get(2).copied().unwrap_or(0.0)]
+        let vertices = |coords: &[geojson::Position]| -> Result<Vec<[f64; 3]>> {
+            coords
+                .iter()
+                .map(|p| crate::io::world::position(name, &id, p))
+                .collect()
         };
         match &g.value {
             geojson::GeometryValue::Polygon { coordinates: rings } => {
                 let ring = rings
                     .first()
                     .ok_or_else(|| Error::file(name, format!("{id}: a polygon without rings")))?;
+                let vertices = vertices(ring)?;
                 out.push(Perimeter {
                     id,
-                    vertices: ring.iter().map(to3).collect(),
+                    vertices,
                     closed: true,
                 });
             }
-            geojson::GeometryValue::LineString { coordinates: line } => out.push(Perimeter {
-                id,
-                vertices: line.iter().map(to3).collect(),
-                closed: false,
-            }),
+            geojson::GeometryValue::LineString { coordinates: line } => {
+                let vertices = vertices(line)?;
+                out.push(Perimeter {
+                    id,
+                    vertices,
+                    closed: false,
+                })
+            }
             other => {
                 return Err(Error::file(
                     name,
@@ -263,11 +314,13 @@ pub fn read_geojson_perimeters(name: &str, text: &str) -> Result<Vec<Perimeter>>
 
 /// Reads scans, wide or long form (see the module doc); `frame_id` names their frame.
 pub fn read_scans<'a>(
-    name: &str,
+    recovery: &mut Recovery,
     lines: impl IntoIterator<Item = (u64, &'a str)>,
     frame_id: &str,
 ) -> Result<Vec<Scan>> {
-    let (cols, rows) = rows(name, lines, &["time"])?;
+    let (cols, rows) = rows(recovery, lines, &["time"])?;
+    let name = recovery.name().to_string();
+    let name = name.as_str();
     let scan = |stamp_ns,
                 start_angle,
                 angle_step,
@@ -288,7 +341,7 @@ pub fn read_scans<'a>(
     if let (Some(angle), Some(range)) = (cols.index("angle"), cols.index("range")) {
         // Long form: (time, first angle, step, ranges) per scan.
         let mut out: Vec<(f64, f64, Option<f64>, Vec<f32>)> = Vec::new();
-        for (line, f) in &rows {
+        each_row(recovery, &rows, "malformed scan rows", |(line, f)| {
             let t = number(name, *line, f, time, "time, s")?;
             let a = number(name, *line, f, angle, "angle, rad")?;
             let r = number(name, *line, f, range, "range, m")? as f32;
@@ -308,7 +361,8 @@ pub fn read_scans<'a>(
                 }
                 _ => out.push((t, a, None, vec![r])),
             }
-        }
+            Ok(())
+        })?;
         return Ok(out
             .into_iter()
             .map(|(t, a, step, ranges)| {
@@ -327,22 +381,20 @@ pub fn read_scans<'a>(
         .map_while(|i| cols.index(&format!("range_{i}")))
         .collect();
     let [min, max] = ["range_min", "range_max"].map(|c| cols.index(c));
-    rows.iter()
-        .map(|(line, f)| {
-            let ranges = beams
-                .iter()
-                .map(|&i| number(name, *line, f, i, "range, m").map(|r| r as f32))
-                .collect::<Result<Vec<f32>>>()?;
-            Ok(scan(
-                from_seconds(number(name, *line, f, time, "time, s")?),
-                number(name, *line, f, start, "start_angle, rad")?,
-                number(name, *line, f, step, "angle_step, rad")?,
-                ranges,
-                optional(name, *line, f, min, "range_min, m")?.map(|v| v as f32),
-                optional(name, *line, f, max, "range_max, m")?.map(|v| v as f32),
-            ))
-        })
-        .collect()
+    each_row(recovery, &rows, "malformed scan rows", |(line, f)| {
+        let ranges = beams
+            .iter()
+            .map(|&i| number(name, *line, f, i, "range, m").map(|r| r as f32))
+            .collect::<Result<Vec<f32>>>()?;
+        Ok(scan(
+            from_seconds(number(name, *line, f, time, "time, s")?),
+            number(name, *line, f, start, "start_angle, rad")?,
+            number(name, *line, f, step, "angle_step, rad")?,
+            ranges,
+            optional(name, *line, f, min, "range_min, m")?.map(|v| v as f32),
+            optional(name, *line, f, max, "range_max, m")?.map(|v| v as f32),
+        ))
+    })
 }
 
 /// A fix quality by name or GGA indicator digit.
@@ -355,46 +407,46 @@ fn quality(s: &str) -> Option<FixQuality> {
 
 /// Reads fixes of the antenna `antenna` (see the module doc).
 pub fn read_fixes<'a>(
-    name: &str,
+    recovery: &mut Recovery,
     lines: impl IntoIterator<Item = (u64, &'a str)>,
     antenna: &str,
 ) -> Result<Vec<GnssFix>> {
     let required = ["time", "latitude", "longitude", "height", "quality"];
-    let (cols, rows) = rows(name, lines, &required)?;
+    let (cols, rows) = rows(recovery, lines, &required)?;
+    let name = recovery.name().to_string();
+    let name = name.as_str();
     let [t, lat, lon, h, q] = required.map(|c| cols.index(c).unwrap_or_default());
     let sigmas = ["sigma_e", "sigma_n", "sigma_u"].map(|c| cols.index(c));
-    rows.iter()
-        .map(|(line, f)| {
-            let quality = quality(f[q]).ok_or_else(|| {
-                Error::parse(
-                    name,
-                    *line,
-                    "a fix quality (none, single, dgps, rtk-float, rtk-fixed or 0–9)",
-                    format!("'{}'", f[q]),
-                )
-            })?;
-            let mut cov = [0.0; 9];
-            let mut kind = covariance_type::UNKNOWN;
-            let what = ["sigma_e, m", "sigma_n, m", "sigma_u, m"];
-            for (k, col) in sigmas.iter().enumerate() {
-                if let Some(s) = optional(name, *line, f, *col, what[k])? {
-                    cov[4 * k] = s * s;
-                    kind = covariance_type::DIAGONAL_KNOWN;
-                }
+    each_row(recovery, &rows, "malformed fixes", |(line, f)| {
+        let quality = quality(f[q]).ok_or_else(|| {
+            Error::parse(
+                name,
+                *line,
+                "a fix quality (none, single, dgps, rtk-float, rtk-fixed or 0–9)",
+                format!("'{}'", f[q]),
+            )
+        })?;
+        let mut cov = [0.0; 9];
+        let mut kind = covariance_type::UNKNOWN;
+        let what = ["sigma_e, m", "sigma_n, m", "sigma_u, m"];
+        for (k, col) in sigmas.iter().enumerate() {
+            if let Some(s) = optional(name, *line, f, *col, what[k])? {
+                cov[4 * k] = s * s;
+                kind = covariance_type::DIAGONAL_KNOWN;
             }
-            Ok(GnssFix {
-                stamp_ns: from_seconds(number(name, *line, f, t, "time, s")?),
-                antenna: antenna.to_string(),
-                latitude: number(name, *line, f, lat, "latitude, degrees")?,
-                longitude: number(name, *line, f, lon, "longitude, degrees")?,
-                altitude: number(name, *line, f, h, "height, m")?,
-                position_covariance: cov,
-                position_covariance_type: kind,
-                quality,
-                satellites: 0,
-                hdop: None,
-                sentence: "CSV".into(),
-            })
+        }
+        Ok(GnssFix {
+            stamp_ns: from_seconds(number(name, *line, f, t, "time, s")?),
+            antenna: antenna.to_string(),
+            latitude: number(name, *line, f, lat, "latitude, degrees")?,
+            longitude: number(name, *line, f, lon, "longitude, degrees")?,
+            altitude: number(name, *line, f, h, "height, m")?,
+            position_covariance: cov,
+            position_covariance_type: kind,
+            quality,
+            satellites: 0,
+            hdop: None,
+            sentence: "CSV".into(),
         })
-        .collect()
+    })
 }

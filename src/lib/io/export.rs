@@ -7,7 +7,7 @@ use crate::algo::walls::{self, CloudPoint};
 use crate::error::{Error, Result};
 use crate::geo::Projection;
 use crate::io::g2o::Graph;
-use crate::io::path::{temporary_sibling, write_file_atomic};
+use crate::io::path::{Temporary, write_file_atomic};
 use crate::io::raster::crs_wkt;
 use crate::model::pose::ellipse95;
 use crate::model::{Features, PoseRecord};
@@ -66,6 +66,14 @@ pub enum Format {
 }
 
 impl Format {
+    /// Every file an export to `path` writes: a shapefile is four.
+    pub fn files(self, path: &Path) -> Vec<PathBuf> {
+        match self {
+            Format::Shp => shapefile_parts(path).to_vec(),
+            _ => vec![path.to_path_buf()],
+        }
+    }
+
     /// The format an output name's extension stands for.
     pub fn from_path(path: &Path) -> Option<Format> {
         let ext = path.extension()?.to_string_lossy().to_lowercase();
@@ -676,15 +684,10 @@ fn write_dxf(path: &Path, layer: &Layer) -> Result<()> {
             d.add_entity(on("LABELS", EntityType::Text(text)));
         }
     }
-    let tmp = temporary_sibling(path);
-    let result = d
-        .save_file(&tmp)
-        .map_err(|e| Error::file(path.display().to_string(), format!("DXF: {e}")))
-        .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)));
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    let tmp = Temporary::beside(path, None);
+    d.save_file(tmp.path())
+        .map_err(|e| Error::file(path.display().to_string(), format!("DXF: {e}")))?;
+    tmp.commit(path)
 }
 
 /// dBase field names have at most 10 characters (what GDAL truncates to as well).
@@ -711,11 +714,11 @@ fn write_shapefile(path: &Path, layer: &Layer) -> Result<()> {
             _ => builder.add_numeric_field(n, 24, 10),
         };
     }
-    let tmp_base = temporary_sibling(path).with_extension("shp");
-    let tmp = shapefile_parts(&tmp_base);
+    let tmp_base = Temporary::beside(path, Some("shp"));
+    let tmp = shapefile_parts(tmp_base.path()).map(Temporary::at);
     let result = (|| -> Result<()> {
-        let mut w =
-            shapefile::Writer::from_path(&tmp_base, builder).map_err(|e| fail(e.to_string()))?;
+        let mut w = shapefile::Writer::from_path(tmp_base.path(), builder)
+            .map_err(|e| fail(e.to_string()))?;
         for f in &layer.features {
             let mut record = Record::default();
             for (name, v) in layer.fields.iter().zip(&f.attributes) {
@@ -743,25 +746,20 @@ fn write_shapefile(path: &Path, layer: &Layer) -> Result<()> {
         }
         drop(w);
         if let Some(wkt) = &prj {
-            write_file_atomic(&tmp[3], wkt.as_bytes())?;
-        }
-        let finals = shapefile_parts(path);
-        for (t, f) in tmp.iter().zip(&finals) {
-            if t.exists() {
-                std::fs::rename(t, f).map_err(|e| Error::io(f, e))?;
-            } else {
-                // A stale .prj of an earlier run in another CRS would mislabel the file.
-                let _ = std::fs::remove_file(f);
-            }
+            write_file_atomic(tmp[3].path(), wkt.as_bytes())?;
         }
         Ok(())
     })();
-    if result.is_err() {
-        for t in &tmp {
-            let _ = std::fs::remove_file(t);
+    result?;
+    for (t, f) in tmp.into_iter().zip(&shapefile_parts(path)) {
+        if t.path().exists() {
+            t.commit(f)?;
+        } else {
+            // A stale .prj of an earlier run in another CRS would mislabel the file.
+            let _ = std::fs::remove_file(f);
         }
     }
-    result
+    Ok(())
 }
 
 fn wkt(g: &Geometry) -> String {
@@ -796,10 +794,10 @@ fn write_gpkg(path: &Path, layer: &Layer) -> Result<()> {
         }
         None => OGRwkbGeometryType::wkbPoint,
     };
-    let tmp = temporary_sibling(path).with_extension("gpkg");
+    let tmp = Temporary::beside(path, Some("gpkg"));
     let result = (|| -> Result<()> {
         let driver = gdal::DriverManager::get_driver_by_name("GPKG").map_err(fail)?;
-        let mut ds = driver.create_vector_only(&tmp).map_err(fail)?;
+        let mut ds = driver.create_vector_only(tmp.path()).map_err(fail)?;
         let lyr = ds
             .create_layer(LayerOptions {
                 name: layer.kind.name(),
@@ -838,13 +836,10 @@ fn write_gpkg(path: &Path, layer: &Layer) -> Result<()> {
             }
             feature.create(&lyr).map_err(fail)?;
         }
-        ds.close().map_err(fail)?;
-        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+        ds.close().map_err(fail)
     })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    result?;
+    tmp.commit(path)
 }
 
 #[cfg(test)]

@@ -12,8 +12,8 @@
 //! 7 = 0.0001 ft, 8 = 0.01 mm (international foot, 0.3048 m). Mil (5) is refused: its
 //! resolution varies by instrument.
 
-use super::text::{FieldError, excerpt};
-use crate::error::{Error, Result};
+use super::text::{FieldError, Recovery, excerpt};
+use crate::error::Result;
 use crate::model::ControlPoint;
 use std::f64::consts::PI;
 
@@ -164,9 +164,10 @@ fn decode_word(token: &str) -> Result<GsiWord, FieldError> {
     Ok(GsiWord { wi, info, value })
 }
 
-/// Reads a GSI file: `lines` are (1-based line number, text). Blank lines are skipped.
+/// Reads a GSI file: `lines` are (1-based line number, text). Blank lines are skipped; a
+/// malformed block stops the read or, lenient, is skipped and counted in `recovery`.
 pub fn read<'a>(
-    name: &str,
+    recovery: &mut Recovery,
     lines: impl IntoIterator<Item = (u64, &'a str)>,
 ) -> Result<Vec<GsiBlock>> {
     let mut blocks = Vec::new();
@@ -175,11 +176,17 @@ pub fn read<'a>(
         if t.is_empty() {
             continue;
         }
-        let words = t
+        let words = match t
             .split_ascii_whitespace()
             .map(decode_word)
             .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| Error::parse(name, line, e.expected, e.found))?;
+        {
+            Ok(words) => words,
+            Err(e) => {
+                recovery.field(line, "malformed GSI blocks", e)?;
+                continue;
+            }
+        };
         blocks.push(GsiBlock {
             line,
             width: if t.starts_with('*') { 16 } else { 8 },

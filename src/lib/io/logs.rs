@@ -3,7 +3,7 @@
 
 use super::detect::{Format, detect};
 use super::mcap::{ChannelInfo, Record, SurveyFile, topics};
-use super::text::TextFile;
+use super::text::{Recovery, TextFile};
 use super::{carmen, csv, gsi, nmea, ros, rosbag, scip};
 use crate::error::{Error, Result};
 use crate::model::{
@@ -67,6 +67,16 @@ pub struct Recording {
 }
 
 impl Recording {
+    /// Records read: scans, odometry, fixes, headings, control points and markers.
+    fn records(&self) -> usize {
+        self.scans.len()
+            + self.odometry.len()
+            + self.fixes.values().map(Vec::len).sum::<usize>()
+            + self.headings.values().map(Vec::len).sum::<usize>()
+            + self.control.len()
+            + self.markers.len()
+    }
+
     /// Number of skipped records.
     pub fn dropped(&self) -> u64 {
         self.skipped.values().sum()
@@ -104,170 +114,23 @@ fn count_skipped(rec: &mut Recording, file: &str, skipped: &BTreeMap<String, u64
 pub fn read_logs(inputs: &[(String, Vec<u8>)], options: &LogOptions) -> Result<Recording> {
     let mut rec = Recording::default();
     for (name, bytes) in inputs {
-        if bytes.starts_with(b"\x89MCAP") {
-            read_mcap(&mut rec, name, bytes, options)?;
-            continue;
-        }
-        if bytes.starts_with(rosbag::MAGIC) {
-            read_bag(&mut rec, name, bytes, options)?;
-            continue;
-        }
-        let text = TextFile::from_bytes(name.clone(), bytes.clone())?;
-        if let Some(w) = &text.warning {
-            rec.warnings.push(w.clone());
-            rec.truncated = true;
-        }
-        let format = options
-            .format
-            .or_else(|| detect(&text.text))
-            .ok_or_else(|| {
-                Error::file(
-                    name,
-                    "not a format stopgo reads (CARMEN, SCIP 2.0, NMEA 0183, GSI, CSV points, \
-                 GeoJSON, MCAP); give --format to force one",
-                )
-            })?;
-        let summary = match format {
-            Format::Carmen => {
-                let log = carmen::read(
-                    name,
-                    text.lines(),
-                    &carmen::CarmenOptions {
-                        lenient: options.lenient,
-                        ..Default::default()
-                    },
-                )?;
-                count_skipped(&mut rec, name, &log.skipped);
-                // FLASER and ROBOTLASER1 carry the robot's pose at each scan.
-                let with_scans: Vec<Odometry> = log
-                    .scans
-                    .iter()
-                    .map(|s| Odometry {
-                        stamp_ns: s.scan.stamp_ns,
-                        x: s.robot_pose[0],
-                        y: s.robot_pose[1],
-                        theta: s.robot_pose[2],
-                    })
-                    .collect();
-                let messages: std::collections::BTreeSet<&str> =
-                    log.scans.iter().map(|s| s.message.as_str()).collect();
-                let scans_label = format!(
-                    "the poses of the {} records",
-                    messages.into_iter().collect::<Vec<_>>().join(", ")
-                );
-                let source = match options.odometry {
-                    OdometrySource::Auto if moves(&with_scans) => OdometrySource::Scans,
-                    OdometrySource::Auto => OdometrySource::Stream,
-                    other => other,
-                };
-                match source {
-                    OdometrySource::Scans => {
-                        add_odometry(&mut rec, name, &scans_label, with_scans);
-                    }
-                    OdometrySource::Stream => {
-                        add_odometry(&mut rec, name, "the ODOM lines", log.odometry.clone());
-                    }
-                    _ => {}
-                }
-                let n = log.scans.len();
-                rec.scans.extend(log.scans.into_iter().map(|s| s.scan));
-                format!(
-                    "CARMEN: {n} scans, {} odometry readings",
-                    log.odometry.len()
-                )
-            }
-            Format::Scip => {
-                let log = scip::read(
-                    name,
-                    text.lines(),
-                    &scip::ScipOptions {
-                        lenient: options.lenient,
-                        ..Default::default()
-                    },
-                )?;
-                count_skipped(&mut rec, name, &log.skipped);
-                for (status, n) in &log.errors {
-                    rec.warnings
-                        .push(format!("{name}: {n} replies with status {status}"));
-                }
-                let n = log.scans.len();
-                if log.scans.iter().any(|s| s.host_ns.is_none()) {
-                    rec.warnings.push(format!(
-                        "{name}: replies without `# host_ns=` lines carry only the scanner's own clock"
-                    ));
-                }
-                rec.scans.extend(log.scans.into_iter().map(|s| s.scan));
-                format!("SCIP 2.0: {n} scans")
-            }
-            Format::Nmea => {
-                let antenna = antenna_name(name, options);
-                let log = nmea::read(
-                    name,
-                    text.lines(),
-                    &nmea::NmeaOptions {
-                        antenna: antenna.clone(),
-                        lenient: options.lenient,
-                    },
-                )?;
-                count_skipped(&mut rec, name, &log.skipped);
-                let source = Path::new(name)
-                    .file_name()
-                    .map(|f| f.to_string_lossy().into_owned())
-                    .unwrap_or_else(|| name.clone());
-                let topic = format!("{}{source}", topics::RAW_PREFIX);
-                let summary = format!(
-                    "NMEA ({antenna}): {} fixes, {} headings, {} unknown sentences",
-                    log.fixes.len(),
-                    log.headings.len(),
-                    log.unknown.values().sum::<u64>()
-                );
-                rec.fixes
-                    .entry(antenna.clone())
-                    .or_default()
-                    .extend(log.fixes);
-                if !log.headings.is_empty() {
-                    rec.headings
-                        .entry(antenna)
-                        .or_default()
-                        .extend(log.headings);
-                }
-                rec.raw.push((topic, log.raw));
-                summary
-            }
-            Format::Gsi => {
-                let blocks = gsi::read(name, text.lines())?;
-                let points = gsi::to_control_points(&blocks);
-                let n = points.len();
-                rec.control.extend(points);
-                format!("GSI: {n} control points")
-            }
-            Format::CsvPoints => {
-                let points = csv::read_control_points(name, text.lines())?;
-                let n = points.len();
-                rec.control.extend(points);
-                format!("CSV: {n} control points")
-            }
-            Format::CsvScans => {
-                let scans = csv::read_scans(name, text.lines(), "laser")?;
-                let n = scans.len();
-                rec.scans.extend(scans);
-                format!("CSV: {n} scans")
-            }
-            Format::CsvFixes => {
-                let antenna = antenna_name(name, options);
-                let fixes = csv::read_fixes(name, text.lines(), &antenna)?;
-                let summary = format!("CSV ({antenna}): {} fixes", fixes.len());
-                rec.fixes.entry(antenna).or_default().extend(fixes);
-                summary
-            }
-            Format::GeoJson => {
+        let before = rec.records();
+        read_file(&mut rec, name, bytes, options)?;
+        if rec.records() == before {
+            if options.format.is_some() {
                 return Err(Error::file(
                     name,
-                    "GeoJSON (a world or perimeter) is ground truth for `simulate` or `compare`, not a log to ingest",
+                    "read in the format --format names, it gave no scans, fixes, headings, \
+                     odometry or control points; is it in another format?",
                 ));
             }
-        };
-        rec.files.push((name.clone(), summary));
+            rec.warnings.push(format!(
+                "{name}: gave no scans, fixes, headings, odometry or control points"
+            ));
+            *rec.skipped
+                .entry((name.clone(), "files that gave nothing".into()))
+                .or_default() += 1;
+        }
     }
     rec.scans.sort_by_key(|s| s.stamp_ns);
     rec.odometry.sort_by_key(|o| o.stamp_ns);
@@ -275,6 +138,190 @@ pub fn read_logs(inputs: &[(String, Vec<u8>)], options: &LogOptions) -> Result<R
         f.sort_by_key(|x| x.stamp_ns);
     }
     Ok(rec)
+}
+
+/// Reads one input into `rec`.
+fn read_file(rec: &mut Recording, name: &String, bytes: &[u8], options: &LogOptions) -> Result<()> {
+    if bytes.starts_with(b"\x89MCAP") {
+        return read_mcap(rec, name, bytes, options);
+    }
+    if bytes.starts_with(rosbag::MAGIC) {
+        return read_bag(rec, name, bytes, options);
+    }
+    let text = if options.lenient {
+        TextFile::from_bytes_lenient(name.clone(), bytes.to_vec())?
+    } else {
+        TextFile::from_bytes(name.clone(), bytes.to_vec())?
+    };
+    if text.lines_not_utf8 > 0 {
+        *rec.skipped
+            .entry((name.clone(), "lines that are not UTF-8 text".into()))
+            .or_default() += text.lines_not_utf8;
+    }
+    if let Some(w) = &text.warning {
+        rec.warnings.push(w.clone());
+        rec.truncated = true;
+    }
+    let format = options
+        .format
+        .or_else(|| detect(&text.text))
+        .ok_or_else(|| {
+            Error::file(
+                name,
+                "not a format stopgo reads (CARMEN, SCIP 2.0, NMEA 0183, GSI, CSV points, \
+             GeoJSON, MCAP); give --format to force one",
+            )
+        })?;
+    let summary = match format {
+        Format::Carmen => {
+            let log = carmen::read(
+                name,
+                text.lines(),
+                &carmen::CarmenOptions {
+                    lenient: options.lenient,
+                    ..Default::default()
+                },
+            )?;
+            count_skipped(rec, name, &log.skipped);
+            // FLASER and ROBOTLASER1 carry the robot's pose at each scan.
+            let with_scans: Vec<Odometry> = log
+                .scans
+                .iter()
+                .map(|s| Odometry {
+                    stamp_ns: s.scan.stamp_ns,
+                    x: s.robot_pose[0],
+                    y: s.robot_pose[1],
+                    theta: s.robot_pose[2],
+                })
+                .collect();
+            let messages: std::collections::BTreeSet<&str> =
+                log.scans.iter().map(|s| s.message.as_str()).collect();
+            let scans_label = format!(
+                "the poses of the {} records",
+                messages.into_iter().collect::<Vec<_>>().join(", ")
+            );
+            let source = match options.odometry {
+                OdometrySource::Auto if moves(&with_scans) => OdometrySource::Scans,
+                OdometrySource::Auto => OdometrySource::Stream,
+                other => other,
+            };
+            match source {
+                OdometrySource::Scans => {
+                    add_odometry(rec, name, &scans_label, with_scans);
+                }
+                OdometrySource::Stream => {
+                    add_odometry(rec, name, "the ODOM lines", log.odometry.clone());
+                }
+                _ => {}
+            }
+            let n = log.scans.len();
+            rec.scans.extend(log.scans.into_iter().map(|s| s.scan));
+            format!(
+                "CARMEN: {n} scans, {} odometry readings",
+                log.odometry.len()
+            )
+        }
+        Format::Scip => {
+            let log = scip::read(
+                name,
+                text.lines(),
+                &scip::ScipOptions {
+                    lenient: options.lenient,
+                    ..Default::default()
+                },
+            )?;
+            count_skipped(rec, name, &log.skipped);
+            for (status, n) in &log.errors {
+                rec.warnings
+                    .push(format!("{name}: {n} replies with status {status}"));
+            }
+            let n = log.scans.len();
+            if log.scans.iter().any(|s| s.host_ns.is_none()) {
+                rec.warnings.push(format!(
+                    "{name}: replies without `# host_ns=` lines carry only the scanner's own clock"
+                ));
+            }
+            rec.scans.extend(log.scans.into_iter().map(|s| s.scan));
+            format!("SCIP 2.0: {n} scans")
+        }
+        Format::Nmea => {
+            let antenna = antenna_name(name, options);
+            let log = nmea::read(
+                name,
+                text.lines(),
+                &nmea::NmeaOptions {
+                    antenna: antenna.clone(),
+                    lenient: options.lenient,
+                },
+            )?;
+            count_skipped(rec, name, &log.skipped);
+            let source = Path::new(name)
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_else(|| name.clone());
+            let topic = format!("{}{source}", topics::RAW_PREFIX);
+            let summary = format!(
+                "NMEA ({antenna}): {} fixes, {} headings, {} unknown sentences",
+                log.fixes.len(),
+                log.headings.len(),
+                log.unknown.values().sum::<u64>()
+            );
+            rec.fixes
+                .entry(antenna.clone())
+                .or_default()
+                .extend(log.fixes);
+            if !log.headings.is_empty() {
+                rec.headings
+                    .entry(antenna)
+                    .or_default()
+                    .extend(log.headings);
+            }
+            rec.raw.push((topic, log.raw));
+            summary
+        }
+        Format::Gsi => {
+            let mut recovery = Recovery::new(name, options.lenient);
+            let blocks = gsi::read(&mut recovery, text.lines())?;
+            count_skipped(rec, name, &recovery.skipped);
+            let points = gsi::to_control_points(&blocks);
+            let n = points.len();
+            rec.control.extend(points);
+            format!("GSI: {n} control points")
+        }
+        Format::CsvPoints => {
+            let mut recovery = Recovery::new(name, options.lenient);
+            let points = csv::read_control_points(&mut recovery, text.lines())?;
+            count_skipped(rec, name, &recovery.skipped);
+            let n = points.len();
+            rec.control.extend(points);
+            format!("CSV: {n} control points")
+        }
+        Format::CsvScans => {
+            let mut recovery = Recovery::new(name, options.lenient);
+            let scans = csv::read_scans(&mut recovery, text.lines(), "laser")?;
+            count_skipped(rec, name, &recovery.skipped);
+            let n = scans.len();
+            rec.scans.extend(scans);
+            format!("CSV: {n} scans")
+        }
+        Format::CsvFixes => {
+            let antenna = antenna_name(name, options);
+            let mut recovery = Recovery::new(name, options.lenient);
+            let fixes = csv::read_fixes(&mut recovery, text.lines(), &antenna)?;
+            count_skipped(rec, name, &recovery.skipped);
+            let summary = format!("CSV ({antenna}): {} fixes", fixes.len());
+            rec.fixes.entry(antenna).or_default().extend(fixes);
+            summary
+        }
+        Format::GeoJson => {
+            return Err(Error::file(
+                name,
+                "GeoJSON (a world or perimeter) is ground truth for `simulate` or `compare`, not a log to ingest",
+            ));
+        }
+    };
+    rec.files.push((name.clone(), summary));
+    Ok(())
 }
 
 /// Whether odometry readings ever leave the origin (a hand-pushed trolley logs zeros).

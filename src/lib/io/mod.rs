@@ -20,4 +20,4 @@ pub mod simulation;
 pub mod text;
 pub mod world;
 
-pub use path::{Input, Output};
+pub use path::{Files, Input, Output};

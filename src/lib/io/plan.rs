@@ -3,7 +3,7 @@
 //! and a PNG of the score map over the occupancy grid.
 
 use super::export::{Frame, feature_collection};
-use super::path::{temporary_sibling, write_file_atomic};
+use super::path::{Temporary, write_file_atomic};
 use super::raster::{Thresholds, write_rgb_png};
 use crate::algo::grid::Occupancy;
 use crate::algo::plan::explore::Exploration;
@@ -261,11 +261,11 @@ const HTML_SCALE: usize = 6;
 /// # Errors
 /// When the picture or the page cannot be written; nothing is left at `path` then.
 pub fn write_html(path: &Path, out: &Outcome, thresholds: Thresholds) -> Result<()> {
-    let png = temporary_sibling(path).with_extension("png");
-    write_score_png(&png, out, thresholds)?;
-    let bytes = std::fs::read(&png).map_err(|e| Error::io(&png, e));
-    std::fs::remove_file(&png).map_err(|e| Error::io(&png, e))?;
-    let picture = base64::engine::general_purpose::STANDARD.encode(bytes?);
+    let png = Temporary::beside(path, Some("png"));
+    write_score_png(png.path(), out, thresholds)?;
+    let bytes = std::fs::read(png.path()).map_err(|e| Error::io(png.path(), e))?;
+    drop(png);
+    let picture = base64::engine::general_purpose::STANDARD.encode(bytes);
     let g = &out.grid;
     let mut rows = String::new();
     for (k, c) in out.candidates.iter().enumerate() {

@@ -3,7 +3,7 @@
 
 use crate::algo::grid::{Grid, Occupancy};
 use crate::error::{Error, Result};
-use crate::io::path::{temporary_sibling, write_file_atomic};
+use crate::io::path::{Temporary, write_file_atomic};
 use crate::model::grid::{CellSize, FLOAT32, GridField, GridPose};
 use crate::model::{GridMessage, scan::WireQuat, scan::WireVec3};
 use gdal::raster::{Buffer, GdalType};
@@ -107,28 +107,25 @@ pub fn write_geotiff(
     thresholds: Thresholds,
     crs: Option<&str>,
 ) -> Result<()> {
-    let tmp = temporary_sibling(path);
+    let tmp = Temporary::beside(path, None);
     let result = match values {
-        Values::Probability => write_tiff_band(&tmp, grid, crs, f64::NAN, |i| {
+        Values::Probability => write_tiff_band(tmp.path(), grid, crs, f64::NAN, |i| {
             grid.probability(i).map_or(f32::NAN, |p| p as f32)
         }),
-        Values::Logodds => write_tiff_band(&tmp, grid, crs, f64::NAN, |i| grid.log_odds[i]),
-        Values::Trinary => write_tiff_band(&tmp, grid, crs, f64::from(TRINARY_UNKNOWN), |i| {
-            trinary_pixel(
-                grid,
-                thresholds,
-                i,
-                [TRINARY_FREE, TRINARY_OCCUPIED, TRINARY_UNKNOWN],
-            )
-        }),
-    };
-    match result {
-        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
+        Values::Logodds => write_tiff_band(tmp.path(), grid, crs, f64::NAN, |i| grid.log_odds[i]),
+        Values::Trinary => {
+            write_tiff_band(tmp.path(), grid, crs, f64::from(TRINARY_UNKNOWN), |i| {
+                trinary_pixel(
+                    grid,
+                    thresholds,
+                    i,
+                    [TRINARY_FREE, TRINARY_OCCUPIED, TRINARY_UNKNOWN],
+                )
+            })
         }
-    }
+    };
+    result?;
+    tmp.commit(path)
 }
 
 fn write_tiff_band<T: GdalType + Copy>(
@@ -158,13 +155,18 @@ fn write_tiff_band<T: GdalType + Copy>(
     ds.close().map_err(err)
 }
 
+/// The PGM image beside a map_server YAML.
+pub fn ros_map_image(yaml: &Path) -> std::path::PathBuf {
+    yaml.with_extension("pgm")
+}
+
 /// The map_server YAML and its PGM image: `yaml` names the YAML, the image goes beside it
 /// with the same stem.
 ///
 /// # Errors
 /// When a file cannot be written.
 pub fn write_ros_map(yaml: &Path, grid: &Grid, thresholds: Thresholds) -> Result<()> {
-    let pgm = yaml.with_extension("pgm");
+    let pgm = ros_map_image(yaml);
     let image_name = pgm
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -209,7 +211,7 @@ pub fn write_rgb_png(path: &Path, grid: &Grid, colour: &[[u8; 3]]) -> Result<()>
 
 /// A PNG of one (grey) or three (RGB) bands in image order, written atomically.
 fn write_png_bands(path: &Path, grid: &Grid, bands: &[Vec<u8>]) -> Result<()> {
-    let tmp = temporary_sibling(path);
+    let tmp = Temporary::beside(path, None);
     let err = |e| gdal_error(path, e);
     let mem = DriverManager::get_driver_by_name("MEM").map_err(err)?;
     let ds = mem
@@ -227,10 +229,10 @@ fn write_png_bands(path: &Path, grid: &Grid, bands: &[Vec<u8>]) -> Result<()> {
             .map_err(err)?;
     }
     let png = DriverManager::get_driver_by_name("PNG").map_err(err)?;
-    ds.create_copy(&png, &tmp, &Default::default())
+    ds.create_copy(&png, tmp.path(), &Default::default())
         .and_then(|d| d.close())
         .map_err(err)?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    tmp.commit(path)
 }
 
 /// The grid as a `foxglove.Grid`: one FLOAT32 `probability` field, NaN where unknown.

@@ -22,6 +22,8 @@ pub struct TextFile {
     pub text: String,
     /// Set when the input was damaged but its readable part was kept (truncated gzip).
     pub warning: Option<String>,
+    /// Lines that were not UTF-8, blanked by [`TextFile::from_bytes_lenient`].
+    pub lines_not_utf8: u64,
 }
 
 impl TextFile {
@@ -31,21 +33,44 @@ impl TextFile {
     }
 
     /// Decodes bytes already read: gunzip by magic, then UTF-8.
+    ///
+    /// # Errors
+    /// At the first line that is not UTF-8, naming it.
     pub fn from_bytes(name: String, bytes: Vec<u8>) -> Result<Self> {
+        Self::decode(name, bytes, false)
+    }
+
+    /// As [`TextFile::from_bytes`], but a line that is not UTF-8 is blanked (so the other
+    /// lines keep their numbers) and counted in [`TextFile::lines_not_utf8`].
+    pub fn from_bytes_lenient(name: String, bytes: Vec<u8>) -> Result<Self> {
+        Self::decode(name, bytes, true)
+    }
+
+    fn decode(name: String, bytes: Vec<u8>, lenient: bool) -> Result<Self> {
         let (bytes, warning) = if bytes.starts_with(&GZIP_MAGIC) {
             gunzip(&name, &bytes)?
         } else {
             (bytes, None)
         };
-        let text = String::from_utf8(bytes).map_err(|e| {
-            let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
-            let line = 1 + valid.iter().filter(|&&b| b == b'\n').count() as u64;
-            Error::parse(name.clone(), line, "UTF-8 text", "bytes that are not UTF-8")
-        })?;
+        let (text, lines_not_utf8) = match String::from_utf8(bytes) {
+            Ok(text) => (text, 0),
+            Err(e) if lenient => blank_lines_not_utf8(e.as_bytes()),
+            Err(e) => {
+                let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+                let line = 1 + valid.iter().filter(|&&b| b == b'\n').count() as u64;
+                return Err(Error::parse(
+                    name,
+                    line,
+                    "UTF-8 text",
+                    "bytes that are not UTF-8 (--lenient skips such lines)",
+                ));
+            }
+        };
         Ok(TextFile {
             name,
             text,
             warning,
+            lines_not_utf8,
         })
     }
 
@@ -53,6 +78,24 @@ impl TextFile {
     pub fn lines(&self) -> impl Iterator<Item = (u64, &str)> {
         numbered(&self.text)
     }
+}
+
+/// `bytes` as text with each line that is not UTF-8 left empty, and how many were.
+fn blank_lines_not_utf8(bytes: &[u8]) -> (String, u64) {
+    let mut text = String::with_capacity(bytes.len());
+    let mut blanked = 0;
+    for line in bytes.split_inclusive(|&b| b == b'\n') {
+        match std::str::from_utf8(line) {
+            Ok(l) => text.push_str(l),
+            Err(_) => {
+                blanked += 1;
+                if line.ends_with(b"\n") {
+                    text.push('\n');
+                }
+            }
+        }
+    }
+    (text, blanked)
 }
 
 /// Lines of `text` numbered from 1, with `\n` or `\r\n` removed.
@@ -150,13 +193,7 @@ pub fn field<T: std::str::FromStr>(fields: &[&str], i: usize, what: &str) -> Res
         .map_err(|_| FieldError::new(what.to_string(), format!("'{f}'")))
 }
 
-/// Shortens a line for an error message.
+/// A line quoted, and shortened, for an error message.
 pub fn excerpt(line: &str) -> String {
-    const MAX: usize = 60;
-    if line.chars().count() <= MAX {
-        format!("'{line}'")
-    } else {
-        let head: String = line.chars().take(MAX).collect();
-        format!("'{head}…'")
-    }
+    format!("'{}'", crate::error::shortened(line))
 }

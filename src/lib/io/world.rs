@@ -14,17 +14,44 @@ use geojson::{GeoJson, GeometryValue, Position};
 use nalgebra::Point2;
 use std::path::Path;
 
-fn point(p: &Position) -> Point2<f64> {
-    Point2::new(p[0], p[1])
+/// The largest coordinate or radius a world or perimeter may have, in its CRS's units:
+/// beyond the extent of any projected CRS (±2·10⁷ m), so a larger one is a damaged file,
+/// and the grids and searches sized from it would not end.
+pub const COORDINATE_LIMIT: f64 = 1e8;
+
+/// A GeoJSON position as `[x, y, z]` (z 0 when absent), refused unless it has two or three
+/// finite coordinates within [`COORDINATE_LIMIT`]; `what` names the feature in the message.
+pub fn position(name: &str, what: &str, p: &Position) -> Result<[f64; 3]> {
+    let p = p.as_slice();
+    let ok = (2..=3).contains(&p.len()) && p.iter().all(|v| v.abs() <= COORDINATE_LIMIT);
+    if !ok {
+        let shown: Vec<String> = p.iter().map(|v| v.to_string()).collect();
+        return Err(Error::file(
+            name,
+            format!(
+                "{what}: a position needs 2 or 3 finite coordinates within ±{COORDINATE_LIMIT:e}, found [{}]",
+                crate::error::shortened(&shown.join(", "))
+            ),
+        ));
+    }
+    Ok([p[0], p[1], p.get(2).copied().unwrap_or(0.0)])
 }
 
-fn walls_of(coords: &[Position], walls: &mut Vec<Wall>) {
-    for w in coords.windows(2) {
-        let (a, b) = (point(&w[0]), point(&w[1]));
-        if (a - b).norm() > 0.0 {
-            walls.push(Wall { a, b });
+fn point(name: &str, what: &str, p: &Position) -> Result<Point2<f64>> {
+    position(name, what, p).map(|[x, y, _]| Point2::new(x, y))
+}
+
+fn walls_of(name: &str, what: &str, coords: &[Position], walls: &mut Vec<Wall>) -> Result<()> {
+    let points: Vec<Point2<f64>> = coords
+        .iter()
+        .map(|p| point(name, what, p))
+        .collect::<Result<_>>()?;
+    for w in points.windows(2) {
+        if (w[0] - w[1]).norm() > 0.0 {
+            walls.push(Wall { a: w[0], b: w[1] });
         }
     }
+    Ok(())
 }
 
 /// The CRS named by a GeoJSON `crs` member, in either form.
@@ -60,28 +87,32 @@ pub fn parse_world(name: &str, text: &str, crs: Option<&str>) -> Result<World> {
         let Some(g) = &f.geometry else { continue };
         let props = f.properties.as_ref();
         let prop = |k: &str| props.and_then(|p| p.get(k));
+        let what = format!("feature {i}");
         let mut ring: Vec<Position> = Vec::new();
         match &g.value {
             GeometryValue::LineString { coordinates } => {
-                walls_of(coordinates, &mut world.walls);
+                walls_of(name, &what, coordinates, &mut world.walls)?;
                 ring = coordinates.clone();
             }
-            GeometryValue::MultiLineString { coordinates } => coordinates
-                .iter()
-                .for_each(|l| walls_of(l, &mut world.walls)),
+            GeometryValue::MultiLineString { coordinates } => {
+                for l in coordinates {
+                    walls_of(name, &what, l, &mut world.walls)?;
+                }
+            }
             GeometryValue::Polygon { coordinates } => {
-                coordinates
-                    .iter()
-                    .for_each(|r| walls_of(r, &mut world.walls));
+                for r in coordinates {
+                    walls_of(name, &what, r, &mut world.walls)?;
+                }
                 if let Some(outer) = coordinates.first() {
                     // A closed ring repeats its first vertex; the perimeter lists it once.
                     ring = outer[..outer.len().saturating_sub(1)].to_vec();
                 }
             }
-            GeometryValue::MultiPolygon { coordinates } => coordinates
-                .iter()
-                .flatten()
-                .for_each(|r| walls_of(r, &mut world.walls)),
+            GeometryValue::MultiPolygon { coordinates } => {
+                for r in coordinates.iter().flatten() {
+                    walls_of(name, &what, r, &mut world.walls)?;
+                }
+            }
             GeometryValue::Point { coordinates } => {
                 let radius = prop("radius").and_then(|r| r.as_f64()).ok_or_else(|| {
                     Error::file(
@@ -89,14 +120,14 @@ pub fn parse_world(name: &str, text: &str, crs: Option<&str>) -> Result<World> {
                         format!("feature {i}: a Point needs a numeric `radius`"),
                     )
                 })?;
-                if radius <= 0.0 {
+                if !(radius > 0.0 && radius <= COORDINATE_LIMIT) {
                     return Err(Error::file(
                         name,
-                        format!("feature {i}: radius must be > 0"),
+                        format!("feature {i}: radius must be > 0 and ≤ {COORDINATE_LIMIT:e}"),
                     ));
                 }
                 world.obstacles.push(Obstacle {
-                    center: point(coordinates),
+                    center: point(name, &what, coordinates)?,
                     radius,
                 });
             }
@@ -121,7 +152,7 @@ pub fn parse_world(name: &str, text: &str, crs: Option<&str>) -> Result<World> {
                 .unwrap_or_default();
             for (k, p) in ring.iter().enumerate() {
                 let id = ids.get(k).cloned().unwrap_or_else(|| format!("P{}", k + 1));
-                world.perimeter.push((id, point(p)));
+                world.perimeter.push((id, point(name, &what, p)?));
             }
         }
     }
@@ -167,7 +198,7 @@ pub fn parse_stations(name: &str, text: &str, default_dwell_s: f64) -> Result<Ve
         let number = |k: usize, what: &str| -> Result<f64> {
             f.get(k)
                 .and_then(|v| v.parse::<f64>().ok())
-                .filter(|v| v.is_finite())
+                .filter(|v| v.abs() <= COORDINATE_LIMIT)
                 .ok_or_else(|| {
                     Error::parse(name, i as u64 + 1, format!("a number for {what}"), line)
                 })
@@ -198,7 +229,11 @@ pub fn parse_waypoints(name: &str, text: &str) -> Result<Vec<Point2<f64>>> {
             continue;
         }
         let f = fields(line);
-        let p: Option<Vec<f64>> = f.iter().take(2).map(|v| v.parse().ok()).collect();
+        let p: Option<Vec<f64>> = f
+            .iter()
+            .take(2)
+            .map(|v| v.parse().ok().filter(|v: &f64| v.abs() <= COORDINATE_LIMIT))
+            .collect();
         match p {
             Some(v) if v.len() == 2 => out.push(Point2::new(v[0], v[1])),
             _ => return Err(Error::parse(name, i as u64 + 1, "`x,y`", line)),

@@ -147,9 +147,36 @@ pub struct RelationsSection {
     pub outcome: RelationsOutcome,
 }
 
+/// The least share of a section's check points that must be matched for its figures to
+/// stand for the survey: below it the check is incomplete and does not pass, since a
+/// tolerance met by the few points that matched says nothing of the rest.
+pub const MIN_MATCHED_SHARE: f64 = 0.5;
+
 impl Report {
-    /// Checks the tolerances against every section's max and RMSE, setting `pass`.
+    /// Checks the tolerances against every section's max and RMSE, and every section's
+    /// share of matched points against [`MIN_MATCHED_SHARE`], setting `pass`.
     pub fn check(&mut self) {
+        let mut counts: Vec<(&str, usize, usize)> = Vec::new();
+        if let Some(c) = &self.control {
+            let o = &c.outcome;
+            let matched = o.differences.len() + o.outliers.len();
+            counts.push(("control points", matched, matched + o.unmatched.len()));
+        }
+        if let Some(p) = &self.perimeter {
+            let o = &p.outcome;
+            let matched = o.differences.len();
+            counts.push(("perimeter vertices", matched, matched + o.unmatched.len()));
+        }
+        let mut incomplete: Vec<String> = counts
+            .into_iter()
+            .filter(|&(_, matched, all)| (matched as f64) < MIN_MATCHED_SHARE * all as f64)
+            .map(|(what, matched, all)| {
+                format!(
+                    "incomplete: {matched} of {all} {what} matched, fewer than {:.0} %",
+                    100.0 * MIN_MATCHED_SHARE
+                )
+            })
+            .collect();
         let mut figures: Vec<(&str, f64, f64)> = Vec::new();
         if let Some(c) = &self.control {
             figures.push(("control points", c.max_m, c.rmse_m));
@@ -164,6 +191,7 @@ impl Report {
         }
         let t = &mut self.tolerances;
         t.exceeded.clear();
+        t.exceeded.append(&mut incomplete);
         for (what, max, rmse) in figures {
             if let Some(m) = t.max_error_m.filter(|m| max > *m) {
                 t.exceeded.push(format!(

@@ -2,14 +2,14 @@
 //! constraints, or of any g2o pose graph.
 
 use crate::Outcome;
-use crate::cli::Context;
+use crate::cli::{Context, OPEN_PROBABILITY, POSITIVE, PROBABILITY};
 use clap::{Args, ValueEnum};
 use stopgo::algo::adjust::survey::{SurveyParams, adjust_survey};
 use stopgo::algo::adjust::{self, Kernel, Params};
 use stopgo::io::g2o::Graph;
 use stopgo::io::mcap::topics;
 use stopgo::io::path::write_file_atomic;
-use stopgo::io::{Input, Output};
+use stopgo::io::{Files, Input, Output};
 use stopgo::model::{Constraint, FrameTransform, PoseRecord, Station};
 use stopgo::stage::{Products, StageSpec, run_stage};
 
@@ -39,13 +39,13 @@ pub struct AdjustArgs {
     #[arg(long, value_enum)]
     pub kernel: Option<KernelArg>,
     /// Kernel width, in σ of the Mahalanobis norm.
-    #[arg(long, default_value_t = Params::default().kernel_width)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = Params::default().kernel_width)]
     pub kernel_width: f64,
     /// Significance level of Baarda's w-test.
-    #[arg(long, default_value_t = Params::default().snooping_alpha)]
+    #[arg(value_parser = OPEN_PROBABILITY, long, default_value_t = Params::default().snooping_alpha)]
     pub alpha: f64,
     /// Eigenvalues of an information below this share of its largest are raised to it.
-    #[arg(long, value_name = "RATIO", default_value_t = Params::default().information_floor)]
+    #[arg(value_parser = PROBABILITY, long, value_name = "RATIO", default_value_t = Params::default().information_floor)]
     pub information_floor: f64,
     /// Keep every observation (no data snooping).
     #[arg(long)]
@@ -103,7 +103,9 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
     };
     let spec = StageSpec::new("adjust", &params).replacing(&[topics::POSES, topics::TF]);
     let mut summary = None;
-    let report = run_stage(&Input::from_arg(&args.input), &output, spec, |survey| {
+    let side = Files::new().writes_if(args.report.as_ref());
+    let input = Input::from_arg(&args.input);
+    let report = run_stage(&input, &output, side, spec, |survey| {
         let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
         let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS)?;
         let initial: Vec<PoseRecord> = if survey.has_topic(topics::POSES) {
@@ -236,6 +238,11 @@ fn write_report(path: &str, o: &adjust::Outcome) -> anyhow::Result<()> {
 }
 
 fn run_g2o(ctx: &Context, args: &AdjustArgs, path: &str) -> anyhow::Result<Outcome> {
+    Files::new()
+        .reads(path)
+        .writes_if(args.out_g2o.as_ref())
+        .writes_if(args.report.as_ref())
+        .check()?;
     let text = std::fs::read_to_string(path).map_err(|e| stopgo::Error::io(path, e))?;
     let graph = Graph::parse(path, &text)?;
     let params = Params {

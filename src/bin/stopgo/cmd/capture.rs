@@ -1,7 +1,7 @@
 //! `stopgo capture`: record a stop-and-go survey from the instruments over serial.
 
 use crate::Outcome;
-use crate::cli::Context;
+use crate::cli::{Context, POSITIVE};
 use anyhow::{Context as _, bail};
 use clap::Args;
 use std::io::BufRead;
@@ -12,6 +12,7 @@ use stopgo::capture::emulator::{self, Emulator, EmulatorOptions, NmeaContent, Sc
 use stopgo::capture::probe::probe;
 use stopgo::capture::scip_driver::ScanMode;
 use stopgo::capture::{CaptureParams, Control, DeviceSpec, Key, Status, record};
+use stopgo::io::Files;
 use stopgo::io::mcap::SurveyWriter;
 
 #[derive(Args)]
@@ -69,7 +70,7 @@ pub struct CaptureArgs {
     #[arg(long, value_name = "DIR", conflicts_with_all = ["lidar", "gnss"])]
     pub emulate: Option<String>,
     /// Emulators run this many times faster than the instruments (scan and epoch rates).
-    #[arg(long, default_value_t = 1.0, requires = "emulate")]
+    #[arg(value_parser = POSITIVE, long, default_value_t = 1.0, requires = "emulate")]
     pub emulate_speed: f64,
     /// Identify the device on DEVICE[:BAUD] (NMEA receiver or SCIP 2.0 scanner) and exit.
     #[arg(long, value_name = "DEVICE[:BAUD]", conflicts_with_all = ["lidar", "gnss", "emulate"])]
@@ -211,6 +212,10 @@ pub fn run(ctx: &Context, a: CaptureArgs) -> anyhow::Result<Outcome> {
     if std::path::Path::new(&output).exists() && !a.force {
         bail!("{output} exists: a recording is never overwritten without --force");
     }
+    Files::new()
+        .reads_if(a.stations.as_ref())
+        .writes_path(&output)
+        .check()?;
     let mut params = CaptureParams {
         scan_mode: if a.mode == "md" {
             ScanMode::Md
@@ -252,9 +257,7 @@ pub fn run(ctx: &Context, a: CaptureArgs) -> anyhow::Result<Outcome> {
     }
 
     let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))
-        .context("cannot catch Ctrl-C")?;
+    stopgo::io::path::stop_on_interrupt(stop.clone());
     let keys = if params.unattended() {
         None
     } else {

@@ -2,14 +2,14 @@
 //! JSON / Markdown / HTML reports; exit code 3 when a tolerance is exceeded.
 
 use crate::Outcome;
-use crate::cli::Context;
+use crate::cli::{Context, FINITE, POSITIVE};
 use clap::{Args, ValueEnum};
 use stopgo::algo::compare::{self, Align, Outline, Params, Plan, Target, TruthPose};
 use stopgo::algo::placed::Placed;
 use stopgo::io::mcap::{SurveyFile, topics};
 use stopgo::io::path::write_file_atomic;
-use stopgo::io::text::TextFile;
-use stopgo::io::{Input, carmen, csv, gsi};
+use stopgo::io::text::{Recovery, TextFile};
+use stopgo::io::{Files, Input, carmen, csv, gsi};
 use stopgo::model::{ControlPoint, Features};
 use stopgo::report::{
     self, Adjustment, ControlSection, PerimeterSection, PosesSection, RelationsSection, Report,
@@ -42,11 +42,11 @@ pub struct CompareArgs {
     #[arg(long, value_name = "FILE")]
     pub relations: Option<String>,
     /// Seconds added to the survey's time stamps to give the relations' clock.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    #[arg(value_parser = FINITE, long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub relations_offset: f64,
     /// A station matches a relation's time within this, s (Intel's corrected log meets
     /// the relations' clock to within ±5 ms).
-    #[arg(long, default_value_t = 0.005)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = 0.005)]
     pub relations_tolerance: f64,
     /// Datum transformation plan → truth.
     #[arg(long, value_enum, default_value_t = AlignArg::Auto)]
@@ -64,13 +64,13 @@ pub struct CompareArgs {
     #[arg(long)]
     pub adjust_report: Option<String>,
     /// Largest allowed difference, m (exit 3 beyond).
-    #[arg(long)]
+    #[arg(value_parser = POSITIVE, long)]
     pub max_error: Option<f64>,
     /// Largest allowed RMSE, m (exit 3 beyond).
-    #[arg(long)]
+    #[arg(value_parser = POSITIVE, long)]
     pub max_rmse: Option<f64>,
     /// Largest distance of a control point to its match, m.
-    #[arg(long, default_value_t = Params::default().match_radius)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = Params::default().match_radius)]
     pub match_radius: f64,
 }
 
@@ -89,9 +89,12 @@ fn control_points(path: &str) -> anyhow::Result<Vec<ControlPoint>> {
         .find(|l| !l.is_empty() && !l.starts_with('#'));
     let gsi = first.is_some_and(|l| l.starts_with('*') || l.starts_with("11"));
     Ok(if gsi {
-        gsi::to_control_points(&gsi::read(&text.name, text.lines())?)
+        gsi::to_control_points(&gsi::read(
+            &mut Recovery::new(&text.name, false),
+            text.lines(),
+        )?)
     } else {
-        csv::read_control_points(&text.name, text.lines())?
+        csv::read_control_points(&mut Recovery::new(&text.name, false), text.lines())?
     })
 }
 
@@ -179,7 +182,19 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
         match_radius: args.match_radius,
         ..Params::default()
     };
-    let survey = SurveyFile::read(&Input::from_arg(&args.input))?;
+    let input = Input::from_arg(&args.input);
+    Files::new()
+        .reads_input(&input)
+        .reads_if(args.control.as_ref())
+        .reads_if(args.perimeter.as_ref())
+        .reads_if(args.truth_poses.as_ref())
+        .reads_if(args.relations.as_ref())
+        .reads_if(args.adjust_report.as_ref())
+        .writes_if(args.report.as_ref())
+        .writes_if(args.json.as_ref())
+        .writes_if(args.markdown.as_ref())
+        .check()?;
+    let survey = SurveyFile::read(&input)?;
     let placed = Placed::read(&survey)?;
     let features: Vec<Features> = if survey.has_topic(topics::FEATURES) {
         survey.decode(topics::FEATURES)?

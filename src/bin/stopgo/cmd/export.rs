@@ -2,14 +2,14 @@
 //! trajectory, features, poses) written as GeoJSON, DXF, Shapefile, GeoPackage, CSV or g2o.
 
 use crate::Outcome;
-use crate::cli::Context;
+use crate::cli::{Context, NON_NEGATIVE, POSITIVE};
 use clap::{Args, ValueEnum};
 use std::path::Path;
 use stopgo::algo::placed::Placed;
 use stopgo::algo::walls;
 use stopgo::io::export::{self, Format, LayerKind, Params};
 use stopgo::io::mcap::{SurveyFile, topics};
-use stopgo::io::{Input, Output};
+use stopgo::io::{Files, Input};
 use stopgo::model::Features;
 
 #[derive(Args)]
@@ -38,13 +38,13 @@ pub struct ExportArgs {
     #[arg(long)]
     pub projected: bool,
     /// Smallest spacing of the points layer, m (0 keeps every point).
-    #[arg(long, default_value_t = Params::default().d_gap)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = Params::default().d_gap)]
     pub d_gap: f64,
     /// χ² bound (2 dof) on the (α, r) difference of two segments of one wall.
-    #[arg(long, default_value_t = walls::Params::default().chi2)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = walls::Params::default().chi2)]
     pub wall_chi2: f64,
     /// Largest gap along a wall between segments that are merged, m.
-    #[arg(long, default_value_t = walls::Params::default().max_gap)]
+    #[arg(value_parser = NON_NEGATIVE, long, default_value_t = walls::Params::default().max_gap)]
     pub wall_gap: f64,
 }
 
@@ -114,9 +114,11 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
         );
     }
     let input = Input::from_arg(&args.input);
-    if let Input::Path(p) = &input {
-        Output::Path(path.to_path_buf()).check_not_input(&[p.as_path()])?;
-    }
+    format
+        .files(path)
+        .iter()
+        .fold(Files::new().reads_input(&input), |f, p| f.writes_path(p))
+        .check()?;
     let survey = SurveyFile::read(&input)?;
     let placed = Placed::read(&survey)?;
     let lost = placed

@@ -2,14 +2,14 @@
 //! written to `/features` (one `stopgo.Features` record per station).
 
 use crate::Outcome;
-use crate::cli::Context;
+use crate::cli::{Context, POSITIVE};
 use clap::Args;
 use serde::Serialize;
 use serde_json::{Value, json};
 use std::path::PathBuf;
 use stopgo::algo::features::{self, DEFAULT_RANGE_SIGMA, Params};
 use stopgo::io::mcap::topics;
-use stopgo::io::{Input, Output};
+use stopgo::io::{Files, Input, Output};
 use stopgo::model::{Features, Station};
 use stopgo::stage::{Products, StageSpec, run_stage};
 
@@ -30,7 +30,7 @@ pub struct FeaturesArgs {
     #[arg(long, value_name = "FILE")]
     pub geojson: Option<PathBuf>,
     /// Range σ, m, for scans without a per-beam σ (default: a bosch-class phase scanner).
-    #[arg(long, value_name = "M", default_value_t = DEFAULT_RANGE_SIGMA)]
+    #[arg(value_parser = POSITIVE, long, value_name = "M", default_value_t = DEFAULT_RANGE_SIGMA)]
     pub range_sigma: f64,
     /// Extractor parameters as JSON (missing fields keep their defaults), e.g.
     /// '{"d_line":0.03}'.
@@ -66,7 +66,9 @@ pub fn run(ctx: &Context, args: FeaturesArgs) -> anyhow::Result<Outcome> {
     )
     .replacing(&[topics::FEATURES]);
     let mut collection = None;
-    let report = run_stage(&Input::from_arg(&args.input), &output, spec, |survey| {
+    let side = Files::new().writes_if(args.geojson.as_ref());
+    let input = Input::from_arg(&args.input);
+    let report = run_stage(&input, &output, side, spec, |survey| {
         let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
         let outcome = features::extract_stations(&stations, args.range_sigma, &params);
         let mut products = Products::new();

@@ -2,13 +2,13 @@
 //! lever arms and the dual-antenna headings.
 
 use crate::Outcome;
-use crate::cli::Context;
+use crate::cli::{Context, NON_NEGATIVE};
 use anyhow::Context as _;
 use clap::{Args, ValueEnum};
 use stopgo::algo::georef::{self, Input, Instruments, Method, Params};
 use stopgo::io::mcap::topics;
 use stopgo::io::path::write_file_atomic;
-use stopgo::io::{Input as InputFile, Output};
+use stopgo::io::{Files, Input as InputFile, Output};
 use stopgo::model::{Constraint, FrameTransform, GnssFix, GnssHeading, PoseRecord, Station};
 use stopgo::stage::{Products, StageSpec, run_stage};
 
@@ -44,7 +44,7 @@ pub struct GeorefArgs {
     #[arg(long, value_enum, default_value_t = MethodArg::Joint)]
     pub method: MethodArg,
     /// Correlation time of the fixes' errors, s (Gauss-Markov; 0: white).
-    #[arg(long, value_name = "S", default_value_t = Params::default().positions.correlation_s)]
+    #[arg(value_parser = NON_NEGATIVE, long, value_name = "S", default_value_t = Params::default().positions.correlation_s)]
     pub correlation: f64,
     /// Ignore the dual-antenna headings.
     #[arg(long)]
@@ -114,7 +114,11 @@ pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
     params.adjust.snooping = !args.no_snooping;
     let spec = StageSpec::new("georef", &params).replacing(&[topics::POSES, topics::TF]);
     let mut result = None;
-    let report = run_stage(&InputFile::from_arg(&args.input), &output, spec, |survey| {
+    let side = Files::new()
+        .reads_if(args.instruments.as_ref())
+        .writes_if(args.report.as_ref());
+    let input = InputFile::from_arg(&args.input);
+    let report = run_stage(&input, &output, side, spec, |survey| {
         let in_file = |e: stopgo::Error| stopgo::Error::file(&survey.source, e.to_string());
         let mut params = params.clone();
         if params.instruments.antennas.is_empty() {

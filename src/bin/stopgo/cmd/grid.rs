@@ -2,7 +2,7 @@
 //! GeoTIFF, ROS map_server PGM + YAML, a PNG preview, or a `foxglove.Grid` channel.
 
 use crate::Outcome;
-use crate::cli::Context;
+use crate::cli::{Bounds, Context, OPEN_PROBABILITY, PROBABILITY};
 use clap::{Args, ValueEnum};
 use serde::Serialize;
 use std::path::Path;
@@ -10,7 +10,7 @@ use stopgo::algo::grid::{self, Params, StationScan};
 use stopgo::algo::placed::Placed;
 use stopgo::io::mcap::{SurveyFile, topics};
 use stopgo::io::raster::{self, Thresholds, Values};
-use stopgo::io::{Input, Output};
+use stopgo::io::{Files, Input, Output};
 use stopgo::stage::{Products, StageSpec, run_stage};
 
 #[derive(Args)]
@@ -29,22 +29,22 @@ pub struct GridArgs {
     #[arg(short, long)]
     pub output: String,
     /// Cell size, m.
-    #[arg(long, default_value_t = Params::default().resolution)]
+    #[arg(value_parser = Bounds::closed(0.001, 1000.0), long, default_value_t = Params::default().resolution)]
     pub resolution: f64,
     /// What GeoTIFF cells hold.
     #[arg(long, value_enum, default_value_t = ValuesArg::Probability)]
     pub values: ValuesArg,
     /// Occupancy probability of a beam's end cell.
-    #[arg(long, default_value_t = Params::default().p_hit)]
+    #[arg(value_parser = OPEN_PROBABILITY, long, default_value_t = Params::default().p_hit)]
     pub p_hit: f64,
     /// Occupancy probability of a cell a beam passes.
-    #[arg(long, default_value_t = Params::default().p_miss)]
+    #[arg(value_parser = OPEN_PROBABILITY, long, default_value_t = Params::default().p_miss)]
     pub p_miss: f64,
     /// Probability above which a cell is occupied (trinary outputs).
-    #[arg(long, default_value_t = Thresholds::default().occupied)]
+    #[arg(value_parser = PROBABILITY, long, default_value_t = Thresholds::default().occupied)]
     pub occupied: f64,
     /// Probability below which a cell is free (trinary outputs).
-    #[arg(long, default_value_t = Thresholds::default().free)]
+    #[arg(value_parser = PROBABILITY, long, default_value_t = Thresholds::default().free)]
     pub free: f64,
 }
 
@@ -110,6 +110,14 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
         );
     }
     let input = Input::from_arg(&args.input);
+    let image = ["yaml", "yml"]
+        .contains(&ext.as_str())
+        .then(|| raster::ros_map_image(path));
+    Files::new()
+        .reads_input(&input)
+        .writes_path(path)
+        .writes_if(image)
+        .check()?;
     let report = |o: &grid::Outcome| {
         let g = &o.grid;
         if !ctx.quiet {
@@ -130,7 +138,8 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
         )
         .replacing(&[topics::GRID]);
         let mut lost = false;
-        let stage_report = run_stage(&input, &Output::from_arg(&args.output), spec, |survey| {
+        let output = Output::from_arg(&args.output);
+        let stage_report = run_stage(&input, &output, Files::new(), spec, |survey| {
             let placed = Placed::read(survey)?;
             if let Some(w) = placed.unplaced_warning("grid") {
                 ctx.warn(&w);
@@ -156,9 +165,6 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
         .unplaced_warning("grid")
         .inspect(|w| ctx.warn(w))
         .is_some();
-    if let Input::Path(p) = &input {
-        Output::Path(path.to_path_buf()).check_not_input(&[p.as_path()])?;
-    }
     let o = build(&placed, &params)?;
     report(&o);
     match ext.as_str() {

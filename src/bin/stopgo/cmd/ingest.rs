@@ -2,15 +2,17 @@
 
 use super::{check_binary_output, finish};
 use crate::Outcome;
-use crate::cli::Context;
+use crate::cli::{Context, POSITIVE};
 use anyhow::Context as _;
 use clap::Args;
 use std::collections::BTreeMap;
+use std::path::Path;
 use stopgo::algo::ingest::{self, StationMode};
 use stopgo::io::detect::Format;
 use stopgo::io::logs::{LogOptions, OdometrySource, read_logs};
 use stopgo::io::mcap::topics;
-use stopgo::io::{Input, Output};
+use stopgo::io::path::same_file;
+use stopgo::io::{Files, Input, Output};
 use stopgo::stage::{Products, StageSpec, write_new};
 
 #[derive(Args)]
@@ -50,7 +52,7 @@ pub struct IngestArgs {
     #[arg(long, conflicts_with = "odometry")]
     pub ignore_odometry: bool,
     /// Range σ of the scanner for rest detection, m.
-    #[arg(long, default_value_t = 0.03)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = 0.03)]
     pub range_sigma: f64,
     /// Skip malformed records instead of stopping; count them and exit 3.
     #[arg(long)]
@@ -74,14 +76,30 @@ struct Provenance<'a> {
 pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
     let output = Output::from_arg(&a.output);
     check_binary_output(&output)?;
-    let paths: Vec<std::path::PathBuf> = a
-        .inputs
+    // A `--gnss NAME=FILE` whose file is not among the inputs is read as one more input:
+    // naming a file to read is the user's intent, and skipping it would lose its fixes.
+    let mut inputs = a.inputs.clone();
+    let mut antennas = BTreeMap::new();
+    for g in &a.gnss {
+        let (name, file) = g
+            .split_once('=')
+            .with_context(|| format!("--gnss {g}: expected NAME=FILE"))?;
+        let given = inputs
+            .iter()
+            .find(|i| *i != "-" && same_file(Path::new(i), Path::new(file)))
+            .cloned();
+        let input = given.unwrap_or_else(|| {
+            inputs.push(file.to_string());
+            file.to_string()
+        });
+        antennas.insert(input, name.to_string());
+    }
+    inputs
         .iter()
-        .filter(|i| *i != "-")
-        .map(Into::into)
-        .collect();
-    output.check_not_input(&paths.iter().map(|p| p.as_path()).collect::<Vec<_>>())?;
-    let mut options = LogOptions {
+        .map(|i| Input::from_arg(i))
+        .fold(Files::new().writes(&output), |f, i| f.reads_input(&i))
+        .check()?;
+    let options = LogOptions {
         format: a.format.as_deref().map(|f| match f {
             "carmen" => Format::Carmen,
             "scip" => Format::Scip,
@@ -91,7 +109,7 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
             "csv-fixes" => Format::CsvFixes,
             _ => Format::CsvPoints,
         }),
-        antennas: BTreeMap::new(),
+        antennas,
         lenient: a.lenient,
         odometry: if a.ignore_odometry {
             OdometrySource::None
@@ -104,15 +122,8 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
             }
         },
     };
-    for g in &a.gnss {
-        let (name, file) = g
-            .split_once('=')
-            .with_context(|| format!("--gnss {g}: expected NAME=FILE"))?;
-        options.antennas.insert(file.to_string(), name.to_string());
-    }
-    let bar = ctx.bar(a.inputs.len() as u64, "reading");
-    let inputs: Vec<(String, Vec<u8>)> = a
-        .inputs
+    let bar = ctx.bar(inputs.len() as u64, "reading");
+    let inputs: Vec<(String, Vec<u8>)> = inputs
         .iter()
         .map(|i| {
             let input = Input::from_arg(i);

@@ -2,7 +2,7 @@
 //! closed-loop exploration of a simulated world that validates the planner.
 
 use crate::Outcome;
-use crate::cli::Context;
+use crate::cli::{Bounds, Context, NON_NEGATIVE, POSITIVE};
 use anyhow::Context as _;
 use clap::Args;
 use nalgebra::Point2;
@@ -15,8 +15,8 @@ use stopgo::algo::plan::{self, Params, View};
 use stopgo::algo::simulate::laser::{LASER_PRESETS, LaserModel};
 use stopgo::io::mcap::{SurveyFile, topics};
 use stopgo::io::plan::{exploration_geojson, plan_geojson, write_html, write_score_png};
-use stopgo::io::world::read_world;
-use stopgo::io::{Input, Output};
+use stopgo::io::world::{COORDINATE_LIMIT, read_world};
+use stopgo::io::{Files, Input, Output};
 use stopgo::model::Features;
 
 #[derive(Args)]
@@ -59,25 +59,25 @@ pub struct PlanArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Largest spacing of points on one fragment (model density), m.
-    #[arg(long, default_value_t = Params::default().d_gap)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = Params::default().d_gap)]
     pub d_gap: f64,
     /// Grid cell size, m.
-    #[arg(long, default_value_t = Params::default().resolution)]
+    #[arg(value_parser = Bounds::closed(0.01, 1000.0), long, default_value_t = Params::default().resolution)]
     pub resolution: f64,
     /// Trolley radius, m.
-    #[arg(long, default_value_t = Params::default().radius)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = Params::default().radius)]
     pub radius: f64,
     /// Reward per visible gap in the score, m² (0: seed 001's eq. 1 as printed).
-    #[arg(long, default_value_t = Params::default().f0)]
+    #[arg(value_parser = NON_NEGATIVE, long, default_value_t = Params::default().f0)]
     pub f0: f64,
     /// Weight of the squared travel distance.
-    #[arg(long, default_value_t = Params::default().f1)]
+    #[arg(value_parser = NON_NEGATIVE, long, default_value_t = Params::default().f1)]
     pub f1: f64,
     /// Weight of the squared distance to each gap.
-    #[arg(long, default_value_t = Params::default().f2)]
+    #[arg(value_parser = NON_NEGATIVE, long, default_value_t = Params::default().f2)]
     pub f2: f64,
     /// Weight of the gap assignment distance.
-    #[arg(long, default_value_t = Params::default().f3)]
+    #[arg(value_parser = NON_NEGATIVE, long, default_value_t = Params::default().f3)]
     pub f3: f64,
     /// Area of visibility on the side the fragment runs out to only (seed 001 takes the
     /// side from the robot's position; default: both sides).
@@ -92,13 +92,10 @@ pub struct PlanArgs {
 }
 
 fn parse_xy(s: &str) -> Result<Point2<f64>, String> {
-    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
-    match parts.as_slice() {
-        [x, y] => match (x.parse::<f64>(), y.parse::<f64>()) {
-            (Ok(x), Ok(y)) if x.is_finite() && y.is_finite() => Ok(Point2::new(x, y)),
-            _ => Err(format!("expected two numbers X,Y, got `{s}`")),
-        },
-        _ => Err(format!("expected X,Y, got `{s}`")),
+    let coordinate = Bounds::closed(-COORDINATE_LIMIT, COORDINATE_LIMIT);
+    match s.split(',').collect::<Vec<_>>().as_slice() {
+        [x, y] => Ok(Point2::new(coordinate.parse(x)?, coordinate.parse(y)?)),
+        _ => Err(format!("expected two numbers X,Y, got `{s}`")),
     }
 }
 
@@ -121,16 +118,12 @@ impl PlanArgs {
 
     /// Refuses outputs (-o, --png, --html) that would overwrite `input` or one another.
     fn check_outputs(&self, output: &Output, input: Option<&Path>) -> anyhow::Result<()> {
-        let extra: Vec<Output> = [&self.png, &self.html]
-            .into_iter()
-            .flatten()
-            .map(|p| Output::Path(p.into()))
-            .collect();
-        let inputs: Vec<&Path> = input.into_iter().collect();
-        for o in std::iter::once(output).chain(&extra) {
-            o.check_not_input(&inputs)?;
-        }
-        Output::check_distinct(&std::iter::once(output).chain(&extra).collect::<Vec<_>>())?;
+        Files::new()
+            .reads_if(input)
+            .writes(output)
+            .writes_if(self.png.as_ref())
+            .writes_if(self.html.as_ref())
+            .check()?;
         Ok(())
     }
 }

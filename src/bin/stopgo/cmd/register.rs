@@ -2,12 +2,12 @@
 
 use super::{check_binary_output, finish};
 use crate::Outcome;
-use crate::cli::Context;
+use crate::cli::{Bounds, Context, POSITIVE};
 use clap::Args;
 use stopgo::algo::adjust;
 use stopgo::algo::register::{self, PriorSource, Priors, prior};
 use stopgo::io::mcap::topics;
-use stopgo::io::{Input, Output};
+use stopgo::io::{Files, Input, Output};
 use stopgo::model::{GnssHeading, Odometry, Station};
 use stopgo::stage::{Products, StageSpec, run_stage};
 
@@ -30,19 +30,19 @@ pub struct RegisterArgs {
     #[arg(short, long, default_value = "-")]
     pub output: String,
     /// d_area of the first fine level, m (seed 001: 0.05).
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = 0.05)]
     pub d_area: f64,
     /// d_line of the first fine level, m (seed 001: 0.02).
-    #[arg(long, default_value_t = 0.02)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = 0.02)]
     pub d_line: f64,
     /// Pre-matching d_area, m: how far off the prior may be.
-    #[arg(long, default_value_t = 0.8)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = 0.8)]
     pub coarse_d_area: f64,
     /// Weights: `variance` (inverse variance of each distance) or `length` (seed 001 eq. 7).
     #[arg(long, default_value = "variance", value_parser = ["variance", "length"])]
     pub weighting: String,
     /// Range σ for scans that carry none, m.
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = 0.01)]
     pub range_sigma: f64,
     /// Which pairs to register: `consecutive`, `skip-one` (and i → i + 2), `loops` (also
     /// every pair the network's poses say overlap, and the pairs that could join its
@@ -73,10 +73,10 @@ pub struct RegisterArgs {
     pub method: String,
     /// Half-width of the `global` search's window of translations about the prior, m (at
     /// most 50). Used by `global`, and by `auto` for pairs without a prior.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = 5.0)]
     pub window: f64,
     /// Half-width of the `global` search's window of rotations, degrees (180: full turn).
-    #[arg(long, default_value_t = 180.0)]
+    #[arg(value_parser = Bounds::above(0.0, 180.0), long, default_value_t = 180.0)]
     pub window_angle: f64,
 }
 
@@ -165,7 +165,10 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
     })?;
     let spec = StageSpec::new("register", &params).replacing(&[topics::CONSTRAINTS]);
     let mut network = None;
-    let report = run_stage(&Input::from_arg(&a.input), &output, spec, |survey| {
+    let side = Files::new()
+        .writes_if(a.report.as_ref())
+        .writes_if(a.g2o.as_ref());
+    let report = run_stage(&Input::from_arg(&a.input), &output, side, spec, |survey| {
         let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
         let odometry: Vec<Odometry> = survey.decode(topics::ODOM)?;
         let gnss = survey.gnss()?;

@@ -1,7 +1,7 @@
 //! `stopgo simulate`: write a simulated survey's raw logs and ground truth into a folder.
 
 use crate::Outcome;
-use crate::cli::Context;
+use crate::cli::{Bounds, Context, FINITE, POSITIVE, PROBABILITY};
 use anyhow::{Context as _, bail};
 use clap::Args;
 use std::path::PathBuf;
@@ -10,6 +10,8 @@ use stopgo::algo::simulate::laser::{LASER_PRESETS, LaserModel};
 use stopgo::algo::simulate::motion::OdometryModel;
 use stopgo::algo::simulate::scene::{SceneParams, generate};
 use stopgo::algo::simulate::{Antenna, Params, simulate, stations_along};
+use stopgo::io::Files;
+use stopgo::io::path::write_files_atomic;
 use stopgo::io::simulation::{Formats, files};
 use stopgo::io::world::{
     parse_stations, parse_waypoints, parse_world, stations_csv, world_geojson,
@@ -49,7 +51,7 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = SceneParams::default().rooms, requires = "scene")]
     pub rooms: usize,
     /// Floor area of the --scene plan, m².
-    #[arg(long, default_value_t = SceneParams::default().area_m2, requires = "scene")]
+    #[arg(value_parser = Bounds::closed(10.0, 1e6), long, default_value_t = SceneParams::default().area_m2, requires = "scene")]
     pub area: f64,
     /// CRS of the world's coordinates (overrides its `crs` member), e.g. EPSG:32633.
     #[arg(long)]
@@ -61,10 +63,10 @@ pub struct SimulateArgs {
     #[arg(long, requires = "spacing")]
     pub path: Option<PathBuf>,
     /// Station spacing along --path, m.
-    #[arg(long)]
+    #[arg(value_parser = Bounds::closed(0.01, f64::MAX), long)]
     pub spacing: Option<f64>,
     /// Rest at each station when the list gives none, s.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(value_parser = POSITIVE, long, default_value_t = 10.0)]
     pub dwell: f64,
     /// Laser preset.
     #[arg(long, default_value = "bosch-3600", value_parser = clap::builder::PossibleValuesParser::new(LASER_PRESETS))]
@@ -73,19 +75,19 @@ pub struct SimulateArgs {
     #[arg(long, requires = "fov")]
     pub beams: Option<u32>,
     /// Field of view of --beams, degrees (360: a full turn).
-    #[arg(long, requires = "beams")]
+    #[arg(value_parser = Bounds::above(0.0, 360.0), long, requires = "beams")]
     pub fov: Option<f64>,
     /// Override the preset's longest range, m.
-    #[arg(long)]
+    #[arg(value_parser = POSITIVE, long)]
     pub range_max: Option<f64>,
     /// Override the preset's range σ, m.
-    #[arg(long)]
+    #[arg(value_parser = Bounds::closed(0.0, 1.0), long)]
     pub sigma: Option<f64>,
     /// Override the preset's dropout probability.
-    #[arg(long)]
+    #[arg(value_parser = PROBABILITY, long)]
     pub dropout: Option<f64>,
     /// Override the preset's mixed-pixel probability at range jumps.
-    #[arg(long)]
+    #[arg(value_parser = PROBABILITY, long)]
     pub mixed_pixel: Option<f64>,
     /// Sweeps recorded per station.
     #[arg(long, default_value_t = 3)]
@@ -97,22 +99,22 @@ pub struct SimulateArgs {
     #[arg(long = "antenna", value_name = "NAME=X,Y,Z")]
     pub antennas: Vec<String>,
     /// Shorthand: antenna `scanner` at 0,0,0.25 and `target` at ARM,0,0.25 (seed 000).
-    #[arg(long, value_name = "M", conflicts_with = "antennas")]
+    #[arg(value_parser = POSITIVE, long, value_name = "M", conflicts_with = "antennas")]
     pub arm: Option<f64>,
     /// Write HDT headings from the first two antennas.
     #[arg(long)]
     pub heading: bool,
     /// Probability of an undetected multipath epoch (10σ error).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(value_parser = PROBABILITY, long, default_value_t = 0.0)]
     pub outlier_prob: f64,
     /// Probability of an RTK-float epoch.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(value_parser = PROBABILITY, long, default_value_t = 0.0)]
     pub float_prob: f64,
     /// `none` (hand-pushed trolley) or `robot` (wheel odometry with systematic errors).
     #[arg(long, default_value = "none", value_parser = ["none", "robot"])]
     pub odometry: String,
     /// Ellipsoidal height of the ground, m.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(value_parser = FINITE, long, default_value_t = 0.0)]
     pub ground_height: f64,
     /// Total-station set-up X,Y (repeatable); default: chosen among the stations.
     #[arg(long = "ts-setup", value_name = "X,Y")]
@@ -274,10 +276,22 @@ pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
     let sim = simulate(&world, &stations, &params)?;
     let mut out = files(&sim, &world_text, formats)?;
     out.extend(extra);
+    let files: Vec<(PathBuf, &[u8])> = out
+        .iter()
+        .map(|(name, bytes)| (a.output.join(name), bytes.as_slice()))
+        .collect();
+    files
+        .iter()
+        .fold(
+            Files::new()
+                .reads_if(a.world.as_ref())
+                .reads_if(a.stations.as_ref())
+                .reads_if(a.path.as_ref()),
+            |f, (path, _)| f.writes_path(path),
+        )
+        .check()?;
     std::fs::create_dir_all(&a.output).map_err(|e| stopgo::Error::io(&a.output, e))?;
-    for (name, bytes) in &out {
-        stopgo::io::path::write_file_atomic(&a.output.join(name), bytes)?;
-    }
+    write_files_atomic(&files)?;
     ctx.info(&format!(
         "{} stations, {} sweeps, {} GNSS epochs, {} control points → {}",
         sim.stations.len(),

@@ -57,7 +57,7 @@ pub struct Params {
     pub iterations: usize,
     /// Width of a histogram bin of |d|, m.
     pub histogram_bin: f64,
-    /// Spacing of the samples along perimeter edges for the Hausdorff distance, m.
+    /// Tolerance of the Hausdorff distance (the old sample spacing along the edges), m.
     pub hausdorff_step: f64,
     /// Two truth and plan poses are one station when their times differ by less, s
     /// (used when the station names do not match).
@@ -258,7 +258,7 @@ pub struct PerimeterOutcome {
     pub mean_m: f64,
     pub max_m: f64,
     /// Directed Hausdorff distance perimeter → plan: the largest distance from a point of
-    /// the perimeter's edges (sampled every `hausdorff_step`) to the plan, m.
+    /// the perimeter's edges to the plan (to within `hausdorff_step`), m.
     pub hausdorff_m: f64,
     /// Area of each closed perimeter and of the polygon of its vertices' plan points, m².
     pub area_m2: f64,
@@ -786,6 +786,38 @@ pub struct Outline {
     pub closed: bool,
 }
 
+/// The largest `distance` along the edge a–b, to within `tolerance`.
+///
+/// A distance to a set is 1-Lipschitz along a line, so on a piece of length `l` whose ends
+/// are at `d0` and `d1` it cannot exceed `(d0 + d1 + l) / 2`: pieces that cannot beat the
+/// largest distance found by more than `tolerance` are not split. The work then grows with
+/// the edge's length over the distance, not with the edge's length over the tolerance, so
+/// a perimeter vertex kilometres off the plan costs a few hundred evaluations.
+fn farthest_along(
+    a: Point2<f64>,
+    b: Point2<f64>,
+    distance: &impl Fn(&Point2<f64>) -> f64,
+    tolerance: f64,
+) -> f64 {
+    let at = |t: f64| distance(&(a + (b - a) * t));
+    let length = (b - a).norm();
+    let (d0, d1) = (at(0.0), at(1.0));
+    let mut best = d0.max(d1);
+    let mut pieces = vec![(0.0, d0, 1.0, d1)];
+    while let Some((t0, d0, t1, d1)) = pieces.pop() {
+        let l = (t1 - t0) * length;
+        if (d0 + d1 + l) / 2.0 <= best + tolerance || l <= tolerance {
+            continue;
+        }
+        let tm = 0.5 * (t0 + t1);
+        let dm = at(tm);
+        best = best.max(dm);
+        pieces.push((t0, d0, tm, dm));
+        pieces.push((tm, dm, t1, d1));
+    }
+    best
+}
+
 /// Compares the plan with perimeters.
 pub fn perimeter(outlines: &[Outline], plan: &Plan, params: &Params) -> Result<PerimeterOutcome> {
     // A closed ring repeats its first vertex; compare it once.
@@ -843,11 +875,7 @@ pub fn perimeter(outlines: &[Outline], plan: &Plan, params: &Params) -> Result<P
             let len = (b - a).norm();
             edge_sum += len;
             edges += 1;
-            let steps = (len / params.hausdorff_step).ceil().max(1.0) as usize;
-            for s in 0..=steps {
-                let p = a + (b - a) * (s as f64 / steps as f64);
-                hausdorff = hausdorff.max(plan_distance(&p));
-            }
+            hausdorff = hausdorff.max(farthest_along(a, b, &plan_distance, params.hausdorff_step));
         }
         if o.closed && n > 2 {
             // The plan's polygon: each vertex replaced by its plan point (the vertex itself

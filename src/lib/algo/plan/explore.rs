@@ -95,6 +95,8 @@ fn observe(world: &World, pose: Pose2, p: &ExploreParams, rng: &mut ChaCha8Rng) 
 /// # Errors
 /// When the start sees nothing (outside the world) or a plan fails.
 pub fn explore(world: &World, start: Point2<f64>, p: &ExploreParams) -> Result<Exploration> {
+    // Rasterised first: a world too large for it is refused before any work.
+    let space = FreeSpace::new(world, start)?;
     let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
     let first = observe(world, pose2(start.x, start.y, 0.0), p, &mut rng);
     if first.scan.points().next().is_none() {
@@ -127,7 +129,7 @@ pub fn explore(world: &World, start: Point2<f64>, p: &ExploreParams) -> Result<E
             let points = all_points(&stations);
             return Ok(Exploration {
                 path_length: visits.iter().map(|v| v.path_length).sum(),
-                completeness: completeness(world, start, &points, p.plan.d_gap),
+                completeness: completeness_in(&space, world, &points, p.plan.d_gap),
                 visits,
                 last: out,
                 capped,
@@ -166,6 +168,10 @@ const ON_WALL: f64 = 0.01;
 /// the survey moves in, m.
 const FACE_CELL: f64 = 0.02;
 
+/// The most cells the free-space raster may have (a world of about 300 m × 300 m at
+/// [`FACE_CELL`], 500 MB of flags): beyond it the world file is not a building.
+const MAX_FACE_CELLS: usize = 250_000_000;
+
 /// Walls are judged in pieces of this length, m.
 const PIECE: f64 = 0.01;
 
@@ -180,7 +186,10 @@ struct FreeSpace {
 impl FreeSpace {
     /// Rasterises walls and obstacles over their bounding box (with a margin) and floods
     /// the free cells from `start` (4-neighbours).
-    fn new(world: &World, start: Point2<f64>) -> Self {
+    ///
+    /// # Errors
+    /// When the world's extent needs more than [`MAX_FACE_CELLS`] cells.
+    fn new(world: &World, start: Point2<f64>) -> Result<Self> {
         let (mut lo, mut hi) = (start, start);
         for w in &world.walls {
             for p in [w.a, w.b] {
@@ -188,12 +197,28 @@ impl FreeSpace {
                 hi = hi.sup(&p);
             }
         }
+        for o in &world.obstacles {
+            lo = lo.inf(&(o.center - Vector2::repeat(o.radius)));
+            hi = hi.sup(&(o.center + Vector2::repeat(o.radius)));
+        }
         let margin = 5.0 * FACE_CELL;
         let origin = lo - Vector2::repeat(margin);
+        let (width, height) = (
+            ((hi.x - origin.x + margin) / FACE_CELL).ceil(),
+            ((hi.y - origin.y + margin) / FACE_CELL).ceil(),
+        );
+        if width * height > MAX_FACE_CELLS as f64 {
+            return Err(Error::Invalid(format!(
+                "explore: the world spans {:.0} × {:.0} m, more than the {MAX_FACE_CELLS} cells of \
+                 {FACE_CELL} m its free space may take; is a coordinate wrong?",
+                hi.x - lo.x,
+                hi.y - lo.y
+            )));
+        }
         let mut space = FreeSpace {
             origin,
-            width: ((hi.x - origin.x + margin) / FACE_CELL).ceil() as usize,
-            height: ((hi.y - origin.y + margin) / FACE_CELL).ceil() as usize,
+            width: width as usize,
+            height: height as usize,
             reachable: Vec::new(),
         };
         let mut blocked = vec![false; space.width * space.height];
@@ -242,7 +267,7 @@ impl FreeSpace {
             );
         }
         space.reachable = reachable;
-        space
+        Ok(space)
     }
 
     fn cell(&self, p: &Point2<f64>) -> Option<usize> {
@@ -262,13 +287,30 @@ impl FreeSpace {
 /// (so the outside of the building and the inside of a cupboard do not), and is observed
 /// where consecutive points measured from that side lie no more than `d_gap` apart on it
 /// (and so do a face's ends and its first and last point). `points` are (scanner, point).
+///
+/// # Errors
+/// When the world is too large for the free-space raster.
 pub fn completeness(
     world: &World,
     start: Point2<f64>,
     points: &[(Point2<f64>, Point2<f64>)],
     d_gap: f64,
+) -> Result<Completeness> {
+    Ok(completeness_in(
+        &FreeSpace::new(world, start)?,
+        world,
+        points,
+        d_gap,
+    ))
+}
+
+/// [`completeness`] in a free space already rasterised.
+fn completeness_in(
+    space: &FreeSpace,
+    world: &World,
+    points: &[(Point2<f64>, Point2<f64>)],
+    d_gap: f64,
 ) -> Completeness {
-    let space = FreeSpace::new(world, start);
     let mut wall_length = 0.0;
     let mut observed = 0.0;
     for w in &world.walls {
@@ -372,7 +414,7 @@ mod tests {
             )
         }));
         pts.push((inside, Point2::new(8.0, 0.5)));
-        let c = completeness(&world, inside, &pts, 0.02);
+        let c = completeness(&world, inside, &pts, 0.02).unwrap();
         // Less 2 cm at each end, where the probe off the face meets the next wall's cells.
         assert!((c.wall_length - 28.0).abs() < 0.2, "{c:?}");
         assert!((c.observed - 4.0).abs() < 0.03, "{c:?}");

@@ -58,6 +58,58 @@ pub struct SurveyFile {
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
+/// The most a record may claim to hold per byte of the file: zstd's own limit on its
+/// compression ratio (a 128 KiB block in a 4-byte RLE block), so no real file exceeds it.
+const MAX_EXPANSION: usize = 32 * 1024;
+
+/// Every record of an MCAP file in order, chunks unpacked.
+///
+/// The mcap crate's `ChunkFlattener` sets no limit on record lengths, so one flipped bit
+/// in a length inside a compressed chunk makes it reserve exabytes and abort the process.
+/// This drives the same linear reader with a limit from the file's size: a length beyond
+/// it is an error, which the caller treats as the file being cut there.
+struct Records<'a> {
+    bytes: &'a [u8],
+    reader: mcap::sans_io::LinearReader,
+}
+
+impl<'a> Records<'a> {
+    fn new(bytes: &'a [u8]) -> Self {
+        let limit = bytes.len().saturating_mul(MAX_EXPANSION).max(1 << 20);
+        Records {
+            bytes,
+            reader: mcap::sans_io::LinearReader::new_with_options(
+                mcap::sans_io::LinearReaderOptions::default()
+                    .with_skip_end_magic(true)
+                    .with_record_length_limit(limit),
+            ),
+        }
+    }
+}
+
+impl Iterator for Records<'_> {
+    type Item = mcap::McapResult<McapRecord<'static>>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        use mcap::sans_io::LinearReadEvent;
+        while let Some(event) = self.reader.next_event() {
+            match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = need.min(self.bytes.len());
+                    self.reader.insert(n).copy_from_slice(&self.bytes[..n]);
+                    self.reader.notify_read(n);
+                    self.bytes = &self.bytes[n..];
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => {
+                    return Some(mcap::parse_record(opcode, data).map(|r| r.into_owned()));
+                }
+                Err(e) => return Some(Err(e)),
+            }
+        }
+        None
+    }
+}
+
 impl SurveyFile {
     /// A survey with nothing in it, for stages that start from raw logs.
     pub fn empty(source: impl Into<String>) -> Self {
@@ -95,12 +147,7 @@ impl SurveyFile {
         let mut schemas: HashMap<u16, (String, String, Vec<u8>)> = HashMap::new();
         let mut channel_index: HashMap<u16, usize> = HashMap::new();
         let mut finished = false;
-        let reader = mcap::read::ChunkFlattener::new_with_options(
-            bytes,
-            mcap::read::Options::IgnoreEndMagic.into(),
-        )
-        .map_err(|e| Error::file(&file.source, e.to_string()))?;
-        for record in reader {
+        for record in Records::new(bytes) {
             let record = match record {
                 Ok(r) => r,
                 Err(e) => {
@@ -173,6 +220,9 @@ impl SurveyFile {
                 "ends without its closing records after {} messages (recording interrupted?)",
                 file.messages.len()
             ));
+        }
+        if file.truncated.is_none() && !bytes.ends_with(MAGIC) {
+            file.truncated = Some("ends without MCAP's closing magic bytes (cut short?)".into());
         }
         Ok(file)
     }

@@ -1,0 +1,494 @@
+//! Hostile input, in process: every reader is run on thousands of deterministic mutations
+//! of the sample files (bit flips, cut and repeated spans, numbers that are too big, not
+//! numbers or not finite, lost separators, bytes that are not UTF-8) and must answer each
+//! with a value or an error, never a panic. The fuzz targets under `fuzz/` search the same
+//! readers without a budget; this is the part that runs in every `make test`.
+
+use crate::util::repo;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use stopgo::io::detect::Format;
+use stopgo::io::logs::{LogOptions, read_logs};
+
+/// Mutations tried per reader and seed file.
+const MUTATIONS: usize = 1500;
+
+/// Fragments a mutation splices in: what breaks number parsing, sizes and layouts.
+const NASTY: &[&str] = &[
+    "NaN",
+    "inf",
+    "-inf",
+    "1e308",
+    "-1e308",
+    "9e18",
+    "4294967296",
+    "-1",
+    "0",
+    "-0",
+    "1e-320",
+    "",
+    ",",
+    ",,,,",
+    " ",
+    "\t",
+    "\n",
+    "\r\n",
+    "*",
+    "$",
+    "#",
+    "{",
+    "}",
+    "[",
+    "]",
+    "\"",
+    "\u{feff}",
+    "\u{fffd}",
+    "2147483648",
+    "18446744073709551615",
+    "1.#INF",
+    "0x10",
+];
+
+/// Seeds a reader starts from: a sample's first `max` bytes, cut at a line end for text.
+fn seed(path: &str, max: usize) -> Vec<u8> {
+    let bytes = std::fs::read(repo(path)).unwrap();
+    if bytes.len() <= max {
+        return bytes;
+    }
+    let cut = bytes[..max]
+        .iter()
+        .rposition(|&b| b == b'\n')
+        .map_or(max, |i| i + 1);
+    bytes[..cut].to_vec()
+}
+
+/// One mutation of `input`, chosen by `rng`.
+fn mutate(input: &[u8], rng: &mut ChaCha8Rng) -> Vec<u8> {
+    let mut out = input.to_vec();
+    let edits = 1 + rng.random_range(0..4);
+    for _ in 0..edits {
+        if out.is_empty() {
+            out.extend_from_slice(NASTY[rng.random_range(0..NASTY.len())].as_bytes());
+            continue;
+        }
+        let at = rng.random_range(0..out.len());
+        match rng.random_range(0..7) {
+            0 => out[at] ^= 1 << rng.random_range(0..8),
+            1 => out[at] = rng.random(),
+            2 => {
+                let end = (at + rng.random_range(1..64)).min(out.len());
+                out.drain(at..end);
+            }
+            3 => {
+                let end = (at + rng.random_range(1..256)).min(out.len());
+                let span = out[at..end].to_vec();
+                out.splice(at..at, span);
+            }
+            4 => out.truncate(at),
+            5 => {
+                // Replace the number (or word) at `at` with a nasty fragment.
+                let is_word = |b: u8| b.is_ascii_alphanumeric() || b == b'.' || b == b'-';
+                let mut start = at;
+                while start > 0 && is_word(out[start - 1]) {
+                    start -= 1;
+                }
+                let mut end = at;
+                while end < out.len() && is_word(out[end]) {
+                    end += 1;
+                }
+                let nasty = NASTY[rng.random_range(0..NASTY.len())].as_bytes();
+                out.splice(start..end, nasty.iter().copied());
+            }
+            _ => {
+                let nasty = NASTY[rng.random_range(0..NASTY.len())].as_bytes();
+                out.splice(at..at, nasty.iter().copied());
+            }
+        }
+    }
+    out
+}
+
+thread_local! {
+    /// Set while this thread runs a reader on a mutation, whose panics are counted, not printed.
+    static MUTATING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Installs, once for the whole test binary, a panic hook that is quiet on a mutating
+/// thread and the default one elsewhere (tests run in parallel and share the hook).
+fn silence_expected_panics() {
+    static INSTALL: std::sync::Once = std::sync::Once::new();
+    INSTALL.call_once(|| {
+        let default = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !MUTATING.get() {
+                default(info);
+            }
+        }));
+    });
+}
+
+/// Runs `read` on `MUTATIONS` mutations of `seed` and fails naming every input that
+/// panicked; the inputs are kept under `target/hostile/` to be replayed.
+fn survives(kind: &str, seed: &[u8], read: impl Fn(&[u8])) {
+    silence_expected_panics();
+    let mut failures = Vec::new();
+    for k in 0..MUTATIONS {
+        let mut rng = ChaCha8Rng::seed_from_u64(k as u64);
+        let input = mutate(seed, &mut rng);
+        MUTATING.set(true);
+        let outcome = catch_unwind(AssertUnwindSafe(|| read(&input)));
+        MUTATING.set(false);
+        if outcome.is_err() {
+            failures.push((k, input));
+        }
+    }
+    if failures.is_empty() {
+        return;
+    }
+    let dir = repo("target/hostile");
+    std::fs::create_dir_all(&dir).unwrap();
+    for (k, input) in &failures {
+        std::fs::write(dir.join(format!("{}-{k}", kind.replace('/', "_"))), input).unwrap();
+    }
+    panic!(
+        "{kind}: {} of {MUTATIONS} mutations panicked (mutation numbers {:?}); inputs in {}",
+        failures.len(),
+        failures.iter().map(|(k, _)| k).take(20).collect::<Vec<_>>(),
+        dir.display()
+    );
+}
+
+/// Every log reader behind `ingest`, strict and lenient, detected or forced to `format`.
+fn logs(kind: &str, seed: &[u8], format: Format) {
+    survives(kind, seed, |bytes| {
+        for (lenient, format) in [(false, None), (true, Some(format))] {
+            let options = LogOptions {
+                format,
+                lenient,
+                ..LogOptions::default()
+            };
+            let _ = read_logs(&[(kind.to_string(), bytes.to_vec())], &options);
+        }
+    });
+}
+
+#[test]
+fn carmen_logs() {
+    logs(
+        "carmen",
+        &seed("sample-data/yard/raw/laser.clf", 12_000),
+        Format::Carmen,
+    );
+}
+
+#[test]
+fn gzip_logs() {
+    use std::io::Write;
+    let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+    gz.write_all(&seed("sample-data/yard/raw/laser.clf", 6_000))
+        .unwrap();
+    logs("gzip", &gz.finish().unwrap(), Format::Carmen);
+}
+
+#[test]
+fn scip_logs() {
+    logs(
+        "scip",
+        &seed("sample-data/yard/raw/laser.scip", 12_000),
+        Format::Scip,
+    );
+}
+
+#[test]
+fn nmea_logs() {
+    logs(
+        "nmea",
+        &seed("sample-data/real/nmea/nmea-rtk.log", 8_000),
+        Format::Nmea,
+    );
+}
+
+#[test]
+fn gsi_logs() {
+    logs(
+        "gsi",
+        &seed("sample-data/yard/raw/control.gsi", 4_000),
+        Format::Gsi,
+    );
+}
+
+#[test]
+fn csv_logs() {
+    logs(
+        "csv-points",
+        &seed("sample-data/yard/raw/control.csv", 3_000),
+        Format::CsvPoints,
+    );
+    logs(
+        "csv-poses",
+        &seed("sample-data/yard/raw/truth-poses.csv", 3_000),
+        Format::CsvPoints,
+    );
+}
+
+#[test]
+fn rosbag_logs() {
+    logs(
+        "rosbag",
+        &seed(
+            "sample-data/real/rosbag/laser_scan_matcher_demo.bag",
+            40_000,
+        ),
+        Format::Carmen,
+    );
+}
+
+#[test]
+fn mcap_surveys() {
+    let seed = std::fs::read(repo("tests/fixtures/tiny.mcap")).unwrap();
+    survives("mcap", &seed, |bytes| {
+        use stopgo::io::mcap::topics;
+        use stopgo::model::{Constraint, Features, PoseRecord, Station};
+        if let Ok(survey) = stopgo::io::mcap::SurveyFile::from_bytes("mcap", bytes) {
+            let _ = survey.decode::<Station>(topics::STATIONS);
+            let _ = survey.decode::<Features>(topics::FEATURES);
+            let _ = survey.decode::<Constraint>(topics::CONSTRAINTS);
+            let _ = survey.decode::<PoseRecord>(topics::POSES);
+            let _ = survey.provenance();
+        }
+    });
+}
+
+#[test]
+fn geojson_worlds_and_perimeters() {
+    for path in [
+        "sample-data/yard/world.geojson",
+        "sample-data/yard/raw/perimeter.geojson",
+    ] {
+        survives(path, &seed(path, 4_000), |bytes| {
+            let text = String::from_utf8_lossy(bytes);
+            let _ = stopgo::io::world::parse_world(path, &text, None);
+            let _ = stopgo::io::csv::read_geojson_perimeters(path, &text);
+        });
+    }
+}
+
+#[test]
+fn station_and_perimeter_tables() {
+    let path = "sample-data/yard/stations.csv";
+    survives(path, &seed(path, 2_000), |bytes| {
+        let text = String::from_utf8_lossy(bytes);
+        let _ = stopgo::io::world::parse_stations(path, &text, 60.0);
+        let _ = stopgo::io::world::parse_waypoints(path, &text);
+        let lines = stopgo::io::text::numbered(&text);
+        let _ = stopgo::io::csv::read_perimeters(path, lines);
+    });
+}
+
+#[test]
+fn g2o_graphs_and_relations() {
+    let path = "sample-data/real/g2o/input_INTEL.g2o";
+    survives(path, &seed(path, 6_000), |bytes| {
+        let text = String::from_utf8_lossy(bytes);
+        if let Ok(g) = stopgo::io::g2o::Graph::parse(path, &text) {
+            let _ = g.to_problem();
+        }
+    });
+    let path = "sample-data/real/relations/intel.relations";
+    survives(path, &seed(path, 4_000), |bytes| {
+        let _ = stopgo::io::relations::parse(path, &String::from_utf8_lossy(bytes));
+    });
+}
+
+// ---- the crashes found by the mutation run of issue 21, one regression test each ----
+
+/// The yard's world with its first wall's first vertex replaced by `vertex` (JSON).
+fn yard_world_with_vertex(dir: &std::path::Path, vertex: &str) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(repo("sample-data/yard/world.geojson")).unwrap();
+    let mut world: serde_json::Value = serde_json::from_str(&text).unwrap();
+    world["features"][0]["geometry"]["coordinates"][0][0] = serde_json::from_str(vertex).unwrap();
+    let path = dir.join("world.geojson");
+    std::fs::write(&path, world.to_string()).unwrap();
+    path
+}
+
+/// Runs the binary and checks it refused with exit `code` and a message containing `says`.
+fn refuses(args: &[&str], code: i32, says: &str) {
+    let out = crate::util::stopgo()
+        .args(args)
+        .timeout(std::time::Duration::from_secs(20))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(code), "{args:?}: {stderr}");
+    assert!(stderr.contains(says), "{args:?}: {stderr}");
+}
+
+#[test]
+fn world_position_of_one_number() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = yard_world_with_vertex(dir.path(), "[558340.83]");
+    let world = world.to_str().unwrap();
+    let stations = repo("sample-data/yard/stations.csv");
+    let out = dir.path().join("raw");
+    refuses(
+        &[
+            "simulate",
+            "--world",
+            world,
+            "--stations",
+            stations.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ],
+        1,
+        "a position needs 2 or 3 finite coordinates",
+    );
+    let plan = dir.path().join("plan.geojson");
+    refuses(
+        &[
+            "plan",
+            "--explore",
+            world,
+            "--start",
+            "558354.5,4219450.8",
+            "-o",
+            plan.to_str().unwrap(),
+        ],
+        1,
+        "a position needs 2 or 3 finite coordinates",
+    );
+}
+
+#[test]
+fn explore_world_kilometres_wide_is_refused_not_allocated() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = yard_world_with_vertex(dir.path(), "[1058340.83, 4219463.856]");
+    let plan = dir.path().join("plan.geojson");
+    refuses(
+        &[
+            "plan",
+            "--explore",
+            world.to_str().unwrap(),
+            "--start",
+            "558354.5,4219450.8",
+            "-o",
+            plan.to_str().unwrap(),
+        ],
+        1,
+        "is a coordinate wrong?",
+    );
+    assert!(!plan.exists());
+}
+
+#[test]
+fn perimeter_point_of_one_number() {
+    let text = r#"{"type":"Feature","properties":{},"geometry":{"type":"LineString","coordinates":[[1,2],[3]]}}"#;
+    let e = stopgo::io::csv::read_geojson_perimeters("p.geojson", text).unwrap_err();
+    assert!(e.to_string().contains("a position needs 2 or 3"), "{e}");
+}
+
+#[test]
+fn perimeter_vertex_far_away_costs_no_more_than_a_near_one() {
+    use nalgebra::Point2;
+    use stopgo::algo::compare::{Outline, Params, Plan, perimeter};
+    use stopgo::algo::placed::PlacedSegment;
+    // A plan of one 10 m wall, and a perimeter with one vertex 500 km off: the sampled
+    // Hausdorff distance took minutes there; the bounded search answers at once, exactly.
+    let wall = PlacedSegment {
+        station: 0,
+        start: Point2::new(0.0, 0.0),
+        end: Point2::new(10.0, 0.0),
+        line: 0,
+        points: 100,
+    };
+    let plan = Plan {
+        segments: &[wall],
+        corners: &[],
+        local: false,
+    };
+    let far = Outline {
+        id: "P".into(),
+        vertices: vec![
+            Point2::new(0.0, 0.0),
+            Point2::new(10.0, 0.0),
+            Point2::new(5.0, 5.0e5),
+        ],
+        closed: true,
+    };
+    let params = Params {
+        align: stopgo::algo::compare::Align::None,
+        ..Params::default()
+    };
+    let o = perimeter(&[far], &plan, &params).unwrap();
+    assert!(
+        (o.hausdorff_m - 5.0e5).abs() < params.hausdorff_step,
+        "{}",
+        o.hausdorff_m
+    );
+}
+
+#[test]
+fn mcap_record_length_beyond_the_file_is_a_cut_not_an_allocation() {
+    // Among the mutations of `mcap_surveys` are bit flips in a length inside a compressed
+    // chunk that once made the reader reserve exabytes and abort: each must now end the
+    // file there, with the messages before it kept.
+    let seed = std::fs::read(repo("tests/fixtures/tiny.mcap")).unwrap();
+    let cut_by_length = (0..MUTATIONS)
+        .filter_map(|k| {
+            let input = mutate(&seed, &mut ChaCha8Rng::seed_from_u64(k as u64));
+            stopgo::io::mcap::SurveyFile::from_bytes("m.mcap", &input)
+                .ok()?
+                .truncated
+        })
+        .filter(|why| why.contains("length exceeds limit"))
+        .count();
+    assert!(
+        cut_by_length > 0,
+        "no mutation reached the record length limit"
+    );
+}
+
+#[test]
+fn options_that_are_not_numbers_of_their_range_are_usage_errors() {
+    for (args, flag) in [
+        (&["simulate", "--sigma", "NaN", "-o", "x"][..], "--sigma"),
+        (
+            &["simulate", "--spacing", "1e-9", "-o", "x"][..],
+            "--spacing",
+        ),
+        (&["simulate", "--dwell=-5", "-o", "x"][..], "--dwell"),
+        (&["simulate", "--dropout", "2", "-o", "x"][..], "--dropout"),
+        (&["register", "--d-area", "NaN", "-"][..], "--d-area"),
+        (
+            &["register", "--coarse-d-area", "0", "-"][..],
+            "--coarse-d-area",
+        ),
+        (&["adjust", "--alpha", "2", "-"][..], "--alpha"),
+        (&["adjust", "--kernel-width=-1", "-"][..], "--kernel-width"),
+        (
+            &["georef", "--correlation", "NaN", "-"][..],
+            "--correlation",
+        ),
+        (
+            &[
+                "export",
+                "--d-gap=-1",
+                "-",
+                "-o",
+                "x.dxf",
+                "--layer",
+                "walls",
+            ][..],
+            "--d-gap",
+        ),
+        (&["compare", "--max-error", "NaN", "-"][..], "--max-error"),
+        (
+            &["compare", "--match-radius", "0", "-"][..],
+            "--match-radius",
+        ),
+    ] {
+        refuses(args, 2, flag);
+    }
+}
