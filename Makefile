@@ -57,12 +57,17 @@ FUZZ_SEEDS_geojson := sample-data/yard/world.geojson sample-data/yard/raw/perime
 FUZZ_SEEDS_tables := sample-data/yard/stations.csv sample-data/real/relations/intel.relations
 FUZZ_SEEDS_g2o := sample-data/real/g2o/input_INTEL.g2o
 
+# Inputs of a few kB keep libFuzzer at hundreds of runs a second; a survey file needs more.
+FUZZ_MAX_LEN_mcap := 65536
+fuzz_max_len = $(or $(FUZZ_MAX_LEN_$(1)),4096)
+
 # One target: its seeds refreshed, then FUZZ_SECONDS of libFuzzer on its corpus.
 define fuzz_one
 	@mkdir -p target/fuzz-seeds/$(1) target/fuzz-corpus/$(1)
-	@for f in $(FUZZ_SEEDS_$(1)); do head -c 65536 $$f > target/fuzz-seeds/$(1)/$$(basename $$f); done
+	@for f in $(FUZZ_SEEDS_$(1)); do head -c $(call fuzz_max_len,$(1)) $$f > target/fuzz-seeds/$(1)/$$(basename $$f); done
 	$(CARGO) +nightly fuzz run $(1) target/fuzz-corpus/$(1) target/fuzz-seeds/$(1) -- \
-	  -max_total_time=$(FUZZ_SECONDS) -timeout=20 -rss_limit_mb=4096 -max_len=65536 -print_final_stats=1
+	  -max_total_time=$(FUZZ_SECONDS) -timeout=20 -rss_limit_mb=4096 \
+	  -max_len=$(call fuzz_max_len,$(1)) -print_final_stats=1
 
 endef
 

@@ -223,7 +223,7 @@ fn nmea_bad_checksum_strict_and_lenient() {
     let want = nmea::checksum("GPHDT,2.000,T");
     assert_eq!(
         err.to_string(),
-        format!("g.nmea:2: expected checksum {want:02X}, found 00")
+        format!("g.nmea:2: expected checksum {want:02X}, found 00 (--lenient skips such records)")
     );
     let opts = nmea::NmeaOptions {
         lenient: true,
@@ -417,7 +417,7 @@ fn gsi_fixtures_both_widths() {
         ("tests/fixtures/gsi/points-gsi8.gsi", 8),
     ] {
         let text = std::fs::read_to_string(repo(file)).unwrap();
-        let blocks = gsi::read(&mut Recovery::new(file, false), numbered(&text)).unwrap();
+        let blocks = gsi::read(&mut Recovery::strict(file), numbered(&text)).unwrap();
         assert_eq!(blocks.len(), 3, "{file}");
         assert!(blocks.iter().all(|b| b.width == width));
         let b = &blocks[0];
@@ -442,7 +442,7 @@ fn gsi_fixtures_both_widths() {
         assert!((cps[0].z.unwrap() + 3.21).abs() < 1e-12, "negative height");
         // The writer gives GSI-16 that reads back to the same words.
         let written: String = blocks.iter().map(gsi::format_gsi16_block).collect();
-        let again = gsi::read(&mut Recovery::new("w", false), numbered(&written)).unwrap();
+        let again = gsi::read(&mut Recovery::strict("w"), numbered(&written)).unwrap();
         for (a, b) in again.iter().zip(&blocks) {
             assert_eq!(a.words.len(), b.words.len());
             for (wa, wb) in a.words.iter().zip(&b.words) {
@@ -461,7 +461,7 @@ fn gsi_fixtures_both_widths() {
 #[test]
 fn gsi_bad_word_is_a_parse_error() {
     let err = gsi::read(
-        &mut Recovery::new("t.gsi", false),
+        &mut Recovery::strict("t.gsi"),
         numbered("*110001+00000000000000P1 21.02x+0000000012345678\n"),
     )
     .unwrap_err();
@@ -475,17 +475,17 @@ fn gsi_bad_word_is_a_parse_error() {
 #[test]
 fn csv_control_points_and_perimeters() {
     let text = "# control\nid,x,y,z,sigma_x,sigma_y,code\nC1,10.5,20.25,1.0,0.002,0.003,corner\nC2,11,21,,0.002,0.002,wall\n";
-    let cps = csv::read_control_points(&mut Recovery::new("c.csv", false), numbered(text)).unwrap();
+    let cps = csv::read_control_points(&mut Recovery::strict("c.csv"), numbered(text)).unwrap();
     assert_eq!(cps.len(), 2);
     assert_eq!((cps[0].sigma_y, cps[1].z), (0.003, None));
     let back = csv::read_control_points(
-        &mut Recovery::new("w", false),
+        &mut Recovery::strict("w"),
         numbered(&csv::format_control_points(&cps)),
     )
     .unwrap();
     assert_eq!(back, cps);
     let err = csv::read_control_points(
-        &mut Recovery::new("c.csv", false),
+        &mut Recovery::strict("c.csv"),
         numbered("id,x,y\nC1,1,north\n"),
     )
     .unwrap_err();

@@ -492,3 +492,73 @@ fn options_that_are_not_numbers_of_their_range_are_usage_errors() {
         refuses(args, 2, flag);
     }
 }
+
+#[test]
+fn georef_crs_in_degrees_is_refused() {
+    let e = stopgo::geo::Projection::new("EPSG:4326").err().unwrap();
+    assert!(e.to_string().contains("not a projected CRS"), "{e}");
+    assert!(stopgo::geo::Projection::new("EPSG:32633").is_ok());
+}
+
+#[test]
+fn inputs_that_give_nothing_are_not_a_success() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out.mcap");
+    let out = out.to_str().unwrap();
+    // A bag cut right after its header: nothing recorded is no empty survey with exit 0.
+    let bag = std::fs::read(repo("sample-data/real/rosbag/laser_scan_matcher_demo.bag")).unwrap();
+    let cut = dir.path().join("cut.bag");
+    std::fs::write(&cut, &bag[..4200]).unwrap();
+    let run = crate::util::stopgo()
+        .args(["ingest", cut.to_str().unwrap(), "-o", out])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(3), "{stderr}");
+    assert!(stderr.contains("gave no scans"), "{stderr}");
+    // A format forced on a file of another format is an error.
+    let nmea = repo("sample-data/real/nmea/nmea-rtk.log");
+    refuses(
+        &[
+            "ingest",
+            "--format",
+            "carmen",
+            nmea.to_str().unwrap(),
+            "-o",
+            out,
+        ],
+        1,
+        "is it in another format?",
+    );
+}
+
+#[test]
+fn mcap_without_its_closing_magic_is_reported_cut() {
+    let bytes = crate::util::tiny_survey();
+    let survey = stopgo::io::mcap::SurveyFile::from_bytes("m.mcap", &bytes[..bytes.len() - 1]);
+    let why = survey.unwrap().truncated.unwrap();
+    assert!(why.contains("closing magic"), "{why}");
+    let whole = stopgo::io::mcap::SurveyFile::from_bytes("m.mcap", &bytes).unwrap();
+    assert_eq!(whole.truncated, None);
+}
+
+#[test]
+fn lenient_skips_lines_that_are_not_utf8_and_short_csv_rows() {
+    let mut log = b"id,x,y\nA,1,2\nB,3\n".to_vec();
+    log.extend_from_slice(b"C,\xff\xfe,4\nD,5,6\n");
+    let inputs = [("points.csv".to_string(), log)];
+    // Strict, the text is decoded before it is parsed: the bytes stop the read first.
+    let strict = read_logs(&inputs, &LogOptions::default()).unwrap_err();
+    assert!(
+        strict.to_string().contains("points.csv:4: expected UTF-8"),
+        "{strict}"
+    );
+    let lenient = LogOptions {
+        lenient: true,
+        ..LogOptions::default()
+    };
+    let rec = read_logs(&inputs, &lenient).unwrap();
+    let ids: Vec<&str> = rec.control.iter().map(|c| c.id.as_str()).collect();
+    assert_eq!(ids, ["A", "D"]);
+    assert_eq!(rec.dropped(), 2, "{:?}", rec.skipped);
+}

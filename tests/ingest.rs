@@ -219,8 +219,8 @@ fn csv_scans_wide_and_long_and_fixes() {
                 10.5,-1.0,0.5,1.25,0,2.5,4.0\n11.5,-1.0,0.5,1.0,1.5,3.0,4.0\n";
     let long =
         "# one scan of 3 beams\ntime,angle,range\n10.5,-1.0,1.25\n10.5,-0.5,0\n10.5,0.0,2.5\n";
-    let a = csv::read_scans(&mut Recovery::new("w.csv", false), numbered(wide), "laser").unwrap();
-    let b = csv::read_scans(&mut Recovery::new("l.csv", false), numbered(long), "laser").unwrap();
+    let a = csv::read_scans(&mut Recovery::strict("w.csv"), numbered(wide), "laser").unwrap();
+    let b = csv::read_scans(&mut Recovery::strict("l.csv"), numbered(long), "laser").unwrap();
     assert_eq!(a.len(), 2);
     assert_eq!(b.len(), 1);
     for s in [&a[0], &b[0]] {
@@ -231,13 +231,9 @@ fn csv_scans_wide_and_long_and_fixes() {
     }
     assert_eq!((a[0].range_max, b[0].range_max), (4.0, 2.5));
     let uneven = "time,angle,range\n1,0.0,1\n1,0.1,1\n1,0.3,1\n";
-    let e = csv::read_scans(
-        &mut Recovery::new("u.csv", false),
-        numbered(uneven),
-        "laser",
-    )
-    .unwrap_err()
-    .to_string();
+    let e = csv::read_scans(&mut Recovery::strict("u.csv"), numbered(uneven), "laser")
+        .unwrap_err()
+        .to_string();
     assert_eq!(
         e,
         "u.csv:4: expected evenly spaced beams, angle 0.200000 rad, found '0.3'"
@@ -245,7 +241,7 @@ fn csv_scans_wide_and_long_and_fixes() {
 
     let fixes = "time,latitude,longitude,height,quality,sigma_e,sigma_n,sigma_u\n\
                  100,38.1,15.6,71.2,rtk-fixed,0.01,0.02,0.03\n101,38.1,15.6,71.2,5,,,\n";
-    let f = csv::read_fixes(&mut Recovery::new("f.csv", false), numbered(fixes), "rover").unwrap();
+    let f = csv::read_fixes(&mut Recovery::strict("f.csv"), numbered(fixes), "rover").unwrap();
     assert_eq!(
         (f[0].quality, f[1].quality),
         (FixQuality::RtkFixed, FixQuality::RtkFloat)
@@ -254,7 +250,7 @@ fn csv_scans_wide_and_long_and_fixes() {
     assert!((f[0].position_covariance[8] - 9e-4).abs() < 1e-18);
     assert_eq!(f[1].position_covariance_type, 0, "no σ: unknown");
     let bad = fixes.replace("rtk-fixed", "great");
-    let e = csv::read_fixes(&mut Recovery::new("f.csv", false), numbered(&bad), "rover")
+    let e = csv::read_fixes(&mut Recovery::strict("f.csv"), numbered(&bad), "rover")
         .unwrap_err()
         .to_string();
     assert!(e.starts_with("f.csv:2: expected a fix quality"), "{e}");

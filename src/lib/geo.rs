@@ -18,8 +18,17 @@ impl Projection {
     /// Builds the transforms for `crs`.
     ///
     /// # Errors
-    /// When PROJ does not know the CRS.
+    /// When PROJ does not know the CRS, or it is not projected: a plan's coordinates are
+    /// metres on a plane, and in degrees every length would be off by 10⁵.
     pub fn new(crs: &str) -> Result<Self> {
+        if let Ok(srs) = gdal::spatial_ref::SpatialRef::from_definition(crs)
+            && !srs.is_projected()
+        {
+            return Err(Error::Invalid(format!(
+                "CRS {crs} is not a projected CRS (its coordinates are not metres on a plane); \
+                 give a projected one, such as the UTM zone (`--crs auto`)"
+            )));
+        }
         let make = |from: &str, to: &str| {
             Proj::new_known_crs(from, to, None)
                 .map_err(|e| Error::Invalid(format!("CRS {crs}: PROJ cannot use it: {e}")))

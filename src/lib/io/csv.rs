@@ -210,7 +210,7 @@ pub fn read_perimeters<'a>(
     name: &str,
     lines: impl IntoIterator<Item = (u64, &'a str)>,
 ) -> Result<Vec<Perimeter>> {
-    let (cols, rows) = rows(&mut Recovery::new(name, false), lines, &["id", "x", "y"])?;
+    let (cols, rows) = rows(&mut Recovery::strict(name), lines, &["id", "x", "y"])?;
     let [id, x, y] = ["id", "x", "y"].map(|c| cols.index(c).unwrap_or_default());
     let z = cols.index("z");
     let mut out: Vec<Perimeter> = Vec::new();

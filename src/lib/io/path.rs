@@ -160,6 +160,17 @@ impl Files {
     /// # Errors
     /// Naming the output and the file it would overwrite.
     pub fn check(&self) -> Result<()> {
+        let empty = |p: &Path| p.as_os_str().is_empty();
+        if self.inputs.iter().any(|p| empty(p))
+            || self
+                .outputs
+                .iter()
+                .any(|o| matches!(o, Output::Path(p) if empty(p)))
+        {
+            return Err(Error::Invalid(
+                "an empty file name was given; name a file, or `-` for a standard stream".into(),
+            ));
+        }
         let inputs: Vec<(PathBuf, &PathBuf)> =
             self.inputs.iter().map(|p| (identity(p), p)).collect();
         let outputs: Vec<(Option<PathBuf>, &Output)> = self

@@ -80,6 +80,15 @@ impl TextFile {
     }
 }
 
+/// A text file whole (gunzipped when it is gzip), its first line that is not UTF-8
+/// named in the error.
+///
+/// # Errors
+/// When the file cannot be read, or is not UTF-8 text.
+pub fn read_text(path: impl AsRef<std::path::Path>) -> Result<String> {
+    TextFile::read(&Input::Path(path.as_ref().to_path_buf())).map(|t| t.text)
+}
+
 /// `bytes` as text with each line that is not UTF-8 left empty, and how many were.
 fn blank_lines_not_utf8(bytes: &[u8]) -> (String, u64) {
     let mut text = String::with_capacity(bytes.len());
@@ -130,16 +139,29 @@ fn gunzip(name: &str, bytes: &[u8]) -> Result<(Vec<u8>, Option<String>)> {
 pub struct Recovery<'a> {
     name: &'a str,
     lenient: bool,
+    /// Whether the user could have asked for leniency (`ingest --lenient`), so a strict
+    /// error says how to skip.
+    offers_lenient: bool,
     /// Skipped records per reason.
     pub skipped: BTreeMap<String, u64>,
 }
 
 impl<'a> Recovery<'a> {
+    /// For a command with `--lenient`: strict or lenient as the user chose.
     pub fn new(name: &'a str, lenient: bool) -> Self {
         Recovery {
             name,
             lenient,
+            offers_lenient: true,
             skipped: BTreeMap::new(),
+        }
+    }
+
+    /// For a file that must be whole (control points, perimeters to compare with).
+    pub fn strict(name: &'a str) -> Self {
+        Recovery {
+            offers_lenient: false,
+            ..Recovery::new(name, false)
         }
     }
 
@@ -149,7 +171,17 @@ impl<'a> Recovery<'a> {
             *self.skipped.entry(reason.to_string()).or_default() += 1;
             Ok(())
         } else {
-            Err(Error::parse(self.name, line, expected, found))
+            let hint = if self.offers_lenient {
+                " (--lenient skips such records)"
+            } else {
+                ""
+            };
+            Err(Error::Parse {
+                path: self.name.to_string(),
+                line,
+                expected: expected.to_string(),
+                found: format!("{}{hint}", crate::error::shortened(found)),
+            })
         }
     }
 

@@ -164,7 +164,7 @@ pub fn parse_world(name: &str, text: &str, crs: Option<&str>) -> Result<World> {
 
 /// Reads a world file.
 pub fn read_world(path: &Path, crs: Option<&str>) -> Result<World> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::text::read_text(path)?;
     parse_world(&path.display().to_string(), &text, crs)
 }
 

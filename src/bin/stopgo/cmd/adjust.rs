@@ -243,7 +243,7 @@ fn run_g2o(ctx: &Context, args: &AdjustArgs, path: &str) -> anyhow::Result<Outco
         .writes_if(args.out_g2o.as_ref())
         .writes_if(args.report.as_ref())
         .check()?;
-    let text = std::fs::read_to_string(path).map_err(|e| stopgo::Error::io(path, e))?;
+    let text = stopgo::io::text::read_text(path)?;
     let graph = Graph::parse(path, &text)?;
     let params = Params {
         kernel: args.kernel.map_or(Kernel::None, Kernel::from),

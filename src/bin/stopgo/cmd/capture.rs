@@ -98,7 +98,7 @@ fn parse_duration(s: &str) -> Result<Duration, String> {
 
 /// Station names from a file: one per line, or the `name` column of a CSV.
 fn planned_names(path: &str) -> anyhow::Result<Vec<String>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("--stations {path}"))?;
+    let text = stopgo::io::text::read_text(path).with_context(|| format!("--stations {path}"))?;
     let mut lines = text
         .lines()
         .map(str::trim)
@@ -143,7 +143,7 @@ fn start_emulators(
         baud: options.baud,
     };
     let laser_path = dir.join("laser.scip");
-    let text = std::fs::read_to_string(&laser_path)
+    let text = stopgo::io::text::read_text(&laser_path)
         .with_context(|| format!("--emulate: {}", laser_path.display()))?;
     let content = ScipContent::read(&laser_path.display().to_string(), &text)?;
     let scene = Arc::new(std::sync::atomic::AtomicU64::new(content.start_ns()));
@@ -166,7 +166,7 @@ fn start_emulators(
         else {
             continue;
         };
-        let text = std::fs::read_to_string(&path)
+        let text = stopgo::io::text::read_text(&path)
             .with_context(|| format!("--emulate: {}", path.display()))?;
         let content = NmeaContent::read(&path.display().to_string(), &text)?;
         let e = emulator::nmea(content, options.clone(), Some(scene.clone()))?;

@@ -89,12 +89,9 @@ fn control_points(path: &str) -> anyhow::Result<Vec<ControlPoint>> {
         .find(|l| !l.is_empty() && !l.starts_with('#'));
     let gsi = first.is_some_and(|l| l.starts_with('*') || l.starts_with("11"));
     Ok(if gsi {
-        gsi::to_control_points(&gsi::read(
-            &mut Recovery::new(&text.name, false),
-            text.lines(),
-        )?)
+        gsi::to_control_points(&gsi::read(&mut Recovery::strict(&text.name), text.lines())?)
     } else {
-        csv::read_control_points(&mut Recovery::new(&text.name, false), text.lines())?
+        csv::read_control_points(&mut Recovery::strict(&text.name), text.lines())?
     })
 }
 

@@ -79,7 +79,7 @@ fn parse_antenna(s: &str) -> anyhow::Result<(String, [f64; 3])> {
 }
 
 fn read_instruments(path: &str) -> anyhow::Result<Instruments> {
-    let text = std::fs::read_to_string(path).map_err(|e| stopgo::Error::io(path, e))?;
+    let text = stopgo::io::text::read_text(path)?;
     serde_json::from_str(&text).map_err(|e| {
         stopgo::Error::file(
             path,

@@ -142,7 +142,7 @@ fn numbers(s: &str, n: usize, what: &str) -> anyhow::Result<Vec<f64>> {
 }
 
 fn read(path: &PathBuf) -> anyhow::Result<String> {
-    std::fs::read_to_string(path).map_err(|e| stopgo::Error::io(path, e).into())
+    Ok(stopgo::io::text::read_text(path)?)
 }
 
 pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
