@@ -504,8 +504,11 @@ fn every_format_matches_its_golden_file() {
         "export-poses.g2o",
         &read(export(d, None, "poses", "poses.g2o", &[])),
     );
-    // DXF: the entities; the header carries creation times.
+    // DXF: the entities against the golden file, and the whole file byte-identical from
+    // run to run (the header's dates are fixed, not the clock's).
     let dxf = read(export(d, Some(CRS), "walls", "walls.dxf", &[]));
+    std::thread::sleep(std::time::Duration::from_millis(1100));
+    assert_eq!(read(export(d, Some(CRS), "walls", "walls.dxf", &[])), dxf);
     let start = dxf.find("ENTITIES").unwrap();
     let end = start + dxf[start..].find("ENDSEC").unwrap();
     golden_close("export-walls.dxf-entities", &dxf[start..end]);

@@ -562,3 +562,128 @@ fn lenient_skips_lines_that_are_not_utf8_and_short_csv_rows() {
     assert_eq!(ids, ["A", "D"]);
     assert_eq!(rec.dropped(), 2, "{:?}", rec.skipped);
 }
+
+/// The real binary on mutated files, as a user's pipeline would meet them: every run ends
+/// with 0, 1 or 3 (never a panic or a signal) within 20 s, leaves its input byte-identical
+/// and no temporary beside its output. Fewer mutations than the in-process tests: each is
+/// a process.
+#[test]
+fn subcommands_on_mutated_files_end_cleanly() {
+    const RUNS: u64 = 25;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let out = d.join("out").display().to_string();
+    let stations = repo("sample-data/yard/stations.csv").display().to_string();
+    let cases: [(&str, Vec<u8>, Vec<&str>); 6] = [
+        (
+            "survey.mcap",
+            std::fs::read(repo("tests/fixtures/tiny.mcap")).unwrap(),
+            vec!["features", "IN", "-o", "OUT.mcap"],
+        ),
+        (
+            "survey.mcap",
+            std::fs::read(repo("tests/fixtures/tiny.mcap")).unwrap(),
+            vec!["export", "IN", "-o", "OUT.shp", "--layer", "poses"],
+        ),
+        (
+            "laser.clf",
+            seed("sample-data/yard/raw/laser.clf", 12_000),
+            vec!["ingest", "--lenient", "IN", "-o", "OUT.mcap"],
+        ),
+        (
+            "gnss.nmea",
+            seed("sample-data/real/nmea/nmea-rtk.log", 6_000),
+            vec!["ingest", "IN", "-o", "OUT.mcap"],
+        ),
+        (
+            "world.geojson",
+            seed("sample-data/yard/world.geojson", 100_000),
+            vec![
+                "simulate",
+                "--world",
+                "IN",
+                "--stations",
+                &stations,
+                "--laser",
+                "utm-30lx",
+                "-o",
+                "OUT.d",
+            ],
+        ),
+        (
+            "graph.g2o",
+            seed("sample-data/real/g2o/input_INTEL.g2o", 6_000),
+            vec!["adjust", "--g2o", "IN", "--out-g2o", "OUT.g2o"],
+        ),
+    ];
+    for (name, seed, args) in &cases {
+        let input = d.join(name);
+        for k in 0..RUNS {
+            let bytes = mutate(seed, &mut ChaCha8Rng::seed_from_u64(k));
+            std::fs::write(&input, &bytes).unwrap();
+            let args: Vec<String> = args
+                .iter()
+                .map(|a| {
+                    a.replace("IN", &input.display().to_string())
+                        .replace("OUT", &out)
+                })
+                .collect();
+            let run = crate::util::stopgo()
+                .arg("-q")
+                .args(&args)
+                .timeout(std::time::Duration::from_secs(20))
+                .output()
+                .unwrap();
+            let code = run.status.code();
+            assert!(
+                matches!(code, Some(0 | 1 | 3)),
+                "{args:?} mutation {k}: {code:?} {}",
+                String::from_utf8_lossy(&run.stderr)
+            );
+            assert_eq!(
+                std::fs::read(&input).unwrap(),
+                bytes,
+                "{args:?} changed its input"
+            );
+            let debris: Vec<String> = std::fs::read_dir(d)
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .filter(|f| f.contains(".tmp"))
+                .collect();
+            assert!(debris.is_empty(), "{args:?} mutation {k} left {debris:?}");
+        }
+    }
+}
+
+#[test]
+fn simulate_world_with_a_wall_thousands_of_kilometres_long() {
+    // Found by the binary-level mutation run: one vertex 4,200 km off made the total
+    // station's candidate points millions (5 s idle, past 20 s on a loaded machine).
+    let dir = tempfile::tempdir().unwrap();
+    let world = yard_world_with_vertex(dir.path(), "[558360.563, 4249.0]");
+    let stations = repo("sample-data/yard/stations.csv");
+    let out = dir.path().join("raw");
+    let run = crate::util::stopgo()
+        .args(["simulate", "--world", world.to_str().unwrap(), "--stations"])
+        .arg(&stations)
+        .args(["--laser", "utm-30lx", "-o"])
+        .arg(&out)
+        .timeout(std::time::Duration::from_secs(20))
+        .output()
+        .unwrap();
+    assert_eq!(
+        run.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    // Functional, not a timing: the control points stay within the total station's reach.
+    let control = std::fs::read_to_string(out.join("control.csv")).unwrap();
+    let far = control
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(2)?.parse::<f64>().ok())
+        .filter(|y| *y < 4_219_000.0)
+        .count();
+    assert_eq!(far, 0, "no control point beyond any set-up's reach");
+}

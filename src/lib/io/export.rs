@@ -623,6 +623,7 @@ fn write_dxf(path: &Path, layer: &Layer) -> Result<()> {
     use dxf::entities::{Entity, EntityType, Line, LwPolyline, ModelPoint, Text};
     use dxf::{Color, Drawing, LwPolylineVertex, Point, enums::AcadVersion, enums::Units, tables};
     let mut d = Drawing::new();
+    fixed_header(&mut d.header);
     d.header.version = AcadVersion::R2000;
     d.header.default_drawing_units = Units::Meters;
     d.header.drawing_units = dxf::enums::DrawingUnits::Metric;
@@ -688,6 +689,26 @@ fn write_dxf(path: &Path, layer: &Layer) -> Result<()> {
     d.save_file(tmp.path())
         .map_err(|e| Error::file(path.display().to_string(), format!("DXF: {e}")))?;
     tmp.commit(path)
+}
+
+/// Sets the header's creation and update dates, which the dxf crate takes from the clock,
+/// to DXF's own epoch (1 January 1900, 00:00 in every zone, so the same date everywhere),
+/// and its two GUIDs, which it draws at random, to fixed ones: a drawing is then
+/// byte-identical for the same survey. The survey file keeps the times.
+fn fixed_header(header: &mut dxf::Header) {
+    // "stopgo" in ASCII, as a recognisable fingerprint.
+    header.fingerprint_guid = uuid::Uuid::from_u128(0x73746f70676f);
+    header.version_guid = uuid::Uuid::from_u128(0x73746f70676f);
+    use chrono::TimeZone;
+    let epoch = chrono::NaiveDate::from_ymd_opt(1900, 1, 1)
+        .and_then(|d| d.and_hms_opt(0, 0, 0))
+        .expect("a valid date");
+    if let Some(local) = chrono::Local.from_local_datetime(&epoch).earliest() {
+        header.creation_date = local;
+        header.update_date = local;
+    }
+    header.creation_date_universal = chrono::Utc.from_utc_datetime(&epoch);
+    header.update_date_universal = chrono::Utc.from_utc_datetime(&epoch);
 }
 
 /// dBase field names have at most 10 characters (what GDAL truncates to as well).

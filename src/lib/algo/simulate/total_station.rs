@@ -81,8 +81,39 @@ struct Candidate {
     along: nalgebra::Vector2<f64>,
 }
 
+/// The longest reflectorless distance of common total stations, m: no set-up measures
+/// farther, so points on walls beyond it of every station are not candidates (a damaged
+/// world with a wall thousands of kilometres long would otherwise yield millions).
+const REFLECTORLESS_RANGE_M: f64 = 500.0;
+
+/// The part of the segment a–b inside the box lo–hi, as parameters 0 ≤ t0 < t1 ≤ 1 along
+/// it (Liang–Barsky), or `None` when it misses the box.
+fn clip(a: Point2<f64>, b: Point2<f64>, lo: Point2<f64>, hi: Point2<f64>) -> Option<(f64, f64)> {
+    let (mut t0, mut t1) = (0.0_f64, 1.0_f64);
+    let d = b - a;
+    for (p, q) in [
+        (-d.x, a.x - lo.x),
+        (d.x, hi.x - a.x),
+        (-d.y, a.y - lo.y),
+        (d.y, hi.y - a.y),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else if p < 0.0 {
+            t0 = t0.max(q / p);
+        } else {
+            t1 = t1.min(q / p);
+        }
+    }
+    (t0 < t1).then_some((t0, t1))
+}
+
 impl TotalStationModel {
-    fn candidates(&self, world: &World) -> Vec<Candidate> {
+    /// Corners, and points every `wall_spacing_m` on the walls' parts within the box
+    /// `reach`.
+    fn candidates(&self, world: &World, reach: (Point2<f64>, Point2<f64>)) -> Vec<Candidate> {
         let mut out = Vec::new();
         for (i, c) in world
             .corners(self.corner_angle_deg.to_radians())
@@ -98,7 +129,21 @@ impl TotalStationModel {
         }
         let mut n = 0;
         for w in &world.walls {
-            let v = w.b - w.a;
+            let Some((t0, t1)) = clip(w.a, w.b, reach.0, reach.1) else {
+                continue;
+            };
+            // A wall wholly in reach keeps its own ends (exact, as before clipping).
+            let at = |t: f64| {
+                if t <= 0.0 {
+                    w.a
+                } else if t >= 1.0 {
+                    w.b
+                } else {
+                    w.a + (w.b - w.a) * t
+                }
+            };
+            let (a, b) = (at(t0), at(t1));
+            let v = b - a;
             let len = v.norm();
             if len < 0.5 * self.wall_spacing_m {
                 continue;
@@ -109,7 +154,7 @@ impl TotalStationModel {
                 out.push(Candidate {
                     id: format!("W{n:03}"),
                     code: "wall",
-                    p: w.a + v * ((j as f64 + 0.5) / m as f64),
+                    p: a + v * ((j as f64 + 0.5) / m as f64),
                     along: v / len,
                 });
             }
@@ -139,7 +184,19 @@ impl TotalStationModel {
         projection: Option<&Projection>,
         rng: &mut impl Rng,
     ) -> Result<Vec<TsObservation>> {
-        let candidates = self.candidates(world);
+        let spots = stations
+            .iter()
+            .map(|s| Point2::from(s.pose.translation.vector))
+            .chain(self.setups.iter().map(|s| Point2::new(s[0], s[1])));
+        let (lo, hi) = spots.fold(
+            (
+                Point2::new(f64::MAX, f64::MAX),
+                Point2::new(f64::MIN, f64::MIN),
+            ),
+            |(lo, hi), p| (lo.inf(&p), hi.sup(&p)),
+        );
+        let margin = nalgebra::Vector2::repeat(REFLECTORLESS_RANGE_M);
+        let candidates = self.candidates(world, (lo - margin, hi + margin));
         let setups: Vec<Point2<f64>> = if self.setups.is_empty() {
             self.choose_setups(world, stations, &candidates)
         } else {
