@@ -214,3 +214,45 @@ fn every_output_flag_refuses_an_input_or_another_output() {
         assert_eq!(snapshot(d), before, "{args:?} changed the directory");
     }
 }
+
+/// SIGINT and SIGTERM end a stage with exit 130 through its handler (not by the signal's
+/// default action), and nothing is left behind. The stage waits on its standard input, so
+/// the signal comes while it runs, which the test sees from `/proc` (Linux) and not from
+/// a sleep.
+#[test]
+fn an_interrupted_stage_exits_130_and_leaves_nothing() {
+    use std::process::{Command, Stdio};
+    let dir = tempfile::tempdir().unwrap();
+    for signal in ["-INT", "-TERM"] {
+        let out = dir.path().join("features.mcap");
+        let mut child = Command::new(assert_cmd::cargo::cargo_bin("stopgo"))
+            .args(["features", "-", "-o"])
+            .arg(&out)
+            .stdin(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let syscall = format!("/proc/{}/syscall", child.id());
+        let start = std::time::Instant::now();
+        // Blocked in read(2) on standard input: syscall 0 on x86-64, 63 on aarch64.
+        let reading = || {
+            std::fs::read_to_string(&syscall)
+                .is_ok_and(|s| s.starts_with("0 0x0") || s.starts_with("63 0x0"))
+        };
+        while !reading() {
+            assert!(
+                start.elapsed().as_secs() < 60,
+                "the stage never read its input"
+            );
+            std::thread::yield_now();
+        }
+        Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .unwrap();
+        let status = child.wait().unwrap();
+        assert_eq!(status.code(), Some(130), "{signal}: {status:?}");
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert!(left.is_empty(), "{signal} left {left:?}");
+    }
+}
