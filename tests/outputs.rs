@@ -229,9 +229,12 @@ fn an_interrupted_stage_exits_130_and_leaves_nothing() {
             .args(["features", "-", "-o"])
             .arg(&out)
             .stdin(Stdio::piped())
-            .stderr(Stdio::null())
+            .stderr(Stdio::piped())
             .spawn()
             .unwrap();
+        // Held open until the child is gone: waiting closes a child's stdin, and an end
+        // of input would race the signal.
+        let stdin = child.stdin.take();
         let syscall = format!("/proc/{}/syscall", child.id());
         let start = std::time::Instant::now();
         // Blocked in read(2) on standard input: syscall 0 on x86-64, 63 on aarch64.
@@ -250,8 +253,10 @@ fn an_interrupted_stage_exits_130_and_leaves_nothing() {
             .args([signal, &child.id().to_string()])
             .status()
             .unwrap();
-        let status = child.wait().unwrap();
-        assert_eq!(status.code(), Some(130), "{signal}: {status:?}");
+        let run = child.wait_with_output().unwrap();
+        drop(stdin);
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(run.status.code(), Some(130), "{signal}: {stderr}");
         let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
         assert!(left.is_empty(), "{signal} left {left:?}");
     }
