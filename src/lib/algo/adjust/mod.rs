@@ -162,8 +162,12 @@ pub struct Outcome {
     pub iterations: u32,
     pub converged: bool,
     /// Time of the optimisation, ms (with the symbolic analysis, without statistics).
+    /// Not in the reports: a report is byte-identical for the same input; `-v` and
+    /// `adjust --stats` print the times.
+    #[serde(skip)]
     pub solve_ms: f64,
-    /// Time of the covariances and statistics, ms.
+    /// Time of the covariances and statistics, ms (not in the reports either).
+    #[serde(skip)]
     pub statistics_ms: f64,
 }
 
