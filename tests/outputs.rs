@@ -237,10 +237,15 @@ fn an_interrupted_stage_exits_130_and_leaves_nothing() {
         let stdin = child.stdin.take();
         let syscall = format!("/proc/{}/syscall", child.id());
         let start = std::time::Instant::now();
-        // Blocked in read(2) on standard input: syscall 0 on x86-64, 63 on aarch64.
-        let reading = || {
-            std::fs::read_to_string(&syscall)
-                .is_ok_and(|s| s.starts_with("0 0x0") || s.starts_with("63 0x0"))
+        let stat = format!("/proc/{}/stat", child.id());
+        // Blocked in read(2) on standard input: syscall 0 on x86-64, 63 on aarch64. Where
+        // `syscall` is not readable (ptrace restrictions), the main thread asleep (`S`).
+        let reading = || match std::fs::read_to_string(&syscall) {
+            Ok(s) => s.starts_with("0 0x0") || s.starts_with("63 0x0"),
+            Err(_) => std::fs::read_to_string(&stat).is_ok_and(|s| {
+                s.rsplit_once(") ")
+                    .is_some_and(|(_, rest)| rest.starts_with('S'))
+            }),
         };
         while !reading() {
             assert!(
