@@ -390,12 +390,14 @@ fn perimeter_point_of_one_number() {
 }
 
 #[test]
-fn perimeter_vertex_far_away_costs_no_more_than_a_near_one() {
+fn perimeter_vertex_far_away_gives_its_exact_hausdorff_distance() {
     use nalgebra::Point2;
     use stopgo::algo::compare::{Outline, Params, Plan, perimeter};
     use stopgo::algo::placed::PlacedSegment;
-    // A plan of one 10 m wall, and a perimeter with one vertex 500 km off: the sampled
-    // Hausdorff distance took minutes there; the bounded search answers at once, exactly.
+    // A plan of one 10 m wall, and a perimeter with one vertex 500 km off: the bounded
+    // search must find the far vertex's distance to within its tolerance. (The hang of
+    // the sampled distance came from many segments times the extent; this checks the
+    // search's answer, not its cost.)
     let wall = PlacedSegment {
         station: 0,
         start: Point2::new(0.0, 0.0),

@@ -53,8 +53,7 @@ fn rows<'a>(
     lines: impl IntoIterator<Item = (u64, &'a str)>,
     required: &[&str],
 ) -> Result<(Columns, Vec<Row<'a>>)> {
-    let name = recovery.name().to_string();
-    let name = name.as_str();
+    let name = recovery.name();
     let mut header = None;
     let mut out = Vec::new();
     for (line, text) in lines {
@@ -166,8 +165,7 @@ pub fn read_control_points<'a>(
     lines: impl IntoIterator<Item = (u64, &'a str)>,
 ) -> Result<Vec<ControlPoint>> {
     let (cols, rows) = rows(recovery, lines, &["id", "x", "y"])?;
-    let name = recovery.name().to_string();
-    let name = name.as_str();
+    let name = recovery.name();
     let [id, x, y] = ["id", "x", "y"].map(|c| cols.index(c).unwrap_or_default());
     let [z, sx, sy, sz, code] =
         ["z", "sigma_x", "sigma_y", "sigma_z", "code"].map(|c| cols.index(c));
@@ -319,8 +317,7 @@ pub fn read_scans<'a>(
     frame_id: &str,
 ) -> Result<Vec<Scan>> {
     let (cols, rows) = rows(recovery, lines, &["time"])?;
-    let name = recovery.name().to_string();
-    let name = name.as_str();
+    let name = recovery.name();
     let scan = |stamp_ns,
                 start_angle,
                 angle_step,
@@ -413,8 +410,7 @@ pub fn read_fixes<'a>(
 ) -> Result<Vec<GnssFix>> {
     let required = ["time", "latitude", "longitude", "height", "quality"];
     let (cols, rows) = rows(recovery, lines, &required)?;
-    let name = recovery.name().to_string();
-    let name = name.as_str();
+    let name = recovery.name();
     let [t, lat, lon, h, q] = required.map(|c| cols.index(c).unwrap_or_default());
     let sigmas = ["sigma_e", "sigma_n", "sigma_u"].map(|c| cols.index(c));
     each_row(recovery, &rows, "malformed fixes", |(line, f)| {

@@ -222,14 +222,7 @@ fn identity(path: &Path) -> PathBuf {
 
 /// Writes a file through a temporary sibling and a rename.
 pub fn write_file_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = Temporary::beside(path, None);
-    let written = (|| {
-        let mut f = std::fs::File::create(tmp.path())?;
-        f.write_all(bytes)?;
-        f.sync_all()
-    })();
-    written.map_err(|e| Error::io(path, e))?;
-    tmp.commit(path)
+    write_files_atomic(&[(path.to_path_buf(), bytes)])
 }
 
 /// Writes several files whole: each through its temporary, and the renames only once all

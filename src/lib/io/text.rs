@@ -190,7 +190,8 @@ impl<'a> Recovery<'a> {
         self.bad(line, reason, &e.expected, &e.found)
     }
 
-    pub fn name(&self) -> &str {
+    /// The file's name, for as long as the name itself lives (not only this borrow).
+    pub fn name(&self) -> &'a str {
         self.name
     }
 

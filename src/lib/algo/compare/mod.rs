@@ -791,8 +791,7 @@ pub struct Outline {
 /// A distance to a set is 1-Lipschitz along a line, so on a piece of length `l` whose ends
 /// are at `d0` and `d1` it cannot exceed `(d0 + d1 + l) / 2`: pieces that cannot beat the
 /// largest distance found by more than `tolerance` are not split. The work then grows with
-/// the edge's length over the distance, not with the edge's length over the tolerance, so
-/// a perimeter vertex kilometres off the plan costs a few hundred evaluations.
+/// the edge's length over the distance, not with the edge's length over the tolerance.
 fn farthest_along(
     a: Point2<f64>,
     b: Point2<f64>,
