@@ -149,7 +149,7 @@ impl Default for GlobalParams {
 }
 
 /// The best pose of the window and how clearly it wins.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug)]
 pub struct GlobalMatch {
     /// Maps the new scan's frame into the reference's; on the search grid (one cell, one
     /// rotation step), to be refined by point-to-line matching.
@@ -166,8 +166,9 @@ pub struct GlobalMatch {
     /// worth of score of the best: the scene does not tell the two apart.
     pub ambiguous: bool,
     /// Distinct poses after the best (the runner-up first where it is one), best first,
-    /// scoring at least `min_score`: up to `candidates − 1`.
-    pub alternatives: Vec<(Pose2, f64)>,
+    /// scoring at least `min_score`: up to `candidates − 1`, each searched only when
+    /// asked for (most pairs need none).
+    pub alternatives: Alternatives,
     /// Number of the new scan's points scored.
     pub points: usize,
     /// Number of rotations searched.
@@ -243,8 +244,11 @@ struct Pyramid {
     /// `levels[h][y·width + x]`: max of the finest grid over cells x‥x+2ʰ, y‥y+2ʰ.
     levels: Vec<Vec<u16>>,
     penalty: f64,
-    /// Stored value of an unknown cell (also outside the grid).
-    unknown: u16,
+}
+
+/// The stored value of a cell's value `v` ∈ [−`penalty`, 1].
+fn stored(v: f64, penalty: f64) -> u16 {
+    (FULL * (v + penalty) / (1.0 + penalty)).round() as u16
 }
 
 impl Pyramid {
@@ -268,7 +272,7 @@ impl Pyramid {
         let origin = lo - Vector2::repeat(f64::from(margin) * resolution);
         let width = ((hi.x - lo.x) / resolution).ceil() as i32 + 1 + 2 * margin;
         let height = ((hi.y - lo.y) / resolution).ceil() as i32 + 1 + 2 * margin;
-        let store = |v: f64| (FULL * (v + penalty) / (1.0 + penalty)).round() as u16;
+        let store = |v: f64| stored(v, penalty);
         let unknown = store(0.0);
         let mut base = vec![unknown; (width * height) as usize];
         let cell = |q: Vector2<f64>| {
@@ -349,7 +353,6 @@ impl Pyramid {
             height,
             levels,
             penalty,
-            unknown,
         }
     }
 
@@ -368,25 +371,69 @@ impl Pyramid {
         (c.x.round() as i32, c.y.round() as i32)
     }
 
+    /// The stored value at `level` of cell (`x`, `y`). A cell beyond the grid reads its
+    /// nearest border cell, which holds the unknown value at every level (the margin is
+    /// wider than the coarsest block): the value it would have, without a branch.
+    fn value(&self, g: &[u16], x: i32, y: i32) -> u16 {
+        let (x, y) = (x.clamp(0, self.width - 1), y.clamp(0, self.height - 1));
+        g[(y * self.width + x) as usize]
+    }
+
     /// Upper bound (exact at level 0) of the summed stored values of `cells` shifted by any
     /// offset of the block starting at (`dx`, `dy`) at `level`.
     fn score(&self, cells: &[(i32, i32)], dx: i32, dy: i32, level: u32) -> u32 {
         let g = &self.levels[level as usize];
-        let (w, h) = (self.width as u32, self.height as u32);
         cells
             .iter()
-            .map(|&(x, y)| {
-                let (x, y) = ((x + dx) as u32, (y + dy) as u32);
-                // Negative coordinates wrap to large unsigned ones: one test for both ends.
-                u32::from(if x < w && y < h {
-                    g[(y * w + x) as usize]
-                } else {
-                    self.unknown
-                })
-            })
+            .map(|&(x, y)| u32::from(self.value(g, x + dx, y + dy)))
             .sum()
     }
+
+    /// [`Pyramid::score`] with its terms summed over each run of [`RUN`] points into `runs`.
+    fn runs(&self, cells: &[(i32, i32)], dx: i32, dy: i32, level: u32, runs: &mut [u32]) -> u32 {
+        let g = &self.levels[level as usize];
+        for (r, c) in runs.iter_mut().zip(cells.chunks(RUN)) {
+            *r = c
+                .iter()
+                .map(|&(x, y)| u32::from(self.value(g, x + dx, y + dy)))
+                .sum();
+        }
+        runs.iter().sum()
+    }
+
+    /// [`Pyramid::runs`] of a block inside the block whose runs are `outer` (so each term is
+    /// at most the outer one) and sum to `outer_sum`: stops as soon as the sum cannot exceed
+    /// `floor`, since the points not yet read add at most their outer terms. `None` for such
+    /// a block.
+    #[allow(clippy::too_many_arguments)]
+    fn runs_above(
+        &self,
+        cells: &[(i32, i32)],
+        (dx, dy): (i32, i32),
+        level: u32,
+        (outer, outer_sum): (&[u32], u32),
+        floor: u32,
+        runs: &mut [u32],
+    ) -> Option<u32> {
+        let g = &self.levels[level as usize];
+        let (mut sum, mut outer_left) = (0, outer_sum);
+        for ((r, c), o) in runs.iter_mut().zip(cells.chunks(RUN)).zip(outer) {
+            if sum + outer_left <= floor {
+                return None;
+            }
+            *r = c
+                .iter()
+                .map(|&(x, y)| u32::from(self.value(g, x + dx, y + dy)))
+                .sum();
+            sum += *r;
+            outer_left -= o;
+        }
+        (sum > floor).then_some(sum)
+    }
 }
+
+/// Points read between two tests of a block's bound in [`Pyramid::runs_above`].
+const RUN: usize = 32;
 
 /// A block of 2^level × 2^level translations (offsets in cells) at one rotation.
 #[derive(Debug, Clone, Copy)]
@@ -395,7 +442,12 @@ struct Candidate {
     dx: i32,
     dy: i32,
     score: u32,
+    /// Where its runs are kept among its siblings' (a root's are not kept).
+    slot: u8,
 }
+
+/// A candidate whose runs are not kept.
+const NO_SLOT: u8 = u8::MAX;
 
 /// The region around the best pose the runner-up must lie outside of.
 struct Exclusion {
@@ -418,18 +470,35 @@ impl Exclusion {
 }
 
 /// The search tree: rotations, the new scan's cells per rotation, the window.
-struct Search<'a> {
-    pyramid: &'a Pyramid,
+struct Search {
+    pyramid: Pyramid,
     angles: Vec<f64>,
     /// The new scan's points at each rotation, moved to the window's lower corner, as cells.
     cells: Vec<Vec<(i32, i32)>>,
+    /// The window's lower corner (offset 0, 0), m.
+    corner: Vector2<f64>,
     /// Offsets of the translation window from its lower corner, cells: 0 ..= this.
     extent: (i32, i32),
+    /// Level of the coarsest blocks.
+    depth: u32,
+    /// The coarsest blocks of every rotation, best first.
+    roots: Vec<Candidate>,
+    /// Number of the new scan's points scored.
+    points: usize,
 }
 
-impl Search<'_> {
+/// What one pass of [`Search::descend_near`] has found so far: the best leaf, and every leaf
+/// that may still turn out to be within the runner-up's margin of it, in the order visited.
+#[derive(Default)]
+struct Contenders {
+    best: Option<Candidate>,
+    near: Vec<Candidate>,
+}
+
+impl Search {
     /// The blocks of the coarsest level over every rotation, best first.
-    fn roots(&self, depth: u32) -> Vec<Candidate> {
+    fn roots(&self) -> Vec<Candidate> {
+        let depth = self.depth;
         let step = 1 << depth;
         let xs: Vec<i32> = (0..=self.extent.0).step_by(step as usize).collect();
         let ys: Vec<i32> = (0..=self.extent.1).step_by(step as usize).collect();
@@ -443,6 +512,7 @@ impl Search<'_> {
                         dx,
                         dy,
                         score: self.pyramid.score(&self.cells[r], dx, dy, depth),
+                        slot: NO_SLOT,
                     })
                 })
             })
@@ -450,6 +520,58 @@ impl Search<'_> {
         // Stable: equal scores keep (rotation, dy, dx) order, so the result is deterministic.
         roots.sort_by_key(|c| std::cmp::Reverse(c.score));
         roots
+    }
+
+    /// The children of block `c` at `level` scoring more than `floor`, best first (stable,
+    /// so ties keep the order of their offsets), their runs in `runs[level − 1]`.
+    /// `runs[level]` holds the runs of `c`'s siblings, by slot; `c`'s own are computed here
+    /// when it has none (a root).
+    fn children(
+        &self,
+        c: &Candidate,
+        level: u32,
+        floor: u32,
+        runs: &mut [Vec<u32>],
+    ) -> Vec<Candidate> {
+        let k = self.points.div_ceil(RUN);
+        let half = 1 << (level - 1);
+        let cells = &self.cells[c.rotation as usize];
+        let (below, at) = runs.split_at_mut(level as usize);
+        let outer = &mut at[0];
+        let outer: &[u32] = if c.slot == NO_SLOT {
+            outer.resize(k, 0);
+            self.pyramid.runs(cells, c.dx, c.dy, level, outer);
+            outer
+        } else {
+            &outer[usize::from(c.slot) * k..][..k]
+        };
+        let into = &mut below[level as usize - 1];
+        into.resize(4 * k, 0);
+        let mut children = Vec::with_capacity(4);
+        for (slot, (ox, oy)) in [(0, 0), (half, 0), (0, half), (half, half)]
+            .into_iter()
+            .enumerate()
+        {
+            let (dx, dy) = (c.dx + ox, c.dy + oy);
+            if dx > self.extent.0 || dy > self.extent.1 {
+                continue;
+            }
+            let held = &mut into[slot * k..][..k];
+            let found =
+                self.pyramid
+                    .runs_above(cells, (dx, dy), level - 1, (outer, c.score), floor, held);
+            if let Some(score) = found {
+                children.push(Candidate {
+                    rotation: c.rotation,
+                    dx,
+                    dy,
+                    score,
+                    slot: slot as u8,
+                });
+            }
+        }
+        children.sort_by_key(|c| std::cmp::Reverse(c.score));
+        children
     }
 
     /// Best-first descent below `candidates` (at `level`, sorted best first): the best
@@ -460,6 +582,7 @@ impl Search<'_> {
         level: u32,
         mut floor: u32,
         exclude: &[Exclusion],
+        runs: &mut [Vec<u32>],
     ) -> Option<Candidate> {
         let mut best = None;
         for c in candidates {
@@ -478,31 +601,149 @@ impl Search<'_> {
                 floor = c.score;
                 continue;
             }
-            let half = 1 << (level - 1);
-            let mut children = Vec::with_capacity(4);
-            for (ox, oy) in [(0, 0), (half, 0), (0, half), (half, half)] {
-                let (dx, dy) = (c.dx + ox, c.dy + oy);
-                if dx > self.extent.0 || dy > self.extent.1 {
-                    continue;
-                }
-                let cells = &self.cells[c.rotation as usize];
-                let score = self.pyramid.score(cells, dx, dy, level - 1);
-                if score > floor {
-                    children.push(Candidate {
-                        rotation: c.rotation,
-                        dx,
-                        dy,
-                        score,
-                    });
-                }
-            }
-            children.sort_by_key(|c| std::cmp::Reverse(c.score));
-            if let Some(b) = self.descend(&children, level - 1, floor, exclude) {
+            let children = self.children(c, level, floor, runs);
+            if let Some(b) = self.descend(&children, level - 1, floor, exclude, runs) {
                 floor = b.score;
                 best = Some(b);
             }
         }
         best
+    }
+
+    /// The same descent as [`Search::descend`] with no exclusion, pruning instead at
+    /// `margin_floor(best so far)` so that every leaf the runner-up search would accept is
+    /// visited too and kept in `found.near`. One pass then answers both questions: the
+    /// tree is walked in the same order, so the best and the runner-up are the leaves the
+    /// two separate searches would return.
+    fn descend_near(
+        &self,
+        candidates: &[Candidate],
+        level: u32,
+        floor: u32,
+        margin_floor: &dyn Fn(u32) -> u32,
+        found: &mut Contenders,
+        runs: &mut [Vec<u32>],
+    ) {
+        // The runner-up's floor follows the final best, which is above `floor` and at least
+        // the best so far: pruning below the floor of that bound loses no runner-up, and
+        // below the best so far no better best.
+        let prune = |found: &Contenders| {
+            let accept = found.best.map_or(floor, |b| b.score);
+            accept.min(margin_floor(accept.max(floor + 1)))
+        };
+        for c in candidates {
+            if c.score <= prune(found) {
+                break;
+            }
+            if level == 0 {
+                found.near.push(*c);
+                if c.score > found.best.map_or(floor, |b| b.score) {
+                    found.best = Some(*c);
+                    let keep = margin_floor(c.score);
+                    found.near.retain(|n| n.score > keep);
+                }
+                continue;
+            }
+            let children = self.children(c, level, prune(found), runs);
+            self.descend_near(&children, level - 1, floor, margin_floor, found, runs);
+        }
+    }
+
+    /// Of the leaves `near` (in the order visited), the highest scoring more than `floor`
+    /// outside `exclusion`, the first of equals: the leaf the runner-up search's best-first
+    /// walk would return.
+    fn runner_up(
+        &self,
+        near: &[Candidate],
+        exclusion: &Exclusion,
+        floor: u32,
+    ) -> Option<Candidate> {
+        near.iter()
+            .filter(|c| c.score > floor)
+            .filter(|c| !exclusion.covers(self.angles[c.rotation as usize], c.dx, c.dy, 1))
+            .fold(None, |top: Option<&Candidate>, c| match top {
+                Some(t) if t.score >= c.score => Some(t),
+                _ => Some(c),
+            })
+            .copied()
+    }
+
+    /// Room for the runs of one block's children at each level, filled as a descent goes.
+    fn scratch(&self) -> Vec<Vec<u32>> {
+        vec![Vec::new(); self.depth as usize + 1]
+    }
+
+    /// The pose of leaf `c`.
+    fn pose_of(&self, c: &Candidate) -> Pose2 {
+        let res = self.pyramid.resolution;
+        pose2(
+            self.corner.x + f64::from(c.dx) * res,
+            self.corner.y + f64::from(c.dy) * res,
+            self.angles[c.rotation as usize],
+        )
+    }
+
+    /// The mean score of leaf `c`.
+    fn score_of(&self, c: &Candidate) -> f64 {
+        self.pyramid.score_of(c.score, self.points)
+    }
+}
+
+/// The distinct poses of a pair after its best, searched one at a time as they are asked
+/// for: each is the best leaf scoring above `min_score` outside the neighbourhoods of all
+/// found before it.
+pub struct Alternatives {
+    search: Search,
+    excluded: Vec<Exclusion>,
+    floor: u32,
+    /// The runner-up, found with the best: the first alternative, where there is one.
+    runner_up: Option<Candidate>,
+    /// How many more may be given.
+    left: usize,
+    distinct_cells: f64,
+    distinct_rad: f64,
+}
+
+impl Alternatives {
+    fn exclude(&mut self, c: &Candidate) {
+        self.excluded.push(Exclusion {
+            rotation: self.search.angles[c.rotation as usize],
+            dx: c.dx,
+            dy: c.dy,
+            cells: self.distinct_cells,
+            angle: self.distinct_rad,
+        });
+    }
+}
+
+impl Iterator for Alternatives {
+    type Item = (Pose2, f64);
+
+    fn next(&mut self) -> Option<(Pose2, f64)> {
+        if self.left == 0 {
+            return None;
+        }
+        let s = &self.search;
+        let found = self.runner_up.take().or_else(|| {
+            let mut runs = s.scratch();
+            s.descend(&s.roots, s.depth, self.floor, &self.excluded, &mut runs)
+        });
+        let Some(c) = found else {
+            self.left = 0;
+            return None;
+        };
+        self.left -= 1;
+        self.exclude(&c);
+        Some((self.search.pose_of(&c), self.search.score_of(&c)))
+    }
+}
+
+impl std::fmt::Debug for Alternatives {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Alternatives")
+            .field("excluded", &self.excluded.len())
+            .field("left", &self.left)
+            .finish()
     }
 }
 
@@ -523,23 +764,16 @@ pub fn thin(points: &[Point2<f64>], voxel: f64, max: usize) -> Vec<Point2<f64>> 
     (0..max).map(|k| all[k * all.len() / max]).collect()
 }
 
-/// The pose within the window around `center` that best lays `points` (the new scan, its
-/// own frame) onto `reference` (the reference scan, its frame) and the line segments
-/// fitted to it, with its runner-up. `None` when either scan is empty or no pose reaches
-/// `min_score`.
-///
-/// The segments matter where the reference's beams sample a surface sparsely (a wall seen
-/// at a grazing angle, a scanner of 1° steps): between its points, a blob per point scores
-/// the new scan's points on that wall as misses unless they fall on the same spots, which
-/// only the reference's own viewpoint gives — a bias towards no motion that slides matches
-/// along corridors.
-pub fn global_match(
+/// The search over `window` of `points` against `reference` and its lines: the pyramid,
+/// the rotations and the scored roots. `None` when either scan is empty or no rotation is
+/// searched.
+fn search_tree(
     reference: &[Point2<f64>],
     reference_lines: &[LineSegment],
     points: &[Point2<f64>],
     window: &Window,
     p: &GlobalParams,
-) -> Option<GlobalMatch> {
+) -> Option<Search> {
     let reference: Vec<Point2<f64>> = reference
         .iter()
         .filter(|q| q.x.is_finite() && q.y.is_finite())
@@ -581,74 +815,295 @@ pub fn global_match(
     if angles.is_empty() {
         return None;
     }
-    let t = window.lo;
+    let corner = window.lo;
     let cells: Vec<Vec<(i32, i32)>> = angles
         .par_iter()
         .map(|&a| {
             let r = nalgebra::Rotation2::new(a);
-            points
+            let mut cells: Vec<(i32, i32)> = points
                 .iter()
-                .map(|q| pyramid.cell(&(r * q.coords + t)))
-                .collect()
+                .map(|q| pyramid.cell(&(r * q.coords + corner)))
+                .collect();
+            // In the grid's memory order, so that a score walks its rows forwards (a sum:
+            // the order changes nothing else).
+            cells.sort_unstable_by_key(|&(x, y)| (y, x));
+            cells
         })
         .collect();
     let span = (window.hi - window.lo).sup(&Vector2::zeros());
-    let search = Search {
-        pyramid: &pyramid,
+    let n = points.len();
+    let mut search = Search {
+        pyramid,
         angles,
         cells,
+        corner,
         extent: ((span.x / res).ceil() as i32, (span.y / res).ceil() as i32),
+        depth: p.depth,
+        roots: Vec::new(),
+        points: n,
     };
-    let n = points.len();
-    let floor = pyramid.sum_of(p.min_score, n).saturating_sub(1);
-    let roots = search.roots(p.depth);
-    let best = search.descend(&roots, p.depth, floor, &[])?;
-    let exclusion = |c: &Candidate| Exclusion {
-        rotation: search.angles[c.rotation as usize],
-        dx: c.dx,
-        dy: c.dy,
-        cells: p.distinct_m / res,
-        angle: p.distinct_rad,
-    };
-    let mut excluded = vec![exclusion(&best)];
-    let score = pyramid.score_of(best.score, n);
+    search.roots = search.roots();
+    Some(search)
+}
+
+/// The pose within the window around `center` that best lays `points` (the new scan, its
+/// own frame) onto `reference` (the reference scan, its frame) and the line segments
+/// fitted to it, with its runner-up. `None` when either scan is empty or no pose reaches
+/// `min_score`.
+///
+/// The segments matter where the reference's beams sample a surface sparsely (a wall seen
+/// at a grazing angle, a scanner of 1° steps): between its points, a blob per point scores
+/// the new scan's points on that wall as misses unless they fall on the same spots, which
+/// only the reference's own viewpoint gives — a bias towards no motion that slides matches
+/// along corridors.
+pub fn global_match(
+    reference: &[Point2<f64>],
+    reference_lines: &[LineSegment],
+    points: &[Point2<f64>],
+    window: &Window,
+    p: &GlobalParams,
+) -> Option<GlobalMatch> {
+    let search = search_tree(reference, reference_lines, points, window, p)?;
+    let (res, n) = (p.resolution_m, search.points);
+    let floor = search.pyramid.sum_of(p.min_score, n).saturating_sub(1);
     // Ambiguity asks whether a distinct pose comes within the margin of the best, so the
     // runner-up is searched down to that and no further, below `min_score` if need be: a
     // best that barely clears `min_score` is not ambiguous merely because nothing else does.
     let margin = p.min_margin * (n as f64).sqrt();
-    let threshold = score - margin / n as f64;
-    let second_floor = pyramid.sum_of(threshold, n).saturating_sub(1);
-    let second = search.descend(&roots, p.depth, second_floor, &excluded);
-    let pose_of = |c: &Candidate| {
-        pose2(
-            t.x + f64::from(c.dx) * res,
-            t.y + f64::from(c.dy) * res,
-            search.angles[c.rotation as usize],
-        )
+    let pyramid = &search.pyramid;
+    let margin_floor = |best: u32| {
+        let threshold = pyramid.score_of(best, n) - margin / n as f64;
+        pyramid.sum_of(threshold, n).saturating_sub(1)
     };
-    // Further distinct poses above `min_score`, best first: the best may be a wrong
-    // minimum that a test the score does not make (free space seen by both) rules out.
-    let mut alternatives = Vec::new();
-    let mut next = second;
-    while alternatives.len() + 1 < p.candidates {
-        let Some(c) = next.or_else(|| search.descend(&roots, p.depth, floor, &excluded)) else {
-            break;
-        };
-        alternatives.push((pose_of(&c), pyramid.score_of(c.score, n)));
-        excluded.push(exclusion(&c));
-        next = None;
-    }
-    let runner_up = second.map_or(threshold, |c| pyramid.score_of(c.score, n));
+    let mut found = Contenders::default();
+    let mut runs = search.scratch();
+    search.descend_near(
+        &search.roots,
+        p.depth,
+        floor,
+        &margin_floor,
+        &mut found,
+        &mut runs,
+    );
+    let best = found.best?;
+    let exclusion = Exclusion {
+        rotation: search.angles[best.rotation as usize],
+        dx: best.dx,
+        dy: best.dy,
+        cells: p.distinct_m / res,
+        angle: p.distinct_rad,
+    };
+    let second = search.runner_up(&found.near, &exclusion, margin_floor(best.score));
+    let score = search.score_of(&best);
+    let threshold = score - margin / n as f64;
+    let runner_up = second.map_or(threshold, |c| search.score_of(&c));
+    let runner_up_pose = second.as_ref().map(|c| search.pose_of(c));
+    let pose = search.pose_of(&best);
+    let rotations = search.angles.len();
     Some(GlobalMatch {
-        pose: pose_of(&best),
+        pose,
         score,
         runner_up,
-        runner_up_pose: second.as_ref().map(pose_of),
+        runner_up_pose,
         // The runner-up search stops at the margin: finding one at all is the verdict
         // (the same integer comparison the search made, free of rounding at the bound).
         ambiguous: second.is_some(),
-        alternatives,
+        // Further distinct poses above `min_score`, best first: the best may be a wrong
+        // minimum that a test the score does not make (free space seen by both) rules out.
+        alternatives: Alternatives {
+            search,
+            excluded: vec![exclusion],
+            floor,
+            runner_up: second,
+            left: p.candidates.saturating_sub(1),
+            distinct_cells: p.distinct_m / res,
+            distinct_rad: p.distinct_rad,
+        },
         points: n,
-        rotations: search.angles.len(),
+        rotations,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A room's walls sampled with noise, and a few clutter points, in the sensor's frame.
+    fn room(rng: &mut ChaCha8Rng, at: Vector2<f64>, heading: f64) -> Vec<Point2<f64>> {
+        let corners = [(-3.0, -2.0), (4.0, -2.0), (4.0, 3.0), (-3.0, 3.0)];
+        let mut world = Vec::new();
+        for k in 0..4 {
+            let (a, b) = (corners[k], corners[(k + 1) % 4]);
+            for s in 0..120 {
+                let t = f64::from(s) / 120.0;
+                world.push(Vector2::new(a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t));
+            }
+        }
+        for _ in 0..30 {
+            world.push(Vector2::new(
+                rng.random_range(-2.5..3.5),
+                rng.random_range(-1.5..2.5),
+            ));
+        }
+        let r = nalgebra::Rotation2::new(-heading);
+        world
+            .into_iter()
+            .map(|q| {
+                let noise =
+                    Vector2::new(rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01));
+                Point2::from(r * (q - at) + noise)
+            })
+            .collect()
+    }
+
+    fn tree(seed: u64) -> Search {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let reference = room(&mut rng, Vector2::new(0.0, 0.0), 0.0);
+        let at = Vector2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+        let heading = rng.random_range(-PI..PI);
+        let points = room(&mut rng, at, heading);
+        let p = GlobalParams::default();
+        search_tree(
+            &reference,
+            &[],
+            &points,
+            &Window::around(&Pose2::identity(), &p),
+            &p,
+        )
+        .expect("a search")
+    }
+
+    #[test]
+    fn pyramid_borders_hold_the_unknown_value_at_every_level() {
+        let search = tree(1);
+        let g = &search.pyramid;
+        let unknown = stored(0.0, g.penalty);
+        for (h, level) in g.levels.iter().enumerate() {
+            for x in 0..g.width {
+                for y in [0, g.height - 1] {
+                    assert_eq!(
+                        level[(y * g.width + x) as usize],
+                        unknown,
+                        "level {h} ({x}, {y})"
+                    );
+                }
+            }
+            for y in 0..g.height {
+                for x in [0, g.width - 1] {
+                    assert_eq!(
+                        level[(y * g.width + x) as usize],
+                        unknown,
+                        "level {h} ({x}, {y})"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_block_read_in_runs_is_its_score_or_refused_below_the_floor() {
+        let search = tree(2);
+        let g = &search.pyramid;
+        let k = search.points.div_ceil(RUN);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (mut refused, mut kept) = (0, 0);
+        for _ in 0..2000 {
+            let level = rng.random_range(1..=search.depth);
+            let r = rng.random_range(0..search.angles.len());
+            let cells = &search.cells[r];
+            let (dx, dy) = (
+                rng.random_range(-40..search.extent.0 + 40),
+                rng.random_range(-40..search.extent.1 + 40),
+            );
+            let mut outer = vec![0; k];
+            let outer_sum = g.runs(cells, dx, dy, level, &mut outer);
+            assert_eq!(outer_sum, g.score(cells, dx, dy, level));
+            let half = 1 << (level - 1);
+            let (cx, cy) = (
+                dx + half * rng.random_range(0..2),
+                dy + half * rng.random_range(0..2),
+            );
+            let exact = g.score(cells, cx, cy, level - 1);
+            assert!(
+                exact <= outer_sum,
+                "a block inside bounds more than its outer block"
+            );
+            let floor = exact + rng.random_range(0..2000) - 1000;
+            let mut runs = vec![0; k];
+            let got = g.runs_above(
+                cells,
+                (cx, cy),
+                level - 1,
+                (&outer, outer_sum),
+                floor,
+                &mut runs,
+            );
+            if exact > floor {
+                assert_eq!(got, Some(exact));
+                assert_eq!(runs.iter().sum::<u32>(), exact);
+                kept += 1;
+            } else {
+                assert_eq!(got, None);
+                refused += 1;
+            }
+        }
+        assert!(
+            refused > 100 && kept > 100,
+            "{refused} refused, {kept} kept"
+        );
+    }
+
+    #[test]
+    fn one_pass_finds_what_the_separate_best_and_runner_up_searches_find() {
+        let p = GlobalParams::default();
+        let mut ambiguous = 0;
+        for seed in 10..22 {
+            let search = tree(seed);
+            let n = search.points;
+            let floor = search.pyramid.sum_of(p.min_score, n).saturating_sub(1);
+            let margin = p.min_margin * (n as f64).sqrt() / n as f64;
+            let g = &search.pyramid;
+            let margin_floor =
+                |best: u32| g.sum_of(g.score_of(best, n) - margin, n).saturating_sub(1);
+            let mut runs = search.scratch();
+            let first = search.descend(&search.roots, search.depth, floor, &[], &mut runs);
+            let mut found = Contenders::default();
+            search.descend_near(
+                &search.roots,
+                search.depth,
+                floor,
+                &margin_floor,
+                &mut found,
+                &mut runs,
+            );
+            let same = |a: Option<Candidate>, b: Option<Candidate>| {
+                a.map(|c| (c.rotation, c.dx, c.dy, c.score))
+                    == b.map(|c| (c.rotation, c.dx, c.dy, c.score))
+            };
+            assert!(same(first, found.best), "seed {seed}: best differs");
+            let best = first.expect("the room matches");
+            let exclusion = Exclusion {
+                rotation: search.angles[best.rotation as usize],
+                dx: best.dx,
+                dy: best.dy,
+                cells: p.distinct_m / p.resolution_m,
+                angle: p.distinct_rad,
+            };
+            let second_floor = margin_floor(best.score);
+            let separate = search.descend(
+                &search.roots,
+                search.depth,
+                second_floor,
+                std::slice::from_ref(&exclusion),
+                &mut runs,
+            );
+            let one_pass = search.runner_up(&found.near, &exclusion, second_floor);
+            assert!(same(separate, one_pass), "seed {seed}: runner-up differs");
+            ambiguous += usize::from(separate.is_some());
+        }
+        // A rectangle seen from inside has a half-turn twin: some seeds must have one.
+        assert!(ambiguous > 0, "no seed exercised the runner-up");
+    }
 }

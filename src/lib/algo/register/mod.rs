@@ -510,7 +510,7 @@ fn global_hypotheses(
     p: &Params,
 ) -> Result<Vec<Match>, String> {
     let cloud = |q: &Prepared| q.points.iter().map(|s| s.p).collect::<Vec<_>>();
-    let g = global::global_match(
+    let mut g = global::global_match(
         &cloud(from),
         from.lines(0, p),
         &cloud(to),
@@ -541,7 +541,8 @@ fn global_hypotheses(
     // first reason is the pair's.
     let mut found: Vec<Match> = Vec::new();
     let mut reason = None;
-    let poses = std::iter::once(g.pose).chain(g.alternatives.iter().map(|(pose, _)| *pose));
+    let ambiguous = g.ambiguous;
+    let poses = std::iter::once(g.pose).chain(g.alternatives.by_ref().map(|(pose, _)| pose));
     for (k, pose) in poses.enumerate() {
         let tried = seeded(pose).and_then(|m| match worth(from, to, &m, p) {
             Worth::Out(why) => Err(why),
@@ -557,7 +558,7 @@ fn global_hypotheses(
                 reason.get_or_insert(e);
             }
         }
-        let runner_up_next = k == 0 && g.ambiguous && !found.is_empty();
+        let runner_up_next = k == 0 && ambiguous && !found.is_empty();
         if !found.is_empty() && !runner_up_next {
             break;
         }
