@@ -1,8 +1,9 @@
 //! Timing helpers: best of several runs, printed against a budget.
 
 use std::time::{Duration, Instant};
-use stopgo::algo::simulate::{motion::StationPlan, stations_along, world::World};
+use stopgo::algo::simulate::stations_along;
 use stopgo::io::world::{parse_waypoints, parse_world};
+use stopgo::model::world::{StationPlan, World};
 
 /// The `interior/` sample's world and the stations along its path (1.6 m apart, 5 s dwell).
 pub fn interior_plan() -> (World, Vec<StationPlan>) {

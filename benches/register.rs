@@ -11,7 +11,7 @@ use stopgo::algo::register::{
     global::{GlobalParams, Window, global_match},
 };
 use stopgo::algo::simulate::laser::LaserModel;
-use stopgo::algo::simulate::world::{Obstacle, Wall, World};
+use stopgo::model::world::{Obstacle, Wall, World};
 use stopgo::model::{Pose2, Scan, pose2, wrap_angle, xyt};
 
 /// A 9 m × 6 m room with a pillar, seen by the bosch-3600 from two stations 2.2 m and

@@ -3,7 +3,7 @@
 use crate::harness::{best_of, interior_plan, report_time};
 use std::time::Duration;
 use stopgo::algo::simulate::{Params, laser::LaserModel, motion::OdometryModel, simulate};
-use stopgo::io::simulation::{Formats, files};
+use stopgo::report::simulation::{Formats, files};
 
 pub fn run() {
     let (world, stations) = interior_plan();

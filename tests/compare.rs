@@ -4,7 +4,7 @@
 use crate::util::{stopgo, tiny_survey};
 use nalgebra::{Matrix2, Point2};
 use stopgo::algo::compare::{self, Align, Kind, Params, Plan, Target};
-use stopgo::algo::placed::{PlacedCorner, PlacedSegment};
+use stopgo::model::placed::{PlacedCorner, PlacedSegment};
 use stopgo::model::{Pose2, pose2};
 
 /// A 6 × 4 m room: four walls and four corners, as placed by `t`.

@@ -79,7 +79,7 @@ fn survey(poses: &[PoseRecord], crs: Option<&str>) -> Vec<u8> {
 }
 
 /// The grid the library makes of the same input, for expected figures.
-fn expected_grid(poses: &[PoseRecord], resolution: f64) -> grid::Grid {
+fn expected_grid(poses: &[PoseRecord], resolution: f64) -> stopgo::model::grid::Grid {
     let scans: Vec<Scan> = poses
         .iter()
         .map(|p| room_scan(p.stamp_ns, p.x - ROOM[0], p.y - ROOM[1]))

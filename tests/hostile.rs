@@ -393,7 +393,7 @@ fn perimeter_point_of_one_number() {
 fn perimeter_vertex_far_away_gives_its_exact_hausdorff_distance() {
     use nalgebra::Point2;
     use stopgo::algo::compare::{Outline, Params, Plan, perimeter};
-    use stopgo::algo::placed::PlacedSegment;
+    use stopgo::model::placed::PlacedSegment;
     // A plan of one 10 m wall, and a perimeter with one vertex 500 km off: the bounded
     // search must find the far vertex's distance to within its tolerance. (The hang of
     // the sampled distance came from many segments times the extent; this checks the

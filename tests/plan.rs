@@ -6,9 +6,9 @@ use crate::util::*;
 use serde_json::Value;
 use stopgo::algo::features;
 use stopgo::algo::simulate::laser::LaserModel;
-use stopgo::algo::simulate::world::World;
 use stopgo::io::mcap::{SurveyWriter, topics};
 use stopgo::io::world::read_world;
+use stopgo::model::world::World;
 use stopgo::model::*;
 
 const S: u64 = 1_000_000_000;

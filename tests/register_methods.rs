@@ -10,7 +10,7 @@ use stopgo::algo::features;
 use stopgo::algo::register::features_match::{FeatureParams, feature_match, rigid_fit};
 use stopgo::algo::register::global::{GlobalMatch, GlobalParams, Window, global_match};
 use stopgo::algo::simulate::laser::LaserModel;
-use stopgo::algo::simulate::world::{Obstacle, Wall, World};
+use stopgo::model::world::{Obstacle, Wall, World};
 use stopgo::model::{LineSegment, Pose2, Scan, pose2, wrap_angle, xyt};
 
 /// A world of closed polygons (each a list of vertices) and round obstacles.

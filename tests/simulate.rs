@@ -4,8 +4,9 @@ use nalgebra::Point2;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use stopgo::algo::simulate::laser::LaserModel;
-use stopgo::algo::simulate::world::{BeamLayout, Obstacle, Wall, World};
+use stopgo::algo::simulate::world::BeamLayout;
 use stopgo::model::pose2;
+use stopgo::model::world::{Obstacle, Wall, World};
 
 fn square(half: f64) -> World {
     let c = [
@@ -284,10 +285,10 @@ fn noiseless_gnss_lands_on_the_truth() {
         lever_arm: [0.0, 0.0, 0.0],
     }];
     let sim = simulate(&world, &stations, &params).unwrap();
-    let files = stopgo::io::simulation::files(
+    let files = stopgo::report::simulation::files(
         &sim,
         "",
-        stopgo::io::simulation::Formats {
+        stopgo::report::simulation::Formats {
             carmen: false,
             scip: false,
             truth: false,
@@ -352,7 +353,8 @@ fn scip_and_carmen_logs_hold_the_same_sweeps() {
 /// take its systematic errors.
 #[test]
 fn odometry_follows_the_trajectory() {
-    use stopgo::algo::simulate::motion::{MotionParams, OdometryModel, StationPlan, Trajectory};
+    use stopgo::algo::simulate::motion::{MotionParams, OdometryModel, Trajectory};
+    use stopgo::model::world::StationPlan;
     let plan = |x: f64, y: f64, h: f64| StationPlan {
         name: "s".into(),
         pose: pose2(x, y, h),

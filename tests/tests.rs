@@ -13,6 +13,7 @@ mod georef;
 mod hostile;
 mod info;
 mod ingest;
+mod layers;
 mod mcap_io;
 mod outputs;
 mod plan;

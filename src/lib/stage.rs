@@ -168,19 +168,20 @@ fn provenance_record(spec: &StageSpec) -> BTreeMap<String, String> {
     ])
 }
 
-/// Runs a stage on a survey file: reads `input`, calls `stage`, writes `output` atomically.
-/// `side` declares the other files the stage reads and writes (reports, parameter files),
-/// checked with `input` and `output` before anything is read.
+/// Runs a stage on a survey file: reads `input`, calls `stage`, writes `output` atomically,
+/// and hands back what the stage made besides its products (its outcome, for the command
+/// to print or write). `side` declares the other files the stage reads and writes
+/// (reports, parameter files), checked with `input` and `output` before anything is read.
 ///
 /// # Errors
 /// Whatever the check, reading, the stage or writing returns; nothing is written then.
-pub fn run_stage(
+pub fn run_stage<T>(
     input: &Input,
     output: &Output,
     side: Files,
     mut spec: StageSpec,
-    stage: impl FnOnce(&SurveyFile) -> Result<Products>,
-) -> Result<StageReport> {
+    stage: impl FnOnce(&SurveyFile) -> Result<(Products, T)>,
+) -> Result<(StageReport, T)> {
     side.reads_input(input).writes(output).check()?;
     let survey = SurveyFile::read(input)?;
     if spec.inputs.is_empty() {
@@ -191,13 +192,13 @@ pub fn run_stage(
         report.input_truncated = true;
         report.warnings.push(format!("{}: {why}", survey.source));
     }
-    let products = stage(&survey)?;
+    let (products, outcome) = stage(&survey)?;
     let bytes = assemble(&survey, &spec, &products)?;
     output.write_atomic(&bytes)?;
     report.dropped = products.dropped;
     report.written = products.messages.len();
     report.warnings.extend(products.warnings);
-    Ok(report)
+    Ok((report, outcome))
 }
 
 /// Writes a survey made from nothing but the products (a stage that starts from raw logs).

@@ -10,6 +10,7 @@
 //! whatever the thread count.
 
 use crate::error::{Error, Result};
+use crate::model::grid::{Grid, log_odds};
 use crate::model::{Pose2, Scan};
 use nalgebra::Point2;
 use rayon::prelude::*;
@@ -50,36 +51,11 @@ impl Default for Params {
     }
 }
 
-/// Log-odds of a probability.
-pub fn log_odds(p: f64) -> f64 {
-    (p / (1.0 - p)).ln()
-}
-
-/// Probability of a log-odds.
-pub fn probability(l: f64) -> f64 {
-    1.0 / (1.0 + (-l).exp())
-}
-
 /// One beam in grid coordinates (cell units): from the sensor to the return.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ray {
     pub from: [f64; 2],
     pub to: [f64; 2],
-}
-
-/// A finished grid. Row 0 is the southern (lowest y) row; cell (col, row) covers
-/// `[x0 + col·res, x0 + (col+1)·res) × [y0 + row·res, …)`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Grid {
-    /// Lower-left corner of cell (0, 0) in the survey's frame, m.
-    pub origin: [f64; 2],
-    /// Cell size, m.
-    pub resolution: f64,
-    pub width: usize,
-    pub height: usize,
-    /// Log-odds per cell, row-major from row 0; NaN where unknown.
-    #[serde(skip)]
-    pub log_odds: Vec<f32>,
 }
 
 /// A grid and what it took to make it.
@@ -92,39 +68,6 @@ pub struct Outcome {
     pub updates: u64,
     /// Cells observed at least once.
     pub known_cells: u64,
-}
-
-/// What a cell is, by thresholds on its probability.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Occupancy {
-    Free,
-    Occupied,
-    Unknown,
-}
-
-impl Grid {
-    /// Probability of cell `i`, `None` when unknown.
-    pub fn probability(&self, i: usize) -> Option<f64> {
-        let l = self.log_odds[i];
-        (!l.is_nan()).then(|| probability(f64::from(l)))
-    }
-
-    /// Occupied above `occupied`, free below `free`, else unknown (map_server's trinary).
-    pub fn classify(&self, i: usize, occupied: f64, free: f64) -> Occupancy {
-        match self.probability(i) {
-            Some(p) if p > occupied => Occupancy::Occupied,
-            Some(p) if p < free => Occupancy::Free,
-            _ => Occupancy::Unknown,
-        }
-    }
-
-    /// Cell index of a point in the frame, if inside.
-    pub fn cell_of(&self, x: f64, y: f64) -> Option<usize> {
-        let c = ((x - self.origin[0]) / self.resolution).floor();
-        let r = ((y - self.origin[1]) / self.resolution).floor();
-        (c >= 0.0 && r >= 0.0 && (c as usize) < self.width && (r as usize) < self.height)
-            .then(|| r as usize * self.width + c as usize)
-    }
 }
 
 /// The beams of one station: its scan placed by its pose (sensor → frame).
@@ -374,6 +317,7 @@ impl Traversal {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::grid::{Occupancy, probability};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

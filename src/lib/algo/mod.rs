@@ -6,7 +6,6 @@ pub mod features;
 pub mod georef;
 pub mod grid;
 pub mod ingest;
-pub mod placed;
 pub mod plan;
 pub mod register;
 pub mod simulate;

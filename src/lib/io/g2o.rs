@@ -4,8 +4,8 @@
 //! `EDGE_SE2 i j dx dy dθ I11 I12 I13 I22 I23 I33` stores the upper triangle of the
 //! information matrix; the measurement maps vertex j into vertex i's frame.
 
-use crate::algo::adjust::{Observation, Problem, Xyt};
 use crate::error::{Error, Result};
+use crate::model::pose_graph::{Observation, Problem, Xyt};
 use nalgebra::Matrix3;
 use std::collections::HashMap;
 use std::fmt::Write;

@@ -10,13 +10,11 @@ pub mod logs;
 pub mod mcap;
 pub mod nmea;
 pub mod path;
-pub mod plan;
 pub mod raster;
 pub mod relations;
 pub mod ros;
 pub mod rosbag;
 pub mod scip;
-pub mod simulation;
 pub mod text;
 pub mod world;
 

@@ -1,10 +1,9 @@
 //! Occupancy grids out to the raster formats their users open: GeoTIFF (QGIS, ArcGIS) through
 //! GDAL, PGM + YAML for ROS `map_server`, a PNG preview, and `foxglove.Grid` for Foxglove.
 
-use crate::algo::grid::{Grid, Occupancy};
 use crate::error::{Error, Result};
 use crate::io::path::{Temporary, write_file_atomic};
-use crate::model::grid::{CellSize, FLOAT32, GridField, GridPose};
+use crate::model::grid::{CellSize, FLOAT32, Grid, GridField, GridPose, Occupancy, Thresholds};
 use crate::model::{GridMessage, scan::WireQuat, scan::WireVec3};
 use gdal::raster::{Buffer, GdalType};
 use gdal::spatial_ref::SpatialRef;
@@ -22,24 +21,6 @@ pub enum Values {
     Logodds,
     /// Byte: 0 free, 100 occupied, 255 unknown (nodata), as a ROS OccupancyGrid.
     Trinary,
-}
-
-/// Probability thresholds that make a cell occupied or free (map_saver's defaults).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Thresholds {
-    /// Above: occupied.
-    pub occupied: f64,
-    /// Below: free.
-    pub free: f64,
-}
-
-impl Default for Thresholds {
-    fn default() -> Self {
-        Thresholds {
-            occupied: 0.65,
-            free: 0.196,
-        }
-    }
 }
 
 /// Trinary byte of a cell.

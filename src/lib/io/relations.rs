@@ -4,16 +4,7 @@
 //! metres and radians).
 
 use crate::error::{Error, Result};
-
-/// One relation: where the scan at `t_j` stands in the frame of the scan at `t_i`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Relation {
-    pub t_i: f64,
-    pub t_j: f64,
-    pub dx: f64,
-    pub dy: f64,
-    pub dyaw: f64,
-}
+use crate::model::Relation;
 
 /// Reads relations; `name` is used in messages. Blank lines and `#` comments are skipped.
 ///

@@ -6,10 +6,10 @@
 //! property, else `P1`, `P2`, …). The CRS is a top-level `crs` member, either a string
 //! (`"EPSG:32633"`) or the 2008 form `{"type": "name", "properties": {"name": …}}`.
 
-use crate::algo::simulate::motion::StationPlan;
-use crate::algo::simulate::world::{Obstacle, Wall, World};
 use crate::error::{Error, Result};
 use crate::model::pose2;
+use crate::model::world::StationPlan;
+use crate::model::world::{Obstacle, Wall, World};
 use geojson::{GeoJson, GeometryValue, Position};
 use nalgebra::Point2;
 use std::path::Path;

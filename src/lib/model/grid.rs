@@ -1,4 +1,6 @@
-//! An occupancy grid as `foxglove.Grid` carries it, so Foxglove draws the map over the scans.
+//! An occupancy grid: the log-odds cells `grid` makes, what a cell is by thresholds on its
+//! probability, and the grid as `foxglove.Grid` carries it, so Foxglove draws the map over
+//! the scans.
 
 use super::scan::{WireQuat, WireVec3};
 use serde::{Deserialize, Serialize};
@@ -47,6 +49,82 @@ pub struct GridMessage {
 pub struct CellSize {
     pub x: f64,
     pub y: f64,
+}
+
+/// Log-odds of a probability.
+pub fn log_odds(p: f64) -> f64 {
+    (p / (1.0 - p)).ln()
+}
+
+/// Probability of a log-odds.
+pub fn probability(l: f64) -> f64 {
+    1.0 / (1.0 + (-l).exp())
+}
+
+/// A finished grid. Row 0 is the southern (lowest y) row; cell (col, row) covers
+/// `[x0 + col·res, x0 + (col+1)·res) × [y0 + row·res, …)`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Grid {
+    /// Lower-left corner of cell (0, 0) in the survey's frame, m.
+    pub origin: [f64; 2],
+    /// Cell size, m.
+    pub resolution: f64,
+    pub width: usize,
+    pub height: usize,
+    /// Log-odds per cell, row-major from row 0; NaN where unknown.
+    #[serde(skip)]
+    pub log_odds: Vec<f32>,
+}
+
+/// What a cell is, by thresholds on its probability.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Occupancy {
+    Free,
+    Occupied,
+    Unknown,
+}
+
+impl Grid {
+    /// Probability of cell `i`, `None` when unknown.
+    pub fn probability(&self, i: usize) -> Option<f64> {
+        let l = self.log_odds[i];
+        (!l.is_nan()).then(|| probability(f64::from(l)))
+    }
+
+    /// Occupied above `occupied`, free below `free`, else unknown (map_server's trinary).
+    pub fn classify(&self, i: usize, occupied: f64, free: f64) -> Occupancy {
+        match self.probability(i) {
+            Some(p) if p > occupied => Occupancy::Occupied,
+            Some(p) if p < free => Occupancy::Free,
+            _ => Occupancy::Unknown,
+        }
+    }
+
+    /// Cell index of a point in the frame, if inside.
+    pub fn cell_of(&self, x: f64, y: f64) -> Option<usize> {
+        let c = ((x - self.origin[0]) / self.resolution).floor();
+        let r = ((y - self.origin[1]) / self.resolution).floor();
+        (c >= 0.0 && r >= 0.0 && (c as usize) < self.width && (r as usize) < self.height)
+            .then(|| r as usize * self.width + c as usize)
+    }
+}
+
+/// Probability thresholds that make a cell occupied or free (map_saver's defaults).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Thresholds {
+    /// Above: occupied.
+    pub occupied: f64,
+    /// Below: free.
+    pub free: f64,
+}
+
+impl Default for Thresholds {
+    fn default() -> Self {
+        Thresholds {
+            occupied: 0.65,
+            free: 0.196,
+        }
+    }
 }
 
 mod base64_bytes {

@@ -1,10 +1,16 @@
-//! The accuracy report of `stopgo compare`, one data structure written three ways: JSON
-//! with stable keys (for scripts and CI), Markdown (for a README or a ticket) and one
+//! The presentation layer: what the stages make of the algorithms' outcomes for people
+//! and other programs, written through `io`'s formats — the export's layers, the plan's
+//! GeoJSON and maps, a simulation's instrument logs, the adjustment's report, and (this
+//! module) the accuracy report of `stopgo compare`, one data structure written three ways:
+//! JSON with stable keys (for scripts and CI), Markdown (for a README or a ticket) and one
 //! self-contained HTML file with inline SVG plots (for the client).
 
 pub mod adjustment;
 pub mod html;
+pub mod layers;
 pub mod markdown;
+pub mod plan;
+pub mod simulation;
 
 use crate::algo::compare::relations::RelationsOutcome;
 use crate::algo::compare::{ControlOutcome, PerimeterOutcome, PosesOutcome};

@@ -102,10 +102,9 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
         fix: args.fix,
     };
     let spec = StageSpec::new("adjust", &params).replacing(&[topics::POSES, topics::TF]);
-    let mut summary = None;
     let side = Files::new().writes_if(args.report.as_ref());
     let input = Input::from_arg(&args.input);
-    let report = run_stage(&input, &output, side, spec, |survey| {
+    let (report, (result, constraints)) = run_stage(&input, &output, side, spec, |survey| {
         let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
         let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS)?;
         let initial: Vec<PoseRecord> = if survey.has_topic(topics::POSES) {
@@ -182,10 +181,8 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
                 uncontrolled.join(", ")
             ));
         }
-        summary = Some((result, constraints));
-        Ok(products)
+        Ok((products, (result, constraints)))
     })?;
-    let (result, constraints) = summary.expect("the stage ran");
     let o = &result.outcome;
     if !ctx.quiet {
         let held = match &o.datum {

@@ -5,7 +5,6 @@ use crate::Outcome;
 use crate::cli::{Context, FINITE, POSITIVE};
 use clap::{Args, ValueEnum};
 use stopgo::algo::compare::{self, Align, Outline, Params, Plan, Target, TruthPose};
-use stopgo::algo::placed::Placed;
 use stopgo::io::mcap::{SurveyFile, topics};
 use stopgo::io::path::write_file_atomic;
 use stopgo::io::text::{Recovery, TextFile};
@@ -192,7 +191,7 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
         .writes_if(args.markdown.as_ref())
         .check()?;
     let survey = SurveyFile::read(&input)?;
-    let placed = Placed::read(&survey)?;
+    let placed = survey.placed()?;
     let features: Vec<Features> = if survey.has_topic(topics::FEATURES) {
         survey.decode(topics::FEATURES)?
     } else {

@@ -5,12 +5,12 @@ use crate::Outcome;
 use crate::cli::{Context, NON_NEGATIVE, POSITIVE};
 use clap::{Args, ValueEnum};
 use std::path::Path;
-use stopgo::algo::placed::Placed;
 use stopgo::algo::walls;
-use stopgo::io::export::{self, Format, LayerKind, Params};
+use stopgo::io::export::{self, Format, LayerKind};
 use stopgo::io::mcap::{SurveyFile, topics};
 use stopgo::io::{Files, Input};
 use stopgo::model::Features;
+use stopgo::report::layers::{self, Params};
 
 #[derive(Args)]
 #[command(after_help = "Examples:\n  \
@@ -120,7 +120,7 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
         .fold(Files::new().reads_input(&input), |f, p| f.writes_path(p))
         .check()?;
     let survey = SurveyFile::read(&input)?;
-    let placed = Placed::read(&survey)?;
+    let placed = survey.placed()?;
     let lost = placed
         .unplaced_warning("export")
         .inspect(|w| ctx.warn(w))
@@ -147,7 +147,7 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
         },
         d_gap: args.d_gap,
     };
-    let layer = export::build(kind, &placed, &features, &params);
+    let layer = layers::build(kind, &placed, &features, &params);
     export::write(path, &layer, format, args.projected)?;
     if !ctx.quiet {
         eprintln!(

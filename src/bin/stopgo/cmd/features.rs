@@ -65,10 +65,9 @@ pub fn run(ctx: &Context, args: FeaturesArgs) -> anyhow::Result<Outcome> {
         },
     )
     .replacing(&[topics::FEATURES]);
-    let mut collection = None;
     let side = Files::new().writes_if(args.geojson.as_ref());
     let input = Input::from_arg(&args.input);
-    let report = run_stage(&input, &output, side, spec, |survey| {
+    let (report, features) = run_stage(&input, &output, side, spec, |survey| {
         let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
         let outcome = features::extract_stations(&stations, args.range_sigma, &params);
         let mut products = Products::new();
@@ -99,11 +98,10 @@ pub fn run(ctx: &Context, args: FeaturesArgs) -> anyhow::Result<Outcome> {
                 .map(|f| f.corners.len())
                 .sum::<usize>()
         ));
-        collection = Some(geojson(&outcome.features));
-        Ok(products)
+        Ok((products, outcome.features))
     })?;
-    if let (Some(path), Some(fc)) = (&args.geojson, collection) {
-        let text = serde_json::to_string_pretty(&fc)? + "\n";
+    if let Some(path) = &args.geojson {
+        let text = serde_json::to_string_pretty(&geojson(&features))? + "\n";
         stopgo::io::path::write_file_atomic(path, text.as_bytes())?;
     }
     Ok(super::finish(ctx, &report))

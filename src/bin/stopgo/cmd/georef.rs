@@ -113,12 +113,11 @@ pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
     params.positions.correlation_s = args.correlation;
     params.adjust.snooping = !args.no_snooping;
     let spec = StageSpec::new("georef", &params).replacing(&[topics::POSES, topics::TF]);
-    let mut result = None;
     let side = Files::new()
         .reads_if(args.instruments.as_ref())
         .writes_if(args.report.as_ref());
     let input = InputFile::from_arg(&args.input);
-    let report = run_stage(&input, &output, side, spec, |survey| {
+    let (report, o) = run_stage(&input, &output, side, spec, |survey| {
         let in_file = |e: stopgo::Error| stopgo::Error::file(&survey.source, e.to_string());
         let mut params = params.clone();
         if params.instruments.antennas.is_empty() {
@@ -181,10 +180,8 @@ pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
         if let Some(j) = &outcome.joint {
             products.dropped = j.adjustment.rejected.len() as u64;
         }
-        result = Some(outcome);
-        Ok(products)
+        Ok((products, outcome))
     })?;
-    let o = result.expect("the stage ran");
     if !ctx.quiet {
         let joint = match &o.joint {
             Some(j) => format!(

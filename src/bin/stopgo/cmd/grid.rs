@@ -7,10 +7,11 @@ use clap::{Args, ValueEnum};
 use serde::Serialize;
 use std::path::Path;
 use stopgo::algo::grid::{self, Params, StationScan};
-use stopgo::algo::placed::Placed;
 use stopgo::io::mcap::{SurveyFile, topics};
-use stopgo::io::raster::{self, Thresholds, Values};
+use stopgo::io::raster::{self, Values};
 use stopgo::io::{Files, Input, Output};
+use stopgo::model::grid::Thresholds;
+use stopgo::model::placed::Placed;
 use stopgo::stage::{Products, StageSpec, run_stage};
 
 #[derive(Args)]
@@ -137,14 +138,13 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
             },
         )
         .replacing(&[topics::GRID]);
-        let mut lost = false;
         let output = Output::from_arg(&args.output);
-        let stage_report = run_stage(&input, &output, Files::new(), spec, |survey| {
-            let placed = Placed::read(survey)?;
-            if let Some(w) = placed.unplaced_warning("grid") {
-                ctx.warn(&w);
-                lost = true;
-            }
+        let (stage_report, lost) = run_stage(&input, &output, Files::new(), spec, |survey| {
+            let placed = survey.placed()?;
+            let lost = placed
+                .unplaced_warning("grid")
+                .inspect(|w| ctx.warn(w))
+                .is_some();
             let o = build(&placed, &params)?;
             report(&o);
             let stamp = placed.poses.iter().map(|p| p.stamp_ns).max().unwrap_or(0);
@@ -154,13 +154,13 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
                 &raster::grid_message(&o.grid, placed.frame(), stamp),
             )?;
             products.dropped = placed.unplaced.len() as u64;
-            Ok(products)
+            Ok((products, lost))
         })?;
         let outcome = super::finish(ctx, &stage_report);
         return Ok(if lost { Outcome::LostData } else { outcome });
     }
     let survey = SurveyFile::read(&input)?;
-    let placed = Placed::read(&survey)?;
+    let placed = survey.placed()?;
     let lost = placed
         .unplaced_warning("grid")
         .inspect(|w| ctx.warn(w))

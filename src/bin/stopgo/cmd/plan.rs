@@ -9,15 +9,14 @@ use nalgebra::Point2;
 use std::path::Path;
 use std::time::Instant;
 use stopgo::algo::features;
-use stopgo::algo::placed::Placed;
 use stopgo::algo::plan::explore::{ExploreParams, explore};
 use stopgo::algo::plan::{self, Params, View};
 use stopgo::algo::simulate::laser::{LASER_PRESETS, LaserModel};
 use stopgo::io::mcap::{SurveyFile, topics};
-use stopgo::io::plan::{exploration_geojson, plan_geojson, write_html, write_score_png};
 use stopgo::io::world::{COORDINATE_LIMIT, read_world};
 use stopgo::io::{Files, Input, Output};
 use stopgo::model::Features;
+use stopgo::report::plan::{exploration_geojson, plan_geojson, write_html, write_score_png};
 
 #[derive(Args)]
 #[command(after_help = "Examples:\n  \
@@ -140,7 +139,7 @@ pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
     };
     args.check_outputs(&output, input_path)?;
     let survey = SurveyFile::read(&input)?;
-    let placed = Placed::read(&survey)?;
+    let placed = survey.placed()?;
     let lost = placed
         .unplaced_warning("plan")
         .inspect(|w| ctx.warn(w))

@@ -164,87 +164,91 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
         )
     })?;
     let spec = StageSpec::new("register", &params).replacing(&[topics::CONSTRAINTS]);
-    let mut network = None;
     let side = Files::new()
         .writes_if(a.report.as_ref())
         .writes_if(a.g2o.as_ref());
-    let report = run_stage(&Input::from_arg(&a.input), &output, side, spec, |survey| {
-        let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
-        let odometry: Vec<Odometry> = survey.decode(topics::ODOM)?;
-        let gnss = survey.gnss()?;
-        let priors = if a.no_prior {
-            Priors::none(stations.len())
-        } else if !odometry.is_empty() {
-            Priors {
-                poses: prior::odometry_poses(&stations, &odometry),
-                source: PriorSource::Odometry,
-                noise: noise.clone(),
-            }
-        } else if let Some((antenna, fixes)) = gnss.iter().next() {
-            let headings: Vec<GnssHeading> = survey.decode(&topics::gnss_heading(antenna))?;
-            let target = gnss.iter().nth(1).map(|(_, f)| f.as_slice());
-            Priors {
-                poses: prior::gnss_poses(&stations, fixes, target, &headings),
-                source: PriorSource::Gnss,
-                noise: None,
-            }
-        } else {
-            Priors::none(stations.len())
-        };
-        let outcome = register::register(&stations, &priors, &params);
-        let mut products = Products::new();
-        products.extend(topics::CONSTRAINTS, &outcome.constraints)?;
-        let single: Vec<u32> = outcome
-            .stations
-            .iter()
-            .filter(|s| s.block == 0 && s.constraints == 1)
-            .map(|s| s.station)
-            .collect();
-        let ambiguous: Vec<u32> = outcome
-            .stations
-            .iter()
-            .filter(|s| s.ambiguous)
-            .map(|s| s.station)
-            .collect();
-        if outcome.blocks > 1 {
-            let blocks: Vec<String> = (0..outcome.blocks)
-                .map(|b| {
-                    let ids: Vec<u32> = outcome
-                        .stations
-                        .iter()
-                        .filter(|s| s.block == b)
-                        .map(|s| s.station)
-                        .collect();
-                    format!("[{}]", id_list(&ids))
-                })
-                .collect();
-            // Where the trolley went from one block to another: a station set up between
-            // the two would see what both saw.
-            let crossings: Vec<String> = outcome
+    let (report, (stations, outcome)) = run_stage(
+        &Input::from_arg(&a.input),
+        &output,
+        side,
+        spec,
+        |survey| {
+            let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
+            let odometry: Vec<Odometry> = survey.decode(topics::ODOM)?;
+            let gnss = survey.gnss()?;
+            let priors = if a.no_prior {
+                Priors::none(stations.len())
+            } else if !odometry.is_empty() {
+                Priors {
+                    poses: prior::odometry_poses(&stations, &odometry),
+                    source: PriorSource::Odometry,
+                    noise: noise.clone(),
+                }
+            } else if let Some((antenna, fixes)) = gnss.iter().next() {
+                let headings: Vec<GnssHeading> = survey.decode(&topics::gnss_heading(antenna))?;
+                let target = gnss.iter().nth(1).map(|(_, f)| f.as_slice());
+                Priors {
+                    poses: prior::gnss_poses(&stations, fixes, target, &headings),
+                    source: PriorSource::Gnss,
+                    noise: None,
+                }
+            } else {
+                Priors::none(stations.len())
+            };
+            let outcome = register::register(&stations, &priors, &params);
+            let mut products = Products::new();
+            products.extend(topics::CONSTRAINTS, &outcome.constraints)?;
+            let single: Vec<u32> = outcome
                 .stations
-                .windows(2)
-                .filter(|w| w[0].block != w[1].block)
-                .map(|w| format!("{}–{}", w[0].station, w[1].station))
+                .iter()
+                .filter(|s| s.block == 0 && s.constraints == 1)
+                .map(|s| s.station)
                 .collect();
-            products.warnings.push(format!(
+            let ambiguous: Vec<u32> = outcome
+                .stations
+                .iter()
+                .filter(|s| s.ambiguous)
+                .map(|s| s.station)
+                .collect();
+            if outcome.blocks > 1 {
+                let blocks: Vec<String> = (0..outcome.blocks)
+                    .map(|b| {
+                        let ids: Vec<u32> = outcome
+                            .stations
+                            .iter()
+                            .filter(|s| s.block == b)
+                            .map(|s| s.station)
+                            .collect();
+                        format!("[{}]", id_list(&ids))
+                    })
+                    .collect();
+                // Where the trolley went from one block to another: a station set up between
+                // the two would see what both saw.
+                let crossings: Vec<String> = outcome
+                    .stations
+                    .windows(2)
+                    .filter(|w| w[0].block != w[1].block)
+                    .map(|w| format!("{}–{}", w[0].station, w[1].station))
+                    .collect();
+                products.warnings.push(format!(
                 "the network falls into {} blocks that share no frame: {} (adjust holds each on its own); a station set up between stations {} would join them",
                 outcome.blocks,
                 blocks.join(" "),
                 crossings.join(", ")
             ));
-            products.dropped = outcome.stations.iter().filter(|s| s.block != 0).count() as u64;
-        }
-        if !ambiguous.is_empty() {
-            products.warnings.push(format!(
-                "stations {} could be placed two ways; the larger agreeing set was taken",
-                id_list(&ambiguous)
-            ));
-        }
-        let (failed, contradicted): (Vec<_>, Vec<_>) = outcome
-            .rejected
-            .iter()
-            .partition(|r| r.stage == "registration");
-        ctx.info(&format!(
+                products.dropped = outcome.stations.iter().filter(|s| s.block != 0).count() as u64;
+            }
+            if !ambiguous.is_empty() {
+                products.warnings.push(format!(
+                    "stations {} could be placed two ways; the larger agreeing set was taken",
+                    id_list(&ambiguous)
+                ));
+            }
+            let (failed, contradicted): (Vec<_>, Vec<_>) = outcome
+                .rejected
+                .iter()
+                .partition(|r| r.stage == "registration");
+            ctx.info(&format!(
             "register: {} stations, {} pairs tried, {} constraints, {} block{}; {} pairs gave no pose, {} hypotheses rejected by the network{}; {} station{} held by one constraint{}; priors from {}{}",
             stations.len(),
             outcome.pairs_tried,
@@ -270,11 +274,11 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
                 _ => String::new(),
             }
         ));
-        network = Some((stations, outcome));
-        Ok(products)
-    })?;
-    if let (Some(path), Some((stations, outcome))) = (&a.g2o, &network) {
-        let graph = adjust::survey::survey_problem(stations, &outcome.constraints, &[], None)?;
+            Ok((products, (stations, outcome)))
+        },
+    )?;
+    if let Some(path) = &a.g2o {
+        let graph = adjust::survey::survey_problem(&stations, &outcome.constraints, &[], None)?;
         let ids: Vec<u32> = stations.iter().map(|s| s.id).collect();
         let g = stopgo::io::g2o::Graph::from_problem(&ids, &graph.problem);
         stopgo::io::path::write_file_atomic(
@@ -282,7 +286,7 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
             g.to_text(&graph.problem.poses).as_bytes(),
         )?;
     }
-    if let (Some(path), Some((_, outcome))) = (&a.report, &network) {
+    if let Some(path) = &a.report {
         let json = serde_json::json!({
             "stations": outcome.stations,
             "blocks": outcome.blocks,

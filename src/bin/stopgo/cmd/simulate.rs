@@ -12,10 +12,10 @@ use stopgo::algo::simulate::scene::{SceneParams, generate};
 use stopgo::algo::simulate::{Antenna, Params, simulate, stations_along};
 use stopgo::io::Files;
 use stopgo::io::path::write_files_atomic;
-use stopgo::io::simulation::{Formats, files};
 use stopgo::io::world::{
     parse_stations, parse_waypoints, parse_world, stations_csv, world_geojson,
 };
+use stopgo::report::simulation::{Formats, files};
 
 #[derive(Args)]
 #[command(

@@ -15,7 +15,7 @@ pub mod stats;
 pub mod survey;
 pub mod synthetic;
 
-pub use graph::{Observation, Xyt};
+pub use crate::model::pose_graph::{Observation, Problem, Xyt};
 pub use stats::Kernel;
 
 use crate::error::{Error, Result};
@@ -80,16 +80,6 @@ impl Default for Params {
             statistics: true,
         }
     }
-}
-
-/// The poses to estimate and what was observed of them.
-#[derive(Debug, Clone, Default)]
-pub struct Problem {
-    /// Initial values, (x, y, θ).
-    pub poses: Vec<Xyt>,
-    /// Poses held at their initial values (the datum).
-    pub fixed: Vec<bool>,
-    pub observations: Vec<Observation>,
 }
 
 /// The datum the result is in.

@@ -16,9 +16,9 @@
 pub mod relations;
 
 use super::georef::helmert;
-use super::placed::{PlacedCorner, PlacedSegment};
 use crate::algo::adjust::stats::chi2_quantile;
 use crate::error::{Error, Result};
+use crate::model::placed::{PlacedCorner, PlacedSegment};
 use crate::model::{ControlPoint, Pose2, PoseRecord, pose2, wrap_angle, xyt};
 use nalgebra::{Matrix2, Point2, Vector2};
 use serde::{Deserialize, Serialize};

@@ -4,7 +4,7 @@
 //! relations whose two scans are stations of the survey — the figures the SLAM benchmark
 //! tables give (Cartographer on Intel: 0.0229 m, 0.453°).
 
-use crate::io::relations::Relation;
+use crate::model::Relation;
 use crate::model::{Pose2, pose2, wrap_angle};
 use serde::{Deserialize, Serialize};
 

@@ -5,8 +5,7 @@
 //! the travel to a candidate; the path to the chosen one is A* (`pathfinding::astar`).
 
 use super::cell_centre;
-use crate::algo::grid::{Grid, Occupancy};
-use crate::io::raster::Thresholds;
+use crate::model::grid::{Grid, Occupancy, Thresholds};
 use nalgebra::Point2;
 use pathfinding::directed::astar::astar;
 use pathfinding::directed::dijkstra::dijkstra_all;

@@ -9,8 +9,8 @@
 use super::{Outcome, Params, View, plan};
 use crate::algo::features;
 use crate::algo::simulate::laser::LaserModel;
-use crate::algo::simulate::world::World;
 use crate::error::{Error, Result};
+use crate::model::world::World;
 use crate::model::{Features, Pose2, Scan, pose2};
 use nalgebra::{Point2, Vector2};
 use rand::SeedableRng;
@@ -383,7 +383,7 @@ fn completeness_in(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::algo::simulate::world::Wall;
+    use crate::model::world::Wall;
 
     #[test]
     fn completeness_counts_the_densely_observed_length_of_the_faces_inside_only() {

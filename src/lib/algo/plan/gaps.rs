@@ -12,7 +12,7 @@
 //! (a door jamb, the edge of a cupboard) and there is nothing left to see.
 
 use super::{Gap, Params, View};
-use crate::algo::grid::{Grid, Occupancy};
+use crate::model::grid::{Grid, Occupancy};
 use nalgebra::{Point2, Vector2};
 use std::collections::HashMap;
 
@@ -285,7 +285,7 @@ mod tests {
     use super::*;
     use crate::algo::features;
     use crate::algo::simulate::laser::LaserModel;
-    use crate::algo::simulate::world::{Wall, World};
+    use crate::model::world::{Wall, World};
     use crate::model::{Features, Scan, pose2};
 
     /// The noise-free scan and features of `world` from `pose`.

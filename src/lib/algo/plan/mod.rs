@@ -25,9 +25,9 @@ pub mod gaps;
 pub mod score;
 pub mod visibility;
 
-use crate::algo::grid::{self, Grid, StationScan};
+use crate::algo::grid::{self, StationScan};
 use crate::error::{Error, Result};
-use crate::io::raster::Thresholds;
+use crate::model::grid::{Grid, Thresholds};
 use crate::model::{Features, Pose2, Scan};
 use nalgebra::{Point2, Vector2};
 use rayon::prelude::*;

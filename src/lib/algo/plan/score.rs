@@ -14,7 +14,7 @@
 
 use super::visibility::Area;
 use super::{Candidate, Gap, Params, cell_centre};
-use crate::algo::grid::Grid;
+use crate::model::grid::Grid;
 use nalgebra::Point2;
 use rayon::prelude::*;
 

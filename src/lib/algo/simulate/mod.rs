@@ -12,16 +12,16 @@ pub mod world;
 
 use crate::error::{Error, Result};
 use crate::geo::Projection;
+use crate::model::world::{StationPlan, World};
 use crate::model::{Pose2, time};
 use gnss::{ErrorProcess, GnssModel};
 use laser::LaserModel;
-use motion::{MotionParams, OdometryModel, StationPlan, Trajectory};
+use motion::{MotionParams, OdometryModel, Trajectory};
 use nalgebra::{Point2, Vector2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use total_station::{TotalStationModel, TsObservation};
-use world::World;
 
 /// A GNSS antenna on the trolley.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -1,18 +1,10 @@
 //! How the trolley moves: the timeline of rests and moves, and a robot's wheel odometry.
 
+use crate::model::world::StationPlan;
 use crate::model::{Pose2, pose2, wrap_angle};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
-
-/// A station to visit: where the trolley rests, facing where, for how long.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StationPlan {
-    pub name: String,
-    pub pose: Pose2,
-    /// Rest duration, s.
-    pub dwell_s: f64,
-}
 
 /// Between stations the trolley turns on the spot to face the next station, rolls straight
 /// there, and turns to the station's heading.

@@ -8,9 +8,9 @@
 //! hand: spread over each room in proportion to its floor, visited room by room through
 //! the doorways, sometimes with a station in a doorway, at any heading.
 
-use super::motion::StationPlan;
-use super::world::{Obstacle, Wall, World};
 use crate::model::pose2;
+use crate::model::world::StationPlan;
+use crate::model::world::{Obstacle, Wall, World};
 use nalgebra::{Isometry2, Point2, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -1,10 +1,10 @@
 //! The total-station ground truth: wall corners and wall points measured by polar
 //! observation from one or more set-ups, with a TPS400's noise.
 
-use super::motion::StationPlan;
-use super::world::World;
 use crate::error::Result;
 use crate::geo::Projection;
+use crate::model::world::StationPlan;
+use crate::model::world::World;
 use nalgebra::Point2;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};

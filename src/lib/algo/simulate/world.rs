@@ -1,33 +1,10 @@
-//! The simulated world: wall segments and round obstacles, and exact ray casting.
+//! Exact ray casting in the simulated world (`model::world`): its wall segments and round
+//! obstacles as a scanner sees them.
 
 use crate::model::Pose2;
+use crate::model::world::World;
 use nalgebra::{Point2, Vector2};
 use std::f64::consts::TAU;
-
-/// A straight wall between two points, m.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Wall {
-    pub a: Point2<f64>,
-    pub b: Point2<f64>,
-}
-
-/// A round obstacle (pole, tree, column).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Obstacle {
-    pub center: Point2<f64>,
-    pub radius: f64,
-}
-
-/// What the laser can see.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct World {
-    pub walls: Vec<Wall>,
-    pub obstacles: Vec<Obstacle>,
-    /// The CRS of the coordinates, `None` for a local frame.
-    pub crs: Option<String>,
-    /// Perimeter vertices (GNSS-surveyed outline), in order.
-    pub perimeter: Vec<(String, Point2<f64>)>,
-}
 
 /// The angular layout of a scan's beams.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -3,6 +3,8 @@
 use super::{PROVENANCE, Record, SURVEY_METADATA, topics};
 use crate::error::{Error, Result};
 use crate::io::Input;
+use crate::model::placed::Placed;
+use crate::model::{PoseRecord, Station};
 use mcap::records::Record as McapRecord;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
@@ -356,5 +358,47 @@ impl SurveyFile {
             .get("crs")
             .filter(|c| !c.is_empty() && c.as_str() != "local")
             .cloned()
+    }
+
+    /// The survey in its final frame: `/stations` and `/poses`; the CRS from the survey
+    /// record or the poses' frame.
+    pub fn placed(&self) -> Result<Placed> {
+        if !self.has_topic(topics::POSES) {
+            return Err(Error::file(
+                &self.source,
+                "no /poses channel; run `stopgo adjust` (and `stopgo georef`) first",
+            ));
+        }
+        let stations: Vec<Station> = self.decode(topics::STATIONS)?;
+        let (poses, others): (Vec<PoseRecord>, Vec<PoseRecord>) = self
+            .decode::<PoseRecord>(topics::POSES)?
+            .into_iter()
+            .partition(|p| p.block == 0);
+        let frames: std::collections::BTreeSet<&str> =
+            poses.iter().map(|p| p.frame_id.as_str()).collect();
+        if frames.len() > 1 {
+            return Err(Error::file(
+                &self.source,
+                format!("/poses mixes frames {frames:?}; expected one"),
+            ));
+        }
+        let crs = self.crs().or_else(|| {
+            frames
+                .first()
+                .filter(|f| **f != "local")
+                .map(|f| f.to_string())
+        });
+        let unplaced = stations
+            .iter()
+            .filter(|s| !poses.iter().chain(&others).any(|p| p.station == s.id))
+            .map(|s| s.name.clone())
+            .collect();
+        Ok(Placed {
+            stations,
+            poses,
+            crs,
+            unplaced,
+            other_blocks: others.into_iter().map(|p| p.name).collect(),
+        })
     }
 }

@@ -2,7 +2,7 @@
 //! ground truth would give: CARMEN and SCIP laser logs, NMEA per antenna, the total
 //! station's GSI-16, and truth CSV/GeoJSON.
 
-use crate::algo::simulate::Simulation;
+use crate::algo::simulate::{AntennaLog, Simulation};
 use crate::error::{Error, Result};
 use crate::io::{carmen, gsi, nmea, scip};
 use crate::model::{time, xyt};
@@ -240,7 +240,7 @@ fn civil_from_days(z: i64) -> (i32, u32, u32) {
     (y, m, d)
 }
 
-fn nmea_log(log: &crate::algo::simulate::AntennaLog, headings: &[(u64, f64)]) -> String {
+fn nmea_log(log: &AntennaLog, headings: &[(u64, f64)]) -> String {
     let mut s = String::new();
     let talker = "GN";
     for e in &log.epochs {

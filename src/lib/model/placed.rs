@@ -1,9 +1,8 @@
 //! The survey in its final frame: each station with its adjusted (or georeferenced) pose,
-//! and its features carried into that frame. What `grid`, `export` and `compare` draw on.
+//! and its features carried into that frame. What `grid`, `export` and `compare` draw on;
+//! read from a survey by `SurveyFile::placed`.
 
-use crate::error::{Error, Result};
-use crate::io::mcap::{SurveyFile, topics};
-use crate::model::{Features, PoseRecord, Station};
+use super::{Features, PoseRecord, Station};
 use nalgebra::{Matrix2, Point2};
 
 /// The stations and poses of a survey in its final frame.
@@ -20,47 +19,6 @@ pub struct Placed {
 }
 
 impl Placed {
-    /// Reads `/stations` and `/poses`; the CRS from the survey record or the poses' frame.
-    pub fn read(survey: &SurveyFile) -> Result<Self> {
-        if !survey.has_topic(topics::POSES) {
-            return Err(Error::file(
-                &survey.source,
-                "no /poses channel; run `stopgo adjust` (and `stopgo georef`) first",
-            ));
-        }
-        let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
-        let (poses, others): (Vec<PoseRecord>, Vec<PoseRecord>) = survey
-            .decode::<PoseRecord>(topics::POSES)?
-            .into_iter()
-            .partition(|p| p.block == 0);
-        let frames: std::collections::BTreeSet<&str> =
-            poses.iter().map(|p| p.frame_id.as_str()).collect();
-        if frames.len() > 1 {
-            return Err(Error::file(
-                &survey.source,
-                format!("/poses mixes frames {frames:?}; expected one"),
-            ));
-        }
-        let crs = survey.crs().or_else(|| {
-            frames
-                .first()
-                .filter(|f| **f != "local")
-                .map(|f| f.to_string())
-        });
-        let unplaced = stations
-            .iter()
-            .filter(|s| !poses.iter().chain(&others).any(|p| p.station == s.id))
-            .map(|s| s.name.clone())
-            .collect();
-        Ok(Placed {
-            stations,
-            poses,
-            crs,
-            unplaced,
-            other_blocks: others.into_iter().map(|p| p.name).collect(),
-        })
-    }
-
     /// Each placed station with its pose record, in station order.
     pub fn pairs(&self) -> impl Iterator<Item = (&Station, &PoseRecord)> {
         self.stations.iter().filter_map(|s| {

@@ -2,13 +2,13 @@
 //! open gaps as GeoJSON in the survey's frame (what a tablet in the field or QGIS shows),
 //! and a PNG of the score map over the occupancy grid.
 
-use super::export::{Frame, feature_collection};
-use super::path::{Temporary, write_file_atomic};
-use super::raster::{Thresholds, write_rgb_png};
-use crate::algo::grid::Occupancy;
 use crate::algo::plan::explore::Exploration;
 use crate::algo::plan::{Candidate, Gap, Outcome};
 use crate::error::{Error, Result};
+use crate::io::export::{Frame, feature_collection};
+use crate::io::path::{Temporary, write_file_atomic};
+use crate::io::raster::write_rgb_png;
+use crate::model::grid::{Occupancy, Thresholds};
 use base64::Engine;
 use nalgebra::{Point2, Vector2};
 use serde_json::{Map, Value as Json, json};

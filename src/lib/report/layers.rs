@@ -1,0 +1,303 @@
+//! The export's layers: the placed survey and its features drawn as GIS features with
+//! attributes — walls fused across stations, thinned points, stations with their error
+//! ellipses, the trajectory, corners and poles, poses — for `io::export` to write.
+
+use crate::algo::walls::{self, CloudPoint};
+use crate::io::export::{Feature, Geometry, Layer, LayerKind, Value};
+use crate::model::placed::Placed;
+use crate::model::pose::ellipse95;
+use crate::model::{Features, PoseRecord};
+use nalgebra::{Matrix2, Point2, SymmetricEigen};
+use serde::{Deserialize, Serialize};
+
+/// How layers are built.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Params {
+    pub walls: walls::Params,
+    /// Smallest spacing of the points layer, m (seed 001, Table 1: d_gap = 2 cm);
+    /// 0 keeps every point.
+    pub d_gap: f64,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Params {
+            walls: walls::Params::default(),
+            d_gap: 0.02,
+        }
+    }
+}
+
+fn secs(ns: u64) -> f64 {
+    ns as f64 / 1e9
+}
+
+/// The placed stations' poses in time order.
+fn in_time_order(placed: &Placed) -> Vec<&PoseRecord> {
+    let mut poses: Vec<&PoseRecord> = placed.pairs().map(|(_, p)| p).collect();
+    poses.sort_by_key(|p| (p.stamp_ns, p.station));
+    poses
+}
+
+fn name_of(placed: &Placed, station: u32) -> String {
+    placed
+        .stations
+        .iter()
+        .find(|s| s.id == station)
+        .map_or_else(|| format!("S{station}"), |s| s.name.clone())
+}
+
+fn sigmas(p: &PoseRecord) -> [f64; 3] {
+    let c = p.cov();
+    [
+        c[(0, 0)].max(0.0).sqrt(),
+        c[(1, 1)].max(0.0).sqrt(),
+        c[(2, 2)].max(0.0).sqrt(),
+    ]
+}
+
+/// Builds `kind` from the placed survey and its features (needed for walls and features).
+pub fn build(kind: LayerKind, placed: &Placed, features: &[Features], params: &Params) -> Layer {
+    let (fields, items): (Vec<&'static str>, Vec<Feature>) = match kind {
+        LayerKind::Walls => walls_layer(placed, features, &params.walls),
+        LayerKind::Points => points_layer(placed, params.d_gap),
+        LayerKind::Stations => stations_layer(placed),
+        LayerKind::Trajectory => trajectory_layer(placed),
+        LayerKind::Features => features_layer(placed, features),
+        LayerKind::Poses => poses_layer(placed),
+    };
+    Layer {
+        kind,
+        fields,
+        features: items,
+        crs: placed.crs.clone(),
+    }
+}
+
+fn walls_layer(
+    placed: &Placed,
+    features: &[Features],
+    params: &walls::Params,
+) -> (Vec<&'static str>, Vec<Feature>) {
+    let poses: Vec<PoseRecord> = placed.pairs().map(|(_, p)| p.clone()).collect();
+    let o = walls::walls(&poses, features, params);
+    let items = o
+        .walls
+        .iter()
+        .enumerate()
+        .map(|(k, w)| {
+            let names: Vec<String> = w.stations.iter().map(|&s| name_of(placed, s)).collect();
+            Feature {
+                geometry: Geometry::LineString(vec![w.start, w.end]),
+                attributes: vec![
+                    Value::Int(k as i64),
+                    Value::Real(w.length()),
+                    Value::Real(w.alpha),
+                    Value::Real(w.r),
+                    Value::Real(w.sigma_alpha),
+                    Value::Real(w.sigma_offset),
+                    Value::Int(w.segments as i64),
+                    Value::Int(i64::from(w.points)),
+                    Value::Text(names.join(",")),
+                ],
+                label: None,
+            }
+        })
+        .collect();
+    (
+        vec![
+            "id",
+            "length",
+            "alpha",
+            "r",
+            "sigma_alpha",
+            "sigma_offset",
+            "segments",
+            "points",
+            "stations",
+        ],
+        items,
+    )
+}
+
+fn points_layer(placed: &Placed, d_gap: f64) -> (Vec<&'static str>, Vec<Feature>) {
+    let cloud = placed.pairs().flat_map(|(s, p)| {
+        let t = p.pose();
+        s.scan.iter().flat_map(move |scan| {
+            scan.points().map(move |(_, q)| CloudPoint {
+                station: s.id,
+                position: t * q,
+            })
+        })
+    });
+    let items = walls::thin(cloud, d_gap)
+        .into_iter()
+        .map(|c| Feature {
+            geometry: Geometry::Point([c.position.x, c.position.y]),
+            attributes: vec![
+                Value::Text(name_of(placed, c.station)),
+                Value::Real(c.position.x),
+                Value::Real(c.position.y),
+            ],
+            label: None,
+        })
+        .collect();
+    (vec!["station", "x", "y"], items)
+}
+
+fn stations_layer(placed: &Placed) -> (Vec<&'static str>, Vec<Feature>) {
+    let items = placed
+        .pairs()
+        .map(|(s, p)| {
+            let [sx, sy, st] = sigmas(p);
+            let c = p.cov();
+            let (a, b, dir) = ellipse95(&c.fixed_view::<2, 2>(0, 0).into_owned());
+            Feature {
+                geometry: Geometry::Point([p.x, p.y]),
+                attributes: vec![
+                    Value::Text(s.name.clone()),
+                    Value::Int(i64::from(s.id)),
+                    Value::Real(secs(p.stamp_ns)),
+                    Value::Real(p.theta),
+                    Value::Real(sx),
+                    Value::Real(sy),
+                    Value::Real(st),
+                    Value::Real(a),
+                    Value::Real(b),
+                    Value::Real(dir),
+                    Value::Int(i64::from(s.scans_fused)),
+                ],
+                label: Some(s.name.clone()),
+            }
+        })
+        .collect();
+    (
+        vec![
+            "name",
+            "id",
+            "time",
+            "heading",
+            "sigma_x",
+            "sigma_y",
+            "sigma_heading",
+            "ellipse_a95",
+            "ellipse_b95",
+            "ellipse_dir",
+            "scans",
+        ],
+        items,
+    )
+}
+
+fn trajectory_layer(placed: &Placed) -> (Vec<&'static str>, Vec<Feature>) {
+    let poses = in_time_order(placed);
+    let line: Vec<[f64; 2]> = poses.iter().map(|p| [p.x, p.y]).collect();
+    let length: f64 = line
+        .windows(2)
+        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+        .sum();
+    let items = if line.len() < 2 {
+        Vec::new()
+    } else {
+        let names: Vec<&str> = poses.iter().map(|p| p.name.as_str()).collect();
+        vec![Feature {
+            geometry: Geometry::LineString(line),
+            attributes: vec![
+                Value::Int(poses.len() as i64),
+                Value::Real(length),
+                Value::Text(names.join(",")),
+            ],
+            label: None,
+        }]
+    };
+    (vec!["count", "length", "stations"], items)
+}
+
+fn features_layer(placed: &Placed, features: &[Features]) -> (Vec<&'static str>, Vec<Feature>) {
+    let mut items = Vec::new();
+    let sigma = |c: &[f64; 4]| {
+        let m = Matrix2::from_row_slice(c);
+        SymmetricEigen::new(m).eigenvalues.max().max(0.0).sqrt()
+    };
+    for (s, p) in placed.pairs() {
+        let Some(f) = features.iter().find(|f| f.station == s.id) else {
+            continue;
+        };
+        let t = p.pose();
+        let mut push = |kind: &str, at: Point2<f64>, sigma: Option<f64>, radius: Option<f64>| {
+            let at = t * at;
+            items.push(Feature {
+                geometry: Geometry::Point([at.x, at.y]),
+                attributes: vec![
+                    Value::Text(kind.into()),
+                    Value::Text(s.name.clone()),
+                    sigma.map_or(Value::Real(f64::NAN), Value::Real),
+                    radius.map_or(Value::Real(f64::NAN), Value::Real),
+                ],
+                label: Some(kind.into()),
+            });
+        };
+        for c in &f.corners {
+            push(
+                "corner",
+                Point2::new(c.position.x, c.position.y),
+                Some(sigma(&c.covariance)),
+                None,
+            );
+        }
+        for e in &f.jump_edges {
+            push(
+                "jump_edge",
+                Point2::new(e.position.x, e.position.y),
+                None,
+                None,
+            );
+        }
+        for q in &f.poles {
+            push(
+                "pole",
+                Point2::new(q.center.x, q.center.y),
+                Some(sigma(&q.covariance)),
+                Some(q.radius),
+            );
+        }
+    }
+    (vec!["kind", "station", "sigma", "radius"], items)
+}
+
+fn poses_layer(placed: &Placed) -> (Vec<&'static str>, Vec<Feature>) {
+    let items = in_time_order(placed)
+        .into_iter()
+        .map(|p| {
+            let [sx, sy, st] = sigmas(p);
+            Feature {
+                geometry: Geometry::Point([p.x, p.y]),
+                attributes: vec![
+                    Value::Text(name_of(placed, p.station)),
+                    Value::Real(secs(p.stamp_ns)),
+                    Value::Real(p.x),
+                    Value::Real(p.y),
+                    Value::Real(p.theta),
+                    Value::Real(sx),
+                    Value::Real(sy),
+                    Value::Real(st),
+                ],
+                label: Some(p.name.clone()),
+            }
+        })
+        .collect();
+    (
+        vec![
+            "station",
+            "time",
+            "x",
+            "y",
+            "heading",
+            "sigma_x",
+            "sigma_y",
+            "sigma_heading",
+        ],
+        items,
+    )
+}
