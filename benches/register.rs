@@ -1,4 +1,5 @@
-//! Registration without a prior: `global` on a pair of 3600-beam scans, ±5 m / 360°, one core.
+//! Registration: `global` on a pair of 3600-beam scans (±5 m / 360°, one core), point-to-line
+//! matching with a prior, and whole generated surveys of 110 and 1100 stations.
 
 use crate::harness::{best_of, report_time};
 use nalgebra::Point2;
@@ -273,18 +274,16 @@ pub fn plicp() {
     );
 }
 
-/// Registration of a whole survey without any prior: a generated floor plan of about a
-/// hundred stations (28 rooms, 1700 m², 1440 beams over 360°, σ 2.5 mm, one sweep a
-/// station), every pair the search proposes, both cores. The goal for a
-/// thousand stations is 30 s; a hundred is measured here.
-pub fn survey() {
-    use stopgo::algo::register::{Params, Priors};
+/// A generated floor plan of `rooms` rooms on `area_m2` (about one station per 15 m²),
+/// seen from each station by 1440 beams over 360°, σ 2.5 mm, one sweep a station; with
+/// each station's true pose.
+fn generated_survey(rooms: usize, area_m2: f64) -> (Vec<stopgo::model::Station>, Vec<Pose2>) {
     use stopgo::algo::simulate::scene::{SceneParams, generate};
     let scene = generate(
         3,
         &SceneParams {
-            rooms: 28,
-            area_m2: 1700.0,
+            rooms,
+            area_m2,
             ..SceneParams::default()
         },
     )
@@ -299,7 +298,7 @@ pub fn survey() {
         ..laser
     };
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let stations: Vec<stopgo::model::Station> = scene
+    let stations = scene
         .stations
         .iter()
         .enumerate()
@@ -316,16 +315,45 @@ pub fn survey() {
             }
         })
         .collect();
-    let p = Params {
+    (stations, scene.stations.iter().map(|s| s.pose).collect())
+}
+
+/// An odometry along the true poses: each move with errors of 2 cm + 2 % of its length
+/// and 0.3° + 2 % of its turn (σ), accumulated, as a robot's wheels would give.
+fn drifting_odometry(truth: &[Pose2]) -> Vec<Option<Pose2>> {
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut normal = || -> f64 { StandardNormal.sample(&mut rng) };
+    let mut at = truth[0];
+    let mut out = vec![Some(at)];
+    for w in truth.windows(2) {
+        let step = w[0].inverse() * w[1];
+        let (d, turn) = (step.translation.vector.norm(), step.rotation.angle().abs());
+        let st = 0.02 + 0.02 * d;
+        let sr = 0.3f64.to_radians() + 0.02 * turn;
+        let noisy = step * pose2(st * normal(), st * normal(), sr * normal());
+        at *= noisy;
+        out.push(Some(at));
+    }
+    out
+}
+
+/// Registers a generated survey as `register` does by default, both cores, and reports its
+/// time against `budget`.
+fn survey_run(
+    what: &str,
+    stations: &[stopgo::model::Station],
+    priors: &register::Priors,
+    budget: Duration,
+) {
+    let p = register::Params {
         range_sigma: 0.0025,
-        ..Params::default()
+        ..register::Params::default()
     };
-    let (t, out) = best_of(1, || {
-        register::register(&stations, &Priors::none(stations.len()), &p)
-    });
+    let (t, out) = best_of(1, || register::register(stations, priors, &p));
     let placed = out.stations.iter().filter(|s| s.block == 0).count();
     println!(
-        "register: survey of {} stations without a prior: {} pairs tried, {} constraints, {} blocks, {placed} stations in the largest",
+        "register: survey of {} stations {what}: {} pairs tried, {} constraints, {} blocks, {placed} stations in the largest",
         stations.len(),
         out.pairs_tried,
         out.constraints.len(),
@@ -333,10 +361,46 @@ pub fn survey() {
     );
     report_time(
         &format!(
-            "register: {} stations, no prior, end to end (2 cores)",
+            "register: {} stations, {what}, end to end (2 cores)",
             stations.len()
         ),
         t,
+        budget,
+    );
+}
+
+/// Registration of a whole survey of about a hundred stations (28 rooms, 1700 m²): without
+/// any prior (every pair the search proposes), and with an odometry (its noise model
+/// estimated from the survey).
+pub fn survey() {
+    let (stations, truth) = generated_survey(28, 1700.0);
+    let none = register::Priors::none(stations.len());
+    survey_run("without a prior", &stations, &none, Duration::from_secs(3));
+    survey_run(
+        "with odometry",
+        &stations,
+        &odometry(&truth),
         Duration::from_secs(3),
+    );
+}
+
+/// An odometry prior along the true poses, its noise model left to the survey.
+fn odometry(truth: &[Pose2]) -> register::Priors {
+    register::Priors {
+        poses: drifting_odometry(truth),
+        source: register::PriorSource::Odometry,
+        noise: None,
+    }
+}
+
+/// The thousand stations (280 rooms, 17 000 m²) with an odometry prior; its goal
+/// is 30 s end to end. Without a prior it is not run: it takes far longer than that.
+pub fn survey_1000() {
+    let (stations, truth) = generated_survey(280, 17000.0);
+    survey_run(
+        "with odometry",
+        &stations,
+        &odometry(&truth),
+        Duration::from_secs(30),
     );
 }

@@ -633,15 +633,26 @@ impl Growth<'_> {
                         verdicts[k] = Some(Verdict::Accepted);
                     } else {
                         let [x, y, t] = xyt(&(pose.inverse() * q.pose));
-                        verdicts[k] = Some(Verdict::Rejected(format!(
-                            "misclosure {:.3} m, {:.2}° against the pose {} agreeing constraint{} give (χ² {:.0} > {:.1})",
-                            x.hypot(y),
-                            t.to_degrees(),
-                            support,
-                            if support == 1 { "" } else { "s" },
-                            disagreement(&pose, &cov, &q.pose, &q.covariance),
-                            p.gate
-                        )));
+                        let chi2 = disagreement(&pose, &cov, &q.pose, &q.covariance);
+                        let plural = if support == 1 { "" } else { "s" };
+                        // The set counts one hypothesis a partner: one that agrees was
+                        // outweighed by another of its partner, not contradicted.
+                        let why = if chi2 <= p.gate {
+                            format!(
+                                "agrees with the pose {support} agreeing constraint{plural} give (misclosure {:.3} m, {:.2}°, χ² {chi2:.0} ≤ {:.1}), but another hypothesis of the same partner stands in that set",
+                                x.hypot(y),
+                                t.to_degrees(),
+                                p.gate
+                            )
+                        } else {
+                            format!(
+                                "misclosure {:.3} m, {:.2}° against the pose {support} agreeing constraint{plural} give (χ² {chi2:.0} > {:.1})",
+                                x.hypot(y),
+                                t.to_degrees(),
+                                p.gate
+                            )
+                        };
+                        verdicts[k] = Some(Verdict::Rejected(why));
                     }
                 }
                 for q in &chosen {
@@ -905,6 +916,31 @@ mod tests {
             .filter(|v| **v == Verdict::Accepted)
             .count();
         assert_eq!(accepted, hyps.len() - 1);
+    }
+
+    #[test]
+    fn an_agreeing_hypothesis_outweighed_by_its_partners_other_is_not_called_a_misclosure() {
+        let truth = stations(4);
+        let mut hyps = Vec::new();
+        for i in 0..4 {
+            for j in i + 1..4 {
+                hyps.push(hyp(i, j, &truth, Pose2::identity(), hyps.len()));
+            }
+        }
+        // An odometry-like second hypothesis of 2 → 3, 2 cm off and looser: it agrees.
+        let mut odometry = hyp(2, 3, &truth, pose2(0.02, 0.0, 0.001), usize::MAX);
+        odometry.covariance = Matrix3::from_diagonal(&Vector3::new(1e-3, 1e-3, 1e-4));
+        odometry.weight = 0.5;
+        hyps.push(odometry);
+        let g = grow(4, &hyps, &GrowParams::default(), &|_, _, _, _| {
+            Seen::Overlap(0.0)
+        });
+        assert_eq!(g.blocks, 1);
+        let Verdict::Rejected(why) = &g.verdicts[hyps.len() - 1] else {
+            panic!("{:?}", g.verdicts[hyps.len() - 1]);
+        };
+        assert!(why.starts_with("agrees with the pose"), "{why}");
+        assert!(!why.contains(" > "), "{why}");
     }
 
     #[test]
