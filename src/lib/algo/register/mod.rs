@@ -925,75 +925,25 @@ const NETWORK_TEST_POINTS: usize = 256;
 /// missed between two beams, spans one or two.
 const MIN_CONFLICT_BEARINGS: usize = 3;
 
-/// How far a relative pose known to within `sigma_m` and `sigma_rad` (1σ, its largest
-/// axis) may move a point at `range` from a station: 3σ of translation and of rotation's
-/// arc.
-#[derive(Debug, Clone, Copy, Default)]
-struct Slack {
-    sigma_m: f64,
-    sigma_rad: f64,
-}
-
-impl Slack {
-    fn of(covariance: &Matrix3<f64>) -> Slack {
-        Slack {
-            // NaN (a broken covariance) is no slack.
-            sigma_m: largest_sigma_xy(covariance).max(0.0),
-            sigma_rad: covariance[(2, 2)].max(0.0).sqrt(),
-        }
-    }
-
-    fn at(&self, range: f64) -> f32 {
-        (3.0 * (self.sigma_m + self.sigma_rad * range)) as f32
-    }
-}
-
-/// The σ of a pose's position along its worst direction: the root of the largest
-/// eigenvalue of its 2×2 position covariance.
-fn largest_sigma_xy(c: &Matrix3<f64>) -> f64 {
-    (0.5 * (c[(0, 0)] + c[(1, 1)])
-        + (0.25 * (c[(0, 0)] - c[(1, 1)]).powi(2) + c[(0, 1)].powi(2)).sqrt())
-    .sqrt()
-}
-
 /// How much of what `b` saw lands, with `b` at `pose` in `a`'s frame, where `a` saw free
 /// space, and the same the other way round: the larger of the two. A right pose puts no
 /// surface where a beam passed; a wrong one that lays a room onto another of like shape
-/// cannot help it, if only through a doorway. A point is in conflict only when it lies in
-/// free space by more than `slack`, the pose's own uncertainty, moves it: two stations
-/// placed in a network (one of them by odometry, say) are only as sure of each other as
-/// that.
+/// cannot help it, if only through a doorway.
 ///
 /// Measured in `a`'s bearings: the share of the half-degree bearings in which `a` sees
 /// `b`'s points that hold a conflicting run of them (a point and the next or the one before
 /// in scan order): an isolated point is a mixed pixel or noise, a run is a surface, and a
 /// thin post that `a` saw from afar in one bearing, or missed between two beams, weighs one
 /// bearing however many of `b`'s points it holds from close by.
-fn free_space_conflict(
-    a: &Prepared,
-    b: &Prepared,
-    pose: &Pose2,
-    points: usize,
-    slack: Slack,
-) -> f64 {
-    // The slack grows with a point's range from `a` (the rotation's arc): `a` looks at
-    // `b`'s points as drawn in its frame, or `b` at `a`'s own.
-    let share = |a: &Prepared, b: &Prepared, pose: &Pose2, a_observes: bool| {
+fn free_space_conflict(a: &Prepared, b: &Prepared, pose: &Pose2, points: usize) -> f64 {
+    let share = |a: &Prepared, b: &Prepared, pose: &Pose2| {
         // A dense scan is thinned to about `points` in scan order: runs remain runs.
         let stride = (b.cloud.len() / points.max(1)).max(1);
         let looks: Vec<(usize, bool)> = b
             .cloud
             .iter()
             .step_by(stride)
-            .map(|q| {
-                let drawn = pose * q;
-                let range = if a_observes {
-                    drawn.coords.norm()
-                } else {
-                    q.coords.norm()
-                };
-                a.polar.look(&drawn, slack.at(range))
-            })
+            .map(|q| a.polar.look(&(pose * q)))
             .collect();
         let n = looks.len();
         let mut seen = vec![false; search::POLAR_BINS];
@@ -1013,7 +963,7 @@ fn free_space_conflict(
             conflicting as f64 / seen as f64
         }
     };
-    share(a, b, pose, true).max(share(b, a, &pose.inverse(), false))
+    share(a, b, pose).max(share(b, a, &pose.inverse()))
 }
 
 /// What a match is worth as a hypothesis.
@@ -1032,7 +982,9 @@ enum Worth {
 /// How far a match's covariance and the free space both scans saw let it be believed.
 fn worth(a: &Prepared, b: &Prepared, m: &Match, p: &Params) -> Worth {
     let c = &m.covariance;
-    let sigma_xy = largest_sigma_xy(c);
+    let sigma_xy = (0.5 * (c[(0, 0)] + c[(1, 1)])
+        + (0.25 * (c[(0, 0)] - c[(1, 1)]).powi(2) + c[(0, 1)].powi(2)).sqrt())
+    .sqrt();
     let sigma_theta = c[(2, 2)].sqrt();
     if !(sigma_xy <= p.max_weak_sigma_m && sigma_theta <= p.max_sigma_rad) {
         return Worth::Out(format!(
@@ -1042,8 +994,7 @@ fn worth(a: &Prepared, b: &Prepared, m: &Match, p: &Params) -> Worth {
             p.max_sigma_rad.to_degrees()
         ));
     }
-    // The match is what is tested: its pose is taken as drawn.
-    let conflict = free_space_conflict(a, b, &m.pose, PAIR_TEST_POINTS, Slack::default());
+    let conflict = free_space_conflict(a, b, &m.pose, PAIR_TEST_POINTS);
     if conflict > p.max_free_share {
         return Worth::Out(format!(
             "{:.0} % of one scan's points lie where the other saw free space (at most {:.0} %)",
@@ -1213,7 +1164,7 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
     }
     // Placed stations must not see through each other's surfaces; those that see each
     // other's agree with a placement silently.
-    let check = |a: usize, pa: &Pose2, b: usize, pb: &Pose2, relative: &Matrix3<f64>| {
+    let check = |a: usize, pa: &Pose2, b: usize, pb: &Pose2| -> network::Seen {
         let (Some(sa), Some(sb)) = (&prepared[a], &prepared[b]) else {
             return network::Seen::Overlap(0.0);
         };
@@ -1221,7 +1172,7 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
         if rel.translation.vector.norm() > sa.reach + sb.reach {
             return network::Seen::Overlap(0.0);
         }
-        let conflict = free_space_conflict(sa, sb, &rel, NETWORK_TEST_POINTS, Slack::of(relative));
+        let conflict = free_space_conflict(sa, sb, &rel, NETWORK_TEST_POINTS);
         if conflict > p.max_free_share {
             return network::Seen::Conflict(format!(
                 "{:.0} % of one scan's points lie where the other saw free space",

@@ -334,9 +334,8 @@ pub enum Seen {
     Overlap(f64),
 }
 
-/// Checks a station about to be placed against a placed one, at their poses, by what each
-/// saw; the covariance is how uncertain the two poses are relative to each other.
-pub type Check<'a> = dyn Fn(usize, &Pose2, usize, &Pose2, &Matrix3<f64>) -> Seen + Sync + 'a;
+/// Checks two stations at the given poses against what each saw.
+pub type Check<'a> = dyn Fn(usize, &Pose2, usize, &Pose2) -> Seen + Sync + 'a;
 
 /// What growing needs of the hypotheses, computed once for every seed tried.
 struct Growth<'a> {
@@ -490,10 +489,7 @@ impl Growth<'_> {
             near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             for &(_, m) in &near {
                 let q = placed[m].expect("a member is placed");
-                // Both placements' uncertainties, as if independent: what the two may be
-                // off from each other.
-                let relative = cov + q.covariance;
-                match (self.check)(c.station, &pose, m, &q.pose, &relative) {
+                match (self.check)(c.station, &pose, m, &q.pose) {
                     Seen::Conflict(why) => {
                         conflict = Some((m, why));
                         break;
@@ -906,7 +902,7 @@ mod tests {
         // 2 → 4 off by a metre and 30°, as sure of itself as the rest.
         let wrong = hyps.iter().position(|h| h.from == 2 && h.to == 4).unwrap();
         hyps[wrong].pose *= pose2(1.0, 0.2, 0.5);
-        let g = grow(8, &hyps, &GrowParams::default(), &|_, _, _, _, _| {
+        let g = grow(8, &hyps, &GrowParams::default(), &|_, _, _, _| {
             Seen::Overlap(0.0)
         });
         assert_eq!(g.blocks, 1);
@@ -936,7 +932,7 @@ mod tests {
         odometry.covariance = Matrix3::from_diagonal(&Vector3::new(1e-3, 1e-3, 1e-4));
         odometry.weight = 0.5;
         hyps.push(odometry);
-        let g = grow(4, &hyps, &GrowParams::default(), &|_, _, _, _, _| {
+        let g = grow(4, &hyps, &GrowParams::default(), &|_, _, _, _| {
             Seen::Overlap(0.0)
         });
         assert_eq!(g.blocks, 1);
@@ -967,7 +963,7 @@ mod tests {
                 pair += 1;
             }
         }
-        let g = grow(5, &hyps, &GrowParams::default(), &|_, _, _, _, _| {
+        let g = grow(5, &hyps, &GrowParams::default(), &|_, _, _, _| {
             Seen::Overlap(0.0)
         });
         assert_eq!(g.blocks, 1);
@@ -983,7 +979,7 @@ mod tests {
             hyp(0, 2, &truth, Pose2::identity(), 2),
             hyp(3, 4, &truth, Pose2::identity(), 3),
         ];
-        let g = grow(6, &hyps, &GrowParams::default(), &|_, _, _, _, _| {
+        let g = grow(6, &hyps, &GrowParams::default(), &|_, _, _, _| {
             Seen::Overlap(0.0)
         });
         assert_eq!(g.blocks, 3);

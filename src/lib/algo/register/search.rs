@@ -272,21 +272,16 @@ impl Polar {
     /// frame) passed beyond `q` by more than 5 cm and 1 % of |q|: `q` lies in space the
     /// station saw free, not at the edge of something a beam just missed.
     pub fn free(&self, q: &Point2<f64>) -> bool {
-        self.look(q, 0.0).1
+        self.look(q).1
     }
 
-    /// The bearing bin of `q` and whether it lies in free space ([`Polar::free`]) however
-    /// far within `slack` (m) it moves: every bearing it may move into, and by more than
-    /// `slack` in range. `q` may be off by that much from where it is drawn.
-    pub fn look(&self, q: &Point2<f64>, slack: f32) -> (usize, bool) {
+    /// The bearing bin of `q` and whether it lies in free space ([`Polar::free`]).
+    pub fn look(&self, q: &Point2<f64>) -> (usize, bool) {
         let d = q.coords.norm() as f32;
         let k = Self::bin(q);
-        let bin_rad = std::f32::consts::TAU / POLAR_BINS as f32;
-        // Bins the slack reaches sideways, besides the neighbours every point is held to.
-        let reach = ((slack / d.max(1e-3)).min(1.0).atan() / bin_rad) as usize;
-        let free = (POLAR_BINS - 1 - reach..=POLAR_BINS + 1 + reach).all(|o| {
+        let free = [POLAR_BINS - 1, 0, 1].iter().all(|&o| {
             let (lo, _) = self.ranges[(k + o) % POLAR_BINS];
-            lo.is_finite() && lo > d + 0.05 + 0.01 * d + slack
+            lo.is_finite() && lo > d + 0.05 + 0.01 * d
         });
         (k, free)
     }
@@ -432,26 +427,5 @@ mod tests {
         assert!(!polar.free(&Point2::new(3.02, 0.5)));
         assert!(!polar.free(&Point2::new(4.0, 0.5)));
         assert!(!polar.free(&Point2::new(-3.0, 0.5)));
-    }
-
-    #[test]
-    fn a_point_that_may_be_off_by_the_slack_is_free_only_if_it_is_free_wherever_it_may_be() {
-        // A wall at 3 m that ends at y = 0.5 (a doorway beyond it, seen to 10 m).
-        let mut seen: Vec<Point2<f64>> = (0..250)
-            .map(|k| Point2::new(3.0, -2.0 + 0.01 * k as f64))
-            .collect();
-        seen.extend((0..200).map(|k| Point2::new(10.0, 1.7 + 0.02 * k as f64)));
-        let polar = Polar::new(&seen);
-        // Just beyond the wall's end, in the doorway's free space.
-        let q = Point2::new(4.0, 0.8);
-        assert!(polar.look(&q, 0.0).1);
-        // Off by up to 30 cm, it may stand behind the wall: not free.
-        assert!(!polar.look(&q, 0.3).1);
-        // Amid the doorway, 30 cm changes nothing.
-        assert!(polar.look(&Point2::new(5.0, 1.8), 0.3).1);
-        // In range too: 40 cm short of the far wall is free, unless it may be 30 cm off.
-        let near_far_wall = Point2::new(9.6, 3.5);
-        assert!(polar.look(&near_far_wall, 0.0).1);
-        assert!(!polar.look(&near_far_wall, 0.3).1);
     }
 }
