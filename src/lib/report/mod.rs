@@ -1,11 +1,13 @@
 //! The presentation layer: what the stages make of the algorithms' outcomes for people
-//! and other programs, written through `io`'s formats — the export's layers, the plan's
-//! GeoJSON and maps, a simulation's instrument logs, the adjustment's report, and (this
-//! module) the accuracy report of `stopgo compare`, one data structure written three ways:
-//! JSON with stable keys (for scripts and CI), Markdown (for a README or a ticket) and one
-//! self-contained HTML file with inline SVG plots (for the client).
+//! and other programs, written through `io`'s formats — the features as GeoJSON, the
+//! export's layers, the plan's GeoJSON and maps, a simulation's instrument logs, the
+//! adjustment's report, and (this module) the accuracy report of `stopgo compare`, one
+//! data structure written three ways: JSON with stable keys (for scripts and CI),
+//! Markdown (for a README or a ticket) and one self-contained HTML file with inline SVG
+//! plots (for the client).
 
 pub mod adjustment;
+pub mod features;
 pub mod html;
 pub mod layers;
 pub mod markdown;
