@@ -33,7 +33,7 @@ fn main() {
         ("register::global", register::global),
         ("register::plicp", register::plicp),
         ("register::survey", register::survey),
-        ("register::large_survey", register::survey_1000),
+        ("register::large_survey", register::large_survey),
         ("ingest", ingest::intel_per_scan),
         ("grid", grid::interior),
         ("plan", plan::step),

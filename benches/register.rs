@@ -395,7 +395,7 @@ fn odometry(truth: &[Pose2]) -> register::Priors {
 
 /// The thousand stations (280 rooms, 17 000 m²) with an odometry prior; its goal
 /// is 30 s end to end. Without a prior it is not run: it takes far longer than that.
-pub fn survey_1000() {
+pub fn large_survey() {
     let (stations, truth) = generated_survey(280, 17000.0);
     survey_run(
         "with odometry",

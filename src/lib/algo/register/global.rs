@@ -497,7 +497,7 @@ struct Contenders {
 
 impl Search {
     /// The blocks of the coarsest level over every rotation, best first.
-    fn roots(&self) -> Vec<Candidate> {
+    fn scored_roots(&self) -> Vec<Candidate> {
         let depth = self.depth;
         let step = 1 << depth;
         let xs: Vec<i32> = (0..=self.extent.0).step_by(step as usize).collect();
@@ -673,6 +673,26 @@ impl Search {
         vec![Vec::new(); self.depth as usize + 1]
     }
 
+    /// The floor a runner-up must clear to make `best` ambiguous: `min_margin` times √points
+    /// worth of points below it.
+    fn margin_floor(&self, best: u32, min_margin: f64) -> u32 {
+        let n = self.points;
+        let margin = min_margin * (n as f64).sqrt() / n as f64;
+        let threshold = self.pyramid.score_of(best, n) - margin;
+        self.pyramid.sum_of(threshold, n).saturating_sub(1)
+    }
+
+    /// The region around leaf `c` that a distinct pose lies outside of.
+    fn exclusion(&self, c: &Candidate, cells: f64, angle: f64) -> Exclusion {
+        Exclusion {
+            rotation: self.angles[c.rotation as usize],
+            dx: c.dx,
+            dy: c.dy,
+            cells,
+            angle,
+        }
+    }
+
     /// The pose of leaf `c`.
     fn pose_of(&self, c: &Candidate) -> Pose2 {
         let res = self.pyramid.resolution;
@@ -706,13 +726,10 @@ pub struct Alternatives {
 
 impl Alternatives {
     fn exclude(&mut self, c: &Candidate) {
-        self.excluded.push(Exclusion {
-            rotation: self.search.angles[c.rotation as usize],
-            dx: c.dx,
-            dy: c.dy,
-            cells: self.distinct_cells,
-            angle: self.distinct_rad,
-        });
+        let e = self
+            .search
+            .exclusion(c, self.distinct_cells, self.distinct_rad);
+        self.excluded.push(e);
     }
 }
 
@@ -842,7 +859,7 @@ fn search_tree(
         roots: Vec::new(),
         points: n,
     };
-    search.roots = search.roots();
+    search.roots = search.scored_roots();
     Some(search)
 }
 
@@ -869,12 +886,7 @@ pub fn global_match(
     // Ambiguity asks whether a distinct pose comes within the margin of the best, so the
     // runner-up is searched down to that and no further, below `min_score` if need be: a
     // best that barely clears `min_score` is not ambiguous merely because nothing else does.
-    let margin = p.min_margin * (n as f64).sqrt();
-    let pyramid = &search.pyramid;
-    let margin_floor = |best: u32| {
-        let threshold = pyramid.score_of(best, n) - margin / n as f64;
-        pyramid.sum_of(threshold, n).saturating_sub(1)
-    };
+    let margin_floor = |best: u32| search.margin_floor(best, p.min_margin);
     let mut found = Contenders::default();
     let mut runs = search.scratch();
     search.descend_near(
@@ -886,16 +898,12 @@ pub fn global_match(
         &mut runs,
     );
     let best = found.best?;
-    let exclusion = Exclusion {
-        rotation: search.angles[best.rotation as usize],
-        dx: best.dx,
-        dy: best.dy,
-        cells: p.distinct_m / res,
-        angle: p.distinct_rad,
-    };
-    let second = search.runner_up(&found.near, &exclusion, margin_floor(best.score));
+    let exclusion = search.exclusion(&best, p.distinct_m / res, p.distinct_rad);
+    let second_floor = margin_floor(best.score);
+    let second = search.runner_up(&found.near, &exclusion, second_floor);
     let score = search.score_of(&best);
-    let threshold = score - margin / n as f64;
+    // Without a runner-up, the margin's own bound: nothing scored as high.
+    let threshold = score - p.min_margin * (n as f64).sqrt() / n as f64;
     let runner_up = second.map_or(threshold, |c| search.score_of(&c));
     let runner_up_pose = second.as_ref().map(|c| search.pose_of(c));
     let pose = search.pose_of(&best);
@@ -1063,10 +1071,7 @@ mod tests {
             let search = tree(seed);
             let n = search.points;
             let floor = search.pyramid.sum_of(p.min_score, n).saturating_sub(1);
-            let margin = p.min_margin * (n as f64).sqrt() / n as f64;
-            let g = &search.pyramid;
-            let margin_floor =
-                |best: u32| g.sum_of(g.score_of(best, n) - margin, n).saturating_sub(1);
+            let margin_floor = |best: u32| search.margin_floor(best, p.min_margin);
             let mut runs = search.scratch();
             let first = search.descend(&search.roots, search.depth, floor, &[], &mut runs);
             let mut found = Contenders::default();
@@ -1084,13 +1089,7 @@ mod tests {
             };
             assert!(same(first, found.best), "seed {seed}: best differs");
             let best = first.expect("the room matches");
-            let exclusion = Exclusion {
-                rotation: search.angles[best.rotation as usize],
-                dx: best.dx,
-                dy: best.dy,
-                cells: p.distinct_m / p.resolution_m,
-                angle: p.distinct_rad,
-            };
+            let exclusion = search.exclusion(&best, p.distinct_m / p.resolution_m, p.distinct_rad);
             let second_floor = margin_floor(best.score);
             let separate = search.descend(
                 &search.roots,
