@@ -231,6 +231,7 @@ fn run_line(line: &Line, ground_to_grid: bool) -> georef::Outcome {
         local: &[],
         fixes: &line.fixes,
         headings: &line.headings,
+        scans: &[],
     };
     georef::georef(&input, &params).unwrap()
 }

@@ -20,6 +20,10 @@ struct Score {
     /// Stations more than 10 cm off without being flagged (another block, held by one
     /// constraint, or placed two ways).
     unflagged_far: Vec<u32>,
+    /// Mean over block 0's stations (the datum aside) of the squared Mahalanobis distance
+    /// of the adjusted pose from the truth, both in the datum's frame: 3 when the
+    /// covariances are honest.
+    mahalanobis2: f64,
 }
 
 /// Runs simulate → ingest → features → register (its defaults) → adjust in a temporary
@@ -77,6 +81,7 @@ fn survey(simulate: &[&str], ingest: &[&str]) -> Score {
         .collect();
     let in_block0: Vec<(f64, f64)> = block0.iter().map(|&k| errors[k]).collect();
     let n = in_block0.len() as f64;
+    let mahalanobis2 = in_datum_frame(&block0, &poses, &truth);
     Score {
         stations: poses.len(),
         blocks: poses.iter().map(|p| p.block + 1).max().unwrap_or(0),
@@ -92,7 +97,34 @@ fn survey(simulate: &[&str], ingest: &[&str]) -> Score {
             .filter(|&&k| errors[k].0 > 0.1 && !flagged(&poses[k]))
             .map(|&k| poses[k].station)
             .collect(),
+        mahalanobis2,
     }
+}
+
+/// The mean squared Mahalanobis distance of the poses `use_` from the truth carried into
+/// the frame the adjustment holds (its datum, the one pose without covariance).
+fn in_datum_frame(use_: &[usize], poses: &[PoseRecord], truth: &[[f64; 3]]) -> f64 {
+    let d = *use_
+        .iter()
+        .find(|&&k| poses[k].covariance.iter().all(|&v| v == 0.0))
+        .expect("a datum");
+    let t = |k: usize| stopgo::model::pose2(truth[k][0], truth[k][1], truth[k][2]);
+    let carry = poses[d].pose() * t(d).inverse();
+    let m2: Vec<f64> = use_
+        .iter()
+        .filter(|&&k| k != d)
+        .map(|&k| {
+            let q = carry * t(k);
+            let e = nalgebra::Vector3::new(
+                poses[k].x - q.translation.x,
+                poses[k].y - q.translation.y,
+                wrap_angle(poses[k].theta - q.rotation.angle()),
+            );
+            let inverse = poses[k].cov().try_inverse().expect("a covariance");
+            (e.transpose() * inverse * e)[0]
+        })
+        .collect();
+    m2.iter().sum::<f64>() / m2.len() as f64
 }
 
 /// The rigid transform that carries the stations `use_` of `poses` onto the truth in the
@@ -169,6 +201,7 @@ fn a_generated_floor_plan_holds_together_without_any_prior_270_scanner() {
 #[test]
 fn the_sample_interior_with_other_seeds_holds_to_3_mm() {
     let args = std::fs::read_to_string(repo("sample-data/interior/simulate.args")).unwrap();
+    let mut mahalanobis2 = Vec::new();
     for seed in ["2", "6"] {
         let mut a: Vec<&str> = args.split_whitespace().collect();
         let k = a.iter().position(|&x| x == "--seed").unwrap();
@@ -177,5 +210,14 @@ fn the_sample_interior_with_other_seeds_holds_to_3_mm() {
         eprintln!("interior seed {seed}: {score:?}");
         assert_eq!(score.stations, 93);
         holds_together(&score);
+        mahalanobis2.push(score.mahalanobis2);
     }
+    // Honest covariances give 3. One survey's mean scatters, as every station shares the
+    // datum's one draw; with the constraints taken as independent these two gave 8.1,
+    // with the scans' shared error modelled 3.3.
+    let mean = mahalanobis2.iter().sum::<f64>() / mahalanobis2.len() as f64;
+    assert!(
+        (1.5..=5.0).contains(&mean),
+        "poses' covariances against the truth: mean Mahalanobis² {mean:.2} (seeds 2, 6: {mahalanobis2:?})"
+    );
 }

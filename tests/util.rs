@@ -276,6 +276,18 @@ pub fn tiny_survey() -> Vec<u8> {
         },
     )
     .unwrap();
+    for id in 0..2u32 {
+        w.write(
+            topics::SCAN_COVARIANCE,
+            &ScanCovariance {
+                stamp_ns: 1_000 * S + u64::from(id) * 10 * S,
+                station: id,
+                covariance: [4e-8, 1e-9, 0.0, 1e-9, 3e-8, 0.0, 0.0, 0.0, 2e-10],
+                lines: 6,
+            },
+        )
+        .unwrap();
+    }
     w.write(
         topics::GRID,
         &GridMessage {

@@ -42,3 +42,29 @@ impl Constraint {
         array_to_mat3(&self.information)
     }
 }
+
+/// What one station's scan alone says of the station's pose: the covariance of
+/// (x, y, θ), in the station's own frame (ε in T ∘ exp(ε)), of the scan's best fit to a
+/// perfect map of what it saw (`stopgo.ScanCovariance` on `/scan_covariance`).
+///
+/// The noise of a scan enters every constraint the station is in, the same way in each:
+/// as an error of the station's pose. Part of each constraint's covariance is therefore
+/// shared with the station's other constraints, and no loop can show it; the adjustment
+/// takes it out of the constraints and adds it to the pose.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScanCovariance {
+    #[serde(rename = "timestamp", with = "crate::model::time")]
+    pub stamp_ns: u64,
+    pub station: u32,
+    /// Row-major 3×3: m², m·rad, rad². Zero in a direction the scan does not observe.
+    pub covariance: [f64; 9],
+    /// Segments that determine it.
+    pub lines: u32,
+}
+
+impl ScanCovariance {
+    pub fn covariance_matrix(&self) -> Matrix3<f64> {
+        array_to_mat3(&self.covariance)
+    }
+}

@@ -15,7 +15,7 @@ pub mod station;
 pub mod time;
 pub mod world;
 
-pub use constraint::Constraint;
+pub use constraint::{Constraint, ScanCovariance};
 pub use control::ControlPoint;
 pub use features::{Corner, Features, JumpEdge, LineSegment, Pole, Xy};
 pub use gnss::{FixQuality, GnssFix, GnssHeading};

@@ -42,6 +42,12 @@ pub fn survey_report(
             }
         }
     }
+    if let Some(m) = v.as_object_mut() {
+        m.insert(
+            "scan_errors".into(),
+            serde_json::to_value(result.scan_errors)?,
+        );
+    }
     let stations: Vec<Value> = result
         .poses
         .iter()

@@ -10,7 +10,7 @@ use stopgo::io::g2o::Graph;
 use stopgo::io::mcap::topics;
 use stopgo::io::path::write_file_atomic;
 use stopgo::io::{Files, Input, Output};
-use stopgo::model::{Constraint, FrameTransform, PoseRecord, Station};
+use stopgo::model::{Constraint, FrameTransform, PoseRecord, ScanCovariance, Station};
 use stopgo::stage::{Products, StageSpec, run_stage};
 
 /// Rejected constraints named in the warning; the report has the rest.
@@ -50,6 +50,12 @@ pub struct AdjustArgs {
     /// Keep every observation (no data snooping).
     #[arg(long)]
     pub no_snooping: bool,
+    /// Treat the constraints as independent, as g2o does: the error each station's scan
+    /// shares among its constraints (`/scan_covariance`) is neither taken out of them nor
+    /// added to the poses. Loops then close better than the constraints say (s0 below 1)
+    /// and the poses' covariances are too small.
+    #[arg(long)]
+    pub independent_constraints: bool,
     /// Write the statistics (s0, global test, per observation and pose) as JSON.
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<String>,
@@ -100,6 +106,7 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
             ..Params::default()
         },
         fix: args.fix,
+        independent_constraints: args.independent_constraints,
     };
     let spec = StageSpec::new("adjust", &params).replacing(&[topics::POSES, topics::TF]);
     let side = Files::new().writes_if(args.report.as_ref());
@@ -112,8 +119,16 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
         } else {
             Vec::new()
         };
-        let result = adjust_survey(&stations, &constraints, &initial, &params)
-            .map_err(|e| stopgo::Error::file(&survey.source, e.to_string()))?;
+        // Empty for a survey registered before the scans' covariances were recorded.
+        let scan_covariances: Vec<ScanCovariance> = survey.decode(topics::SCAN_COVARIANCE)?;
+        let result = adjust_survey(
+            &stations,
+            &constraints,
+            &initial,
+            &scan_covariances,
+            &params,
+        )
+        .map_err(|e| stopgo::Error::file(&survey.source, e.to_string()))?;
         let mut products = Products::new();
         products.extend(topics::POSES, &result.poses)?;
         let tf: Vec<FrameTransform> = result.poses.iter().map(FrameTransform::of).collect();

@@ -9,7 +9,9 @@ use stopgo::algo::georef::{self, Input, Instruments, Method, Params};
 use stopgo::io::mcap::topics;
 use stopgo::io::path::write_file_atomic;
 use stopgo::io::{Files, Input as InputFile, Output};
-use stopgo::model::{Constraint, FrameTransform, GnssFix, GnssHeading, PoseRecord, Station};
+use stopgo::model::{
+    Constraint, FrameTransform, GnssFix, GnssHeading, PoseRecord, ScanCovariance, Station,
+};
 use stopgo::stage::{Products, StageSpec, run_stage};
 
 /// Survey-metadata key of the instruments (lever arms) as JSON.
@@ -150,7 +152,10 @@ pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
                 headings.extend(survey.decode::<GnssHeading>(&t)?);
             }
         }
+        // Empty for a survey registered before the scans' covariances were recorded.
+        let scans: Vec<ScanCovariance> = survey.decode(topics::SCAN_COVARIANCE)?;
         let input = Input {
+            scans: &scans,
             stations: &stations,
             constraints: &constraints,
             local: &local,

@@ -163,7 +163,8 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
             a.window_angle
         )
     })?;
-    let spec = StageSpec::new("register", &params).replacing(&[topics::CONSTRAINTS]);
+    let spec = StageSpec::new("register", &params)
+        .replacing(&[topics::CONSTRAINTS, topics::SCAN_COVARIANCE]);
     let side = Files::new()
         .writes_if(a.report.as_ref())
         .writes_if(a.g2o.as_ref());
@@ -198,6 +199,7 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
             let outcome = register::register(&stations, &priors, &params);
             let mut products = Products::new();
             products.extend(topics::CONSTRAINTS, &outcome.constraints)?;
+            products.extend(topics::SCAN_COVARIANCE, &outcome.scan_covariances)?;
             let single: Vec<u32> = outcome
                 .stations
                 .iter()
@@ -278,7 +280,9 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
         },
     )?;
     if let Some(path) = &a.g2o {
-        let graph = adjust::survey::survey_problem(&stations, &outcome.constraints, &[], None)?;
+        // The constraints as measured: the g2o format has no place for what their scans share.
+        let graph =
+            adjust::survey::survey_problem(&stations, &outcome.constraints, &[], &[], None)?;
         let ids: Vec<u32> = stations.iter().map(|s| s.id).collect();
         let g = stopgo::io::g2o::Graph::from_problem(&ids, &graph.problem);
         stopgo::io::path::write_file_atomic(

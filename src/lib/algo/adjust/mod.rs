@@ -10,6 +10,7 @@
 pub mod control;
 pub mod graph;
 pub mod marginals;
+pub mod scans;
 pub mod solver;
 pub mod stats;
 pub mod survey;

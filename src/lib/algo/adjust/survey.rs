@@ -1,9 +1,11 @@
 //! The adjustment of a survey: stations and the registration's constraints turned into a
 //! [`Problem`], initial values chained along a spanning tree, the result as pose records.
 
-use super::{Datum, Observation, Outcome, Params, Problem, control, solve};
+use super::{Datum, Observation, Outcome, Params, Problem, control, scans, solve};
 use crate::error::{Error, Result};
-use crate::model::{Constraint, PoseRecord, Station, pose2, xyt};
+use crate::model::pose::{array_to_mat3, mat3_to_array};
+use crate::model::{Constraint, PoseRecord, ScanCovariance, Station, pose2, xyt};
+use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, VecDeque};
 
@@ -16,6 +18,8 @@ pub struct SurveyParams {
     /// Station id held fixed (the datum of the local frame); if unset, the first station of
     /// the largest block.
     pub fix: Option<u32>,
+    /// Ignore what the stations' scans share among their constraints ([`scans`]).
+    pub independent_constraints: bool,
 }
 
 /// The adjusted survey.
@@ -33,6 +37,8 @@ pub struct SurveyOutcome {
     pub control: Vec<control::Control>,
     /// Each block's datum station (block 0: the one held).
     pub datums: Vec<u32>,
+    /// What the scans' shared error was modelled for.
+    pub scan_errors: scans::Modelled,
 }
 
 /// A survey as the engine's problem, before it is solved.
@@ -49,11 +55,17 @@ pub struct SurveyProblem {
     pub block: Vec<usize>,
     /// Each block's datum, a pose index.
     pub datums: Vec<usize>,
+    /// Each station's scan covariance (zero where the survey has none).
+    pub scans: Vec<Matrix3<f64>>,
+    /// What the scans' shared error was modelled for.
+    pub scan_errors: scans::Modelled,
 }
 
 /// The stations and constraints as a problem. Initial values come from `initial` where a
 /// station of the datum's block has one, else from chaining constraints from each block's
-/// datum: `fix` (a station id) or the first station of the largest block.
+/// datum: `fix` (a station id) or the first station of the largest block. With `scans`,
+/// a constraint measured by the scans keeps its own part of the covariance, one that is
+/// not (odometry) gets theirs added ([`scans`]).
 ///
 /// # Errors
 /// When there are no stations, a constraint names a station that is not in `stations`
@@ -62,6 +74,7 @@ pub fn survey_problem(
     stations: &[Station],
     constraints: &[Constraint],
     initial: &[PoseRecord],
+    scan_covariances: &[ScanCovariance],
     fix: Option<u32>,
 ) -> Result<SurveyProblem> {
     if stations.is_empty() {
@@ -80,6 +93,9 @@ pub fn survey_problem(
                 .ok_or_else(|| Error::Invalid(format!("adjust: --fix {id}: no such station")))
         })
         .transpose()?;
+    let by_station = scans::by_station(scan_covariances);
+    let scan_of = |id: u32| by_station.get(&id).copied().unwrap_or_else(Matrix3::zeros);
+    let mut own_share_floored = 0;
     let mut observations = Vec::with_capacity(constraints.len());
     let mut used = Vec::with_capacity(constraints.len());
     let mut links: Vec<Vec<(usize, usize, bool)>> = vec![Vec::new(); stations.len()];
@@ -101,11 +117,20 @@ pub fn survey_problem(
         }
         links[from].push((to, observations.len(), true));
         links[to].push((from, observations.len(), false));
+        let measured = [c.x, c.y, c.theta];
+        let (information, floored) = scans::information(
+            &c.information_matrix(),
+            &measured,
+            &scan_of(c.from),
+            &scan_of(c.to),
+            c.correspondences > 0,
+        );
+        own_share_floored += usize::from(floored);
         observations.push(Observation::Relative {
             from,
             to,
-            measured: [c.x, c.y, c.theta],
-            information: c.information_matrix(),
+            measured,
+            information,
         });
         used.push(k);
     }
@@ -146,6 +171,14 @@ pub fn survey_problem(
         edges,
         block,
         datums,
+        scans: stations.iter().map(|s| scan_of(s.id)).collect(),
+        scan_errors: scans::Modelled {
+            stations: stations
+                .iter()
+                .filter(|s| by_station.contains_key(&s.id))
+                .count(),
+            own_share_floored,
+        },
     })
 }
 
@@ -157,6 +190,7 @@ pub fn adjust_survey(
     stations: &[Station],
     constraints: &[Constraint],
     initial: &[PoseRecord],
+    scan_covariances: &[ScanCovariance],
     params: &SurveyParams,
 ) -> Result<SurveyOutcome> {
     let SurveyProblem {
@@ -165,8 +199,34 @@ pub fn adjust_survey(
         edges,
         block,
         datums,
-    } = survey_problem(stations, constraints, initial, params.fix)?;
-    let outcome = solve(&problem, &params.adjust)?;
+        scans: scan,
+        scan_errors,
+    } = survey_problem(
+        stations,
+        constraints,
+        initial,
+        if params.independent_constraints {
+            &[]
+        } else {
+            scan_covariances
+        },
+        params.fix,
+    )?;
+    let mut outcome = solve(&problem, &params.adjust)?;
+    if params.adjust.statistics {
+        for (k, cov) in outcome.covariances.iter_mut().enumerate() {
+            let datum = match outcome.datum {
+                Datum::Fixed { .. } => Some(datums[block[k]]),
+                Datum::Absolute => None,
+            };
+            if datum == Some(k) {
+                continue;
+            }
+            let datum = datum.map(|d| (&outcome.poses[d], &scan[d]));
+            let added = scans::pose_covariance(&outcome.poses[k], &scan[k], datum);
+            *cov = mat3_to_array(&(array_to_mat3(cov) + added));
+        }
+    }
     let kept: Vec<(usize, usize)> = edges
         .iter()
         .enumerate()
@@ -204,6 +264,7 @@ pub fn adjust_survey(
         constraints: used,
         control,
         datums: datums.iter().map(|&d| stations[d].id).collect(),
+        scan_errors,
     })
 }
 

@@ -22,7 +22,9 @@ use crate::algo::adjust::{self, Observation};
 use crate::error::{Error, Result};
 use crate::geo::Projection;
 use crate::model::pose::mat3_to_array;
-use crate::model::{Constraint, GnssFix, GnssHeading, PoseRecord, Station, gnss, wrap_angle};
+use crate::model::{
+    Constraint, GnssFix, GnssHeading, PoseRecord, ScanCovariance, Station, gnss, wrap_angle,
+};
 use mean::{Epoch, MeanParams, Rejected};
 use nalgebra::{Matrix2, Matrix3, Vector2};
 use serde::{Deserialize, Serialize};
@@ -107,6 +109,9 @@ pub struct Input<'a> {
     pub fixes: &'a [GnssFix],
     /// Dual-antenna headings (their `antenna` is the primary one).
     pub headings: &'a [GnssHeading],
+    /// What each station's scan shares among its constraints (`/scan_covariance`; may be
+    /// empty: the constraints are then taken as independent).
+    pub scans: &'a [ScanCovariance],
 }
 
 /// One antenna's position at one station, in the CRS.
@@ -838,6 +843,20 @@ fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<Jo
             setup.grid.at(&Vector2::new(p.x, p.y)).map(|f| f.0)
         })
         .collect::<Result<_>>()?;
+    // Lengths on the grid are the local ones times the scale factor k.
+    let on_grid = |k: f64| Matrix3::from_diagonal(&nalgebra::Vector3::new(k, k, 1.0));
+    let by_station = adjust::scans::by_station(input.scans);
+    let scan: Vec<Matrix3<f64>> = stations
+        .iter()
+        .zip(&k)
+        .map(|(s, &ks)| {
+            let c = by_station
+                .get(&s.id)
+                .copied()
+                .unwrap_or_else(Matrix3::zeros);
+            on_grid(ks) * c * on_grid(ks)
+        })
+        .collect();
     let mut observations = Vec::new();
     let mut sources = Vec::new();
     for c in input.constraints {
@@ -848,12 +867,20 @@ fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<Jo
             continue;
         }
         let kc = 0.5 * (k[a] + k[b]);
-        let s_inv = Matrix3::from_diagonal(&nalgebra::Vector3::new(1.0 / kc, 1.0 / kc, 1.0));
+        let s_inv = on_grid(1.0 / kc);
+        let measured = [kc * c.x, kc * c.y, c.theta];
+        let (information, _) = adjust::scans::information(
+            &(s_inv * c.information_matrix() * s_inv),
+            &measured,
+            &scan[a],
+            &scan[b],
+            c.correspondences > 0,
+        );
         observations.push(Observation::Relative {
             from: a,
             to: b,
-            measured: [kc * c.x, kc * c.y, c.theta],
-            information: s_inv * c.information_matrix() * s_inv,
+            measured,
+            information,
         });
         sources.push(Source::Constraint(c));
     }
@@ -934,15 +961,18 @@ fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<Jo
             rejected: st.rejected,
         });
     }
+    // The frame is the absolute observations': each pose carries its own scan's error.
     let poses = stations
         .iter()
         .zip(outcome.poses.iter().zip(&outcome.covariances))
-        .map(|(s, (p, c))| {
+        .zip(&scan)
+        .map(|((s, (p, c)), own)| {
+            let added = adjust::scans::pose_covariance(p, own, None);
             record(
                 s,
                 setup.crs,
                 [p[0] + origin.x, p[1] + origin.y, p[2]],
-                &Matrix3::from_row_slice(c),
+                &(Matrix3::from_row_slice(c) + added),
             )
         })
         .collect();

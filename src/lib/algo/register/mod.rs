@@ -12,7 +12,7 @@ pub mod search;
 use crate::algo::features;
 use crate::model::pose::mat3_to_array as mat3;
 use crate::model::wrap_angle;
-use crate::model::{Constraint, LineSegment, Pose2, Station, xyt};
+use crate::model::{Constraint, LineSegment, Pose2, ScanCovariance, Station, xyt};
 use nalgebra::{Matrix3, Point2, Vector2, Vector3};
 use plicp::{
     LevelParams, Match, ScanPoint, SegmentIndex, Side, Weighting, match_level, orientation_spread,
@@ -772,6 +772,8 @@ pub struct StationNetwork {
 #[derive(Debug, Clone, Default)]
 pub struct Outcome {
     pub constraints: Vec<Constraint>,
+    /// What each station's scan alone says of its pose: the error its constraints share.
+    pub scan_covariances: Vec<ScanCovariance>,
     pub rejected: Vec<Rejected>,
     pub stations: Vec<StationNetwork>,
     /// Number of blocks (1: one connected network).
@@ -1205,6 +1207,7 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
         &hyps,
         &grown,
         Some(noise).filter(|_| priors.source == PriorSource::Odometry),
+        p,
     )
 }
 
@@ -1216,12 +1219,30 @@ fn outcome(
     hyps: &Hypotheses,
     grown: &network::Grown,
     noise: Option<prior::NoiseModel>,
+    p: &Params,
 ) -> Outcome {
     let id = |k: usize| stations[k].id;
     let mut out = Outcome {
         blocks: grown.blocks,
         noise,
         pairs_tried: hyps.tried.len(),
+        scan_covariances: prepared
+            .iter()
+            .flatten()
+            .map(|s| {
+                let (covariance, lines) = plicp::own_covariance(
+                    &s.features.lines,
+                    s.clustered.beams(),
+                    p.min_segment_length,
+                );
+                ScanCovariance {
+                    stamp_ns: s.stamp_ns,
+                    station: s.id,
+                    covariance: mat3(&covariance),
+                    lines,
+                }
+            })
+            .collect(),
         ..Outcome::default()
     };
     let matched: std::collections::BTreeSet<(usize, usize)> = hyps

@@ -3,6 +3,7 @@
 //! adjustment, the thresholds d_area and d_line halved in turn while the segments still
 //! fix every direction.
 
+use crate::algo::features::Beam;
 use crate::model::{LineSegment, Pose2, Xy, pose2, wrap_angle, xyt};
 use nalgebra::{Matrix2, Matrix3, Point2, SymmetricEigen, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
@@ -631,5 +632,179 @@ fn statistics(
         rms: (sum_d2 / used.max(1) as f64).sqrt(),
         s0,
         degenerate,
+    }
+}
+
+/// The covariance of a station's pose from its own segments alone, as if matched to a
+/// perfect map of them: s0²·(Σ Gᵀ·C⁻¹·G)⁻¹ over the segments of at least `min_length`,
+/// with C a segment's (α, r) covariance and G how (α, r) move when the station's pose
+/// moves by ε in T ∘ exp(ε) (α − ε_θ, r − n·ε_xy). This is the error of the scan that
+/// every constraint of the station shares: matched against any partner, its points and
+/// segments carry the same noise. s0² is the scan's own variance factor, the beams'
+/// squared distances from their segments against what their σ lets expect (the matches'
+/// covariances are a-posteriori too); 1 when `beams` do not tell. A direction the
+/// segments do not observe (a corridor's axis) gets no variance: nothing about it is
+/// shared. Returns the covariance and the number of segments used.
+pub fn own_covariance(
+    lines: &[LineSegment],
+    beams: &[Beam],
+    min_length: f64,
+) -> (Matrix3<f64>, u32) {
+    let mut information = Matrix3::zeros();
+    let mut used = 0;
+    let (mut squares, mut expected, mut points) = (0.0, 0.0, 0usize);
+    for l in lines.iter().filter(|l| l.length() >= min_length) {
+        let Some(c_inv) = Matrix2::from_row_slice(&l.covariance).try_inverse() else {
+            continue;
+        };
+        let (s, c) = l.alpha.sin_cos();
+        let g = nalgebra::Matrix2x3::new(0.0, 0.0, -1.0, -c, -s, 0.0);
+        information += g.transpose() * c_inv * g;
+        used += 1;
+        let fitted = segment_beams(beams, l.first_beam, l.last_beam);
+        for b in &fitted {
+            let d = b.x * c + b.y * s - l.r;
+            let along = b.ux * c + b.uy * s;
+            squares += d * d;
+            expected += b.sigma * b.sigma * along * along;
+        }
+        points += fitted.len();
+    }
+    // Each segment's two parameters took two of its points' degrees of freedom.
+    let dof = points.saturating_sub(2 * used as usize);
+    let variance_factor = if dof > 0 && expected > 0.0 {
+        squares / expected * points as f64 / dof as f64
+    } else {
+        1.0
+    };
+    // Judge observability with the rotation scaled by a typical range, as the matches do.
+    let scale = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / 5.0));
+    let e = SymmetricEigen::new(scale * information * scale);
+    let max = e.eigenvalues.max();
+    let mut covariance = Matrix3::zeros();
+    for k in 0..3 {
+        let lambda = e.eigenvalues[k];
+        if max > 0.0 && lambda > max * 1e-9 {
+            let v = e.eigenvectors.column(k);
+            covariance += v * v.transpose() / lambda;
+        }
+    }
+    let covariance = scale * covariance * scale * variance_factor;
+    (0.5 * (covariance + covariance.transpose()), used)
+}
+
+/// The beams a segment was fitted to, by beam index (`beams` in scan order; on a
+/// full-turn scan the run may wrap past the last beam).
+fn segment_beams(beams: &[Beam], first: u32, last: u32) -> Vec<Beam> {
+    let from = beams.partition_point(|b| b.index < first);
+    if first <= last {
+        let to = beams.partition_point(|b| b.index <= last);
+        beams[from..to.max(from)].to_vec()
+    } else {
+        let to = beams.partition_point(|b| b.index <= last);
+        beams[from..].iter().chain(&beams[..to]).copied().collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wall(alpha: f64, r: f64, sigma_alpha: f64, sigma_r: f64) -> LineSegment {
+        let (s, c) = alpha.sin_cos();
+        let foot = Vector2::new(c * r, s * r);
+        let along = Vector2::new(-s, c);
+        let (a, b) = (foot - along, foot + along);
+        LineSegment {
+            alpha,
+            r,
+            covariance: [sigma_alpha * sigma_alpha, 0.0, 0.0, sigma_r * sigma_r],
+            start: Xy { x: a.x, y: a.y },
+            end: Xy { x: b.x, y: b.y },
+            points: 100,
+            first_beam: 0,
+            last_beam: 99,
+        }
+    }
+
+    #[test]
+    fn a_corner_s_two_walls_fix_the_station_as_their_covariances_say() {
+        // A wall across x and one across y: each fixes its own axis to its σ_r, and both
+        // fix the heading to σ_α/√2.
+        let (sa, sr) = (1e-3, 2e-3);
+        let lines = [
+            wall(0.0, 2.0, sa, sr),
+            wall(std::f64::consts::FRAC_PI_2, 3.0, sa, sr),
+        ];
+        let (c, used) = own_covariance(&lines, &[], 0.2);
+        assert_eq!(used, 2);
+        let expected = Matrix3::from_diagonal(&Vector3::new(sr * sr, sr * sr, sa * sa / 2.0));
+        assert!((c - expected).abs().max() < 1e-9 * sr * sr, "{c}");
+    }
+
+    /// Ten beams on a wall (α, r), alternately `k`·σ·cos(incidence) in front and behind.
+    fn beams_on(alpha: f64, r: f64, first: u32, k: f64, sigma: f64) -> Vec<Beam> {
+        let (s, c) = alpha.sin_cos();
+        (0..10)
+            .map(|i| {
+                let t = -0.5 + 0.1 * f64::from(i);
+                let on = Vector2::new(c * r - s * t, s * r + c * t);
+                let u = on / on.norm();
+                let along = u.x * c + u.y * s;
+                let d = if i % 2 == 0 { 1.0 } else { -1.0 } * k * sigma * along;
+                let p = on + Vector2::new(c, s) * d;
+                Beam {
+                    index: first + i,
+                    ux: u.x,
+                    uy: u.y,
+                    range: p.norm(),
+                    sigma,
+                    x: p.x,
+                    y: p.y,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_scan_noisier_than_its_sigma_says_shares_more() {
+        let (sa, sr, sigma) = (1e-3, 2e-3, 0.01);
+        let mut lines = [
+            wall(0.0, 2.0, sa, sr),
+            wall(std::f64::consts::FRAC_PI_2, 3.0, sa, sr),
+        ];
+        (lines[0].first_beam, lines[0].last_beam) = (0, 9);
+        (lines[1].first_beam, lines[1].last_beam) = (10, 19);
+        let (alone, _) = own_covariance(&lines, &[], 0.2);
+        for (k, factor) in [(1.0, 1.0), (2.0, 4.0)] {
+            let mut beams = beams_on(0.0, 2.0, 0, k, sigma);
+            beams.extend(beams_on(std::f64::consts::FRAC_PI_2, 3.0, 10, k, sigma));
+            let (c, _) = own_covariance(&lines, &beams, 0.2);
+            // Residuals of k σ give k², and the 4 fitted parameters of 20 beams 20/16.
+            let expected = alone * factor * 20.0 / 16.0;
+            assert!(
+                (c - expected).abs().max() < 1e-9 * expected.abs().max(),
+                "{c} vs {expected}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_corridor_shares_nothing_along_its_axis_and_short_pieces_count_for_nothing() {
+        let (sa, sr) = (1e-3, 2e-3);
+        let mut lines = vec![
+            wall(0.0, 1.0, sa, sr),
+            wall(std::f64::consts::PI, 1.0, sa, sr),
+        ];
+        let mut stub = wall(std::f64::consts::FRAC_PI_2, 5.0, sa, sr);
+        stub.end = Xy {
+            x: stub.start.x + 0.05,
+            y: stub.start.y,
+        };
+        lines.push(stub);
+        let (c, used) = own_covariance(&lines, &[], 0.2);
+        assert_eq!(used, 2);
+        assert!(c[(1, 1)].abs() < 1e-15, "nothing along the corridor: {c}");
+        assert!((c[(0, 0)] - sr * sr / 2.0).abs() < 1e-9 * sr * sr, "{c}");
     }
 }

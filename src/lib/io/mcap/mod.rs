@@ -48,6 +48,8 @@ record!(model::FrameTransform, "foxglove.FrameTransform", |s| s
 record!(model::Station, "stopgo.Station", |s| s.start_ns);
 record!(model::Features, "stopgo.Features", |s| s.stamp_ns);
 record!(model::Constraint, "stopgo.Constraint", |s| s.stamp_ns);
+record!(model::ScanCovariance, "stopgo.ScanCovariance", |s| s
+    .stamp_ns);
 record!(model::PoseRecord, "stopgo.Pose", |s| s.stamp_ns);
 record!(model::ControlPoint, "stopgo.ControlPoint", |_s| 0);
 record!(model::RawLine, "stopgo.RawLine", |s| s.stamp_ns);

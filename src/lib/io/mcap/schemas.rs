@@ -26,6 +26,7 @@ schemas!(
     "stopgo.Station",
     "stopgo.Features",
     "stopgo.Constraint",
+    "stopgo.ScanCovariance",
     "stopgo.Pose",
     "stopgo.ControlPoint",
     "stopgo.RawLine",

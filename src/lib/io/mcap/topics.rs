@@ -4,6 +4,7 @@ pub const SCAN: &str = "/scan";
 pub const STATIONS: &str = "/stations";
 pub const FEATURES: &str = "/features";
 pub const CONSTRAINTS: &str = "/constraints";
+pub const SCAN_COVARIANCE: &str = "/scan_covariance";
 pub const POSES: &str = "/poses";
 pub const TF: &str = "/tf";
 pub const CONTROL: &str = "/control";
