@@ -160,7 +160,8 @@ out/%/grid.png: out/%/$$(call final,$$*) $(BIN)
 out/%/next.geojson out/%/score.png: out/%/adjusted.mcap $(BIN)
 	$(BIN) plan $< -o out/$*/next.geojson --png out/$*/score.png
 
-# ---- compare: the accuracy report (exit 3 = a tolerance exceeded, which stops the demo) ----
+# ---- compare: the accuracy report; exit 3 (a tolerance exceeded, or too little of the
+# control tested) is the report's verdict, which the demo shows rather than stops on ----
 
 COMPARE_IN_interior := out/interior/adjusted.mcap
 COMPARE_interior := --control sample-data/interior/raw/control.csv --max-error 0.006
@@ -169,7 +170,7 @@ COMPARE_yard := --perimeter sample-data/yard/raw/perimeter.geojson
 
 out/%/report.html out/%/report.json out/%/report.md: $$(COMPARE_IN_$$*) out/%/adjust-report.json
 	$(BIN) compare $< $(COMPARE_$*) --adjust-report out/$*/adjust-report.json \
-	  --report out/$*/report.html --json out/$*/report.json --markdown out/$*/report.md
+	  --report out/$*/report.html --json out/$*/report.json --markdown out/$*/report.md $(OK3)
 
 # Intel scored with Kümmerle et al.'s ground-truth relations; their clock is the corrected
 # log's plus this offset (sample-data/README.md, `real/relations/intel.relations`).

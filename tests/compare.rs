@@ -61,6 +61,7 @@ fn an_injected_offset_is_reported_exactly_without_a_datum() {
     let plan = Plan {
         segments: &s,
         corners: &c,
+        stations: &[(0, Point2::new(3.0, 2.0))],
         local: false,
     };
     let o = compare::control(&targets(), &plan, &Params::default()).unwrap();
@@ -78,6 +79,77 @@ fn an_injected_offset_is_reported_exactly_without_a_datum() {
     assert!((o.stats.rmse_x_m.unwrap() - 0.003).abs() < 1e-12);
 }
 
+/// NSSDA's statement needs 20 well-distributed points with both coordinates: 4 corners
+/// are not enough, 25 on a grid are, 25 in one corner of their extent are not.
+#[test]
+fn the_accuracy_statement_is_made_only_from_enough_well_distributed_points() {
+    let (s, c) = room(&Pose2::identity());
+    let plan = Plan {
+        segments: &s,
+        corners: &c,
+        stations: &[],
+        local: false,
+    };
+    let o = compare::control(&targets(), &plan, &Params::default()).unwrap();
+    assert!(
+        matches!(&o.statement, compare::AccuracyStatement::NotStated { reason } if reason.contains("at least 20")),
+        "{:?}",
+        o.statement
+    );
+    let statement = |grid: &dyn Fn(usize) -> Point2<f64>| {
+        let corners: Vec<PlacedCorner> = (0..25)
+            .map(|k| PlacedCorner {
+                station: 0,
+                position: grid(k),
+                covariance: Matrix2::identity() * 1e-6,
+            })
+            .collect();
+        // 1 mm off in x and in y alternately: RMSE x and y balanced.
+        let targets: Vec<Target> = (0..25)
+            .map(|k| Target {
+                id: format!("C{k}"),
+                kind: Kind::Corner,
+                position: grid(k)
+                    + if k % 2 == 0 {
+                        nalgebra::Vector2::new(0.001, 0.0)
+                    } else {
+                        nalgebra::Vector2::new(0.0, 0.001)
+                    },
+                sigma: [0.002; 2],
+            })
+            .collect();
+        let plan = Plan {
+            segments: &[],
+            corners: &corners,
+            stations: &[],
+            local: false,
+        };
+        compare::control(&targets, &plan, &Params::default())
+            .unwrap()
+            .statement
+    };
+    let spread = statement(&|k| Point2::new((k % 5) as f64 * 3.0, (k / 5) as f64 * 3.0));
+    assert!(
+        matches!(
+            spread,
+            compare::AccuracyStatement::Tested { points: 25, .. }
+        ),
+        "{spread:?}"
+    );
+    // All but one in the lower left: the upper quadrants are empty.
+    let bunched = statement(&|k| {
+        if k == 0 {
+            Point2::new(20.0, 20.0)
+        } else {
+            Point2::new((k % 5) as f64, (k / 5) as f64)
+        }
+    });
+    assert!(
+        matches!(&bunched, compare::AccuracyStatement::NotStated { reason } if reason.contains("not well distributed")),
+        "{bunched:?}"
+    );
+}
+
 #[test]
 fn a_helmert_datum_recovers_a_rotated_local_plan() {
     // The plan in a local frame: truth = datum · plan.
@@ -86,6 +158,7 @@ fn a_helmert_datum_recovers_a_rotated_local_plan() {
     let plan = Plan {
         segments: &s,
         corners: &c,
+        stations: &[(0, datum.inverse() * Point2::new(3.0, 2.0))],
         local: true,
     };
     let o = compare::control(
@@ -102,6 +175,52 @@ fn a_helmert_datum_recovers_a_rotated_local_plan() {
     assert!((d.rotation_deg - 0.7f64.to_degrees()).abs() < 1e-9);
     assert!(o.stats.max_m < 1e-9, "{}", o.stats.max_m);
     assert_eq!(o.stats.dof, 4 * 2 + 4 - 3);
+}
+
+/// A wall point hidden behind a cabinet the station saw instead is not in the plan; one
+/// in front of the wall it matched, in space the station saw free, is a blunder.
+#[test]
+fn a_point_behind_what_the_station_saw_is_not_in_the_plan_one_in_front_is_a_blunder() {
+    let (mut s, c) = room(&Pose2::identity());
+    // A 0.6 m cabinet 9 cm in front of the wall y = 4, seen from the station at (3, 2).
+    s.push(PlacedSegment {
+        station: 0,
+        start: Point2::new(3.7, 3.91),
+        end: Point2::new(4.3, 3.91),
+        line: 4,
+        points: 400,
+    });
+    let plan = Plan {
+        segments: &s,
+        corners: &c,
+        stations: &[(0, Point2::new(3.0, 2.0))],
+        local: false,
+    };
+    let mut t = targets();
+    for (id, x, y) in [("behind", 4.0, 4.0), ("in front", 1.5, 3.93)] {
+        t.push(Target {
+            id: id.into(),
+            kind: Kind::Wall,
+            position: Point2::new(x, y),
+            sigma: [0.002; 2],
+        });
+    }
+    // Most points scatter by a millimetre, so 9 cm stands out.
+    for (k, x) in [0.2, 0.5, 1.0, 1.2, 2.0, 2.5, 3.3, 3.6, 4.4, 4.7, 5.0, 5.5]
+        .iter()
+        .enumerate()
+    {
+        t.push(Target {
+            id: format!("S{k}"),
+            kind: Kind::Wall,
+            position: Point2::new(*x, if k % 2 == 0 { 0.001 } else { -0.001 }),
+            sigma: [0.002; 2],
+        });
+    }
+    let o = compare::control(&t, &plan, &Params::default()).unwrap();
+    let ids = |v: &[compare::Difference]| v.iter().map(|d| d.id.clone()).collect::<Vec<_>>();
+    assert_eq!(ids(&o.not_in_plan), ["behind"]);
+    assert_eq!(ids(&o.outliers), ["in front"]);
 }
 
 #[test]
@@ -135,6 +254,8 @@ fn a_tolerance_exceeded_exits_3_and_writes_the_reports() {
                 json.to_str().unwrap(),
                 "--max-error",
                 max,
+                "--project",
+                "Hall B, as built",
             ])
             .output()
             .unwrap();
@@ -150,7 +271,14 @@ fn a_tolerance_exceeded_exits_3_and_writes_the_reports() {
     );
     assert!(String::from_utf8_lossy(&out.stderr).contains("exceeds --max-error"));
     assert_eq!(v["pass"], false);
+    assert_eq!(v["verdict"], "fail");
     assert_eq!(v["control"]["n"], 1);
+    // The header: the project as given, the field work from the data's own clock.
+    assert_eq!(v["header"]["project"], "Hall B, as built");
+    assert_eq!(v["header"]["client"], serde_json::Value::Null);
+    let start = v["header"]["field_work"][0].as_str().unwrap();
+    assert!(start.starts_with("1970-01-01T00:16:40Z"), "{start}");
+    assert!(html.contains("Hall B, as built") && html.contains("not given"));
     assert!((v["control"]["max_m"].as_f64().unwrap() - 0.004).abs() < 1e-4);
     // Self-contained: inline SVG, no scripts, no external references.
     assert!(html.contains("<svg") && !html.contains("<script"));

@@ -408,6 +408,7 @@ fn perimeter_vertex_far_away_gives_its_exact_hausdorff_distance() {
     let plan = Plan {
         segments: &[wall],
         corners: &[],
+        stations: &[],
         local: false,
     };
     let far = Outline {

@@ -1,7 +1,7 @@
 //! The report as Markdown: the figures and the verdict, one table per comparison.
 
 use super::{Report, mm};
-use crate::algo::compare::Datum;
+use crate::algo::compare::{AccuracyStatement, ControlOutcome, Datum, Difference, Kind};
 use std::fmt::Write;
 
 fn datum_line(out: &mut String, d: &Option<Datum>) {
@@ -26,14 +26,51 @@ fn datum_line(out: &mut String, d: &Option<Datum>) {
 /// Writes the Markdown report.
 pub fn render(r: &Report) -> String {
     let mut out = String::new();
-    let _ = writeln!(out, "# Accuracy report: {}\n", r.survey);
+    let h = &r.header;
     let _ = writeln!(
         out,
-        "Frame: {}. Verdict: **{}**.",
-        r.frame,
-        if r.pass { "pass" } else { "FAIL" }
+        "# Accuracy report{}\n",
+        h.project
+            .as_ref()
+            .map_or(String::new(), |p| format!(": {p}"))
     );
-    for e in &r.tolerances.exceeded {
+    out.push_str("| | |\n|---|---|\n");
+    let given = |v: &Option<String>| v.clone().unwrap_or_else(|| "not given".into());
+    let rows = [
+        ("client", given(&h.client)),
+        ("surveyor", given(&h.surveyor)),
+        (
+            "field work (UTC)",
+            h.field_work
+                .as_ref()
+                .map_or("not in the data".into(), |[a, b]| format!("{a} to {b}")),
+        ),
+        ("instruments", h.instruments.join("; ")),
+        ("method", h.method.join(" → ")),
+        ("coordinate reference system", h.crs.clone()),
+        ("survey file", r.survey.clone()),
+    ];
+    for (k, v) in rows {
+        let _ = writeln!(out, "| {k} | {v} |");
+    }
+    out.push('\n');
+    let t = &r.tolerances;
+    let tolerance: Vec<String> = [("max |d|", t.max_error_m), ("RMSE", t.max_rmse_m)]
+        .iter()
+        .filter_map(|(what, m)| m.map(|m| format!("{what} ≤ {:.1} mm", m * 1e3)))
+        .collect();
+    let _ = writeln!(
+        out,
+        "Frame: {}. Tolerance: {}. Verdict: **{}**.",
+        r.frame,
+        if tolerance.is_empty() {
+            "none given (figures only)".to_string()
+        } else {
+            tolerance.join(", ")
+        },
+        r.verdict.word()
+    );
+    for e in t.exceeded.iter().chain(&t.incomplete) {
         let _ = writeln!(out, "- {e}");
     }
     if let Some(c) = &r.control {
@@ -48,13 +85,12 @@ pub fn render(r: &Report) -> String {
             ),
             ("unmatched", c.outcome.unmatched.len().to_string()),
             (
-                "outliers (> 3 robust σ, not in the figures)",
-                c.outcome
-                    .outliers
-                    .iter()
-                    .map(|d| format!("{} {:.1} mm", d.id, d.d * 1e3))
-                    .collect::<Vec<_>>()
-                    .join(", "),
+                "blunders (> 3 robust σ, in view: not in the figures, in the verdict)",
+                listed(&c.outcome.outliers),
+            ),
+            (
+                "not in the plan (> 3 robust σ, behind the feature matched, as its station saw it)",
+                listed(&c.outcome.not_in_plan),
             ),
             ("s0 (one coordinate), mm", mm(s.s0_m)),
             (
@@ -105,9 +141,18 @@ pub fn render(r: &Report) -> String {
                 }
             );
         }
-        if !c.outcome.unmatched.is_empty() {
-            let _ = writeln!(out, "\nUnmatched: {}", c.outcome.unmatched.join(", "));
+        match &c.outcome.statement {
+            AccuracyStatement::Tested { ce95_m, points } => {
+                let _ = writeln!(
+                    out,
+                    "\nTested {ce95_m:.4} m horizontal accuracy at 95 % confidence level (NSSDA / ASPRS 2014, {points} check points)."
+                );
+            }
+            AccuracyStatement::NotStated { reason } => {
+                let _ = writeln!(out, "\nNo NSSDA accuracy statement: {reason}.");
+            }
         }
+        check_points(&mut out, &c.outcome);
     }
     if let Some(p) = &r.perimeter {
         let o = &p.outcome;
@@ -191,11 +236,12 @@ pub fn render(r: &Report) -> String {
     let a = &r.adjustment;
     let _ = writeln!(
         out,
-        "\n## Adjustment\n\ns0 = {}, redundancy = {}, observations = {}, rejected = {}, global test {}.",
+        "\n## Adjustment\n\ns0 = {}; {}; global test {}.",
         a.s0.map_or("–".into(), |v| format!("{v:.3}")),
-        a.redundancy.map_or("–".into(), |v| format!("{v:.1}")),
-        a.observations.map_or("–".into(), |v| v.to_string()),
-        a.rejected.map_or("–".into(), |v| v.to_string()),
+        a.counts.map_or("sizes not reported".into(), |c| format!(
+            "{} observations ({} rejected) with {} components, {} unknowns, redundancy {}",
+            c.observations, c.rejected, c.components, c.unknowns, c.redundancy
+        )),
         match a.global_test_passed {
             Some(true) => "passed",
             Some(false) => "failed",
@@ -207,4 +253,56 @@ pub fn render(r: &Report) -> String {
         let _ = writeln!(out, "| {} | {} | `{}` |", p.stage, p.version, p.parameters);
     }
     out
+}
+
+/// Points with their d, for a table cell.
+fn listed(points: &[Difference]) -> String {
+    if points.is_empty() {
+        return "none".into();
+    }
+    points
+        .iter()
+        .map(|d| format!("{} {:.1} mm", d.id, d.d * 1e3))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Every control point with its residual and status, by id.
+fn check_points(out: &mut String, o: &ControlOutcome) {
+    let mut rows: Vec<(&str, String)> = Vec::new();
+    for (list, status) in [
+        (&o.differences, "used"),
+        (&o.outliers, "excluded: blunder (> 3 robust σ, in view)"),
+        (&o.not_in_plan, "not in plan: occluded"),
+    ] {
+        for d in list {
+            rows.push((
+                &d.id,
+                format!(
+                    "| {} | {} | {:.1} | {:.1} | {:.1} | {status} |",
+                    d.id,
+                    match d.kind {
+                        Kind::Corner => "corner",
+                        Kind::Wall => "wall",
+                        Kind::Vertex => "vertex",
+                    },
+                    d.dx * 1e3,
+                    d.dy * 1e3,
+                    d.d * 1e3
+                ),
+            ));
+        }
+    }
+    for id in &o.unmatched {
+        rows.push((id, format!("| {id} | | | | | unmatched |")));
+    }
+    rows.sort_by(|a, b| a.0.cmp(b.0));
+    out.push_str(
+        "\n### Check points\n\nd is the distance for a corner, the perpendicular for a wall.\n\n\
+         | point | kind | dx, mm | dy, mm | d, mm | status |\n|---|---|---|---|---|---|\n",
+    );
+    for (_, row) in rows {
+        out.push_str(&row);
+        out.push('\n');
+    }
 }

@@ -23,26 +23,19 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Adjustment {
     pub s0: Option<f64>,
-    /// Σ of the observations' redundancy numbers (the degrees of freedom).
-    pub redundancy: Option<f64>,
-    pub observations: Option<usize>,
-    pub rejected: Option<usize>,
+    /// The adjustment's sizes: observations, their components, unknowns, redundancy.
+    pub counts: Option<crate::algo::adjust::Counts>,
     pub global_test_passed: Option<bool>,
 }
 
 impl Adjustment {
     /// Reads the fields it knows from an `adjust --report` JSON value.
     pub fn from_report(v: &serde_json::Value) -> Self {
-        let obs = v.get("observations").and_then(|o| o.as_array());
         Adjustment {
             s0: v.get("s0").and_then(|s| s.as_f64()),
-            redundancy: obs.map(|o| {
-                o.iter()
-                    .filter_map(|x| x.get("redundancy").and_then(|r| r.as_f64()))
-                    .sum()
-            }),
-            observations: obs.map(Vec::len),
-            rejected: v.get("rejected").and_then(|r| r.as_array()).map(Vec::len),
+            counts: v
+                .get("counts")
+                .and_then(|c| serde_json::from_value(c.clone()).ok()),
             global_test_passed: v
                 .get("global_test")
                 .and_then(|g| g.get("passed"))
@@ -61,6 +54,22 @@ pub struct StationMark {
     pub covariance: [f64; 4],
 }
 
+/// Who and what the report is about: what a client's checker reads first.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    pub project: Option<String>,
+    pub client: Option<String>,
+    pub surveyor: Option<String>,
+    /// First and last record of the field work, UTC (ISO 8601).
+    pub field_work: Option<[String; 2]>,
+    /// The instruments as the data show them, one line each.
+    pub instruments: Vec<String>,
+    /// The stages the survey went through, in order.
+    pub method: Vec<String>,
+    /// The plan's coordinate reference system, or the local frame.
+    pub crs: String,
+}
+
 /// Tolerances and their verdict.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Tolerances {
@@ -70,13 +79,50 @@ pub struct Tolerances {
     pub max_rmse_m: Option<f64>,
     /// What was exceeded, one sentence each.
     pub exceeded: Vec<String>,
+    /// Why the check does not cover the survey, one sentence each.
+    pub incomplete: Vec<String>,
+}
+
+/// What the report says of the survey against its tolerances.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// Every tolerance met by enough of the check points.
+    #[default]
+    Pass,
+    /// A tolerance exceeded (blunders included).
+    Fail,
+    /// The tolerances met, but by too few of the check points, or with some hidden from
+    /// the plan: nothing is said of the rest.
+    Incomplete,
+    /// No tolerance was given: figures only.
+    NoTolerance,
+}
+
+impl Verdict {
+    /// Whether the run ends with success (exit 0).
+    pub fn accepted(self) -> bool {
+        matches!(self, Verdict::Pass | Verdict::NoTolerance)
+    }
+
+    pub fn word(self) -> &'static str {
+        match self {
+            Verdict::Pass => "pass",
+            Verdict::Fail => "FAIL",
+            Verdict::Incomplete => "incomplete",
+            Verdict::NoTolerance => "no tolerance given",
+        }
+    }
 }
 
 /// Everything a report shows.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Report {
     pub survey: String,
+    pub header: Header,
     pub frame: String,
+    pub verdict: Verdict,
+    /// The verdict is a pass.
     pub pass: bool,
     pub tolerances: Tolerances,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -155,51 +201,67 @@ pub struct RelationsSection {
     pub outcome: RelationsOutcome,
 }
 
-/// The least share of a section's check points that must be matched for its figures to
-/// stand for the survey: below it the check is incomplete and does not pass, since a
-/// tolerance met by the few points that matched says nothing of the rest.
-pub const MIN_MATCHED_SHARE: f64 = 0.5;
+/// The least share of a section's check points that must be tested (matched, blunders
+/// included) for its figures to stand for the survey: below it the check is incomplete
+/// and does not pass, since a tolerance met by the points that matched says nothing of
+/// the rest.
+pub const MIN_TESTED_SHARE: f64 = 0.9;
 
 impl Report {
-    /// Checks the tolerances against every section's max and RMSE, and every section's
-    /// share of matched points against [`MIN_MATCHED_SHARE`], setting `pass`.
+    /// Checks the tolerances against every section's max and RMSE (a control section's
+    /// blunders included: leaving a point out never turns a fail into a pass), and every
+    /// section's coverage (the share of points tested against [`MIN_TESTED_SHARE`],
+    /// points hidden from the plan, a perimeter the plan does not reach), setting the
+    /// verdict.
     pub fn check(&mut self) {
-        let mut counts: Vec<(&str, usize, usize)> = Vec::new();
+        let t = &mut self.tolerances;
+        t.exceeded.clear();
+        t.incomplete.clear();
+        let mut figures: Vec<(&str, f64, f64)> = Vec::new();
         if let Some(c) = &self.control {
             let o = &c.outcome;
-            let matched = o.differences.len() + o.outliers.len();
-            counts.push(("control points", matched, matched + o.unmatched.len()));
+            let tested: Vec<f64> = o
+                .differences
+                .iter()
+                .chain(&o.outliers)
+                .map(|d| d.d)
+                .collect();
+            let all = tested.len() + o.not_in_plan.len() + o.unmatched.len();
+            if (tested.len() as f64) < MIN_TESTED_SHARE * all as f64 {
+                t.incomplete.push(format!(
+                    "incomplete: {} of {all} control points tested ({:.0} %), fewer than {:.0} %: {} not in the plan, {} unmatched",
+                    tested.len(),
+                    100.0 * tested.len() as f64 / all.max(1) as f64,
+                    100.0 * MIN_TESTED_SHARE,
+                    o.not_in_plan.len(),
+                    o.unmatched.len()
+                ));
+            }
+            figures.push(("control points", max_abs(&tested), rms(&tested)));
         }
         if let Some(p) = &self.perimeter {
             let o = &p.outcome;
             let matched = o.differences.len();
-            counts.push(("perimeter vertices", matched, matched + o.unmatched.len()));
-        }
-        let mut incomplete: Vec<String> = counts
-            .into_iter()
-            .filter(|&(_, matched, all)| (matched as f64) < MIN_MATCHED_SHARE * all as f64)
-            .map(|(what, matched, all)| {
-                format!(
-                    "incomplete: {matched} of {all} {what} matched, fewer than {:.0} %",
-                    100.0 * MIN_MATCHED_SHARE
-                )
-            })
-            .collect();
-        let mut figures: Vec<(&str, f64, f64)> = Vec::new();
-        if let Some(c) = &self.control {
-            figures.push(("control points", c.max_m, c.rmse_m));
-        }
-        if let Some(p) = &self.perimeter {
-            let r = p.outcome.differences.iter().map(|d| d.d * d.d).sum::<f64>()
-                / p.outcome.differences.len().max(1) as f64;
-            figures.push(("perimeter", p.outcome.max_m, r.sqrt()));
+            let all = matched + o.unmatched.len();
+            if (matched as f64) < MIN_TESTED_SHARE * all as f64 {
+                t.incomplete.push(format!(
+                    "incomplete: {matched} of {all} perimeter vertices matched, fewer than {:.0} %",
+                    100.0 * MIN_TESTED_SHARE
+                ));
+            }
+            if let Some(m) = t.max_error_m.filter(|m| o.hausdorff_m > *m) {
+                t.incomplete.push(format!(
+                    "incomplete: the plan does not reach the whole perimeter (Hausdorff distance {:.3} m, more than --max-error {:.1} mm)",
+                    o.hausdorff_m,
+                    m * 1e3
+                ));
+            }
+            let d: Vec<f64> = o.differences.iter().map(|d| d.d).collect();
+            figures.push(("perimeter", o.max_m, rms(&d)));
         }
         if let Some(p) = &self.poses {
             figures.push(("truth poses", p.outcome.ate_max_m, p.outcome.ate_rmse_m));
         }
-        let t = &mut self.tolerances;
-        t.exceeded.clear();
-        t.exceeded.append(&mut incomplete);
         for (what, max, rmse) in figures {
             if let Some(m) = t.max_error_m.filter(|m| max > *m) {
                 t.exceeded.push(format!(
@@ -216,7 +278,16 @@ impl Report {
                 ));
             }
         }
-        self.pass = t.exceeded.is_empty();
+        self.verdict = if !t.exceeded.is_empty() {
+            Verdict::Fail
+        } else if !t.incomplete.is_empty() {
+            Verdict::Incomplete
+        } else if t.max_error_m.is_none() && t.max_rmse_m.is_none() {
+            Verdict::NoTolerance
+        } else {
+            Verdict::Pass
+        };
+        self.pass = self.verdict == Verdict::Pass;
     }
 
     /// The JSON report.
@@ -229,4 +300,12 @@ impl Report {
 /// Millimetres with one decimal, or `–`.
 pub fn mm(v: Option<f64>) -> String {
     v.map_or("–".into(), |v| format!("{:.1}", v * 1e3))
+}
+
+fn max_abs(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |m, x| m.max(x.abs()))
+}
+
+fn rms(v: &[f64]) -> f64 {
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
 }

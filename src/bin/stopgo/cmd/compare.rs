@@ -11,9 +11,10 @@ use stopgo::io::text::{Recovery, TextFile};
 use stopgo::io::{Files, Input, carmen, csv, gsi};
 use stopgo::model::{ControlPoint, Features};
 use stopgo::report::{
-    self, Adjustment, ControlSection, PerimeterSection, PosesSection, RelationsSection, Report,
-    StationMark, Tolerances,
+    self, Adjustment, ControlSection, Header, PerimeterSection, PosesSection, RelationsSection,
+    Report, StationMark, Tolerances, Verdict,
 };
+use stopgo::summary::Summary;
 
 #[derive(Args)]
 #[command(after_help = "Examples:\n  \
@@ -59,6 +60,15 @@ pub struct CompareArgs {
     /// Markdown report.
     #[arg(long)]
     pub markdown: Option<String>,
+    /// Project named in the report's header.
+    #[arg(long)]
+    pub project: Option<String>,
+    /// Client named in the report's header.
+    #[arg(long)]
+    pub client: Option<String>,
+    /// Surveyor named in the report's header.
+    #[arg(long)]
+    pub surveyor: Option<String>,
     /// `adjust --report` JSON, for the adjustment's s0, redundancy and rejections.
     #[arg(long)]
     pub adjust_report: Option<String>,
@@ -199,9 +209,15 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
     };
     let segments = placed.segments(&features);
     let corners = placed.corners(&features);
+    let stations: Vec<(u32, nalgebra::Point2<f64>)> = placed
+        .poses
+        .iter()
+        .map(|p| (p.station, nalgebra::Point2::new(p.x, p.y)))
+        .collect();
     let plan = Plan {
         segments: &segments,
         corners: &corners,
+        stations: &stations,
         local: placed.crs.is_none(),
     };
     let mut control_source = args.control.clone();
@@ -225,12 +241,14 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
     }
     let mut r = Report {
         survey: survey.source.clone(),
+        header: header(&Summary::of(&survey)?, &args),
         frame: placed.frame().to_string(),
-        pass: true,
+        verdict: Verdict::default(),
+        pass: false,
         tolerances: Tolerances {
             max_error_m: args.max_error,
             max_rmse_m: args.max_rmse,
-            exceeded: Vec::new(),
+            ..Tolerances::default()
         },
         control: None,
         perimeter: None,
@@ -253,16 +271,26 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
                 o.unmatched.join(", ")
             ));
         }
-        if !o.outliers.is_empty() {
-            ctx.warn(&format!(
-                "compare: {} control points are outliers, left out of the figures: {}",
-                o.outliers.len(),
-                o.outliers
-                    .iter()
-                    .map(|d| format!("{} ({:.1} mm)", d.id, d.d * 1e3))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ));
+        for (list, what) in [
+            (
+                &o.outliers,
+                "are blunders (beyond 3 robust σ), left out of the figures but not of the verdict",
+            ),
+            (
+                &o.not_in_plan,
+                "are not in the plan (behind the feature they matched, as its station saw it), so the check is incomplete",
+            ),
+        ] {
+            if !list.is_empty() {
+                ctx.warn(&format!(
+                    "compare: {} control points {what}: {}",
+                    list.len(),
+                    list.iter()
+                        .map(|d| format!("{} ({:.1} mm)", d.id, d.d * 1e3))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ));
+            }
         }
         datum = datum.or(o.datum.clone());
         r.control = Some(ControlSection::new(control_source.unwrap_or_default(), o));
@@ -428,12 +456,59 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
             );
         }
     }
-    for e in &r.tolerances.exceeded {
+    for e in r.tolerances.exceeded.iter().chain(&r.tolerances.incomplete) {
         ctx.warn(&format!("compare: {e}"));
     }
-    Ok(if r.pass {
+    Ok(if r.verdict.accepted() {
         Outcome::Ok
     } else {
         Outcome::LostData
     })
+}
+
+/// The report's header: field work, instruments and method from the survey's records and
+/// provenance; project, client and surveyor as given.
+fn header(summary: &Summary, args: &CompareArgs) -> Header {
+    let iso = |s: f64| {
+        chrono::DateTime::from_timestamp(s.floor() as i64, 0)
+            .map(|t| t.format("%Y-%m-%dT%H:%M:%SZ").to_string())
+    };
+    let field_work = summary
+        .start_s
+        .and_then(|start| Some([iso(start)?, iso(start + summary.time_span_s)?]));
+    let mut instruments = Vec::new();
+    if let Some([lo, hi]) = summary.beams_per_scan {
+        let beams = if lo == hi {
+            lo.to_string()
+        } else {
+            format!("{lo}–{hi}")
+        };
+        instruments.push(format!(
+            "2D laser scanner: {} scans of {beams} beams at {} stations",
+            summary.scans, summary.stations
+        ));
+    }
+    for (antenna, qualities) in &summary.gnss {
+        let q: Vec<String> = qualities.iter().map(|(k, n)| format!("{n} {k}")).collect();
+        instruments.push(format!("GNSS antenna `{antenna}`: {}", q.join(", ")));
+    }
+    if let Some(o) = &summary.odometry {
+        instruments.push(format!("odometry: {o}"));
+    }
+    Header {
+        project: args.project.clone(),
+        client: args.client.clone(),
+        surveyor: args.surveyor.clone(),
+        field_work,
+        instruments,
+        method: summary
+            .provenance
+            .iter()
+            .map(|p| format!("{} {}", p.stage, p.version))
+            .collect(),
+        crs: summary
+            .crs
+            .clone()
+            .unwrap_or_else(|| "local engineering frame (not georeferenced), metres".into()),
+    }
 }

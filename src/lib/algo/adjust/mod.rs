@@ -131,6 +131,20 @@ pub struct GlobalTest {
     pub passed: bool,
 }
 
+/// The sizes of the adjustment as a surveyor counts them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Counts {
+    /// Observations kept (a relative pose is one), and removed by data snooping.
+    pub observations: usize,
+    pub rejected: usize,
+    /// Their scalar components (3 for a relative pose, 2 for a lever arm, 1 for a heading).
+    pub components: usize,
+    /// Unknown pose parameters (3 per pose not held).
+    pub unknowns: usize,
+    /// Components less unknowns: the degrees of freedom of the global test.
+    pub redundancy: usize,
+}
+
 /// The adjusted poses and the statistics.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Outcome {
@@ -147,6 +161,7 @@ pub struct Outcome {
     /// A-posteriori standard deviation of unit weight √(vᵀPv / f).
     pub s0: f64,
     pub global_test: Option<GlobalTest>,
+    pub counts: Counts,
     /// Observation components whose information was clipped ([`Params::information_floor`]).
     pub clipped_informations: Vec<usize>,
     /// Gauss-Newton iterations, over all adjustments (data snooping repeats them).
@@ -352,6 +367,13 @@ pub fn solve(problem: &Problem, params: &Params) -> Result<Outcome> {
     for p in &mut poses {
         p[2] = wrap_angle(p[2]);
     }
+    let counts = Counts {
+        observations: active.iter().filter(|a| **a).count(),
+        rejected: rejected.len(),
+        components,
+        unknowns: system.unknowns(),
+        redundancy: dof,
+    };
     Ok(Outcome {
         poses,
         covariances,
@@ -362,6 +384,7 @@ pub fn solve(problem: &Problem, params: &Params) -> Result<Outcome> {
         final_chi2,
         s0,
         global_test,
+        counts,
         clipped_informations,
         iterations,
         converged,

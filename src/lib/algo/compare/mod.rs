@@ -89,6 +89,8 @@ impl Default for Params {
 pub struct Plan<'a> {
     pub segments: &'a [PlacedSegment],
     pub corners: &'a [PlacedCorner],
+    /// Where each station stood (id, position), to tell what it could see.
+    pub stations: &'a [(u32, Point2<f64>)],
     /// Whether the plan is in a local frame (no CRS).
     pub local: bool,
 }
@@ -240,12 +242,79 @@ pub struct ControlOutcome {
     /// The matched points the statistics are over.
     pub differences: Vec<Difference>,
     pub unmatched: Vec<String>,
-    /// Matched points beyond 3 robust standard deviations (1.4826 · median |d|), left out
-    /// of the statistics: a feature in front of the true wall (a radiator) was matched.
+    /// Matched points beyond 3 robust standard deviations (1.4826 · median |d|) where the
+    /// plan shows a feature in front of the station's view of them, or none: blunders,
+    /// left out of the statistics but not of the verdict.
     pub outliers: Vec<Difference>,
+    /// Matched points beyond that limit that lie behind the feature they were matched to,
+    /// as its station saw it: their own feature is hidden (the wall behind a radiator)
+    /// and not in the plan. Left out of the statistics; they make the check incomplete.
+    pub not_in_plan: Vec<Difference>,
     pub datum: Option<Datum>,
     pub stats: ControlStats,
     pub histogram: Histogram,
+    /// The NSSDA / ASPRS 2014 horizontal accuracy statement, or why it cannot be made.
+    pub statement: AccuracyStatement,
+}
+
+/// Check points NSSDA asks for before it states an accuracy.
+pub const NSSDA_MIN_POINTS: usize = 20;
+/// Share of them each quadrant of their extent must hold to count as well distributed.
+pub const NSSDA_MIN_QUADRANT_SHARE: f64 = 0.2;
+
+/// "Tested … m horizontal accuracy at 95 % confidence level", when the check points allow.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AccuracyStatement {
+    Tested { ce95_m: f64, points: usize },
+    NotStated { reason: String },
+}
+
+/// The statement over the corners used (the points with both coordinates): at least
+/// [`NSSDA_MIN_POINTS`], each quadrant of their extent holding at least
+/// [`NSSDA_MIN_QUADRANT_SHARE`] of them, and RMSE x and y balanced enough for the CE95
+/// approximation.
+fn accuracy_statement(differences: &[Difference], stats: &ControlStats) -> AccuracyStatement {
+    let corners: Vec<&Difference> = differences
+        .iter()
+        .filter(|d| d.kind == Kind::Corner)
+        .collect();
+    let not = |reason: String| AccuracyStatement::NotStated { reason };
+    if corners.len() < NSSDA_MIN_POINTS {
+        return not(format!(
+            "{} check points with both coordinates were used; NSSDA asks for at least {NSSDA_MIN_POINTS}",
+            corners.len()
+        ));
+    }
+    let (lo, hi) = corners.iter().fold(
+        ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]),
+        |(lo, hi), d| {
+            (
+                [lo[0].min(d.x), lo[1].min(d.y)],
+                [hi[0].max(d.x), hi[1].max(d.y)],
+            )
+        },
+    );
+    let centre = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
+    let mut quadrants = [0usize; 4];
+    for d in &corners {
+        quadrants[usize::from(d.x >= centre[0]) + 2 * usize::from(d.y >= centre[1])] += 1;
+    }
+    let least = *quadrants.iter().min().unwrap_or(&0);
+    if (least as f64) < NSSDA_MIN_QUADRANT_SHARE * corners.len() as f64 {
+        return not(format!(
+            "the {} check points are not well distributed: a quadrant of their extent holds {least}, fewer than {:.0} %",
+            corners.len(),
+            100.0 * NSSDA_MIN_QUADRANT_SHARE
+        ));
+    }
+    match (stats.ce95_m, stats.ce_valid) {
+        (Some(ce95_m), true) => AccuracyStatement::Tested {
+            ce95_m,
+            points: corners.len(),
+        },
+        _ => not("RMSE x and y differ too much for NSSDA's circular approximation".into()),
+    }
 }
 
 /// The comparison with a perimeter.
@@ -752,18 +821,37 @@ pub fn control(targets: &[Target], plan: &Plan, params: &Params) -> Result<Contr
     }
     let (all, unmatched, datum) = align_and_match(targets, plan, params, params.match_radius)?;
     let limit = robust_limit(&all.iter().map(|d| d.d.abs()).collect::<Vec<_>>());
-    let (differences, outliers): (Vec<Difference>, Vec<Difference>) =
+    let (differences, beyond): (Vec<Difference>, Vec<Difference>) =
         all.into_iter().partition(|d| d.d.abs() <= limit);
+    let to_truth = datum.as_ref().map_or_else(Pose2::identity, Datum::pose);
+    let (not_in_plan, outliers): (Vec<Difference>, Vec<Difference>) = beyond
+        .into_iter()
+        .partition(|d| hidden_behind_match(d, plan, &to_truth));
     let stats = control_stats(&differences, datum.is_some(), params.confidence);
     let histogram = histogram(differences.iter().map(|d| d.d), params.histogram_bin);
+    let statement = accuracy_statement(&differences, &stats);
     Ok(ControlOutcome {
         differences,
         unmatched,
         outliers,
+        not_in_plan,
         datum,
         stats,
         histogram,
+        statement,
     })
+}
+
+/// Whether the control point lies beyond the plan point it was matched to, as seen from
+/// the station whose feature that is: the station saw that feature, not the point.
+fn hidden_behind_match(d: &Difference, plan: &Plan, to_truth: &Pose2) -> bool {
+    let Some((_, station)) = plan.stations.iter().find(|(id, _)| *id == d.station) else {
+        return false;
+    };
+    let station = to_truth * station;
+    let matched = Point2::new(d.plan_x, d.plan_y);
+    let point = Point2::new(d.x, d.y);
+    (point - matched).dot(&(matched - station)) > 0.0
 }
 
 /// Twice the signed area (shoelace), m².
