@@ -4,7 +4,7 @@
 SHELL := /bin/bash
 CARGO ?= cargo
 BIN := target/release/stopgo
-DEBS := libproj-dev libgdal-dev pkg-config clang gdal-bin proj-bin python3-venv
+DEBS := libproj-dev libgdal-dev pkg-config clang gdal-bin proj-bin python3-venv chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study fuzz

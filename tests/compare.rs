@@ -292,3 +292,115 @@ fn a_tolerance_exceeded_exits_3_and_writes_the_reports() {
     );
     assert_eq!(v["pass"], true);
 }
+
+/// Runs Debian's Chromium headless (installed by `make setup-deps`) with `args`.
+fn chromium(args: &[&str]) -> std::process::Output {
+    std::process::Command::new("chromium")
+        .args(["--headless", "--no-sandbox", "--disable-gpu"])
+        .args(args)
+        .output()
+        .expect("chromium (Debian package `chromium`, installed by `make setup-deps`)")
+}
+
+/// The HTML report in a browser: no console or resource errors, A4 pages when printed,
+/// and nothing wider than A4's printable width (210 mm less the 15 mm margins = 680 px).
+#[test]
+fn the_html_report_prints_on_a4_in_a_headless_browser() {
+    let dir = tempfile::tempdir().unwrap();
+    // A file name with no place to break: the table cell must wrap it.
+    let survey = dir
+        .path()
+        .join(format!("{}.mcap", "survey_of_hall_b".repeat(12)));
+    std::fs::write(&survey, tiny_survey()).unwrap();
+    let p = pose2(0.0, 0.25, 0.5) * Point2::new(1.8, 1.0);
+    let control = dir.path().join("c.csv");
+    std::fs::write(
+        &control,
+        format!("id,x,y,code\nK1,{},{},corner\n", p.x, p.y),
+    )
+    .unwrap();
+    let html = dir.path().join("r.html");
+    let out = stopgo()
+        .arg("compare")
+        .arg(&survey)
+        .arg("--control")
+        .arg(&control)
+        .args(["--align", "none", "--report", html.to_str().unwrap()])
+        .args([
+            "--project",
+            &"A long project name that must wrap ".repeat(8),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = std::fs::read_to_string(&html).unwrap();
+    // The figures come before the appendix, which lists the stations.
+    let (figure, appendix) = (report.find("<svg"), report.find("<h2>Appendix: stations"));
+    assert!(figure.is_some() && appendix.is_some() && figure < appendix);
+
+    let pdf = dir.path().join("r.pdf");
+    let printed = chromium(&[
+        "--enable-logging=stderr",
+        "--v=0",
+        "--no-pdf-header-footer",
+        &format!("--print-to-pdf={}", pdf.display()),
+        &format!("file://{}", html.display()),
+    ]);
+    let log = String::from_utf8_lossy(&printed.stderr);
+    assert!(printed.status.success(), "{log}");
+    assert!(!log.contains("CONSOLE"), "{log}");
+    let bytes = std::fs::read(&pdf).unwrap();
+    let text = String::from_utf8_lossy(&bytes);
+    let boxes: Vec<&str> = text
+        .match_indices("/MediaBox [")
+        .map(|(i, _)| &text[i + 11..])
+        .collect();
+    assert!(!boxes.is_empty(), "no pages in the PDF");
+    for b in boxes {
+        let size: Vec<f64> = b[..b.find(']').unwrap()]
+            .split_whitespace()
+            .map(|v| v.parse().unwrap())
+            .collect();
+        // A4 is 595.3 × 841.9 pt.
+        assert!(
+            (size[2] - 595.3).abs() < 1.0 && (size[3] - 841.9).abs() < 1.0,
+            "page {size:?}"
+        );
+    }
+
+    // The print rules applied on a screen of the printable width: nothing overflows it,
+    // and no script or resource error is raised.
+    let probe = dir.path().join("probe.html");
+    let instrumented = report
+        .replace("@media print", "@media all")
+        .replace(
+            "<head>",
+            "<head><script>window.failures=[];addEventListener('error',\
+             e=>failures.push(String(e.message||e.target.src||e.target.href)),true);</script>",
+        )
+        .replace(
+            "</body>",
+            "<script>var d=document.documentElement;document.body.setAttribute('data-fit',\
+             (d.scrollWidth<=d.clientWidth)+' '+d.scrollWidth+' '+d.clientWidth+' '+failures.join(';'));</script></body>",
+        );
+    std::fs::write(&probe, instrumented).unwrap();
+    let dom = chromium(&[
+        "--window-size=680,1000",
+        "--dump-dom",
+        &format!("file://{}", probe.display()),
+    ]);
+    let dom = String::from_utf8_lossy(&dom.stdout);
+    let fit = dom
+        .split("data-fit=\"")
+        .nth(1)
+        .and_then(|s| s.split('"').next())
+        .expect("the probe ran");
+    assert!(
+        fit.starts_with("true") && fit.trim_end().split(' ').count() == 3,
+        "{fit}"
+    );
+}

@@ -331,6 +331,46 @@ const LEVERS: [&str; 4] = [
     "target=3,0,0.25",
 ];
 
+/// Every observation of a georef report's joint adjustment is named by its stations and
+/// kind, and every station is in its table with σ and a 95 % ellipse.
+fn assert_traceable(report: &str, poses: usize) {
+    let text = std::fs::read_to_string(report).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let observations = v["joint"]["adjustment"]["observations"].as_array().unwrap();
+    assert!(!observations.is_empty());
+    let mut kinds = std::collections::BTreeSet::new();
+    for ob in observations {
+        let kind = ob["kind"].as_str().unwrap();
+        kinds.insert(kind.to_string());
+        match kind {
+            "constraint" => assert!(ob["from"].is_u64() && ob["to"].is_u64(), "{ob}"),
+            "antenna" | "heading" => {
+                assert!(ob["station"].is_u64() && ob["antenna"].is_string(), "{ob}")
+            }
+            other => panic!("observation of kind {other}"),
+        }
+    }
+    assert!(
+        kinds.contains("constraint") && kinds.contains("antenna"),
+        "{kinds:?}"
+    );
+    assert!(v["joint"]["adjustment"].get("poses").is_none());
+    let stations = v["stations"].as_array().unwrap();
+    assert_eq!(stations.len(), poses);
+    for s in stations {
+        let (sx, a) = (
+            s["sigma_x_m"].as_f64().unwrap(),
+            s["ellipse_95"]["semi_major_m"].as_f64().unwrap(),
+        );
+        // The 95 % semi-major axis is √5.99 σ along its direction, so at least 2.4 σx.
+        assert!(sx > 0.0 && a >= 2.44 * sx, "{s}");
+        assert_eq!(
+            s["controlled"].as_bool().unwrap(),
+            !s["gnss_antennas"].as_array().unwrap().is_empty()
+        );
+    }
+}
+
 /// The full chain on the yard sample: error budget per station ≈ 2–7 mm (1σ, position)
 /// and 0.01–0.04° (heading) from the reported covariances; 3 cm and 0.1° is > 4σ of the
 /// worst of them.
@@ -356,10 +396,12 @@ fn yard_end_to_end_lands_on_the_truth() {
         assert_eq!(code, 0, "{args:?}: {err}");
     }
     let (a, g) = (p("a.mcap"), p("g.mcap"));
-    let mut args = vec!["georef", &a, "-o", &g, "-v"];
+    let report = p("report.json");
+    let mut args = vec!["georef", &a, "-o", &g, "-v", "--report", &report];
     args.extend(LEVERS);
     let (err, code) = run(&args);
     assert_eq!(code, 0, "{err}");
+    assert_traceable(&report, 7);
     assert!(err.contains("georef residuals (joint adjustment)"), "{err}");
     let file = SurveyFile::from_bytes("g.mcap", &std::fs::read(p("g.mcap")).unwrap()).unwrap();
     validate_file(&file);

@@ -258,7 +258,9 @@ fn tables(md: &str) -> String {
             out.push_str("</table>\n");
             in_table = false;
         }
-        if let Some(h) = t.strip_prefix("## ") {
+        if let Some(h) = t.strip_prefix("### ") {
+            out.push_str(&format!("<h3>{}</h3>\n", escape(h)));
+        } else if let Some(h) = t.strip_prefix("## ") {
             out.push_str(&format!("<h2>{}</h2>\n", escape(h)));
         } else if let Some(h) = t.strip_prefix("# ") {
             out.push_str(&format!("<h1>{}</h1>\n", escape(h)));
@@ -298,11 +300,16 @@ pub fn render(r: &Report) -> Result<String> {
          <title>stopgo accuracy report: {title}</title>\n<style>\n\
          body {{ font-family: sans-serif; max-width: 960px; margin: 1em auto; color: #222; }}\n\
          table {{ border-collapse: collapse; margin: 0.5em 0; }}\n\
-         td {{ border: 1px solid #bbb; padding: 2px 8px; font-size: 14px; }}\n\
+         td {{ border: 1px solid #bbb; padding: 2px 8px; font-size: 14px; overflow-wrap: anywhere; }}\n\
          tr:first-child td {{ font-weight: bold; background: #eee; }}\n\
+         tr {{ break-inside: avoid; }}\n\
          .fail {{ color: #b00; font-weight: bold; }}\n\
-         svg {{ display: block; margin: 1em 0; }}\n</style>\n</head>\n<body>\n{body}\n{figures}\n</body>\n</html>\n",
-        title = escape(&r.survey),
-        body = tables(&markdown::render(r)),
+         svg {{ display: block; margin: 1em 0; max-width: 100%; height: auto; break-inside: avoid; }}\n\
+         @page {{ size: A4; margin: 15mm; }}\n\
+         @media print {{ body {{ max-width: none; margin: 0; }} td {{ font-size: 9pt; }} \
+         h2 {{ break-after: avoid; }} }}\n</style>\n</head>\n<body>\n{body}\n{figures}\n{appendix}\n</body>\n</html>\n",
+        title = escape(r.header.project.as_deref().unwrap_or(&r.survey)),
+        body = tables(&markdown::body(r)),
+        appendix = tables(&markdown::appendix(r)),
     ))
 }

@@ -2,6 +2,8 @@
 
 use super::{Report, mm};
 use crate::algo::compare::{AccuracyStatement, ControlOutcome, Datum, Difference, Kind};
+use crate::model::pose::ellipse95;
+use nalgebra::Matrix2;
 use std::fmt::Write;
 
 fn datum_line(out: &mut String, d: &Option<Datum>) {
@@ -25,6 +27,11 @@ fn datum_line(out: &mut String, d: &Option<Datum>) {
 
 /// Writes the Markdown report.
 pub fn render(r: &Report) -> String {
+    body(r) + &appendix(r)
+}
+
+/// The report up to its appendix: header, verdict, sections, adjustment.
+pub(super) fn body(r: &Report) -> String {
     let mut out = String::new();
     let h = &r.header;
     let _ = writeln!(
@@ -248,11 +255,61 @@ pub fn render(r: &Report) -> String {
             None => "–",
         }
     );
-    out.push_str("\n## Provenance\n\n| stage | version | parameters |\n|---|---|---|\n");
+    out
+}
+
+/// The station table and the processing history.
+pub(super) fn appendix(r: &Report) -> String {
+    let mut out = String::new();
+    stations(&mut out, r);
+    out.push_str("\n## Appendix: provenance\n\n| stage | version | parameters |\n|---|---|---|\n");
     for p in &r.provenance {
         let _ = writeln!(out, "| {} | {} | `{}` |", p.stage, p.version, p.parameters);
     }
     out
+}
+
+/// The stations' coordinates with their σ and 95 % ellipse, as drawn in the plan.
+fn stations(out: &mut String, r: &Report) {
+    if r.stations.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        out,
+        "\n## Appendix: stations\n\nIn {}; σ and the 95 % ellipse (direction \
+         counter-clockwise from x) from the adjustment's covariance. Controlled: no single \
+         constraint's loss would cut the station from the datum.\n",
+        match r.datum() {
+            Some(_) => "the truth's frame (the plan moved by the datum above)".to_string(),
+            None => format!("the plan's frame ({})", r.frame),
+        }
+    );
+    out.push_str(
+        "| station | x, m | y, m | σx, mm | σy, mm | σxy, mm² | ellipse 95 % a / b, mm | direction, ° | controlled |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
+    );
+    for s in &r.stations {
+        let [cxx, cxy, cyx, cyy] = s.covariance;
+        let (a, b, dir) = ellipse95(&Matrix2::new(cxx, cxy, cyx, cyy));
+        let _ = writeln!(
+            out,
+            "| {} | {:.4} | {:.4} | {:.2} | {:.2} | {:.3} | {:.2} / {:.2} | {:.1} | {} |",
+            s.name,
+            s.x,
+            s.y,
+            cxx.max(0.0).sqrt() * 1e3,
+            cyy.max(0.0).sqrt() * 1e3,
+            cxy * 1e6,
+            a * 1e3,
+            b * 1e3,
+            dir.to_degrees(),
+            match (s.controlled, s.covariance == [0.0; 4]) {
+                (_, true) => "held (datum)",
+                (true, false) => "yes",
+                (false, false) => "no",
+            }
+        );
+    }
 }
 
 /// Points with their d, for a table cell.

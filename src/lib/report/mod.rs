@@ -52,6 +52,9 @@ pub struct StationMark {
     pub y: f64,
     /// Row-major covariance of (x, y), m².
     pub covariance: [f64; 4],
+    /// No single constraint's loss would cut the station from the datum.
+    #[serde(default)]
+    pub controlled: bool,
 }
 
 /// Who and what the report is about: what a client's checker reads first.
@@ -208,6 +211,19 @@ pub struct RelationsSection {
 pub const MIN_TESTED_SHARE: f64 = 0.9;
 
 impl Report {
+    /// The datum the plan is drawn in: the control's, else the perimeter's, else the
+    /// truth poses'. `None`: the plan's own frame.
+    pub fn datum(&self) -> Option<&crate::algo::compare::Datum> {
+        let control = self.control.as_ref().and_then(|c| c.outcome.datum.as_ref());
+        let perimeter = || {
+            self.perimeter
+                .as_ref()
+                .and_then(|p| p.outcome.datum.as_ref())
+        };
+        let poses = || self.poses.as_ref().and_then(|p| p.outcome.datum.as_ref());
+        control.or_else(perimeter).or_else(poses)
+    }
+
     /// Checks the tolerances against every section's max and RMSE (a control section's
     /// blunders included: leaving a point out never turns a fail into a pass), and every
     /// section's coverage (the share of points tested against [`MIN_TESTED_SHARE`],

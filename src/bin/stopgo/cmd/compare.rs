@@ -260,7 +260,6 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
         stations: Vec::new(),
         outlines: Vec::new(),
     };
-    let mut datum = None;
     if let Some(points) = &control {
         let targets: Vec<Target> = points.iter().map(Target::from_control).collect();
         let o = compare::control(&targets, &plan, &params)?;
@@ -292,13 +291,11 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
                 ));
             }
         }
-        datum = datum.or(o.datum.clone());
         r.control = Some(ControlSection::new(control_source.unwrap_or_default(), o));
     }
     if let Some(path) = &args.perimeter {
         let lines = outlines(path)?;
         let o = compare::perimeter(&lines, &plan, &params)?;
-        datum = datum.or(o.datum.clone());
         r.outlines = lines
             .iter()
             .map(|l| {
@@ -319,7 +316,6 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
     if let Some(path) = &args.truth_poses {
         let truth = truth_poses(path)?;
         let o = compare::poses(&truth, &placed.poses, plan.local, &params)?;
-        datum = datum.or(o.datum.clone());
         r.poses = Some(PosesSection {
             source: path.clone(),
             outcome: o,
@@ -353,8 +349,8 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
         });
     }
     // Plot geometry in the truth frame.
-    let t = datum
-        .as_ref()
+    let t = r
+        .datum()
         .map(compare::Datum::pose)
         .unwrap_or_else(stopgo::model::Pose2::identity);
     let rot = t.rotation.to_rotation_matrix().into_inner();
@@ -377,6 +373,7 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
                 x: q.x,
                 y: q.y,
                 covariance: [c2[(0, 0)], c2[(0, 1)], c2[(1, 0)], c2[(1, 1)]],
+                controlled: p.controlled,
             }
         })
         .collect();

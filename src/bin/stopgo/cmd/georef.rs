@@ -218,7 +218,8 @@ pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
         eprintln!("{}", residual_table(&o));
     }
     if let Some(path) = &args.report {
-        let text = serde_json::to_string_pretty(&o)? + "\n";
+        let v = stopgo::report::adjustment::georef_report(&o)?;
+        let text = serde_json::to_string_pretty(&v)? + "\n";
         write_file_atomic(std::path::Path::new(path), text.as_bytes())?;
     }
     Ok(super::finish(ctx, &report))

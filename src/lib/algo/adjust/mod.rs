@@ -148,8 +148,11 @@ pub struct Counts {
 /// The adjusted poses and the statistics.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Outcome {
+    /// The reports give the poses in a labelled station table instead, hence the default.
+    #[serde(default)]
     pub poses: Vec<Xyt>,
     /// Covariance of each pose (σ₀ = 1, a priori), row-major, zero for held poses.
+    #[serde(default)]
     pub covariances: Vec<[f64; 9]>,
     pub datum: Datum,
     /// Per observation, in the problem's order.

@@ -182,9 +182,23 @@ pub struct JointReport {
     /// Subtracted from the grid coordinates inside the adjustment, m.
     pub origin: [f64; 2],
     pub residuals: Vec<Residual>,
-    /// Constraints rejected by data snooping, as (from, to, w).
-    pub rejected_constraints: Vec<(u32, u32, f64)>,
+    /// What each of the adjustment's observations is, in its order: the reports name
+    /// them by this.
+    #[serde(skip)]
+    pub observed: Vec<Observed>,
     pub poses: Vec<PoseRecord>,
+}
+
+/// One observation of the joint adjustment, by its stations and kind.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Observed {
+    /// A registration constraint; `method` as `register` recorded it.
+    Constraint { from: u32, to: u32, method: String },
+    /// An antenna's mean position at a station, through its lever arm.
+    Antenna { station: u32, antenna: String },
+    /// A dual-antenna heading at a station.
+    Heading { station: u32, antenna: String },
 }
 
 /// The georeferenced survey.
@@ -653,7 +667,11 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
         Err(e) => return Err(e),
     };
     if let Some(j) = &joint {
-        for (from, to, w) in &j.rejected_constraints {
+        for r in &j.adjustment.rejected {
+            let Some(Observed::Constraint { from, to, .. }) = j.observed.get(r.observation) else {
+                continue;
+            };
+            let w = r.w;
             warnings.push(format!(
                 "georef: constraint {from} → {to} rejected by data snooping (w = {w:.2})"
             ));
@@ -803,6 +821,26 @@ enum Source<'a> {
     Heading(&'a HeadingMean),
 }
 
+impl Source<'_> {
+    fn observed(&self) -> Observed {
+        match self {
+            Source::Constraint(c) => Observed::Constraint {
+                from: c.from,
+                to: c.to,
+                method: c.method.clone(),
+            },
+            Source::Antenna(p) => Observed::Antenna {
+                station: p.station,
+                antenna: p.antenna.clone(),
+            },
+            Source::Heading(h) => Observed::Heading {
+                station: h.station,
+                antenna: h.antenna.clone(),
+            },
+        }
+    }
+}
+
 fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<JointReport>> {
     let initial: HashMap<u32, &PoseRecord> = setup
         .fallback
@@ -919,7 +957,6 @@ fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<Jo
     let outcome = adjust::solve(&problem, &params.adjust)?;
     let name = |id: u32| station_name(input.stations, setup.station_index, id);
     let mut residuals = Vec::new();
-    let mut rejected_constraints = Vec::new();
     for ((obs, source), st) in problem
         .observations
         .iter()
@@ -928,12 +965,7 @@ fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<Jo
     {
         let r = obs.residual(&outcome.poses);
         let (station, observation, v, normalized) = match source {
-            Source::Constraint(c) => {
-                if st.rejected {
-                    rejected_constraints.push((c.from, c.to, st.w.unwrap_or(f64::NAN)));
-                }
-                continue;
-            }
+            Source::Constraint(_) => continue,
             Source::Antenna(p) => {
                 let v = Vector2::new(r.x, r.y);
                 (
@@ -980,7 +1012,7 @@ fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<Jo
         adjustment: outcome,
         origin: [origin.x, origin.y],
         residuals,
-        rejected_constraints,
+        observed: sources.iter().map(Source::observed).collect(),
         poses,
     }))
 }
