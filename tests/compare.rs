@@ -276,6 +276,7 @@ fn a_tolerance_exceeded_exits_3_and_writes_the_reports() {
     // The header: the project as given, the field work from the data's own clock.
     assert_eq!(v["header"]["project"], "Hall B, as built");
     assert_eq!(v["header"]["client"], serde_json::Value::Null);
+    assert_eq!(v["header"]["heights"], "none: a 2-D plan");
     let start = v["header"]["field_work"][0].as_str().unwrap();
     assert!(start.starts_with("1970-01-01T00:16:40Z"), "{start}");
     assert!(html.contains("Hall B, as built") && html.contains("not given"));

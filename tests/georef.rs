@@ -30,6 +30,22 @@ fn utm_matches_proj_published_example() {
     assert!((gamma.to_degrees() - 2.458_20).abs() < 1e-5, "γ = {gamma}");
 }
 
+/// The report's header names a CRS by PROJ's name and its datum, not by its code alone.
+#[test]
+fn a_crs_is_described_by_name_and_datum() {
+    let d = stopgo::geo::describe("EPSG:32633").unwrap();
+    assert!(
+        d.starts_with("WGS 84 / UTM zone 33N (EPSG:32633)") && d.contains("WGS_1984"),
+        "{d}"
+    );
+    let d = stopgo::geo::describe("EPSG:6707").unwrap();
+    assert!(
+        d.contains("RDN2008 / UTM zone 32N") && d.contains("Rete_Dinamica"),
+        "{d}"
+    );
+    assert!(stopgo::geo::describe("EPSG:999999").is_none());
+}
+
 #[test]
 fn projections_round_trip_in_national_grids() {
     // WGS 84 / UTM 33N, RDN2008 / UTM 33N, ETRS89 / UTM 33N, Monte Mario / Italy zone 2

@@ -14,6 +14,18 @@ pub struct Projection {
 /// The geographic CRS fixes are given in.
 const WGS84: &str = "EPSG:4326";
 
+/// A CRS as a reader of a report wants it: PROJ's name, the code given and the datum
+/// (`WGS 84 / UTM zone 33N (EPSG:32633), datum WGS_1984`); `None` when GDAL cannot read it.
+pub fn describe(crs: &str) -> Option<String> {
+    let srs = gdal::spatial_ref::SpatialRef::from_definition(crs).ok()?;
+    let name = srs.name().unwrap_or_else(|| crs.to_string());
+    let datum = srs.get_attr_value("DATUM", 0).ok().flatten();
+    Some(match datum {
+        Some(d) => format!("{name} ({crs}), datum {d}"),
+        None => format!("{name} ({crs})"),
+    })
+}
+
 impl Projection {
     /// Builds the transforms for `crs`.
     ///

@@ -4,7 +4,7 @@
 //! histogram of |d| (Fig. 7f). No scripts, no network.
 
 use super::{Report, markdown};
-use crate::algo::compare::{Difference, Histogram};
+use crate::algo::compare::{ControlOutcome, Difference, Histogram};
 use crate::error::{Error, Result};
 use plotters::prelude::*;
 
@@ -55,9 +55,53 @@ fn nice(span: f64) -> f64 {
         .unwrap_or(raw)
 }
 
-/// The plan, the truth, the difference vectors ×`exaggeration` and the station ellipses.
-fn plan_svg(r: &Report, diffs: &[&Difference], title: &str) -> Result<String> {
-    let (x0, x1, y0, y1) = bounds(r, diffs);
+/// Check points drawn alike: one status, one symbol.
+struct Group<'a> {
+    label: &'static str,
+    points: Vec<&'a Difference>,
+    color: RGBColor,
+    marker: Marker,
+}
+
+#[derive(Clone, Copy)]
+enum Marker {
+    Dot,
+    Cross,
+    Triangle,
+}
+
+/// The control points by status: used, blunders, not in the plan.
+fn control_groups(c: &ControlOutcome) -> Vec<Group<'_>> {
+    vec![
+        Group {
+            label: "control point, used",
+            points: c.differences.iter().collect(),
+            color: BLUE,
+            marker: Marker::Dot,
+        },
+        Group {
+            label: "control point, excluded: blunder",
+            points: c.outliers.iter().collect(),
+            color: RGBColor(230, 120, 0),
+            marker: Marker::Cross,
+        },
+        Group {
+            label: "control point, not in plan: occluded",
+            points: c.not_in_plan.iter().collect(),
+            color: RGBColor(140, 0, 160),
+            marker: Marker::Triangle,
+        },
+    ]
+}
+
+/// The plan, the truth points by status with their difference vectors ×`exaggeration`,
+/// the unmatched control points and the station ellipses.
+fn plan_svg(r: &Report, groups: &[Group], title: &str) -> Result<String> {
+    let diffs: Vec<&Difference> = groups
+        .iter()
+        .flat_map(|g| g.points.iter().copied())
+        .collect();
+    let (x0, x1, y0, y1) = bounds(r, &diffs);
     let max_d = diffs.iter().map(|d| d.dx.hypot(d.dy)).fold(0.0, f64::max);
     // Vectors drawn at up to a twentieth of the plot's width.
     let exaggeration = if max_d > 0.0 {
@@ -111,15 +155,51 @@ fn plan_svg(r: &Report, diffs: &[&Difference], title: &str) -> Result<String> {
                 )))
                 .map_err(plot_error)?;
         }
-        chart
-            .draw_series(
-                diffs
-                    .iter()
-                    .map(|d| Circle::new((d.x, d.y), 3, BLUE.filled())),
-            )
-            .map_err(plot_error)?
-            .label("truth points")
-            .legend(|(x, y)| Circle::new((x + 8, y), 3, BLUE.filled()));
+        for g in groups.iter().filter(|g| !g.points.is_empty()) {
+            let style = g.color.filled();
+            let at = |d: &&Difference| (d.x, d.y);
+            let series = match g.marker {
+                Marker::Dot => {
+                    chart.draw_series(g.points.iter().map(|d| Circle::new(at(d), 3, style)))
+                }
+                Marker::Cross => chart.draw_series(
+                    g.points
+                        .iter()
+                        .map(|d| Cross::new(at(d), 5, g.color.stroke_width(2))),
+                ),
+                Marker::Triangle => chart.draw_series(
+                    g.points
+                        .iter()
+                        .map(|d| TriangleMarker::new(at(d), 5, style)),
+                ),
+            }
+            .map_err(plot_error)?;
+            let (color, marker) = (g.color, g.marker);
+            series
+                .label(g.label)
+                .legend(move |(x, y)| -> DynElement<'static, _, _> {
+                    match marker {
+                        Marker::Dot => Circle::new((x + 8, y), 3, color.filled()).into_dyn(),
+                        Marker::Cross => {
+                            Cross::new((x + 8, y), 5, color.stroke_width(2)).into_dyn()
+                        }
+                        Marker::Triangle => {
+                            TriangleMarker::new((x + 8, y), 5, color.filled()).into_dyn()
+                        }
+                    }
+                });
+        }
+        if !r.unmatched_marks.is_empty() {
+            chart
+                .draw_series(
+                    r.unmatched_marks
+                        .iter()
+                        .map(|p| Circle::new((p[0], p[1]), 4, BLACK.stroke_width(1))),
+                )
+                .map_err(plot_error)?
+                .label("control point, unmatched")
+                .legend(|(x, y)| Circle::new((x + 8, y), 4, BLACK.stroke_width(1)));
+        }
         chart
             .draw_series(diffs.iter().map(|d| {
                 PathElement::new(
@@ -280,13 +360,21 @@ fn tables(md: &str) -> String {
 pub fn render(r: &Report) -> Result<String> {
     let mut figures = String::new();
     if let Some(c) = &r.control {
-        let d: Vec<&Difference> = c.outcome.differences.iter().collect();
-        figures += &plan_svg(r, &d, "Plan and control points: difference vectors")?;
+        figures += &plan_svg(
+            r,
+            &control_groups(&c.outcome),
+            "Plan and control points: difference vectors",
+        )?;
         figures += &histogram_svg(&c.outcome.histogram, "Histogram of |d| at control points")?;
     }
     if let Some(p) = &r.perimeter {
-        let d: Vec<&Difference> = p.outcome.differences.iter().collect();
-        figures += &plan_svg(r, &d, "Plan and perimeter: vertex deviations")?;
+        let vertices = Group {
+            label: "perimeter vertex",
+            points: p.outcome.differences.iter().collect(),
+            color: BLUE,
+            marker: Marker::Dot,
+        };
+        figures += &plan_svg(r, &[vertices], "Plan and perimeter: vertex deviations")?;
         figures += &histogram_svg(
             &p.outcome.histogram,
             "Histogram of perimeter vertex deviations",

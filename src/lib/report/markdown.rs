@@ -55,6 +55,7 @@ pub(super) fn body(r: &Report) -> String {
         ("instruments", h.instruments.join("; ")),
         ("method", h.method.join(" → ")),
         ("coordinate reference system", h.crs.clone()),
+        ("heights", h.heights.clone()),
         ("survey file", r.survey.clone()),
     ];
     for (k, v) in rows {

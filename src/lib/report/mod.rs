@@ -71,6 +71,9 @@ pub struct Header {
     pub method: Vec<String>,
     /// The plan's coordinate reference system, or the local frame.
     pub crs: String,
+    /// What the heights are, if any.
+    #[serde(default)]
+    pub heights: String,
 }
 
 /// Tolerances and their verdict.
@@ -146,6 +149,9 @@ pub struct Report {
     /// Truth outlines in order (perimeters), for the plot.
     #[serde(skip)]
     pub outlines: Vec<Vec<[f64; 2]>>,
+    /// Control points no feature matched, in the truth frame, for the plot.
+    #[serde(skip)]
+    pub unmatched_marks: Vec<[f64; 2]>,
 }
 
 /// `control.*`: the stable keys first, then the full outcome.

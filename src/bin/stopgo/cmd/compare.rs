@@ -259,10 +259,16 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
         segments: Vec::new(),
         stations: Vec::new(),
         outlines: Vec::new(),
+        unmatched_marks: Vec::new(),
     };
     if let Some(points) = &control {
         let targets: Vec<Target> = points.iter().map(Target::from_control).collect();
         let o = compare::control(&targets, &plan, &params)?;
+        r.unmatched_marks = targets
+            .iter()
+            .filter(|t| o.unmatched.contains(&t.id))
+            .map(|t| [t.position.x, t.position.y])
+            .collect();
         if !o.unmatched.is_empty() {
             ctx.warn(&format!(
                 "compare: {} control points unmatched: {}",
@@ -503,9 +509,20 @@ fn header(summary: &Summary, args: &CompareArgs) -> Header {
             .iter()
             .map(|p| format!("{} {}", p.stage, p.version))
             .collect(),
-        crs: summary
-            .crs
-            .clone()
-            .unwrap_or_else(|| "local engineering frame (not georeferenced), metres".into()),
+        crs: match &summary.crs {
+            // The realisation is the GNSS corrections' (the RTK network's), which no NMEA
+            // sentence carries.
+            Some(crs) => format!(
+                "{}; realisation: that of the GNSS corrections used (not recorded in the data)",
+                stopgo::geo::describe(crs).unwrap_or_else(|| crs.clone())
+            ),
+            None => "local engineering frame (not georeferenced), metres".into(),
+        },
+        heights: match &summary.crs {
+            Some(_) => "ellipsoidal heights of the scanner from GNSS (no geoid model applied); \
+                        the plan is 2-D"
+                .into(),
+            None => "none: a 2-D plan".into(),
+        },
     }
 }
