@@ -369,6 +369,21 @@ fn stage_writes_poses_with_covariances_in_a_local_frame() {
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
     assert!(r["s0"].as_f64().unwrap() > 0.5 && r["s0"].as_f64().unwrap() < 1.5);
     assert_eq!(r["observations"].as_array().unwrap().len(), constraints);
+    // Each observation says whether its own share was floored; the summary counts them.
+    let observations = r["observations"].as_array().unwrap();
+    assert!(
+        observations
+            .iter()
+            .all(|o| o["own_share_floored"].is_boolean())
+    );
+    let floored = observations
+        .iter()
+        .filter(|o| o["own_share_floored"] == true)
+        .count();
+    assert_eq!(
+        Some(floored as u64),
+        r["scan_errors"]["own_share_floored"].as_u64()
+    );
     assert!(r["global_test"]["passed"].as_bool().unwrap());
 }
 

@@ -19,7 +19,8 @@ pub fn survey_report(
     let mut v = serde_json::to_value(&result.outcome)?;
     name_observations(&mut v, |k| {
         let c = &constraints[result.constraints[k]];
-        json!({"from": c.from, "to": c.to, "kind": c.method})
+        let floored = result.own_share_floored.get(k).copied().unwrap_or(false);
+        json!({"from": c.from, "to": c.to, "kind": c.method, "own_share_floored": floored})
     });
     let stations: Vec<Value> = result
         .poses

@@ -39,6 +39,8 @@ pub struct SurveyOutcome {
     pub datums: Vec<u32>,
     /// What the scans' shared error was modelled for.
     pub scan_errors: scans::Modelled,
+    /// Per observation: its own share was raised to [`scans::LEAST_OWN_SHARE`].
+    pub own_share_floored: Vec<bool>,
 }
 
 /// A survey as the engine's problem, before it is solved.
@@ -59,6 +61,8 @@ pub struct SurveyProblem {
     pub scans: Vec<Matrix3<f64>>,
     /// What the scans' shared error was modelled for.
     pub scan_errors: scans::Modelled,
+    /// Per observation: its own share was raised to [`scans::LEAST_OWN_SHARE`].
+    pub own_share_floored: Vec<bool>,
 }
 
 /// The stations and constraints as a problem. Initial values come from `initial` where a
@@ -95,7 +99,7 @@ pub fn survey_problem(
         .transpose()?;
     let by_station = scans::by_station(scan_covariances);
     let scan_of = |id: u32| by_station.get(&id).copied().unwrap_or_else(Matrix3::zeros);
-    let mut own_share_floored = 0;
+    let mut own_share_floored = Vec::with_capacity(constraints.len());
     let mut observations = Vec::with_capacity(constraints.len());
     let mut used = Vec::with_capacity(constraints.len());
     let mut links: Vec<Vec<(usize, usize, bool)>> = vec![Vec::new(); stations.len()];
@@ -125,7 +129,7 @@ pub fn survey_problem(
             &scan_of(c.to),
             c.correspondences > 0,
         );
-        own_share_floored += usize::from(floored);
+        own_share_floored.push(floored);
         observations.push(Observation::Relative {
             from,
             to,
@@ -177,8 +181,9 @@ pub fn survey_problem(
                 .iter()
                 .filter(|s| by_station.contains_key(&s.id))
                 .count(),
-            own_share_floored,
+            own_share_floored: own_share_floored.iter().filter(|&&f| f).count(),
         },
+        own_share_floored,
     })
 }
 
@@ -201,6 +206,7 @@ pub fn adjust_survey(
         datums,
         scans: scan,
         scan_errors,
+        own_share_floored,
     } = survey_problem(
         stations,
         constraints,
@@ -265,6 +271,7 @@ pub fn adjust_survey(
         control,
         datums: datums.iter().map(|&d| stations[d].id).collect(),
         scan_errors,
+        own_share_floored,
     })
 }
 
