@@ -352,6 +352,23 @@ fn ogrinfo_reads_every_vector_format_with_its_crs_geometry_and_count() {
     }
 }
 
+/// A survey in its local frame never passes for WGS 84: its GeoJSON and GeoPackage open
+/// in GDAL with the engineering CRS, and its Shapefile has no `.prj`.
+#[test]
+fn a_local_plan_opens_in_gdal_as_an_engineering_crs() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["walls.geojson", "walls.gpkg"] {
+        let out = export(dir.path(), None, "walls", name, &[]);
+        let Some(info) = ogrinfo(&out) else { return };
+        assert!(
+            info.contains("ENGCRS[\"stopgo local frame\"") && !info.contains("4326"),
+            "{name}: {info}"
+        );
+    }
+    export(dir.path(), None, "stations", "stations.shp", &[]);
+    assert!(!dir.path().join("stations.prj").exists());
+}
+
 #[test]
 fn geojson_in_wgs84_places_the_room_where_utm_33n_says() {
     let dir = tempfile::tempdir().unwrap();

@@ -11,6 +11,21 @@ pub struct Projection {
     inverse: Proj,
 }
 
+/// The engineering CRS of a survey not georeferenced: metres in the frame of its datum
+/// station's scan, axes of no geographic direction. GDAL and QGIS read it from a GeoJSON
+/// `crs` member and a GeoPackage, so a local plan never passes for WGS 84.
+pub const LOCAL_FRAME_WKT: &str = "LOCAL_CS[\"stopgo local frame\",\
+    LOCAL_DATUM[\"the datum station's scan\",0],UNIT[\"metre\",1],\
+    AXIS[\"x\",OTHER],AXIS[\"y\",OTHER]]";
+
+/// Whether a CRS definition is an engineering (local) one, not a projected CRS.
+pub fn is_engineering(definition: &str) -> bool {
+    let d = definition.trim_start();
+    ["LOCAL_CS[", "ENGCRS[", "ENGINEERINGCRS["]
+        .iter()
+        .any(|k| d.starts_with(k))
+}
+
 /// The geographic CRS fixes are given in.
 const WGS84: &str = "EPSG:4326";
 

@@ -247,6 +247,11 @@ pub fn feature_collection(
             );
         }
         Frame::Local => {
+            // Without a `crs` member GDAL and QGIS take the coordinates as WGS 84 degrees.
+            doc.insert(
+                "crs".into(),
+                json!({"type": "name", "properties": {"name": crate::geo::LOCAL_FRAME_WKT}}),
+            );
             doc.insert(
                 "note".into(),
                 json!("local frame: coordinates are metres in the survey's own frame, not WGS 84"),
@@ -503,14 +508,10 @@ fn write_gpkg(path: &Path, layer: &Layer) -> Result<()> {
     use gdal::vector::{Geometry as OgrGeometry, OGRwkbGeometryType};
     let shown = path.display().to_string();
     let fail = |e: gdal::errors::GdalError| Error::file(shown.clone(), format!("GDAL: {e}"));
-    let srs = layer
-        .crs
-        .as_deref()
-        .map(|c| {
-            gdal::spatial_ref::SpatialRef::from_definition(c)
-                .map_err(|e| Error::Invalid(format!("CRS {c}: GDAL cannot use it: {e}")))
-        })
-        .transpose()?;
+    // A local plan gets the engineering CRS, not GeoPackage's "undefined geographic".
+    let definition = layer.crs.as_deref().unwrap_or(crate::geo::LOCAL_FRAME_WKT);
+    let srs = gdal::spatial_ref::SpatialRef::from_definition(definition)
+        .map_err(|e| Error::Invalid(format!("CRS {definition}: GDAL cannot use it: {e}")))?;
     let ty = match layer.features.first().map(|f| &f.geometry) {
         Some(Geometry::LineString(_)) => OGRwkbGeometryType::wkbLineString,
         Some(Geometry::Point(_)) => OGRwkbGeometryType::wkbPoint,
@@ -526,7 +527,7 @@ fn write_gpkg(path: &Path, layer: &Layer) -> Result<()> {
         let lyr = ds
             .create_layer(LayerOptions {
                 name: layer.kind.name(),
-                srs: srs.as_ref(),
+                srs: Some(&srs),
                 ty,
                 options: None,
             })

@@ -59,6 +59,10 @@ fn crs_of(value: &serde_json::Value) -> Option<String> {
     let name = value
         .as_str()
         .or_else(|| value.pointer("/properties/name").and_then(|n| n.as_str()))?;
+    // A local engineering frame is no CRS to project with.
+    if crate::geo::is_engineering(name) {
+        return None;
+    }
     // urn:ogc:def:crs:EPSG::32633 → EPSG:32633
     Some(match name.rsplit_once("EPSG::") {
         Some((_, code)) => format!("EPSG:{code}"),
