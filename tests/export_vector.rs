@@ -403,7 +403,9 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
         \x20   msp = doc.modelspace()\n\
         \x20   print(len(a.errors), doc.dxfversion, ','.join(sorted(l.dxf.name for l in doc.layers)),\n\
         \x20         len(msp.query('LINE[layer==\"WALLS\"]')), len(msp.query('POINT[layer==\"STATIONS\"]')),\n\
-        \x20         len(msp.query('TEXT[layer==\"LABELS\"]')))\n";
+        \x20         len(msp.query('TEXT[layer==\"LABELS\"]')))\n\
+        \x20   lo, hi = doc.header['$EXTMIN'], doc.header['$EXTMAX']\n\
+        \x20   print(lo[0], lo[1], hi[0], hi[1])\n";
     if !python.exists()
         || Command::new(&python)
             .args(["-c", "import ezdxf"])
@@ -436,9 +438,17 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
         "{text}"
     );
     assert_eq!(
-        lines[1], "0 AC1015 0,Defpoints,LABELS,POINTS,STATIONS,WALLS 0 2 2",
+        lines[2], "0 AC1015 0,Defpoints,LABELS,POINTS,STATIONS,WALLS 0 2 2",
         "{text}"
     );
+    // The extents hold the drawing (in UTM, near the room), so a CAD opens on it.
+    for extents in [lines[1], lines[3]] {
+        let v: Vec<f64> = extents.split(' ').map(|x| x.parse().unwrap()).collect();
+        assert!(v[0] <= v[2] && v[1] <= v[3], "{extents}");
+        for (k, corner) in [(0, ROOM[0]), (1, ROOM[1]), (2, ROOM[0]), (3, ROOM[1])] {
+            assert!((v[k] - corner).abs() < 20.0, "{extents}");
+        }
+    }
 }
 
 /// Compares text with a golden file, numbers within a relative 1e-9 (floats printed by

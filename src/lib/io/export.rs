@@ -336,6 +336,22 @@ fn write_dxf(path: &Path, layer: &Layer) -> Result<()> {
     d.header.version = AcadVersion::R2000;
     d.header.default_drawing_units = Units::Meters;
     d.header.drawing_units = dxf::enums::DrawingUnits::Metric;
+    // A CAD opens the drawing zoomed to these: at (0, 0) a plan at E 558 km is off screen.
+    let corners = layer.features.iter().flat_map(|f| match &f.geometry {
+        Geometry::Point(p) => std::slice::from_ref(p),
+        Geometry::LineString(l) => l.as_slice(),
+    });
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in corners {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    if lo[0].is_finite() {
+        d.header.minimum_drawing_extents = Point::new(lo[0], lo[1], 0.0);
+        d.header.maximum_drawing_extents = Point::new(hi[0], hi[1], 0.0);
+    }
     for (name, color) in DXF_LAYERS {
         d.add_layer(tables::Layer {
             name: name.into(),
