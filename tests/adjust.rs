@@ -441,7 +441,12 @@ fn stage_names_a_constraint_to_a_missing_station() {
         .code(1)
         .stderr(predicate::str::contains(
             "names station 9, which is not on /stations",
-        ));
+        ))
+        // The stage names the survey the algorithm's complaint is about.
+        .stderr(predicate::str::contains(format!(
+            "{}: adjust: constraint",
+            input.display()
+        )));
     assert!(!out.exists());
 }
 

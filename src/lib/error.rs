@@ -68,6 +68,16 @@ impl Error {
         }
     }
 
+    /// The error as about the file `path`: one that names no file (parameters or inputs
+    /// that cannot work together, as an algorithm reports them) gets `path`; the others
+    /// already name theirs.
+    pub fn in_file(self, path: &str) -> Self {
+        match self {
+            Error::Invalid(message) => Error::file(path, message),
+            other => other,
+        }
+    }
+
     /// Whether this is a closed pipe on output, which a Unix tool treats as success.
     pub fn is_broken_pipe(&self) -> bool {
         matches!(self, Error::Io { source, .. } if source.kind() == std::io::ErrorKind::BrokenPipe)

@@ -192,7 +192,8 @@ pub fn run_stage<T>(
         report.input_truncated = true;
         report.warnings.push(format!("{}: {why}", survey.source));
     }
-    let (products, outcome) = stage(&survey)?;
+    // What the algorithms report without a file is about this survey.
+    let (products, outcome) = stage(&survey).map_err(|e| e.in_file(&survey.source))?;
     let bytes = assemble(&survey, &spec, &products)?;
     output.write_atomic(&bytes)?;
     report.dropped = products.dropped;

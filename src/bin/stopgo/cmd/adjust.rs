@@ -127,8 +127,7 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
             &initial,
             &scan_covariances,
             &params,
-        )
-        .map_err(|e| stopgo::Error::file(&survey.source, e.to_string()))?;
+        )?;
         let mut products = Products::new();
         products.extend(topics::POSES, &result.poses)?;
         let tf: Vec<FrameTransform> = result.poses.iter().map(FrameTransform::of).collect();

@@ -120,7 +120,6 @@ pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
         .writes_if(args.report.as_ref());
     let input = InputFile::from_arg(&args.input);
     let (report, o) = run_stage(&input, &output, side, spec, |survey| {
-        let in_file = |e: stopgo::Error| stopgo::Error::file(&survey.source, e.to_string());
         let mut params = params.clone();
         if params.instruments.antennas.is_empty() {
             if let Some(text) = survey.survey_metadata().get(INSTRUMENTS_KEY) {
@@ -162,7 +161,7 @@ pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
             fixes: &fixes,
             headings: &headings,
         };
-        let outcome = georef::georef(&input, &params).map_err(in_file)?;
+        let outcome = georef::georef(&input, &params)?;
         let mut products = Products::new();
         products.extend(topics::POSES, &outcome.poses)?;
         let tf: Vec<FrameTransform> = outcome
