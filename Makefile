@@ -7,7 +7,7 @@ BIN := target/release/stopgo
 DEBS := libproj-dev libgdal-dev pkg-config clang gdal-bin proj-bin python3-venv chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study fuzz
+.PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study adjust-stats fuzz
 
 ## Install the Debian packages stopgo links against (when missing), then build.
 setup: setup-deps build
@@ -79,6 +79,10 @@ fuzz: setup-deps
 ## Seed 000's Fig. 17 redone: the yard for arms of 3 … 0.5 m, ARM_STUDY_SEEDS seeds each.
 arm-study: setup-deps
 	$(CARGO) test --test tests georef::arm_study -- --ignored --nocapture --test-threads 1
+
+## The adjustment's statistics over 20 seeds of the sample interior (STOPGO_SEEDS=N for more).
+adjust-stats: setup-deps
+	$(CARGO) test --release --test tests unseen::adjust_statistics_over_seeds -- --ignored --nocapture --test-threads 1
 
 man: build
 	$(BIN) man target/man

@@ -24,6 +24,9 @@ struct Score {
     /// of the adjusted pose from the truth, both in the datum's frame: 3 when the
     /// covariances are honest.
     mahalanobis2: f64,
+    /// The adjustment's a-posteriori s0 and whether its global test passed.
+    s0: f64,
+    global_test_passed: bool,
 }
 
 /// Runs simulate → ingest → features → register (its defaults) → adjust in a temporary
@@ -45,7 +48,18 @@ fn survey(simulate: &[&str], ingest: &[&str]) -> Score {
     let (c, a) = (d.join("c.mcap"), d.join("a.mcap"));
     let report = d.join("register.json");
     crate::register::register_file(&f, &["--report", report.to_str().unwrap()], &c);
-    finishes(stopgo().arg("adjust").arg(&c).arg("-o").arg(&a));
+    let adjust_report = d.join("adjust.json");
+    finishes(
+        stopgo()
+            .arg("adjust")
+            .arg(&c)
+            .arg("-o")
+            .arg(&a)
+            .arg("--report")
+            .arg(&adjust_report),
+    );
+    let adjusted: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&adjust_report).unwrap()).unwrap();
     let poses: Vec<PoseRecord> = SurveyFile::from_bytes("a", &std::fs::read(&a).unwrap())
         .unwrap()
         .decode(topics::POSES)
@@ -98,6 +112,8 @@ fn survey(simulate: &[&str], ingest: &[&str]) -> Score {
             .map(|&k| poses[k].station)
             .collect(),
         mahalanobis2,
+        s0: adjusted["s0"].as_f64().unwrap_or(f64::NAN),
+        global_test_passed: adjusted["global_test"]["passed"] == true,
     }
 }
 
@@ -196,6 +212,64 @@ fn a_generated_floor_plan_holds_together_without_any_prior_270_scanner() {
     ));
 }
 
+/// The sample interior's own simulation arguments with another seed.
+fn interior_args(args: &str, seed: &str) -> Vec<String> {
+    let mut a: Vec<String> = args.split_whitespace().map(str::to_string).collect();
+    let k = a.iter().position(|x| x == "--seed").unwrap();
+    a[k + 1] = seed.to_string();
+    a
+}
+
+/// The adjustment's statistics over many seeds of the sample interior (`make
+/// adjust-stats`; `STOPGO_SEEDS` sets how many, 20 by default): per seed s0, the global
+/// test and the poses' mean Mahalanobis² against the truth, then the share of seeds that
+/// pass (nominal 95 % at α = 5 %) and the mean Mahalanobis² (nominal 3), as Markdown.
+#[test]
+#[ignore = "a study of a few minutes: make adjust-stats"]
+fn adjust_statistics_over_seeds() {
+    let args = std::fs::read_to_string(repo("sample-data/interior/simulate.args")).unwrap();
+    let seeds: u32 = std::env::var("STOPGO_SEEDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20);
+    println!(
+        "| seed | s0 | global test | Mahalanobis² | position RMS, mm |\n|---|---|---|---|---|"
+    );
+    let mut scores = Vec::new();
+    for seed in 1..=seeds {
+        let a = interior_args(&args, &seed.to_string());
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        let score = survey(&a, &["laser.clf.gz"]);
+        assert_eq!(
+            (score.stations, score.blocks),
+            (93, 1),
+            "seed {seed}: {score:?}"
+        );
+        println!(
+            "| {seed} | {:.3} | {} | {:.2} | {:.3} |",
+            score.s0,
+            if score.global_test_passed {
+                "passed"
+            } else {
+                "failed"
+            },
+            score.mahalanobis2,
+            score.rms_mm
+        );
+        scores.push(score);
+    }
+    let n = scores.len() as f64;
+    let passed = scores.iter().filter(|s| s.global_test_passed).count();
+    let (lo, hi) = scores.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), s| {
+        (lo.min(s.s0), hi.max(s.s0))
+    });
+    println!(
+        "\ninterior, {seeds} seeds: global test passed {passed} / {seeds}, s0 {lo:.2}–{hi:.2}, \
+         mean Mahalanobis² {:.2} (nominal 3)",
+        scores.iter().map(|s| s.mahalanobis2).sum::<f64>() / n
+    );
+}
+
 /// The sample interior with the seeds that once drifted by 240 mm and 91 mm (seeds 2
 /// and 6): the same path, odometry and scanner, other noise.
 #[test]
@@ -203,9 +277,8 @@ fn the_sample_interior_with_other_seeds_holds_to_3_mm() {
     let args = std::fs::read_to_string(repo("sample-data/interior/simulate.args")).unwrap();
     let mut mahalanobis2 = Vec::new();
     for seed in ["2", "6"] {
-        let mut a: Vec<&str> = args.split_whitespace().collect();
-        let k = a.iter().position(|&x| x == "--seed").unwrap();
-        a[k + 1] = seed;
+        let a = interior_args(&args, seed);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
         let score = survey(&a, &["laser.clf.gz"]);
         eprintln!("interior seed {seed}: {score:?}");
         assert_eq!(score.stations, 93);
