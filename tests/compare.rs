@@ -296,8 +296,16 @@ fn a_tolerance_exceeded_exits_3_and_writes_the_reports() {
 
 /// Runs Debian's Chromium headless (installed by `make setup-deps`) with `args`.
 fn chromium(args: &[&str]) -> std::process::Output {
+    // Its own profile, and no reliance on a large /dev/shm: a CI container has neither.
+    let profile = tempfile::tempdir().unwrap();
     std::process::Command::new("chromium")
-        .args(["--headless", "--no-sandbox", "--disable-gpu"])
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-dev-shm-usage",
+        ])
+        .arg(format!("--user-data-dir={}", profile.path().display()))
         .args(args)
         .output()
         .expect("chromium (Debian package `chromium`, installed by `make setup-deps`)")
