@@ -191,7 +191,7 @@ pub fn plicp() {
     };
     let guess = poses[0].inverse() * poses[1] * pose2(0.02, -0.01, 0.005);
     let p = Params {
-        range_sigma: 0.002,
+        range_sigma: Some(0.002),
         ..consecutive.clone()
     };
     let odometry = |poses: Vec<Option<Pose2>>| Priors {
@@ -222,7 +222,7 @@ pub fn plicp() {
     let intel_prior = odometry(guesses.clone());
     let intel = |pairs: Pairs| {
         let p = Params {
-            range_sigma: 0.01,
+            range_sigma: Some(0.01),
             pairs,
             ..consecutive.clone()
         };
@@ -347,7 +347,7 @@ fn survey_run(
     budget: Duration,
 ) {
     let p = register::Params {
-        range_sigma: 0.0025,
+        range_sigma: Some(0.0025),
         ..register::Params::default()
     };
     let (t, out) = best_of(1, || register::register(stations, priors, &p));

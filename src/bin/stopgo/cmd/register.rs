@@ -41,9 +41,10 @@ pub struct RegisterArgs {
     /// Weights: `variance` (inverse variance of each distance) or `length` (seed 001 eq. 7).
     #[arg(long, default_value = "variance", value_parser = ["variance", "length"])]
     pub weighting: String,
-    /// Range σ for scans that carry none, m.
-    #[arg(value_parser = POSITIVE, long, default_value_t = 0.01)]
-    pub range_sigma: f64,
+    /// Range σ for scans that carry none, m (a single sweep carries none). Without it,
+    /// each such scan's σ is estimated from the beams' scatter about its own segments.
+    #[arg(value_parser = POSITIVE, long)]
+    pub range_sigma: Option<f64>,
     /// Which pairs to register: `consecutive`, `skip-one` (and i → i + 2), `loops` (also
     /// every pair the network's poses say overlap, and the pairs that could join its
     /// blocks; without a prior, every pair of a survey of up to 40 stations), `all`.

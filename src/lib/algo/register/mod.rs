@@ -12,7 +12,7 @@ pub mod search;
 use crate::algo::features;
 use crate::model::pose::mat3_to_array as mat3;
 use crate::model::wrap_angle;
-use crate::model::{Constraint, LineSegment, Pose2, ScanCovariance, Station, xyt};
+use crate::model::{Constraint, LineSegment, Pose2, Scan, ScanCovariance, Station, xyt};
 use nalgebra::{Matrix3, Point2, Vector2, Vector3};
 use plicp::{
     LevelParams, Match, ScanPoint, SegmentIndex, Side, Weighting, match_level, orientation_spread,
@@ -71,8 +71,10 @@ pub struct Params {
     /// Pre-matching levels stop at a step below this share of their d_area: they only
     /// have to bring the pose well within the next level's reach.
     pub coarse_tolerance: f64,
-    /// Range σ of beams whose scan carries none, m.
-    pub range_sigma: f64,
+    /// Range σ of beams whose scan carries none, m. `None`: estimated from each such scan's
+    /// own segments (a single sweep carries no σ; a default that is not the scanner's would
+    /// put a wrong scale into every segment's covariance).
+    pub range_sigma: Option<f64>,
     /// A pose that puts more than this share of one scan's points where the other scan's
     /// beams passed (free space) is no hypothesis.
     pub max_free_share: f64,
@@ -129,7 +131,7 @@ impl Default for Params {
             tolerance: 1e-7,
             step_sigma: 0.01,
             coarse_tolerance: 0.01,
-            range_sigma: 0.01,
+            range_sigma: None,
             max_free_share: 0.015,
             max_sigma_m: 0.1,
             max_sigma_rad: 1f64.to_radians(),
@@ -299,13 +301,44 @@ impl Prepared {
     }
 }
 
+/// The range σ a scan without one is first segmented with, m.
+const PROVISIONAL_RANGE_SIGMA: f64 = 0.01;
+
+/// A scan's beams and features with the range σ its own segments show, for a scan that
+/// carries none: segmented with [`PROVISIONAL_RANGE_SIGMA`], scaled by the square root of
+/// the beams' variance factor about their segments, segmented again with that (the split
+/// thresholds follow σ), and scaled once more. A scan that carries σ is taken as it is.
+fn clustered_with_own_sigma(scan: &Scan, fp: &features::Params, p: &Params) -> features::Clustered {
+    let mut sigma = PROVISIONAL_RANGE_SIGMA;
+    let mut clustered = features::Clustered::new(scan, sigma, fp);
+    if !scan.range_sigma.is_empty() {
+        return clustered;
+    }
+    for _ in 0..2 {
+        let lines = clustered.features().lines;
+        let Some(factor) = plicp::variance_factor(&lines, clustered.beams(), p.min_segment_length)
+        else {
+            break;
+        };
+        if !(factor.is_finite() && factor > 0.0) {
+            break;
+        }
+        sigma *= factor.sqrt();
+        clustered = features::Clustered::new(scan, sigma, fp);
+    }
+    clustered
+}
+
 fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
     let scan = station.scan.as_ref()?;
     let fp = features::Params {
         d_line: p.d_line,
         ..p.features.clone()
     };
-    let clustered = features::Clustered::new(scan, p.range_sigma, &fp);
+    let clustered = match p.range_sigma {
+        Some(sigma) => features::Clustered::new(scan, sigma, &fp),
+        None => clustered_with_own_sigma(scan, &fp, p),
+    };
     // The extractor's beams carry the σ rule and the beam directions.
     let points: Vec<ScanPoint> = clustered
         .beams()
@@ -319,7 +352,7 @@ fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
     let mut sigmas: Vec<f64> = clustered.beams().iter().map(|b| b.sigma).collect();
     let middle = sigmas.len() / 2;
     let sigma = if sigmas.is_empty() {
-        p.range_sigma
+        p.range_sigma.unwrap_or(PROVISIONAL_RANGE_SIGMA)
     } else {
         *sigmas.select_nth_unstable_by(middle, f64::total_cmp).1
     };
@@ -1308,4 +1341,67 @@ fn outcome(
         })
         .collect();
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    /// One sweep from the middle of a 6 × 4 m room with range noise `sigma`, without σ.
+    fn room_sweep(sigma: f64) -> Scan {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let noise = Normal::new(0.0, sigma).unwrap();
+        let n = 1440;
+        let step = std::f64::consts::TAU / f64::from(n);
+        let ranges = (0..n)
+            .map(|i| {
+                let (s, c) = (f64::from(i) * step).sin_cos();
+                // Walls at x = ±3 and y = ±2 around the scanner.
+                let to_x = if c.abs() > 1e-12 {
+                    3.0 / c.abs()
+                } else {
+                    f64::INFINITY
+                };
+                let to_y = if s.abs() > 1e-12 {
+                    2.0 / s.abs()
+                } else {
+                    f64::INFINITY
+                };
+                (to_x.min(to_y) + noise.sample(&mut rng)) as f32
+            })
+            .collect();
+        Scan {
+            stamp_ns: 0,
+            frame_id: "laser".into(),
+            start_angle: 0.0,
+            angle_step: step,
+            ranges,
+            intensities: Vec::new(),
+            range_min: 0.05,
+            range_max: 30.0,
+            range_sigma: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_scan_without_sigma_gets_the_sigma_its_segments_show() {
+        let p = Params::default();
+        let fp = features::Params {
+            d_line: p.d_line,
+            ..p.features.clone()
+        };
+        for truth in [0.002, 0.02] {
+            let c = clustered_with_own_sigma(&room_sweep(truth), &fp, &p);
+            let mut sigmas: Vec<f64> = c.beams().iter().map(|b| b.sigma).collect();
+            sigmas.sort_by(f64::total_cmp);
+            let median = sigmas[sigmas.len() / 2];
+            // 1440 beams on four walls: the estimate is good to a few per cent.
+            assert!(
+                (median / truth - 1.0).abs() < 0.1,
+                "σ {truth} estimated as {median}"
+            );
+        }
+    }
 }

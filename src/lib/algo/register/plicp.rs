@@ -652,7 +652,6 @@ pub fn own_covariance(
 ) -> (Matrix3<f64>, u32) {
     let mut information = Matrix3::zeros();
     let mut used = 0;
-    let (mut squares, mut expected, mut points) = (0.0, 0.0, 0usize);
     for l in lines.iter().filter(|l| l.length() >= min_length) {
         let Some(c_inv) = Matrix2::from_row_slice(&l.covariance).try_inverse() else {
             continue;
@@ -661,22 +660,8 @@ pub fn own_covariance(
         let g = nalgebra::Matrix2x3::new(0.0, 0.0, -1.0, -c, -s, 0.0);
         information += g.transpose() * c_inv * g;
         used += 1;
-        let fitted = segment_beams(beams, l.first_beam, l.last_beam);
-        for b in &fitted {
-            let d = b.x * c + b.y * s - l.r;
-            let along = b.ux * c + b.uy * s;
-            squares += d * d;
-            expected += b.sigma * b.sigma * along * along;
-        }
-        points += fitted.len();
     }
-    // Each segment's two parameters took two of its points' degrees of freedom.
-    let dof = points.saturating_sub(2 * used as usize);
-    let variance_factor = if dof > 0 && expected > 0.0 {
-        squares / expected * points as f64 / dof as f64
-    } else {
-        1.0
-    };
+    let variance_factor = variance_factor(lines, beams, min_length).unwrap_or(1.0);
     // Judge observability with the rotation scaled by a typical range, as the matches do.
     let scale = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / 5.0));
     let e = SymmetricEigen::new(scale * information * scale);
@@ -691,6 +676,35 @@ pub fn own_covariance(
     }
     let covariance = scale * covariance * scale * variance_factor;
     (0.5 * (covariance + covariance.transpose()), used)
+}
+
+/// A scan's variance factor: its beams' squared distances from the segments (of at least
+/// `min_length`) they were fitted to, against what the beams' σ lets expect, per degree of
+/// freedom. `None` when the beams do not tell (no segment, or no beam beyond the two
+/// each segment's parameters take).
+pub fn variance_factor(lines: &[LineSegment], beams: &[Beam], min_length: f64) -> Option<f64> {
+    let (mut squares, mut expected, mut points, mut used) = (0.0, 0.0, 0usize, 0usize);
+    for l in lines.iter().filter(|l| l.length() >= min_length) {
+        if Matrix2::from_row_slice(&l.covariance)
+            .try_inverse()
+            .is_none()
+        {
+            continue;
+        }
+        let (s, c) = l.alpha.sin_cos();
+        let fitted = segment_beams(beams, l.first_beam, l.last_beam);
+        for b in &fitted {
+            let d = b.x * c + b.y * s - l.r;
+            let along = b.ux * c + b.uy * s;
+            squares += d * d;
+            expected += b.sigma * b.sigma * along * along;
+        }
+        points += fitted.len();
+        used += 1;
+    }
+    // Each segment's two parameters took two of its points' degrees of freedom.
+    let dof = points.saturating_sub(2 * used);
+    (dof > 0 && expected > 0.0).then(|| squares / expected * points as f64 / dof as f64)
 }
 
 /// The beams a segment was fitted to, by beam index (`beams` in scan order; on a
