@@ -223,19 +223,25 @@ fn a_point_behind_what_the_station_saw_is_not_in_the_plan_one_in_front_is_a_blun
     assert_eq!(ids(&o.outliers), ["in front"]);
 }
 
+/// A control file in `dir` with one corner: where station 0 of the tiny survey places its
+/// corner (1.8, 1.0), by pose (0, 0.25, 0.5), shifted by `dx` in x.
+fn tiny_corner_control(dir: &std::path::Path, dx: f64) -> std::path::PathBuf {
+    let p = pose2(0.0, 0.25, 0.5) * Point2::new(1.8, 1.0);
+    let control = dir.join("c.csv");
+    std::fs::write(
+        &control,
+        format!("id,x,y,code\nK1,{},{},corner\n", p.x + dx, p.y),
+    )
+    .unwrap();
+    control
+}
+
 #[test]
 fn a_tolerance_exceeded_exits_3_and_writes_the_reports() {
     let dir = tempfile::tempdir().unwrap();
     let survey = dir.path().join("s.mcap");
     std::fs::write(&survey, tiny_survey()).unwrap();
-    // Station 0 of the tiny survey places its corner (1.8, 1.0) by pose (0, 0.25, 0.5).
-    let p = pose2(0.0, 0.25, 0.5) * Point2::new(1.8, 1.0);
-    let control = dir.path().join("c.csv");
-    std::fs::write(
-        &control,
-        format!("id,x,y,code\nK1,{},{},corner\n", p.x + 0.004, p.y),
-    )
-    .unwrap();
+    let control = tiny_corner_control(dir.path(), 0.004);
     let run = |max: &str| {
         let (html, json) = (dir.path().join("r.html"), dir.path().join("r.json"));
         let out = stopgo()
@@ -321,15 +327,9 @@ fn the_html_report_prints_on_a4_in_a_headless_browser() {
         .path()
         .join(format!("{}.mcap", "survey_of_hall_b".repeat(12)));
     std::fs::write(&survey, tiny_survey()).unwrap();
-    let p = pose2(0.0, 0.25, 0.5) * Point2::new(1.8, 1.0);
-    let control = dir.path().join("c.csv");
-    std::fs::write(
-        &control,
-        format!("id,x,y,code\nK1,{},{},corner\n", p.x, p.y),
-    )
-    .unwrap();
+    let control = tiny_corner_control(dir.path(), 0.0);
     let html = dir.path().join("r.html");
-    let out = stopgo()
+    stopgo()
         .arg("compare")
         .arg(&survey)
         .arg("--control")
@@ -339,13 +339,8 @@ fn the_html_report_prints_on_a4_in_a_headless_browser() {
             "--project",
             &"A long project name that must wrap ".repeat(8),
         ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .assert()
+        .success();
     let report = std::fs::read_to_string(&html).unwrap();
     // The figures come before the appendix, which lists the stations.
     let (figure, appendix) = (report.find("<svg"), report.find("<h2>Appendix: stations"));

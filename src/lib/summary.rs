@@ -131,6 +131,17 @@ impl Summary {
         })
     }
 
+    /// Beams per scan: `1081`, or `682–726` when scans differ.
+    pub fn beams_text(&self) -> Option<String> {
+        self.beams_per_scan.map(|[a, b]| {
+            if a == b {
+                a.to_string()
+            } else {
+                format!("{a}–{b}")
+            }
+        })
+    }
+
     /// The summary as text, one screen, like `gdalinfo`.
     pub fn to_text(&self) -> String {
         let mut s = String::new();
@@ -161,12 +172,10 @@ impl Summary {
         }
         s.push('\n');
         let _ = write!(s, "Scans:     {}", self.scans);
-        if let Some([a, b]) = self.beams_per_scan {
-            if a == b {
-                let _ = write!(s, ", {a} beams each");
-            } else {
-                let _ = write!(s, ", {a}–{b} beams");
-            }
+        if let Some(beams) = self.beams_text() {
+            let same = matches!(self.beams_per_scan, Some([a, b]) if a == b);
+            let each = if same { " each" } else { "" };
+            let _ = write!(s, ", {beams} beams{each}");
         }
         s.push('\n');
         if let Some(o) = &self.odometry {
@@ -184,8 +193,7 @@ impl Summary {
         if !self.gnss.is_empty() {
             let _ = writeln!(s, "GNSS:");
             for (antenna, q) in &self.gnss {
-                let parts: Vec<String> = q.iter().map(|(k, n)| format!("{n} {k}")).collect();
-                let _ = writeln!(s, "  {antenna:<12} {}", parts.join(", "));
+                let _ = writeln!(s, "  {antenna:<12} {}", qualities_text(q));
             }
         }
         let _ = writeln!(s, "Channels:");
@@ -223,4 +231,13 @@ impl Summary {
         }
         s
     }
+}
+
+/// An antenna's fixes by quality: `922 rtk-fixed, 3 rtk-float`.
+pub fn qualities_text(qualities: &BTreeMap<String, u64>) -> String {
+    qualities
+        .iter()
+        .map(|(k, n)| format!("{n} {k}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }

@@ -70,6 +70,19 @@ enum Marker {
     Triangle,
 }
 
+/// A status's symbol at `at`, in data or in legend coordinates.
+fn symbol<DB: DrawingBackend, C: Clone + 'static>(
+    marker: Marker,
+    at: C,
+    color: RGBColor,
+) -> DynElement<'static, DB, C> {
+    match marker {
+        Marker::Dot => Circle::new(at, 3, color.filled()).into_dyn(),
+        Marker::Cross => Cross::new(at, 5, color.stroke_width(2)).into_dyn(),
+        Marker::Triangle => TriangleMarker::new(at, 5, color.filled()).into_dyn(),
+    }
+}
+
 /// The control points by status: used, blunders, not in the plan.
 fn control_groups(c: &ControlOutcome) -> Vec<Group<'_>> {
     vec![
@@ -156,38 +169,12 @@ fn plan_svg(r: &Report, groups: &[Group], title: &str) -> Result<String> {
                 .map_err(plot_error)?;
         }
         for g in groups.iter().filter(|g| !g.points.is_empty()) {
-            let style = g.color.filled();
-            let at = |d: &&Difference| (d.x, d.y);
-            let series = match g.marker {
-                Marker::Dot => {
-                    chart.draw_series(g.points.iter().map(|d| Circle::new(at(d), 3, style)))
-                }
-                Marker::Cross => chart.draw_series(
-                    g.points
-                        .iter()
-                        .map(|d| Cross::new(at(d), 5, g.color.stroke_width(2))),
-                ),
-                Marker::Triangle => chart.draw_series(
-                    g.points
-                        .iter()
-                        .map(|d| TriangleMarker::new(at(d), 5, style)),
-                ),
-            }
-            .map_err(plot_error)?;
             let (color, marker) = (g.color, g.marker);
-            series
+            chart
+                .draw_series(g.points.iter().map(|d| symbol(marker, (d.x, d.y), color)))
+                .map_err(plot_error)?
                 .label(g.label)
-                .legend(move |(x, y)| -> DynElement<'static, _, _> {
-                    match marker {
-                        Marker::Dot => Circle::new((x + 8, y), 3, color.filled()).into_dyn(),
-                        Marker::Cross => {
-                            Cross::new((x + 8, y), 5, color.stroke_width(2)).into_dyn()
-                        }
-                        Marker::Triangle => {
-                            TriangleMarker::new((x + 8, y), 5, color.filled()).into_dyn()
-                        }
-                    }
-                });
+                .legend(move |(x, y)| symbol(marker, (x + 8, y), color));
         }
         if !r.unmatched_marks.is_empty() {
             chart

@@ -15,7 +15,7 @@ pub mod plan;
 pub mod simulation;
 
 use crate::algo::compare::relations::RelationsOutcome;
-use crate::algo::compare::{ControlOutcome, PerimeterOutcome, PosesOutcome};
+use crate::algo::compare::{ControlOutcome, PerimeterOutcome, PosesOutcome, rms};
 use crate::io::mcap::Provenance;
 use serde::{Deserialize, Serialize};
 
@@ -259,7 +259,11 @@ impl Report {
                     o.unmatched.len()
                 ));
             }
-            figures.push(("control points", max_abs(&tested), rms(&tested)));
+            figures.push((
+                "control points",
+                max_abs(&tested),
+                rms(tested.iter().copied()).unwrap_or(0.0),
+            ));
         }
         if let Some(p) = &self.perimeter {
             let o = &p.outcome;
@@ -278,8 +282,8 @@ impl Report {
                     m * 1e3
                 ));
             }
-            let d: Vec<f64> = o.differences.iter().map(|d| d.d).collect();
-            figures.push(("perimeter", o.max_m, rms(&d)));
+            let r = rms(o.differences.iter().map(|d| d.d)).unwrap_or(0.0);
+            figures.push(("perimeter", o.max_m, r));
         }
         if let Some(p) = &self.poses {
             figures.push(("truth poses", p.outcome.ate_max_m, p.outcome.ate_rmse_m));
@@ -326,8 +330,4 @@ pub fn mm(v: Option<f64>) -> String {
 
 fn max_abs(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |m, x| m.max(x.abs()))
-}
-
-fn rms(v: &[f64]) -> f64 {
-    (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
 }

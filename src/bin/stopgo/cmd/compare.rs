@@ -480,20 +480,17 @@ fn header(summary: &Summary, args: &CompareArgs) -> Header {
         .start_s
         .and_then(|start| Some([iso(start)?, iso(start + summary.time_span_s)?]));
     let mut instruments = Vec::new();
-    if let Some([lo, hi]) = summary.beams_per_scan {
-        let beams = if lo == hi {
-            lo.to_string()
-        } else {
-            format!("{lo}–{hi}")
-        };
+    if let Some(beams) = summary.beams_text() {
         instruments.push(format!(
             "2D laser scanner: {} scans of {beams} beams at {} stations",
             summary.scans, summary.stations
         ));
     }
     for (antenna, qualities) in &summary.gnss {
-        let q: Vec<String> = qualities.iter().map(|(k, n)| format!("{n} {k}")).collect();
-        instruments.push(format!("GNSS antenna `{antenna}`: {}", q.join(", ")));
+        instruments.push(format!(
+            "GNSS antenna `{antenna}`: {}",
+            stopgo::summary::qualities_text(qualities)
+        ));
     }
     if let Some(o) = &summary.odometry {
         instruments.push(format!("odometry: {o}"));

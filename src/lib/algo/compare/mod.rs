@@ -723,7 +723,8 @@ fn histogram(values: impl Iterator<Item = f64>, width: f64) -> Histogram {
     }
 }
 
-fn rms(v: impl Iterator<Item = f64>) -> Option<f64> {
+/// Root mean square; `None` of nothing.
+pub fn rms(v: impl Iterator<Item = f64>) -> Option<f64> {
     let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
     (n > 0).then(|| (s / n as f64).sqrt())
 }

@@ -1346,43 +1346,38 @@ fn outcome(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::algo::simulate::laser::LaserModel;
+    use crate::model::world::{Wall, World};
     use rand::SeedableRng;
-    use rand_distr::{Distribution, Normal};
 
-    /// One sweep from the middle of a 6 × 4 m room with range noise `sigma`, without σ.
+    /// One sweep of the UTM-30LX from inside a 6 × 4 m room with range noise `sigma`, as
+    /// the simulator makes it, without σ (a single sweep carries none).
     fn room_sweep(sigma: f64) -> Scan {
+        let corner = |x, y| Point2::new(x, y);
+        let c = [
+            corner(-3.0, -2.0),
+            corner(3.0, -2.0),
+            corner(3.0, 2.0),
+            corner(-3.0, 2.0),
+        ];
+        let world = World {
+            walls: (0..4)
+                .map(|k| Wall {
+                    a: c[k],
+                    b: c[(k + 1) % 4],
+                })
+                .collect(),
+            obstacles: Vec::new(),
+            crs: None,
+            perimeter: Vec::new(),
+        };
+        let laser = LaserModel {
+            sigma,
+            ..LaserModel::preset("utm-30lx").unwrap()
+        };
+        let exact = world.cast(&Pose2::identity(), &laser.layout());
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let noise = Normal::new(0.0, sigma).unwrap();
-        let n = 1440;
-        let step = std::f64::consts::TAU / f64::from(n);
-        let ranges = (0..n)
-            .map(|i| {
-                let (s, c) = (f64::from(i) * step).sin_cos();
-                // Walls at x = ±3 and y = ±2 around the scanner.
-                let to_x = if c.abs() > 1e-12 {
-                    3.0 / c.abs()
-                } else {
-                    f64::INFINITY
-                };
-                let to_y = if s.abs() > 1e-12 {
-                    2.0 / s.abs()
-                } else {
-                    f64::INFINITY
-                };
-                (to_x.min(to_y) + noise.sample(&mut rng)) as f32
-            })
-            .collect();
-        Scan {
-            stamp_ns: 0,
-            frame_id: "laser".into(),
-            start_angle: 0.0,
-            angle_step: step,
-            ranges,
-            intensities: Vec::new(),
-            range_min: 0.05,
-            range_max: 30.0,
-            range_sigma: Vec::new(),
-        }
+        laser.scan(&laser.sweep(&exact, &mut rng), 0)
     }
 
     #[test]
