@@ -6,7 +6,7 @@ use crate::util::{finishes, repo, stopgo};
 use nalgebra::Point2;
 use stopgo::algo::register::features_match::rigid_fit;
 use stopgo::io::mcap::{SurveyFile, topics};
-use stopgo::model::{Pose2, PoseRecord, wrap_angle};
+use stopgo::model::{Constraint, Pose2, PoseRecord, ScanCovariance, wrap_angle};
 
 /// What a survey's adjusted poses make of the truth.
 #[derive(Debug)]
@@ -27,6 +27,22 @@ struct Score {
     /// The adjustment's a-posteriori s0 and whether its global test passed.
     s0: f64,
     global_test_passed: bool,
+    /// The scan constraints' headings against the truth, and their triangles' misclosures.
+    headings: HeadingErrors,
+}
+
+/// How the scan constraints' heading errors (against the truth) compare with what their
+/// covariances say: Σ of squared errors over Σ of variances (1 when honest), and for
+/// every triangle of constraints its squared heading misclosure summed, over Σ of the
+/// legs' variances (what independent constraints would give) and over Σ of their own
+/// parts, the variance less both scans' (what the adjustment expects; at least 10 %).
+#[derive(Debug, Default, Clone, Copy)]
+struct HeadingErrors {
+    squares: f64,
+    variances: f64,
+    misclosures: f64,
+    legs: f64,
+    own_legs: f64,
 }
 
 /// Runs simulate → ingest → features → register (its defaults) → adjust in a temporary
@@ -114,7 +130,54 @@ fn survey(simulate: &[&str], ingest: &[&str]) -> Score {
         mahalanobis2,
         s0: adjusted["s0"].as_f64().unwrap_or(f64::NAN),
         global_test_passed: adjusted["global_test"]["passed"] == true,
+        headings: heading_errors(
+            &SurveyFile::from_bytes("c", &std::fs::read(&c).unwrap()).unwrap(),
+            &truth,
+        ),
     }
+}
+
+/// The scan constraints' heading errors against the truth and their triangles'
+/// misclosures ([`HeadingErrors`]); the first constraint of a pair stands for it.
+fn heading_errors(constraints: &SurveyFile, truth: &[[f64; 3]]) -> HeadingErrors {
+    let list: Vec<Constraint> = constraints.decode(topics::CONSTRAINTS).unwrap();
+    let scans: Vec<ScanCovariance> = constraints.decode(topics::SCAN_COVARIANCE).unwrap();
+    let scan_variance: std::collections::HashMap<u32, f64> = scans
+        .iter()
+        .map(|s| (s.station, s.covariance_matrix()[(2, 2)]))
+        .collect();
+    let mut out = HeadingErrors::default();
+    // Per unordered pair: the heading error from the lower station to the higher, its
+    // variance and its own part.
+    let mut edges = std::collections::BTreeMap::new();
+    for c in list.iter().filter(|c| c.method.contains("plicp")) {
+        let Some(covariance) = c.information_matrix().try_inverse() else {
+            continue;
+        };
+        let (f, t) = (c.from as usize, c.to as usize);
+        let error = wrap_angle(c.theta - (truth[t][2] - truth[f][2]));
+        let variance = covariance[(2, 2)];
+        out.squares += error * error;
+        out.variances += variance;
+        let shared =
+            scan_variance.get(&c.from).unwrap_or(&0.0) + scan_variance.get(&c.to).unwrap_or(&0.0);
+        let own = (variance - shared).max(0.1 * variance);
+        let key = (c.from.min(c.to), c.from.max(c.to));
+        let sign = if c.from < c.to { 1.0 } else { -1.0 };
+        edges.entry(key).or_insert((sign * error, variance, own));
+    }
+    for (&(a, b), ab) in &edges {
+        for (&(_, c), bc) in edges.range((b, 0)..(b + 1, 0)) {
+            let Some(ac) = edges.get(&(a, c)) else {
+                continue;
+            };
+            let misclosure = ab.0 + bc.0 - ac.0;
+            out.misclosures += misclosure * misclosure;
+            out.legs += ab.1 + bc.1 + ac.1;
+            out.own_legs += ab.2 + bc.2 + ac.2;
+        }
+    }
+    out
 }
 
 /// The mean squared Mahalanobis distance of the poses `use_` from the truth carried into
@@ -267,6 +330,23 @@ fn adjust_statistics_over_seeds() {
         "\ninterior, {seeds} seeds: global test passed {passed} / {seeds}, s0 {lo:.2}–{hi:.2}, \
          mean Mahalanobis² {:.2} (nominal 3)",
         scores.iter().map(|s| s.mahalanobis2).sum::<f64>() / n
+    );
+    let h = scores
+        .iter()
+        .fold(HeadingErrors::default(), |t, s| HeadingErrors {
+            squares: t.squares + s.headings.squares,
+            variances: t.variances + s.headings.variances,
+            misclosures: t.misclosures + s.headings.misclosures,
+            legs: t.legs + s.headings.legs,
+            own_legs: t.own_legs + s.headings.own_legs,
+        });
+    println!(
+        "scan constraints' heading errors against the truth: {:.2} of their variances; \
+         triangles' heading misclosures: {:.2} of the legs' variances, {:.2} of their own parts \
+         (1 when the model holds)",
+        h.squares / h.variances,
+        h.misclosures / h.legs,
+        h.misclosures / h.own_legs
     );
 }
 

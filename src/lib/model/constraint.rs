@@ -43,14 +43,15 @@ impl Constraint {
     }
 }
 
-/// What one station's scan alone says of the station's pose: the covariance of
-/// (x, y, θ), in the station's own frame (ε in T ∘ exp(ε)), of the scan's best fit to a
-/// perfect map of what it saw (`stopgo.ScanCovariance` on `/scan_covariance`).
+/// The error of one station's scan that its constraints share: the covariance of
+/// (x, y, θ), in the station's own frame (ε in T ∘ exp(ε)), of the scan's fit to a
+/// perfect map of the beams its constraints use (`stopgo.ScanCovariance` on
+/// `/scan_covariance`; how it is fitted: `register::plicp::shared_covariance`).
 ///
-/// The noise of a scan enters every constraint the station is in, the same way in each:
-/// as an error of the station's pose. Part of each constraint's covariance is therefore
-/// shared with the station's other constraints, and no loop can show it; the adjustment
-/// takes it out of the constraints and adds it to the pose.
+/// The noise of a scan enters every constraint the station is in as an error of the
+/// station's pose, through the beams each constraint uses. Part of each constraint's
+/// covariance is therefore shared with the station's other constraints, and no loop can
+/// show it; the adjustment takes it out of the constraints and adds it to the pose.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ScanCovariance {

@@ -1259,23 +1259,6 @@ fn outcome(
         blocks: grown.blocks,
         noise,
         pairs_tried: hyps.tried.len(),
-        scan_covariances: prepared
-            .iter()
-            .flatten()
-            .map(|s| {
-                let (covariance, lines) = plicp::own_covariance(
-                    &s.features.lines,
-                    s.clustered.beams(),
-                    p.min_segment_length,
-                );
-                ScanCovariance {
-                    stamp_ns: s.stamp_ns,
-                    station: s.id,
-                    covariance: mat3(&covariance),
-                    lines,
-                }
-            })
-            .collect(),
         ..Outcome::default()
     };
     let matched: std::collections::BTreeSet<(usize, usize)> = hyps
@@ -1287,6 +1270,7 @@ fn outcome(
         .map(|((h, _), _)| (h.from, h.to))
         .collect();
     let mut per_station = vec![0usize; stations.len()];
+    let mut matched_poses = Vec::new();
     for ((h, verdict), (m, how)) in hyps.list.iter().zip(&grown.verdicts).zip(&hyps.matches) {
         let consecutive = h.to == h.from + 1;
         match verdict {
@@ -1300,6 +1284,9 @@ fn outcome(
                 };
                 per_station[h.from] += 1;
                 per_station[h.to] += 1;
+                if !is_prior {
+                    matched_poses.push((h.from, h.to, m.pose));
+                }
                 out.constraints.push(constraint(a, b, m, how));
             }
             network::Verdict::Rejected(reason) | network::Verdict::Unused(reason) => {
@@ -1328,6 +1315,7 @@ fn outcome(
             });
         }
     }
+    out.scan_covariances = scan_covariances(prepared, &matched_poses, p);
     out.stations = grown
         .placements
         .iter()
@@ -1341,6 +1329,63 @@ fn outcome(
         })
         .collect();
     out
+}
+
+/// Each station's scan covariance from the overlaps of its matched constraints (`from`,
+/// `to`, pose of `to` in `from`): a station's beams that the match at that pose uses, at
+/// the first level's d_area, where the scans' segments meet.
+fn scan_covariances(
+    prepared: &[Option<Prepared>],
+    matched: &[(usize, usize, Pose2)],
+    p: &Params,
+) -> Vec<ScanCovariance> {
+    let level = level(p, p.d_area);
+    let used: Vec<[(usize, Vec<bool>); 2]> = matched
+        .par_iter()
+        .filter_map(|&(i, j, pose)| {
+            let (a, b) = (prepared[i].as_ref()?, prepared[j].as_ref()?);
+            let sides = [
+                Side {
+                    reference: a.index(0, p),
+                    points: &b.points,
+                    stride: 1,
+                    reverse: false,
+                },
+                Side {
+                    reference: b.index(0, p),
+                    points: &a.points,
+                    stride: 1,
+                    reverse: true,
+                },
+            ];
+            let [of_to, of_from] =
+                <[Vec<bool>; 2]>::try_from(plicp::correspondences(&sides, &pose, &level)).ok()?;
+            Some([(j, of_to), (i, of_from)])
+        })
+        .collect();
+    let mut overlaps: Vec<Vec<Vec<bool>>> = vec![Vec::new(); prepared.len()];
+    for (station, mask) in used.into_iter().flatten() {
+        overlaps[station].push(mask);
+    }
+    prepared
+        .iter()
+        .zip(&overlaps)
+        .filter_map(|(s, overlaps)| {
+            let s = s.as_ref()?;
+            let (covariance, lines) = plicp::shared_covariance(
+                &s.features.lines,
+                s.clustered.beams(),
+                p.min_segment_length,
+                overlaps,
+            );
+            Some(ScanCovariance {
+                stamp_ns: s.stamp_ns,
+                station: s.id,
+                covariance: mat3(&covariance),
+                lines,
+            })
+        })
+        .collect()
 }
 
 #[cfg(test)]

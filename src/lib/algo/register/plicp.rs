@@ -260,8 +260,9 @@ struct Prepared<'a> {
 }
 
 impl Prepared<'_> {
-    fn matched(&self) -> impl Iterator<Item = &ScanPoint> {
-        self.points.iter().step_by(self.stride)
+    /// The points matched, with their index in `points`.
+    fn matched(&self) -> impl Iterator<Item = (usize, &ScanPoint)> {
+        self.points.iter().enumerate().step_by(self.stride)
     }
 }
 
@@ -271,8 +272,9 @@ struct Term {
     a: Vector3<f64>,
     d: f64,
     w: f64,
-    /// Which side and segment, and ∂d/∂(α, r) of that segment.
+    /// Which side, point and segment, and ∂d/∂(α, r) of that segment.
     side: usize,
+    point: usize,
     line: usize,
     dd_dline: nalgebra::RowVector2<f64>,
 }
@@ -285,7 +287,7 @@ fn for_each_term(sides: &[Prepared], pose: &Pose2, p: &LevelParams, mut f: impl 
     let rot_t = |v: &Vector2<f64>| Vector2::new(c * v.x + s * v.y, -s * v.x + c * v.y);
     let t = Vector2::new(tx, ty);
     for (side_index, side) in sides.iter().enumerate() {
-        for sp in side.matched() {
+        for (point, sp) in side.matched() {
             // The point in the segments' frame, and its beam direction there.
             let (q, beam) = if side.reverse {
                 (Point2::from(rot_t(&(sp.p.coords - t))), rot_t(&sp.beam))
@@ -314,6 +316,7 @@ fn for_each_term(sides: &[Prepared], pose: &Pose2, p: &LevelParams, mut f: impl 
                 d,
                 w,
                 side: side_index,
+                point,
                 line: k,
                 dd_dline: nalgebra::RowVector2::new(q.coords.dot(&tangent), -1.0),
             });
@@ -416,6 +419,42 @@ impl Solved<'_> {
     }
 }
 
+/// The sides that have segments to match against, for lookups within `d_area`.
+fn with_segments<'a>(sides: &[Side<'a>], d_area: f64) -> Vec<Prepared<'a>> {
+    sides
+        .iter()
+        .filter_map(|side| {
+            let index = side.reference?;
+            // A smaller index would miss segments within reach.
+            assert!(index.d_area >= d_area, "index for a smaller d_area");
+            Some(Prepared {
+                index,
+                points: side.points,
+                stride: side.stride.max(1),
+                reverse: side.reverse,
+            })
+        })
+        .collect()
+}
+
+/// Which of each side's points find a segment of the other scan at `pose` (what the
+/// match at that pose would use): the scans' overlap, point by point. A side without
+/// segments uses none of its points.
+pub fn correspondences(sides: &[Side], pose: &Pose2, p: &LevelParams) -> Vec<Vec<bool>> {
+    let prepared = with_segments(sides, p.d_area);
+    let mut used: Vec<Vec<bool>> = sides.iter().map(|s| vec![false; s.points.len()]).collect();
+    // `prepared` skips the sides without segments; map its indices back.
+    let kept: Vec<usize> = (0..sides.len())
+        .filter(|&k| sides[k].reference.is_some())
+        .collect();
+    for_each_term(&prepared, pose, p, |t| {
+        if t.w > 0.0 {
+            used[kept[t.side]][t.point] = true;
+        }
+    });
+    used
+}
+
 /// Matches the sides' points against their segments, starting at `start`. The prior
 /// (pose and information) holds directions the segments barely observe (a corridor's
 /// axis) where it was, instead of letting them slide into a false minimum; the reported
@@ -436,20 +475,7 @@ pub fn match_level<'a>(
     p: &LevelParams,
     report: bool,
 ) -> Option<Solved<'a>> {
-    let prepared: Vec<Prepared<'a>> = sides
-        .iter()
-        .filter_map(|side| {
-            let index = side.reference?;
-            // A smaller index would miss segments within reach.
-            assert!(index.d_area >= p.d_area, "index for a smaller d_area");
-            Some(Prepared {
-                index,
-                points: side.points,
-                stride: side.stride.max(1),
-                reverse: side.reverse,
-            })
-        })
-        .collect();
+    let prepared = with_segments(sides, p.d_area);
     if prepared
         .iter()
         .map(|s| s.index.segments.len())
@@ -635,34 +661,116 @@ fn statistics(
     }
 }
 
-/// The covariance of a station's pose from its own segments alone, as if matched to a
-/// perfect map of them: s0²·(Σ Gᵀ·C⁻¹·G)⁻¹ over the segments of at least `min_length`,
-/// with C a segment's (α, r) covariance and G how (α, r) move when the station's pose
-/// moves by ε in T ∘ exp(ε) (α − ε_θ, r − n·ε_xy). This is the error of the scan that
-/// every constraint of the station shares: matched against any partner, its points and
-/// segments carry the same noise. s0² is the scan's own variance factor, the beams'
+/// The error of a station's scan that its constraints share, as the covariance of the
+/// station's pose from its own segments, as if matched to a perfect map of them:
+/// s0²·(Σ Gᵀ·C⁻¹·G)⁻¹ over the segments of at least `min_length`, with C a segment's
+/// (α, r) covariance and G how (α, r) move when the station's pose moves by ε in
+/// T ∘ exp(ε) (α − ε_θ, r − n·ε_xy). s0² is the scan's own variance factor, the beams'
 /// squared distances from their segments against what their σ lets expect (the matches'
 /// covariances are a-posteriori too); 1 when `beams` do not tell. A direction the
 /// segments do not observe (a corridor's axis) gets no variance: nothing about it is
 /// shared. Returns the covariance and the number of segments used.
-pub fn own_covariance(
+///
+/// A constraint sees only the part of the scan that overlaps its partner, so what two
+/// constraints share is the noise of the beams both use: each constraint's pose from its
+/// own beams errs by H_i⁻¹, and two of them covary by X_ij = H_i⁻¹·H_ij·H_j⁻¹, H_ij the
+/// information of the beams both use (a segment's information shared equally by its
+/// beams). Given the beams each constraint uses (`overlaps`, by position in `beams`), the
+/// covariance is the one error S per scan that fits the X_ij best, each pair weighed by
+/// what its constraints observe ([`fitted_shared`]); with one constraint, its H_i⁻¹; with
+/// none, the whole scan's.
+pub fn shared_covariance(
     lines: &[LineSegment],
     beams: &[Beam],
     min_length: f64,
+    overlaps: &[Vec<bool>],
 ) -> (Matrix3<f64>, u32) {
-    let mut information = Matrix3::zeros();
-    let mut used = 0;
-    for l in lines.iter().filter(|l| l.length() >= min_length) {
-        let Some(c_inv) = Matrix2::from_row_slice(&l.covariance).try_inverse() else {
-            continue;
-        };
-        let (s, c) = l.alpha.sin_cos();
-        let g = nalgebra::Matrix2x3::new(0.0, 0.0, -1.0, -c, -s, 0.0);
-        information += g.transpose() * c_inv * g;
-        used += 1;
-    }
+    let segments: Vec<(Matrix3<f64>, Vec<usize>)> = lines
+        .iter()
+        .filter(|l| l.length() >= min_length)
+        .filter_map(|l| {
+            let c_inv = Matrix2::from_row_slice(&l.covariance).try_inverse()?;
+            let (s, c) = l.alpha.sin_cos();
+            let g = nalgebra::Matrix2x3::new(0.0, 0.0, -1.0, -c, -s, 0.0);
+            Some((
+                g.transpose() * c_inv * g,
+                segment_positions(beams, l.first_beam, l.last_beam),
+            ))
+        })
+        .collect();
     let variance_factor = variance_factor(lines, beams, min_length).unwrap_or(1.0);
-    // Judge observability with the rotation scaled by a typical range, as the matches do.
+    // What the beams `uses` marks bring, a segment's information shared by its beams.
+    let information_of = |uses: &dyn Fn(usize) -> bool| -> Matrix3<f64> {
+        segments
+            .iter()
+            .filter(|(_, at)| !at.is_empty())
+            .map(|(info, at)| {
+                info * at.iter().filter(|&&b| uses(b)).count() as f64 / at.len() as f64
+            })
+            .sum()
+    };
+    let covariance = match overlaps {
+        [] => observed_inverse(&segments.iter().map(|(info, _)| info).sum()),
+        [only] => observed_inverse(&information_of(&|b| only.get(b) == Some(&true))),
+        _ => {
+            let infos: Vec<Matrix3<f64>> = overlaps
+                .iter()
+                .map(|o| information_of(&|b| o.get(b) == Some(&true)))
+                .collect();
+            // Σ_{i≠j} H_ij = Σ_b n_b·(n_b − 1)·h_b, n_b the constraints that use beam b.
+            let mut shared_pairs = Matrix3::zeros();
+            for (info, at) in &segments {
+                let pairs: usize = at
+                    .iter()
+                    .map(|&b| overlaps.iter().filter(|o| o.get(b) == Some(&true)).count())
+                    .map(|n| n * n.saturating_sub(1))
+                    .sum();
+                shared_pairs += info * pairs as f64 / at.len().max(1) as f64;
+            }
+            fitted_shared(&infos, &shared_pairs)
+        }
+    };
+    let covariance = covariance * variance_factor;
+    (
+        0.5 * (covariance + covariance.transpose()),
+        segments.len() as u32,
+    )
+}
+
+/// The S that minimises Σ_{i≠j} ‖H_i^½·(S − X_ij)·H_j^½‖²: a pair's misfit whitened by
+/// what its two constraints observe, so that a direction a constraint barely observes
+/// (where its own covariance is large anyway) does not set what the others share. Its
+/// normal equations, Σ_{i≠j} H_i·S·H_j = Σ_{i≠j} H_ij (`shared_pairs`), need no X_ij:
+/// constraints on the whole scan give S = H⁻¹, on disjoint parts S = 0. Solved in the
+/// scaled frame of [`observed_inverse`], directions nothing determines left at zero, and
+/// a negative part (overlaps sharing less than nothing, by noise) clipped.
+fn fitted_shared(infos: &[Matrix3<f64>], shared_pairs: &Matrix3<f64>) -> Matrix3<f64> {
+    let scale = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / 5.0));
+    let scaled: Vec<Matrix3<f64>> = infos.iter().map(|h| scale * h * scale).collect();
+    let total: Matrix3<f64> = scaled.iter().sum();
+    // vec(A·S·B) = (Bᵀ ⊗ A)·vec(S); Σ_{i≠j} H_j ⊗ H_i = ΣH ⊗ ΣH − Σ H_i ⊗ H_i.
+    let mut system = total.kronecker(&total);
+    for h in &scaled {
+        system -= h.kronecker(h);
+    }
+    let rhs = scale * shared_pairs * scale;
+    let rhs = nalgebra::SVector::<f64, 9>::from_column_slice(rhs.as_slice());
+    let solution = nalgebra::SMatrix::<f64, 9, 9>::from_column_slice(system.as_slice())
+        .svd(true, true)
+        .solve(&rhs, system.abs().max() * 1e-12)
+        .unwrap_or_else(|_| nalgebra::SVector::zeros());
+    let s = Matrix3::from_column_slice(solution.as_slice());
+    let e = SymmetricEigen::new(0.5 * (s + s.transpose()));
+    let clipped = e.eigenvectors
+        * Matrix3::from_diagonal(&e.eigenvalues.map(|l| l.max(0.0)))
+        * e.eigenvectors.transpose();
+    scale * clipped * scale
+}
+
+/// The inverse of a station's pose information where it observes the pose, zero in a
+/// direction it (almost) does not, judged with the rotation scaled by a typical range, as
+/// the matches do.
+fn observed_inverse(information: &Matrix3<f64>) -> Matrix3<f64> {
     let scale = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / 5.0));
     let e = SymmetricEigen::new(scale * information * scale);
     let max = e.eigenvalues.max();
@@ -674,8 +782,7 @@ pub fn own_covariance(
             covariance += v * v.transpose() / lambda;
         }
     }
-    let covariance = scale * covariance * scale * variance_factor;
-    (0.5 * (covariance + covariance.transpose()), used)
+    scale * covariance * scale
 }
 
 /// A scan's variance factor: its beams' squared distances from the segments (of at least
@@ -692,8 +799,8 @@ pub fn variance_factor(lines: &[LineSegment], beams: &[Beam], min_length: f64) -
             continue;
         }
         let (s, c) = l.alpha.sin_cos();
-        let fitted = segment_beams(beams, l.first_beam, l.last_beam);
-        for b in &fitted {
+        let fitted = segment_positions(beams, l.first_beam, l.last_beam);
+        for b in fitted.iter().map(|&k| &beams[k]) {
             let d = b.x * c + b.y * s - l.r;
             let along = b.ux * c + b.uy * s;
             squares += d * d;
@@ -707,16 +814,15 @@ pub fn variance_factor(lines: &[LineSegment], beams: &[Beam], min_length: f64) -
     (dof > 0 && expected > 0.0).then(|| squares / expected * points as f64 / dof as f64)
 }
 
-/// The beams a segment was fitted to, by beam index (`beams` in scan order; on a
-/// full-turn scan the run may wrap past the last beam).
-fn segment_beams(beams: &[Beam], first: u32, last: u32) -> Vec<Beam> {
+/// Positions in `beams` (in scan order) of the beams a segment was fitted to, by beam
+/// index; on a full-turn scan the run may wrap past the last beam.
+fn segment_positions(beams: &[Beam], first: u32, last: u32) -> Vec<usize> {
     let from = beams.partition_point(|b| b.index < first);
+    let to = beams.partition_point(|b| b.index <= last);
     if first <= last {
-        let to = beams.partition_point(|b| b.index <= last);
-        beams[from..to.max(from)].to_vec()
+        (from..to.max(from)).collect()
     } else {
-        let to = beams.partition_point(|b| b.index <= last);
-        beams[from..].iter().chain(&beams[..to]).copied().collect()
+        (from..beams.len()).chain(0..to).collect()
     }
 }
 
@@ -750,7 +856,7 @@ mod tests {
             wall(0.0, 2.0, sa, sr),
             wall(std::f64::consts::FRAC_PI_2, 3.0, sa, sr),
         ];
-        let (c, used) = own_covariance(&lines, &[], 0.2);
+        let (c, used) = shared_covariance(&lines, &[], 0.2, &[]);
         assert_eq!(used, 2);
         let expected = Matrix3::from_diagonal(&Vector3::new(sr * sr, sr * sr, sa * sa / 2.0));
         assert!((c - expected).abs().max() < 1e-9 * sr * sr, "{c}");
@@ -780,8 +886,9 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn a_scan_noisier_than_its_sigma_says_shares_more() {
+    /// A corner's two walls, across x (beams 0–9) and across y (beams 10–19), σ_α 1 mrad
+    /// and σ_r 2 mm, and their beams `k`·σ off them, σ = 1 cm.
+    fn corner_scan(k: f64) -> ([LineSegment; 2], Vec<Beam>) {
         let (sa, sr, sigma) = (1e-3, 2e-3, 0.01);
         let mut lines = [
             wall(0.0, 2.0, sa, sr),
@@ -789,11 +896,18 @@ mod tests {
         ];
         (lines[0].first_beam, lines[0].last_beam) = (0, 9);
         (lines[1].first_beam, lines[1].last_beam) = (10, 19);
-        let (alone, _) = own_covariance(&lines, &[], 0.2);
+        let mut beams = beams_on(0.0, 2.0, 0, k, sigma);
+        beams.extend(beams_on(std::f64::consts::FRAC_PI_2, 3.0, 10, k, sigma));
+        (lines, beams)
+    }
+
+    #[test]
+    fn a_scan_noisier_than_its_sigma_says_shares_more() {
+        let (lines, _) = corner_scan(1.0);
+        let (alone, _) = shared_covariance(&lines, &[], 0.2, &[]);
         for (k, factor) in [(1.0, 1.0), (2.0, 4.0)] {
-            let mut beams = beams_on(0.0, 2.0, 0, k, sigma);
-            beams.extend(beams_on(std::f64::consts::FRAC_PI_2, 3.0, 10, k, sigma));
-            let (c, _) = own_covariance(&lines, &beams, 0.2);
+            let (lines, beams) = corner_scan(k);
+            let (c, _) = shared_covariance(&lines, &beams, 0.2, &[]);
             // Residuals of k σ give k², and the 4 fitted parameters of 20 beams 20/16.
             let expected = alone * factor * 20.0 / 16.0;
             assert!(
@@ -801,6 +915,35 @@ mod tests {
                 "{c} vs {expected}"
             );
         }
+    }
+
+    #[test]
+    fn constraints_share_the_noise_of_the_beams_they_both_use() {
+        let (lines, beams) = corner_scan(1.0);
+        let (whole, _) = shared_covariance(&lines, &beams, 0.2, &[]);
+        let all = vec![true; 20];
+        let (both_whole, _) = shared_covariance(&lines, &beams, 0.2, &[all.clone(), all]);
+        assert!(
+            (both_whole - whole).abs().max() < 1e-6 * whole.abs().max(),
+            "two constraints on the whole scan share all of it: {both_whole} vs {whole}"
+        );
+        let first: Vec<bool> = (0..20).map(|b| b < 10).collect();
+        let second: Vec<bool> = first.iter().map(|u| !u).collect();
+        let (apart, _) = shared_covariance(&lines, &beams, 0.2, &[first.clone(), second]);
+        assert!(
+            apart.abs().max() < 1e-9 * whole.abs().max(),
+            "constraints on different walls share nothing: {apart}"
+        );
+        // One constraint alone errs by what its own beams fix: the first wall's x and θ.
+        let (one, _) = shared_covariance(&lines, &beams, 0.2, &[first]);
+        assert!(
+            one[(1, 1)].abs() < 1e-15,
+            "the first wall says nothing of y: {one}"
+        );
+        assert!(
+            (one[(0, 0)] - whole[(0, 0)]).abs() < 1e-6 * whole[(0, 0)],
+            "{one}"
+        );
     }
 
     #[test]
@@ -816,7 +959,7 @@ mod tests {
             y: stub.start.y,
         };
         lines.push(stub);
-        let (c, used) = own_covariance(&lines, &[], 0.2);
+        let (c, used) = shared_covariance(&lines, &[], 0.2, &[]);
         assert_eq!(used, 2);
         assert!(c[(1, 1)].abs() < 1e-15, "nothing along the corridor: {c}");
         assert!((c[(0, 0)] - sr * sr / 2.0).abs() < 1e-9 * sr * sr, "{c}");
