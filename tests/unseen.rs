@@ -4,9 +4,11 @@
 
 use crate::util::{finishes, repo, stopgo};
 use nalgebra::Point2;
+use nalgebra::{Matrix3, Vector3};
+use stopgo::algo::adjust;
 use stopgo::algo::register::features_match::rigid_fit;
 use stopgo::io::mcap::{SurveyFile, topics};
-use stopgo::model::{Constraint, Pose2, PoseRecord, ScanCovariance, wrap_angle};
+use stopgo::model::{Constraint, Pose2, PoseRecord, ScanCovariance, wrap_angle, xyt};
 
 /// What a survey's adjusted poses make of the truth.
 #[derive(Debug)]
@@ -28,21 +30,20 @@ struct Score {
     s0: f64,
     global_test_passed: bool,
     /// The scan constraints' headings against the truth, and their triangles' misclosures.
-    headings: HeadingErrors,
+    loops: LoopCheck,
 }
 
-/// How the scan constraints' heading errors (against the truth) compare with what their
-/// covariances say: Σ of squared errors over Σ of variances (1 when honest), and for
-/// every triangle of constraints its squared heading misclosure summed, over Σ of the
-/// legs' variances (what independent constraints would give) and over Σ of their own
-/// parts, the variance less both scans' (what the adjustment expects; at least 10 %).
-#[derive(Debug, Default, Clone, Copy)]
-struct HeadingErrors {
-    squares: f64,
-    variances: f64,
-    misclosures: f64,
-    legs: f64,
-    own_legs: f64,
+/// What a survey's scan constraints say of their own covariances: their headings'
+/// squared errors against the truth over their variances (1 when honest), and each
+/// triangle of constraints' misclosure z² = mᵀ·Σ⁻¹·m, with Σ from the legs' covariances
+/// taken as independent and from their own parts as the adjustment models them (χ²₃
+/// when the model holds).
+#[derive(Debug, Default, Clone)]
+struct LoopCheck {
+    heading_squares: f64,
+    heading_variances: f64,
+    independent_z2: Vec<f64>,
+    own_z2: Vec<f64>,
 }
 
 /// Runs simulate → ingest → features → register (its defaults) → adjust in a temporary
@@ -130,51 +131,73 @@ fn survey(simulate: &[&str], ingest: &[&str]) -> Score {
         mahalanobis2,
         s0: adjusted["s0"].as_f64().unwrap_or(f64::NAN),
         global_test_passed: adjusted["global_test"]["passed"] == true,
-        headings: heading_errors(
+        loops: loop_check(
             &SurveyFile::from_bytes("c", &std::fs::read(&c).unwrap()).unwrap(),
             &truth,
         ),
     }
 }
 
-/// The scan constraints' heading errors against the truth and their triangles'
-/// misclosures ([`HeadingErrors`]); the first constraint of a pair stands for it.
-fn heading_errors(constraints: &SurveyFile, truth: &[[f64; 3]]) -> HeadingErrors {
+/// The [`LoopCheck`] of a survey's scan constraints; the first constraint of a pair
+/// stands for it.
+fn loop_check(constraints: &SurveyFile, truth: &[[f64; 3]]) -> LoopCheck {
     let list: Vec<Constraint> = constraints.decode(topics::CONSTRAINTS).unwrap();
     let scans: Vec<ScanCovariance> = constraints.decode(topics::SCAN_COVARIANCE).unwrap();
-    let scan_variance: std::collections::HashMap<u32, f64> = scans
-        .iter()
-        .map(|s| (s.station, s.covariance_matrix()[(2, 2)]))
-        .collect();
-    let mut out = HeadingErrors::default();
-    // Per unordered pair: the heading error from the lower station to the higher, its
-    // variance and its own part.
+    let scan = adjust::scans::by_station(&scans);
+    let none = Matrix3::zeros();
+    let mut out = LoopCheck::default();
+    // Per unordered pair (low, high): the pose of high in low, and the covariances of ε
+    // (T ∘ exp(ε)) as measured and of its own part.
     let mut edges = std::collections::BTreeMap::new();
     for c in list.iter().filter(|c| c.method.contains("plicp")) {
-        let Some(covariance) = c.information_matrix().try_inverse() else {
+        let information = c.information_matrix();
+        let (own, _) = adjust::scans::information(
+            &information,
+            &[c.x, c.y, c.theta],
+            scan.get(&c.from).unwrap_or(&none),
+            scan.get(&c.to).unwrap_or(&none),
+            true,
+        );
+        let (Some(covariance), Some(own)) = (information.try_inverse(), own.try_inverse()) else {
             continue;
         };
         let (f, t) = (c.from as usize, c.to as usize);
         let error = wrap_angle(c.theta - (truth[t][2] - truth[f][2]));
-        let variance = covariance[(2, 2)];
-        out.squares += error * error;
-        out.variances += variance;
-        let shared =
-            scan_variance.get(&c.from).unwrap_or(&0.0) + scan_variance.get(&c.to).unwrap_or(&0.0);
-        let own = (variance - shared).max(0.1 * variance);
-        let key = (c.from.min(c.to), c.from.max(c.to));
-        let sign = if c.from < c.to { 1.0 } else { -1.0 };
-        edges.entry(key).or_insert((sign * error, variance, own));
+        out.heading_squares += error * error;
+        out.heading_variances += covariance[(2, 2)];
+        let pose = c.transform();
+        let edge = if c.from < c.to {
+            (pose, covariance, own)
+        } else {
+            // The inverse's ε is −Ad(T)·ε, in the other station's frame.
+            let a = -adjust::scans::adjoint(&xyt(&pose));
+            (
+                pose.inverse(),
+                a * covariance * a.transpose(),
+                a * own * a.transpose(),
+            )
+        };
+        edges
+            .entry((c.from.min(c.to), c.from.max(c.to)))
+            .or_insert(edge);
     }
     for (&(a, b), ab) in &edges {
         for (&(_, c), bc) in edges.range((b, 0)..(b + 1, 0)) {
             let Some(ac) = edges.get(&(a, c)) else {
                 continue;
             };
-            let misclosure = ab.0 + bc.0 - ac.0;
-            out.misclosures += misclosure * misclosure;
-            out.legs += ab.1 + bc.1 + ac.1;
-            out.own_legs += ab.2 + bc.2 + ac.2;
+            // T_ac⁻¹·T_ab·T_bc = exp(m), m = Ad(T_bc⁻¹)·ε_ab + ε_bc − ε_ac in c's frame.
+            let m = Vector3::from(xyt(&(ac.0.inverse() * ab.0 * bc.0)));
+            let carry = adjust::scans::adjoint(&xyt(&bc.0.inverse()));
+            for (legs, z2) in [
+                ((ab.1, bc.1, ac.1), &mut out.independent_z2),
+                ((ab.2, bc.2, ac.2), &mut out.own_z2),
+            ] {
+                let sum = carry * legs.0 * carry.transpose() + legs.1 + legs.2;
+                if let Some(inverse) = sum.try_inverse() {
+                    z2.push((m.transpose() * inverse * m)[0]);
+                }
+            }
         }
     }
     out
@@ -331,22 +354,25 @@ fn adjust_statistics_over_seeds() {
          mean Mahalanobis² {:.2} (nominal 3)",
         scores.iter().map(|s| s.mahalanobis2).sum::<f64>() / n
     );
-    let h = scores
-        .iter()
-        .fold(HeadingErrors::default(), |t, s| HeadingErrors {
-            squares: t.squares + s.headings.squares,
-            variances: t.variances + s.headings.variances,
-            misclosures: t.misclosures + s.headings.misclosures,
-            legs: t.legs + s.headings.legs,
-            own_legs: t.own_legs + s.headings.own_legs,
-        });
+    let heading_squares: f64 = scores.iter().map(|s| s.loops.heading_squares).sum();
+    let heading_variances: f64 = scores.iter().map(|s| s.loops.heading_variances).sum();
+    let median = |z2: Vec<f64>| {
+        let mut z2 = z2;
+        z2.sort_by(f64::total_cmp);
+        (z2.len(), z2.get(z2.len() / 2).copied().unwrap_or(f64::NAN))
+    };
+    let (triangles, independent) = median(
+        scores
+            .iter()
+            .flat_map(|s| s.loops.independent_z2.clone())
+            .collect(),
+    );
+    let (_, own) = median(scores.iter().flat_map(|s| s.loops.own_z2.clone()).collect());
     println!(
-        "scan constraints' heading errors against the truth: {:.2} of their variances; \
-         triangles' heading misclosures: {:.2} of the legs' variances, {:.2} of their own parts \
-         (1 when the model holds)",
-        h.squares / h.variances,
-        h.misclosures / h.legs,
-        h.misclosures / h.own_legs
+        "scan constraints' heading errors against the truth: {:.2} of their variances (1 when \
+         honest); {triangles} triangles' misclosures, median z²: {independent:.2} with the legs \
+         independent, {own:.2} with their own parts as adjusted (χ²₃: 2.37)",
+        heading_squares / heading_variances
     );
 }
 

@@ -40,7 +40,7 @@ pub fn by_station(scans: &[ScanCovariance]) -> HashMap<u32, Matrix3<f64>> {
 
 /// SE(2) adjoint of the pose (x, y, θ): Ad·ε = the perturbation ε of the pose's own
 /// frame expressed in its parent's (T ∘ exp(ε) = exp(Ad·ε) ∘ T).
-fn adjoint(pose: &[f64; 3]) -> Matrix3<f64> {
+pub fn adjoint(pose: &[f64; 3]) -> Matrix3<f64> {
     let (s, c) = pose[2].sin_cos();
     Matrix3::new(c, -s, pose[1], s, c, -pose[0], 0.0, 0.0, 1.0)
 }
