@@ -265,12 +265,13 @@ fn export(dir: &Path, crs: Option<&str>, layer: &str, name: &str, extra: &[&str]
 }
 
 fn ogrinfo(path: &Path) -> Option<String> {
+    ogrinfo_listing(path, &["-al", "-so", "-ro"])
+}
+
+/// What `ogrinfo` with `args` prints of `path`; `None` without GDAL's tools.
+fn ogrinfo_listing(path: &Path, args: &[&str]) -> Option<String> {
     let bin = client("ogrinfo", &["--version"])?;
-    let out = Command::new(bin)
-        .args(["-al", "-so", "-ro"])
-        .arg(path)
-        .output()
-        .unwrap();
+    let out = Command::new(bin).args(args).arg(path).output().unwrap();
     assert!(
         out.status.success(),
         "{}",
@@ -388,6 +389,65 @@ fn geojson_in_wgs84_places_the_room_where_utm_33n_says() {
     assert!(doc.get("crs").is_none());
 }
 
+/// A second reader of the DXF, independent of ezdxf: GDAL's DXF driver finds the same
+/// walls, point for point, as the projected GeoJSON of the same survey.
+#[test]
+fn gdal_reads_the_dxf_walls_where_the_geojson_has_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let dxf = export(dir.path(), Some(CRS), "walls", "walls.dxf", &[]);
+    let geojson = export(
+        dir.path(),
+        Some(CRS),
+        "walls",
+        "walls.geojson",
+        &["--projected"],
+    );
+    let Some(listing) = ogrinfo_listing(&dxf, &["-al", "-q", "-ro"]) else {
+        return;
+    };
+    let read: Vec<Vec<[f64; 2]>> = listing
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("LINESTRING Z ("))
+        .map(|coordinates| {
+            coordinates
+                .trim_end_matches(')')
+                .split(',')
+                .map(|p| {
+                    let v: Vec<f64> = p.split_whitespace().map(|x| x.parse().unwrap()).collect();
+                    [v[0], v[1]]
+                })
+                .collect()
+        })
+        .collect();
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&geojson).unwrap()).unwrap();
+    let written: Vec<Vec<[f64; 2]>> = doc["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            f["geometry"]["coordinates"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap()])
+                .collect()
+        })
+        .collect();
+    assert_eq!(read.len(), written.len(), "{listing}");
+    assert!(!read.is_empty());
+    for (a, b) in read.iter().zip(&written) {
+        assert_eq!(a.len(), b.len(), "{listing}");
+        for (p, q) in a.iter().zip(b) {
+            // GDAL prints 15 significant digits: 1e-7 m at E 500 km.
+            assert!(
+                (p[0] - q[0]).abs() < 1e-6 && (p[1] - q[1]).abs() < 1e-6,
+                "{p:?} vs {q:?}"
+            );
+        }
+    }
+}
+
 #[test]
 fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
     let dir = tempfile::tempdir().unwrap();
@@ -396,10 +456,13 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
     let python = std::env::var("STOPGO_EZDXF_PYTHON")
         .map(PathBuf::from)
         .unwrap_or_else(|_| repo("target/venv/bin/python"));
+    // recover reads what AutoCAD would refuse and counts what it had to mend.
     let script = "import sys, ezdxf\n\
+        from ezdxf import recover\n\
         for f in sys.argv[1:]:\n\
-        \x20   doc = ezdxf.readfile(f)\n\
+        \x20   doc, mended = recover.readfile(f)\n\
         \x20   a = doc.audit()\n\
+        \x20   print(len(mended.errors), len(mended.fixes), len(a.fixes))\n\
         \x20   msp = doc.modelspace()\n\
         \x20   print(len(a.errors), doc.dxfversion, ','.join(sorted(l.dxf.name for l in doc.layers)),\n\
         \x20         len(msp.query('LINE[layer==\"WALLS\"]')), len(msp.query('POINT[layer==\"STATIONS\"]')),\n\
@@ -432,17 +495,20 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = String::from_utf8(o.stdout).unwrap();
     let lines: Vec<&str> = text.lines().collect();
+    // Nothing mended on reading or by the audit (errors, fixes; fixes).
+    assert_eq!(lines[0], "0 0 0", "{text}");
+    assert_eq!(lines[3], "0 0 0", "{text}");
     // Errors, version (AC1015 = R2000), layers, walls, station points, labels.
     assert_eq!(
-        lines[0], "0 AC1015 0,Defpoints,LABELS,POINTS,STATIONS,WALLS 4 0 0",
+        lines[1], "0 AC1015 0,Defpoints,LABELS,POINTS,STATIONS,WALLS 4 0 0",
         "{text}"
     );
     assert_eq!(
-        lines[2], "0 AC1015 0,Defpoints,LABELS,POINTS,STATIONS,WALLS 0 2 2",
+        lines[4], "0 AC1015 0,Defpoints,LABELS,POINTS,STATIONS,WALLS 0 2 2",
         "{text}"
     );
     // The extents hold the drawing (in UTM, near the room), so a CAD opens on it.
-    for extents in [lines[1], lines[3]] {
+    for extents in [lines[2], lines[5]] {
         let v: Vec<f64> = extents.split(' ').map(|x| x.parse().unwrap()).collect();
         assert!(v[0] <= v[2] && v[1] <= v[3], "{extents}");
         for (k, corner) in [(0, ROOM[0]), (1, ROOM[1]), (2, ROOM[0]), (3, ROOM[1])] {

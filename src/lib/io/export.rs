@@ -410,10 +410,55 @@ fn write_dxf(path: &Path, layer: &Layer) -> Result<()> {
             d.add_entity(on("LABELS", EntityType::Text(text)));
         }
     }
+    let failed = |e: String| Error::file(path.display().to_string(), format!("DXF: {e}"));
+    let mut written = Vec::new();
+    d.save(&mut written).map_err(|e| failed(e.to_string()))?;
+    let text = String::from_utf8(written).map_err(|e| failed(e.to_string()))?;
+    let text = with_table_handles(&text).map_err(failed)?;
     let tmp = Temporary::beside(path, None);
-    d.save_file(tmp.path())
-        .map_err(|e| Error::file(path.display().to_string(), format!("DXF: {e}")))?;
+    std::fs::write(tmp.path(), text).map_err(|e| Error::io(tmp.path(), e))?;
     tmp.commit(path)
+}
+
+/// The dxf crate writes its TABLE heads without a handle (its table writer leaves that
+/// as a to-do), which AutoCAD refuses ("invalid table head handle") and ezdxf's recover
+/// mends. Each head gets the next free handle from $HANDSEED, owned by nothing (330 0),
+/// and $HANDSEED moves past them. `text` is the crate's ASCII DXF, one group code and
+/// one value per line.
+fn with_table_handles(text: &str) -> std::result::Result<String, String> {
+    let lines: Vec<&str> = text.split("\r\n").collect();
+    let pairs: Vec<(&str, &str)> = lines.chunks_exact(2).map(|p| (p[0].trim(), p[1])).collect();
+    let seed_at = pairs
+        .windows(2)
+        .position(|w| w[0] == ("9", "$HANDSEED") && w[1].0 == "5")
+        .ok_or("no $HANDSEED in the header")?
+        + 1;
+    let mut next = u64::from_str_radix(pairs[seed_at].1.trim(), 16)
+        .map_err(|e| format!("$HANDSEED {}: {e}", pairs[seed_at].1))?;
+    let mut out: Vec<(String, String)> = Vec::with_capacity(pairs.len() + 32);
+    for (k, &(code, value)) in pairs.iter().enumerate() {
+        out.push((code.to_string(), value.to_string()));
+        if code == "2" && k > 0 && pairs[k - 1] == ("0", "TABLE") {
+            out.push(("5".into(), format!("{next:X}")));
+            out.push(("330".into(), "0".into()));
+            next += 1;
+        }
+    }
+    let seed = out
+        .iter()
+        .position(|(c, v)| c == "9" && v == "$HANDSEED")
+        .expect("copied from the input")
+        + 1;
+    out[seed].1 = format!("{next:X}");
+    let mut text: String = out
+        .iter()
+        .map(|(code, value)| format!("{code:>3}\r\n{value}\r\n"))
+        .collect();
+    // What followed the last pair (the crate ends with a line break).
+    if lines.len() % 2 == 1 {
+        text.push_str(lines[lines.len() - 1]);
+    }
+    Ok(text)
 }
 
 /// Sets the header's creation and update dates, which the dxf crate takes from the clock,
