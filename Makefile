@@ -184,16 +184,19 @@ out/intel/relations.md out/intel/relations.json: out/intel/adjusted.mcap sample-
 	$(BIN) compare $< --relations sample-data/real/relations/intel.relations \
 	  --relations-offset $(INTEL_RELATIONS_OFFSET) --markdown out/intel/relations.md --json out/intel/relations.json
 
-# ---- export: vector layers of an adjusted (or georeferenced) survey, one rule per output ----
+# ---- export: vector layers of an adjusted (or georeferenced) survey, one rule per output;
+# the interior, adjusted in its first station's frame, goes out in its control's frame ----
+
+EXPORT_interior := --datum sample-data/interior/raw/control.csv
 
 out/%/walls.geojson: out/%/$$(call final,$$*) $(BIN)
-	$(BIN) export $< --layer walls -o $@ $(OK3)
+	$(BIN) export $< --layer walls $(EXPORT_$*) -o $@ $(OK3)
 
 out/%/walls.dxf: out/%/$$(call final,$$*) $(BIN)
-	$(BIN) export $< --layer walls -o $@ $(OK3)
+	$(BIN) export $< --layer walls $(EXPORT_$*) -o $@ $(OK3)
 
 out/%/stations.shp: out/%/$$(call final,$$*) $(BIN)
-	$(BIN) export $< --layer stations -o $@ $(OK3)
+	$(BIN) export $< --layer stations $(EXPORT_$*) -o $@ $(OK3)
 
 out/%/poses.csv: out/%/$$(call final,$$*) $(BIN)
-	$(BIN) export $< --layer poses -o $@ $(OK3)
+	$(BIN) export $< --layer poses $(EXPORT_$*) -o $@ $(OK3)

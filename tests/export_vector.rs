@@ -389,6 +389,81 @@ fn geojson_in_wgs84_places_the_room_where_utm_33n_says() {
     assert!(doc.get("crs").is_none());
 }
 
+/// `--datum` carries the sample interior, adjusted in the frame of its first station,
+/// into the frame of its control points (`compare`'s fit): its stations come out where the
+/// simulator put them, which they do not without it. A survey with a CRS is refused.
+#[test]
+fn export_datum_writes_the_interior_in_its_control_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let raw = repo("sample-data/interior/raw");
+    let f = crate::register::featured(&raw, d, &["laser.clf.gz"]);
+    let (c, a) = (d.join("c.mcap"), d.join("a.mcap"));
+    crate::register::register_file(&f, &[], &c);
+    crate::util::finishes(stopgo().arg("adjust").arg(&c).arg("-o").arg(&a));
+    let truth: std::collections::HashMap<u32, [f64; 3]> =
+        std::fs::read_to_string(raw.join("truth-poses.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let v: Vec<&str> = l.split(',').collect();
+                let n = |k: usize| v[k].parse::<f64>().unwrap();
+                (v[0][1..].parse().unwrap(), [n(2), n(3), n(4)])
+            })
+            .collect();
+    // The worst station's distance (m) and heading difference (°) from the truth.
+    let worst = |extra: &[&str]| -> (f64, f64) {
+        let out = d.join("poses.csv");
+        stopgo()
+            .arg("export")
+            .arg(&a)
+            .args(["--layer", "poses", "-o"])
+            .arg(&out)
+            .args(extra)
+            .assert()
+            .success();
+        std::fs::read_to_string(&out)
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let v: Vec<&str> = l.split(',').collect();
+                let t = truth[&v[0][1..].parse::<u32>().unwrap()];
+                let n = |k: usize| v[k].parse::<f64>().unwrap();
+                (
+                    (n(2) - t[0]).hypot(n(3) - t[1]),
+                    stopgo::model::wrap_angle(n(4) - t[2]).abs().to_degrees(),
+                )
+            })
+            .fold((0.0, 0.0), |w, e| (e.0.max(w.0), e.1.max(w.1)))
+    };
+    let control = raw.join("control.csv");
+    let (position, heading) = worst(&["--datum", control.to_str().unwrap()]);
+    assert!(
+        position < 0.003 && heading < 0.02,
+        "{position} m, {heading}°"
+    );
+    let (position, _) = worst(&[]);
+    assert!(
+        position > 0.5,
+        "without the datum the plan is in its first station's frame"
+    );
+    let georeferenced = export(d, Some(CRS), "walls", "w.geojson", &[]);
+    let input = georeferenced.with_file_name("room-true.mcap");
+    let refused = stopgo()
+        .arg("export")
+        .arg(&input)
+        .args(["--layer", "walls", "-o"])
+        .arg(d.join("x.geojson"))
+        .args(["--datum", control.to_str().unwrap()])
+        .assert()
+        .code(1);
+    let stderr = String::from_utf8_lossy(&refused.get_output().stderr).to_string();
+    assert!(stderr.contains("already in EPSG:32633"), "{stderr}");
+    assert!(!d.join("x.geojson").exists());
+}
+
 /// A second reader of the DXF, independent of ezdxf: GDAL's DXF driver finds the same
 /// walls, point for point, as the projected GeoJSON of the same survey.
 #[test]

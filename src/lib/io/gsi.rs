@@ -255,3 +255,24 @@ pub fn format_gsi16_block(block: &GsiBlock) -> String {
     out.push('\n');
     out
 }
+
+/// The control points of a file as `compare --control` and `export --datum` take it: Leica
+/// GSI (a first line starting `*` or `11`), else CSV with columns `id,x,y` and optional
+/// `z,sigma_x,sigma_y,sigma_z,code`.
+pub fn read_control_file(
+    input: &crate::io::Input,
+) -> crate::error::Result<Vec<crate::model::ControlPoint>> {
+    use crate::io::text::{Recovery, TextFile};
+    let text = TextFile::read(input)?;
+    let first = text
+        .lines()
+        .map(|(_, l)| l.trim())
+        .find(|l| !l.is_empty() && !l.starts_with('#'));
+    let is_gsi = first.is_some_and(|l| l.starts_with('*') || l.starts_with("11"));
+    let mut recovery = Recovery::strict(&text.name);
+    Ok(if is_gsi {
+        to_control_points(&read(&mut recovery, text.lines())?)
+    } else {
+        crate::io::csv::read_control_points(&mut recovery, text.lines())?
+    })
+}

@@ -6,6 +6,7 @@ use super::{Features, PoseRecord, Station};
 use nalgebra::{Matrix2, Point2};
 
 /// The stations and poses of a survey in its final frame.
+#[derive(Debug, Clone)]
 pub struct Placed {
     pub stations: Vec<Station>,
     pub poses: Vec<PoseRecord>,
@@ -32,6 +33,32 @@ impl Placed {
     /// The frame name for messages and outputs.
     pub fn frame(&self) -> &str {
         self.crs.as_deref().unwrap_or("local")
+    }
+
+    /// The placement carried by `datum`, a rigid transformation of the whole frame (into
+    /// a control frame, say): each pose moved and turned, its covariance turned with it.
+    pub fn carried(&self, datum: &super::Pose2) -> Placed {
+        let (s, c) = datum.rotation.angle().sin_cos();
+        let turn = nalgebra::Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
+        let poses = self
+            .poses
+            .iter()
+            .map(|p| {
+                let q = datum * p.pose();
+                let covariance = turn * p.cov() * turn.transpose();
+                PoseRecord {
+                    x: q.translation.x,
+                    y: q.translation.y,
+                    theta: q.rotation.angle(),
+                    covariance: super::pose::mat3_to_array(&covariance),
+                    ..p.clone()
+                }
+            })
+            .collect();
+        Placed {
+            poses,
+            ..self.clone()
+        }
     }
 
     /// What to tell the user about stations left out, if any were.

@@ -4,10 +4,10 @@
 use crate::Outcome;
 use crate::cli::{Context, FINITE, POSITIVE};
 use clap::{Args, ValueEnum};
-use stopgo::algo::compare::{self, Align, Outline, Params, Plan, Target, TruthPose};
+use stopgo::algo::compare::{self, Align, Outline, Params, Target, TruthPose};
 use stopgo::io::mcap::{SurveyFile, topics};
 use stopgo::io::path::write_file_atomic;
-use stopgo::io::text::{Recovery, TextFile};
+use stopgo::io::text::TextFile;
 use stopgo::io::{Files, Input, carmen, csv, gsi};
 use stopgo::model::{ControlPoint, Features};
 use stopgo::report::{
@@ -88,20 +88,6 @@ pub enum AlignArg {
     Auto,
     Helmert,
     None,
-}
-
-fn control_points(path: &str) -> anyhow::Result<Vec<ControlPoint>> {
-    let text = TextFile::read(&Input::from_arg(path))?;
-    let first = text
-        .lines()
-        .map(|(_, l)| l.trim())
-        .find(|l| !l.is_empty() && !l.starts_with('#'));
-    let gsi = first.is_some_and(|l| l.starts_with('*') || l.starts_with("11"));
-    Ok(if gsi {
-        gsi::to_control_points(&gsi::read(&mut Recovery::strict(&text.name), text.lines())?)
-    } else {
-        csv::read_control_points(&mut Recovery::strict(&text.name), text.lines())?
-    })
 }
 
 fn outlines(path: &str) -> anyhow::Result<Vec<Outline>> {
@@ -207,22 +193,11 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
     } else {
         Vec::new()
     };
-    let segments = placed.segments(&features);
-    let corners = placed.corners(&features);
-    let stations: Vec<(u32, nalgebra::Point2<f64>)> = placed
-        .poses
-        .iter()
-        .map(|p| (p.station, nalgebra::Point2::new(p.x, p.y)))
-        .collect();
-    let plan = Plan {
-        segments: &segments,
-        corners: &corners,
-        stations: &stations,
-        local: placed.crs.is_none(),
-    };
+    let placed_plan = compare::PlacedPlan::new(&placed, &features);
+    let plan = placed_plan.plan();
     let mut control_source = args.control.clone();
     let mut control: Option<Vec<ControlPoint>> = match &args.control {
-        Some(p) => Some(control_points(p)?),
+        Some(p) => Some(gsi::read_control_file(&Input::from_arg(p))?),
         None => None,
     };
     if control.is_none()
@@ -360,7 +335,8 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
         .map(compare::Datum::pose)
         .unwrap_or_else(stopgo::model::Pose2::identity);
     let rot = t.rotation.to_rotation_matrix().into_inner();
-    r.segments = segments
+    r.segments = placed_plan
+        .segments
         .iter()
         .map(|s| {
             let (a, b) = (t * s.start, t * s.end);

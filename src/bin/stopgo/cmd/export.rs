@@ -5,11 +5,13 @@ use crate::Outcome;
 use crate::cli::{Context, NON_NEGATIVE, POSITIVE};
 use clap::{Args, ValueEnum};
 use std::path::Path;
+use stopgo::algo::compare::{self, PlacedPlan, Target};
 use stopgo::algo::walls;
 use stopgo::io::export::{self, Format, LayerKind};
 use stopgo::io::mcap::{SurveyFile, topics};
-use stopgo::io::{Files, Input};
+use stopgo::io::{Files, Input, gsi};
 use stopgo::model::Features;
+use stopgo::model::placed::Placed;
 use stopgo::report::layers::{self, Params};
 
 #[derive(Args)]
@@ -17,9 +19,10 @@ use stopgo::report::layers::{self, Params};
     stopgo export georef.mcap --layer walls -o walls.geojson     (WGS 84 lon/lat)\n  \
     stopgo export georef.mcap --layer stations -o stations.shp   (+ .shx .dbf .prj)\n  \
     stopgo export adjusted.mcap --layer poses -o poses.csv\n\n\
+    stopgo export adjusted.mcap --layer walls -o walls.dxf --datum control.csv\n\n\
     The format follows the extension of -o (.geojson .dxf .shp .gpkg .csv .g2o) unless \
-    --format is given. Coordinates are the survey's CRS (or its local frame); GeoJSON is \
-    WGS 84 unless --projected. CSV holds poses or points, g2o poses. Stations without a \
+    --format is given. Coordinates are the survey's CRS (or its local frame, or with \
+    --datum the control points' frame); GeoJSON is WGS 84 unless --projected. CSV holds poses or points, g2o poses. Stations without a \
     pose are left out (exit code 3).")]
 pub struct ExportArgs {
     /// Survey file with `/stations` and `/poses` (`/features` for walls and features; `-` for stdin).
@@ -46,6 +49,10 @@ pub struct ExportArgs {
     /// Largest gap along a wall between segments that are merged, m.
     #[arg(value_parser = NON_NEGATIVE, long, default_value_t = walls::Params::default().max_gap)]
     pub wall_gap: f64,
+    /// Control points (GSI or CSV, as `compare --control` takes them): a survey in its
+    /// local frame is written in their frame, by the rigid fit `compare` makes.
+    #[arg(long, value_name = "CONTROL")]
+    pub datum: Option<String>,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -117,7 +124,12 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
     format
         .files(path)
         .iter()
-        .fold(Files::new().reads_input(&input), |f, p| f.writes_path(p))
+        .fold(
+            Files::new()
+                .reads_input(&input)
+                .reads_if(args.datum.as_ref()),
+            |f, p| f.writes_path(p),
+        )
         .check()?;
     let survey = SurveyFile::read(&input)?;
     let placed = survey.placed()?;
@@ -125,19 +137,27 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
         .unplaced_warning("export")
         .inspect(|w| ctx.warn(w))
         .is_some();
-    let features: Vec<Features> = if kind.needs_features() {
+    let features: Vec<Features> = if kind.needs_features() || args.datum.is_some() {
         if !survey.has_topic(topics::FEATURES) {
             anyhow::bail!(
-                "{}: no /features channel for the {} layer; run `stopgo features` before `register`",
+                "{}: no /features channel, which the {}; run `stopgo features` before `register`",
                 survey.source,
-                kind.name()
+                if kind.needs_features() {
+                    format!("{} layer needs", kind.name())
+                } else {
+                    "fit to --datum needs".to_string()
+                }
             );
         }
         survey.decode(topics::FEATURES)?
     } else {
         Vec::new()
     };
-    if placed.crs.is_none() && !ctx.quiet {
+    let placed = match &args.datum {
+        Some(control) => in_control_frame(ctx, &survey.source, placed, &features, control)?,
+        None => placed,
+    };
+    if placed.crs.is_none() && args.datum.is_none() && !ctx.quiet {
         eprintln!("export: the survey is in a local frame; coordinates are local metres");
     }
     let params = Params {
@@ -163,4 +183,39 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
     } else {
         Outcome::Ok
     })
+}
+
+/// `placed` carried into the frame of the control points in `control` by the rigid fit
+/// `compare` makes of the plan to them (its datum); a survey with a CRS is refused.
+fn in_control_frame(
+    ctx: &Context,
+    source: &str,
+    placed: Placed,
+    features: &[Features],
+    control: &str,
+) -> anyhow::Result<Placed> {
+    if let Some(crs) = &placed.crs {
+        anyhow::bail!(
+            "{source}: export --datum: the survey is already in {crs}; --datum carries a local plan into its control's frame"
+        );
+    }
+    let points = gsi::read_control_file(&Input::from_arg(control))?;
+    let targets: Vec<Target> = points.iter().map(Target::from_control).collect();
+    let plan = PlacedPlan::new(&placed, features);
+    let outcome = compare::control(&targets, &plan.plan(), &compare::Params::default())
+        .map_err(|e| anyhow::anyhow!("{control}: export --datum: {e}"))?;
+    let datum = outcome
+        .datum
+        .ok_or_else(|| anyhow::anyhow!("{control}: export --datum: no datum was fitted"))?;
+    if !ctx.quiet {
+        eprintln!(
+            "export: in the frame of {control}: {} points fitted, shift ({:.4}, {:.4}) m, rotation {:.5}°, s0 {}",
+            datum.pairs,
+            datum.tx_m,
+            datum.ty_m,
+            datum.rotation_deg,
+            datum.s0.map_or("–".to_string(), |s| format!("{s:.2}"))
+        );
+    }
+    Ok(placed.carried(&datum.pose()))
 }

@@ -18,8 +18,8 @@ pub mod relations;
 use super::georef::helmert;
 use crate::algo::adjust::stats::chi2_quantile;
 use crate::error::{Error, Result};
-use crate::model::placed::{PlacedCorner, PlacedSegment};
-use crate::model::{ControlPoint, Pose2, PoseRecord, pose2, wrap_angle, xyt};
+use crate::model::placed::{Placed, PlacedCorner, PlacedSegment};
+use crate::model::{ControlPoint, Features, Pose2, PoseRecord, pose2, wrap_angle, xyt};
 use nalgebra::{Matrix2, Point2, Vector2};
 use serde::{Deserialize, Serialize};
 
@@ -93,6 +93,39 @@ pub struct Plan<'a> {
     pub stations: &'a [(u32, Point2<f64>)],
     /// Whether the plan is in a local frame (no CRS).
     pub local: bool,
+}
+
+/// A survey's placed features, owned: what a [`Plan`] looks at.
+pub struct PlacedPlan {
+    pub segments: Vec<PlacedSegment>,
+    pub corners: Vec<PlacedCorner>,
+    pub stations: Vec<(u32, Point2<f64>)>,
+    pub local: bool,
+}
+
+impl PlacedPlan {
+    /// The features of `placed`'s stations carried into its final frame.
+    pub fn new(placed: &Placed, features: &[Features]) -> Self {
+        PlacedPlan {
+            segments: placed.segments(features),
+            corners: placed.corners(features),
+            stations: placed
+                .poses
+                .iter()
+                .map(|p| (p.station, Point2::new(p.x, p.y)))
+                .collect(),
+            local: placed.crs.is_none(),
+        }
+    }
+
+    pub fn plan(&self) -> Plan<'_> {
+        Plan {
+            segments: &self.segments,
+            corners: &self.corners,
+            stations: &self.stations,
+            local: self.local,
+        }
+    }
 }
 
 /// What a truth point is matched to.
