@@ -80,7 +80,7 @@ fuzz: setup-deps
 arm-study: setup-deps
 	$(CARGO) test --test tests georef::arm_study -- --ignored --nocapture --test-threads 1
 
-## The adjustment's statistics over 20 seeds of the sample interior (STOPGO_SEEDS=N for more).
+## The adjustment's statistics over 20 seeds of the sample interior and yard, without GNSS (STOPGO_SEEDS=N for more).
 adjust-stats: setup-deps
 	$(CARGO) test --release --test tests unseen::adjust_statistics_over_seeds -- --ignored --nocapture --test-threads 1
 

@@ -50,6 +50,13 @@ struct LoopCheck {
 /// folder and scores the adjusted poses against the truth, after the rigid fit of block
 /// 0's stations on the truth (the datum is arbitrary).
 fn survey(simulate: &[&str], ingest: &[&str]) -> Score {
+    survey_on_grid(simulate, ingest, None)
+}
+
+/// [`survey`] of a world in `grid`, a projected CRS: the truth is on its grid and the
+/// plan on the ground, so the truth is reduced to the ground by the grid's point scale
+/// factor at the first station before it is compared.
+fn survey_on_grid(simulate: &[&str], ingest: &[&str], grid: Option<&str>) -> Score {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let raw = d.join("raw");
@@ -83,7 +90,7 @@ fn survey(simulate: &[&str], ingest: &[&str]) -> Score {
         .unwrap();
     let network: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
-    let truth: Vec<[f64; 3]> = std::fs::read_to_string(raw.join("truth-poses.csv"))
+    let mut truth: Vec<[f64; 3]> = std::fs::read_to_string(raw.join("truth-poses.csv"))
         .unwrap()
         .lines()
         .skip(1)
@@ -92,6 +99,16 @@ fn survey(simulate: &[&str], ingest: &[&str]) -> Score {
             [v[0], v[1], v[2]]
         })
         .collect();
+    if let Some(crs) = grid {
+        let k = stopgo::geo::Projection::new(crs)
+            .unwrap()
+            .factors(truth[0][0], truth[0][1])
+            .unwrap()
+            .0;
+        for t in &mut truth {
+            (t[0], t[1]) = (t[0] / k, t[1] / k);
+        }
+    }
     assert_eq!(poses.len(), truth.len(), "every station has a pose");
     let flagged = |p: &PoseRecord| {
         let s = &network["stations"][p.station as usize];
@@ -298,61 +315,70 @@ fn a_generated_floor_plan_holds_together_without_any_prior_270_scanner() {
     ));
 }
 
-/// The sample interior's own simulation arguments with another seed.
-fn interior_args(args: &str, seed: &str) -> Vec<String> {
+/// A sample's own simulation arguments with another seed.
+fn with_seed(args: &str, seed: &str) -> Vec<String> {
     let mut a: Vec<String> = args.split_whitespace().map(str::to_string).collect();
     let k = a.iter().position(|x| x == "--seed").unwrap();
     a[k + 1] = seed.to_string();
     a
 }
 
-/// The adjustment's statistics over many seeds of the sample interior (`make
-/// adjust-stats`; `STOPGO_SEEDS` sets how many, 20 by default): per seed s0, the global
-/// test and the poses' mean Mahalanobis² against the truth, then the share of seeds that
-/// pass (nominal 95 % at α = 5 %) and the mean Mahalanobis² (nominal 3), as Markdown.
+/// The adjustment's statistics over many seeds of the sample interior and yard (`make
+/// adjust-stats`; `STOPGO_SEEDS` sets how many, 20 by default), without GNSS: per seed
+/// s0, the global test and the poses' mean Mahalanobis² against the truth, then the share
+/// of seeds that pass (nominal 95 % at α = 5 %), the mean Mahalanobis² (nominal 3) and
+/// what the scan constraints' loops say of the model ([`LoopCheck`]), as Markdown.
 #[test]
 #[ignore = "a study of a few minutes: make adjust-stats"]
 fn adjust_statistics_over_seeds() {
-    let args = std::fs::read_to_string(repo("sample-data/interior/simulate.args")).unwrap();
     let seeds: u32 = std::env::var("STOPGO_SEEDS")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(20);
-    println!(
-        "| seed | s0 | global test | Mahalanobis² | position RMS, mm |\n|---|---|---|---|---|"
-    );
-    let mut scores = Vec::new();
-    for seed in 1..=seeds {
-        let a = interior_args(&args, &seed.to_string());
-        let a: Vec<&str> = a.iter().map(String::as_str).collect();
-        let score = survey(&a, &["laser.clf.gz"]);
-        assert_eq!(
-            (score.stations, score.blocks),
-            (93, 1),
-            "seed {seed}: {score:?}"
-        );
+    // Sample, its scanner's log, the CRS of its world (the truth's grid).
+    for (sample, log, grid) in [
+        ("interior", "laser.clf.gz", None),
+        ("yard", "laser.scip", Some("EPSG:32633")),
+    ] {
+        let args =
+            std::fs::read_to_string(repo(&format!("sample-data/{sample}/simulate.args"))).unwrap();
         println!(
-            "| {seed} | {:.3} | {} | {:.2} | {:.3} |",
-            score.s0,
-            if score.global_test_passed {
-                "passed"
-            } else {
-                "failed"
-            },
-            score.mahalanobis2,
-            score.rms_mm
+            "\n{sample}\n\n| seed | s0 | global test | Mahalanobis² | position RMS, mm |\n|---|---|---|---|---|"
         );
-        scores.push(score);
+        let mut scores = Vec::new();
+        for seed in 1..=seeds {
+            let a = with_seed(&args, &seed.to_string());
+            let a: Vec<&str> = a.iter().map(String::as_str).collect();
+            let score = survey_on_grid(&a, &[log], grid);
+            assert_eq!(score.blocks, 1, "{sample} seed {seed}: {score:?}");
+            println!(
+                "| {seed} | {:.3} | {} | {:.2} | {:.3} |",
+                score.s0,
+                if score.global_test_passed {
+                    "passed"
+                } else {
+                    "failed"
+                },
+                score.mahalanobis2,
+                score.rms_mm
+            );
+            scores.push(score);
+        }
+        summarise(sample, &scores);
     }
-    let n = scores.len() as f64;
+}
+
+/// The study's summary of one sample's seeds.
+fn summarise(sample: &str, scores: &[Score]) {
+    let n = scores.len();
     let passed = scores.iter().filter(|s| s.global_test_passed).count();
     let (lo, hi) = scores.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), s| {
         (lo.min(s.s0), hi.max(s.s0))
     });
     println!(
-        "\ninterior, {seeds} seeds: global test passed {passed} / {seeds}, s0 {lo:.2}–{hi:.2}, \
+        "\n{sample}, {n} seeds: global test passed {passed} / {n}, s0 {lo:.2}–{hi:.2}, \
          mean Mahalanobis² {:.2} (nominal 3)",
-        scores.iter().map(|s| s.mahalanobis2).sum::<f64>() / n
+        scores.iter().map(|s| s.mahalanobis2).sum::<f64>() / n as f64
     );
     let heading_squares: f64 = scores.iter().map(|s| s.loops.heading_squares).sum();
     let heading_variances: f64 = scores.iter().map(|s| s.loops.heading_variances).sum();
@@ -383,7 +409,7 @@ fn the_sample_interior_with_other_seeds_holds_to_3_mm() {
     let args = std::fs::read_to_string(repo("sample-data/interior/simulate.args")).unwrap();
     let mut mahalanobis2 = Vec::new();
     for seed in ["2", "6"] {
-        let a = interior_args(&args, seed);
+        let a = with_seed(&args, seed);
         let a: Vec<&str> = a.iter().map(String::as_str).collect();
         let score = survey(&a, &["laser.clf.gz"]);
         eprintln!("interior seed {seed}: {score:?}");
