@@ -696,7 +696,7 @@ fn poses_csv_has_the_exact_columns_one_row_per_station_in_time_order() {
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(
         lines[0],
-        "station,time,x,y,heading,sigma_x,sigma_y,sigma_heading"
+        "station,time,x,y,heading,sigma_x,sigma_y,covariance_xy,sigma_heading"
     );
     assert_eq!(lines.len(), 3);
     let row: Vec<f64> = lines[2]
@@ -706,7 +706,9 @@ fn poses_csv_has_the_exact_columns_one_row_per_station_in_time_order() {
         .collect();
     assert_eq!(row[0], 120.0);
     assert!((row[1] - (ROOM[0] + 0.4)).abs() < 1e-9 && (row[3] - 0.2).abs() < 1e-15);
-    assert!((row[4] - 2e-3).abs() < 1e-15 && (row[6] - 1e-4).abs() < 1e-15);
+    // σx, σxy (so that the ellipse can be rebuilt) and σθ of the fixture's covariance.
+    assert!((row[4] - 2e-3).abs() < 1e-15 && (row[6] - 1e-6).abs() < 1e-18);
+    assert!((row[7] - 1e-4).abs() < 1e-15);
 }
 
 #[test]

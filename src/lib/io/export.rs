@@ -481,9 +481,25 @@ fn fixed_header(header: &mut dxf::Header) {
     header.update_date_universal = chrono::Utc.from_utc_datetime(&epoch);
 }
 
-/// dBase field names have at most 10 characters (what GDAL truncates to as well).
+/// dBase field names have at most 10 characters: the long ones are abbreviated the same
+/// way every time (not cut, which made `ellipse_a9` and `sigma_head`), others cut.
 fn dbf_name(field: &str) -> String {
-    field.chars().take(10).collect()
+    let short = match field {
+        "covariance_xy" => "cov_xy",
+        "sigma_heading" => "sig_head",
+        "ellipse_a95" => "ell_a95",
+        "ellipse_b95" => "ell_b95",
+        "azimuth_deg" => "azim_deg",
+        "azimuth_gon" => "azim_gon",
+        "sigma_azimuth_deg" => "sig_az_deg",
+        "sigma_azimuth_gon" => "sig_az_gon",
+        "ellipse_azimuth_deg" => "ell_az_deg",
+        "ellipse_azimuth_gon" => "ell_az_gon",
+        "sigma_alpha" => "sig_alpha",
+        "sigma_offset" => "sig_offset",
+        other => other,
+    };
+    short.chars().take(10).collect()
 }
 
 /// The sibling files of a shapefile, by extension.
@@ -502,6 +518,8 @@ fn write_shapefile(path: &Path, layer: &Layer) -> Result<()> {
         builder = match layer.features.first().map(|f| &f.attributes[k]) {
             Some(Value::Text(_)) => builder.add_character_field(n, 254),
             Some(Value::Int(_)) => builder.add_numeric_field(n, 18, 0),
+            // A covariance of millimetre errors is ~1e-6 m²: ten decimals keep one digit.
+            _ if name.starts_with("covariance") => builder.add_numeric_field(n, 24, 18),
             _ => builder.add_numeric_field(n, 24, 10),
         };
     }

@@ -18,6 +18,8 @@ pub struct Params {
     /// Smallest spacing of the points layer, m (seed 001, Table 1: d_gap = 2 cm);
     /// 0 keeps every point.
     pub d_gap: f64,
+    /// The unit of the stations' azimuths.
+    pub angle_unit: AngleUnit,
 }
 
 impl Default for Params {
@@ -25,6 +27,42 @@ impl Default for Params {
         Params {
             walls: walls::Params::default(),
             d_gap: 0.02,
+            angle_unit: AngleUnit::Degrees,
+        }
+    }
+}
+
+/// The unit a surveyor's azimuths are given in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AngleUnit {
+    /// 360 to the full turn.
+    Degrees,
+    /// 400 to the full turn (grad).
+    Gon,
+}
+
+impl AngleUnit {
+    fn per_radian(self) -> f64 {
+        match self {
+            AngleUnit::Degrees => 180.0 / std::f64::consts::PI,
+            AngleUnit::Gon => 200.0 / std::f64::consts::PI,
+        }
+    }
+
+    /// An angle counter-clockwise from the x axis (rad) as an azimuth: clockwise from the
+    /// y axis (grid north in a projected CRS), in [0, `period` of a turn), here a full
+    /// turn for a heading and half a turn for an axis.
+    fn azimuth(self, angle: f64, period: f64) -> f64 {
+        let turn = std::f64::consts::TAU * period;
+        (std::f64::consts::FRAC_PI_2 - angle).rem_euclid(turn) * self.per_radian()
+    }
+
+    /// The stations' field names in this unit: azimuth, its σ, the ellipse's azimuth.
+    fn field_names(self) -> [&'static str; 3] {
+        match self {
+            AngleUnit::Degrees => ["azimuth_deg", "sigma_azimuth_deg", "ellipse_azimuth_deg"],
+            AngleUnit::Gon => ["azimuth_gon", "sigma_azimuth_gon", "ellipse_azimuth_gon"],
         }
     }
 }
@@ -62,7 +100,7 @@ pub fn build(kind: LayerKind, placed: &Placed, features: &[Features], params: &P
     let (fields, items): (Vec<&'static str>, Vec<Feature>) = match kind {
         LayerKind::Walls => walls_layer(placed, features, &params.walls),
         LayerKind::Points => points_layer(placed, params.d_gap),
-        LayerKind::Stations => stations_layer(placed),
+        LayerKind::Stations => stations_layer(placed, params.angle_unit),
         LayerKind::Trajectory => trajectory_layer(placed),
         LayerKind::Features => features_layer(placed, features),
         LayerKind::Poses => poses_layer(placed),
@@ -146,7 +184,7 @@ fn points_layer(placed: &Placed, d_gap: f64) -> (Vec<&'static str>, Vec<Feature>
     (vec!["station", "x", "y"], items)
 }
 
-fn stations_layer(placed: &Placed) -> (Vec<&'static str>, Vec<Feature>) {
+fn stations_layer(placed: &Placed, unit: AngleUnit) -> (Vec<&'static str>, Vec<Feature>) {
     let items = placed
         .pairs()
         .map(|(s, p)| {
@@ -159,31 +197,34 @@ fn stations_layer(placed: &Placed) -> (Vec<&'static str>, Vec<Feature>) {
                     Value::Text(s.name.clone()),
                     Value::Int(i64::from(s.id)),
                     Value::Real(secs(p.stamp_ns)),
-                    Value::Real(p.theta),
+                    Value::Real(unit.azimuth(p.theta, 1.0)),
                     Value::Real(sx),
                     Value::Real(sy),
-                    Value::Real(st),
+                    Value::Real(c[(0, 1)]),
+                    Value::Real(st * unit.per_radian()),
                     Value::Real(a),
                     Value::Real(b),
-                    Value::Real(dir),
+                    Value::Real(unit.azimuth(dir, 0.5)),
                     Value::Int(i64::from(s.scans_fused)),
                 ],
                 label: Some(s.name.clone()),
             }
         })
         .collect();
+    let [azimuth, sigma_azimuth, ellipse_azimuth] = unit.field_names();
     (
         vec![
             "name",
             "id",
             "time",
-            "heading",
+            azimuth,
             "sigma_x",
             "sigma_y",
-            "sigma_heading",
+            "covariance_xy",
+            sigma_azimuth,
             "ellipse_a95",
             "ellipse_b95",
-            "ellipse_dir",
+            ellipse_azimuth,
             "scans",
         ],
         items,
@@ -281,6 +322,7 @@ fn poses_layer(placed: &Placed) -> (Vec<&'static str>, Vec<Feature>) {
                     Value::Real(p.theta),
                     Value::Real(sx),
                     Value::Real(sy),
+                    Value::Real(p.covariance[1]),
                     Value::Real(st),
                 ],
                 label: Some(p.name.clone()),
@@ -296,8 +338,34 @@ fn poses_layer(placed: &Placed) -> (Vec<&'static str>, Vec<Feature>) {
             "heading",
             "sigma_x",
             "sigma_y",
+            "covariance_xy",
             "sigma_heading",
         ],
         items,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::AngleUnit;
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+
+    #[test]
+    fn an_azimuth_runs_clockwise_from_north_in_degrees_or_gon() {
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-9;
+        // Facing east (x), north (y), west, south.
+        for (heading, degrees) in [
+            (0.0, 90.0),
+            (FRAC_PI_2, 0.0),
+            (PI, 270.0),
+            (-FRAC_PI_2, 180.0),
+        ] {
+            assert!(close(AngleUnit::Degrees.azimuth(heading, 1.0), degrees));
+            assert!(close(AngleUnit::Gon.azimuth(heading, 1.0), degrees / 0.9));
+        }
+        // An axis has no sense: north-west to south-east is 135°, either way along it.
+        for direction in [-FRAC_PI_4, 3.0 * FRAC_PI_4] {
+            assert!(close(AngleUnit::Degrees.azimuth(direction, 0.5), 135.0));
+        }
+    }
 }

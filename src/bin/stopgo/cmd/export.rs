@@ -12,7 +12,7 @@ use stopgo::io::mcap::{SurveyFile, topics};
 use stopgo::io::{Files, Input, gsi};
 use stopgo::model::Features;
 use stopgo::model::placed::Placed;
-use stopgo::report::layers::{self, Params};
+use stopgo::report::layers::{self, AngleUnit, Params};
 
 #[derive(Args)]
 #[command(after_help = "Examples:\n  \
@@ -49,6 +49,10 @@ pub struct ExportArgs {
     /// Largest gap along a wall between segments that are merged, m.
     #[arg(value_parser = NON_NEGATIVE, long, default_value_t = walls::Params::default().max_gap)]
     pub wall_gap: f64,
+    /// Unit of the stations' azimuths (clockwise from grid north, or from the local
+    /// frame's y axis): degrees or gon (400 to the turn).
+    #[arg(long, value_enum, default_value = "deg")]
+    pub angle_unit: AngleArg,
     /// Control points (GSI or CSV, as `compare --control` takes them): a survey in its
     /// local frame is written in their frame, by the rigid fit `compare` makes.
     #[arg(long, value_name = "CONTROL")]
@@ -74,6 +78,21 @@ impl From<LayerArg> for LayerKind {
             LayerArg::Trajectory => LayerKind::Trajectory,
             LayerArg::Features => LayerKind::Features,
             LayerArg::Poses => LayerKind::Poses,
+        }
+    }
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub enum AngleArg {
+    Deg,
+    Gon,
+}
+
+impl From<AngleArg> for AngleUnit {
+    fn from(a: AngleArg) -> Self {
+        match a {
+            AngleArg::Deg => AngleUnit::Degrees,
+            AngleArg::Gon => AngleUnit::Gon,
         }
     }
 }
@@ -166,6 +185,7 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
             max_gap: args.wall_gap,
         },
         d_gap: args.d_gap,
+        angle_unit: args.angle_unit.into(),
     };
     let layer = layers::build(kind, &placed, &features, &params);
     export::write(path, &layer, format, args.projected)?;
