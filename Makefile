@@ -114,7 +114,7 @@ DEMO := yard interior intel
 final = $(if $(GEOREF_$(1)),georef.mcap,adjusted.mcap)
 
 DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-report.json \
-	grid.tif map.yaml grid.png walls.geojson walls.dxf stations.shp poses.csv
+	grid.tif map.yaml grid.png walls.geojson walls.dxf plan.dxf stations.shp poses.csv
 
 demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f))) out/yard/georef-report.json \
 	out/interior/report.html out/yard/report.html out/interior/next.geojson out/intel/relations.md
@@ -194,6 +194,10 @@ out/%/walls.geojson: out/%/$$(call final,$$*) $(BIN)
 
 out/%/walls.dxf: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) export $< --layer walls $(EXPORT_$*) -o $@ $(OK3)
+
+# The plan a draughtsman opens: walls, station marks and their labels in one drawing.
+out/%/plan.dxf: out/%/$$(call final,$$*) $(BIN)
+	$(BIN) export $< --layer walls,stations $(EXPORT_$*) -o $@ $(OK3)
 
 out/%/stations.shp: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) export $< --layer stations $(EXPORT_$*) -o $@ $(OK3)

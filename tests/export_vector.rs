@@ -528,6 +528,8 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
     let dir = tempfile::tempdir().unwrap();
     let out = export(dir.path(), Some(CRS), "walls", "walls.dxf", &[]);
     let stations = export(dir.path(), Some(CRS), "stations", "stations.dxf", &[]);
+    // A plan: walls, station marks and their labels in one drawing.
+    let plan = export(dir.path(), Some(CRS), "walls,stations", "plan.dxf", &[]);
     let python = std::env::var("STOPGO_EZDXF_PYTHON")
         .map(PathBuf::from)
         .unwrap_or_else(|_| repo("target/venv/bin/python"));
@@ -565,6 +567,7 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
         .args(["-c", script])
         .arg(&out)
         .arg(&stations)
+        .arg(&plan)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -583,7 +586,12 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
         "{text}"
     );
     // The extents hold the drawing (in UTM, near the room), so a CAD opens on it.
-    for extents in [lines[2], lines[5]] {
+    assert_eq!(lines[6], "0 0 0", "{text}");
+    assert_eq!(
+        lines[7], "0 AC1015 0,Defpoints,LABELS,POINTS,STATIONS,WALLS 4 2 2",
+        "{text}"
+    );
+    for extents in [lines[2], lines[5], lines[8]] {
         let v: Vec<f64> = extents.split(' ').map(|x| x.parse().unwrap()).collect();
         assert!(v[0] <= v[2] && v[1] <= v[3], "{extents}");
         for (k, corner) in [(0, ROOM[0]), (1, ROOM[1]), (2, ROOM[0]), (3, ROOM[1])] {
@@ -729,33 +737,34 @@ fn export_refuses_a_survey_without_poses_and_a_layer_the_format_cannot_hold() {
     )
     .unwrap();
     std::fs::write(&bare, w.into_bytes().unwrap()).unwrap();
-    stopgo()
-        .arg("export")
-        .arg(&bare)
-        .args(["--layer", "walls", "-o"])
-        .arg(dir.path().join("w.geojson"))
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains("no /poses channel"));
     let room = dir.path().join("room.mcap");
     std::fs::write(&room, room_survey(Some(CRS))).unwrap();
-    stopgo()
-        .arg("export")
-        .arg(&room)
-        .args(["--layer", "points", "-o"])
-        .arg(dir.path().join("p.g2o"))
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains(
+    // Input, layers, output, what the message says; none leaves an output.
+    for (input, layers, output, message) in [
+        (&bare, "walls", "w.geojson", "no /poses channel"),
+        (
+            &room,
+            "points",
+            "p.g2o",
             "points layer cannot be written as G2o",
-        ));
-    stopgo()
-        .arg("export")
-        .arg(&room)
-        .args(["--layer", "walls", "-o"])
-        .arg(dir.path().join("w.xyz"))
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains("unknown export format"));
-    assert!(!dir.path().join("p.g2o").exists());
+        ),
+        (&room, "walls", "w.xyz", "unknown export format"),
+        // Only a DXF holds several layers.
+        (
+            &room,
+            "walls,stations",
+            "two.gpkg",
+            "2 layers given, and a Gpkg file holds one",
+        ),
+    ] {
+        stopgo()
+            .arg("export")
+            .arg(input)
+            .args(["--layer", layers, "-o"])
+            .arg(dir.path().join(output))
+            .assert()
+            .code(1)
+            .stderr(predicates::str::contains(message));
+        assert!(!dir.path().join(output).exists(), "{output}");
+    }
 }

@@ -127,14 +127,16 @@ pub struct Layer {
     pub crs: Option<String>,
 }
 
-/// Writes `layer` to `path` in `format`; GeoJSON in WGS 84 unless `projected` (or local).
+/// Writes `layers` to `path` in `format`; GeoJSON in WGS 84 unless `projected` (or
+/// local). Only a DXF holds several layers (each on its own CAD layer: a plan's walls,
+/// station marks and labels together); the other formats take one.
 ///
 /// # Errors
-/// When the format cannot carry the layer, the CRS is unknown to PROJ/GDAL, or the file
-/// cannot be written; nothing is left at `path` then.
-pub fn write(path: &Path, layer: &Layer, format: Format, projected: bool) -> Result<()> {
+/// When the format cannot carry a layer or several, the CRS is unknown to PROJ/GDAL, or
+/// the file cannot be written; nothing is left at `path` then.
+pub fn write(path: &Path, layers: &[Layer], format: Format, projected: bool) -> Result<()> {
     let shown = path.display().to_string();
-    if !format.fits(layer.kind) {
+    if let Some(layer) = layers.iter().find(|l| !format.fits(l.kind)) {
         return Err(Error::file(
             shown,
             format!(
@@ -143,13 +145,26 @@ pub fn write(path: &Path, layer: &Layer, format: Format, projected: bool) -> Res
             ),
         ));
     }
+    let layer = match (layers, format) {
+        (_, Format::Dxf) => return write_dxf(path, layers),
+        ([one], _) => one,
+        _ => {
+            return Err(Error::file(
+                shown,
+                format!(
+                    "{} layers given, and a {format:?} file holds one; write one file per layer, or a .dxf",
+                    layers.len()
+                ),
+            ));
+        }
+    };
     match format {
         Format::Geojson => write_file_atomic(path, geojson(layer, projected)?.as_bytes()),
         Format::Csv => write_file_atomic(path, csv(layer).as_bytes()),
         Format::G2o => write_file_atomic(path, g2o(layer).as_bytes()),
-        Format::Dxf => write_dxf(path, layer),
         Format::Shp => write_shapefile(path, layer),
         Format::Gpkg => write_gpkg(path, layer),
+        Format::Dxf => unreachable!("written above"),
     }
 }
 
@@ -328,7 +343,7 @@ const DXF_LAYERS: [(&str, u8); 4] = [("WALLS", 7), ("POINTS", 3), ("STATIONS", 1
 /// Label text height, m.
 const LABEL_HEIGHT: f64 = 0.1;
 
-fn write_dxf(path: &Path, layer: &Layer) -> Result<()> {
+fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
     use dxf::entities::{Entity, EntityType, Line, LwPolyline, ModelPoint, Text};
     use dxf::{Color, Drawing, LwPolylineVertex, Point, enums::AcadVersion, enums::Units, tables};
     let mut d = Drawing::new();
@@ -337,7 +352,8 @@ fn write_dxf(path: &Path, layer: &Layer) -> Result<()> {
     d.header.default_drawing_units = Units::Meters;
     d.header.drawing_units = dxf::enums::DrawingUnits::Metric;
     // A CAD opens the drawing zoomed to these: at (0, 0) a plan at E 558 km is off screen.
-    let corners = layer.features.iter().flat_map(|f| match &f.geometry {
+    let features = || layers.iter().flat_map(|l| &l.features);
+    let corners = features().flat_map(|f| match &f.geometry {
         Geometry::Point(p) => std::slice::from_ref(p),
         Geometry::LineString(l) => l.as_slice(),
     });
@@ -364,8 +380,10 @@ fn write_dxf(path: &Path, layer: &Layer) -> Result<()> {
         e.common.layer = layer.into();
         e
     };
-    let target = dxf_layer(layer.kind);
-    for f in &layer.features {
+    for (f, target) in layers
+        .iter()
+        .flat_map(|l| l.features.iter().map(move |f| (f, dxf_layer(l.kind))))
+    {
         let anchor = match &f.geometry {
             Geometry::Point(p) => {
                 d.add_entity(on(

@@ -28,9 +28,10 @@ pub struct ExportArgs {
     /// Survey file with `/stations` and `/poses` (`/features` for walls and features; `-` for stdin).
     #[arg(default_value = "-")]
     pub input: String,
-    /// Which layer to write.
-    #[arg(long, value_enum)]
-    pub layer: LayerArg,
+    /// Which layer to write; a DXF takes several (`--layer walls,stations`), each on its
+    /// own CAD layer.
+    #[arg(long, value_enum, value_delimiter = ',', required = true)]
+    pub layer: Vec<LayerArg>,
     /// Output file.
     #[arg(short, long)]
     pub output: String,
@@ -122,7 +123,7 @@ impl From<FormatArg> for Format {
 
 pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
     let path = Path::new(&args.output);
-    let kind = LayerKind::from(args.layer);
+    let kinds: Vec<LayerKind> = args.layer.iter().copied().map(LayerKind::from).collect();
     let format = match args.format {
         Some(f) => Format::from(f),
         None => Format::from_path(path).ok_or_else(|| {
@@ -132,11 +133,18 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
             )
         })?,
     };
-    if !format.fits(kind) {
+    if let Some(kind) = kinds.iter().find(|k| !format.fits(**k)) {
         anyhow::bail!(
             "{}: a {} layer cannot be written as {format:?}; CSV holds poses or points, g2o poses",
             args.output,
             kind.name()
+        );
+    }
+    if kinds.len() > 1 && format != Format::Dxf {
+        anyhow::bail!(
+            "{}: {} layers given, and a {format:?} file holds one; write one file per layer, or a .dxf",
+            args.output,
+            kinds.len()
         );
     }
     let input = Input::from_arg(&args.input);
@@ -156,15 +164,15 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
         .unplaced_warning("export")
         .inspect(|w| ctx.warn(w))
         .is_some();
-    let features: Vec<Features> = if kind.needs_features() || args.datum.is_some() {
+    let needing = kinds.iter().find(|k| k.needs_features());
+    let features: Vec<Features> = if needing.is_some() || args.datum.is_some() {
         if !survey.has_topic(topics::FEATURES) {
             anyhow::bail!(
                 "{}: no /features channel, which the {}; run `stopgo features` before `register`",
                 survey.source,
-                if kind.needs_features() {
-                    format!("{} layer needs", kind.name())
-                } else {
-                    "fit to --datum needs".to_string()
+                match needing {
+                    Some(kind) => format!("{} layer needs", kind.name()),
+                    None => "fit to --datum needs".to_string(),
                 }
             );
         }
@@ -187,13 +195,19 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
         d_gap: args.d_gap,
         angle_unit: args.angle_unit.into(),
     };
-    let layer = layers::build(kind, &placed, &features, &params);
-    export::write(path, &layer, format, args.projected)?;
+    let built: Vec<export::Layer> = kinds
+        .iter()
+        .map(|&kind| layers::build(kind, &placed, &features, &params))
+        .collect();
+    export::write(path, &built, format, args.projected)?;
     if !ctx.quiet {
+        let counts: Vec<String> = built
+            .iter()
+            .map(|l| format!("{} {}", l.features.len(), l.kind.name()))
+            .collect();
         eprintln!(
-            "export: {} {} features → {} ({format:?}, {})",
-            layer.features.len(),
-            kind.name(),
+            "export: {} features → {} ({format:?}, {})",
+            counts.join(" + "),
             args.output,
             placed.frame()
         );
