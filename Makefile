@@ -195,9 +195,9 @@ out/%/walls.geojson: out/%/$$(call final,$$*) $(BIN)
 out/%/walls.dxf: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) export $< --layer walls $(EXPORT_$*) -o $@ $(OK3)
 
-# The plan a draughtsman opens: walls, station marks and their labels in one drawing.
+# The plan a draughtsman opens: walls, station marks and labels, poles as circles.
 out/%/plan.dxf: out/%/$$(call final,$$*) $(BIN)
-	$(BIN) export $< --layer walls,stations $(EXPORT_$*) -o $@ $(OK3)
+	$(BIN) export $< --layer walls,stations,poles $(EXPORT_$*) -o $@ $(OK3)
 
 out/%/stations.shp: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) export $< --layer stations $(EXPORT_$*) -o $@ $(OK3)

@@ -578,17 +578,17 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
     assert_eq!(lines[3], "0 0 0", "{text}");
     // Errors, version (AC1015 = R2000), layers, walls, station points, labels.
     assert_eq!(
-        lines[1], "0 AC1015 0,Defpoints,LABELS,POINTS,STATIONS,WALLS 4 0 0",
+        lines[1], "0 AC1015 0,Defpoints,LABELS,POINTS,POLES,STATIONS,WALLS 4 0 0",
         "{text}"
     );
     assert_eq!(
-        lines[4], "0 AC1015 0,Defpoints,LABELS,POINTS,STATIONS,WALLS 0 2 2",
+        lines[4], "0 AC1015 0,Defpoints,LABELS,POINTS,POLES,STATIONS,WALLS 0 2 2",
         "{text}"
     );
     // The extents hold the drawing (in UTM, near the room), so a CAD opens on it.
     assert_eq!(lines[6], "0 0 0", "{text}");
     assert_eq!(
-        lines[7], "0 AC1015 0,Defpoints,LABELS,POINTS,STATIONS,WALLS 4 2 2",
+        lines[7], "0 AC1015 0,Defpoints,LABELS,POINTS,POLES,STATIONS,WALLS 4 2 2",
         "{text}"
     );
     for extents in [lines[2], lines[5], lines[8]] {

@@ -434,6 +434,59 @@ fn yard_end_to_end_lands_on_the_truth() {
         "worst {dp} m, {}°",
         dt.to_degrees()
     );
+    // The poles fused from every station that saw them stand where the world's trees are,
+    // with their radii; a DXF draws them as circles. (The lamp post, 6 cm, is too thin
+    // for the scanner's beams to fit an arc to.)
+    let poles = p("poles.geojson");
+    let (err, code) = run(&[
+        "export",
+        &g,
+        "--layer",
+        "poles",
+        "--projected",
+        "-o",
+        &poles,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let read = |path: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    };
+    let found = read(&poles);
+    let found = found["features"].as_array().unwrap();
+    let world = read(&yard("world.geojson"));
+    let trees: Vec<&serde_json::Value> = world["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| {
+            f["geometry"]["type"] == "Point" && f["properties"]["radius"].as_f64() >= Some(0.1)
+        })
+        .collect();
+    assert_eq!(found.len(), trees.len(), "{found:?}");
+    for tree in trees {
+        let at =
+            |f: &serde_json::Value, k: usize| f["geometry"]["coordinates"][k].as_f64().unwrap();
+        let pole = found
+            .iter()
+            .min_by(|a, b| {
+                let d =
+                    |f: &serde_json::Value| (at(f, 0) - at(tree, 0)).hypot(at(f, 1) - at(tree, 1));
+                d(a).total_cmp(&d(b))
+            })
+            .unwrap();
+        let off = (at(pole, 0) - at(tree, 0)).hypot(at(pole, 1) - at(tree, 1));
+        let radius = pole["properties"]["radius"].as_f64().unwrap();
+        let truth = tree["properties"]["radius"].as_f64().unwrap();
+        assert!(
+            off < 0.02 && (radius - truth).abs() < 0.01,
+            "{pole} for {tree}"
+        );
+    }
+    let plan = p("plan.dxf");
+    let (err, code) = run(&["export", &g, "--layer", "walls,poles", "-o", &plan]);
+    assert_eq!(code, 0, "{err}");
+    let dxf = std::fs::read_to_string(&plan).unwrap();
+    assert_eq!(dxf.matches("\r\nCIRCLE\r\n").count(), found.len());
     // A missing instrument file is named; the instruments given are in the metadata.
     let (err, code) = run(&[
         "georef",

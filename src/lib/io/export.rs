@@ -25,8 +25,10 @@ pub enum LayerKind {
     Stations,
     /// One line through the stations in time order.
     Trajectory,
-    /// Corners, jump edges and poles.
+    /// Corners, jump edges and poles, as each station saw them.
     Features,
+    /// Poles and pillars, each fused from every station that saw it: centre, radius, σ.
+    Poles,
     /// The poses, one point per station in time order.
     Poses,
 }
@@ -39,13 +41,17 @@ impl LayerKind {
             LayerKind::Stations => "stations",
             LayerKind::Trajectory => "trajectory",
             LayerKind::Features => "features",
+            LayerKind::Poles => "poles",
             LayerKind::Poses => "poses",
         }
     }
 
     /// Whether the layer is drawn from `/features`.
     pub fn needs_features(self) -> bool {
-        matches!(self, LayerKind::Walls | LayerKind::Features)
+        matches!(
+            self,
+            LayerKind::Walls | LayerKind::Features | LayerKind::Poles
+        )
     }
 }
 
@@ -334,17 +340,24 @@ fn dxf_layer(kind: LayerKind) -> &'static str {
     match kind {
         LayerKind::Walls => "WALLS",
         LayerKind::Points | LayerKind::Features => "POINTS",
+        LayerKind::Poles => "POLES",
         LayerKind::Stations | LayerKind::Trajectory | LayerKind::Poses => "STATIONS",
     }
 }
 
-const DXF_LAYERS: [(&str, u8); 4] = [("WALLS", 7), ("POINTS", 3), ("STATIONS", 1), ("LABELS", 5)];
+const DXF_LAYERS: [(&str, u8); 5] = [
+    ("WALLS", 7),
+    ("POINTS", 3),
+    ("STATIONS", 1),
+    ("LABELS", 5),
+    ("POLES", 4),
+];
 
 /// Label text height, m.
 const LABEL_HEIGHT: f64 = 0.1;
 
 fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
-    use dxf::entities::{Entity, EntityType, Line, LwPolyline, ModelPoint, Text};
+    use dxf::entities::{Circle, Entity, EntityType, Line, LwPolyline, ModelPoint, Text};
     use dxf::{Color, Drawing, LwPolylineVertex, Point, enums::AcadVersion, enums::Units, tables};
     let mut d = Drawing::new();
     fixed_header(&mut d.header);
@@ -380,11 +393,30 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
         e.common.layer = layer.into();
         e
     };
-    for (f, target) in layers
+    for (layer, f) in layers
         .iter()
-        .flat_map(|l| l.features.iter().map(move |f| (f, dxf_layer(l.kind))))
+        .flat_map(|l| l.features.iter().map(move |f| (l, f)))
     {
+        let target = dxf_layer(layer.kind);
+        // A pole is drawn as the circle it is.
+        let radius = (layer.kind == LayerKind::Poles)
+            .then(|| layer.fields.iter().position(|&n| n == "radius"))
+            .flatten()
+            .and_then(|k| match f.attributes.get(k) {
+                Some(Value::Real(r)) if r.is_finite() && *r > 0.0 => Some(*r),
+                _ => None,
+            });
         let anchor = match &f.geometry {
+            Geometry::Point(p) if radius.is_some() => {
+                d.add_entity(on(
+                    target,
+                    EntityType::Circle(Circle::new(
+                        Point::new(p[0], p[1], 0.0),
+                        radius.unwrap_or_default(),
+                    )),
+                ));
+                *p
+            }
             Geometry::Point(p) => {
                 d.add_entity(on(
                     target,

@@ -19,6 +19,20 @@ pub struct Placed {
     pub other_blocks: Vec<String>,
 }
 
+/// A point seen from a station at `pose`, with its 2×2 covariance (row-major, m²), carried
+/// into the final frame: moved, and its covariance turned.
+pub fn carry(
+    pose: &super::Pose2,
+    at: &super::Xy,
+    covariance: &[f64; 4],
+) -> (Point2<f64>, Matrix2<f64>) {
+    let r = pose.rotation.to_rotation_matrix().into_inner();
+    (
+        pose * Point2::new(at.x, at.y),
+        r * Matrix2::from_row_slice(covariance) * r.transpose(),
+    )
+}
+
 impl Placed {
     /// Each placed station with its pose record, in station order.
     pub fn pairs(&self) -> impl Iterator<Item = (&Station, &PoseRecord)> {
@@ -103,13 +117,24 @@ pub struct PlacedCorner {
 }
 
 impl Placed {
+    /// Each placed station with its pose record and its features, in station order; a
+    /// station without features is left out.
+    pub fn with_features<'a>(
+        &'a self,
+        features: &'a [Features],
+    ) -> impl Iterator<Item = (&'a Station, &'a PoseRecord, &'a Features)> {
+        self.pairs().filter_map(move |(s, p)| {
+            features
+                .iter()
+                .find(|f| f.station == s.id)
+                .map(|f| (s, p, f))
+        })
+    }
+
     /// Every station's segments in the final frame, in station order.
     pub fn segments(&self, features: &[Features]) -> Vec<PlacedSegment> {
         let mut out = Vec::new();
-        for (s, pose) in self.pairs() {
-            let Some(f) = features.iter().find(|f| f.station == s.id) else {
-                continue;
-            };
+        for (s, pose, f) in self.with_features(features) {
             let t = pose.pose();
             for (k, l) in f.lines.iter().enumerate() {
                 out.push(PlacedSegment {
@@ -127,17 +152,13 @@ impl Placed {
     /// Every station's corners in the final frame, in station order.
     pub fn corners(&self, features: &[Features]) -> Vec<PlacedCorner> {
         let mut out = Vec::new();
-        for (s, pose) in self.pairs() {
-            let Some(f) = features.iter().find(|f| f.station == s.id) else {
-                continue;
-            };
-            let t = pose.pose();
-            let r = t.rotation.to_rotation_matrix().into_inner();
+        for (s, pose, f) in self.with_features(features) {
             for c in &f.corners {
+                let (position, covariance) = carry(&pose.pose(), &c.position, &c.covariance);
                 out.push(PlacedCorner {
                     station: s.id,
-                    position: t * Point2::new(c.position.x, c.position.y),
-                    covariance: r * Matrix2::from_row_slice(&c.covariance) * r.transpose(),
+                    position,
+                    covariance,
                 });
             }
         }

@@ -4,7 +4,7 @@
 
 use crate::algo::walls::{self, CloudPoint};
 use crate::io::export::{Feature, Geometry, Layer, LayerKind, Value};
-use crate::model::placed::Placed;
+use crate::model::placed::{Placed, carry};
 use crate::model::pose::ellipse95;
 use crate::model::{Features, PoseRecord};
 use nalgebra::{Matrix2, Point2, SymmetricEigen};
@@ -103,6 +103,7 @@ pub fn build(kind: LayerKind, placed: &Placed, features: &[Features], params: &P
         LayerKind::Stations => stations_layer(placed, params.angle_unit),
         LayerKind::Trajectory => trajectory_layer(placed),
         LayerKind::Features => features_layer(placed, features),
+        LayerKind::Poles => poles_layer(placed, features),
         LayerKind::Poses => poses_layer(placed),
     };
     Layer {
@@ -261,10 +262,7 @@ fn features_layer(placed: &Placed, features: &[Features]) -> (Vec<&'static str>,
         let m = Matrix2::from_row_slice(c);
         SymmetricEigen::new(m).eigenvalues.max().max(0.0).sqrt()
     };
-    for (s, p) in placed.pairs() {
-        let Some(f) = features.iter().find(|f| f.station == s.id) else {
-            continue;
-        };
+    for (s, p, f) in placed.with_features(features) {
         let t = p.pose();
         let mut push = |kind: &str, at: Point2<f64>, sigma: Option<f64>, radius: Option<f64>| {
             let at = t * at;
@@ -305,6 +303,110 @@ fn features_layer(placed: &Placed, features: &[Features]) -> (Vec<&'static str>,
         }
     }
     (vec!["kind", "station", "sigma", "radius"], items)
+}
+
+/// One station's sighting of a pole, in the final frame.
+struct Sighting {
+    centre: Point2<f64>,
+    /// Covariance of the centre, turned into the final frame, m².
+    covariance: Matrix2<f64>,
+    radius: f64,
+    points: u32,
+    station: String,
+}
+
+/// The poles every station saw, fused: sightings whose centres lie within each other's
+/// disc are one pole, its centre the inverse-covariance weighted mean of theirs and its
+/// radius the mean weighted by the points on the arc. Each carries its σ (the fused
+/// centre's larger axis) and the stations that saw it. A pole seen from one station only
+/// is left out: one arc is as often a wall's end or a fragment of clutter.
+fn poles_layer(placed: &Placed, features: &[Features]) -> (Vec<&'static str>, Vec<Feature>) {
+    let mut sightings = Vec::new();
+    for (s, p, f) in placed.with_features(features) {
+        for q in &f.poles {
+            let (centre, covariance) = carry(&p.pose(), &q.center, &q.covariance);
+            sightings.push(Sighting {
+                centre,
+                covariance,
+                radius: q.radius,
+                points: q.points,
+                station: s.name.clone(),
+            });
+        }
+    }
+    // Greedy in station order, so that the same survey gives the same poles.
+    let mut poles: Vec<Vec<Sighting>> = Vec::new();
+    for sighting in sightings {
+        let fused: Vec<(Point2<f64>, f64)> = poles
+            .iter()
+            .map(|p| fuse(p))
+            .map(|(c, _, r)| (c, r))
+            .collect();
+        let near = fused
+            .iter()
+            .position(|(c, r)| (c - sighting.centre).norm() < r.max(sighting.radius));
+        match near {
+            Some(k) => poles[k].push(sighting),
+            None => poles.push(vec![sighting]),
+        }
+    }
+    let items = poles
+        .iter()
+        .filter(|p| {
+            let mut seen: Vec<&str> = p.iter().map(|s| s.station.as_str()).collect();
+            seen.dedup();
+            seen.len() >= 2
+        })
+        .enumerate()
+        .map(|(k, p)| {
+            let (centre, covariance, radius) = fuse(p);
+            let sigma = SymmetricEigen::new(covariance)
+                .eigenvalues
+                .max()
+                .max(0.0)
+                .sqrt();
+            let mut stations: Vec<&str> = p.iter().map(|s| s.station.as_str()).collect();
+            stations.dedup();
+            Feature {
+                geometry: Geometry::Point([centre.x, centre.y]),
+                attributes: vec![
+                    Value::Text(format!("P{}", k + 1)),
+                    Value::Real(radius),
+                    Value::Real(sigma),
+                    Value::Int(p.len() as i64),
+                    Value::Text(stations.join(",")),
+                ],
+                label: Some(format!("P{}", k + 1)),
+            }
+        })
+        .collect();
+    (
+        vec!["name", "radius", "sigma", "sightings", "stations"],
+        items,
+    )
+}
+
+/// A pole's fused centre, its covariance and its radius.
+fn fuse(sightings: &[Sighting]) -> (Point2<f64>, Matrix2<f64>, f64) {
+    // A floor of (0.1 mm)² keeps a sighting with a degenerate covariance invertible.
+    let floor = Matrix2::identity() * 1e-8;
+    let (mut information, mut weighted) = (Matrix2::zeros(), nalgebra::Vector2::zeros());
+    let (mut points, mut radius) = (0.0, 0.0);
+    for s in sightings {
+        let w = (s.covariance + floor)
+            .try_inverse()
+            .unwrap_or_else(Matrix2::zeros);
+        information += w;
+        weighted += w * s.centre.coords;
+        points += f64::from(s.points.max(1));
+        radius += f64::from(s.points.max(1)) * s.radius;
+    }
+    let covariance = information.try_inverse().unwrap_or(floor);
+    (
+        Point2::from(covariance * weighted),
+        covariance,
+        radius / points,
+    )
 }
 
 fn poses_layer(placed: &Placed) -> (Vec<&'static str>, Vec<Feature>) {

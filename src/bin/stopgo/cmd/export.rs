@@ -67,6 +67,7 @@ pub enum LayerArg {
     Stations,
     Trajectory,
     Features,
+    Poles,
     Poses,
 }
 
@@ -78,6 +79,7 @@ impl From<LayerArg> for LayerKind {
             LayerArg::Stations => LayerKind::Stations,
             LayerArg::Trajectory => LayerKind::Trajectory,
             LayerArg::Features => LayerKind::Features,
+            LayerArg::Poles => LayerKind::Poles,
             LayerArg::Poses => LayerKind::Poses,
         }
     }
