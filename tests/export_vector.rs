@@ -449,6 +449,58 @@ fn export_datum_writes_the_interior_in_its_control_frame() {
         position > 0.5,
         "without the datum the plan is in its first station's frame"
     );
+    // The poles, in the control's frame, are the world's radiator columns and pillar.
+    let poles = d.join("poles.geojson");
+    stopgo()
+        .arg("export")
+        .arg(&a)
+        .args([
+            "--layer",
+            "poles",
+            "--datum",
+            control.to_str().unwrap(),
+            "-o",
+        ])
+        .arg(&poles)
+        .assert()
+        .success();
+    let json = |path: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    };
+    let xy = |f: &serde_json::Value| {
+        let c = &f["geometry"]["coordinates"];
+        [c[0].as_f64().unwrap(), c[1].as_f64().unwrap()]
+    };
+    let world = json(&repo("sample-data/interior/world.geojson"));
+    let circles: Vec<[f64; 2]> = world["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["geometry"]["type"] == "Point")
+        .map(xy)
+        .collect();
+    let found = json(&poles);
+    let found: Vec<[f64; 2]> = found["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(xy)
+        .collect();
+    let near = |p: &[f64; 2], q: &[f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) < 0.02;
+    let seen = circles
+        .iter()
+        .filter(|c| found.iter().any(|p| near(p, c)))
+        .count();
+    let spurious = found
+        .iter()
+        .filter(|p| !circles.iter().any(|c| near(p, c)))
+        .count();
+    // 71 of 73 and 1 spurious today.
+    assert!(
+        seen >= 65 && spurious <= 3,
+        "{seen} of {} circles, {spurious} spurious",
+        circles.len()
+    );
     let georeferenced = export(d, Some(CRS), "walls", "w.geojson", &[]);
     let input = georeferenced.with_file_name("room-true.mcap");
     let refused = stopgo()

@@ -305,6 +305,11 @@ fn features_layer(placed: &Placed, features: &[Features]) -> (Vec<&'static str>,
     (vec!["kind", "station", "sigma", "radius"], items)
 }
 
+/// The largest σ of a pole's centre, as a share of its radius, for it to be drawn. On the
+/// sample interior the radiator columns and the pillar have 0.01–0.06, the arcs fitted to
+/// its walls 0.08–1.3.
+const POLE_SIGMA_SHARE: f64 = 0.1;
+
 /// One station's sighting of a pole, in the final frame.
 struct Sighting {
     centre: Point2<f64>,
@@ -318,8 +323,10 @@ struct Sighting {
 /// The poles every station saw, fused: sightings whose centres lie within each other's
 /// disc are one pole, its centre the inverse-covariance weighted mean of theirs and its
 /// radius the mean weighted by the points on the arc. Each carries its σ (the fused
-/// centre's larger axis) and the stations that saw it. A pole seen from one station only
-/// is left out: one arc is as often a wall's end or a fragment of clutter.
+/// centre's larger axis) and the stations that saw it. Left out: a pole seen from one
+/// station only (one arc is as often a wall's end or a fragment of clutter), and one
+/// whose centre is not known to [`POLE_SIGMA_SHARE`] of its radius (a circle fitted to a
+/// flat piece of wall has a centre anywhere behind it).
 fn poles_layer(placed: &Placed, features: &[Features]) -> (Vec<&'static str>, Vec<Feature>) {
     let mut sightings = Vec::new();
     for (s, p, f) in placed.with_features(features) {
@@ -352,32 +359,29 @@ fn poles_layer(placed: &Placed, features: &[Features]) -> (Vec<&'static str>, Ve
     }
     let items = poles
         .iter()
-        .filter(|p| {
-            let mut seen: Vec<&str> = p.iter().map(|s| s.station.as_str()).collect();
-            seen.dedup();
-            seen.len() >= 2
-        })
-        .enumerate()
-        .map(|(k, p)| {
+        .filter_map(|p| {
+            let mut stations: Vec<&str> = p.iter().map(|s| s.station.as_str()).collect();
+            stations.dedup();
             let (centre, covariance, radius) = fuse(p);
             let sigma = SymmetricEigen::new(covariance)
                 .eigenvalues
                 .max()
                 .max(0.0)
                 .sqrt();
-            let mut stations: Vec<&str> = p.iter().map(|s| s.station.as_str()).collect();
-            stations.dedup();
-            Feature {
-                geometry: Geometry::Point([centre.x, centre.y]),
-                attributes: vec![
-                    Value::Text(format!("P{}", k + 1)),
-                    Value::Real(radius),
-                    Value::Real(sigma),
-                    Value::Int(p.len() as i64),
-                    Value::Text(stations.join(",")),
-                ],
-                label: Some(format!("P{}", k + 1)),
-            }
+            (stations.len() >= 2 && sigma < POLE_SIGMA_SHARE * radius)
+                .then_some((p, stations, centre, radius, sigma))
+        })
+        .enumerate()
+        .map(|(k, (p, stations, centre, radius, sigma))| Feature {
+            geometry: Geometry::Point([centre.x, centre.y]),
+            attributes: vec![
+                Value::Text(format!("P{}", k + 1)),
+                Value::Real(radius),
+                Value::Real(sigma),
+                Value::Int(p.len() as i64),
+                Value::Text(stations.join(",")),
+            ],
+            label: Some(format!("P{}", k + 1)),
         })
         .collect();
     (
