@@ -354,7 +354,7 @@ fn ogrinfo_reads_every_vector_format_with_its_crs_geometry_and_count() {
 }
 
 /// A survey in its local frame never passes for WGS 84: its GeoJSON and GeoPackage open
-/// in GDAL with the engineering CRS, and its Shapefile has no `.prj`.
+/// in GDAL with the engineering CRS, and its Shapefile has no `.prj`, with a warning.
 #[test]
 fn a_local_plan_opens_in_gdal_as_an_engineering_crs() {
     let dir = tempfile::tempdir().unwrap();
@@ -366,8 +366,17 @@ fn a_local_plan_opens_in_gdal_as_an_engineering_crs() {
             "{name}: {info}"
         );
     }
-    export(dir.path(), None, "stations", "stations.shp", &[]);
-    assert!(!dir.path().join("stations.prj").exists());
+    // The Shapefile cannot say it, and the user is told so.
+    let shp = dir.path().join("stations.shp");
+    stopgo()
+        .arg("export")
+        .arg(dir.path().join("room-false.mcap"))
+        .args(["--layer", "stations", "-o"])
+        .arg(&shp)
+        .assert()
+        .success()
+        .stderr(predicates::str::contains("no .prj is written"));
+    assert!(shp.exists() && !dir.path().join("stations.prj").exists());
 }
 
 #[test]

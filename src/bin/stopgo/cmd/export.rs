@@ -189,6 +189,12 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
     if placed.crs.is_none() && args.datum.is_none() && !ctx.quiet {
         eprintln!("export: the survey is in a local frame; coordinates are local metres");
     }
+    if placed.crs.is_none() && format == Format::Shp {
+        ctx.warn(&format!(
+            "{}: a Shapefile cannot name a local engineering frame, so no .prj is written and a GIS will not know the coordinates' frame; a GeoPackage or a GeoJSON names it",
+            args.output
+        ));
+    }
     let params = Params {
         walls: walls::Params {
             chi2: args.wall_chi2,
