@@ -51,7 +51,8 @@ FUZZ_SECONDS ?= 60
 FUZZ_SEEDS_logs := sample-data/yard/raw/laser.clf sample-data/yard/raw/laser.scip \
 	sample-data/yard/raw/gnss-scanner.nmea sample-data/yard/raw/control.gsi \
 	sample-data/yard/raw/control.csv sample-data/real/nmea/nmea-rtk.log \
-	sample-data/real/rosbag/laser_scan_matcher_demo.bag sample-data/real/carmen/aces-corrected.log.gz
+	sample-data/real/rosbag/laser_scan_matcher_demo.bag sample-data/real/carmen/aces-corrected.log.gz \
+	tests/fixtures/rosbags/scans-lz4.bag tests/fixtures/rosbags/scans-bz2.bag
 FUZZ_SEEDS_mcap := tests/fixtures/tiny.mcap
 FUZZ_SEEDS_geojson := sample-data/yard/world.geojson sample-data/yard/raw/perimeter.geojson
 FUZZ_SEEDS_tables := sample-data/yard/stations.csv sample-data/real/relations/intel.relations

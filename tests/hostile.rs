@@ -242,6 +242,17 @@ fn rosbag_logs() {
         ),
         Format::Carmen,
     );
+    // Compressed chunks: the decoders see the damage too.
+    for compression in ["lz4", "bz2"] {
+        logs(
+            &format!("rosbag-{compression}"),
+            &seed(
+                &format!("tests/fixtures/rosbags/scans-{compression}.bag"),
+                40_000,
+            ),
+            Format::Carmen,
+        );
+    }
 }
 
 #[test]

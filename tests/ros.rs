@@ -270,16 +270,22 @@ fn bag_message_that_does_not_fit_its_type_names_topic_and_record() {
     assert_eq!(lenient.skipped["undecodable NavSatFix"], 1);
 }
 
+/// A chunk in a compression ROS 1 does not have, and one marked bz2 whose data is not.
 #[test]
-fn compressed_bag_chunks_are_refused_clearly() {
-    let bytes = write_bag(&[(0, "/fix", "sensor_msgs/NavSatFix")], &[], "bz2");
+fn bag_chunks_that_do_not_decompress_are_refused_clearly() {
+    let bytes = write_bag(&[(0, "/fix", "sensor_msgs/NavSatFix")], &[], "zstd");
     let e = rosbag::read("t.bag", &bytes, false)
         .unwrap_err()
         .to_string();
     assert!(
-        e.contains("bz2-compressed") && e.contains("rosbag decompress"),
+        e.contains("t.bag") && e.contains("zstd-compressed") && e.contains("lz4 and bz2"),
         "{e}"
     );
+    let bytes = write_bag(&[(0, "/fix", "sensor_msgs/NavSatFix")], &[], "bz2");
+    let e = rosbag::read("t.bag", &bytes, false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("bz2 data that does not decompress"), "{e}");
 }
 
 /// ROS 2 CDR: encapsulation header, then each primitive aligned to its size.
@@ -508,4 +514,55 @@ fn bad_cdr_message_names_channel_and_record_and_protobuf_is_refused() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("/scan is protobuf"), "{e}");
+}
+
+/// A bag from `tests/fixtures/rosbags/` (written by rosbags, not by stopgo).
+fn rosbags_bag(compression: &str) -> Vec<u8> {
+    std::fs::read(repo(&format!(
+        "tests/fixtures/rosbags/scans-{compression}.bag"
+    )))
+    .unwrap()
+}
+
+/// `rosbag record --lz4` and `--bz2` bags, as another library writes them, read like the
+/// same bag stored as it is; one cut short keeps what its complete records hold, and one
+/// whose compressed data is damaged is refused, naming the chunk.
+#[test]
+fn lz4_and_bz2_bags_written_by_rosbags_read_like_the_uncompressed_one() {
+    let plain = rosbag::read("none.bag", &rosbags_bag("none"), false).unwrap();
+    assert_eq!(plain.scans.len(), 40);
+    for (k, s) in plain.scans.iter().enumerate() {
+        assert_eq!(s.ranges.len(), 181);
+        let r = 1.0 + 0.01 * 90.0 + 0.001 * k as f64;
+        assert!(
+            (f64::from(s.ranges[90]) - r).abs() < 1e-6,
+            "{}",
+            s.ranges[90]
+        );
+    }
+    for compression in ["lz4", "bz2"] {
+        let bytes = rosbags_bag(compression);
+        let bag = rosbag::read("c.bag", &bytes, false).unwrap();
+        assert_eq!(bag.truncated, None, "{compression}");
+        assert_eq!(bag.scans, plain.scans, "{compression}");
+        let cut = rosbag::read("cut.bag", &bytes[..bytes.len() * 2 / 3], false).unwrap();
+        assert!(cut.truncated.is_some(), "{compression}");
+        assert!(!cut.scans.is_empty() && cut.scans.len() < plain.scans.len());
+        assert_eq!(
+            cut.scans[..],
+            plain.scans[..cut.scans.len()],
+            "{compression}"
+        );
+    }
+    // A flipped byte inside the first bz2 chunk's data fails its CRC.
+    let mut damaged = rosbags_bag("bz2");
+    let at = damaged
+        .windows(3)
+        .position(|w| w == b"BZh")
+        .expect("a bzip2 stream");
+    damaged[at + 200] ^= 0x55;
+    let e = rosbag::read("d.bag", &damaged, false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("d.bag") && e.contains("chunk at byte"), "{e}");
 }

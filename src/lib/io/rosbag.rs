@@ -151,7 +151,8 @@ impl RawRecord<'_> {
 /// Reads a bag from memory. `lenient` skips undecodable messages and counts them.
 ///
 /// # Errors
-/// Not a bag; compressed chunks; a connection record without topic or type; a message on
+/// Not a bag; a chunk compressed otherwise than with lz4 or bz2, or whose data does not
+/// decompress to its declared size; a connection record without topic or type; a message on
 /// an undefined connection or one that does not fit its type (unless lenient). A bag cut
 /// short is no error: see [`Bag::truncated`].
 pub fn read(name: &str, bytes: &[u8], lenient: bool) -> Result<Bag> {
@@ -237,21 +238,31 @@ impl BagReader<'_> {
         ));
     }
 
-    /// The records of a chunk (of an uncompressed chunk cut short: those complete).
+    /// The records of a chunk (of an uncompressed chunk cut short: those complete), its
+    /// data as `rosbag record` wrote it: as it is, or compressed with `--lz4` (an LZ4
+    /// frame) or `--bz2`.
     fn chunk(&mut self, rec: &RawRecord, pos: usize) -> Result<()> {
         let compression = rec.text("compression");
-        if compression != "none" {
-            return Err(Error::file(
-                self.name,
-                format!(
-                    "chunk at byte {pos} is {compression}-compressed, which stopgo does not read; \
-                     `rosbag decompress` makes the bag readable"
-                ),
-            ));
-        }
+        let inflated;
+        let data = match compression.as_str() {
+            "none" => rec.data,
+            "lz4" | "bz2" => {
+                inflated = self.decompressed(rec, pos, &compression)?;
+                &inflated[..]
+            }
+            other => {
+                return Err(Error::file(
+                    self.name,
+                    format!(
+                        "chunk at byte {pos} is {other}-compressed; stopgo reads chunks stored as \
+                         they are, lz4 and bz2"
+                    ),
+                ));
+            }
+        };
         let mut at = 0;
-        while at < rec.data.len() {
-            match record(rec.data, at) {
+        while at < data.len() {
+            match record(data, at) {
                 Some(Ok(inner)) if !inner.cut => {
                     self.inner(&inner)?;
                     at = inner.next;
@@ -265,11 +276,56 @@ impl BagReader<'_> {
                 // An incomplete record can only be the end of a cut chunk.
                 _ => {
                     self.cut(pos, "a chunk");
-                    break;
+                    return Ok(());
                 }
             }
         }
+        // A compressed chunk cut short may end at a record's end all the same.
+        if rec.cut {
+            self.cut(pos, "a chunk");
+        }
         Ok(())
+    }
+
+    /// A compressed chunk's data, which must come to the `size` its header declares: no
+    /// more is read (a damaged chunk cannot make the reader allocate what it claims). Of a
+    /// chunk cut short, what decompresses: its complete records are kept.
+    fn decompressed(&self, rec: &RawRecord, pos: usize, compression: &str) -> Result<Vec<u8>> {
+        use std::io::Read;
+        let size = rec.u32("size").ok_or_else(|| {
+            Error::file(
+                self.name,
+                format!("chunk at byte {pos}: expected its size field"),
+            )
+        })? as usize;
+        let reader: Box<dyn Read> = if compression == "lz4" {
+            Box::new(lz4_flex::frame::FrameDecoder::new(rec.data))
+        } else {
+            Box::new(bzip2::read::BzDecoder::new(rec.data))
+        };
+        let mut out = Vec::with_capacity(size.min(64 << 20));
+        let read = reader.take(size as u64 + 1).read_to_end(&mut out);
+        if rec.cut {
+            return Ok(out);
+        }
+        read.map_err(|e| {
+            Error::file(
+                self.name,
+                format!("chunk at byte {pos}: {compression} data that does not decompress ({e})"),
+            )
+        })?;
+        if out.len() != size {
+            return Err(Error::file(
+                self.name,
+                format!(
+                    "chunk at byte {pos}: expected {size} bytes of {compression}-compressed records, \
+                     found {}{}",
+                    out.len().min(size),
+                    if out.len() > size { " and more" } else { "" }
+                ),
+            ));
+        }
+        Ok(out)
     }
 
     /// A connection or message-data record.
