@@ -365,11 +365,13 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
     d.header.default_drawing_units = Units::Meters;
     d.header.drawing_units = dxf::enums::DrawingUnits::Metric;
     // A CAD opens the drawing zoomed to these: at (0, 0) a plan at E 558 km is off screen.
-    let features = || layers.iter().flat_map(|l| &l.features);
-    let corners = features().flat_map(|f| match &f.geometry {
-        Geometry::Point(p) => std::slice::from_ref(p),
-        Geometry::LineString(l) => l.as_slice(),
-    });
+    let corners = layers
+        .iter()
+        .flat_map(|l| &l.features)
+        .flat_map(|f| match &f.geometry {
+            Geometry::Point(p) => std::slice::from_ref(p),
+            Geometry::LineString(l) => l.as_slice(),
+        });
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
     for p in corners {
         for k in 0..2 {
@@ -406,25 +408,22 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
                 Some(Value::Real(r)) if r.is_finite() && *r > 0.0 => Some(*r),
                 _ => None,
             });
-        let anchor = match &f.geometry {
-            Geometry::Point(p) if radius.is_some() => {
+        let anchor = match (&f.geometry, radius) {
+            (Geometry::Point(p), Some(radius)) => {
                 d.add_entity(on(
                     target,
-                    EntityType::Circle(Circle::new(
-                        Point::new(p[0], p[1], 0.0),
-                        radius.unwrap_or_default(),
-                    )),
+                    EntityType::Circle(Circle::new(Point::new(p[0], p[1], 0.0), radius)),
                 ));
                 *p
             }
-            Geometry::Point(p) => {
+            (Geometry::Point(p), None) => {
                 d.add_entity(on(
                     target,
                     EntityType::ModelPoint(ModelPoint::new(Point::new(p[0], p[1], 0.0))),
                 ));
                 *p
             }
-            Geometry::LineString(l) if l.len() == 2 => {
+            (Geometry::LineString(l), _) if l.len() == 2 => {
                 d.add_entity(on(
                     target,
                     EntityType::Line(Line::new(
@@ -434,7 +433,7 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
                 ));
                 l[0]
             }
-            Geometry::LineString(l) => {
+            (Geometry::LineString(l), _) => {
                 let pl = LwPolyline {
                     vertices: l
                         .iter()
@@ -465,9 +464,7 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
     d.save(&mut written).map_err(|e| failed(e.to_string()))?;
     let text = String::from_utf8(written).map_err(|e| failed(e.to_string()))?;
     let text = with_table_handles(&text).map_err(failed)?;
-    let tmp = Temporary::beside(path, None);
-    std::fs::write(tmp.path(), text).map_err(|e| Error::io(tmp.path(), e))?;
-    tmp.commit(path)
+    write_file_atomic(path, text.as_bytes())
 }
 
 /// The dxf crate writes its TABLE heads without a handle (its table writer leaves that
@@ -485,30 +482,28 @@ fn with_table_handles(text: &str) -> std::result::Result<String, String> {
         + 1;
     let mut next = u64::from_str_radix(pairs[seed_at].1.trim(), 16)
         .map_err(|e| format!("$HANDSEED {}: {e}", pairs[seed_at].1))?;
-    let mut out: Vec<(String, String)> = Vec::with_capacity(pairs.len() + 32);
+    let tables = pairs.iter().filter(|&&p| p == ("0", "TABLE")).count() as u64;
+    let mut out = String::with_capacity(text.len() + 32 * tables as usize);
+    let mut put = |code: &str, value: &str| {
+        out.push_str(&format!("{code:>3}\r\n{value}\r\n"));
+    };
     for (k, &(code, value)) in pairs.iter().enumerate() {
-        out.push((code.to_string(), value.to_string()));
+        if k == seed_at {
+            put(code, &format!("{:X}", next + tables));
+            continue;
+        }
+        put(code, value);
         if code == "2" && k > 0 && pairs[k - 1] == ("0", "TABLE") {
-            out.push(("5".into(), format!("{next:X}")));
-            out.push(("330".into(), "0".into()));
+            put("5", &format!("{next:X}"));
+            put("330", "0");
             next += 1;
         }
     }
-    let seed = out
-        .iter()
-        .position(|(c, v)| c == "9" && v == "$HANDSEED")
-        .expect("copied from the input")
-        + 1;
-    out[seed].1 = format!("{next:X}");
-    let mut text: String = out
-        .iter()
-        .map(|(code, value)| format!("{code:>3}\r\n{value}\r\n"))
-        .collect();
     // What followed the last pair (the crate ends with a line break).
     if lines.len() % 2 == 1 {
-        text.push_str(lines[lines.len() - 1]);
+        out.push_str(lines[lines.len() - 1]);
     }
-    Ok(text)
+    Ok(out)
 }
 
 /// Sets the header's creation and update dates, which the dxf crate takes from the clock,

@@ -258,10 +258,7 @@ fn trajectory_layer(placed: &Placed) -> (Vec<&'static str>, Vec<Feature>) {
 
 fn features_layer(placed: &Placed, features: &[Features]) -> (Vec<&'static str>, Vec<Feature>) {
     let mut items = Vec::new();
-    let sigma = |c: &[f64; 4]| {
-        let m = Matrix2::from_row_slice(c);
-        SymmetricEigen::new(m).eigenvalues.max().max(0.0).sqrt()
-    };
+    let sigma = |c: &[f64; 4]| largest_sigma(&Matrix2::from_row_slice(c));
     for (s, p, f) in placed.with_features(features) {
         let t = p.pose();
         let mut push = |kind: &str, at: Point2<f64>, sigma: Option<f64>, radius: Option<f64>| {
@@ -341,33 +338,33 @@ fn poles_layer(placed: &Placed, features: &[Features]) -> (Vec<&'static str>, Ve
             });
         }
     }
-    // Greedy in station order, so that the same survey gives the same poles.
-    let mut poles: Vec<Vec<Sighting>> = Vec::new();
+    // Greedy in station order, so that the same survey gives the same poles; each pole
+    // keeps its fused centre and radius, refreshed when a sighting joins it.
+    let mut poles: Vec<(Vec<Sighting>, Point2<f64>, f64)> = Vec::new();
     for sighting in sightings {
-        let fused: Vec<(Point2<f64>, f64)> = poles
+        match poles
             .iter()
-            .map(|p| fuse(p))
-            .map(|(c, _, r)| (c, r))
-            .collect();
-        let near = fused
-            .iter()
-            .position(|(c, r)| (c - sighting.centre).norm() < r.max(sighting.radius));
-        match near {
-            Some(k) => poles[k].push(sighting),
-            None => poles.push(vec![sighting]),
+            .position(|(_, c, r)| (c - sighting.centre).norm() < r.max(sighting.radius))
+        {
+            Some(k) => {
+                let pole = &mut poles[k];
+                pole.0.push(sighting);
+                let (centre, _, radius) = fuse(&pole.0);
+                (pole.1, pole.2) = (centre, radius);
+            }
+            None => {
+                let (centre, radius) = (sighting.centre, sighting.radius);
+                poles.push((vec![sighting], centre, radius));
+            }
         }
     }
     let items = poles
         .iter()
-        .filter_map(|p| {
+        .filter_map(|(p, _, _)| {
             let mut stations: Vec<&str> = p.iter().map(|s| s.station.as_str()).collect();
             stations.dedup();
             let (centre, covariance, radius) = fuse(p);
-            let sigma = SymmetricEigen::new(covariance)
-                .eigenvalues
-                .max()
-                .max(0.0)
-                .sqrt();
+            let sigma = largest_sigma(&covariance);
             (stations.len() >= 2 && sigma < POLE_SIGMA_SHARE * radius)
                 .then_some((p, stations, centre, radius, sigma))
         })
@@ -388,6 +385,15 @@ fn poles_layer(placed: &Placed, features: &[Features]) -> (Vec<&'static str>, Ve
         vec!["name", "radius", "sigma", "sightings", "stations"],
         items,
     )
+}
+
+/// The σ of a 2×2 covariance's larger axis.
+fn largest_sigma(covariance: &Matrix2<f64>) -> f64 {
+    SymmetricEigen::new(*covariance)
+        .eigenvalues
+        .max()
+        .max(0.0)
+        .sqrt()
 }
 
 /// A pole's fused centre, its covariance and its radius.

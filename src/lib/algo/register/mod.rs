@@ -397,6 +397,31 @@ fn rough(p: &Params, d_area: f64) -> LevelParams {
     }
 }
 
+/// Both sides of the match of `to` against `from` at level `k`: `to`'s points against
+/// `from`'s segments, and `from`'s against `to`'s.
+fn level_sides<'a>(
+    from: &'a Prepared,
+    to: &'a Prepared,
+    k: u32,
+    stride: usize,
+    p: &Params,
+) -> [Side<'a>; 2] {
+    [
+        Side {
+            reference: from.index(k, p),
+            points: &to.points,
+            stride,
+            reverse: false,
+        },
+        Side {
+            reference: to.index(k, p),
+            points: &from.points,
+            stride,
+            reverse: true,
+        },
+    ]
+}
+
 /// Registers `to` against `from`, starting at `prior`: coarse levels on a sparse cloud,
 /// then d_area and d_line halved while the segments still fix every direction.
 fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Result<Match, String> {
@@ -448,21 +473,13 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
         } else {
             (level(p, d_area(k)), 1)
         };
-        let sides = [
-            Side {
-                reference: from.index(k, p),
-                points: &to.points,
-                stride,
-                reverse: false,
-            },
-            Side {
-                reference: to.index(k, p),
-                points: &from.points,
-                stride,
-                reverse: true,
-            },
-        ];
-        match_level(&sides, pose, anchor, &params, !is_rough)
+        match_level(
+            &level_sides(from, to, k, stride, p),
+            pose,
+            anchor,
+            &params,
+            !is_rough,
+        )
     };
     let mut best: Option<(u32, plicp::Solved)> = None;
     for k in 0..=p.halvings {
@@ -1344,20 +1361,7 @@ fn scan_covariances(
         .par_iter()
         .filter_map(|&(i, j, pose)| {
             let (a, b) = (prepared[i].as_ref()?, prepared[j].as_ref()?);
-            let sides = [
-                Side {
-                    reference: a.index(0, p),
-                    points: &b.points,
-                    stride: 1,
-                    reverse: false,
-                },
-                Side {
-                    reference: b.index(0, p),
-                    points: &a.points,
-                    stride: 1,
-                    reverse: true,
-                },
-            ];
+            let sides = level_sides(a, b, 0, 1, p);
             let [of_to, of_from] =
                 <[Vec<bool>; 2]>::try_from(plicp::correspondences(&sides, &pose, &level)).ok()?;
             Some([(j, of_to), (i, of_from)])

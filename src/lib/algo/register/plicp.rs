@@ -621,7 +621,7 @@ fn statistics(
     let mut h_inv = Matrix3::zeros();
     // Translation and rotation have different units: judge observability on the
     // rotation scaled by a typical range (5 m).
-    let scale = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / 5.0));
+    let scale = rotation_scaled();
     let scaled = SymmetricEigen::new(scale * h * scale).eigenvalues;
     let degenerate = scaled.min() < 1e-4 * scaled.max();
     for i in 0..3 {
@@ -699,31 +699,35 @@ pub fn shared_covariance(
         })
         .collect();
     let variance_factor = variance_factor(lines, beams, min_length).unwrap_or(1.0);
-    // What the beams `uses` marks bring, a segment's information shared by its beams.
-    let information_of = |uses: &dyn Fn(usize) -> bool| -> Matrix3<f64> {
+    // What the beams a constraint uses bring, a segment's information shared by its beams.
+    let information_of = |uses: &[bool]| -> Matrix3<f64> {
         segments
             .iter()
             .filter(|(_, at)| !at.is_empty())
             .map(|(info, at)| {
-                info * at.iter().filter(|&&b| uses(b)).count() as f64 / at.len() as f64
+                info * at.iter().filter(|&&b| uses.get(b) == Some(&true)).count() as f64
+                    / at.len() as f64
             })
             .sum()
     };
     let covariance = match overlaps {
         [] => observed_inverse(&segments.iter().map(|(info, _)| info).sum()),
-        [only] => observed_inverse(&information_of(&|b| only.get(b) == Some(&true))),
+        [only] => observed_inverse(&information_of(only)),
         _ => {
-            let infos: Vec<Matrix3<f64>> = overlaps
-                .iter()
-                .map(|o| information_of(&|b| o.get(b) == Some(&true)))
-                .collect();
-            // Σ_{i≠j} H_ij = Σ_b n_b·(n_b − 1)·h_b, n_b the constraints that use beam b.
+            let infos: Vec<Matrix3<f64>> = overlaps.iter().map(|o| information_of(o)).collect();
+            // How many constraints use each beam, n_b.
+            let mut users = vec![0usize; beams.len()];
+            for o in overlaps {
+                for (n, _) in users.iter_mut().zip(o).filter(|(_, used)| **used) {
+                    *n += 1;
+                }
+            }
+            // Σ_{i≠j} H_ij = Σ_b n_b·(n_b − 1)·h_b.
             let mut shared_pairs = Matrix3::zeros();
             for (info, at) in &segments {
                 let pairs: usize = at
                     .iter()
-                    .map(|&b| overlaps.iter().filter(|o| o.get(b) == Some(&true)).count())
-                    .map(|n| n * n.saturating_sub(1))
+                    .map(|&b| users[b] * users[b].saturating_sub(1))
                     .sum();
                 shared_pairs += info * pairs as f64 / at.len().max(1) as f64;
             }
@@ -745,7 +749,7 @@ pub fn shared_covariance(
 /// scaled frame of [`observed_inverse`], directions nothing determines left at zero, and
 /// a negative part (overlaps sharing less than nothing, by noise) clipped.
 fn fitted_shared(infos: &[Matrix3<f64>], shared_pairs: &Matrix3<f64>) -> Matrix3<f64> {
-    let scale = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / 5.0));
+    let scale = rotation_scaled();
     let scaled: Vec<Matrix3<f64>> = infos.iter().map(|h| scale * h * scale).collect();
     let total: Matrix3<f64> = scaled.iter().sum();
     // vec(A·S·B) = (Bᵀ ⊗ A)·vec(S); Σ_{i≠j} H_j ⊗ H_i = ΣH ⊗ ΣH − Σ H_i ⊗ H_i.
@@ -767,11 +771,17 @@ fn fitted_shared(infos: &[Matrix3<f64>], shared_pairs: &Matrix3<f64>) -> Matrix3
     scale * clipped * scale
 }
 
+/// Scales (x, y, θ) so that a rotation counts by its effect at a typical range (5 m), for
+/// comparing it with translations.
+fn rotation_scaled() -> Matrix3<f64> {
+    Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / 5.0))
+}
+
 /// The inverse of a station's pose information where it observes the pose, zero in a
 /// direction it (almost) does not, judged with the rotation scaled by a typical range, as
 /// the matches do.
 fn observed_inverse(information: &Matrix3<f64>) -> Matrix3<f64> {
-    let scale = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 1.0 / 5.0));
+    let scale = rotation_scaled();
     let e = SymmetricEigen::new(scale * information * scale);
     let max = e.eigenvalues.max();
     let mut covariance = Matrix3::zeros();
