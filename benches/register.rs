@@ -343,6 +343,7 @@ fn drifting_odometry(truth: &[Pose2]) -> Vec<Option<Pose2>> {
 fn survey_run(
     what: &str,
     stations: &[stopgo::model::Station],
+    truth: &[Pose2],
     priors: &register::Priors,
     budget: Duration,
 ) {
@@ -352,8 +353,26 @@ fn survey_run(
     };
     let (t, out) = best_of(1, || register::register(stations, priors, &p));
     let placed = out.stations.iter().filter(|s| s.block == 0).count();
+    // A constraint is confidently wrong when it misses the true relative pose by more
+    // than 5 cm or 1° (right matches are within millimetres) and by more than its own
+    // covariance allows (χ²₃ at 99.9 %): an odometry link or a corridor's free axis may be
+    // that far off, honestly.
+    let wrong = out
+        .constraints
+        .iter()
+        .filter(|c| {
+            let t = truth[c.from as usize].inverse() * truth[c.to as usize];
+            let e = t.inverse() * pose2(c.x, c.y, c.theta);
+            let far =
+                e.translation.vector.norm() > 0.05 || e.rotation.angle().abs() > 1f64.to_radians();
+            let [x, y, theta] = xyt(&e);
+            let v = nalgebra::Vector3::new(x, y, theta);
+            far && (v.transpose() * nalgebra::Matrix3::from_row_slice(&c.information) * v)[0]
+                > 16.27
+        })
+        .count();
     println!(
-        "register: survey of {} stations {what}: {} pairs tried, {} constraints, {} blocks, {placed} stations in the largest",
+        "register: survey of {} stations {what}: {} pairs tried, {} constraints ({wrong} confidently wrong), {} blocks, {placed} stations in the largest",
         stations.len(),
         out.pairs_tried,
         out.constraints.len(),
@@ -375,10 +394,17 @@ fn survey_run(
 pub fn survey() {
     let (stations, truth) = generated_survey(28, 1700.0);
     let none = register::Priors::none(stations.len());
-    survey_run("without a prior", &stations, &none, Duration::from_secs(3));
+    survey_run(
+        "without a prior",
+        &stations,
+        &truth,
+        &none,
+        Duration::from_secs(3),
+    );
     survey_run(
         "with odometry",
         &stations,
+        &truth,
         &odometry(&truth),
         Duration::from_secs(3),
     );
@@ -400,6 +426,7 @@ pub fn large_survey() {
     survey_run(
         "with odometry",
         &stations,
+        &truth,
         &odometry(&truth),
         Duration::from_secs(30),
     );

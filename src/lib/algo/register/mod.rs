@@ -19,7 +19,7 @@ use plicp::{
 };
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::sync::OnceLock;
 
 /// How a pair is registered.
@@ -89,7 +89,8 @@ pub struct Params {
     /// With [`Pairs::Loops`] and no prior, surveys of up to this many stations have every
     /// pair searched.
     pub all_pairs_up_to: usize,
-    /// At most this many pairs a station from the network's poses (the largest overlaps).
+    /// At most this many pairs a station from the network's poses (the largest overlaps),
+    /// and a move of the prior between two blocks.
     pub loop_partners: usize,
     /// … whose predicted overlap (share of one scan's points the other measured too) is at
     /// least this.
@@ -97,8 +98,9 @@ pub struct Params {
     /// σ of the network's relative pose as the prior of such a pair: m, rad.
     pub loop_prior_sigma_m: f64,
     pub loop_prior_sigma_rad: f64,
-    /// To join blocks, each station outside the largest is searched against this many
-    /// stations of other blocks, those its descriptor ranks first.
+    /// To join blocks no move of the prior bridges, each station outside the largest is
+    /// searched against this many stations of other blocks, those its descriptor ranks
+    /// first.
     pub descriptor_partners: usize,
     /// Rounds of new pairs from the grown network, at most.
     pub rounds: u32,
@@ -740,9 +742,9 @@ pub enum Pairs {
     Consecutive,
     /// … and with the one after.
     SkipOne,
-    /// … and every pair the network's poses say overlap, and, to join blocks that nothing
-    /// links, the pairs the descriptor ranks first; without a prior in a small survey,
-    /// every pair.
+    /// … and every pair the network's poses say overlap, and, to join blocks: the pairs a
+    /// move of the prior between two blocks says overlap, and where no such pair is left,
+    /// those the descriptor ranks first; without a prior in a small survey, every pair.
     Loops,
     /// Every pair of stations.
     All,
@@ -1119,19 +1121,112 @@ fn loop_pairs(
         .collect()
 }
 
-/// Pairs that could join the blocks: for each station outside the largest block, the
-/// stations of other blocks its descriptor ranks first, not yet tried.
+/// Pairs across the blocks that a move of the prior (odometry, GNSS) joins, with the move
+/// as their prior.
+///
+/// Where a move's own pair gave no match, its station was placed by the odometry alone,
+/// and such a placement is refused when it puts surfaces where a placed station saw free
+/// space: the odometry is a few centimetres and degrees off, the scans are not. That
+/// refusal says the two stations saw the same surfaces. So the move carries each block's
+/// frame into the other's, and the stations the two blocks have in view of each other
+/// are registered with that prediction as their prior, its uncertainty the move's:
+/// narrow searches, where the descriptor's partners would be searched over the scans'
+/// whole extent. The largest predicted overlaps first, `loop_partners` per move.
+fn bridging_pairs(
+    prepared: &[Option<Prepared>],
+    grown: &network::Grown,
+    moves: &[(usize, usize, Prior)],
+    tried: &BTreeMap<(usize, usize), Option<String>>,
+    p: &Params,
+) -> Vec<(usize, usize, Option<Prior>)> {
+    let place = &grown.placements;
+    let n = prepared.len();
+    let none = Matrix3::zeros();
+    let mut best: BTreeMap<(usize, usize), (f64, Prior)> = BTreeMap::new();
+    for (i, j, odometry) in moves {
+        let (i, j) = (*i, *j);
+        let (a_block, b_block) = (place[i].block, place[j].block);
+        let Some(moved_to) = prepared[j].as_ref() else {
+            continue;
+        };
+        if a_block == b_block {
+            continue;
+        }
+        // Stations of j's block near j, each as the move predicts it in i's frame.
+        let mut found: Vec<(f64, usize, usize, Prior)> = (0..n)
+            .into_par_iter()
+            .filter(|&k| place[k].block == b_block)
+            .flat_map_iter(|k| {
+                let jk = place[j].pose.inverse() * place[k].pose;
+                let near = jk.translation.vector.norm() <= moved_to.reach;
+                let at = odometry.pose * jk;
+                let at_covariance =
+                    compose_covariance(&odometry.pose, &odometry.covariance, &jk, &none);
+                (0..n)
+                    .filter(move |&a| near && place[a].block == a_block)
+                    .filter_map(move |a| {
+                        let (pa, pk) = (prepared[a].as_ref()?, prepared[k].as_ref()?);
+                        let ai = place[a].pose.inverse() * place[i].pose;
+                        let rel = ai * at;
+                        if rel.translation.vector.norm() > pa.reach + pk.reach
+                            || tried.contains_key(&(a.min(k), a.max(k)))
+                        {
+                            return None;
+                        }
+                        let overlap = predicted_overlap(pa, pk, &rel).min(predicted_overlap(
+                            pk,
+                            pa,
+                            &rel.inverse(),
+                        ));
+                        if overlap < p.loop_min_overlap {
+                            return None;
+                        }
+                        let covariance = compose_covariance(&ai, &none, &at, &at_covariance);
+                        let prior = if a < k {
+                            Prior {
+                                pose: rel,
+                                covariance,
+                                source: odometry.source,
+                            }
+                        } else {
+                            Prior {
+                                pose: rel.inverse(),
+                                covariance: network::inverse_covariance(&rel, &covariance),
+                                source: odometry.source,
+                            }
+                        };
+                        Some((overlap, a.min(k), a.max(k), prior))
+                    })
+            })
+            .collect();
+        found.sort_by(|x, y| y.0.total_cmp(&x.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+        for (overlap, a, k, prior) in found.into_iter().take(p.loop_partners) {
+            let entry = best.entry((a, k)).or_insert((overlap, prior.clone()));
+            if overlap > entry.0 {
+                *entry = (overlap, prior);
+            }
+        }
+    }
+    best.into_iter()
+        .map(|((a, k), (_, prior))| (a, k, Some(prior)))
+        .collect()
+}
+
+/// Pairs that could join the blocks: for each station outside the largest block and
+/// outside `skipped`, the stations of other blocks its descriptor ranks first, not yet
+/// tried.
 fn joining_pairs(
     prepared: &[Option<Prepared>],
     grown: &network::Grown,
     tried: &BTreeMap<(usize, usize), Option<String>>,
+    skipped: &BTreeSet<usize>,
     p: &Params,
 ) -> Vec<(usize, usize, Option<Prior>)> {
     let n = prepared.len();
     let place = &grown.placements;
     let mut pairs: Vec<(usize, usize)> = (0..n)
         .into_par_iter()
-        .filter(|&i| place[i].block != 0)
+        .filter(|&i| place[i].block != 0 && !skipped.contains(&place[i].block))
         .flat_map_iter(|i| {
             let mut ranked: Vec<(f64, usize)> = (0..n)
                 .filter(|&j| place[j].block != place[i].block)
@@ -1207,12 +1302,11 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
         default_noise
     };
     hyps.add(records);
-    if has_prior {
-        for j in 1..n {
-            if let Some(prior) = priors.between(j - 1, j, &noise) {
-                hyps.add_prior(j - 1, j, &prior);
-            }
-        }
+    let moves: Vec<(usize, usize, Prior)> = (1..n)
+        .filter_map(|j| Some((j - 1, j, priors.between(j - 1, j, &noise)?)))
+        .collect();
+    for (i, j, prior) in &moves {
+        hyps.add_prior(*i, *j, prior);
     }
     // Placed stations must not see through each other's surfaces; those that see each
     // other's agree with a placement silently.
@@ -1242,7 +1336,15 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
         for _ in 0..p.rounds {
             let mut more = loop_pairs(&prepared, &grown, &hyps, p);
             if grown.blocks > 1 {
-                more.extend(joining_pairs(&prepared, &grown, &hyps.tried, p));
+                // The odometry's bridges first: the descriptor's wide searches only for
+                // the blocks no bridge is left to try for.
+                let bridges = bridging_pairs(&prepared, &grown, &moves, &hyps.tried, p);
+                let bridged: BTreeSet<usize> = bridges
+                    .iter()
+                    .flat_map(|&(a, b, _)| [grown.placements[a].block, grown.placements[b].block])
+                    .collect();
+                more.extend(joining_pairs(&prepared, &grown, &hyps.tried, &bridged, p));
+                more.extend(bridges);
             }
             if more.is_empty() {
                 break;

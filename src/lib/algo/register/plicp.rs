@@ -192,10 +192,14 @@ impl SegmentIndex {
         })
     }
 
-    /// The nearest segment to `q` within `d_area` whose extent (padded by d_area) covers
-    /// the foot point and that faces `beam` (the direction `q` was measured along): (index,
-    /// signed distance). A beam that reaches a segment from behind sees the other face of
-    /// a wall: matched to this one, the scan would slide by the wall's thickness.
+    /// The nearest segment to `q` within `d_area` whose extent covers the foot point and
+    /// that faces `beam` (the direction `q` was measured along): (index, signed distance).
+    /// A beam that reaches a segment from behind sees the other face of a wall: matched to
+    /// this one, the scan would slide by the wall's thickness. A point beyond a segment's
+    /// end is not on it: past a door jamb's corner it lies on the jamb's end face, and
+    /// matched to the wall's line it holds the scan where the jamb's two faces meet, as
+    /// much as 10 cm off along the wall with millimetres of claimed σ (measured on the
+    /// generated surveys of the benchmark, where a padding of even 1 cm kept such matches).
     fn nearest(&self, q: &Point2<f64>, beam: &Vector2<f64>, d_area: f64) -> Option<(usize, f64)> {
         let x = (q.x - self.origin.x) * self.inv_cell;
         let y = (q.y - self.origin.y) * self.inv_cell;
@@ -215,7 +219,7 @@ impl SegmentIndex {
                 continue;
             }
             let along = (q - s.start).dot(&s.t);
-            if along < -d_area || along > s.len + d_area {
+            if !(0.0..=s.len).contains(&along) {
                 continue;
             }
             best = Some((k as usize, d));
@@ -855,6 +859,22 @@ mod tests {
             first_beam: 0,
             last_beam: 99,
         }
+    }
+
+    #[test]
+    fn a_point_past_a_segment_s_end_is_not_matched_to_its_line() {
+        // A wall 2 m ahead, from y = −1 to 1, seen from the origin along +x: a point on it
+        // matches; one 2 mm past its end, on the line and well within d_area, is on another
+        // surface (the jamb's end face) and matches nothing.
+        let index = SegmentIndex::new(&[wall(0.0, 2.0, 1e-3, 1e-3)], 0.1, 0.05).unwrap();
+        let beam = Vector2::new(1.0, 0.0);
+        let (k, d) = index
+            .nearest(&Point2::new(2.003, 0.999), &beam, 0.05)
+            .unwrap();
+        assert_eq!(k, 0);
+        assert!((d - 0.003).abs() < 1e-12, "{d}");
+        assert_eq!(index.nearest(&Point2::new(2.003, 1.002), &beam, 0.05), None);
+        assert_eq!(index.nearest(&Point2::new(2.0, -1.002), &beam, 0.05), None);
     }
 
     #[test]
