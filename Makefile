@@ -7,7 +7,7 @@ BIN := target/release/stopgo
 DEBS := libproj-dev libgdal-dev pkg-config clang gdal-bin proj-bin python3-venv chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study adjust-stats fuzz
+.PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study adjust-stats fuzz fuzz-ci
 
 ## Install the Debian packages stopgo links against (when missing), then build.
 setup: setup-deps build
@@ -47,6 +47,10 @@ bench: setup-deps
 
 FUZZ_TARGETS := logs mcap geojson tables g2o
 FUZZ_SECONDS ?= 60
+# How long each target runs: FUZZ_SECONDS of the clock, or (`fuzz-ci`) a fixed number of
+# runs from a fixed seed, so that CI's verdict does not depend on the machine's speed.
+FUZZ_LIMIT ?= -max_total_time=$(FUZZ_SECONDS)
+FUZZ_CI_RUNS ?= 50000
 # The seeds: the head of each sample file a target reads (libFuzzer works on small inputs).
 FUZZ_SEEDS_logs := sample-data/yard/raw/laser.clf sample-data/yard/raw/laser.scip \
 	sample-data/yard/raw/gnss-scanner.nmea sample-data/yard/raw/control.gsi \
@@ -67,7 +71,7 @@ define fuzz_one
 	@mkdir -p target/fuzz-seeds/$(1) target/fuzz-corpus/$(1)
 	@for f in $(FUZZ_SEEDS_$(1)); do head -c $(call fuzz_max_len,$(1)) $$f > target/fuzz-seeds/$(1)/$$(basename $$f); done
 	$(CARGO) +nightly fuzz run $(1) target/fuzz-corpus/$(1) target/fuzz-seeds/$(1) -- \
-	  -max_total_time=$(FUZZ_SECONDS) -timeout=20 -rss_limit_mb=4096 \
+	  $(FUZZ_LIMIT) -timeout=20 -rss_limit_mb=4096 \
 	  -max_len=$(call fuzz_max_len,$(1)) -print_final_stats=1
 
 endef
@@ -76,6 +80,11 @@ endef
 fuzz: setup-deps
 	@command -v cargo-fuzz >/dev/null || $(CARGO) install cargo-fuzz --locked
 	$(foreach t,$(FUZZ_TARGETS),$(call fuzz_one,$(t)))
+
+## CI's fuzzing: FUZZ_CI_RUNS inputs per reader from seed 1, on a fresh corpus.
+fuzz-ci:
+	rm -rf target/fuzz-corpus
+	$(MAKE) fuzz FUZZ_LIMIT="-runs=$(FUZZ_CI_RUNS) -seed=1"
 
 ## Seed 000's Fig. 17 redone: the yard for arms of 3 … 0.5 m, ARM_STUDY_SEEDS seeds each.
 arm-study: setup-deps
