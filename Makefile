@@ -7,7 +7,7 @@ BIN := target/release/stopgo
 DEBS := libproj-dev libgdal-dev pkg-config clang gdal-bin proj-bin python3-venv chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study adjust-stats fuzz fuzz-ci
+.PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study adjust-stats fuzz fuzz-ci hostile
 
 ## Install the Debian packages stopgo links against (when missing), then build.
 setup: setup-deps build
@@ -89,6 +89,12 @@ fuzz-ci:
 ## Seed 000's Fig. 17 redone: the yard for arms of 3 … 0.5 m, ARM_STUDY_SEEDS seeds each.
 arm-study: setup-deps
 	$(CARGO) test --test tests georef::arm_study -- --ignored --nocapture --test-threads 1
+
+## The real binary on HOSTILE_RUNS mutated files for each subcommand and input kind (make test runs 25).
+HOSTILE_RUNS ?= 1000
+hostile: setup-deps
+	STOPGO_BINARY_MUTATIONS=$(HOSTILE_RUNS) $(CARGO) test --release --test tests \
+	  hostile::subcommands_on_mutated_files_end_cleanly -- --nocapture
 
 ## The adjustment's statistics over 20 seeds of the sample interior and yard, without GNSS (STOPGO_SEEDS=N for more).
 adjust-stats: setup-deps

@@ -580,24 +580,88 @@ fn lenient_skips_lines_that_are_not_utf8_and_short_csv_rows() {
 /// The real binary on mutated files, as a user's pipeline would meet them: every run ends
 /// with 0, 1 or 3 (never a panic or a signal) within 20 s, leaves its input byte-identical
 /// and no temporary beside its output. Fewer mutations than the in-process tests: each is
-/// a process.
+/// a process; `STOPGO_BINARY_MUTATIONS` (`make hostile`) sets how many a case.
 #[test]
 fn subcommands_on_mutated_files_end_cleanly() {
-    const RUNS: u64 = 25;
+    let runs: u64 = std::env::var("STOPGO_BINARY_MUTATIONS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(25);
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let out = d.join("out").display().to_string();
     let stations = repo("sample-data/yard/stations.csv").display().to_string();
-    let cases: [(&str, Vec<u8>, Vec<&str>); 6] = [
+    let control = repo("sample-data/yard/raw/control.gsi")
+        .display()
+        .to_string();
+    let survey = || std::fs::read(repo("tests/fixtures/tiny.mcap")).unwrap();
+    let cases: [(&str, Vec<u8>, Vec<&str>); 15] = [
+        ("survey.mcap", survey(), vec!["info", "IN"]),
         (
             "survey.mcap",
-            std::fs::read(repo("tests/fixtures/tiny.mcap")).unwrap(),
+            survey(),
             vec!["features", "IN", "-o", "OUT.mcap"],
         ),
         (
             "survey.mcap",
-            std::fs::read(repo("tests/fixtures/tiny.mcap")).unwrap(),
+            survey(),
+            vec!["register", "IN", "-o", "OUT.mcap"],
+        ),
+        (
+            "survey.mcap",
+            survey(),
+            vec!["adjust", "IN", "-o", "OUT.mcap"],
+        ),
+        (
+            "survey.mcap",
+            survey(),
+            vec![
+                "georef",
+                "IN",
+                "-o",
+                "OUT.mcap",
+                "--crs",
+                "EPSG:32633",
+                "--antenna",
+                "scanner=0,0,0.25",
+                "--antenna",
+                "target=3,0,0.25",
+            ],
+        ),
+        ("survey.mcap", survey(), vec!["grid", "IN", "-o", "OUT.tif"]),
+        (
+            "survey.mcap",
+            survey(),
             vec!["export", "IN", "-o", "OUT.shp", "--layer", "poses"],
+        ),
+        (
+            "survey.mcap",
+            survey(),
+            vec![
+                "compare",
+                "IN",
+                "--control",
+                &control,
+                "--align",
+                "none",
+                "--json",
+                "OUT.json",
+            ],
+        ),
+        (
+            "survey.mcap",
+            survey(),
+            vec!["plan", "IN", "-o", "OUT.geojson"],
+        ),
+        (
+            "control.gsi",
+            seed("sample-data/yard/raw/control.gsi", 6_000),
+            vec!["ingest", "IN", "-o", "OUT.mcap"],
+        ),
+        (
+            "laser.scip",
+            seed("sample-data/yard/raw/laser.scip", 12_000),
+            vec!["ingest", "--lenient", "IN", "-o", "OUT.mcap"],
         ),
         (
             "laser.clf",
@@ -632,7 +696,7 @@ fn subcommands_on_mutated_files_end_cleanly() {
     ];
     for (name, seed, args) in &cases {
         let input = d.join(name);
-        for k in 0..RUNS {
+        for k in 0..runs {
             let bytes = mutate(seed, &mut ChaCha8Rng::seed_from_u64(k));
             std::fs::write(&input, &bytes).unwrap();
             let args: Vec<String> = args
