@@ -166,13 +166,13 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
         if result.datums.len() > 1 {
             let names: Vec<String> = (0..result.datums.len())
                 .map(|b| {
-                    let ids: Vec<String> = result
+                    let ids: Vec<u32> = result
                         .poses
                         .iter()
                         .filter(|p| p.block as usize == b)
-                        .map(|p| p.station.to_string())
+                        .map(|p| p.station)
                         .collect();
-                    format!("block {b} [{}]", ids.join(", "))
+                    format!("block {b} [{}]", super::id_list(&ids))
                 })
                 .collect();
             products.warnings.push(format!(
@@ -182,17 +182,17 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
             ));
             products.dropped += result.poses.iter().filter(|p| p.block != 0).count() as u64;
         }
-        let uncontrolled: Vec<String> = result
+        let uncontrolled: Vec<u32> = result
             .poses
             .iter()
             .zip(&result.control)
             .filter(|(p, c)| p.block == 0 && !c.controlled && p.station != result.datums[0])
-            .map(|(p, _)| p.station.to_string())
+            .map(|(p, _)| p.station)
             .collect();
         if !uncontrolled.is_empty() {
             products.warnings.push(format!(
                 "adjust: stations {} are uncontrolled: each hangs on a constraint whose error nothing would show",
-                uncontrolled.join(", ")
+                super::id_list(&uncontrolled)
             ));
         }
         Ok((products, (result, constraints)))

@@ -103,27 +103,6 @@ fn noise_model(text: &str) -> anyhow::Result<prior::NoiseModel> {
     })
 }
 
-/// Station ids as a short list: `3, 4, 7–12`.
-fn id_list(ids: &[u32]) -> String {
-    let mut parts: Vec<String> = Vec::new();
-    let mut k = 0;
-    while k < ids.len() {
-        let mut e = k;
-        while e + 1 < ids.len() && ids[e + 1] == ids[e] + 1 {
-            e += 1;
-        }
-        parts.push(if e > k + 1 {
-            format!("{}–{}", ids[k], ids[e])
-        } else if e == k + 1 {
-            format!("{}, {}", ids[k], ids[e])
-        } else {
-            ids[k].to_string()
-        });
-        k = e + 1;
-    }
-    parts.join(", ")
-}
-
 pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
     let output = Output::from_arg(&a.output);
     check_binary_output(&output)?;
@@ -222,7 +201,7 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
                             .filter(|s| s.block == b)
                             .map(|s| s.station)
                             .collect();
-                        format!("[{}]", id_list(&ids))
+                        format!("[{}]", super::id_list(&ids))
                     })
                     .collect();
                 // Where the trolley went from one block to another: a station set up between
@@ -244,7 +223,7 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
             if !ambiguous.is_empty() {
                 products.warnings.push(format!(
                     "stations {} could be placed two ways; the larger agreeing set was taken",
-                    id_list(&ambiguous)
+                    super::id_list(&ambiguous)
                 ));
             }
             let (failed, contradicted): (Vec<_>, Vec<_>) = outcome
@@ -263,7 +242,7 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
             if a.report.is_some() { " (listed in --report)" } else { "" },
             single.len(),
             if single.len() == 1 { "" } else { "s" },
-            if single.is_empty() { String::new() } else { format!(" ({})", id_list(&single)) },
+            if single.is_empty() { String::new() } else { format!(" ({})", super::id_list(&single)) },
             match priors.source {
                 PriorSource::None => "none".to_string(),
                 PriorSource::Gnss => "GNSS".to_string(),
