@@ -765,3 +765,54 @@ fn simulate_world_with_a_wall_thousands_of_kilometres_long() {
         .count();
     assert_eq!(far, 0, "no control point beyond any set-up's reach");
 }
+
+#[test]
+fn mcap_record_longer_than_its_uncompressed_chunk_is_a_cut_not_a_panic() {
+    // Found by `make fuzz` (mcap target): inside an uncompressed chunk the mcap crate
+    // subtracts a record's length from what the chunk has left without checking it fits,
+    // which panics where overflow checks are on (this test's build) and reads on past the
+    // chunk where they are off. Such a chunk must end the file where it starts.
+    let mut out = std::io::Cursor::new(Vec::new());
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .create(&mut out)
+        .unwrap();
+    let channel = w
+        .add_channel(0, "/note", "json", &std::collections::BTreeMap::new())
+        .unwrap();
+    for k in 0..3u64 {
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: k as u32,
+            log_time: k,
+            publish_time: k,
+        };
+        w.write_to_known_channel(&header, b"{}").unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    let sound = out.into_inner();
+    let read = stopgo::io::mcap::SurveyFile::from_bytes("sound.mcap", &sound).unwrap();
+    assert_eq!((read.messages.len(), read.truncated), (3, None));
+    // The first top-level chunk (opcode 0x06) after the magic and the header record, and
+    // its first record's length: made longer than the chunk's records.
+    let u64_at = |b: &[u8], at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+    let mut at = 8;
+    while sound[at] != 0x06 {
+        at += 9 + u64_at(&sound, at + 1) as usize;
+    }
+    let records_len_at = at + 9 + 32;
+    let first_record_len_at = records_len_at + 8 + 1;
+    let mut broken = sound.clone();
+    let past = u64_at(&sound, records_len_at) + 100;
+    broken[first_record_len_at..first_record_len_at + 8].copy_from_slice(&past.to_le_bytes());
+    let read = catch_unwind(AssertUnwindSafe(|| {
+        stopgo::io::mcap::SurveyFile::from_bytes("broken.mcap", &broken)
+    }))
+    .expect("no panic")
+    .unwrap();
+    let why = read.truncated.expect("reported as cut");
+    assert!(why.contains(&format!("the chunk at byte {at}")), "{why}");
+    assert!(why.contains("past the chunk"), "{why}");
+    assert!(read.messages.is_empty());
+}

@@ -66,50 +66,142 @@ const MAX_EXPANSION: usize = 32 * 1024;
 
 /// Every record of an MCAP file in order, chunks unpacked.
 ///
-/// The mcap crate's `ChunkFlattener` sets no limit on record lengths, so one flipped bit
-/// in a length inside a compressed chunk makes it reserve exabytes and abort the process.
-/// This drives the same linear reader with a limit from the file's size: a length beyond
-/// it is an error, which the caller treats as the file being cut there.
+/// Two guards stand before the mcap crate's linear reader (0.26), each against one
+/// corrupt length that would otherwise take the process down:
+/// - its `ChunkFlattener` sets no limit on record lengths, so one flipped bit in a length
+///   inside a compressed chunk makes it reserve exabytes and abort. The reader is driven
+///   here with a limit from the file's size: a length beyond it is an error.
+/// - inside an uncompressed chunk it subtracts each record's length from what the chunk
+///   has left without checking that it fits: a record longer than its chunk underflows
+///   that count (a panic where overflow checks are on, reading on past the chunk where
+///   they are off; found by `make fuzz`). The file is read only up to the first such
+///   chunk ([`sound_prefix`]).
+///
+/// The caller treats either as the file being cut there.
 struct Records<'a> {
     bytes: &'a [u8],
     reader: mcap::sans_io::LinearReader,
+    /// Why the file is read only to `bytes`' end, told once its records are read.
+    cut: Option<String>,
 }
 
 impl<'a> Records<'a> {
     fn new(bytes: &'a [u8]) -> Self {
         let limit = bytes.len().saturating_mul(MAX_EXPANSION).max(1 << 20);
+        let (sound, cut) = sound_prefix(bytes);
         Records {
-            bytes,
+            bytes: &bytes[..sound],
             reader: mcap::sans_io::LinearReader::new_with_options(
                 mcap::sans_io::LinearReaderOptions::default()
                     .with_skip_end_magic(true)
                     .with_record_length_limit(limit),
             ),
+            cut,
         }
     }
 }
 
 impl Iterator for Records<'_> {
-    type Item = mcap::McapResult<McapRecord<'static>>;
+    type Item = std::result::Result<McapRecord<'static>, String>;
 
     fn next(&mut self) -> Option<Self::Item> {
         use mcap::sans_io::LinearReadEvent;
         while let Some(event) = self.reader.next_event() {
             match event {
                 Ok(LinearReadEvent::ReadRequest(need)) => {
+                    if self.bytes.is_empty() {
+                        if let Some(cut) = self.cut.take() {
+                            return Some(Err(cut));
+                        }
+                    }
                     let n = need.min(self.bytes.len());
                     self.reader.insert(n).copy_from_slice(&self.bytes[..n]);
                     self.reader.notify_read(n);
                     self.bytes = &self.bytes[n..];
                 }
                 Ok(LinearReadEvent::Record { data, opcode }) => {
-                    return Some(mcap::parse_record(opcode, data).map(|r| r.into_owned()));
+                    return Some(
+                        mcap::parse_record(opcode, data)
+                            .map(|r| r.into_owned())
+                            .map_err(|e| e.to_string()),
+                    );
                 }
-                Err(e) => return Some(Err(e)),
+                Err(e) => return Some(Err(self.cut.take().unwrap_or_else(|| e.to_string()))),
             }
         }
-        None
+        self.cut.take().map(Err)
     }
+}
+
+/// The chunk record's opcode in MCAP.
+const CHUNK_OPCODE: u8 = 0x06;
+
+/// How many leading bytes of an MCAP file hold no uncompressed chunk with a record longer
+/// than the chunk itself, and, when that is not the whole file, why. Only the top-level
+/// records are walked; one whose length runs past the file ends the walk (the reader
+/// reports it as a cut).
+fn sound_prefix(bytes: &[u8]) -> (usize, Option<String>) {
+    let u64_at = |at: usize| -> Option<u64> {
+        Some(u64::from_le_bytes(bytes.get(at..at + 8)?.try_into().ok()?))
+    };
+    let mut at = MAGIC.len();
+    while let (Some(&opcode), Some(len)) = (bytes.get(at), u64_at(at + 1)) {
+        let body = at + 9;
+        let Some(end) = usize::try_from(len).ok().and_then(|l| body.checked_add(l)) else {
+            break;
+        };
+        if end > bytes.len() {
+            break;
+        }
+        if opcode == CHUNK_OPCODE {
+            if let Some(why) = unsound_chunk(&bytes[body..end]) {
+                return (at, Some(format!("the chunk at byte {at} {why}")));
+            }
+        }
+        at = end;
+    }
+    (bytes.len(), None)
+}
+
+/// Why an uncompressed chunk's body cannot be read record by record, if it cannot:
+/// a record in it runs past its end. A compressed chunk's records are checked by the
+/// reader after decompression.
+fn unsound_chunk(body: &[u8]) -> Option<String> {
+    let u32_at = |at: usize| -> Option<usize> {
+        Some(u32::from_le_bytes(body.get(at..at + 4)?.try_into().ok()?) as usize)
+    };
+    let u64_at = |at: usize| -> Option<u64> {
+        Some(u64::from_le_bytes(body.get(at..at + 8)?.try_into().ok()?))
+    };
+    // Start and end time, uncompressed size (8 bytes each), CRC (4), then the compression.
+    let compression_len = u32_at(28)?;
+    let records_at = 32usize.checked_add(compression_len)?;
+    if compression_len != 0 {
+        return None;
+    }
+    let records_len = usize::try_from(u64_at(records_at)?).ok()?;
+    let records = body.get(records_at + 8..)?.get(..records_len)?;
+    let mut at = 0;
+    while at < records.len() {
+        let Some(len) = records
+            .get(at + 1..at + 9)
+            .and_then(|b| usize::try_from(u64::from_le_bytes(b.try_into().ok()?)).ok())
+        else {
+            return Some(format!(
+                "ends inside the header of its record at byte {at} of the chunk's records"
+            ));
+        };
+        match (at + 9).checked_add(len) {
+            Some(end) if end <= records.len() => at = end,
+            _ => {
+                return Some(format!(
+                    "holds a record of {len} bytes at byte {at} of its records, past the chunk's {} bytes",
+                    records.len()
+                ));
+            }
+        }
+    }
+    None
 }
 
 impl SurveyFile {
