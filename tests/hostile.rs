@@ -815,4 +815,16 @@ fn mcap_record_longer_than_its_uncompressed_chunk_is_a_cut_not_a_panic() {
     assert!(why.contains(&format!("the chunk at byte {at}")), "{why}");
     assert!(why.contains("past the chunk"), "{why}");
     assert!(read.messages.is_empty());
+    // The fuzzer's second find: the same in a file cut inside the chunk (the reader
+    // streams a chunk's records before the whole chunk is there): the chunk's records
+    // declared shorter than its first record, the file ending in that record.
+    let mut cut = sound[..first_record_len_at + 8 + 20].to_vec();
+    cut[records_len_at..records_len_at + 8].copy_from_slice(&20u64.to_le_bytes());
+    let read = catch_unwind(AssertUnwindSafe(|| {
+        stopgo::io::mcap::SurveyFile::from_bytes("cut.mcap", &cut)
+    }))
+    .expect("no panic")
+    .unwrap();
+    let why = read.truncated.expect("reported as cut");
+    assert!(why.contains("past the chunk's 20 bytes"), "{why}");
 }

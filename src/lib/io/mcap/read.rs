@@ -138,8 +138,9 @@ const CHUNK_OPCODE: u8 = 0x06;
 
 /// How many leading bytes of an MCAP file hold no uncompressed chunk with a record longer
 /// than the chunk itself, and, when that is not the whole file, why. Only the top-level
-/// records are walked; one whose length runs past the file ends the walk (the reader
-/// reports it as a cut).
+/// records are walked; one that runs past the file ends the walk (the reader reports it as
+/// a cut), after its part in the file is checked if it is a chunk: the reader streams a
+/// chunk's records before the whole chunk is there.
 fn sound_prefix(bytes: &[u8]) -> (usize, Option<String>) {
     let u64_at = |at: usize| -> Option<u64> {
         Some(u64::from_le_bytes(bytes.get(at..at + 8)?.try_into().ok()?))
@@ -147,25 +148,28 @@ fn sound_prefix(bytes: &[u8]) -> (usize, Option<String>) {
     let mut at = MAGIC.len();
     while let (Some(&opcode), Some(len)) = (bytes.get(at), u64_at(at + 1)) {
         let body = at + 9;
-        let Some(end) = usize::try_from(len).ok().and_then(|l| body.checked_add(l)) else {
-            break;
-        };
-        if end > bytes.len() {
-            break;
-        }
+        let end = usize::try_from(len)
+            .ok()
+            .and_then(|l| body.checked_add(l))
+            .filter(|&end| end <= bytes.len());
         if opcode == CHUNK_OPCODE {
-            if let Some(why) = unsound_chunk(&bytes[body..end]) {
+            let present = &bytes[body.min(bytes.len())..end.unwrap_or(bytes.len())];
+            if let Some(why) = unsound_chunk(present) {
                 return (at, Some(format!("the chunk at byte {at} {why}")));
             }
         }
-        at = end;
+        match end {
+            Some(end) => at = end,
+            None => break,
+        }
     }
     (bytes.len(), None)
 }
 
-/// Why an uncompressed chunk's body cannot be read record by record, if it cannot:
-/// a record in it runs past its end. A compressed chunk's records are checked by the
-/// reader after decompression.
+/// Why an uncompressed chunk cannot be read record by record, if it cannot: a record in
+/// it runs past the end its header declares. `body` may be cut short: what is missing is
+/// the reader's to report. A compressed chunk's records are checked by the reader after
+/// decompression.
 fn unsound_chunk(body: &[u8]) -> Option<String> {
     let u32_at = |at: usize| -> Option<usize> {
         Some(u32::from_le_bytes(body.get(at..at + 4)?.try_into().ok()?) as usize)
@@ -174,32 +178,29 @@ fn unsound_chunk(body: &[u8]) -> Option<String> {
         Some(u64::from_le_bytes(body.get(at..at + 8)?.try_into().ok()?))
     };
     // Start and end time, uncompressed size (8 bytes each), CRC (4), then the compression.
-    let compression_len = u32_at(28)?;
-    let records_at = 32usize.checked_add(compression_len)?;
-    if compression_len != 0 {
+    if u32_at(28)? != 0 {
         return None;
     }
-    let records_len = usize::try_from(u64_at(records_at)?).ok()?;
-    let records = body.get(records_at + 8..)?.get(..records_len)?;
-    let mut at = 0;
-    while at < records.len() {
-        let Some(len) = records
-            .get(at + 1..at + 9)
-            .and_then(|b| usize::try_from(u64::from_le_bytes(b.try_into().ok()?)).ok())
-        else {
-            return Some(format!(
-                "ends inside the header of its record at byte {at} of the chunk's records"
-            ));
+    let declared = u64_at(32)?;
+    let records = body.get(40..)?;
+    let mut at = 0u64;
+    while at < declared {
+        let left = declared - at;
+        let Ok(offset) = usize::try_from(at) else {
+            return None;
         };
-        match (at + 9).checked_add(len) {
-            Some(end) if end <= records.len() => at = end,
-            _ => {
-                return Some(format!(
-                    "holds a record of {len} bytes at byte {at} of its records, past the chunk's {} bytes",
-                    records.len()
-                ));
-            }
+        if left < 9 {
+            return Some(format!(
+                "ends inside the header of its record at byte {at} of its records"
+            ));
         }
+        let len = u64::from_le_bytes(records.get(offset + 1..offset + 9)?.try_into().ok()?);
+        if len > left - 9 {
+            return Some(format!(
+                "holds a record of {len} bytes at byte {at} of its records, past the chunk's {declared} bytes"
+            ));
+        }
+        at += 9 + len;
     }
     None
 }
