@@ -828,3 +828,26 @@ fn mcap_record_longer_than_its_uncompressed_chunk_is_a_cut_not_a_panic() {
     let why = read.truncated.expect("reported as cut");
     assert!(why.contains("past the chunk's 20 bytes"), "{why}");
 }
+
+#[test]
+fn mcap_attachment_shorter_than_its_header_is_skipped_not_a_panic() {
+    // Found by `make fuzz` (mcap target): the mcap crate's parser slices an attachment's
+    // body out of range when it is shorter than its header and CRC (a panic in release
+    // builds too). A survey has no use for attachments: they are skipped unparsed.
+    let survey = std::fs::read(repo("tests/fixtures/tiny.mcap")).unwrap();
+    let whole = stopgo::io::mcap::SurveyFile::from_bytes("tiny.mcap", &survey).unwrap();
+    // After the magic and the header record: an attachment (0x09) of 33 bytes, whose
+    // times, empty name and media type and data length take 32 of them.
+    let header_end = 8 + 9 + u64::from_le_bytes(survey[9..17].try_into().unwrap()) as usize;
+    let mut broken = survey[..header_end].to_vec();
+    broken.push(0x09);
+    broken.extend_from_slice(&33u64.to_le_bytes());
+    broken.extend_from_slice(&[0u8; 33]);
+    broken.extend_from_slice(&survey[header_end..]);
+    let read = catch_unwind(AssertUnwindSafe(|| {
+        stopgo::io::mcap::SurveyFile::from_bytes("broken.mcap", &broken)
+    }))
+    .expect("no panic")
+    .unwrap();
+    assert_eq!(read.messages, whole.messages);
+}

@@ -119,6 +119,7 @@ impl Iterator for Records<'_> {
                     self.reader.notify_read(n);
                     self.bytes = &self.bytes[n..];
                 }
+                Ok(LinearReadEvent::Record { opcode, .. }) if !USED_OPCODES.contains(&opcode) => {}
                 Ok(LinearReadEvent::Record { data, opcode }) => {
                     return Some(
                         mcap::parse_record(opcode, data)
@@ -135,6 +136,12 @@ impl Iterator for Records<'_> {
 
 /// The chunk record's opcode in MCAP.
 const CHUNK_OPCODE: u8 = 0x06;
+
+/// The records a survey is read from; all others are skipped unparsed, because the
+/// mcap crate's parser panics on some of them when they are corrupt (an attachment shorter
+/// than its own header: `read.rs:176` slices out of range; found by `make fuzz`). Footer
+/// (0x02), schema, channel, message, metadata (0x0C) and data end (0x0F).
+const USED_OPCODES: [u8; 6] = [0x02, 0x03, 0x04, 0x05, 0x0C, 0x0F];
 
 /// How many leading bytes of an MCAP file hold no uncompressed chunk with a record longer
 /// than the chunk itself, and, when that is not the whole file, why. Only the top-level
