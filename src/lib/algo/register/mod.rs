@@ -1155,15 +1155,17 @@ fn bridging_pairs(
         // Stations of j's block near j, each as the move predicts it in i's frame.
         let mut found: Vec<(f64, usize, usize, Prior)> = (0..n)
             .into_par_iter()
-            .filter(|&k| place[k].block == b_block)
-            .flat_map_iter(|k| {
+            .filter_map(|k| {
                 let jk = place[j].pose.inverse() * place[k].pose;
-                let near = jk.translation.vector.norm() <= moved_to.reach;
+                (place[k].block == b_block && jk.translation.vector.norm() <= moved_to.reach)
+                    .then_some((k, jk))
+            })
+            .flat_map_iter(|(k, jk)| {
                 let at = odometry.pose * jk;
                 let at_covariance =
                     compose_covariance(&odometry.pose, &odometry.covariance, &jk, &none);
                 (0..n)
-                    .filter(move |&a| near && place[a].block == a_block)
+                    .filter(move |&a| place[a].block == a_block)
                     .filter_map(move |a| {
                         let (pa, pk) = (prepared[a].as_ref()?, prepared[k].as_ref()?);
                         let ai = place[a].pose.inverse() * place[i].pose;

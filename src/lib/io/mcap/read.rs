@@ -5,7 +5,7 @@ use crate::error::{Error, Result};
 use crate::io::Input;
 use crate::model::placed::Placed;
 use crate::model::{PoseRecord, Station};
-use mcap::records::Record as McapRecord;
+use mcap::records::{Record as McapRecord, op};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 
@@ -134,14 +134,24 @@ impl Iterator for Records<'_> {
     }
 }
 
-/// The chunk record's opcode in MCAP.
-const CHUNK_OPCODE: u8 = 0x06;
-
 /// The records a survey is read from; all others are skipped unparsed, because the
 /// mcap crate's parser panics on some of them when they are corrupt (an attachment shorter
-/// than its own header: `read.rs:176` slices out of range; found by `make fuzz`). Footer
-/// (0x02), schema, channel, message, metadata (0x0C) and data end (0x0F).
-const USED_OPCODES: [u8; 6] = [0x02, 0x03, 0x04, 0x05, 0x0C, 0x0F];
+/// than its own header: `read.rs:176` slices out of range; found by `make fuzz`).
+const USED_OPCODES: [u8; 6] = [
+    op::FOOTER,
+    op::SCHEMA,
+    op::CHANNEL,
+    op::MESSAGE,
+    op::METADATA,
+    op::DATA_END,
+];
+
+/// The little-endian u64 at `at`, if the bytes hold it.
+fn le_u64(bytes: &[u8], at: usize) -> Option<u64> {
+    Some(u64::from_le_bytes(
+        bytes.get(at..at.checked_add(8)?)?.try_into().ok()?,
+    ))
+}
 
 /// How many leading bytes of an MCAP file hold no uncompressed chunk with a record longer
 /// than the chunk itself, and, when that is not the whole file, why. Only the top-level
@@ -149,17 +159,14 @@ const USED_OPCODES: [u8; 6] = [0x02, 0x03, 0x04, 0x05, 0x0C, 0x0F];
 /// a cut), after its part in the file is checked if it is a chunk: the reader streams a
 /// chunk's records before the whole chunk is there.
 fn sound_prefix(bytes: &[u8]) -> (usize, Option<String>) {
-    let u64_at = |at: usize| -> Option<u64> {
-        Some(u64::from_le_bytes(bytes.get(at..at + 8)?.try_into().ok()?))
-    };
     let mut at = MAGIC.len();
-    while let (Some(&opcode), Some(len)) = (bytes.get(at), u64_at(at + 1)) {
+    while let (Some(&opcode), Some(len)) = (bytes.get(at), le_u64(bytes, at + 1)) {
         let body = at + 9;
         let end = usize::try_from(len)
             .ok()
             .and_then(|l| body.checked_add(l))
             .filter(|&end| end <= bytes.len());
-        if opcode == CHUNK_OPCODE {
+        if opcode == op::CHUNK {
             let present = &bytes[body.min(bytes.len())..end.unwrap_or(bytes.len())];
             if let Some(why) = unsound_chunk(present) {
                 return (at, Some(format!("the chunk at byte {at} {why}")));
@@ -178,17 +185,12 @@ fn sound_prefix(bytes: &[u8]) -> (usize, Option<String>) {
 /// the reader's to report. A compressed chunk's records are checked by the reader after
 /// decompression.
 fn unsound_chunk(body: &[u8]) -> Option<String> {
-    let u32_at = |at: usize| -> Option<usize> {
-        Some(u32::from_le_bytes(body.get(at..at + 4)?.try_into().ok()?) as usize)
-    };
-    let u64_at = |at: usize| -> Option<u64> {
-        Some(u64::from_le_bytes(body.get(at..at + 8)?.try_into().ok()?))
-    };
-    // Start and end time, uncompressed size (8 bytes each), CRC (4), then the compression.
-    if u32_at(28)? != 0 {
+    // Start and end time, uncompressed size (8 bytes each), CRC (4), then the compression's
+    // name (a u32 length and its bytes): an empty name is no compression.
+    if body.get(28..32)? != [0; 4] {
         return None;
     }
-    let declared = u64_at(32)?;
+    let declared = le_u64(body, 32)?;
     let records = body.get(40..)?;
     let mut at = 0u64;
     while at < declared {
@@ -201,7 +203,7 @@ fn unsound_chunk(body: &[u8]) -> Option<String> {
                 "ends inside the header of its record at byte {at} of its records"
             ));
         }
-        let len = u64::from_le_bytes(records.get(offset + 1..offset + 9)?.try_into().ok()?);
+        let len = le_u64(records, offset + 1)?;
         if len > left - 9 {
             return Some(format!(
                 "holds a record of {len} bytes at byte {at} of its records, past the chunk's {declared} bytes"
