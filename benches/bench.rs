@@ -34,6 +34,7 @@ fn main() {
         ("register::plicp", register::plicp),
         ("register::survey", register::survey),
         ("register::large_survey", register::large_survey),
+        ("register::descriptor", register::descriptor_recall),
         ("ingest", ingest::intel_per_scan),
         ("grid", grid::interior),
         ("plan", plan::step),

@@ -431,3 +431,90 @@ pub fn large_survey() {
         Duration::from_secs(30),
     );
 }
+
+/// How well the descriptor ranks the stations a survey without a prior searches against
+/// each other (`register` tries each station's first `descriptor_partners` to join its
+/// blocks). Truth: a pair overlaps when each station measured at least `loop_min_overlap`
+/// of the other's points at their true relative pose. Recall at k: the share of
+/// overlapping pairs that one station's first k partners by similarity hold; precision
+/// at k: the share of those first partners that overlap.
+pub fn descriptor_recall() {
+    use rayon::prelude::*;
+    use stopgo::algo::register::search::{Descriptor, Polar};
+    let p = register::Params::default();
+    let line_params = features::Params {
+        d_line: p.d_line,
+        ..p.features.clone()
+    };
+    for (rooms, area_m2) in [(28, 1700.0), (280, 17000.0)] {
+        let (stations, truth) = generated_survey(rooms, area_m2);
+        let seen: Vec<(Descriptor, Polar, Vec<Point2<f64>>)> = stations
+            .par_iter()
+            .map(|s| {
+                let scan = s.scan.as_ref().expect("a generated station has a scan");
+                let lines = features::extract(scan, 0.0025, &line_params).lines;
+                let points: Vec<Point2<f64>> = scan.points().map(|(_, q)| q).collect();
+                (
+                    Descriptor::new(&lines, &p.search),
+                    Polar::new(&points),
+                    points,
+                )
+            })
+            .collect();
+        let n = stations.len();
+        let share_measured = |a: usize, b: usize| {
+            let rel = truth[a].inverse() * truth[b];
+            let points = &seen[b].2;
+            let step = (points.len() / 64).max(1);
+            let sampled: Vec<_> = points.iter().step_by(step).collect();
+            let measured = sampled
+                .iter()
+                .filter(|q| seen[a].1.measured(&(rel * **q)))
+                .count();
+            measured as f64 / sampled.len().max(1) as f64
+        };
+        let reach = 2.0 * 30.0;
+        let overlapping: std::collections::BTreeSet<(usize, usize)> = (0..n)
+            .into_par_iter()
+            .flat_map_iter(|i| {
+                (i + 1..n)
+                    .filter(|&j| {
+                        (truth[i].translation.vector - truth[j].translation.vector).norm() <= reach
+                    })
+                    .filter(|&j| {
+                        share_measured(i, j).min(share_measured(j, i)) >= p.loop_min_overlap
+                    })
+                    .map(move |j| (i, j))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let ranked: Vec<Vec<usize>> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut by: Vec<(f64, usize)> = (0..n)
+                    .filter(|&j| j != i)
+                    .map(|j| (seen[i].0.similarity(&seen[j].0), j))
+                    .collect();
+                by.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+                by.into_iter().map(|(_, j)| j).collect()
+            })
+            .collect();
+        let mut figures = Vec::new();
+        for k in [p.descriptor_partners, 20, 50] {
+            let proposed: std::collections::BTreeSet<(usize, usize)> = (0..n)
+                .flat_map(|i| ranked[i].iter().take(k).map(move |&j| (i.min(j), i.max(j))))
+                .collect();
+            let hits = proposed.intersection(&overlapping).count();
+            figures.push(format!(
+                "recall@{k} {:.1} %, precision@{k} {:.1} %",
+                100.0 * hits as f64 / overlapping.len().max(1) as f64,
+                100.0 * hits as f64 / proposed.len().max(1) as f64
+            ));
+        }
+        println!(
+            "register: descriptor on {n} stations ({} overlapping pairs): {}",
+            overlapping.len(),
+            figures.join("; ")
+        );
+    }
+}

@@ -1506,6 +1506,11 @@ mod tests {
     /// One sweep of the UTM-30LX from inside a 6 × 4 m room with range noise `sigma`, as
     /// the simulator makes it, without σ (a single sweep carries none).
     fn room_sweep(sigma: f64) -> Scan {
+        room_sweep_at(&Pose2::identity(), sigma)
+    }
+
+    /// The same sweep from `at` in the room.
+    fn room_sweep_at(at: &Pose2, sigma: f64) -> Scan {
         let corner = |x, y| Point2::new(x, y);
         let c = [
             corner(-3.0, -2.0),
@@ -1528,7 +1533,7 @@ mod tests {
             sigma,
             ..LaserModel::preset("utm-30lx").unwrap()
         };
-        let exact = world.cast(&Pose2::identity(), &laser.layout());
+        let exact = world.cast(at, &laser.layout());
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         laser.scan(&laser.sweep(&exact, &mut rng), 0)
     }
@@ -1551,5 +1556,76 @@ mod tests {
                 "σ {truth} estimated as {median}"
             );
         }
+    }
+
+    /// Four stations in one room, split by the network into blocks {0, 2} and {1, 3}, and
+    /// the odometry's move 0 → 1 between them.
+    #[test]
+    fn a_move_between_two_blocks_carries_one_block_s_frame_into_the_other_s() {
+        let p = Params {
+            range_sigma: Some(0.002),
+            ..Params::default()
+        };
+        let truth = [
+            crate::model::pose2(-1.5, -0.5, 0.0),
+            crate::model::pose2(1.5, 0.5, 0.8),
+            crate::model::pose2(0.0, 1.0, -0.5),
+            crate::model::pose2(2.0, -1.0, 2.0),
+        ];
+        let prepared: Vec<Option<Prepared>> = truth
+            .iter()
+            .enumerate()
+            .map(|(k, at)| {
+                let station = Station {
+                    id: k as u32,
+                    name: format!("S{k}"),
+                    start_ns: k as u64,
+                    end_ns: k as u64,
+                    scans_fused: 1,
+                    scan: Some(room_sweep_at(at, 0.002)),
+                };
+                prepare(&station, &p)
+            })
+            .collect();
+        let relative = |a: usize, b: usize| truth[a].inverse() * truth[b];
+        let placement = |block, pose| network::Placement {
+            block,
+            pose,
+            support: 1,
+            ambiguous: false,
+        };
+        let grown = network::Grown {
+            placements: vec![
+                placement(0, Pose2::identity()),
+                placement(1, Pose2::identity()),
+                placement(0, relative(0, 2)),
+                placement(1, relative(1, 3)),
+            ],
+            verdicts: Vec::new(),
+            blocks: 2,
+        };
+        let sigma = Matrix3::from_diagonal(&Vector3::new(0.02f64.powi(2), 0.02f64.powi(2), 1e-4));
+        let odometry = |i, j| Prior {
+            pose: relative(i, j),
+            covariance: sigma,
+            source: "odometry",
+        };
+        let tried = BTreeMap::from([((0, 1), None)]);
+        let pairs = bridging_pairs(&prepared, &grown, &[(0, 1, odometry(0, 1))], &tried, &p);
+        let found: Vec<(usize, usize)> = pairs.iter().map(|&(a, b, _)| (a, b)).collect();
+        // Every pair across the blocks but the move's own, tried already.
+        assert_eq!(found, vec![(0, 3), (1, 2), (2, 3)]);
+        for (a, b, prior) in &pairs {
+            let prior = prior.as_ref().expect("a bridge has a prior");
+            let off = relative(*a, *b).inverse() * prior.pose;
+            assert!(off.translation.vector.norm() < 1e-9, "{a} → {b}: {off:?}");
+            assert!(off.rotation.angle().abs() < 1e-9);
+            // The move's uncertainty, carried to the pair: never surer than the move.
+            let e = prior.covariance.symmetric_eigenvalues();
+            assert!(e.min() > 0.0 && prior.covariance[(2, 2)] >= 1e-4 * (1.0 - 1e-9));
+        }
+        // A move within one block bridges nothing.
+        let within = bridging_pairs(&prepared, &grown, &[(0, 2, odometry(0, 2))], &tried, &p);
+        assert!(within.is_empty());
     }
 }
