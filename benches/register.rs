@@ -274,6 +274,9 @@ pub fn plicp() {
     );
 }
 
+/// The generated surveys' scanner range, m.
+const SURVEY_RANGE_M: f64 = 30.0;
+
 /// A generated floor plan of `rooms` rooms on `area_m2` (about one station per 15 m²),
 /// seen from each station by 1440 beams over 360°, σ 2.5 mm, one sweep a station; with
 /// each station's true pose.
@@ -294,7 +297,7 @@ fn generated_survey(rooms: usize, area_m2: f64) -> (Vec<stopgo::model::Station>,
         .expect("layout");
     let laser = LaserModel {
         sigma: 0.0025,
-        range_max: 30.0,
+        range_max: SURVEY_RANGE_M,
         ..laser
     };
     let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -473,7 +476,8 @@ pub fn descriptor_recall() {
                 .count();
             measured as f64 / sampled.len().max(1) as f64
         };
-        let reach = 2.0 * 30.0;
+        // Two stations farther apart than both their ranges cannot see one surface.
+        let reach = 2.0 * SURVEY_RANGE_M;
         let overlapping: std::collections::BTreeSet<(usize, usize)> = (0..n)
             .into_par_iter()
             .flat_map_iter(|i| {
