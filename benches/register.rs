@@ -465,16 +465,11 @@ pub fn descriptor_recall() {
             })
             .collect();
         let n = stations.len();
+        // As `register` predicts overlap from its poses, here at the true ones.
         let share_measured = |a: usize, b: usize| {
-            let rel = truth[a].inverse() * truth[b];
-            let points = &seen[b].2;
-            let step = (points.len() / 64).max(1);
-            let sampled: Vec<_> = points.iter().step_by(step).collect();
-            let measured = sampled
-                .iter()
-                .filter(|q| seen[a].1.measured(&(rel * **q)))
-                .count();
-            measured as f64 / sampled.len().max(1) as f64
+            seen[a]
+                .1
+                .share_measured(&seen[b].2, &(truth[a].inverse() * truth[b]))
         };
         // Two stations farther apart than both their ranges cannot see one surface.
         let reach = 2.0 * SURVEY_RANGE_M;

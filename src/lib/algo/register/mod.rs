@@ -953,20 +953,7 @@ impl Hypotheses {
 /// frame: a station's ranges are compared, bearing by bearing, with the distances of the
 /// other's points.
 fn predicted_overlap(a: &Prepared, b: &Prepared, pose: &Pose2) -> f64 {
-    let step = (b.cloud.len() / 64).max(1);
-    let (mut seen, mut total) = (0usize, 0usize);
-    for q in b.cloud.iter().step_by(step) {
-        let q = pose * q;
-        total += 1;
-        if a.polar.measured(&q) {
-            seen += 1;
-        }
-    }
-    if total == 0 {
-        0.0
-    } else {
-        seen as f64 / total as f64
-    }
+    a.polar.share_measured(&b.cloud, pose)
 }
 
 /// Points of a scan the free-space test of a pair looks at, and of a placement against

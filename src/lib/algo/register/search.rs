@@ -19,7 +19,7 @@
 //! it is turned. Their length-weighted histogram (log scale) is the descriptor; two
 //! stations seeing the same room share its widths.
 
-use crate::model::LineSegment;
+use crate::model::{LineSegment, Pose2};
 use nalgebra::{Point2, Vector2};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{PI, TAU};
@@ -284,6 +284,25 @@ impl Polar {
             lo.is_finite() && lo > d + 0.05 + 0.01 * d
         });
         (k, free)
+    }
+
+    /// The share of `points` (another station's, in its frame) that this station measured
+    /// too, with that station at `pose` in this one's frame: about 64 of them, evenly spaced
+    /// in scan order, each looked up in its bearing ([`Polar::measured`]).
+    pub fn share_measured(&self, points: &[Point2<f64>], pose: &Pose2) -> f64 {
+        let step = (points.len() / 64).max(1);
+        let (mut seen, mut total) = (0usize, 0usize);
+        for q in points.iter().step_by(step) {
+            total += 1;
+            if self.measured(&(pose * q)) {
+                seen += 1;
+            }
+        }
+        if total == 0 {
+            0.0
+        } else {
+            seen as f64 / total as f64
+        }
     }
 
     /// Whether the station measured a surface at `q` (its frame): a range within 5 cm and
