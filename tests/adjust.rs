@@ -470,6 +470,19 @@ fn stage_holds_the_station_given_with_fix_and_is_deterministic() {
     };
     let (a, b) = (run("a.mcap"), run("b.mcap"));
     assert_eq!(a, b, "same input, same bytes");
+    // A station that is not there is the flag's fault, not the survey's.
+    let out = dir.path().join("c.mcap");
+    let refused = stopgo()
+        .args(["adjust", "--fix", "999"])
+        .arg(&input)
+        .arg("-o")
+        .arg(&out)
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains("--fix: 999: no such station"));
+    let said = String::from_utf8_lossy(&refused.get_output().stderr).into_owned();
+    assert!(!said.contains(&input.display().to_string()), "{said}");
+    assert!(!out.exists());
     let file = SurveyFile::from_bytes("a.mcap", &a).unwrap();
     let poses: Vec<PoseRecord> = file.decode(topics::POSES).unwrap();
     let held = poses.iter().find(|p| p.station == 110).unwrap();

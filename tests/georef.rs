@@ -520,7 +520,7 @@ fn an_antenna_without_a_lever_arm_is_an_error() {
     ]);
     assert_eq!(code, 1, "{err}");
     assert!(
-        err.contains("antenna `target`") && err.contains("no lever arm"),
+        err.contains(&format!("{s}: georef: antenna `target`")) && err.contains("no lever arm"),
         "{err}"
     );
     assert!(!out.exists());

@@ -71,7 +71,12 @@ fn round_trip_keeps_every_record() {
         fix(fixes[0].stamp_ns, "scanner", fixes[0].quality)
     );
     // Copying through a stage that replaces nothing keeps every message byte for byte.
-    let copy = assemble(&file, &StageSpec::new("noop", &()), &Products::new()).unwrap();
+    let copy = assemble(
+        &file,
+        &StageSpec::new("noop", &()).unwrap(),
+        &Products::new(),
+    )
+    .unwrap();
     let again = SurveyFile::from_bytes("copy", &copy).unwrap();
     assert_eq!(again.messages, file.messages);
     assert_eq!(again.channels, file.channels);
@@ -90,7 +95,9 @@ fn scan_for_check(stamp: u64) -> stopgo::model::Scan {
 fn same_input_same_bytes() {
     assert_eq!(tiny_survey(), tiny_survey());
     let file = SurveyFile::from_bytes("tiny", &tiny_survey()).unwrap();
-    let spec = StageSpec::new("noop", &serde_json::json!({"k": 1})).replacing(&["/gnss/"]);
+    let spec = StageSpec::new("noop", &serde_json::json!({"k": 1}))
+        .unwrap()
+        .replacing(&["/gnss/"]);
     let a = assemble(&file, &spec, &Products::new()).unwrap();
     let b = assemble(&file, &spec, &Products::new()).unwrap();
     assert_eq!(a, b);

@@ -34,9 +34,36 @@ pub enum Error {
     /// A whole file is unusable (wrong format, missing channel, …).
     #[error("{path}: {message}")]
     File { path: String, message: String },
-    /// Parameters or inputs that cannot work together.
-    #[error("{0}")]
-    Invalid(String),
+    /// A command-line parameter, or parameters together, that cannot work.
+    #[error("{parameter}: {message}")]
+    Parameter { parameter: String, message: String },
+    /// A coordinate reference system PROJ or GDAL cannot use, or a point it cannot take.
+    #[error("CRS {crs}: {message}")]
+    Crs { crs: String, message: String },
+    /// What a stage was given cannot support it (nothing to adjust, no fixes, a graph not
+    /// connected to its datum); the stage names the file (see [`Error::in_file`]).
+    #[error("{stage}: {message}")]
+    Data {
+        stage: &'static str,
+        message: String,
+    },
+    /// A record of a channel names what is not there; the stage names the file.
+    #[error("{channel} record {record}: {message}")]
+    Dangling {
+        channel: String,
+        record: u64,
+        message: String,
+    },
+    /// A device (pseudo-terminal, signal handler) could not be set up.
+    #[error("{device}: {message}")]
+    Device { device: String, message: String },
+    /// A library failed where no input is at fault (serialising, compressing, drawing,
+    /// factorising): a defect to report.
+    #[error("{library}: {message}")]
+    Library {
+        library: &'static str,
+        message: String,
+    },
 }
 
 impl Error {
@@ -54,6 +81,41 @@ impl Error {
         }
     }
 
+    pub fn parameter(parameter: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::Parameter {
+            parameter: parameter.into(),
+            message: message.into(),
+        }
+    }
+
+    pub fn crs(crs: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::Crs {
+            crs: crs.into(),
+            message: message.into(),
+        }
+    }
+
+    pub fn data(stage: &'static str, message: impl Into<String>) -> Self {
+        Error::Data {
+            stage,
+            message: message.into(),
+        }
+    }
+
+    pub fn device(device: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::Device {
+            device: device.into(),
+            message: message.into(),
+        }
+    }
+
+    pub fn library(library: &'static str, message: impl std::fmt::Display) -> Self {
+        Error::Library {
+            library,
+            message: message.to_string(),
+        }
+    }
+
     pub fn parse(
         path: impl Into<String>,
         line: u64,
@@ -68,12 +130,21 @@ impl Error {
         }
     }
 
-    /// The error as about the file `path`: one that names no file (parameters or inputs
-    /// that cannot work together, as an algorithm reports them) gets `path`; the others
-    /// already name theirs.
+    /// The error as about the file `path`: what an algorithm says of its input (which
+    /// names no file) gets `path`; the others already name theirs or are not about it.
     pub fn in_file(self, path: &str) -> Self {
         match self {
-            Error::Invalid(message) => Error::file(path, message),
+            Error::Data { stage, message } => Error::file(path, format!("{stage}: {message}")),
+            Error::Dangling {
+                channel,
+                record,
+                message,
+            } => Error::Record {
+                path: path.to_string(),
+                channel,
+                record,
+                message,
+            },
             other => other,
         }
     }

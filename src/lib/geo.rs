@@ -51,14 +51,15 @@ impl Projection {
         if let Ok(srs) = gdal::spatial_ref::SpatialRef::from_definition(crs)
             && !srs.is_projected()
         {
-            return Err(Error::Invalid(format!(
-                "CRS {crs} is not a projected CRS (its coordinates are not metres on a plane); \
-                 give a projected one, such as the UTM zone (`--crs auto`)"
-            )));
+            return Err(Error::crs(
+                crs,
+                "not a projected CRS (its coordinates are not metres on a plane); give a \
+                 projected one, such as the UTM zone (`--crs auto`)",
+            ));
         }
         let make = |from: &str, to: &str| {
             Proj::new_known_crs(from, to, None)
-                .map_err(|e| Error::Invalid(format!("CRS {crs}: PROJ cannot use it: {e}")))
+                .map_err(|e| Error::crs(crs, format!("PROJ cannot use it: {e}")))
         };
         Ok(Projection {
             crs: crs.to_string(),
@@ -69,17 +70,18 @@ impl Projection {
 
     /// Latitude and longitude (degrees) of a projected point.
     pub fn to_geographic(&self, x: f64, y: f64) -> Result<(f64, f64)> {
-        let (lon, lat) = self.inverse.convert((x, y)).map_err(|e| {
-            Error::Invalid(format!("{}: cannot unproject ({x}, {y}): {e}", self.crs))
-        })?;
+        let (lon, lat) = self
+            .inverse
+            .convert((x, y))
+            .map_err(|e| Error::crs(&self.crs, format!("cannot unproject ({x}, {y}): {e}")))?;
         Ok((lat, lon))
     }
 
     /// Projected coordinates of a latitude/longitude (degrees).
     pub fn to_projected(&self, lat: f64, lon: f64) -> Result<(f64, f64)> {
-        self.forward.convert((lon, lat)).map_err(|e| {
-            Error::Invalid(format!("{}: cannot project ({lat}, {lon}): {e}", self.crs))
-        })
+        self.forward
+            .convert((lon, lat))
+            .map_err(|e| Error::crs(&self.crs, format!("cannot project ({lat}, {lon}): {e}")))
     }
 
     /// Point scale factor k and meridian convergence γ (rad, grid north from true north,

@@ -21,13 +21,16 @@ pub struct StageSpec {
 }
 
 impl StageSpec {
-    pub fn new(name: &'static str, parameters: &impl Serialize) -> Self {
-        StageSpec {
+    /// # Errors
+    /// When the parameters do not serialise as JSON (a map with non-string keys).
+    pub fn new(name: &'static str, parameters: &impl Serialize) -> Result<Self> {
+        Ok(StageSpec {
             name,
-            parameters: serde_json::to_value(parameters).unwrap_or(serde_json::Value::Null),
+            parameters: serde_json::to_value(parameters)
+                .map_err(|e| Error::library("serde_json", format!("{name}'s parameters: {e}")))?,
             replaces: Vec::new(),
             inputs: Vec::new(),
-        }
+        })
     }
 
     pub fn replacing(mut self, topics: &[&str]) -> Self {
@@ -71,8 +74,9 @@ impl Products {
 
     /// Adds a record on `topic`.
     pub fn push<T: Record>(&mut self, topic: &str, record: &T) -> Result<()> {
-        let data = serde_json::to_vec(record)
-            .map_err(|e| Error::Invalid(format!("cannot serialise {}: {e}", T::SCHEMA)))?;
+        let data = serde_json::to_vec(record).map_err(|e| {
+            Error::library("serde_json", format!("cannot serialise {}: {e}", T::SCHEMA))
+        })?;
         self.messages.push(NewMessage {
             topic: topic.to_string(),
             schema: T::SCHEMA,

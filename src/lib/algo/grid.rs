@@ -95,9 +95,7 @@ pub fn build(stations: &[StationScan<'_>], params: &Params) -> Result<Outcome> {
         })
         .collect();
     if world.is_empty() {
-        return Err(Error::Invalid(
-            "grid: no station has a valid beam to map".into(),
-        ));
+        return Err(Error::data("grid", "no station has a valid beam to map"));
     }
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
     for (a, b) in &world {
@@ -118,10 +116,13 @@ pub fn build(stations: &[StationScan<'_>], params: &Params) -> Result<Outcome> {
     let width = ((hi[0] - origin[0]) / res).floor() as usize + 1 + params.margin;
     let height = ((hi[1] - origin[1]) / res).floor() as usize + 1 + params.margin;
     if width.saturating_mul(height) > params.max_cells {
-        return Err(Error::Invalid(format!(
-            "grid: {width} × {height} cells at {res} m exceed the limit of {} cells; use a coarser resolution",
-            params.max_cells
-        )));
+        return Err(Error::data(
+            "grid",
+            format!(
+                "{width} × {height} cells at {res} m exceed the limit of {} cells; use a coarser resolution",
+                params.max_cells
+            ),
+        ));
     }
     let to_cell = |p: &Point2<f64>| [(p.x - origin[0]) / res, (p.y - origin[1]) / res];
     let rays: Vec<Ray> = world
@@ -159,11 +160,14 @@ fn check(p: &Params) -> Result<()> {
     if ok {
         Ok(())
     } else {
-        Err(Error::Invalid(format!(
-            "grid: need resolution > 0 and 0 < p_min < p_miss < 0.5 < p_hit < p_max < 1, got \
+        Err(Error::parameter(
+            "grid",
+            format!(
+                "need resolution > 0 and 0 < p_min < p_miss < 0.5 < p_hit < p_max < 1, got \
              resolution {} m, p_min {}, p_miss {}, p_hit {}, p_max {}",
-            p.resolution, p.p_min, p.p_miss, p.p_hit, p.p_max
-        )))
+                p.resolution, p.p_min, p.p_miss, p.p_hit, p.p_max
+            ),
+        ))
     }
 }
 

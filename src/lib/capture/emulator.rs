@@ -88,15 +88,15 @@ impl Emulator {
         name: &str,
         body: impl FnOnce(Link, Arc<AtomicBool>) + Send + 'static,
     ) -> Result<Emulator> {
-        let (mut master, slave) =
-            TTYPort::pair().map_err(|e| Error::Invalid(format!("{name} emulator: no pty: {e}")))?;
+        let (mut master, slave) = TTYPort::pair()
+            .map_err(|e| Error::device(format!("{name} emulator"), format!("no pty: {e}")))?;
         // Short reads keep the device loop responsive to commands, scan times and stop.
         master
             .set_timeout(Duration::from_millis(5))
-            .map_err(|e| Error::Invalid(format!("{name} emulator: {e}")))?;
+            .map_err(|e| Error::device(format!("{name} emulator"), e.to_string()))?;
         let path = slave
             .name()
-            .ok_or_else(|| Error::Invalid(format!("{name} emulator: the pty has no path")))?;
+            .ok_or_else(|| Error::device(format!("{name} emulator"), "the pty has no path"))?;
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let link = Link {
@@ -108,7 +108,7 @@ impl Emulator {
         let thread = std::thread::Builder::new()
             .name(format!("emulator {name}"))
             .spawn(move || body(link, flag))
-            .map_err(|e| Error::Invalid(format!("{name} emulator: {e}")))?;
+            .map_err(|e| Error::device(format!("{name} emulator"), e.to_string()))?;
         Ok(Emulator {
             path,
             stop,

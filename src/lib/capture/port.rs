@@ -22,7 +22,7 @@ impl DeviceSpec {
         match s.rsplit_once(':') {
             Some((path, baud)) if !path.is_empty() => {
                 let baud = baud.parse().ok().filter(|&b| b > 0).ok_or_else(|| {
-                    Error::Invalid(format!("{s}: expected DEVICE[:BAUD], baud '{baud}'"))
+                    Error::parameter(s, format!("expected DEVICE[:BAUD], baud '{baud}'"))
                 })?;
                 Ok(DeviceSpec {
                     path: path.to_string(),

@@ -283,7 +283,7 @@ pub fn feature_collection(
     doc.extend(members);
     doc.insert("features".into(), Json::Array(features));
     let mut s = serde_json::to_string_pretty(&Json::Object(doc))
-        .map_err(|e| Error::Invalid(format!("GeoJSON: {e}")))?;
+        .map_err(|e| Error::library("serde_json", e))?;
     s.push('\n');
     Ok(s)
 }
@@ -635,7 +635,7 @@ fn write_gpkg(path: &Path, layer: &Layer) -> Result<()> {
     // A local plan gets the engineering CRS, not GeoPackage's "undefined geographic".
     let definition = layer.crs.as_deref().unwrap_or(crate::geo::LOCAL_FRAME_WKT);
     let srs = gdal::spatial_ref::SpatialRef::from_definition(definition)
-        .map_err(|e| Error::Invalid(format!("CRS {definition}: GDAL cannot use it: {e}")))?;
+        .map_err(|e| Error::crs(definition, format!("GDAL cannot use it: {e}")))?;
     let ty = match layer.features.first().map(|f| &f.geometry) {
         Some(Geometry::LineString(_)) => OGRwkbGeometryType::wkbLineString,
         Some(Geometry::Point(_)) => OGRwkbGeometryType::wkbPoint,

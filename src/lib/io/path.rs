@@ -167,8 +167,9 @@ impl Files {
                 .iter()
                 .any(|o| matches!(o, Output::Path(p) if empty(p)))
         {
-            return Err(Error::Invalid(
-                "an empty file name was given; name a file, or `-` for a standard stream".into(),
+            return Err(Error::parameter(
+                "\"\"",
+                "an empty file name; name a file, or `-` for a standard stream",
             ));
         }
         let inputs: Vec<(PathBuf, &PathBuf)> =
@@ -185,15 +186,21 @@ impl Files {
             if let Some(key) = key
                 && let Some((_, input)) = inputs.iter().find(|(i, _)| i == key)
             {
-                return Err(Error::Invalid(format!(
-                    "{output}: the output would overwrite the input {}; choose another output path",
-                    input.display()
-                )));
+                return Err(Error::parameter(
+                    output.to_string(),
+                    format!(
+                        "the output would overwrite the input {}; choose another output path",
+                        input.display()
+                    ),
+                ));
             }
             if let Some((_, earlier)) = outputs[..k].iter().find(|(e, _)| e == key) {
-                return Err(Error::Invalid(format!(
-                    "{output}: given as two outputs (also as {earlier}); choose distinct output paths"
-                )));
+                return Err(Error::parameter(
+                    output.to_string(),
+                    format!(
+                        "given as two outputs (also as {earlier}); choose distinct output paths"
+                    ),
+                ));
             }
         }
         Ok(())
@@ -266,7 +273,7 @@ pub fn install_interrupt_handler() -> Result<()> {
             None => std::process::exit(INTERRUPTED_EXIT),
         }
     })
-    .map_err(|e| Error::Invalid(format!("cannot catch interrupts: {e}")))
+    .map_err(|e| Error::device("signal handler", format!("cannot catch interrupts: {e}")))
 }
 
 /// Makes an interrupt set `flag` instead of ending the process.

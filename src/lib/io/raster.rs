@@ -61,7 +61,7 @@ fn trinary_pixel(grid: &Grid, t: Thresholds, i: usize, levels: [u8; 3]) -> u8 {
 pub fn crs_wkt(crs: &str) -> Result<String> {
     SpatialRef::from_definition(crs)
         .and_then(|s| s.to_wkt())
-        .map_err(|e| Error::Invalid(format!("CRS {crs}: GDAL cannot use it: {e}")))
+        .map_err(|e| Error::crs(crs, format!("GDAL cannot use it: {e}")))
 }
 
 /// GDAL's affine geotransform of the grid: north-up, origin at the north-west corner.

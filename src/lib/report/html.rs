@@ -11,8 +11,8 @@ use plotters::prelude::*;
 const W: u32 = 900;
 const H: u32 = 640;
 
-fn plot_error<E: std::fmt::Debug>(e: E) -> Error {
-    Error::Invalid(format!("compare: drawing a plot failed: {e:?}"))
+fn plot_error<E: std::fmt::Display>(e: E) -> Error {
+    Error::library("plotters", format!("drawing a plot failed: {e}"))
 }
 
 /// The bounding box of everything drawn, with a margin.

@@ -45,7 +45,7 @@ fn gzip(bytes: &[u8]) -> Result<Vec<u8>> {
         .write(Vec::new(), flate2::Compression::best());
     enc.write_all(bytes)
         .and_then(|()| enc.finish())
-        .map_err(|e| Error::Invalid(format!("gzip: {e}")))
+        .map_err(|e| Error::library("gzip", e))
 }
 
 /// Every output file as (name, bytes), in a fixed order.
@@ -396,7 +396,7 @@ fn perimeter_geojson(sim: &Simulation) -> Result<String> {
     }
     serde_json::to_string_pretty(&fc)
         .map(|t| t + "\n")
-        .map_err(|e| Error::Invalid(e.to_string()))
+        .map_err(|e| Error::library("serde_json", e))
 }
 
 /// 0.1 mm: what a surveyor's coordinate list carries.

@@ -108,7 +108,7 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
         fix: args.fix,
         independent_constraints: args.independent_constraints,
     };
-    let spec = StageSpec::new("adjust", &params).replacing(&[topics::POSES, topics::TF]);
+    let spec = StageSpec::new("adjust", &params)?.replacing(&[topics::POSES, topics::TF]);
     let side = Files::new().writes_if(args.report.as_ref());
     let input = Input::from_arg(&args.input);
     let (report, (result, constraints)) = run_stage(&input, &output, side, spec, |survey| {

@@ -63,7 +63,7 @@ pub fn run(ctx: &Context, args: FeaturesArgs) -> anyhow::Result<Outcome> {
             range_sigma: args.range_sigma,
             params: &params,
         },
-    )
+    )?
     .replacing(&[topics::FEATURES]);
     let side = Files::new().writes_if(args.geojson.as_ref());
     let input = Input::from_arg(&args.input);

@@ -114,7 +114,7 @@ pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
     };
     params.positions.correlation_s = args.correlation;
     params.adjust.snooping = !args.no_snooping;
-    let spec = StageSpec::new("georef", &params).replacing(&[topics::POSES, topics::TF]);
+    let spec = StageSpec::new("georef", &params)?.replacing(&[topics::POSES, topics::TF]);
     let side = Files::new()
         .reads_if(args.instruments.as_ref())
         .writes_if(args.report.as_ref());

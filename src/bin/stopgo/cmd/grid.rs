@@ -136,7 +136,7 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
                 values,
                 thresholds,
             },
-        )
+        )?
         .replacing(&[topics::GRID]);
         let output = Output::from_arg(&args.output);
         let (stage_report, lost) = run_stage(&input, &output, Files::new(), spec, |survey| {

@@ -191,7 +191,7 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
             lenient: a.lenient,
             params: &params,
         },
-    )
+    )?
     .inputs(a.inputs.clone());
     let mut report = write_new(&output, &spec, products)?;
     report.input_truncated = rec.truncated;

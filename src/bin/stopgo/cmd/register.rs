@@ -143,7 +143,7 @@ pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
             a.window_angle
         )
     })?;
-    let spec = StageSpec::new("register", &params)
+    let spec = StageSpec::new("register", &params)?
         .replacing(&[topics::CONSTRAINTS, topics::SCAN_COVARIANCE]);
     let side = Files::new()
         .writes_if(a.report.as_ref())

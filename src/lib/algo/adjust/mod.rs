@@ -197,22 +197,26 @@ struct Prepared {
 pub fn solve(problem: &Problem, params: &Params) -> Result<Outcome> {
     let n = problem.poses.len();
     if n == 0 {
-        return Err(Error::Invalid("adjust: no poses to adjust".into()));
+        return Err(Error::data("adjust", "no poses to adjust"));
     }
     let mut fixed = problem.fixed.clone();
     fixed.resize(n, false);
     for (k, o) in problem.observations.iter().enumerate() {
         let (a, b) = o.poses();
         if a >= n || b.is_some_and(|b| b >= n) {
-            return Err(Error::Invalid(format!(
-                "adjust: observation {k} names pose {} of {n}",
-                a.max(b.unwrap_or(0))
-            )));
+            return Err(Error::data(
+                "adjust",
+                format!(
+                    "observation {k} names pose {} of {n}",
+                    a.max(b.unwrap_or(0))
+                ),
+            ));
         }
         if b == Some(a) {
-            return Err(Error::Invalid(format!(
-                "adjust: observation {k} links pose {a} to itself"
-            )));
+            return Err(Error::data(
+                "adjust",
+                format!("observation {k} links pose {a} to itself"),
+            ));
         }
     }
     let absolute = problem.observations.iter().any(Observation::is_absolute);
@@ -397,9 +401,9 @@ pub fn solve(problem: &Problem, params: &Params) -> Result<Outcome> {
 }
 
 fn singular() -> Error {
-    Error::Invalid(
-        "adjust: the normal equations are singular (a pose is not determined by the observations)"
-            .into(),
+    Error::data(
+        "adjust",
+        "the normal equations are singular (a pose is not determined by the observations)",
     )
 }
 
@@ -447,12 +451,15 @@ fn check_connected(n: usize, fixed: &[bool], observations: &[Observation]) -> Re
         Ok(())
     } else {
         let shown: Vec<String> = loose.iter().take(10).map(|p| p.to_string()).collect();
-        Err(Error::Invalid(format!(
-            "adjust: {} poses are not connected to the datum by any observation (poses {}{})",
-            loose.len(),
-            shown.join(", "),
-            if loose.len() > 10 { ", …" } else { "" }
-        )))
+        Err(Error::data(
+            "adjust",
+            format!(
+                "{} poses are not connected to the datum by any observation (poses {}{})",
+                loose.len(),
+                shown.join(", "),
+                if loose.len() > 10 { ", …" } else { "" }
+            ),
+        ))
     }
 }
 

@@ -50,8 +50,8 @@ pub struct System {
     solve_mem: MemBuffer,
 }
 
-fn faer_error(e: impl std::fmt::Debug) -> Error {
-    Error::Invalid(format!("adjust: sparse Cholesky: {e:?}"))
+fn faer_error(e: impl std::fmt::Display) -> Error {
+    Error::library("faer", format!("sparse Cholesky: {e}"))
 }
 
 impl System {

@@ -82,7 +82,7 @@ pub fn survey_problem(
     fix: Option<u32>,
 ) -> Result<SurveyProblem> {
     if stations.is_empty() {
-        return Err(Error::Invalid("adjust: the survey has no stations".into()));
+        return Err(Error::data("adjust", "the survey has no stations"));
     }
     let index: HashMap<u32, usize> = stations
         .iter()
@@ -94,7 +94,7 @@ pub fn survey_problem(
             index
                 .get(&id)
                 .copied()
-                .ok_or_else(|| Error::Invalid(format!("adjust: --fix {id}: no such station")))
+                .ok_or_else(|| Error::parameter("--fix", format!("{id}: no such station")))
         })
         .transpose()?;
     let by_station = scans::by_station(scan_covariances);
@@ -104,20 +104,21 @@ pub fn survey_problem(
     let mut used = Vec::with_capacity(constraints.len());
     let mut links: Vec<Vec<(usize, usize, bool)>> = vec![Vec::new(); stations.len()];
     for (k, c) in constraints.iter().enumerate() {
-        let lookup = |id: u32| {
-            index.get(&id).copied().ok_or_else(|| {
-                Error::Invalid(format!(
-                    "adjust: constraint {k} ({} → {}) names station {id}, which is not on /stations",
+        let lookup =
+            |id: u32| {
+                index.get(&id).copied().ok_or_else(|| {
+                Error::data("adjust", format!(
+                    "constraint {k} ({} → {}) names station {id}, which is not on /stations",
                     c.from, c.to
                 ))
             })
-        };
+            };
         let (from, to) = (lookup(c.from)?, lookup(c.to)?);
         if from == to {
-            return Err(Error::Invalid(format!(
-                "adjust: constraint {k} links station {} to itself",
-                c.from
-            )));
+            return Err(Error::data(
+                "adjust",
+                format!("constraint {k} links station {} to itself", c.from),
+            ));
         }
         links[from].push((to, observations.len(), true));
         links[to].push((from, observations.len(), false));

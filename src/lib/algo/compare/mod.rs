@@ -704,11 +704,11 @@ fn align_and_match(
     let mut datum = None;
     if helmert {
         t = coarse(targets, plan, params).ok_or_else(|| {
-            Error::Invalid(
-                "compare: no datum found: fewer than two truth corners or vertices match \
+            Error::data(
+                "compare",
+                "no datum found: fewer than two truth corners or vertices match \
                  placed corners in any position; check that truth and plan show the same \
-                 place, or give --align none"
-                    .into(),
+                 place, or give --align none",
             )
         })?;
         for _ in 0..params.iterations {
@@ -727,9 +727,9 @@ fn align_and_match(
             }
         }
         if datum.is_none() {
-            return Err(Error::Invalid(
-                "compare: too few matched points to estimate the datum (3 coordinates needed)"
-                    .into(),
+            return Err(Error::data(
+                "compare",
+                "too few matched points to estimate the datum (3 coordinates needed)",
             ));
         }
     }
@@ -851,7 +851,7 @@ fn control_stats(diffs: &[Difference], datum: bool, confidence: f64) -> ControlS
 /// Compares the plan with control points.
 pub fn control(targets: &[Target], plan: &Plan, params: &Params) -> Result<ControlOutcome> {
     if targets.is_empty() {
-        return Err(Error::Invalid("compare: no control points".into()));
+        return Err(Error::data("compare", "no control points"));
     }
     let (all, unmatched, datum) = align_and_match(targets, plan, params, params.match_radius)?;
     let limit = robust_limit(&all.iter().map(|d| d.d.abs()).collect::<Vec<_>>());
@@ -965,14 +965,10 @@ pub fn perimeter(outlines: &[Outline], plan: &Plan, params: &Params) -> Result<P
         })
         .collect();
     if targets.is_empty() {
-        return Err(Error::Invalid(
-            "compare: the perimeter has no vertices".into(),
-        ));
+        return Err(Error::data("compare", "the perimeter has no vertices"));
     }
     if plan.segments.is_empty() {
-        return Err(Error::Invalid(
-            "compare: the plan has no wall segments".into(),
-        ));
+        return Err(Error::data("compare", "the plan has no wall segments"));
     }
     let (differences, unmatched, datum) =
         align_and_match(&targets, plan, params, params.perimeter_radius)?;
@@ -1063,8 +1059,9 @@ pub fn poses(
         }
     }
     if pairs.is_empty() {
-        return Err(Error::Invalid(
-            "compare: no station of the plan is in the truth poses (by name or time)".into(),
+        return Err(Error::data(
+            "compare",
+            "no station of the plan is in the truth poses (by name or time)",
         ));
     }
     let helmert = match params.align {
@@ -1082,7 +1079,10 @@ pub fn poses(
             })
             .collect();
         let fit = helmert::fit(&hp, Some(1.0)).ok_or_else(|| {
-            Error::Invalid("compare: too few distinct stations to align the truth poses".into())
+            Error::data(
+                "compare",
+                "too few distinct stations to align the truth poses",
+            )
         })?;
         Some(Datum {
             tx_m: fit.tx,

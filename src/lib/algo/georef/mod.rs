@@ -336,8 +336,9 @@ fn primary_and_secondary(instruments: &Instruments) -> (Option<String>, Option<S
 /// CRS, no station can be placed, or the joint adjustment fails.
 pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
     if input.fixes.is_empty() {
-        return Err(Error::Invalid(
-            "georef: the survey has no GNSS fixes (/gnss/<antenna>)".into(),
+        return Err(Error::data(
+            "georef",
+            "the survey has no GNSS fixes (/gnss/<antenna>)",
         ));
     }
     let mut by_antenna: BTreeMap<&str, Vec<&GnssFix>> = BTreeMap::new();
@@ -346,9 +347,12 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
     }
     let levers = &params.instruments.antennas;
     if let Some(a) = by_antenna.keys().find(|a| !levers.contains_key(**a)) {
-        return Err(Error::Invalid(format!(
-            "georef: antenna `{a}` has fixes on /gnss/{a} but no lever arm: give --antenna {a}=X,Y,Z or --instruments FILE.json"
-        )));
+        return Err(Error::data(
+            "georef",
+            format!(
+                "antenna `{a}` has fixes on /gnss/{a} but no lever arm: give --antenna {a}=X,Y,Z or --instruments FILE.json"
+            ),
+        ));
     }
     let crs = resolve_crs(&params.crs, input.fixes);
     let proj = Projection::new(&crs)?;
@@ -388,8 +392,9 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
         }
     }
     if positions.is_empty() {
-        return Err(Error::Invalid(
-            "georef: no station has GNSS fixes during its rest (check /stations against /gnss/* times)".into(),
+        return Err(Error::data(
+            "georef",
+            "no station has GNSS fixes during its rest (check /stations against /gnss/* times)",
         ));
     }
     let (primary, secondary) = primary_and_secondary(&params.instruments);
@@ -703,13 +708,15 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
     let poses = match (params.method, &joint) {
         (Method::Joint, Some(j)) => j.poses.clone(),
         (Method::Joint, None) => {
-            return Err(Error::Invalid(
-                "georef: the joint adjustment has nothing to adjust (no station with both a position and a heading or constraints)".into(),
+            return Err(Error::data(
+                "georef",
+                "the joint adjustment has nothing to adjust (no station with both a position and a heading or constraints)",
             ));
         }
         (Method::Helmert, _) if helmert_poses.is_empty() => {
-            return Err(Error::Invalid(
-                "georef: --method helmert needs the adjusted local poses (/poses from `stopgo adjust`) on at least two stations with fixes".into(),
+            return Err(Error::data(
+                "georef",
+                "--method helmert needs the adjusted local poses (/poses from `stopgo adjust`) on at least two stations with fixes",
             ));
         }
         (Method::Helmert, _) => helmert_poses,

@@ -100,10 +100,13 @@ pub fn explore(world: &World, start: Point2<f64>, p: &ExploreParams) -> Result<E
     let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
     let first = observe(world, pose2(start.x, start.y, 0.0), p, &mut rng);
     if first.scan.points().next().is_none() {
-        return Err(Error::Invalid(format!(
-            "plan --explore: the start ({}, {}) sees no wall within {} m",
-            start.x, start.y, p.laser.range_max
-        )));
+        return Err(Error::data(
+            "plan --explore",
+            format!(
+                "the start ({}, {}) sees no wall within {} m",
+                start.x, start.y, p.laser.range_max
+            ),
+        ));
     }
     let mut stations = vec![first];
     let mut visits = vec![Visit {
@@ -208,12 +211,15 @@ impl FreeSpace {
             ((hi.y - origin.y + margin) / FACE_CELL).ceil(),
         );
         if width * height > MAX_FACE_CELLS as f64 {
-            return Err(Error::Invalid(format!(
-                "explore: the world spans {:.0} × {:.0} m, more than the {MAX_FACE_CELLS} cells of \
+            return Err(Error::data(
+                "explore",
+                format!(
+                    "the world spans {:.0} × {:.0} m, more than the {MAX_FACE_CELLS} cells of \
                  {FACE_CELL} m its free space may take; is a coordinate wrong?",
-                hi.x - lo.x,
-                hi.y - lo.y
-            )));
+                    hi.x - lo.x,
+                    hi.y - lo.y
+                ),
+            ));
         }
         let mut space = FreeSpace {
             origin,

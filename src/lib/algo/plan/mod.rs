@@ -218,9 +218,10 @@ impl Params {
         ];
         match checks.iter().find(|(ok, ..)| !ok) {
             None => Ok(()),
-            Some((_, name, need, got)) => Err(Error::Invalid(format!(
-                "plan: {name} {got} is out of range: need {need}"
-            ))),
+            Some((_, name, need, got)) => Err(Error::parameter(
+                *name,
+                format!("{got} is out of range: need {need}"),
+            )),
         }
     }
 }
@@ -362,12 +363,15 @@ pub fn plan(views: &[View<'_>], current: Point2<f64>, params: &Params) -> Result
     }
     let accessible = access::accessible(&grid, params.radius, params.thresholds);
     let start = access::nearest(&grid, &accessible, current, params.radius).ok_or_else(|| {
-        Error::Invalid(format!(
-            "plan: no accessible cell within reach of the current position ({:.2}, {:.2}); \
+        Error::data(
+            "plan",
+            format!(
+                "no accessible cell within reach of the current position ({:.2}, {:.2}); \
              the trolley stands outside the mapped free space or the radius {} m is too \
              large for the space it stands in",
-            current.x, current.y, params.radius
-        ))
+                current.x, current.y, params.radius
+            ),
+        )
     })?;
     let travel = access::travel(&grid, &accessible, start);
     let stations: Vec<Point2<f64>> = views.iter().map(View::position).collect();

@@ -153,22 +153,25 @@ fn scale_at(projection: Option<&Projection>, p: &Point2<f64>) -> Result<f64> {
 /// station's rest is too short for its sweeps.
 pub fn simulate(world: &World, stations: &[StationPlan], params: &Params) -> Result<Simulation> {
     if stations.is_empty() {
-        return Err(Error::Invalid("no stations to simulate".into()));
+        return Err(Error::data("simulate", "the world has no stations"));
     }
     let projection = world.crs.as_deref().map(Projection::new).transpose()?;
     if params.gnss.is_some() && projection.is_none() {
-        return Err(Error::Invalid(
-            "GNSS needs a world in a projected CRS: give --crs or a `crs` member in the world"
-                .into(),
+        return Err(Error::data(
+            "simulate",
+            "GNSS needs a world in a projected CRS: give --crs or a `crs` member in the world",
         ));
     }
     let laser = &params.laser;
     let sweep_time = 0.5 + f64::from(params.sweeps_per_station) * laser.sweep_period_s;
     if let Some(s) = stations.iter().find(|s| s.dwell_s < sweep_time) {
-        return Err(Error::Invalid(format!(
-            "station {}: a rest of {} s is too short for {} sweeps of {} s",
-            s.name, s.dwell_s, params.sweeps_per_station, laser.sweep_period_s
-        )));
+        return Err(Error::data(
+            "simulate",
+            format!(
+                "station {}: a rest of {} s is too short for {} sweeps of {} s",
+                s.name, s.dwell_s, params.sweeps_per_station, laser.sweep_period_s
+            ),
+        ));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
     let traj = Trajectory::plan(stations, &params.motion, params.start_unix_s);
@@ -341,8 +344,9 @@ pub fn stations_along(
     dwell_s: f64,
 ) -> Result<Vec<StationPlan>> {
     if waypoints.len() < 2 || spacing <= 0.0 {
-        return Err(Error::Invalid(
-            "a path needs two or more waypoints and a positive spacing".into(),
+        return Err(Error::data(
+            "simulate",
+            "a path needs two or more waypoints and a positive spacing",
         ));
     }
     let mut out = Vec::new();

@@ -17,7 +17,7 @@ pub struct SurveyWriter<W: Write + Seek = Cursor<Vec<u8>>> {
 const CHUNK_BYTES: u64 = 1 << 20;
 
 fn mcap_error(e: mcap::McapError) -> Error {
-    Error::Invalid(format!("MCAP writer: {e}"))
+    Error::library("mcap", e)
 }
 
 impl SurveyWriter {
@@ -56,7 +56,7 @@ impl<W: Write + Seek> SurveyWriter<W> {
             return Ok(id);
         }
         let def = schema(schema_name)
-            .ok_or_else(|| Error::Invalid(format!("no schema named {schema_name}")))?;
+            .ok_or_else(|| Error::library("schemas", format!("no schema named {schema_name}")))?;
         let info = ChannelInfo {
             topic: topic.to_string(),
             schema_name: def.name.to_string(),
@@ -117,8 +117,9 @@ impl<W: Write + Seek> SurveyWriter<W> {
     /// Serialises and writes a record on `topic`.
     pub fn write<T: Record>(&mut self, topic: &str, record: &T) -> Result<()> {
         let channel = self.channel(topic, T::SCHEMA)?;
-        let data = serde_json::to_vec(record)
-            .map_err(|e| Error::Invalid(format!("cannot serialise {}: {e}", T::SCHEMA)))?;
+        let data = serde_json::to_vec(record).map_err(|e| {
+            Error::library("serde_json", format!("cannot serialise {}: {e}", T::SCHEMA))
+        })?;
         let t = record.log_time();
         self.write_raw(channel, t, t, &data)
     }
