@@ -23,7 +23,8 @@ Examples:\n  \
     stopgo register --no-prior --method global --window 5 in.mcap -o out.mcap"
 )]
 pub struct RegisterArgs {
-    /// Survey with /stations (`-` for stdin).
+    /// Survey with /stations and their /scan (`-` for stdin). /features is not read: the
+    /// segments are extracted from the beams again at each level of the d_line schedule.
     #[arg(default_value = "-")]
     pub input: String,
     /// Output survey (`-` for stdout).

@@ -195,6 +195,94 @@ struct Prepared {
 /// When an observation names a pose that does not exist or links a pose to itself, when
 /// some poses are not connected to the datum, or when the normal equations stay singular.
 pub fn solve(problem: &Problem, params: &Params) -> Result<Outcome> {
+    let (fixed, datum) = checked_datum(problem)?;
+    let n = problem.poses.len();
+    check_connected(n, &fixed, &problem.observations)?;
+    let start = Instant::now();
+    let mut system = System::new(
+        n,
+        &fixed,
+        problem.observations.iter().map(Observation::poses),
+    )?;
+    let (prepared, clipped_informations) = prepare(&system, problem, params);
+    let mut run = Run {
+        active: vec![true; prepared.len()],
+        poses: problem.poses.clone(),
+        iterations: 0,
+        converged: true,
+        solve_ms: 0.0,
+    };
+    let initial_chi2 = chi2(&prepared, &run.active, &run.poses);
+    if params.kernel != Kernel::None {
+        // The robust start only brings the poses near; its convergence is not the result's.
+        run.optimise(&mut system, &prepared, params, params.kernel)?;
+        run.converged = true;
+    }
+    run.optimise(&mut system, &prepared, params, Kernel::None)?;
+    run.solve_ms = start.elapsed().as_secs_f64() * 1e3;
+    let tested = if params.statistics || params.snooping {
+        test_and_snoop(&mut system, &prepared, &mut run, params)?
+    } else {
+        Tested {
+            observations: Vec::new(),
+            covariances: vec![[0.0; 9]; n],
+            rejected: Vec::new(),
+            statistics_ms: 0.0,
+        }
+    };
+    let Run {
+        active,
+        mut poses,
+        iterations,
+        converged,
+        solve_ms,
+    } = run;
+    let final_chi2 = chi2(&prepared, &active, &poses);
+    let components: usize = prepared
+        .iter()
+        .zip(&active)
+        .filter(|(_, a)| **a)
+        .map(|(p, _)| p.obs.dim())
+        .sum();
+    let dof = components.saturating_sub(system.unknowns());
+    let s0 = if dof > 0 {
+        (final_chi2 / dof as f64).sqrt()
+    } else {
+        f64::NAN
+    };
+    for p in &mut poses {
+        p[2] = wrap_angle(p[2]);
+    }
+    let counts = Counts {
+        observations: active.iter().filter(|a| **a).count(),
+        rejected: tested.rejected.len(),
+        components,
+        unknowns: system.unknowns(),
+        redundancy: dof,
+    };
+    Ok(Outcome {
+        poses,
+        covariances: tested.covariances,
+        datum,
+        observations: tested.observations,
+        rejected: tested.rejected,
+        initial_chi2,
+        final_chi2,
+        s0,
+        global_test: global_test(final_chi2, dof, params.global_alpha),
+        counts,
+        clipped_informations,
+        iterations,
+        converged,
+        solve_ms,
+        statistics_ms: tested.statistics_ms,
+    })
+}
+
+/// The poses held and the datum, after checking that every observation names poses of
+/// the problem and no observation links a pose to itself. Without absolute observations
+/// and held poses the first pose is held.
+fn checked_datum(problem: &Problem) -> Result<(Vec<bool>, Datum)> {
     let n = problem.poses.len();
     if n == 0 {
         return Err(Error::data("adjust", "no poses to adjust"));
@@ -230,16 +318,14 @@ pub fn solve(problem: &Problem, params: &Params) -> Result<Outcome> {
             poses: (0..n).filter(|&p| fixed[p]).collect(),
         }
     };
-    check_connected(n, &fixed, &problem.observations)?;
+    Ok((fixed, datum))
+}
 
-    let start = Instant::now();
-    let mut system = System::new(
-        n,
-        &fixed,
-        problem.observations.iter().map(Observation::poses),
-    )?;
+/// Each observation whitened (its information floored where it claims more than
+/// `params.information_floor` allows: those are listed) with its slots in the system.
+fn prepare(system: &System, problem: &Problem, params: &Params) -> (Vec<Prepared>, Vec<usize>) {
     let mut clipped_informations = Vec::new();
-    let prepared: Vec<Prepared> = problem
+    let prepared = problem
         .observations
         .iter()
         .enumerate()
@@ -258,145 +344,131 @@ pub fn solve(problem: &Problem, params: &Params) -> Result<Outcome> {
             }
         })
         .collect();
-    let mut active = vec![true; prepared.len()];
-    let mut poses = problem.poses.clone();
-    let initial_chi2 = chi2(&prepared, &active, &poses);
-    let mut iterations = 0;
-    let mut converged = true;
-    if params.kernel != Kernel::None {
-        let run = optimise(
-            &mut system,
-            &prepared,
-            &active,
-            &mut poses,
+    (prepared, clipped_informations)
+}
+
+/// The state of an adjustment between its steps.
+struct Run {
+    /// The observations not rejected.
+    active: Vec<bool>,
+    poses: Vec<Xyt>,
+    iterations: u32,
+    converged: bool,
+    solve_ms: f64,
+}
+
+impl Run {
+    fn optimise(
+        &mut self,
+        system: &mut System,
+        prepared: &[Prepared],
+        params: &Params,
+        kernel: Kernel,
+    ) -> Result<()> {
+        let (iterations, converged) = optimise(
+            system,
+            prepared,
+            &self.active,
+            &mut self.poses,
             params,
-            params.kernel,
+            kernel,
         )?;
-        iterations += run.0;
+        self.iterations += iterations;
+        self.converged &= converged;
+        Ok(())
     }
-    let run = optimise(
-        &mut system,
-        &prepared,
-        &active,
-        &mut poses,
-        params,
-        Kernel::None,
-    )?;
-    iterations += run.0;
-    converged &= run.1;
-    let mut solve_ms = start.elapsed().as_secs_f64() * 1e3;
-    let mut statistics_ms = 0.0;
-    let mut rejected = Vec::new();
-    let mut observation_stats = Vec::new();
-    let mut covariances = vec![[0.0; 9]; n];
-    if params.statistics || params.snooping {
-        loop {
-            let t = Instant::now();
-            // The factor of H at the solution (undamped).
-            linearise(&mut system, &prepared, &active, &poses, Kernel::None, 1.0);
-            if !system.factor_simplicial()? {
-                return Err(singular());
-            }
-            let (col_ptr, row_idx, l) = system.factor_parts().expect("factored above");
-            let inverse = SparseInverse::new(col_ptr, row_idx, l);
-            observation_stats = observation_statistics(
-                &prepared,
-                &active,
-                &poses,
-                &system,
-                &inverse,
-                params.snooping_alpha,
-            );
-            for (p, cov) in covariances.iter_mut().enumerate() {
-                *cov = mat3_to_array(
-                    &system
-                        .block(p)
-                        .map_or(Matrix3::zeros(), |b| inverse.block(b, b)),
-                );
-            }
-            statistics_ms += t.elapsed().as_secs_f64() * 1e3;
-            let worst = observation_stats
-                .iter()
-                .enumerate()
-                .filter(|(k, _)| active[*k])
-                .filter_map(|(k, s)| s.w.map(|w| (k, w, w.abs() / s.critical)))
-                .max_by(|a, b| a.2.total_cmp(&b.2));
-            match worst {
-                Some((k, w, ratio))
-                    if params.snooping && ratio > 1.0 && rejected.len() < params.max_rejections =>
-                {
-                    active[k] = false;
-                    rejected.push(Rejection { observation: k, w });
-                    let t = Instant::now();
-                    let run = optimise(
-                        &mut system,
-                        &prepared,
-                        &active,
-                        &mut poses,
-                        params,
-                        Kernel::None,
-                    )?;
-                    iterations += run.0;
-                    converged &= run.1;
-                    solve_ms += t.elapsed().as_secs_f64() * 1e3;
-                }
-                _ => break,
-            }
-        }
-        for r in &rejected {
-            observation_stats[r.observation].rejected = true;
-        }
-    }
-    let final_chi2 = chi2(&prepared, &active, &poses);
-    let components: usize = prepared
-        .iter()
-        .zip(&active)
-        .filter(|(_, a)| **a)
-        .map(|(p, _)| p.obs.dim())
-        .sum();
-    let dof = components.saturating_sub(system.unknowns());
-    let s0 = if dof > 0 {
-        (final_chi2 / dof as f64).sqrt()
-    } else {
-        f64::NAN
+}
+
+/// What the statistics at the solution give: each observation's test, the poses'
+/// covariances, and the observations data snooping rejected, in order.
+struct Tested {
+    observations: Vec<ObservationStats>,
+    covariances: Vec<[f64; 9]>,
+    rejected: Vec<Rejection>,
+    statistics_ms: f64,
+}
+
+/// The observations' statistics and the poses' covariances from the factor at the
+/// solution; with snooping, the worst observation beyond its critical value is rejected
+/// and the adjustment run again, one at a time, up to `params.max_rejections`.
+fn test_and_snoop(
+    system: &mut System,
+    prepared: &[Prepared],
+    run: &mut Run,
+    params: &Params,
+) -> Result<Tested> {
+    let mut tested = Tested {
+        observations: Vec::new(),
+        covariances: vec![[0.0; 9]; run.poses.len()],
+        rejected: Vec::new(),
+        statistics_ms: 0.0,
     };
-    let global_test = (dof > 0).then(|| {
-        let lower = stats::chi2_quantile(0.5 * params.global_alpha, dof as f64);
-        let upper = stats::chi2_quantile(1.0 - 0.5 * params.global_alpha, dof as f64);
+    loop {
+        let t = Instant::now();
+        // The factor of H at the solution (undamped).
+        linearise(system, prepared, &run.active, &run.poses, Kernel::None, 1.0);
+        if !system.factor_simplicial()? {
+            return Err(singular());
+        }
+        let (col_ptr, row_idx, l) = system.factor_parts().expect("factored above");
+        let inverse = SparseInverse::new(col_ptr, row_idx, l);
+        tested.observations = observation_statistics(
+            prepared,
+            &run.active,
+            &run.poses,
+            system,
+            &inverse,
+            params.snooping_alpha,
+        );
+        for (p, cov) in tested.covariances.iter_mut().enumerate() {
+            *cov = mat3_to_array(
+                &system
+                    .block(p)
+                    .map_or(Matrix3::zeros(), |b| inverse.block(b, b)),
+            );
+        }
+        tested.statistics_ms += t.elapsed().as_secs_f64() * 1e3;
+        let worst = tested
+            .observations
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| run.active[*k])
+            .filter_map(|(k, s)| s.w.map(|w| (k, w, w.abs() / s.critical)))
+            .max_by(|a, b| a.2.total_cmp(&b.2));
+        match worst {
+            Some((k, w, ratio))
+                if params.snooping
+                    && ratio > 1.0
+                    && tested.rejected.len() < params.max_rejections =>
+            {
+                run.active[k] = false;
+                tested.rejected.push(Rejection { observation: k, w });
+                let t = Instant::now();
+                run.optimise(system, prepared, params, Kernel::None)?;
+                run.solve_ms += t.elapsed().as_secs_f64() * 1e3;
+            }
+            _ => break,
+        }
+    }
+    for r in &tested.rejected {
+        tested.observations[r.observation].rejected = true;
+    }
+    Ok(tested)
+}
+
+/// The global test of the a-posteriori variance factor at `alpha`: χ² of the residuals
+/// within its two-sided bounds for `dof` degrees of freedom; `None` without redundancy.
+fn global_test(chi2: f64, dof: usize, alpha: f64) -> Option<GlobalTest> {
+    (dof > 0).then(|| {
+        let lower = stats::chi2_quantile(0.5 * alpha, dof as f64);
+        let upper = stats::chi2_quantile(1.0 - 0.5 * alpha, dof as f64);
         GlobalTest {
-            statistic: final_chi2,
+            statistic: chi2,
             dof,
             lower,
             upper,
-            passed: (lower..=upper).contains(&final_chi2),
+            passed: (lower..=upper).contains(&chi2),
         }
-    });
-    for p in &mut poses {
-        p[2] = wrap_angle(p[2]);
-    }
-    let counts = Counts {
-        observations: active.iter().filter(|a| **a).count(),
-        rejected: rejected.len(),
-        components,
-        unknowns: system.unknowns(),
-        redundancy: dof,
-    };
-    Ok(Outcome {
-        poses,
-        covariances,
-        datum,
-        observations: observation_stats,
-        rejected,
-        initial_chi2,
-        final_chi2,
-        s0,
-        global_test,
-        counts,
-        clipped_informations,
-        iterations,
-        converged,
-        solve_ms,
-        statistics_ms,
     })
 }
 

@@ -357,11 +357,92 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
     let crs = resolve_crs(&params.crs, input.fixes);
     let proj = Projection::new(&crs)?;
     let mut warnings = Vec::new();
+    let positions = antenna_means(input, params, &proj, &by_antenna, &mut warnings)?;
+    let frame = Frame::new(*input, params, crs, &proj, positions)?;
+    let headings = if params.use_headings {
+        heading_means(&frame, &mut warnings)?
+    } else {
+        Vec::new()
+    };
+    let arm = arm_poses(&frame, &headings)?;
+    let helmert = helmert_fits(&frame);
+    if !input.local.is_empty() && helmert.rigid.is_none() {
+        warnings.push(
+            "georef: too few antenna positions on adjusted stations for a Helmert fit".into(),
+        );
+    }
+    // The joint adjustment (only the check when the Helmert result is asked for).
+    let joint = joint(&JointSetup {
+        frame: &frame,
+        headings: &headings,
+        initial: if helmert.poses.is_empty() {
+            &arm
+        } else {
+            &helmert.poses
+        },
+        fallback: &arm,
+    });
+    let joint = match joint {
+        Ok(j) => j,
+        Err(e) if params.method == Method::Helmert => {
+            warnings.push(format!("georef: no joint adjustment: {e}"));
+            None
+        }
+        Err(e) => return Err(e),
+    };
+    warnings.extend(rejection_warnings(&frame, joint.as_ref()));
+    let poses = match (params.method, &joint) {
+        (Method::Joint, Some(j)) => j.poses.clone(),
+        (Method::Joint, None) => {
+            return Err(Error::data(
+                "georef",
+                "the joint adjustment has nothing to adjust (no station with both a position and a heading or constraints)",
+            ));
+        }
+        (Method::Helmert, _) if helmert.poses.is_empty() => {
+            return Err(Error::data(
+                "georef",
+                "--method helmert needs the adjusted local poses (/poses from `stopgo adjust`) on at least two stations with fixes",
+            ));
+        }
+        (Method::Helmert, _) => helmert.poses,
+    };
+    let poses = with_local_network(poses, input.local);
+    let heights = poses
+        .iter()
+        .map(|p| frame.ground_height(p.station))
+        .collect();
+    Ok(Outcome {
+        crs: frame.crs,
+        method: params.method,
+        point_scale: frame.point_scale,
+        convergence: frame.convergence,
+        height: frame.height,
+        scale_factor: frame.scale_factor,
+        positions: frame.positions,
+        headings,
+        arm,
+        helmert_rigid: helmert.rigid,
+        helmert_similarity: helmert.similarity,
+        joint,
+        poses,
+        heights,
+        warnings,
+    })
+}
 
-    // Station means of every antenna.
+/// Each antenna's mean position over each station's rest; a station with too few usable
+/// epochs of an antenna is left out with a warning.
+fn antenna_means(
+    input: &Input,
+    params: &Params,
+    proj: &Projection,
+    by_antenna: &BTreeMap<&str, Vec<&GnssFix>>,
+    warnings: &mut Vec<String>,
+) -> Result<Vec<AntennaMean>> {
     let mut positions = Vec::new();
     for s in input.stations {
-        for (antenna, fixes) in &by_antenna {
+        for (antenna, fixes) in by_antenna {
             let rest: Vec<&GnssFix> = fixes
                 .iter()
                 .copied()
@@ -370,7 +451,7 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
             if rest.is_empty() {
                 continue;
             }
-            let epochs = position_epochs(&proj, &rest, params.unknown_sigma_m)?;
+            let epochs = position_epochs(proj, &rest, params.unknown_sigma_m)?;
             match mean::mean(&epochs, &params.positions) {
                 Some(m) if m.used >= params.min_epochs => positions.push(AntennaMean {
                     station: s.id,
@@ -397,160 +478,254 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
             "no station has GNSS fixes during its rest (check /stations against /gnss/* times)",
         ));
     }
-    let (primary, secondary) = primary_and_secondary(&params.instruments);
-    let lever = |a: &str| levers.get(a).copied().unwrap_or([0.0; 3]);
-    let n = positions.len() as f64;
-    let centroid = Vector2::new(
-        positions.iter().map(|p| p.x).sum::<f64>() / n,
-        positions.iter().map(|p| p.y).sum::<f64>() / n,
-    );
-    let height = positions
-        .iter()
-        .map(|p| p.height - lever(&p.antenna)[2])
-        .sum::<f64>()
-        / n;
-    let (point_scale, convergence) = proj.factors(centroid.x, centroid.y)?;
-    let grid = Grid {
-        proj: &proj,
-        height,
-        correct: params.ground_to_grid,
-    };
-    let (scale_factor, _) = grid.at(&centroid)?;
-    let find = |station: u32, antenna: &str| {
-        positions
+    Ok(positions)
+}
+
+/// What the steps of [`georef`] share: the CRS and its grid, the antenna means, and the
+/// factors at their centroid.
+struct Frame<'a> {
+    input: Input<'a>,
+    params: &'a Params,
+    crs: String,
+    grid: Grid<'a>,
+    positions: Vec<AntennaMean>,
+    primary: Option<String>,
+    secondary: Option<String>,
+    centroid: Vector2<f64>,
+    /// Mean ellipsoidal height of the ground under the scanner, m.
+    height: f64,
+    /// The projection's point scale factor and meridian convergence at the centroid.
+    point_scale: f64,
+    convergence: f64,
+    /// Ground-to-grid factor at the centroid.
+    scale_factor: f64,
+    station_index: HashMap<u32, usize>,
+}
+
+impl<'a> Frame<'a> {
+    fn new(
+        input: Input<'a>,
+        params: &'a Params,
+        crs: String,
+        proj: &'a Projection,
+        positions: Vec<AntennaMean>,
+    ) -> Result<Self> {
+        let (primary, secondary) = primary_and_secondary(&params.instruments);
+        let lever = |a: &str| {
+            params
+                .instruments
+                .antennas
+                .get(a)
+                .copied()
+                .unwrap_or([0.0; 3])
+        };
+        let n = positions.len() as f64;
+        let centroid = Vector2::new(
+            positions.iter().map(|p| p.x).sum::<f64>() / n,
+            positions.iter().map(|p| p.y).sum::<f64>() / n,
+        );
+        let height = positions
+            .iter()
+            .map(|p| p.height - lever(&p.antenna)[2])
+            .sum::<f64>()
+            / n;
+        let (point_scale, convergence) = proj.factors(centroid.x, centroid.y)?;
+        let grid = Grid {
+            proj,
+            height,
+            correct: params.ground_to_grid,
+        };
+        let (scale_factor, _) = grid.at(&centroid)?;
+        let station_index = input
+            .stations
+            .iter()
+            .enumerate()
+            .map(|(k, s)| (s.id, k))
+            .collect();
+        Ok(Frame {
+            input,
+            params,
+            crs,
+            grid,
+            positions,
+            primary,
+            secondary,
+            centroid,
+            height,
+            point_scale,
+            convergence,
+            scale_factor,
+            station_index,
+        })
+    }
+
+    fn lever(&self, antenna: &str) -> [f64; 3] {
+        let levers = &self.params.instruments.antennas;
+        levers.get(antenna).copied().unwrap_or([0.0; 3])
+    }
+
+    fn position(&self, station: u32, antenna: &str) -> Option<&AntennaMean> {
+        self.positions
             .iter()
             .find(|p| p.station == station && p.antenna == antenna)
-    };
-    // Station position for the local factors: its primary antenna, else any.
-    let station_point = |station: u32| {
-        primary
-            .as_deref()
-            .and_then(|a| find(station, a))
-            .or_else(|| positions.iter().find(|p| p.station == station))
-            .map(|p| Vector2::new(p.x, p.y))
-    };
+    }
 
-    // Dual-antenna headings.
-    let mut headings = Vec::new();
-    if params.use_headings && !input.headings.is_empty() {
-        let mut by_receiver: BTreeMap<&str, Vec<&GnssHeading>> = BTreeMap::new();
-        for h in input.headings {
-            by_receiver.entry(h.antenna.as_str()).or_default().push(h);
-        }
-        for (antenna, series) in &by_receiver {
-            // The baseline points from this antenna to the other of the arm.
-            let other = if Some(antenna.to_string()) == secondary {
-                primary.clone()
-            } else {
-                secondary.clone()
-            };
-            let baseline = match (
-                levers.get(*antenna),
-                other.as_deref().and_then(|o| levers.get(o)),
-            ) {
-                (Some(a), Some(b)) => (b[1] - a[1]).atan2(b[0] - a[0]),
-                _ => {
-                    warnings.push(format!(
-                        "georef: headings of {antenna}: no second antenna with a lever arm, the baseline is taken along the scanner's x axis"
-                    ));
-                    0.0
-                }
-            };
-            for s in input.stations {
-                let rest: Vec<&GnssHeading> = series
-                    .iter()
-                    .copied()
-                    .filter(|h| s.contains(h.stamp_ns))
-                    .collect();
-                if rest.is_empty() {
-                    continue;
-                }
-                let values: Vec<f64> = rest.iter().map(|h| h.heading_deg.to_radians()).collect();
-                let reference = values
-                    .iter()
-                    .map(|v| v.sin())
-                    .sum::<f64>()
-                    .atan2(values.iter().map(|v| v.cos()).sum());
-                let unwrapped: Vec<f64> = values
-                    .iter()
-                    .map(|v| reference + wrap_angle(v - reference))
-                    .collect();
-                let spread =
-                    mean::robust_sigma(&unwrapped).max(params.heading_sigma_floor_deg.to_radians());
-                let epochs: Vec<Epoch<1>> = rest
-                    .iter()
-                    .zip(&unwrapped)
-                    .map(|(h, &v)| Epoch {
-                        stamp_ns: h.stamp_ns,
-                        value: [v],
-                        sigma: [h.sigma_deg.map_or(spread, |d| d.to_radians().max(1e-9))],
-                        correlation: 0.0,
-                        quality: 1,
-                    })
-                    .collect();
-                let Some(m) =
-                    mean::mean(&epochs, &params.headings).filter(|m| m.used >= params.min_epochs)
-                else {
-                    warnings.push(format!(
-                        "georef: station {} ({}), headings of {antenna}: fewer than {} usable epochs; left out",
-                        s.id, s.name, params.min_epochs
-                    ));
-                    continue;
-                };
-                let gamma = match station_point(s.id) {
-                    Some(p) => grid.at(&p)?.1,
-                    None => grid.at(&centroid)?.1,
-                };
-                let azimuth = m.value[0];
-                headings.push(HeadingMean {
-                    station: s.id,
-                    antenna: antenna.to_string(),
-                    true_heading_deg: azimuth.to_degrees().rem_euclid(360.0),
-                    convergence: gamma,
-                    // Grid azimuth A − γ, counted from grid east counter-clockwise.
-                    theta: wrap_angle(std::f64::consts::FRAC_PI_2 - (azimuth - gamma) - baseline),
-                    sigma: m.covariance[0].sqrt(),
-                    epochs: epochs.len(),
-                    used: m.used,
-                    effective_epochs: m.effective_epochs,
-                    rejected: m.rejected,
-                });
-            }
+    /// Station position for the local factors: its primary antenna, else any.
+    fn station_point(&self, station: u32) -> Option<Vector2<f64>> {
+        self.primary
+            .as_deref()
+            .and_then(|a| self.position(station, a))
+            .or_else(|| self.positions.iter().find(|p| p.station == station))
+            .map(|p| Vector2::new(p.x, p.y))
+    }
+
+    /// Ground-to-grid factor and meridian convergence at a station, else at the centroid.
+    fn station_factors(&self, station: u32) -> Result<(f64, f64)> {
+        match self.station_point(station) {
+            Some(p) => self.grid.at(&p),
+            None => Ok((self.scale_factor, self.grid.at(&self.centroid)?.1)),
         }
     }
 
-    let station_index: HashMap<u32, usize> = input
-        .stations
-        .iter()
-        .enumerate()
-        .map(|(k, s)| (s.id, k))
-        .collect();
-    let station_k = |station: u32| -> Result<f64> {
-        match station_point(station) {
-            Some(p) => Ok(grid.at(&p)?.0),
-            None => Ok(scale_factor),
-        }
-    };
+    /// The ground's height under the scanner at a station, from its first antenna, else
+    /// the mean.
+    fn ground_height(&self, station: u32) -> f64 {
+        self.positions
+            .iter()
+            .filter(|m| m.station == station)
+            .map(|m| m.height - self.lever(&m.antenna)[2])
+            .next()
+            .unwrap_or(self.height)
+    }
 
-    // The arm alone: station by station.
-    let mut arm = Vec::new();
-    for s in input.stations {
-        let Some(p1name) = primary.as_deref() else {
-            break;
+    fn station_name(&self, id: u32) -> String {
+        station_name(self.input.stations, &self.station_index, id)
+    }
+}
+
+/// Dual-antenna headings: each receiver's mean over each station's rest, turned to the
+/// scanner's grid heading by the convergence and the arm's baseline direction.
+fn heading_means(f: &Frame, warnings: &mut Vec<String>) -> Result<Vec<HeadingMean>> {
+    let levers = &f.params.instruments.antennas;
+    let mut by_receiver: BTreeMap<&str, Vec<&GnssHeading>> = BTreeMap::new();
+    for h in f.input.headings {
+        by_receiver.entry(h.antenna.as_str()).or_default().push(h);
+    }
+    let mut headings = Vec::new();
+    for (antenna, series) in &by_receiver {
+        // The baseline points from this antenna to the other of the arm.
+        let other = if Some(antenna.to_string()) == f.secondary {
+            f.primary.clone()
+        } else {
+            f.secondary.clone()
         };
-        let Some(p1) = find(s.id, p1name) else {
+        let baseline = match (
+            levers.get(*antenna),
+            other.as_deref().and_then(|o| levers.get(o)),
+        ) {
+            (Some(a), Some(b)) => (b[1] - a[1]).atan2(b[0] - a[0]),
+            _ => {
+                warnings.push(format!(
+                    "georef: headings of {antenna}: no second antenna with a lever arm, the baseline is taken along the scanner's x axis"
+                ));
+                0.0
+            }
+        };
+        for s in f.input.stations {
+            let rest: Vec<&GnssHeading> = series
+                .iter()
+                .copied()
+                .filter(|h| s.contains(h.stamp_ns))
+                .collect();
+            if rest.is_empty() {
+                continue;
+            }
+            match heading_mean(f, s, antenna, &rest, baseline)? {
+                Some(h) => headings.push(h),
+                None => warnings.push(format!(
+                    "georef: station {} ({}), headings of {antenna}: fewer than {} usable epochs; left out",
+                    s.id, s.name, f.params.min_epochs
+                )),
+            }
+        }
+    }
+    Ok(headings)
+}
+
+/// One receiver's heading at one station from the epochs of its rest; `None` with too
+/// few usable epochs.
+fn heading_mean(
+    f: &Frame,
+    s: &Station,
+    antenna: &str,
+    rest: &[&GnssHeading],
+    baseline: f64,
+) -> Result<Option<HeadingMean>> {
+    let values: Vec<f64> = rest.iter().map(|h| h.heading_deg.to_radians()).collect();
+    let reference = values
+        .iter()
+        .map(|v| v.sin())
+        .sum::<f64>()
+        .atan2(values.iter().map(|v| v.cos()).sum());
+    let unwrapped: Vec<f64> = values
+        .iter()
+        .map(|v| reference + wrap_angle(v - reference))
+        .collect();
+    let spread = mean::robust_sigma(&unwrapped).max(f.params.heading_sigma_floor_deg.to_radians());
+    let epochs: Vec<Epoch<1>> = rest
+        .iter()
+        .zip(&unwrapped)
+        .map(|(h, &v)| Epoch {
+            stamp_ns: h.stamp_ns,
+            value: [v],
+            sigma: [h.sigma_deg.map_or(spread, |d| d.to_radians().max(1e-9))],
+            correlation: 0.0,
+            quality: 1,
+        })
+        .collect();
+    let Some(m) = mean::mean(&epochs, &f.params.headings).filter(|m| m.used >= f.params.min_epochs)
+    else {
+        return Ok(None);
+    };
+    let gamma = f.station_factors(s.id)?.1;
+    let azimuth = m.value[0];
+    Ok(Some(HeadingMean {
+        station: s.id,
+        antenna: antenna.to_string(),
+        true_heading_deg: azimuth.to_degrees().rem_euclid(360.0),
+        convergence: gamma,
+        // Grid azimuth A − γ, counted from grid east counter-clockwise.
+        theta: wrap_angle(std::f64::consts::FRAC_PI_2 - (azimuth - gamma) - baseline),
+        sigma: m.covariance[0].sqrt(),
+        epochs: epochs.len(),
+        used: m.used,
+        effective_epochs: m.effective_epochs,
+        rejected: m.rejected,
+    }))
+}
+
+/// The arm alone (seed 000), station by station: the primary antenna's position and the
+/// direction to the secondary, or the dual-antenna heading.
+fn arm_poses(f: &Frame, headings: &[HeadingMean]) -> Result<Vec<PoseRecord>> {
+    let Some(p1name) = f.primary.as_deref() else {
+        return Ok(Vec::new());
+    };
+    let mut arm = Vec::new();
+    for s in f.input.stations {
+        let Some(p1) = f.position(s.id, p1name) else {
             continue;
         };
-        let k = station_k(s.id)?;
-        let l1 = Vector2::new(lever(p1name)[0], lever(p1name)[1]) * k;
+        let k = f.station_factors(s.id)?.0;
+        let l1 = Vector2::new(f.lever(p1name)[0], f.lever(p1name)[1]) * k;
         let c1 = cov2(&p1.covariance);
         let q1 = Vector2::new(p1.x, p1.y);
-        let two = secondary
+        let two = f
+            .secondary
             .as_deref()
-            .and_then(|n| find(s.id, n).map(|p| (n, p)));
+            .and_then(|n| f.position(s.id, n).map(|p| (n, p)));
         let (theta, jac, cov_in): (f64, nalgebra::SMatrix<f64, 3, 4>, nalgebra::Matrix4<f64>) =
             if let Some((n2, p2)) = two {
-                let l2 = Vector2::new(lever(n2)[0], lever(n2)[1]) * k;
+                let l2 = Vector2::new(f.lever(n2)[0], f.lever(n2)[1]) * k;
                 let d = Vector2::new(p2.x, p2.y) - q1;
                 let beta = (l2 - l1).y.atan2((l2 - l1).x);
                 let theta = wrap_angle(d.y.atan2(d.x) - beta);
@@ -586,18 +761,28 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
             };
         let t = q1 - rot(theta) * l1;
         let cov = jac * cov_in * jac.transpose();
-        arm.push(record(s, &crs, [t.x, t.y, theta], &cov));
+        arm.push(record(s, &f.crs, [t.x, t.y, theta], &cov));
     }
+    Ok(arm)
+}
 
-    // The Helmert fits of the local poses onto the antennas.
-    let local: HashMap<u32, &PoseRecord> = input.local.iter().map(|p| (p.station, p)).collect();
+/// The Helmert fits of the local poses onto the antennas, and the poses the rigid one
+/// carries into the grid (none without local poses).
+struct Helmert {
+    rigid: Option<HelmertReport>,
+    similarity: Option<HelmertReport>,
+    poses: Vec<PoseRecord>,
+}
+
+fn helmert_fits(f: &Frame) -> Helmert {
+    let local: HashMap<u32, &PoseRecord> = f.input.local.iter().map(|p| (p.station, p)).collect();
     let mut pairs = Vec::new();
     let mut pair_of = Vec::new();
-    for p in &positions {
+    for p in &f.positions {
         let Some(l) = local.get(&p.station) else {
             continue;
         };
-        let lv = lever(&p.antenna);
+        let lv = f.lever(&p.antenna);
         pairs.push(helmert::Pair {
             local: Vector2::new(l.x, l.y) + rot(l.theta) * Vector2::new(lv[0], lv[1]),
             grid: Vector2::new(p.x, p.y),
@@ -605,7 +790,7 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
         });
         pair_of.push(p);
     }
-    let helmert_report = |fit: helmert::Fit| {
+    let report = |fit: helmert::Fit| {
         let residuals = fit
             .residuals
             .iter()
@@ -615,7 +800,7 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
                 let vv = -Vector2::new(v[0], v[1]);
                 Residual {
                     station: p.station,
-                    name: station_name(input.stations, &station_index, p.station),
+                    name: f.station_name(p.station),
                     observation: p.antenna.clone(),
                     v: [vv.x, vv.y],
                     normalized: mahalanobis(&vv, &pair.covariance),
@@ -627,51 +812,30 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
             .collect();
         HelmertReport { fit, residuals }
     };
-    let helmert_rigid = helmert::fit(&pairs, Some(scale_factor)).map(helmert_report);
-    let helmert_similarity = helmert::fit(&pairs, None).map(helmert_report);
-    if !input.local.is_empty() && helmert_rigid.is_none() {
-        warnings.push(
-            "georef: too few antenna positions on adjusted stations for a Helmert fit".into(),
-        );
-    }
-    let helmert_poses: Vec<PoseRecord> = match &helmert_rigid {
-        Some(h) => input
+    let rigid = helmert::fit(&pairs, Some(f.scale_factor)).map(report);
+    let similarity = helmert::fit(&pairs, None).map(report);
+    let poses = match &rigid {
+        Some(h) => f
+            .input
             .stations
             .iter()
             .filter_map(|s| local.get(&s.id).map(|l| (s, l)))
-            .map(|(s, l)| helmert_pose(s, l, &h.fit, &crs))
+            .map(|(s, l)| helmert_pose(s, l, &h.fit, &f.crs))
             .collect(),
         None => Vec::new(),
     };
+    Helmert {
+        rigid,
+        similarity,
+        poses,
+    }
+}
 
-    // The joint adjustment (only the check when the Helmert result is asked for).
-    let joint = joint(
-        input,
-        params,
-        &JointSetup {
-            crs: &crs,
-            grid: &grid,
-            positions: &positions,
-            headings: &headings,
-            initial: if helmert_poses.is_empty() {
-                &arm
-            } else {
-                &helmert_poses
-            },
-            fallback: &arm,
-            lever: &lever,
-            station_index: &station_index,
-        },
-    );
-    let joint = match joint {
-        Ok(j) => j,
-        Err(e) if params.method == Method::Helmert => {
-            warnings.push(format!("georef: no joint adjustment: {e}"));
-            None
-        }
-        Err(e) => return Err(e),
-    };
-    if let Some(j) = &joint {
+/// What data snooping and the means rejected, a line each: constraints and GNSS
+/// observations of the joint adjustment, then epochs of the antenna means.
+fn rejection_warnings(f: &Frame, joint: Option<&JointReport>) -> Vec<String> {
+    let mut warnings = Vec::new();
+    if let Some(j) = joint {
         for r in &j.adjustment.rejected {
             let Some(Observed::Constraint { from, to, .. }) = j.observed.get(r.observation) else {
                 continue;
@@ -691,39 +855,28 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
             ));
         }
     }
-    for p in &positions {
+    for p in &f.positions {
         let count = |reason| p.rejected.iter().filter(|r| r.reason == reason).count();
         let (q, o) = (count(mean::Reason::Quality), count(mean::Reason::Outlier));
         if q + o > 0 {
             warnings.push(format!(
                 "georef: station {} ({}), antenna {}: {} of {} epochs rejected ({q} of lower fix quality, {o} outliers)",
                 p.station,
-                station_name(input.stations, &station_index, p.station),
+                f.station_name(p.station),
                 p.antenna,
                 q + o,
                 p.epochs
             ));
         }
     }
-    let poses = match (params.method, &joint) {
-        (Method::Joint, Some(j)) => j.poses.clone(),
-        (Method::Joint, None) => {
-            return Err(Error::data(
-                "georef",
-                "the joint adjustment has nothing to adjust (no station with both a position and a heading or constraints)",
-            ));
-        }
-        (Method::Helmert, _) if helmert_poses.is_empty() => {
-            return Err(Error::data(
-                "georef",
-                "--method helmert needs the adjusted local poses (/poses from `stopgo adjust`) on at least two stations with fixes",
-            ));
-        }
-        (Method::Helmert, _) => helmert_poses,
-    };
-    // How the local network holds each station goes with it into the CRS.
-    let local: HashMap<u32, &PoseRecord> = input.local.iter().map(|p| (p.station, p)).collect();
-    let poses: Vec<PoseRecord> = poses
+    warnings
+}
+
+/// The poses with how the local network holds each station (its block, constraints and
+/// control), which goes with it into the CRS.
+fn with_local_network(poses: Vec<PoseRecord>, local: &[PoseRecord]) -> Vec<PoseRecord> {
+    let local: HashMap<u32, &PoseRecord> = local.iter().map(|p| (p.station, p)).collect();
+    poses
         .into_iter()
         .map(|mut p| {
             if let Some(l) = local.get(&p.station) {
@@ -731,35 +884,7 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
             }
             p
         })
-        .collect();
-    let heights = poses
-        .iter()
-        .map(|p| {
-            positions
-                .iter()
-                .filter(|m| m.station == p.station)
-                .map(|m| m.height - lever(&m.antenna)[2])
-                .next()
-                .unwrap_or(height)
-        })
-        .collect();
-    Ok(Outcome {
-        crs,
-        method: params.method,
-        point_scale,
-        convergence,
-        height,
-        scale_factor,
-        positions,
-        headings,
-        arm,
-        helmert_rigid,
-        helmert_similarity,
-        joint,
-        poses,
-        heights,
-        warnings,
-    })
+        .collect()
 }
 
 fn cov2(c: &[f64]) -> Matrix2<f64> {
@@ -810,15 +935,13 @@ fn helmert_pose(s: &Station, l: &PoseRecord, fit: &helmert::Fit, crs: &str) -> P
     record(s, crs, [g.x, g.y, l.theta + fit.rotation], &cov)
 }
 
+/// The joint adjustment's data: the frame's antenna means, the headings, and the poses
+/// it starts from (Helmert's, else the arm's; the arm's for stations Helmert lacks).
 struct JointSetup<'a> {
-    crs: &'a str,
-    grid: &'a Grid<'a>,
-    positions: &'a [AntennaMean],
+    frame: &'a Frame<'a>,
     headings: &'a [HeadingMean],
     initial: &'a [PoseRecord],
     fallback: &'a [PoseRecord],
-    lever: &'a dyn Fn(&str) -> [f64; 3],
-    station_index: &'a HashMap<u32, usize>,
 }
 
 /// What one observation of the joint problem stands for.
@@ -848,7 +971,21 @@ impl Source<'_> {
     }
 }
 
-fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<JointReport>> {
+/// The joint problem in the adjust engine's terms: the stations it holds, in order, each
+/// with its scan's error on the grid, and what each observation stands for.
+struct JointProblem<'a> {
+    stations: Vec<&'a Station>,
+    /// Grid coordinates are reduced to this round origin.
+    origin: Vector2<f64>,
+    scan: Vec<Matrix3<f64>>,
+    problem: adjust::Problem,
+    sources: Vec<Source<'a>>,
+}
+
+/// The stations that have a starting pose, with every constraint between them, every
+/// antenna mean on them at its lever arm and every heading; `None` without stations.
+fn joint_problem<'a>(setup: &JointSetup<'a>) -> Result<Option<JointProblem<'a>>> {
+    let input = setup.frame.input;
     let initial: HashMap<u32, &PoseRecord> = setup
         .fallback
         .iter()
@@ -885,7 +1022,7 @@ fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<Jo
         .iter()
         .map(|s| {
             let p = initial[&s.id];
-            setup.grid.at(&Vector2::new(p.x, p.y)).map(|f| f.0)
+            setup.frame.grid.at(&Vector2::new(p.x, p.y)).map(|f| f.0)
         })
         .collect::<Result<_>>()?;
     // Lengths on the grid are the local ones times the scale factor k.
@@ -929,14 +1066,14 @@ fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<Jo
         });
         sources.push(Source::Constraint(c));
     }
-    for p in setup.positions {
+    for p in &setup.frame.positions {
         let Some(&i) = index.get(&p.station) else {
             continue;
         };
         let Some(information) = cov2(&p.covariance).try_inverse() else {
             continue;
         };
-        let l = (setup.lever)(&p.antenna);
+        let l = setup.frame.lever(&p.antenna);
         observations.push(Observation::LeverArm {
             pose: i,
             lever: Vector2::new(l[0], l[1]) * k[i],
@@ -956,13 +1093,34 @@ fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<Jo
         });
         sources.push(Source::Heading(h));
     }
-    let problem = adjust::Problem {
-        poses,
-        fixed: Vec::new(),
-        observations,
+    Ok(Some(JointProblem {
+        stations,
+        origin,
+        scan,
+        problem: adjust::Problem {
+            poses,
+            fixed: Vec::new(),
+            observations,
+        },
+        sources,
+    }))
+}
+
+/// The joint adjustment of the constraints, antennas and headings, with each GNSS
+/// observation's residual and the poses in the grid.
+fn joint(setup: &JointSetup) -> Result<Option<JointReport>> {
+    let Some(JointProblem {
+        stations,
+        origin,
+        scan,
+        problem,
+        sources,
+    }) = joint_problem(setup)?
+    else {
+        return Ok(None);
     };
-    let outcome = adjust::solve(&problem, &params.adjust)?;
-    let name = |id: u32| station_name(input.stations, setup.station_index, id);
+    let outcome = adjust::solve(&problem, &setup.frame.params.adjust)?;
+    let name = |id: u32| setup.frame.station_name(id);
     let mut residuals = Vec::new();
     for ((obs, source), st) in problem
         .observations
@@ -1009,7 +1167,7 @@ fn joint(input: &Input, params: &Params, setup: &JointSetup) -> Result<Option<Jo
             let added = adjust::scans::pose_covariance(p, own, None);
             record(
                 s,
-                setup.crs,
+                &setup.frame.crs,
                 [p[0] + origin.x, p[1] + origin.y, p[2]],
                 &(Matrix3::from_row_slice(c) + added),
             )
