@@ -177,7 +177,15 @@ fn median_at(mut v: Vec<f64>, q: f64) -> f64 {
 fn interior_consecutive_pairs_to_a_millimetre_with_honest_covariance() {
     let survey = registered(&["sample-data/interior/raw/laser.clf.gz"]);
     let stations: Vec<Station> = survey.decode(topics::STATIONS).unwrap();
-    let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS).unwrap();
+    let all: Vec<Constraint> = survey.decode(topics::CONSTRAINTS).unwrap();
+    // The odometry beside the matches is an observation of its own, not a registration.
+    let (odometry, constraints): (Vec<Constraint>, Vec<Constraint>) =
+        all.into_iter().partition(|c| c.method == "odometry");
+    assert!(
+        odometry.len() + 2 >= stations.len() - 1,
+        "the odometry of every consecutive pair the match agrees with is kept: {}",
+        odometry.len()
+    );
     let e = errors(&constraints, &truth("interior"), &stations);
     let consecutive: Vec<_> = e.iter().filter(|x| x.2).collect();
     let pos = median_at(

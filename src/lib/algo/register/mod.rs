@@ -13,7 +13,7 @@ use crate::algo::features;
 use crate::model::pose::mat3_to_array as mat3;
 use crate::model::wrap_angle;
 use crate::model::{Constraint, LineSegment, Pose2, Scan, ScanCovariance, Station, xyt};
-use nalgebra::{Matrix3, Point2, Vector2, Vector3};
+use nalgebra::{Matrix3, Point2, SymmetricEigen, Vector2, Vector3};
 use plicp::{
     LevelParams, Match, ScanPoint, SegmentIndex, Side, Weighting, match_level, orientation_spread,
 };
@@ -708,10 +708,24 @@ pub fn measurement_information(pose: &Pose2, covariance: &Matrix3<f64>) -> Matri
     let theta = pose.rotation.angle();
     let (s, c) = theta.sin_cos();
     let j = Matrix3::new(c, s, 0.0, -s, c, 0.0, 0.0, 0.0, 1.0);
-    let info = (j * covariance * j.transpose())
-        .try_inverse()
-        .unwrap_or_else(Matrix3::zeros);
-    0.5 * (info + info.transpose())
+    inverse_psd(&(j * covariance * j.transpose()))
+}
+
+/// The inverse of a covariance matrix through its eigenvalues: an unobserved direction
+/// (a corridor's axis, variance 10¹²) gets an information of nothing, where a plain
+/// inverse loses the well observed ones to rounding and can come out indefinite; what is
+/// not positive counts as nothing.
+fn inverse_psd(m: &Matrix3<f64>) -> Matrix3<f64> {
+    let e = SymmetricEigen::new(0.5 * (m + m.transpose()));
+    let mut inverse = Matrix3::zeros();
+    for k in 0..3 {
+        let lambda = e.eigenvalues[k];
+        if lambda > 0.0 && lambda.is_finite() {
+            let v = e.eigenvectors.column(k);
+            inverse += v * v.transpose() / lambda;
+        }
+    }
+    0.5 * (inverse + inverse.transpose())
 }
 
 fn constraint(from: &Prepared, to: &Prepared, m: &Match, method: &str) -> Constraint {
@@ -1377,11 +1391,37 @@ fn outcome(
         .filter(|((_, v), (m, _))| **v == network::Verdict::Accepted && m.correspondences > 0)
         .map(|((h, _), _)| (h.from, h.to))
         .collect();
+    // The odometry is an observation of its own: where a match holds the move too, the
+    // odometry still observes what the match barely does (a corridor's axis), unless the
+    // two contradict each other.
+    let matches_of_pairs: BTreeMap<(usize, usize), (&Pose2, &Matrix3<f64>)> = hyps
+        .list
+        .iter()
+        .zip(&grown.verdicts)
+        .zip(&hyps.matches)
+        .filter(|((_, v), (m, _))| **v == network::Verdict::Accepted && m.correspondences > 0)
+        .map(|((h, _), (m, _))| ((h.from, h.to), (&m.pose, &m.covariance)))
+        .collect();
+    let odometry_agrees = |h: &network::Hypothesis| {
+        matches_of_pairs
+            .get(&(h.from, h.to))
+            .is_some_and(|(pose, cov)| {
+                network::disagreement(pose, cov, &h.pose, &h.covariance) <= p.network.gate
+            })
+    };
     let mut per_station = vec![0usize; stations.len()];
     let mut matched_poses = Vec::new();
     for ((h, verdict), (m, how)) in hyps.list.iter().zip(&grown.verdicts).zip(&hyps.matches) {
         let consecutive = h.to == h.from + 1;
         match verdict {
+            _ if *how == "odometry" && odometry_agrees(h) => {
+                let (Some(a), Some(b)) = (&prepared[h.from], &prepared[h.to]) else {
+                    continue;
+                };
+                per_station[h.from] += 1;
+                per_station[h.to] += 1;
+                out.constraints.push(constraint(a, b, m, how));
+            }
             network::Verdict::Accepted => {
                 let is_prior = m.correspondences == 0;
                 if is_prior && matched.contains(&(h.from, h.to)) {
@@ -1523,6 +1563,22 @@ mod tests {
         let exact = world.cast(at, &laser.layout());
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         laser.scan(&laser.sweep(&exact, &mut rng), 0)
+    }
+
+    #[test]
+    fn a_corridor_s_unobserved_axis_gets_no_information_and_the_rest_stays_exact() {
+        // A corridor at 30°: 1 km along it (what a match reports for a direction it does
+        // not observe), 1 mm across, 0.1 mrad in heading.
+        let (s, c) = 30f64.to_radians().sin_cos();
+        let r = Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
+        let covariance = r * Matrix3::from_diagonal(&Vector3::new(1e6, 1e-6, 1e-8)) * r.transpose();
+        let information = inverse_psd(&covariance);
+        let (along, across) = (Vector3::new(c, s, 0.0), Vector3::new(-s, c, 0.0));
+        assert!(SymmetricEigen::new(information).eigenvalues.min() >= 0.0);
+        assert!((information * along).norm() < 1e-6, "{information}");
+        let seen = (across.transpose() * information * across)[0];
+        assert!((seen / 1e6 - 1.0).abs() < 1e-3, "{seen}");
+        assert!((information[(2, 2)] / 1e8 - 1.0).abs() < 1e-3);
     }
 
     #[test]

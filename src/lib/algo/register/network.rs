@@ -149,7 +149,7 @@ pub fn inverse_covariance(pose: &Pose2, c: &Matrix3<f64>) -> Matrix3<f64> {
 }
 
 /// χ² of the difference of two poses under the sum of their covariances.
-fn disagreement(a: &Pose2, ca: &Matrix3<f64>, b: &Pose2, cb: &Matrix3<f64>) -> f64 {
+pub fn disagreement(a: &Pose2, ca: &Matrix3<f64>, b: &Pose2, cb: &Matrix3<f64>) -> f64 {
     let [xa, ya, ta] = xyt(a);
     let [xb, yb, tb] = xyt(b);
     let d = Vector3::new(xa - xb, ya - yb, wrap_angle(ta - tb));
