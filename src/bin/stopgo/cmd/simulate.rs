@@ -15,6 +15,7 @@ use stopgo::io::path::write_files_atomic;
 use stopgo::io::world::{
     parse_stations, parse_waypoints, parse_world, stations_csv, world_geojson,
 };
+use stopgo::model::world::{StationPlan, World};
 use stopgo::report::simulation::{Formats, files};
 
 #[derive(Args)]
@@ -146,6 +147,44 @@ fn read(path: &PathBuf) -> anyhow::Result<String> {
 }
 
 pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
+    let (world, world_text, stations, extra) = world_and_stations(&a)?;
+    let params = params(&a, laser(&a)?)?;
+    let formats = formats(&a)?;
+    let sim = simulate(&world, &stations, &params)?;
+    let mut out = files(&sim, &world_text, formats)?;
+    out.extend(extra);
+    let files: Vec<(PathBuf, &[u8])> = out
+        .iter()
+        .map(|(name, bytes)| (a.output.join(name), bytes.as_slice()))
+        .collect();
+    files
+        .iter()
+        .fold(
+            Files::new()
+                .reads_if(a.world.as_ref())
+                .reads_if(a.stations.as_ref())
+                .reads_if(a.path.as_ref()),
+            |f, (path, _)| f.writes_path(path),
+        )
+        .check()?;
+    std::fs::create_dir_all(&a.output).map_err(|e| stopgo::Error::io(&a.output, e))?;
+    write_files_atomic(&files)?;
+    ctx.info(&format!(
+        "{} stations, {} sweeps, {} GNSS epochs, {} control points → {}",
+        sim.stations.len(),
+        sim.sweeps.len(),
+        sim.gnss.iter().map(|g| g.epochs.len()).sum::<usize>(),
+        sim.control.len(),
+        a.output.display()
+    ));
+    Ok(Outcome::Ok)
+}
+
+/// The world and its stations: read from `--world` and `--stations`/`--path`, or a
+/// generated scene (whose stations are an output too, with the files it adds).
+type WorldAndStations = (World, String, Vec<StationPlan>, Vec<(String, Vec<u8>)>);
+
+fn world_and_stations(a: &SimulateArgs) -> anyhow::Result<WorldAndStations> {
     // A generated scene's world and stations are outputs too.
     let mut extra: Vec<(String, Vec<u8>)> = Vec::new();
     let (world, world_text, scene_stations) = match &a.world {
@@ -182,6 +221,11 @@ pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
         (None, None, Some(generated)) => generated,
         (None, None, None) => bail!("give --stations FILE, --path FILE --spacing M, or --scene"),
     };
+    Ok((world, world_text, stations, extra))
+}
+
+/// The laser preset with the command line's overrides.
+fn laser(a: &SimulateArgs) -> anyhow::Result<LaserModel> {
     let mut laser = LaserModel::preset(&a.laser).context("laser preset")?;
     if let (Some(beams), Some(fov)) = (a.beams, a.fov) {
         laser = laser
@@ -192,6 +236,11 @@ pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
     laser.sigma = a.sigma.unwrap_or(laser.sigma);
     laser.dropout_prob = a.dropout.unwrap_or(laser.dropout_prob);
     laser.mixed_pixel_prob = a.mixed_pixel.unwrap_or(laser.mixed_pixel_prob);
+    Ok(laser)
+}
+
+/// The simulation's parameters: sweeps, seed, GNSS, antennas, odometry, total station.
+fn params(a: &SimulateArgs, laser: LaserModel) -> anyhow::Result<Params> {
     let mut params = Params::new(laser);
     params.sweeps_per_station = a.sweeps;
     params.seed = a.seed;
@@ -252,6 +301,11 @@ pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
         .iter()
         .map(|s| numbers(s, 2, "--ts-setup").map(|v| [v[0], v[1]]))
         .collect::<anyhow::Result<_>>()?;
+    Ok(params)
+}
+
+/// Which raw logs to write.
+fn formats(a: &SimulateArgs) -> anyhow::Result<Formats> {
     let mut formats = Formats {
         gzip: a.gzip,
         ..Formats::default()
@@ -273,32 +327,5 @@ pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
             other => bail!("--formats: unknown `{other}`, expected clf, scip, nmea, truth"),
         }
     }
-    let sim = simulate(&world, &stations, &params)?;
-    let mut out = files(&sim, &world_text, formats)?;
-    out.extend(extra);
-    let files: Vec<(PathBuf, &[u8])> = out
-        .iter()
-        .map(|(name, bytes)| (a.output.join(name), bytes.as_slice()))
-        .collect();
-    files
-        .iter()
-        .fold(
-            Files::new()
-                .reads_if(a.world.as_ref())
-                .reads_if(a.stations.as_ref())
-                .reads_if(a.path.as_ref()),
-            |f, (path, _)| f.writes_path(path),
-        )
-        .check()?;
-    std::fs::create_dir_all(&a.output).map_err(|e| stopgo::Error::io(&a.output, e))?;
-    write_files_atomic(&files)?;
-    ctx.info(&format!(
-        "{} stations, {} sweeps, {} GNSS epochs, {} control points → {}",
-        sim.stations.len(),
-        sim.sweeps.len(),
-        sim.gnss.iter().map(|g| g.epochs.len()).sum::<usize>(),
-        sim.control.len(),
-        a.output.display()
-    ));
-    Ok(Outcome::Ok)
+    Ok(formats)
 }
