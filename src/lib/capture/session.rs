@@ -145,7 +145,62 @@ pub struct CaptureOutcome {
     /// against GNSS time plus the serial delay.
     pub gnss_arrival_lag_ms: BTreeMap<String, f64>,
     /// Why it ended.
-    pub ended: String,
+    pub ended: Ended,
+}
+
+/// Why a recording ended: as planned or asked for, or because a device went.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[serde(into = "String")]
+pub enum Ended {
+    /// The operator stopped it before every device had answered.
+    StoppedBeforeReady,
+    /// Until something else ends it, a recording ends when its devices stop sending.
+    #[default]
+    DevicesStopped,
+    /// An unattended recording finished its planned stations.
+    LastPlannedStation,
+    /// The operator stopped it (q, Ctrl-C).
+    Stopped,
+    /// A device was away for longer than the reopen timeout.
+    DeviceAway {
+        device: String,
+        timeout_s: f64,
+        reason: String,
+    },
+}
+
+impl Ended {
+    /// Whether it ended as planned or as the operator asked.
+    pub fn as_intended(&self) -> bool {
+        matches!(
+            self,
+            Ended::StoppedBeforeReady | Ended::LastPlannedStation | Ended::Stopped
+        )
+    }
+}
+
+impl std::fmt::Display for Ended {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Ended::StoppedBeforeReady => {
+                write!(f, "stopped by the operator before every device answered")
+            }
+            Ended::DevicesStopped => write!(f, "every device stopped"),
+            Ended::LastPlannedStation => write!(f, "last planned station done"),
+            Ended::Stopped => write!(f, "stopped by the operator"),
+            Ended::DeviceAway {
+                device,
+                timeout_s,
+                reason,
+            } => write!(f, "{device} away for more than {timeout_s} s ({reason})"),
+        }
+    }
+}
+
+impl From<Ended> for String {
+    fn from(e: Ended) -> String {
+        e.to_string()
+    }
 }
 
 impl CaptureOutcome {
@@ -581,7 +636,7 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
         // Every device must answer before the first station.
         while self.ready < expected {
             if self.c.stop.load(Ordering::SeqCst) {
-                self.out.ended = "stopped by the operator before every device answered".into();
+                self.out.ended = Ended::StoppedBeforeReady;
                 return Ok(());
             }
             match rx.recv_timeout(Duration::from_millis(100)) {
@@ -602,7 +657,7 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
                 Ok(e) => self.handle(e)?,
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => {
-                    self.out.ended = "every device stopped".into();
+                    self.out.ended = Ended::DevicesStopped;
                     break;
                 }
             }
@@ -630,13 +685,13 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
                     if (self.next_id as usize) < self.p.planned.len() {
                         self.start_station(String::new());
                     } else {
-                        self.out.ended = "last planned station done".into();
+                        self.out.ended = Ended::LastPlannedStation;
                         break;
                     }
                 }
             }
             if self.c.stop.load(Ordering::SeqCst) {
-                self.out.ended = "stopped by the operator".into();
+                self.out.ended = Ended::Stopped;
                 break;
             }
             let limit = self.p.reopen_timeout_s * 1e9;
@@ -646,10 +701,11 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
                 .iter()
                 .find(|g| g.to_ns.is_none() && (now_ns() - g.from_ns) as f64 > limit)
             {
-                self.out.ended = format!(
-                    "{} away for more than {} s ({})",
-                    g.device, self.p.reopen_timeout_s, g.reason
-                );
+                self.out.ended = Ended::DeviceAway {
+                    device: g.device.clone(),
+                    timeout_s: self.p.reopen_timeout_s,
+                    reason: g.reason.clone(),
+                };
                 break;
             }
             if last_flush.elapsed() >= flush_every {

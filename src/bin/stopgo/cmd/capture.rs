@@ -216,72 +216,11 @@ pub fn run(ctx: &Context, a: CaptureArgs) -> anyhow::Result<Outcome> {
         .reads_if(a.stations.as_ref())
         .writes_path(&output)
         .check()?;
-    let mut params = CaptureParams {
-        scan_mode: if a.mode == "md" {
-            ScanMode::Md
-        } else {
-            ScanMode::Gd
-        },
-        cluster: a.cluster.max(1),
-        skip: a.skip.min(9),
-        scans_per_station: a.scans,
-        fixes_per_station: a.fixes,
-        dwell_s: a.dwell.map(|d| d.as_secs_f64()),
-        reopen_timeout_s: a.reopen_timeout.as_secs_f64(),
-        ..Default::default()
-    };
-    if let Some(f) = &a.stations {
-        params.planned = planned_names(f)?;
-    }
-    let _emulators = match &a.emulate {
-        Some(dir) => start_emulators(ctx, dir, a.emulate_speed, &mut params)?,
-        None => {
-            params.lidar = a
-                .lidar
-                .as_deref()
-                .map(|l| DeviceSpec::parse(l, 115_200))
-                .transpose()?;
-            for g in &a.gnss {
-                let (name, dev) = g
-                    .split_once('=')
-                    .with_context(|| format!("--gnss {g}: expected NAME=DEVICE[:BAUD]"))?;
-                params
-                    .gnss
-                    .push((name.to_string(), DeviceSpec::parse(dev, 115_200)?));
-            }
-            Vec::new()
-        }
-    };
-    if params.lidar.is_none() && params.gnss.is_empty() {
-        bail!("nothing to record: give --lidar and/or --gnss (or --emulate DIR)");
-    }
+    let (params, _emulators) = params_and_devices(ctx, &a)?;
 
     let stop = Arc::new(AtomicBool::new(false));
     stopgo::io::path::stop_on_interrupt(stop.clone());
-    let keys = if params.unattended() {
-        None
-    } else {
-        let (tx, rx) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            for line in std::io::stdin().lock().lines() {
-                let Ok(line) = line else { break };
-                let key = if line.trim() == "q" {
-                    Key::Quit
-                } else {
-                    Key::Enter(line)
-                };
-                if tx.send(key).is_err() {
-                    break;
-                }
-            }
-        });
-        if !ctx.quiet {
-            eprintln!(
-                "Enter starts a station (type a name first to name it), Enter again ends it; q Enter or Ctrl-C ends the recording."
-            );
-        }
-        Some(rx)
-    };
+    let keys = (!params.unattended()).then(|| operator_keys(ctx));
 
     let file = std::fs::File::create(&output).with_context(|| format!("cannot create {output}"))?;
     // Small chunks: a cut loses at most the last flush interval.
@@ -324,6 +263,89 @@ pub fn run(ctx: &Context, a: CaptureArgs) -> anyhow::Result<Outcome> {
             return Err(e.into());
         }
     };
+    report(ctx, &output, &outcome);
+    Ok(if outcome.lost_data() {
+        Outcome::LostData
+    } else {
+        Outcome::Ok
+    })
+}
+
+/// The recording's parameters from the command line, and the devices: the emulators of
+/// `--emulate DIR` (running while the handles live), or `--lidar` and `--gnss`.
+fn params_and_devices(
+    ctx: &Context,
+    a: &CaptureArgs,
+) -> anyhow::Result<(CaptureParams, Vec<Emulator>)> {
+    let mut params = CaptureParams {
+        scan_mode: if a.mode == "md" {
+            ScanMode::Md
+        } else {
+            ScanMode::Gd
+        },
+        cluster: a.cluster.max(1),
+        skip: a.skip.min(9),
+        scans_per_station: a.scans,
+        fixes_per_station: a.fixes,
+        dwell_s: a.dwell.map(|d| d.as_secs_f64()),
+        reopen_timeout_s: a.reopen_timeout.as_secs_f64(),
+        ..Default::default()
+    };
+    if let Some(f) = &a.stations {
+        params.planned = planned_names(f)?;
+    }
+    let emulators = match &a.emulate {
+        Some(dir) => start_emulators(ctx, dir, a.emulate_speed, &mut params)?,
+        None => {
+            params.lidar = a
+                .lidar
+                .as_deref()
+                .map(|l| DeviceSpec::parse(l, 115_200))
+                .transpose()?;
+            for g in &a.gnss {
+                let (name, dev) = g
+                    .split_once('=')
+                    .with_context(|| format!("--gnss {g}: expected NAME=DEVICE[:BAUD]"))?;
+                params
+                    .gnss
+                    .push((name.to_string(), DeviceSpec::parse(dev, 115_200)?));
+            }
+            Vec::new()
+        }
+    };
+    if params.lidar.is_none() && params.gnss.is_empty() {
+        bail!("nothing to record: give --lidar and/or --gnss (or --emulate DIR)");
+    }
+    Ok((params, emulators))
+}
+
+/// The operator's keys, read from stdin on a thread of their own: Enter starts and ends a
+/// station (a line typed first names it), `q` ends the recording.
+fn operator_keys(ctx: &Context) -> std::sync::mpsc::Receiver<Key> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::stdin().lock().lines() {
+            let Ok(line) = line else { break };
+            let key = if line.trim() == "q" {
+                Key::Quit
+            } else {
+                Key::Enter(line)
+            };
+            if tx.send(key).is_err() {
+                break;
+            }
+        }
+    });
+    if !ctx.quiet {
+        eprintln!(
+            "Enter starts a station (type a name first to name it), Enter again ends it; q Enter or Ctrl-C ends the recording."
+        );
+    }
+    rx
+}
+
+/// What was recorded, what the clocks showed, and what was lost, on stderr.
+fn report(ctx: &Context, output: &str, outcome: &stopgo::capture::CaptureOutcome) {
     let fixes: Vec<String> = outcome
         .fixes
         .iter()
@@ -359,12 +381,7 @@ pub fn run(ctx: &Context, a: CaptureArgs) -> anyhow::Result<Outcome> {
         });
         ctx.warn(&format!("{} lost ({}), {until}", g.device, g.reason));
     }
-    if !outcome.ended.starts_with("last planned") && !outcome.ended.starts_with("stopped") {
+    if !outcome.ended.as_intended() {
         ctx.warn(&format!("recording ended: {}", outcome.ended));
     }
-    Ok(if outcome.lost_data() {
-        Outcome::LostData
-    } else {
-        Outcome::Ok
-    })
 }
