@@ -237,61 +237,21 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
         unmatched_marks: Vec::new(),
     };
     if let Some(points) = &control {
-        let targets: Vec<Target> = points.iter().map(Target::from_control).collect();
-        let o = compare::control(&targets, &plan, &params)?;
-        r.unmatched_marks = targets
-            .iter()
-            .filter(|t| o.unmatched.contains(&t.id))
-            .map(|t| [t.position.x, t.position.y])
-            .collect();
-        if !o.unmatched.is_empty() {
-            ctx.warn(&format!(
-                "compare: {} control points unmatched: {}",
-                o.unmatched.len(),
-                o.unmatched.join(", ")
-            ));
-        }
-        for (list, what) in [
-            (
-                &o.outliers,
-                "are blunders (beyond 3 robust σ), left out of the figures but not of the verdict",
-            ),
-            (
-                &o.not_in_plan,
-                "are not in the plan (behind the feature they matched, as its station saw it), so the check is incomplete",
-            ),
-        ] {
-            if !list.is_empty() {
-                ctx.warn(&format!(
-                    "compare: {} control points {what}: {}",
-                    list.len(),
-                    list.iter()
-                        .map(|d| format!("{} ({:.1} mm)", d.id, d.d * 1e3))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ));
-            }
-        }
-        r.control = Some(ControlSection::new(control_source.unwrap_or_default(), o));
+        r.control = Some(control_section(
+            ctx,
+            points,
+            control_source,
+            &plan,
+            &params,
+        )?);
+        r.unmatched_marks = unmatched_marks(points, r.control.as_ref());
     }
     if let Some(path) = &args.perimeter {
         let lines = outlines(path)?;
-        let o = compare::perimeter(&lines, &plan, &params)?;
-        r.outlines = lines
-            .iter()
-            .map(|l| {
-                let mut v: Vec<[f64; 2]> = l.vertices.iter().map(|p| [p.x, p.y]).collect();
-                if l.closed && v.first() != v.last() {
-                    if let Some(f) = v.first().copied() {
-                        v.push(f)
-                    }
-                }
-                v
-            })
-            .collect();
+        r.outlines = closed_rings(&lines);
         r.perimeter = Some(PerimeterSection {
             source: path.clone(),
-            outcome: o,
+            outcome: compare::perimeter(&lines, &plan, &params)?,
         });
     }
     if let Some(path) = &args.truth_poses {
@@ -303,33 +263,158 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
         });
     }
     if let Some(path) = &args.relations {
-        if !(args.relations_offset.is_finite() && args.relations_tolerance > 0.0) {
-            anyhow::bail!("--relations-offset must be finite and --relations-tolerance positive");
-        }
-        let text = TextFile::read(&Input::from_arg(path))?;
-        let relations = stopgo::io::relations::parse(&text.name, &text.text)?;
-        let stamped: Vec<(u32, u64, stopgo::model::Pose2)> = placed
-            .pairs()
-            .map(|(s, p)| (s.id, s.start_ns, p.pose()))
-            .collect();
-        let o = compare::relations::score(
-            &relations,
-            &stamped,
-            args.relations_offset,
-            args.relations_tolerance,
-        );
-        if o.scored == 0 {
-            anyhow::bail!(
-                "{path}: none of its {} relations has both scans among the survey's stations (check --relations-offset)",
-                o.relations
-            );
-        }
-        r.relations = Some(RelationsSection {
-            source: path.clone(),
-            outcome: o,
-        });
+        r.relations = Some(relations_section(path, &args, &placed)?);
     }
-    // Plot geometry in the truth frame.
+    plot_in_truth_frame(&mut r, &placed_plan, &placed);
+    r.adjustment = match &args.adjust_report {
+        Some(path) => {
+            let bytes = Input::from_arg(path).read_all()?;
+            let v: serde_json::Value = serde_json::from_slice(&bytes)
+                .map_err(|e| anyhow::anyhow!("{path}: not an `adjust --report` JSON: {e}"))?;
+            Adjustment::from_report(&v)
+        }
+        None => Adjustment::default(),
+    };
+    r.check();
+    if let Some(p) = &args.json {
+        write_file_atomic(std::path::Path::new(p), r.to_json().as_bytes())?;
+    }
+    if let Some(p) = &args.markdown {
+        write_file_atomic(
+            std::path::Path::new(p),
+            report::markdown::render(&r).as_bytes(),
+        )?;
+    }
+    if let Some(p) = &args.report {
+        write_file_atomic(
+            std::path::Path::new(p),
+            report::html::render(&r)?.as_bytes(),
+        )?;
+    }
+    if !ctx.quiet {
+        print_figures(&r);
+    }
+    for e in r.tolerances.exceeded.iter().chain(&r.tolerances.incomplete) {
+        ctx.warn(&format!("compare: {e}"));
+    }
+    Ok(if r.verdict.accepted() {
+        Outcome::Ok
+    } else {
+        Outcome::LostData
+    })
+}
+
+/// The control points against the plan, with a warning for those unmatched, those
+/// left out as blunders and those the plan does not show.
+fn control_section(
+    ctx: &Context,
+    points: &[ControlPoint],
+    source: Option<String>,
+    plan: &compare::Plan,
+    params: &Params,
+) -> anyhow::Result<ControlSection> {
+    let targets: Vec<Target> = points.iter().map(Target::from_control).collect();
+    let o = compare::control(&targets, plan, params)?;
+    if !o.unmatched.is_empty() {
+        ctx.warn(&format!(
+            "compare: {} control points unmatched: {}",
+            o.unmatched.len(),
+            o.unmatched.join(", ")
+        ));
+    }
+    for (list, what) in [
+        (
+            &o.outliers,
+            "are blunders (beyond 3 robust σ), left out of the figures but not of the verdict",
+        ),
+        (
+            &o.not_in_plan,
+            "are not in the plan (behind the feature they matched, as its station saw it), so the check is incomplete",
+        ),
+    ] {
+        if !list.is_empty() {
+            ctx.warn(&format!(
+                "compare: {} control points {what}: {}",
+                list.len(),
+                list.iter()
+                    .map(|d| format!("{} ({:.1} mm)", d.id, d.d * 1e3))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+    }
+    Ok(ControlSection::new(source.unwrap_or_default(), o))
+}
+
+/// Where the control points no plan feature matched stand, to draw them.
+fn unmatched_marks(points: &[ControlPoint], control: Option<&ControlSection>) -> Vec<[f64; 2]> {
+    let Some(c) = control else {
+        return Vec::new();
+    };
+    points
+        .iter()
+        .map(Target::from_control)
+        .filter(|t| c.outcome.unmatched.contains(&t.id))
+        .map(|t| [t.position.x, t.position.y])
+        .collect()
+}
+
+/// Each outline's vertices, a closed one's ring ending where it began, to draw.
+fn closed_rings(lines: &[Outline]) -> Vec<Vec<[f64; 2]>> {
+    lines
+        .iter()
+        .map(|l| {
+            let mut v: Vec<[f64; 2]> = l.vertices.iter().map(|p| [p.x, p.y]).collect();
+            if l.closed && v.first() != v.last() {
+                if let Some(f) = v.first().copied() {
+                    v.push(f)
+                }
+            }
+            v
+        })
+        .collect()
+}
+
+/// The ground-truth relations scored against the stations' relative poses.
+fn relations_section(
+    path: &str,
+    args: &CompareArgs,
+    placed: &stopgo::model::placed::Placed,
+) -> anyhow::Result<RelationsSection> {
+    if !(args.relations_offset.is_finite() && args.relations_tolerance > 0.0) {
+        anyhow::bail!("--relations-offset must be finite and --relations-tolerance positive");
+    }
+    let text = TextFile::read(&Input::from_arg(path))?;
+    let relations = stopgo::io::relations::parse(&text.name, &text.text)?;
+    let stamped: Vec<(u32, u64, stopgo::model::Pose2)> = placed
+        .pairs()
+        .map(|(s, p)| (s.id, s.start_ns, p.pose()))
+        .collect();
+    let o = compare::relations::score(
+        &relations,
+        &stamped,
+        args.relations_offset,
+        args.relations_tolerance,
+    );
+    if o.scored == 0 {
+        anyhow::bail!(
+            "{path}: none of its {} relations has both scans among the survey's stations (check --relations-offset)",
+            o.relations
+        );
+    }
+    Ok(RelationsSection {
+        source: path.to_string(),
+        outcome: o,
+    })
+}
+
+/// The plan's segments and stations (with their covariances turned) in the truth's
+/// frame, where the report draws them.
+fn plot_in_truth_frame(
+    r: &mut Report,
+    placed_plan: &compare::PlacedPlan,
+    placed: &stopgo::model::placed::Placed,
+) {
     let t = r
         .datum()
         .map(compare::Datum::pose)
@@ -359,90 +444,59 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
             }
         })
         .collect();
-    r.adjustment = match &args.adjust_report {
-        Some(path) => {
-            let bytes = Input::from_arg(path).read_all()?;
-            let v: serde_json::Value = serde_json::from_slice(&bytes)
-                .map_err(|e| anyhow::anyhow!("{path}: not an `adjust --report` JSON: {e}"))?;
-            Adjustment::from_report(&v)
-        }
-        None => Adjustment::default(),
-    };
-    r.check();
-    if let Some(p) = &args.json {
-        write_file_atomic(std::path::Path::new(p), r.to_json().as_bytes())?;
+}
+
+/// The figures of each section, a line each, on stderr.
+fn print_figures(r: &Report) {
+    if let Some(c) = &r.control {
+        let s = &c.outcome.stats;
+        eprintln!(
+            "compare: {} control points matched ({} corners, {} walls), {} unmatched; s0 = {} mm, RMSE = {} mm, max = {} mm ({}), CE95 = {} mm",
+            s.n,
+            s.corners,
+            s.walls,
+            c.outcome.unmatched.len(),
+            report::mm(s.s0_m),
+            report::mm(Some(s.rmse_m)),
+            report::mm(Some(s.max_m)),
+            s.max_id,
+            report::mm(s.ce95_m)
+        );
     }
-    if let Some(p) = &args.markdown {
-        write_file_atomic(
-            std::path::Path::new(p),
-            report::markdown::render(&r).as_bytes(),
-        )?;
+    if let Some(p) = &r.perimeter {
+        let o = &p.outcome;
+        eprintln!(
+            "compare: perimeter: {} vertices, mean {} mm, max {} mm, Hausdorff {} mm, area difference {:+.3} m² of {:.3} m², {:.3} %",
+            o.differences.len(),
+            report::mm(Some(o.mean_m)),
+            report::mm(Some(o.max_m)),
+            report::mm(Some(o.hausdorff_m)),
+            o.area_difference_m2,
+            o.area_m2,
+            o.percent
+        );
     }
-    if let Some(p) = &args.report {
-        write_file_atomic(
-            std::path::Path::new(p),
-            report::html::render(&r)?.as_bytes(),
-        )?;
+    if let Some(rel) = &r.relations {
+        let o = &rel.outcome;
+        eprintln!(
+            "compare: relations: {} of {} scored, translation {:.4} ± {:.4} m, rotation {:.3} ± {:.3}°",
+            o.scored,
+            o.relations,
+            o.translation_m.mean,
+            o.translation_m.sd,
+            o.rotation_deg.mean,
+            o.rotation_deg.sd
+        );
     }
-    if !ctx.quiet {
-        if let Some(c) = &r.control {
-            let s = &c.outcome.stats;
-            eprintln!(
-                "compare: {} control points matched ({} corners, {} walls), {} unmatched; s0 = {} mm, RMSE = {} mm, max = {} mm ({}), CE95 = {} mm",
-                s.n,
-                s.corners,
-                s.walls,
-                c.outcome.unmatched.len(),
-                report::mm(s.s0_m),
-                report::mm(Some(s.rmse_m)),
-                report::mm(Some(s.max_m)),
-                s.max_id,
-                report::mm(s.ce95_m)
-            );
-        }
-        if let Some(p) = &r.perimeter {
-            let o = &p.outcome;
-            eprintln!(
-                "compare: perimeter: {} vertices, mean {} mm, max {} mm, Hausdorff {} mm, area difference {:+.3} m² of {:.3} m², {:.3} %",
-                o.differences.len(),
-                report::mm(Some(o.mean_m)),
-                report::mm(Some(o.max_m)),
-                report::mm(Some(o.hausdorff_m)),
-                o.area_difference_m2,
-                o.area_m2,
-                o.percent
-            );
-        }
-        if let Some(rel) = &r.relations {
-            let o = &rel.outcome;
-            eprintln!(
-                "compare: relations: {} of {} scored, translation {:.4} ± {:.4} m, rotation {:.3} ± {:.3}°",
-                o.scored,
-                o.relations,
-                o.translation_m.mean,
-                o.translation_m.sd,
-                o.rotation_deg.mean,
-                o.rotation_deg.sd
-            );
-        }
-        if let Some(p) = &r.poses {
-            let o = &p.outcome;
-            eprintln!(
-                "compare: truth poses: {} stations, ATE RMSE {} mm, heading RMSE {:.4}°",
-                o.errors.len(),
-                report::mm(Some(o.ate_rmse_m)),
-                o.heading_rmse_deg
-            );
-        }
+    if let Some(p) = &r.poses {
+        let o = &p.outcome;
+        eprintln!(
+            "compare: truth poses: {} stations, ATE RMSE {} mm, heading RMSE {:.4}°",
+            o.errors.len(),
+            report::mm(Some(o.ate_rmse_m)),
+            o.heading_rmse_deg
+        );
     }
-    for e in r.tolerances.exceeded.iter().chain(&r.tolerances.incomplete) {
-        ctx.warn(&format!("compare: {e}"));
-    }
-    Ok(if r.verdict.accepted() {
-        Outcome::Ok
-    } else {
-        Outcome::LostData
-    })
 }
 
 /// The report's header: field work, instruments and method from the survey's records and
