@@ -1,6 +1,7 @@
 //! Turning a recording into stations: where the trolley rested, and one scan per rest
 //! fused from its sweeps.
 
+use crate::error::{Error, Result};
 use crate::model::{GnssFix, Odometry, Scan, Station};
 use serde::{Deserialize, Serialize};
 use std::ops::Range;
@@ -248,6 +249,35 @@ pub fn gnss_moved(fixes: &[GnssFix], a: u64, b: u64) -> bool {
         e.max(n)
     };
     de.hypot(dn) > 5.0 * (sigma(fa) + sigma(fb)) + 0.02
+}
+
+/// The stations of a recording, cut as `mode` says: at the markers `capture` recorded
+/// (`Markers`; an error without them), or at the rests its sweeps show, where neither the
+/// odometry nor the first antenna's fixes moved.
+///
+/// # Errors
+/// `Markers` on a recording that holds none.
+pub fn stations_of(
+    scans: &[Scan],
+    mode: &StationMode,
+    markers: &[Station],
+    odometry: &[Odometry],
+    fixes: &[GnssFix],
+    p: &Params,
+) -> Result<Vec<Station>> {
+    if *mode == StationMode::Markers {
+        if markers.is_empty() {
+            return Err(Error::parameter(
+                "--stations markers",
+                "the inputs hold no station markers",
+            ));
+        }
+        return Ok(stations_from_markers(scans, markers));
+    }
+    let rests = cut(scans, mode, p, |ta, tb| {
+        odometry_moved(odometry, ta, tb, p.odometry_rest_m) || gnss_moved(fixes, ta, tb)
+    });
+    Ok(stations(scans, &rests, &[]))
 }
 
 /// Stations from `capture`'s markers: each marker's sweeps fused, its id and name kept.

@@ -96,18 +96,7 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
     }
     let output = Output::from_arg(&args.output);
     super::check_binary_output(&output)?;
-    let params = SurveyParams {
-        adjust: Params {
-            kernel: args.kernel.map_or(Kernel::Huber, Kernel::from),
-            kernel_width: args.kernel_width,
-            snooping: !args.no_snooping,
-            snooping_alpha: args.alpha,
-            information_floor: args.information_floor,
-            ..Params::default()
-        },
-        fix: args.fix,
-        independent_constraints: args.independent_constraints,
-    };
+    let params = params(&args);
     let spec = StageSpec::new("adjust", &params)?.replacing(&[topics::POSES, topics::TF]);
     let side = Files::new().writes_if(args.report.as_ref());
     let input = Input::from_arg(&args.input);
@@ -132,71 +121,108 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
         products.extend(topics::POSES, &result.poses)?;
         let tf: Vec<FrameTransform> = result.poses.iter().map(FrameTransform::of).collect();
         products.extend(topics::TF, &tf)?;
-        // A long list is one line, the largest |w| first; the report lists every one.
-        let mut rejected: Vec<(f64, String)> = result
-            .outcome
-            .rejected
-            .iter()
-            .map(|r| {
-                let c = &constraints[result.constraints[r.observation]];
-                (r.w, format!("{} → {} (w = {:.2})", c.from, c.to, r.w))
-            })
-            .collect();
-        rejected.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
-        if !rejected.is_empty() {
-            let shown: Vec<&str> = rejected
-                .iter()
-                .take(REJECTIONS_LISTED)
-                .map(|r| r.1.as_str())
-                .collect();
-            let more = rejected.len().saturating_sub(REJECTIONS_LISTED);
-            products.warnings.push(format!(
-                "adjust: {} constraint{} rejected by data snooping: {}{}",
-                rejected.len(),
-                if rejected.len() == 1 { "" } else { "s" },
-                shown.join(", "),
-                if more > 0 {
-                    format!(", and {more} more (--report lists them all)")
-                } else {
-                    String::new()
-                }
-            ));
-        }
-        products.dropped = result.outcome.rejected.len() as u64;
-        if result.datums.len() > 1 {
-            let names: Vec<String> = (0..result.datums.len())
-                .map(|b| {
-                    let ids: Vec<u32> = result
-                        .poses
-                        .iter()
-                        .filter(|p| p.block as usize == b)
-                        .map(|p| p.station)
-                        .collect();
-                    format!("block {b} [{}]", super::id_list(&ids))
-                })
-                .collect();
-            products.warnings.push(format!(
-                "adjust: the constraints fall into {} blocks that no observation ties together: {}; each is adjusted in its own frame (frame_id local, local-block-1, …), held at its first station",
-                result.datums.len(),
-                names.join("; ")
-            ));
-            products.dropped += result.poses.iter().filter(|p| p.block != 0).count() as u64;
-        }
-        let uncontrolled: Vec<u32> = result
-            .poses
-            .iter()
-            .zip(&result.control)
-            .filter(|(p, c)| p.block == 0 && !c.controlled && p.station != result.datums[0])
-            .map(|(p, _)| p.station)
-            .collect();
-        if !uncontrolled.is_empty() {
-            products.warnings.push(format!(
-                "adjust: stations {} are uncontrolled: each hangs on a constraint whose error nothing would show",
-                super::id_list(&uncontrolled)
-            ));
-        }
+        warnings(&result, &constraints, &mut products);
         Ok((products, (result, constraints)))
     })?;
+    summary(ctx, &result);
+    if let Some(path) = &args.report {
+        let v = stopgo::report::adjustment::survey_report(&result, &constraints)?;
+        let text = serde_json::to_string_pretty(&v)? + "\n";
+        write_file_atomic(std::path::Path::new(path), text.as_bytes())?;
+    }
+    Ok(super::finish(ctx, &report))
+}
+
+/// The library's parameters from the command line.
+fn params(args: &AdjustArgs) -> SurveyParams {
+    SurveyParams {
+        adjust: Params {
+            kernel: args.kernel.map_or(Kernel::Huber, Kernel::from),
+            kernel_width: args.kernel_width,
+            snooping: !args.no_snooping,
+            snooping_alpha: args.alpha,
+            information_floor: args.information_floor,
+            ..Params::default()
+        },
+        fix: args.fix,
+        independent_constraints: args.independent_constraints,
+    }
+}
+
+/// What the adjustment dropped or cannot vouch for, a warning each: the constraints data
+/// snooping rejected (the largest |w| first; the report lists every one), blocks no
+/// observation ties together, and stations a single constraint holds.
+fn warnings(
+    result: &stopgo::algo::adjust::survey::SurveyOutcome,
+    constraints: &[Constraint],
+    products: &mut Products,
+) {
+    let mut rejected: Vec<(f64, String)> = result
+        .outcome
+        .rejected
+        .iter()
+        .map(|r| {
+            let c = &constraints[result.constraints[r.observation]];
+            (r.w, format!("{} → {} (w = {:.2})", c.from, c.to, r.w))
+        })
+        .collect();
+    rejected.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
+    if !rejected.is_empty() {
+        let shown: Vec<&str> = rejected
+            .iter()
+            .take(REJECTIONS_LISTED)
+            .map(|r| r.1.as_str())
+            .collect();
+        let more = rejected.len().saturating_sub(REJECTIONS_LISTED);
+        products.warnings.push(format!(
+            "adjust: {} constraint{} rejected by data snooping: {}{}",
+            rejected.len(),
+            if rejected.len() == 1 { "" } else { "s" },
+            shown.join(", "),
+            if more > 0 {
+                format!(", and {more} more (--report lists them all)")
+            } else {
+                String::new()
+            }
+        ));
+    }
+    products.dropped = result.outcome.rejected.len() as u64;
+    if result.datums.len() > 1 {
+        let names: Vec<String> = (0..result.datums.len())
+            .map(|b| {
+                let ids: Vec<u32> = result
+                    .poses
+                    .iter()
+                    .filter(|p| p.block as usize == b)
+                    .map(|p| p.station)
+                    .collect();
+                format!("block {b} [{}]", super::id_list(&ids))
+            })
+            .collect();
+        products.warnings.push(format!(
+            "adjust: the constraints fall into {} blocks that no observation ties together: {}; each is adjusted in its own frame (frame_id local, local-block-1, …), held at its first station",
+            result.datums.len(),
+            names.join("; ")
+        ));
+        products.dropped += result.poses.iter().filter(|p| p.block != 0).count() as u64;
+    }
+    let uncontrolled: Vec<u32> = result
+        .poses
+        .iter()
+        .zip(&result.control)
+        .filter(|(p, c)| p.block == 0 && !c.controlled && p.station != result.datums[0])
+        .map(|(p, _)| p.station)
+        .collect();
+    if !uncontrolled.is_empty() {
+        products.warnings.push(format!(
+            "adjust: stations {} are uncontrolled: each hangs on a constraint whose error nothing would show",
+            super::id_list(&uncontrolled)
+        ));
+    }
+}
+
+/// The adjustment's line on stderr (unless quiet) and its χ² and times with `-v`.
+fn summary(ctx: &Context, result: &stopgo::algo::adjust::survey::SurveyOutcome) {
     let o = &result.outcome;
     if !ctx.quiet {
         let held = match &o.datum {
@@ -223,12 +249,6 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
         "adjust: χ² {:.3} → {:.3}, solve {:.1} ms, statistics {:.1} ms",
         o.initial_chi2, o.final_chi2, o.solve_ms, o.statistics_ms
     ));
-    if let Some(path) = &args.report {
-        let v = stopgo::report::adjustment::survey_report(&result, &constraints)?;
-        let text = serde_json::to_string_pretty(&v)? + "\n";
-        write_file_atomic(std::path::Path::new(path), text.as_bytes())?;
-    }
-    Ok(super::finish(ctx, &report))
 }
 
 fn global_test_text(o: &adjust::Outcome) -> String {

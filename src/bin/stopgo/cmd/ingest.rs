@@ -140,20 +140,15 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
         range_sigma: a.range_sigma,
         ..Default::default()
     };
-    let stations = if a.stations == StationMode::Markers {
-        anyhow::ensure!(
-            !rec.markers.is_empty(),
-            "--stations markers: the inputs hold no station markers"
-        );
-        ingest::stations_from_markers(&rec.scans, &rec.markers)
-    } else {
-        let first_antenna = rec.fixes.values().next().map(Vec::as_slice).unwrap_or(&[]);
-        let rests = ingest::cut(&rec.scans, &a.stations, &params, |ta, tb| {
-            ingest::odometry_moved(&rec.odometry, ta, tb, params.odometry_rest_m)
-                || ingest::gnss_moved(first_antenna, ta, tb)
-        });
-        ingest::stations(&rec.scans, &rests, &[])
-    };
+    let first_antenna = rec.fixes.values().next().map(Vec::as_slice).unwrap_or(&[]);
+    let stations = ingest::stations_of(
+        &rec.scans,
+        &a.stations,
+        &rec.markers,
+        &rec.odometry,
+        first_antenna,
+        &params,
+    )?;
     let mut products = Products::new();
     products.extend(topics::SCAN, &rec.scans)?;
     products.extend(topics::STATIONS, &stations)?;
