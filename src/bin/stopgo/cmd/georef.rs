@@ -6,7 +6,7 @@ use crate::cli::{Context, NON_NEGATIVE};
 use anyhow::Context as _;
 use clap::{Args, ValueEnum};
 use stopgo::algo::georef::{self, Input, Instruments, Method, Params};
-use stopgo::io::mcap::topics;
+use stopgo::io::mcap::{SurveyFile, topics};
 use stopgo::io::path::write_file_atomic;
 use stopgo::io::{Files, Input as InputFile, Output};
 use stopgo::model::{
@@ -94,6 +94,37 @@ fn read_instruments(path: &str) -> anyhow::Result<Instruments> {
 pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
     let output = Output::from_arg(&args.output);
     super::check_binary_output(&output)?;
+    let params = params(&args)?;
+    let spec = StageSpec::new("georef", &params)?.replacing(&[topics::POSES, topics::TF]);
+    let side = Files::new()
+        .reads_if(args.instruments.as_ref())
+        .writes_if(args.report.as_ref());
+    let input = InputFile::from_arg(&args.input);
+    let (report, o) = run_stage(&input, &output, side, spec, |survey| {
+        let params = with_survey_instruments(survey, &params)?;
+        let data = Decoded::of(survey)?;
+        let input = data.input();
+        let outcome = georef::georef(&input, &params)?;
+        let products = products(&outcome, &params)?;
+        Ok((products, outcome))
+    })?;
+    if !ctx.quiet {
+        eprintln!("{}", summary(&o));
+    }
+    if ctx.verbose > 0 && !ctx.quiet {
+        eprintln!("{}", residual_table(&o));
+    }
+    if let Some(path) = &args.report {
+        let v = stopgo::report::adjustment::georef_report(&o)?;
+        let text = serde_json::to_string_pretty(&v)? + "\n";
+        write_file_atomic(std::path::Path::new(path), text.as_bytes())?;
+    }
+    Ok(super::finish(ctx, &report))
+}
+
+/// The library's parameters from the command line: the instruments of `--instruments`
+/// with each `--antenna` added.
+fn params(args: &GeorefArgs) -> anyhow::Result<Params> {
     let mut given = match &args.instruments {
         Some(path) => read_instruments(path)?,
         None => Instruments::default(),
@@ -114,23 +145,40 @@ pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
     };
     params.positions.correlation_s = args.correlation;
     params.adjust.snooping = !args.no_snooping;
-    let spec = StageSpec::new("georef", &params)?.replacing(&[topics::POSES, topics::TF]);
-    let side = Files::new()
-        .reads_if(args.instruments.as_ref())
-        .writes_if(args.report.as_ref());
-    let input = InputFile::from_arg(&args.input);
-    let (report, o) = run_stage(&input, &output, side, spec, |survey| {
-        let mut params = params.clone();
-        if params.instruments.antennas.is_empty() {
-            if let Some(text) = survey.survey_metadata().get(INSTRUMENTS_KEY) {
-                params.instruments = serde_json::from_str(text).map_err(|e| {
-                    stopgo::Error::file(
-                        &survey.source,
-                        format!("metadata stopgo.survey/{INSTRUMENTS_KEY} is not an instrument record: {e}"),
-                    )
-                })?;
-            }
+    Ok(params)
+}
+
+/// The parameters with the survey's own instrument record, where none was given.
+fn with_survey_instruments(survey: &SurveyFile, params: &Params) -> stopgo::Result<Params> {
+    let mut params = params.clone();
+    if params.instruments.antennas.is_empty() {
+        if let Some(text) = survey.survey_metadata().get(INSTRUMENTS_KEY) {
+            params.instruments = serde_json::from_str(text).map_err(|e| {
+                stopgo::Error::file(
+                    &survey.source,
+                    format!(
+                        "metadata stopgo.survey/{INSTRUMENTS_KEY} is not an instrument record: {e}"
+                    ),
+                )
+            })?;
         }
+    }
+    Ok(params)
+}
+
+/// What georeferencing reads from the survey, owned; the local poses checked to be
+/// `adjust`'s, not a georeferenced survey's.
+struct Decoded {
+    stations: Vec<Station>,
+    constraints: Vec<Constraint>,
+    local: Vec<PoseRecord>,
+    fixes: Vec<GnssFix>,
+    headings: Vec<GnssHeading>,
+    scans: Vec<ScanCovariance>,
+}
+
+impl Decoded {
+    fn of(survey: &SurveyFile) -> stopgo::Result<Self> {
         let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
         let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS)?;
         let local: Vec<PoseRecord> = survey.decode(topics::POSES)?;
@@ -153,75 +201,85 @@ pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
         }
         // Empty for a survey registered before the scans' covariances were recorded.
         let scans: Vec<ScanCovariance> = survey.decode(topics::SCAN_COVARIANCE)?;
-        let input = Input {
-            scans: &scans,
-            stations: &stations,
-            constraints: &constraints,
-            local: &local,
-            fixes: &fixes,
-            headings: &headings,
-        };
-        let outcome = georef::georef(&input, &params)?;
-        let mut products = Products::new();
-        products.extend(topics::POSES, &outcome.poses)?;
-        let tf: Vec<FrameTransform> = outcome
-            .poses
-            .iter()
-            .zip(&outcome.heights)
-            .map(|(p, h)| {
-                let mut t = FrameTransform::of(p);
-                t.translation.z = *h;
-                t
-            })
-            .collect();
-        products.extend(topics::TF, &tf)?;
-        products.set_survey("crs", outcome.crs.clone());
-        products.set_survey(
-            INSTRUMENTS_KEY,
-            serde_json::to_string(&params.instruments).unwrap_or_default(),
-        );
-        products.warnings.extend(outcome.warnings.iter().cloned());
-        if let Some(j) = &outcome.joint {
-            products.dropped = j.adjustment.rejected.len() as u64;
+        Ok(Decoded {
+            stations,
+            constraints,
+            local,
+            fixes,
+            headings,
+            scans,
+        })
+    }
+
+    fn input(&self) -> Input<'_> {
+        Input {
+            scans: &self.scans,
+            stations: &self.stations,
+            constraints: &self.constraints,
+            local: &self.local,
+            fixes: &self.fixes,
+            headings: &self.headings,
         }
-        Ok((products, outcome))
-    })?;
-    if !ctx.quiet {
-        let joint = match &o.joint {
-            Some(j) => format!(
-                "joint s0 = {:.3} ({} observations, {} rejected)",
-                j.adjustment.s0,
-                j.adjustment.observations.len(),
-                j.adjustment.rejected.len()
-            ),
-            None => "no joint adjustment".into(),
-        };
-        let helmert = match &o.helmert_similarity {
-            Some(h) => format!(
-                "Helmert scale {:.7} (grid factor {:.7}), s0 {:.3}",
-                h.fit.scale,
-                o.scale_factor,
-                h.fit.s0.unwrap_or(f64::NAN)
-            ),
-            None => "no Helmert fit".into(),
-        };
-        eprintln!(
-            "georef: {} stations in {}, k = {:.7}, γ = {:.4}°; {joint}; {helmert}",
-            o.poses.len(),
-            o.crs,
+    }
+}
+
+/// The georeferenced poses, their transforms at the stations' heights, the CRS and the
+/// instruments used, and the warnings.
+fn products(outcome: &georef::Outcome, params: &Params) -> stopgo::Result<Products> {
+    let mut products = Products::new();
+    products.extend(topics::POSES, &outcome.poses)?;
+    let tf: Vec<FrameTransform> = outcome
+        .poses
+        .iter()
+        .zip(&outcome.heights)
+        .map(|(p, h)| {
+            let mut t = FrameTransform::of(p);
+            t.translation.z = *h;
+            t
+        })
+        .collect();
+    products.extend(topics::TF, &tf)?;
+    products.set_survey("crs", outcome.crs.clone());
+    products.set_survey(
+        INSTRUMENTS_KEY,
+        serde_json::to_string(&params.instruments)
+            .map_err(|e| stopgo::Error::library("serde_json", e))?,
+    );
+    products.warnings.extend(outcome.warnings.iter().cloned());
+    if let Some(j) = &outcome.joint {
+        products.dropped = j.adjustment.rejected.len() as u64;
+    }
+    Ok(products)
+}
+
+/// The one line georef prints: stations, CRS, grid factor and convergence, the joint
+/// adjustment's s0 and the Helmert check.
+fn summary(o: &georef::Outcome) -> String {
+    let joint = match &o.joint {
+        Some(j) => format!(
+            "joint s0 = {:.3} ({} observations, {} rejected)",
+            j.adjustment.s0,
+            j.adjustment.observations.len(),
+            j.adjustment.rejected.len()
+        ),
+        None => "no joint adjustment".into(),
+    };
+    let helmert = match &o.helmert_similarity {
+        Some(h) => format!(
+            "Helmert scale {:.7} (grid factor {:.7}), s0 {:.3}",
+            h.fit.scale,
             o.scale_factor,
-            o.convergence.to_degrees()
-        );
-    }
-    if ctx.verbose > 0 && !ctx.quiet {
-        eprintln!("{}", residual_table(&o));
-    }
-    if let Some(path) = &args.report {
-        let v = stopgo::report::adjustment::georef_report(&o)?;
-        let text = serde_json::to_string_pretty(&v)? + "\n";
-        write_file_atomic(std::path::Path::new(path), text.as_bytes())?;
-    }
-    Ok(super::finish(ctx, &report))
+            h.fit.s0.unwrap_or(f64::NAN)
+        ),
+        None => "no Helmert fit".into(),
+    };
+    format!(
+        "georef: {} stations in {}, k = {:.7}, γ = {:.4}°; {joint}; {helmert}",
+        o.poses.len(),
+        o.crs,
+        o.scale_factor,
+        o.convergence.to_degrees()
+    )
 }
 
 /// The residuals of the result, one line per station and observation.
