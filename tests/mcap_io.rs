@@ -84,6 +84,30 @@ fn round_trip_keeps_every_record() {
     assert_eq!(again.provenance().unwrap()[1].stage, "noop");
 }
 
+#[test]
+fn provenance_reads_back_as_the_record_it_wrote_and_refuses_inputs_that_are_no_file_names() {
+    use stopgo::io::mcap::{PROVENANCE, Provenance};
+    let written = Provenance::of(
+        "register",
+        serde_json::json!({"d_area": 0.05, "pairs": "loops"}),
+        vec!["a.mcap".into(), "b b.mcap".into()],
+    );
+    let survey = |record: std::collections::BTreeMap<String, String>| {
+        let mut w = stopgo::io::mcap::SurveyWriter::new().unwrap();
+        w.metadata(PROVENANCE, record).unwrap();
+        SurveyFile::from_bytes("p.mcap", &w.into_bytes().unwrap()).unwrap()
+    };
+    let read = survey(written.record()).provenance().unwrap();
+    assert_eq!(read, vec![written.clone()]);
+    let mut bad = written.record();
+    bad.insert("inputs".into(), r#"{"not": "a list"}"#.into());
+    let e = survey(bad).provenance().unwrap_err().to_string();
+    assert!(
+        e.contains("p.mcap") && e.contains("`inputs` is not a list of file names"),
+        "{e}"
+    );
+}
+
 fn scan_for_check(stamp: u64) -> stopgo::model::Scan {
     stopgo::model::Scan {
         range_sigma: vec![0.002; 360],

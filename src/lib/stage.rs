@@ -2,7 +2,9 @@
 //! products and its provenance, and write the result whole or not at all.
 
 use crate::error::{Error, Result};
-use crate::io::mcap::{PROVENANCE, Record, SURVEY_METADATA, SurveyFile, SurveyWriter, topics};
+use crate::io::mcap::{
+    PROVENANCE, Provenance, Record, SURVEY_METADATA, SurveyFile, SurveyWriter, topics,
+};
 use crate::io::{Files, Input, Output};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -156,20 +158,9 @@ pub fn assemble(input: &SurveyFile, spec: &StageSpec, products: &Products) -> Re
     if !products.survey_metadata.is_empty() {
         w.metadata(SURVEY_METADATA, products.survey_metadata.clone())?;
     }
-    w.metadata(PROVENANCE, provenance_record(spec))?;
+    let provenance = Provenance::of(spec.name, spec.parameters.clone(), spec.inputs.clone());
+    w.metadata(PROVENANCE, provenance.record())?;
     w.into_bytes()
-}
-
-fn provenance_record(spec: &StageSpec) -> BTreeMap<String, String> {
-    BTreeMap::from([
-        ("stage".to_string(), spec.name.to_string()),
-        ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
-        ("parameters".to_string(), spec.parameters.to_string()),
-        (
-            "inputs".to_string(),
-            serde_json::Value::from(spec.inputs.clone()).to_string(),
-        ),
-    ])
 }
 
 /// Runs a stage on a survey file: reads `input`, calls `stage`, writes `output` atomically,

@@ -12,7 +12,7 @@ use super::nmea_receiver::{Epoch, NmeaReceiver};
 use super::port::{DeviceSpec, now_ns};
 use super::scip_driver::{Reply, ScanMode, ScanResult, ScipDriver};
 use crate::error::{Error, Result};
-use crate::io::mcap::{PROVENANCE, SurveyWriter, topics};
+use crate::io::mcap::{PROVENANCE, Provenance, SurveyWriter, topics};
 use crate::model::{FixQuality, RawLine, Scan, Station};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -620,18 +620,14 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
     }
 
     fn run(&mut self, rx: &Receiver<Event>, expected: usize) -> Result<()> {
-        let mut parameters = serde_json::to_value(self.p).unwrap_or_default();
+        let mut parameters = serde_json::to_value(self.p)
+            .map_err(|e| Error::library("serde_json", format!("capture's parameters: {e}")))?;
         if let Some(obj) = parameters.as_object_mut() {
             obj.insert("started_ns".into(), now_ns().into());
         }
         self.w.metadata(
             PROVENANCE,
-            BTreeMap::from([
-                ("stage".into(), "capture".into()),
-                ("version".into(), env!("CARGO_PKG_VERSION").into()),
-                ("parameters".into(), parameters.to_string()),
-                ("inputs".into(), "[]".into()),
-            ]),
+            Provenance::of("capture", parameters, Vec::new()).record(),
         )?;
         // Every device must answer before the first station.
         while self.ready < expected {

@@ -37,13 +37,39 @@ pub struct MetadataEntry {
     pub map: BTreeMap<String, String>,
 }
 
-/// One stage's entry in the provenance chain.
+/// One stage's entry in the provenance chain: written by every stage (and `capture`) as
+/// a `stopgo.provenance` metadata record, read back by [`SurveyFile::provenance`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
     pub stage: String,
     pub version: String,
     pub parameters: serde_json::Value,
     pub inputs: Vec<String>,
+}
+
+impl Provenance {
+    /// This build's entry for `stage`.
+    pub fn of(stage: &str, parameters: serde_json::Value, inputs: Vec<String>) -> Self {
+        Provenance {
+            stage: stage.to_string(),
+            version: env!("CARGO_PKG_VERSION").to_string(),
+            parameters,
+            inputs,
+        }
+    }
+
+    /// The metadata record: the parameters and inputs as compact JSON text.
+    pub fn record(&self) -> BTreeMap<String, String> {
+        BTreeMap::from([
+            ("stage".to_string(), self.stage.clone()),
+            ("version".to_string(), self.version.clone()),
+            ("parameters".to_string(), self.parameters.to_string()),
+            (
+                "inputs".to_string(),
+                serde_json::Value::from(self.inputs.clone()).to_string(),
+            ),
+        ])
+    }
 }
 
 /// A survey file in memory: every channel, message and metadata record, in file order.
@@ -434,12 +460,18 @@ impl SurveyFile {
                         message: format!("`{k}` is not JSON: {e}"),
                     })
                 };
-                let inputs = parse("inputs")?;
+                let inputs =
+                    serde_json::from_value(parse("inputs")?).map_err(|e| Error::Record {
+                        path: self.source.clone(),
+                        channel: format!("metadata {PROVENANCE}"),
+                        record: i as u64,
+                        message: format!("`inputs` is not a list of file names: {e}"),
+                    })?;
                 Ok(Provenance {
                     stage: field("stage"),
                     version: field("version"),
                     parameters: parse("parameters")?,
-                    inputs: serde_json::from_value(inputs).unwrap_or_default(),
+                    inputs,
                 })
             })
             .collect()
