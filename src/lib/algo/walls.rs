@@ -250,7 +250,7 @@ fn fuse(segments: &[Segment], members: &[usize], origin: &Point2<f64>) -> Option
 pub fn segments(poses: &[PoseRecord], features: &[Features], origin: &Point2<f64>) -> Vec<Segment> {
     let mut out = Vec::new();
     for p in poses {
-        let Some(f) = features.iter().find(|f| f.station == p.station) else {
+        let Some(f) = crate::model::features::of_station(features, p.station) else {
             continue;
         };
         out.extend((0..f.lines.len()).filter_map(|k| place_segment(p, f, k, origin)));

@@ -74,6 +74,12 @@ pub struct Pole {
     pub points: u32,
 }
 
+/// The features of station `id` among `all` (`features` writes one record a station): the
+/// one join of stations and their features.
+pub fn of_station(all: &[Features], id: u32) -> Option<&Features> {
+    all.iter().find(|f| f.station == id)
+}
+
 /// All features of one station (`stopgo.Features` on `/features`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

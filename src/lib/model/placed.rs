@@ -124,10 +124,7 @@ impl Placed {
         features: &'a [Features],
     ) -> impl Iterator<Item = (&'a Station, &'a PoseRecord, &'a Features)> {
         self.pairs().filter_map(move |(s, p)| {
-            features
-                .iter()
-                .find(|f| f.station == s.id)
-                .map(|f| (s, p, f))
+            super::features::of_station(features, s.id).map(|f| (s, p, f))
         })
     }
 

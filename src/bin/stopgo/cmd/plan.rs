@@ -156,7 +156,7 @@ pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
         .pairs()
         .filter_map(|(s, p)| {
             let view = s.scan.as_ref().and_then(|scan| {
-                let f = features.iter().find(|f| f.station == s.id)?;
+                let f = stopgo::model::features::of_station(&features, s.id)?;
                 Some(View {
                     pose: p.pose(),
                     scan,
