@@ -33,10 +33,12 @@ impl Default for Params {
 }
 
 /// The unit a surveyor's azimuths are given in.
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum AngleUnit {
     /// 360 to the full turn.
+    #[cfg_attr(feature = "cli", value(name = "deg"))]
     Degrees,
     /// 400 to the full turn (grad).
     Gon,

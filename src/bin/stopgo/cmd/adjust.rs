@@ -3,7 +3,7 @@
 
 use crate::Outcome;
 use crate::cli::{Context, OPEN_PROBABILITY, POSITIVE, PROBABILITY};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use stopgo::algo::adjust::survey::{SurveyParams, adjust_survey};
 use stopgo::algo::adjust::{self, Kernel, Params};
 use stopgo::io::g2o::Graph;
@@ -37,7 +37,7 @@ pub struct AdjustArgs {
     pub fix: Option<u32>,
     /// Robust kernel while converging [default: huber; none in g2o mode].
     #[arg(long, value_enum)]
-    pub kernel: Option<KernelArg>,
+    pub kernel: Option<Kernel>,
     /// Kernel width, in σ of the Mahalanobis norm.
     #[arg(value_parser = POSITIVE, long, default_value_t = Params::default().kernel_width)]
     pub kernel_width: f64,
@@ -71,23 +71,6 @@ pub struct AdjustArgs {
     /// Print one JSON object with the solver's figures on stdout (g2o mode).
     #[arg(long, requires = "g2o")]
     pub stats: bool,
-}
-
-#[derive(ValueEnum, Clone, Copy, Debug)]
-pub enum KernelArg {
-    None,
-    Huber,
-    Cauchy,
-}
-
-impl From<KernelArg> for Kernel {
-    fn from(k: KernelArg) -> Self {
-        match k {
-            KernelArg::None => Kernel::None,
-            KernelArg::Huber => Kernel::Huber,
-            KernelArg::Cauchy => Kernel::Cauchy,
-        }
-    }
 }
 
 pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
@@ -137,7 +120,7 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
 fn params(args: &AdjustArgs) -> SurveyParams {
     SurveyParams {
         adjust: Params {
-            kernel: args.kernel.map_or(Kernel::Huber, Kernel::from),
+            kernel: args.kernel.unwrap_or(Kernel::Huber),
             kernel_width: args.kernel_width,
             snooping: !args.no_snooping,
             snooping_alpha: args.alpha,
@@ -277,7 +260,7 @@ fn run_g2o(ctx: &Context, args: &AdjustArgs, path: &str) -> anyhow::Result<Outco
     let text = stopgo::io::text::read_text(path)?;
     let graph = Graph::parse(path, &text)?;
     let params = Params {
-        kernel: args.kernel.map_or(Kernel::None, Kernel::from),
+        kernel: args.kernel.unwrap_or(Kernel::None),
         kernel_width: args.kernel_width,
         snooping: args.snoop,
         snooping_alpha: args.alpha,

@@ -3,7 +3,7 @@
 
 use crate::Outcome;
 use crate::cli::{Context, FINITE, POSITIVE};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use stopgo::algo::compare::{self, Align, Outline, Params, Target, TruthPose};
 use stopgo::io::mcap::{SurveyFile, topics};
 use stopgo::io::path::write_file_atomic;
@@ -49,8 +49,8 @@ pub struct CompareArgs {
     #[arg(value_parser = POSITIVE, long, default_value_t = 0.005)]
     pub relations_tolerance: f64,
     /// Datum transformation plan → truth.
-    #[arg(long, value_enum, default_value_t = AlignArg::Auto)]
-    pub align: AlignArg,
+    #[arg(long, value_enum, default_value_t = Align::Auto)]
+    pub align: Align,
     /// HTML report.
     #[arg(long)]
     pub report: Option<String>,
@@ -81,13 +81,6 @@ pub struct CompareArgs {
     /// Largest distance of a control point to its match, m.
     #[arg(value_parser = POSITIVE, long, default_value_t = Params::default().match_radius)]
     pub match_radius: f64,
-}
-
-#[derive(ValueEnum, Clone, Copy, Debug)]
-pub enum AlignArg {
-    Auto,
-    Helmert,
-    None,
 }
 
 fn outlines(path: &str) -> anyhow::Result<Vec<Outline>> {
@@ -166,11 +159,7 @@ fn truth_poses(path: &str) -> anyhow::Result<Vec<TruthPose>> {
 
 pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
     let params = Params {
-        align: match args.align {
-            AlignArg::Auto => Align::Auto,
-            AlignArg::Helmert => Align::Helmert,
-            AlignArg::None => Align::None,
-        },
+        align: args.align,
         match_radius: args.match_radius,
         ..Params::default()
     };

@@ -3,7 +3,7 @@
 
 use crate::Outcome;
 use crate::cli::{Context, NON_NEGATIVE, POSITIVE};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use std::path::Path;
 use stopgo::algo::compare::{self, PlacedPlan, Target};
 use stopgo::algo::walls;
@@ -31,13 +31,13 @@ pub struct ExportArgs {
     /// Which layer to write; a DXF takes several (`--layer walls,stations`), each on its
     /// own CAD layer.
     #[arg(long, value_enum, value_delimiter = ',', required = true)]
-    pub layer: Vec<LayerArg>,
+    pub layer: Vec<LayerKind>,
     /// Output file.
     #[arg(short, long)]
     pub output: String,
     /// Format, when the extension of -o does not say it.
     #[arg(long, value_enum)]
-    pub format: Option<FormatArg>,
+    pub format: Option<Format>,
     /// GeoJSON in the survey's CRS coordinates (named in a `crs` member) instead of WGS 84.
     #[arg(long)]
     pub projected: bool,
@@ -53,81 +53,18 @@ pub struct ExportArgs {
     /// Unit of the stations' azimuths (clockwise from grid north, or from the local
     /// frame's y axis): degrees or gon (400 to the turn).
     #[arg(long, value_enum, default_value = "deg")]
-    pub angle_unit: AngleArg,
+    pub angle_unit: AngleUnit,
     /// Control points (GSI or CSV, as `compare --control` takes them): a survey in its
     /// local frame is written in their frame, by the rigid fit `compare` makes.
     #[arg(long, value_name = "CONTROL")]
     pub datum: Option<String>,
 }
 
-#[derive(ValueEnum, Clone, Copy, Debug)]
-pub enum LayerArg {
-    Walls,
-    Points,
-    Stations,
-    Trajectory,
-    Features,
-    Poles,
-    Poses,
-}
-
-impl From<LayerArg> for LayerKind {
-    fn from(l: LayerArg) -> Self {
-        match l {
-            LayerArg::Walls => LayerKind::Walls,
-            LayerArg::Points => LayerKind::Points,
-            LayerArg::Stations => LayerKind::Stations,
-            LayerArg::Trajectory => LayerKind::Trajectory,
-            LayerArg::Features => LayerKind::Features,
-            LayerArg::Poles => LayerKind::Poles,
-            LayerArg::Poses => LayerKind::Poses,
-        }
-    }
-}
-
-#[derive(ValueEnum, Clone, Copy, Debug)]
-pub enum AngleArg {
-    Deg,
-    Gon,
-}
-
-impl From<AngleArg> for AngleUnit {
-    fn from(a: AngleArg) -> Self {
-        match a {
-            AngleArg::Deg => AngleUnit::Degrees,
-            AngleArg::Gon => AngleUnit::Gon,
-        }
-    }
-}
-
-#[derive(ValueEnum, Clone, Copy, Debug)]
-pub enum FormatArg {
-    Geojson,
-    Dxf,
-    Shp,
-    Gpkg,
-    Csv,
-    G2o,
-}
-
-impl From<FormatArg> for Format {
-    fn from(f: FormatArg) -> Self {
-        match f {
-            FormatArg::Geojson => Format::Geojson,
-            FormatArg::Dxf => Format::Dxf,
-            FormatArg::Shp => Format::Shp,
-            FormatArg::Gpkg => Format::Gpkg,
-            FormatArg::Csv => Format::Csv,
-            FormatArg::G2o => Format::G2o,
-        }
-    }
-}
-
 pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
     let path = Path::new(&args.output);
-    let kinds: Vec<LayerKind> = args.layer.iter().copied().map(LayerKind::from).collect();
+    let kinds: Vec<LayerKind> = args.layer.clone();
     let format = match args.format {
-        Some(f) => Format::from(f),
+        Some(f) => f,
         None => Format::from_path(path).ok_or_else(|| {
             anyhow::anyhow!(
                 "{}: unknown export format; use .geojson, .dxf, .shp, .gpkg, .csv or .g2o, or --format",
@@ -201,7 +138,7 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
             max_gap: args.wall_gap,
         },
         d_gap: args.d_gap,
-        angle_unit: args.angle_unit.into(),
+        angle_unit: args.angle_unit,
     };
     let built: Vec<export::Layer> = kinds
         .iter()

@@ -4,7 +4,7 @@
 use crate::Outcome;
 use crate::cli::{Context, NON_NEGATIVE};
 use anyhow::Context as _;
-use clap::{Args, ValueEnum};
+use clap::Args;
 use stopgo::algo::georef::{self, Input, Instruments, Method, Params};
 use stopgo::io::mcap::{SurveyFile, topics};
 use stopgo::io::path::write_file_atomic;
@@ -43,8 +43,8 @@ pub struct GeorefArgs {
     #[arg(long, value_name = "FILE.json")]
     pub instruments: Option<String>,
     /// Which result becomes /poses.
-    #[arg(long, value_enum, default_value_t = MethodArg::Joint)]
-    pub method: MethodArg,
+    #[arg(long, value_enum, default_value_t = Method::Joint)]
+    pub method: Method,
     /// Correlation time of the fixes' errors, s (Gauss-Markov; 0: white).
     #[arg(value_parser = NON_NEGATIVE, long, value_name = "S", default_value_t = Params::default().positions.correlation_s)]
     pub correlation: f64,
@@ -57,12 +57,6 @@ pub struct GeorefArgs {
     /// Write everything (means, rejected epochs, fits, residuals, statistics) as JSON.
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<String>,
-}
-
-#[derive(ValueEnum, Clone, Copy, Debug)]
-pub enum MethodArg {
-    Joint,
-    Helmert,
 }
 
 fn parse_antenna(s: &str) -> anyhow::Result<(String, [f64; 3])> {
@@ -136,10 +130,7 @@ fn params(args: &GeorefArgs) -> anyhow::Result<Params> {
     let mut params = Params {
         crs: args.crs.clone(),
         instruments: given,
-        method: match args.method {
-            MethodArg::Joint => Method::Joint,
-            MethodArg::Helmert => Method::Helmert,
-        },
+        method: args.method,
         use_headings: !args.no_headings,
         ..Params::default()
     };

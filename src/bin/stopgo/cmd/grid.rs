@@ -3,7 +3,7 @@
 
 use crate::Outcome;
 use crate::cli::{Bounds, Context, OPEN_PROBABILITY, PROBABILITY};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use serde::Serialize;
 use std::path::Path;
 use stopgo::algo::grid::{self, Params, StationScan};
@@ -33,8 +33,8 @@ pub struct GridArgs {
     #[arg(value_parser = Bounds::closed(0.001, 1000.0), long, default_value_t = Params::default().resolution)]
     pub resolution: f64,
     /// What GeoTIFF cells hold.
-    #[arg(long, value_enum, default_value_t = ValuesArg::Probability)]
-    pub values: ValuesArg,
+    #[arg(long, value_enum, default_value_t = Values::Probability)]
+    pub values: Values,
     /// Occupancy probability of a beam's end cell.
     #[arg(value_parser = OPEN_PROBABILITY, long, default_value_t = Params::default().p_hit)]
     pub p_hit: f64,
@@ -47,23 +47,6 @@ pub struct GridArgs {
     /// Probability below which a cell is free (trinary outputs).
     #[arg(value_parser = PROBABILITY, long, default_value_t = Thresholds::default().free)]
     pub free: f64,
-}
-
-#[derive(ValueEnum, Clone, Copy, Debug)]
-pub enum ValuesArg {
-    Probability,
-    Logodds,
-    Trinary,
-}
-
-impl From<ValuesArg> for Values {
-    fn from(v: ValuesArg) -> Self {
-        match v {
-            ValuesArg::Probability => Values::Probability,
-            ValuesArg::Logodds => Values::Logodds,
-            ValuesArg::Trinary => Values::Trinary,
-        }
-    }
 }
 
 #[derive(Serialize)]
@@ -98,7 +81,7 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
         occupied: args.occupied,
         free: args.free,
     };
-    let values = Values::from(args.values);
+    let values = args.values;
     let path = Path::new(&args.output);
     let ext = path
         .extension()
