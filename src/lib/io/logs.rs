@@ -29,6 +29,7 @@ pub struct LogOptions {
 /// each scan (`FLASER`, `ROBOTLASER1`) and as the `ODOM` stream; a pose-corrected log has
 /// the corrected pose in the first and the raw odometry in the second.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum OdometrySource {
     /// The poses logged with the scans where they are not all zero, else the odometry

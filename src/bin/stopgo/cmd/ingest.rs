@@ -46,8 +46,8 @@ pub struct IngestArgs {
     /// Which odometry to read: `auto` (the poses logged with the scans, FLASER or
     /// ROBOTLASER1, where they move, else the odometry stream: ODOM lines, ROS odometry),
     /// `scans`, `stream`, or `none` (register from the scans alone).
-    #[arg(long, default_value = "auto", value_parser = ["auto", "scans", "stream", "none"])]
-    pub odometry: String,
+    #[arg(long, value_enum, default_value_t = OdometrySource::Auto)]
+    pub odometry: OdometrySource,
     /// The same as `--odometry none`.
     #[arg(long, conflicts_with = "odometry")]
     pub ignore_odometry: bool,
@@ -114,12 +114,7 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
         odometry: if a.ignore_odometry {
             OdometrySource::None
         } else {
-            match a.odometry.as_str() {
-                "scans" => OdometrySource::Scans,
-                "stream" => OdometrySource::Stream,
-                "none" => OdometrySource::None,
-                _ => OdometrySource::Auto,
-            }
+            a.odometry
         },
     };
     let bar = ctx.bar(inputs.len() as u64, "reading");

@@ -40,8 +40,8 @@ pub struct RegisterArgs {
     #[arg(value_parser = POSITIVE, long, default_value_t = 0.8)]
     pub coarse_d_area: f64,
     /// Weights: `variance` (inverse variance of each distance) or `length` (seed 001 eq. 7).
-    #[arg(long, default_value = "variance", value_parser = ["variance", "length"])]
-    pub weighting: String,
+    #[arg(long, value_enum, default_value_t = register::plicp::Weighting::Variance)]
+    pub weighting: register::plicp::Weighting,
     /// Range σ for scans that carry none, m (a single sweep carries none). Without it,
     /// each such scan's σ is estimated from the beams' scatter about its own segments.
     #[arg(value_parser = POSITIVE, long)]
@@ -49,8 +49,8 @@ pub struct RegisterArgs {
     /// Which pairs to register: `consecutive`, `skip-one` (and i → i + 2), `loops` (also
     /// every pair the network's poses say overlap, and the pairs that could join its
     /// blocks; without a prior, every pair of a survey of up to 40 stations), `all`.
-    #[arg(long, default_value = "loops", value_parser = ["consecutive", "skip-one", "loops", "all"])]
-    pub pairs: String,
+    #[arg(long, value_enum, default_value_t = register::Pairs::Loops)]
+    pub pairs: register::Pairs,
     /// Odometry noise σ_xy = T + T/m·d and σ_θ = R + R/rad·|turn| + R/m·d, as
     /// T,T/m,R,R/rad,R/m (m, rad); default: the model's shape scaled to the survey's own
     /// matches.
@@ -71,8 +71,8 @@ pub struct RegisterArgs {
     /// `auto`: plicp from the prior where odometry or GNSS give one, else `global`;
     /// `plicp`: from the prior (or identity) only; `features`: corners and jump edges
     /// matched first (seed 000); `global`: correlative search over the window first.
-    #[arg(long, default_value = "auto", value_parser = ["auto", "plicp", "features", "global"])]
-    pub method: String,
+    #[arg(long, value_enum, default_value_t = register::Method::Auto)]
+    pub method: register::Method,
     /// Half-width of the `global` search's window of translations about the prior, m (at
     /// most 50). Used by `global`, and by `auto` for pairs without a prior.
     #[arg(value_parser = POSITIVE, long, default_value_t = 5.0)]
@@ -164,24 +164,10 @@ fn params(a: &RegisterArgs) -> anyhow::Result<register::Params> {
         d_area: a.d_area,
         d_line: a.d_line,
         coarse_d_area: a.coarse_d_area,
-        weighting: if a.weighting == "length" {
-            register::plicp::Weighting::Length
-        } else {
-            register::plicp::Weighting::Variance
-        },
+        weighting: a.weighting,
         range_sigma: a.range_sigma,
-        pairs: match a.pairs.as_str() {
-            "consecutive" => register::Pairs::Consecutive,
-            "skip-one" => register::Pairs::SkipOne,
-            "all" => register::Pairs::All,
-            _ => register::Pairs::Loops,
-        },
-        method: match a.method.as_str() {
-            "plicp" => register::Method::Plicp,
-            "features" => register::Method::Features,
-            "global" => register::Method::Global,
-            _ => register::Method::Auto,
-        },
+        pairs: a.pairs,
+        method: a.method,
         global: register::global::GlobalParams {
             window_m: a.window,
             angular_window_rad: a.window_angle.to_radians(),

@@ -24,6 +24,7 @@ use std::sync::OnceLock;
 
 /// How a pair is registered.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
     /// `plicp` from the prior when odometry or GNSS give one, else `global`.
@@ -750,6 +751,7 @@ fn constraint(from: &Prepared, to: &Prepared, m: &Match, method: &str) -> Constr
 
 /// Which pairs of stations are registered.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Pairs {
     /// Each station with the next.

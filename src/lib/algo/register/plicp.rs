@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 /// How the perpendicular distances are weighted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Weighting {
     /// By the inverse variance of each distance (point σ): the maximum-likelihood choice.
