@@ -82,164 +82,16 @@ pub(super) fn body(r: &Report) -> String {
         let _ = writeln!(out, "- {e}");
     }
     if let Some(c) = &r.control {
-        let s = &c.outcome.stats;
-        let _ = writeln!(out, "\n## Control points ({})", c.source);
-        datum_line(&mut out, &c.outcome.datum);
-        out.push_str("| figure | value |\n|---|---|\n");
-        let rows = [
-            (
-                "matched (corners + walls)",
-                format!("{} ({} + {})", s.n, s.corners, s.walls),
-            ),
-            ("unmatched", c.outcome.unmatched.len().to_string()),
-            (
-                "blunders (> 3 robust σ, in view: not in the figures, in the verdict)",
-                listed(&c.outcome.outliers),
-            ),
-            (
-                "not in the plan (> 3 robust σ, behind the feature matched, as its station saw it)",
-                listed(&c.outcome.not_in_plan),
-            ),
-            ("s0 (one coordinate), mm", mm(s.s0_m)),
-            (
-                "RMSE (all points, radial/perpendicular), mm",
-                mm(Some(s.rmse_m)),
-            ),
-            (
-                "RMSE x / y / radial (corners), mm",
-                format!(
-                    "{} / {} / {}",
-                    mm(s.rmse_x_m),
-                    mm(s.rmse_y_m),
-                    mm(s.rmse_r_m)
-                ),
-            ),
-            ("max d, mm", format!("{} ({})", mm(Some(s.max_m)), s.max_id)),
-            (
-                "CE90 / CE95 (NSSDA, corners), mm",
-                format!(
-                    "{} / {}{}",
-                    mm(s.ce90_m),
-                    mm(s.ce95_m),
-                    if s.ce_valid {
-                        ""
-                    } else {
-                        " (RMSE x, y unbalanced)"
-                    }
-                ),
-            ),
-        ];
-        for (k, v) in rows {
-            let _ = writeln!(out, "| {k} | {v} |");
-        }
-        if let Some(o) = &s.offset {
-            let _ = writeln!(
-                out,
-                "| mean offset dx / dy, mm | {:.2} ± {:.2} / {:.2} ± {:.2}; χ² = {:.2} vs {:.2}: {} |",
-                o.dx_m * 1e3,
-                o.sigma_dx_m * 1e3,
-                o.dy_m * 1e3,
-                o.sigma_dy_m * 1e3,
-                o.statistic,
-                o.critical,
-                if o.significant {
-                    "significant"
-                } else {
-                    "not significant"
-                }
-            );
-        }
-        match &c.outcome.statement {
-            AccuracyStatement::Tested { ce95_m, points } => {
-                let _ = writeln!(
-                    out,
-                    "\nTested {ce95_m:.4} m horizontal accuracy at 95 % confidence level (NSSDA / ASPRS 2014, {points} check points)."
-                );
-            }
-            AccuracyStatement::NotStated { reason } => {
-                let _ = writeln!(out, "\nNo NSSDA accuracy statement: {reason}.");
-            }
-        }
-        check_points(&mut out, &c.outcome);
+        control_section(&mut out, c);
     }
     if let Some(p) = &r.perimeter {
-        let o = &p.outcome;
-        let _ = writeln!(out, "\n## Perimeter ({})", p.source);
-        datum_line(&mut out, &o.datum);
-        out.push_str("| figure | value |\n|---|---|\n");
-        let _ = writeln!(
-            out,
-            "| vertices matched / unmatched | {} / {} |",
-            o.differences.len(),
-            o.unmatched.len()
-        );
-        let _ = writeln!(
-            out,
-            "| mean / max vertex deviation, mm | {} / {} |",
-            mm(Some(o.mean_m)),
-            mm(Some(o.max_m))
-        );
-        let _ = writeln!(
-            out,
-            "| Hausdorff (perimeter → plan), mm | {} |",
-            mm(Some(o.hausdorff_m))
-        );
-        let _ = writeln!(
-            out,
-            "| area truth / plan / difference, m² | {:.3} / {:.3} / {:+.3} |",
-            o.area_m2, o.plan_area_m2, o.area_difference_m2
-        );
-        let _ = writeln!(
-            out,
-            "| deviation, % of mean edge (seed 000) | {:.3} |",
-            o.percent
-        );
+        perimeter_section(&mut out, p);
     }
     if let Some(rel) = &r.relations {
-        let o = &rel.outcome;
-        let _ = writeln!(out, "\n## Ground-truth relations ({})", rel.source);
-        out.push_str("| figure | value |\n|---|---|\n");
-        let _ = writeln!(
-            out,
-            "| relations scored / in the file | {} / {} |",
-            o.scored, o.relations
-        );
-        let _ = writeln!(
-            out,
-            "| translation error, m: mean ± σ (max) | {:.4} ± {:.4} ({:.4}) |",
-            o.translation_m.mean, o.translation_m.sd, o.translation_m.max
-        );
-        let _ = writeln!(
-            out,
-            "| rotation error, deg: mean ± σ (max) | {:.3} ± {:.3} ({:.3}) |",
-            o.rotation_deg.mean, o.rotation_deg.sd, o.rotation_deg.max
-        );
+        relations_section(&mut out, rel);
     }
     if let Some(p) = &r.poses {
-        let o = &p.outcome;
-        let _ = writeln!(out, "\n## Truth poses ({})", p.source);
-        datum_line(&mut out, &o.datum);
-        out.push_str("| figure | value |\n|---|---|\n");
-        let _ = writeln!(
-            out,
-            "| stations matched / unmatched | {} / {} |",
-            o.errors.len(),
-            o.unmatched.len()
-        );
-        let _ = writeln!(
-            out,
-            "| ATE RMSE / max, mm | {} / {} |",
-            mm(Some(o.ate_rmse_m)),
-            mm(Some(o.ate_max_m))
-        );
-        let _ = writeln!(out, "| heading RMSE, deg | {:.4} |", o.heading_rmse_deg);
-        let _ = writeln!(
-            out,
-            "| RPE RMSE, mm / deg | {} / {} |",
-            mm(o.rpe_rmse_m),
-            o.rpe_heading_rmse_deg
-                .map_or("–".into(), |v| format!("{v:.4}"))
-        );
+        poses_section(&mut out, p);
     }
     let a = &r.adjustment;
     let _ = writeln!(
@@ -257,6 +109,174 @@ pub(super) fn body(r: &Report) -> String {
         }
     );
     out
+}
+
+/// The control points: the datum, the figures, the accuracy statement and every point.
+fn control_section(out: &mut String, c: &super::ControlSection) {
+    let s = &c.outcome.stats;
+    let _ = writeln!(out, "\n## Control points ({})", c.source);
+    datum_line(out, &c.outcome.datum);
+    out.push_str("| figure | value |\n|---|---|\n");
+    let rows = [
+        (
+            "matched (corners + walls)",
+            format!("{} ({} + {})", s.n, s.corners, s.walls),
+        ),
+        ("unmatched", c.outcome.unmatched.len().to_string()),
+        (
+            "blunders (> 3 robust σ, in view: not in the figures, in the verdict)",
+            listed(&c.outcome.outliers),
+        ),
+        (
+            "not in the plan (> 3 robust σ, behind the feature matched, as its station saw it)",
+            listed(&c.outcome.not_in_plan),
+        ),
+        ("s0 (one coordinate), mm", mm(s.s0_m)),
+        (
+            "RMSE (all points, radial/perpendicular), mm",
+            mm(Some(s.rmse_m)),
+        ),
+        (
+            "RMSE x / y / radial (corners), mm",
+            format!(
+                "{} / {} / {}",
+                mm(s.rmse_x_m),
+                mm(s.rmse_y_m),
+                mm(s.rmse_r_m)
+            ),
+        ),
+        ("max d, mm", format!("{} ({})", mm(Some(s.max_m)), s.max_id)),
+        (
+            "CE90 / CE95 (NSSDA, corners), mm",
+            format!(
+                "{} / {}{}",
+                mm(s.ce90_m),
+                mm(s.ce95_m),
+                if s.ce_valid {
+                    ""
+                } else {
+                    " (RMSE x, y unbalanced)"
+                }
+            ),
+        ),
+    ];
+    for (k, v) in rows {
+        let _ = writeln!(out, "| {k} | {v} |");
+    }
+    if let Some(o) = &s.offset {
+        let _ = writeln!(
+            out,
+            "| mean offset dx / dy, mm | {:.2} ± {:.2} / {:.2} ± {:.2}; χ² = {:.2} vs {:.2}: {} |",
+            o.dx_m * 1e3,
+            o.sigma_dx_m * 1e3,
+            o.dy_m * 1e3,
+            o.sigma_dy_m * 1e3,
+            o.statistic,
+            o.critical,
+            if o.significant {
+                "significant"
+            } else {
+                "not significant"
+            }
+        );
+    }
+    match &c.outcome.statement {
+        AccuracyStatement::Tested { ce95_m, points } => {
+            let _ = writeln!(
+                out,
+                "\nTested {ce95_m:.4} m horizontal accuracy at 95 % confidence level (NSSDA / ASPRS 2014, {points} check points)."
+            );
+        }
+        AccuracyStatement::NotStated { reason } => {
+            let _ = writeln!(out, "\nNo NSSDA accuracy statement: {reason}.");
+        }
+    }
+    check_points(out, &c.outcome);
+}
+
+/// The perimeter: the datum and how far the plan is from it.
+fn perimeter_section(out: &mut String, p: &super::PerimeterSection) {
+    let o = &p.outcome;
+    let _ = writeln!(out, "\n## Perimeter ({})", p.source);
+    datum_line(out, &o.datum);
+    out.push_str("| figure | value |\n|---|---|\n");
+    let _ = writeln!(
+        out,
+        "| vertices matched / unmatched | {} / {} |",
+        o.differences.len(),
+        o.unmatched.len()
+    );
+    let _ = writeln!(
+        out,
+        "| mean / max vertex deviation, mm | {} / {} |",
+        mm(Some(o.mean_m)),
+        mm(Some(o.max_m))
+    );
+    let _ = writeln!(
+        out,
+        "| Hausdorff (perimeter → plan), mm | {} |",
+        mm(Some(o.hausdorff_m))
+    );
+    let _ = writeln!(
+        out,
+        "| area truth / plan / difference, m² | {:.3} / {:.3} / {:+.3} |",
+        o.area_m2, o.plan_area_m2, o.area_difference_m2
+    );
+    let _ = writeln!(
+        out,
+        "| deviation, % of mean edge (seed 000) | {:.3} |",
+        o.percent
+    );
+}
+
+/// The ground-truth relations scored.
+fn relations_section(out: &mut String, rel: &super::RelationsSection) {
+    let o = &rel.outcome;
+    let _ = writeln!(out, "\n## Ground-truth relations ({})", rel.source);
+    out.push_str("| figure | value |\n|---|---|\n");
+    let _ = writeln!(
+        out,
+        "| relations scored / in the file | {} / {} |",
+        o.scored, o.relations
+    );
+    let _ = writeln!(
+        out,
+        "| translation error, m: mean ± σ (max) | {:.4} ± {:.4} ({:.4}) |",
+        o.translation_m.mean, o.translation_m.sd, o.translation_m.max
+    );
+    let _ = writeln!(
+        out,
+        "| rotation error, deg: mean ± σ (max) | {:.3} ± {:.3} ({:.3}) |",
+        o.rotation_deg.mean, o.rotation_deg.sd, o.rotation_deg.max
+    );
+}
+
+/// The stations against the truth poses.
+fn poses_section(out: &mut String, p: &super::PosesSection) {
+    let o = &p.outcome;
+    let _ = writeln!(out, "\n## Truth poses ({})", p.source);
+    datum_line(out, &o.datum);
+    out.push_str("| figure | value |\n|---|---|\n");
+    let _ = writeln!(
+        out,
+        "| stations matched / unmatched | {} / {} |",
+        o.errors.len(),
+        o.unmatched.len()
+    );
+    let _ = writeln!(
+        out,
+        "| ATE RMSE / max, mm | {} / {} |",
+        mm(Some(o.ate_rmse_m)),
+        mm(Some(o.ate_max_m))
+    );
+    let _ = writeln!(out, "| heading RMSE, deg | {:.4} |", o.heading_rmse_deg);
+    let _ = writeln!(
+        out,
+        "| RPE RMSE, mm / deg | {} / {} |",
+        mm(o.rpe_rmse_m),
+        o.rpe_heading_rmse_deg
+            .map_or("–".into(), |v| format!("{v:.4}"))
+    );
 }
 
 /// The station table and the processing history.
