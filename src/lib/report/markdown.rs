@@ -111,12 +111,20 @@ pub(super) fn body(r: &Report) -> String {
     out
 }
 
+/// A section's title with its source, the datum it was compared in (where it has one),
+/// and the head of its table of figures.
+fn section_head(out: &mut String, title: &str, source: &str, datum: Option<&Option<Datum>>) {
+    let _ = writeln!(out, "\n## {title} ({source})");
+    if let Some(d) = datum {
+        datum_line(out, d);
+    }
+    out.push_str("| figure | value |\n|---|---|\n");
+}
+
 /// The control points: the datum, the figures, the accuracy statement and every point.
 fn control_section(out: &mut String, c: &super::ControlSection) {
     let s = &c.outcome.stats;
-    let _ = writeln!(out, "\n## Control points ({})", c.source);
-    datum_line(out, &c.outcome.datum);
-    out.push_str("| figure | value |\n|---|---|\n");
+    section_head(out, "Control points", &c.source, Some(&c.outcome.datum));
     let rows = [
         (
             "matched (corners + walls)",
@@ -197,9 +205,7 @@ fn control_section(out: &mut String, c: &super::ControlSection) {
 /// The perimeter: the datum and how far the plan is from it.
 fn perimeter_section(out: &mut String, p: &super::PerimeterSection) {
     let o = &p.outcome;
-    let _ = writeln!(out, "\n## Perimeter ({})", p.source);
-    datum_line(out, &o.datum);
-    out.push_str("| figure | value |\n|---|---|\n");
+    section_head(out, "Perimeter", &p.source, Some(&o.datum));
     let _ = writeln!(
         out,
         "| vertices matched / unmatched | {} / {} |",
@@ -232,8 +238,7 @@ fn perimeter_section(out: &mut String, p: &super::PerimeterSection) {
 /// The ground-truth relations scored.
 fn relations_section(out: &mut String, rel: &super::RelationsSection) {
     let o = &rel.outcome;
-    let _ = writeln!(out, "\n## Ground-truth relations ({})", rel.source);
-    out.push_str("| figure | value |\n|---|---|\n");
+    section_head(out, "Ground-truth relations", &rel.source, None);
     let _ = writeln!(
         out,
         "| relations scored / in the file | {} / {} |",
@@ -254,9 +259,7 @@ fn relations_section(out: &mut String, rel: &super::RelationsSection) {
 /// The stations against the truth poses.
 fn poses_section(out: &mut String, p: &super::PosesSection) {
     let o = &p.outcome;
-    let _ = writeln!(out, "\n## Truth poses ({})", p.source);
-    datum_line(out, &o.datum);
-    out.push_str("| figure | value |\n|---|---|\n");
+    section_head(out, "Truth poses", &p.source, Some(&o.datum));
     let _ = writeln!(
         out,
         "| stations matched / unmatched | {} / {} |",
