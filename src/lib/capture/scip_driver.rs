@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 
 /// How to scan.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum ScanMode {
     /// One `GD` scan per request: scans only while the trolley rests.

@@ -42,9 +42,9 @@ pub struct CaptureArgs {
     /// Overwrite an existing output.
     #[arg(long)]
     pub force: bool,
-    /// gd: single scans at each station; md: a continuous stream.
-    #[arg(long, value_parser = ["gd", "md"], default_value = "gd")]
-    pub mode: String,
+    /// How the scanner is driven.
+    #[arg(long, value_enum, default_value_t = ScanMode::Gd)]
+    pub mode: ScanMode,
     /// Scans each station needs.
     #[arg(long, default_value_t = 3)]
     pub scans: u32,
@@ -278,11 +278,7 @@ fn params_and_devices(
     a: &CaptureArgs,
 ) -> anyhow::Result<(CaptureParams, Vec<Emulator>)> {
     let mut params = CaptureParams {
-        scan_mode: if a.mode == "md" {
-            ScanMode::Md
-        } else {
-            ScanMode::Gd
-        },
+        scan_mode: a.mode,
         cluster: a.cluster.max(1),
         skip: a.skip.min(9),
         scans_per_station: a.scans,
