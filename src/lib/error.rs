@@ -47,13 +47,6 @@ pub enum Error {
         stage: &'static str,
         message: String,
     },
-    /// A record of a channel names what is not there; the stage names the file.
-    #[error("{channel} record {record}: {message}")]
-    Dangling {
-        channel: String,
-        record: u64,
-        message: String,
-    },
     /// A device (pseudo-terminal, signal handler) could not be set up.
     #[error("{device}: {message}")]
     Device { device: String, message: String },
@@ -135,16 +128,6 @@ impl Error {
     pub fn in_file(self, path: &str) -> Self {
         match self {
             Error::Data { stage, message } => Error::file(path, format!("{stage}: {message}")),
-            Error::Dangling {
-                channel,
-                record,
-                message,
-            } => Error::Record {
-                path: path.to_string(),
-                channel,
-                record,
-                message,
-            },
             other => other,
         }
     }

@@ -997,3 +997,39 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
         Ok(outcome)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::Ended;
+
+    #[test]
+    fn a_recording_ended_as_intended_only_by_plan_or_by_the_operator() {
+        let away = Ended::DeviceAway {
+            device: "lidar".into(),
+            timeout_s: 10.0,
+            reason: "no reply".into(),
+        };
+        let cases = [
+            (Ended::StoppedBeforeReady, true),
+            (Ended::DevicesStopped, false),
+            (Ended::LastPlannedStation, true),
+            (Ended::Stopped, true),
+            (away, false),
+        ];
+        for (ended, intended) in cases {
+            assert_eq!(ended.as_intended(), intended, "{ended}");
+            // The report and the JSON say it in words.
+            let json = serde_json::to_value(&ended).unwrap();
+            assert_eq!(json, serde_json::Value::String(ended.to_string()));
+        }
+        assert_eq!(
+            Ended::DeviceAway {
+                device: "lidar".into(),
+                timeout_s: 10.0,
+                reason: "no reply".into()
+            }
+            .to_string(),
+            "lidar away for more than 10 s (no reply)"
+        );
+    }
+}

@@ -43,15 +43,7 @@ pub fn survey_report(
         .datums
         .iter()
         .enumerate()
-        .map(|(b, datum)| {
-            let ids: Vec<u32> = result
-                .poses
-                .iter()
-                .filter(|p| p.block as usize == b)
-                .map(|p| p.station)
-                .collect();
-            json!({"block": b, "datum": datum, "stations": ids})
-        })
+        .map(|(b, datum)| json!({"block": b, "datum": datum, "stations": result.block_stations(b)}))
         .collect();
     if let Some(m) = v.as_object_mut() {
         m.insert(

@@ -172,15 +172,7 @@ fn warnings(
     products.dropped = result.outcome.rejected.len() as u64;
     if result.datums.len() > 1 {
         let names: Vec<String> = (0..result.datums.len())
-            .map(|b| {
-                let ids: Vec<u32> = result
-                    .poses
-                    .iter()
-                    .filter(|p| p.block as usize == b)
-                    .map(|p| p.station)
-                    .collect();
-                format!("block {b} [{}]", super::id_list(&ids))
-            })
+            .map(|b| format!("block {b} [{}]", super::id_list(&result.block_stations(b))))
             .collect();
         products.warnings.push(format!(
             "adjust: the constraints fall into {} blocks that no observation ties together: {}; each is adjusted in its own frame (frame_id local, local-block-1, …), held at its first station",

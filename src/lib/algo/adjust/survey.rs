@@ -43,6 +43,17 @@ pub struct SurveyOutcome {
     pub own_share_floored: Vec<bool>,
 }
 
+impl SurveyOutcome {
+    /// The stations of block `b`, in station order.
+    pub fn block_stations(&self, b: usize) -> Vec<u32> {
+        self.poses
+            .iter()
+            .filter(|p| p.block as usize == b)
+            .map(|p| p.station)
+            .collect()
+    }
+}
+
 /// A survey as the engine's problem, before it is solved.
 #[derive(Debug, Clone)]
 pub struct SurveyProblem {

@@ -51,6 +51,13 @@ pub struct Instruments {
     pub antennas: BTreeMap<String, [f64; 3]>,
 }
 
+impl Instruments {
+    /// An antenna's lever arm; none given is none (at the scanner).
+    pub fn lever(&self, antenna: &str) -> [f64; 3] {
+        self.antennas.get(antenna).copied().unwrap_or([0.0; 3])
+    }
+}
+
 /// How the survey is georeferenced.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -512,14 +519,6 @@ impl<'a> Frame<'a> {
         positions: Vec<AntennaMean>,
     ) -> Result<Self> {
         let (primary, secondary) = primary_and_secondary(&params.instruments);
-        let lever = |a: &str| {
-            params
-                .instruments
-                .antennas
-                .get(a)
-                .copied()
-                .unwrap_or([0.0; 3])
-        };
         let n = positions.len() as f64;
         let centroid = Vector2::new(
             positions.iter().map(|p| p.x).sum::<f64>() / n,
@@ -527,7 +526,7 @@ impl<'a> Frame<'a> {
         );
         let height = positions
             .iter()
-            .map(|p| p.height - lever(&p.antenna)[2])
+            .map(|p| p.height - params.instruments.lever(&p.antenna)[2])
             .sum::<f64>()
             / n;
         let (point_scale, convergence) = proj.factors(centroid.x, centroid.y)?;
@@ -561,8 +560,7 @@ impl<'a> Frame<'a> {
     }
 
     fn lever(&self, antenna: &str) -> [f64; 3] {
-        let levers = &self.params.instruments.antennas;
-        levers.get(antenna).copied().unwrap_or([0.0; 3])
+        self.params.instruments.lever(antenna)
     }
 
     fn position(&self, station: u32, antenna: &str) -> Option<&AntennaMean> {

@@ -13,7 +13,7 @@ use crate::algo::features;
 use crate::model::pose::mat3_to_array as mat3;
 use crate::model::wrap_angle;
 use crate::model::{Constraint, LineSegment, Pose2, Scan, ScanCovariance, Station, xyt};
-use nalgebra::{Matrix3, Point2, SymmetricEigen, Vector2, Vector3};
+use nalgebra::{Matrix3, Point2, Vector2, Vector3};
 use plicp::{
     LevelParams, Match, ScanPoint, SegmentIndex, Side, Weighting, match_level, orientation_spread,
 };
@@ -717,15 +717,7 @@ pub fn measurement_information(pose: &Pose2, covariance: &Matrix3<f64>) -> Matri
 /// inverse loses the well observed ones to rounding and can come out indefinite; what is
 /// not positive counts as nothing.
 fn inverse_psd(m: &Matrix3<f64>) -> Matrix3<f64> {
-    let e = SymmetricEigen::new(0.5 * (m + m.transpose()));
-    let mut inverse = Matrix3::zeros();
-    for k in 0..3 {
-        let lambda = e.eigenvalues[k];
-        if lambda > 0.0 && lambda.is_finite() {
-            let v = e.eigenvectors.column(k);
-            inverse += v * v.transpose() / lambda;
-        }
-    }
+    let inverse = plicp::eigen_inverse(&(0.5 * (m + m.transpose())), 0.0);
     0.5 * (inverse + inverse.transpose())
 }
 
@@ -1385,18 +1377,10 @@ fn outcome(
         pairs_tried: hyps.tried.len(),
         ..Outcome::default()
     };
-    let matched: std::collections::BTreeSet<(usize, usize)> = hyps
-        .list
-        .iter()
-        .zip(&grown.verdicts)
-        .zip(&hyps.matches)
-        .filter(|((_, v), (m, _))| **v == network::Verdict::Accepted && m.correspondences > 0)
-        .map(|((h, _), _)| (h.from, h.to))
-        .collect();
-    // The odometry is an observation of its own: where a match holds the move too, the
-    // odometry still observes what the match barely does (a corridor's axis), unless the
-    // two contradict each other.
-    let matches_of_pairs: BTreeMap<(usize, usize), (&Pose2, &Matrix3<f64>)> = hyps
+    // Each pair's accepted match. A prior the network accepted where a match holds the move
+    // too adds nothing, except the odometry: it is an observation of its own and observes
+    // what the match barely does (a corridor's axis), unless the two contradict each other.
+    let matched: BTreeMap<(usize, usize), (&Pose2, &Matrix3<f64>)> = hyps
         .list
         .iter()
         .zip(&grown.verdicts)
@@ -1404,41 +1388,36 @@ fn outcome(
         .filter(|((_, v), (m, _))| **v == network::Verdict::Accepted && m.correspondences > 0)
         .map(|((h, _), (m, _))| ((h.from, h.to), (&m.pose, &m.covariance)))
         .collect();
-    let odometry_agrees = |h: &network::Hypothesis| {
-        matches_of_pairs
-            .get(&(h.from, h.to))
-            .is_some_and(|(pose, cov)| {
+    let written = |h: &network::Hypothesis, verdict: &network::Verdict, m: &Match, how: &str| {
+        let own_match = matched.get(&(h.from, h.to));
+        if how == "odometry" {
+            let agrees = own_match.is_some_and(|(pose, cov)| {
                 network::disagreement(pose, cov, &h.pose, &h.covariance) <= p.network.gate
-            })
+            });
+            if agrees {
+                return true;
+            }
+        }
+        *verdict == network::Verdict::Accepted && (m.correspondences > 0 || own_match.is_none())
     };
     let mut per_station = vec![0usize; stations.len()];
     let mut matched_poses = Vec::new();
     for ((h, verdict), (m, how)) in hyps.list.iter().zip(&grown.verdicts).zip(&hyps.matches) {
         let consecutive = h.to == h.from + 1;
         match verdict {
-            _ if *how == "odometry" && odometry_agrees(h) => {
+            _ if written(h, verdict, m, how) => {
                 let (Some(a), Some(b)) = (&prepared[h.from], &prepared[h.to]) else {
                     continue;
                 };
                 per_station[h.from] += 1;
                 per_station[h.to] += 1;
-                out.constraints.push(constraint(a, b, m, how));
-            }
-            network::Verdict::Accepted => {
-                let is_prior = m.correspondences == 0;
-                if is_prior && matched.contains(&(h.from, h.to)) {
-                    continue;
-                }
-                let (Some(a), Some(b)) = (&prepared[h.from], &prepared[h.to]) else {
-                    continue;
-                };
-                per_station[h.from] += 1;
-                per_station[h.to] += 1;
-                if !is_prior {
+                if m.correspondences > 0 {
                     matched_poses.push((h.from, h.to, m.pose));
                 }
                 out.constraints.push(constraint(a, b, m, how));
             }
+            // A prior the pair's own match stands for.
+            network::Verdict::Accepted => {}
             network::Verdict::Rejected(reason) | network::Verdict::Unused(reason) => {
                 out.rejected.push(Rejected {
                     from: id(h.from),
@@ -1576,7 +1555,7 @@ mod tests {
         let covariance = r * Matrix3::from_diagonal(&Vector3::new(1e6, 1e-6, 1e-8)) * r.transpose();
         let information = inverse_psd(&covariance);
         let (along, across) = (Vector3::new(c, s, 0.0), Vector3::new(-s, c, 0.0));
-        assert!(SymmetricEigen::new(information).eigenvalues.min() >= 0.0);
+        assert!(nalgebra::SymmetricEigen::new(information).eigenvalues.min() >= 0.0);
         assert!((information * along).norm() < 1e-6, "{information}");
         let seen = (across.transpose() * information * across)[0];
         assert!((seen / 1e6 - 1.0).abs() < 1e-3, "{seen}");

@@ -787,17 +787,23 @@ fn rotation_scaled() -> Matrix3<f64> {
 /// the matches do.
 fn observed_inverse(information: &Matrix3<f64>) -> Matrix3<f64> {
     let scale = rotation_scaled();
-    let e = SymmetricEigen::new(scale * information * scale);
+    scale * eigen_inverse(&(scale * information * scale), 1e-9) * scale
+}
+
+/// The inverse of a symmetric matrix through its eigenvalues, over those that are
+/// positive and above `min_relative` of the largest; the others count as nothing.
+pub(super) fn eigen_inverse(m: &Matrix3<f64>, min_relative: f64) -> Matrix3<f64> {
+    let e = SymmetricEigen::new(*m);
     let max = e.eigenvalues.max();
-    let mut covariance = Matrix3::zeros();
+    let mut inverse = Matrix3::zeros();
     for k in 0..3 {
         let lambda = e.eigenvalues[k];
-        if max > 0.0 && lambda > max * 1e-9 {
+        if max > 0.0 && lambda > 0.0 && lambda > max * min_relative && lambda.is_finite() {
             let v = e.eigenvectors.column(k);
-            covariance += v * v.transpose() / lambda;
+            inverse += v * v.transpose() / lambda;
         }
     }
-    scale * covariance * scale
+    inverse
 }
 
 /// A scan's variance factor: its beams' squared distances from the segments (of at least
