@@ -130,7 +130,7 @@ DEMO := yard interior intel
 final = $(if $(GEOREF_$(1)),georef.mcap,adjusted.mcap)
 
 DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-report.json \
-	grid.tif map.yaml grid.png walls.geojson walls.dxf plan.dxf stations.shp poses.csv
+	grid.tif map.yaml grid.png walls.geojson openings.geojson walls.dxf plan.dxf stations.shp poses.csv
 
 demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f))) out/yard/georef-report.json \
 	out/interior/report.html out/yard/report.html out/interior/next.geojson out/intel/relations.md
@@ -204,6 +204,8 @@ out/intel/relations.md out/intel/relations.json: out/intel/adjusted.mcap sample-
 # the interior, adjusted in its first station's frame, goes out in its control's frame ----
 
 EXPORT_interior := --datum sample-data/interior/raw/control.csv
+# A robot's map: its walls scatter by centimetres about their lines.
+EXPORT_intel := --wall-band 0.06 --clutter-sigma 0.05
 
 out/%/walls.geojson: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) export $< --layer walls $(EXPORT_$*) -o $@ $(OK3)
@@ -211,9 +213,13 @@ out/%/walls.geojson: out/%/$$(call final,$$*) $(BIN)
 out/%/walls.dxf: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) export $< --layer walls $(EXPORT_$*) -o $@ $(OK3)
 
-# The plan a draughtsman opens: walls, station marks and labels, poles as circles.
+out/%/openings.geojson: out/%/$$(call final,$$*) $(BIN)
+	$(BIN) export $< --layer openings $(EXPORT_$*) -o $@ $(OK3)
+
+# The plan a draughtsman opens: walls, openings, unobserved stretches (dashed) and clutter
+# each on a layer of its own, station marks and labels, poles as circles.
 out/%/plan.dxf: out/%/$$(call final,$$*) $(BIN)
-	$(BIN) export $< --layer walls,stations,poles $(EXPORT_$*) -o $@ $(OK3)
+	$(BIN) export $< --layer walls,openings,unobserved,clutter,stations,poles $(EXPORT_$*) -o $@ $(OK3)
 
 out/%/stations.shp: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) export $< --layer stations $(EXPORT_$*) -o $@ $(OK3)

@@ -113,9 +113,9 @@ fn two_stations_seeing_one_wall_give_one_fused_wall_within_3_sigma_and_more_prec
             })
             .collect();
         let one = |k: usize| {
-            walls::walls(&poses[k..=k], &features[k..=k], &Params::default()).walls[0].clone()
+            walls::walls(&poses[k..=k], &features[k..=k], &[], &Params::default()).walls[0].clone()
         };
-        let o = walls::walls(&poses, &features, &Params::default());
+        let o = walls::walls(&poses, &features, &[], &Params::default());
         // The χ² gate at 99 % splits 1 % of true pairs.
         if o.walls.len() != 1 {
             split += 1;
@@ -174,10 +174,130 @@ fn walls_at_different_offsets_stay_apart() {
         ),
     ];
     assert_eq!(
-        walls::walls(&poses, &features, &Params::default())
+        walls::walls(&poses, &features, &[], &Params::default())
             .walls
             .len(),
         2
+    );
+}
+
+/// A 360° scan of 3600 beams from `pose` against `world` (segments, final frame), with
+/// σ 2 mm range noise.
+fn scan_of(pose: &PoseRecord, world: &[[[f64; 2]; 2]], rng: &mut rand_chacha::ChaCha8Rng) -> Scan {
+    let noise = Normal::new(0.0, 0.002).unwrap();
+    let beams = 3600;
+    let step = std::f64::consts::TAU / f64::from(beams);
+    let ranges = (0..beams)
+        .map(|i| {
+            let bearing = pose.theta - std::f64::consts::PI + step * f64::from(i);
+            let d = Vector2::new(bearing.cos(), bearing.sin());
+            let nearest = world
+                .iter()
+                .filter_map(|w| {
+                    // pose + t·d = a + s·(b − a), 0 ≤ s ≤ 1, t > 0.
+                    let (a, b) = (Vector2::from(w[0]), Vector2::from(w[1]));
+                    let e = b - a;
+                    let det = d.x * -e.y + e.x * d.y;
+                    if det.abs() < 1e-12 {
+                        return None;
+                    }
+                    let q = a - Vector2::new(pose.x, pose.y);
+                    let t = (q.x * -e.y + e.x * q.y) / det;
+                    let s = (d.x * q.y - d.y * q.x) / det;
+                    (t > 0.0 && (0.0..=1.0).contains(&s)).then_some(t)
+                })
+                .fold(f64::INFINITY, f64::min);
+            if nearest.is_finite() {
+                (nearest + noise.sample(rng)) as f32
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    Scan {
+        ranges,
+        range_max: 30.0,
+        ..scan(pose.stamp_ns, beams as usize)
+    }
+}
+
+#[test]
+fn a_doorway_the_beams_went_through_stays_open_though_a_segment_spans_it() {
+    // The wall y = 2 with a 0.9 m doorway at x = 0 … 0.9, a room behind it, a radiator
+    // column in front of the wall's left part.
+    let door = (0.0, 0.9);
+    let world = [
+        [[-3.0, 2.0], [door.0, 2.0]],
+        [[door.1, 2.0], [3.0, 2.0]],
+        [[-3.0, 5.0], [3.0, 5.0]],
+        [[-3.0, -2.0], [3.0, -2.0]],
+        [[-2.0, 1.9], [-1.96, 1.9]],
+    ];
+    let poses = [
+        pose_record(0, -2.0, 0.0, 0.3, "local"),
+        pose_record(1, 2.0, 0.5, -1.0, "local"),
+        pose_record(2, 0.4, -1.0, 2.0, "local"),
+    ];
+    let cov = [1e-6, 0.0, 0.0, 1e-6];
+    // Station 0's segment runs across the doorway, as one at grazing incidence does; the
+    // others split at the door.
+    let features: Vec<Features> = vec![
+        features_seen(&poses[0], &[[[-3.0, 2.0], [3.0, 2.0]]], cov),
+        features_seen(&poses[1], &[world[0], world[1]], cov),
+        features_seen(
+            &poses[2],
+            &[world[0], world[1], [[-2.0, 1.9], [-1.96, 1.9]]],
+            cov,
+        ),
+    ];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let scans: Vec<Scan> = poses.iter().map(|p| scan_of(p, &world, &mut rng)).collect();
+    let sights: Vec<walls::Sight<'_>> = poses
+        .iter()
+        .zip(&scans)
+        .map(|(p, scan)| walls::Sight {
+            station: p.station,
+            pose: p,
+            scan,
+        })
+        .collect();
+    let o = walls::walls(&poses, &features, &sights, &Params::default());
+    let on_the_wall: Vec<&walls::Wall> = o
+        .walls
+        .iter()
+        .filter(|w| !w.clutter && (w.start[1] - 2.0).abs() < 0.01)
+        .collect();
+    let mut spans: Vec<(f64, f64)> = on_the_wall
+        .iter()
+        .map(|w| (w.start[0].min(w.end[0]), w.start[0].max(w.end[0])))
+        .collect();
+    spans.sort_by(|a, b| a.0.total_cmp(&b.0));
+    assert_eq!(spans.len(), 2, "{spans:?}");
+    // The pieces end within a beam's footprint (≤ 2 cm here) of the door's jambs.
+    assert!((spans[0].1 - door.0).abs() < 0.02, "{spans:?}");
+    assert!((spans[1].0 - door.1).abs() < 0.02, "{spans:?}");
+    assert!(spans[0].0 < -2.9 && spans[1].1 > 2.9, "{spans:?}");
+    // One face, one opening: the doorway, as wide as it is to the same 2 cm.
+    assert_eq!(on_the_wall[0].face, on_the_wall[1].face);
+    let openings: Vec<&walls::Gap> = o
+        .gaps
+        .iter()
+        .filter(|g| g.kind == walls::GapKind::Opening)
+        .collect();
+    assert_eq!(openings.len(), 1, "{:?}", o.gaps);
+    assert!(
+        (openings[0].width() - 0.9).abs() < 0.04,
+        "{:?}",
+        openings[0]
+    );
+    assert!(openings[0].crossings > 10, "{:?}", openings[0]);
+    // The column's 4 cm face is clutter, not wall.
+    assert!(
+        o.walls
+            .iter()
+            .any(|w| w.clutter && (w.start[1] - 1.9).abs() < 0.01),
+        "{:?}",
+        o.walls
     );
 }
 
@@ -639,17 +759,20 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
     assert_eq!(lines[3], "0 0 0", "{text}");
     // Errors, version (AC1015 = R2000), layers, walls, station points, labels.
     assert_eq!(
-        lines[1], "0 AC1015 0,Defpoints,LABELS,POINTS,POLES,STATIONS,WALLS 4 0 0",
+        lines[1],
+        "0 AC1015 0,CLUTTER,Defpoints,LABELS,OPENINGS,POINTS,POLES,STATIONS,UNOBSERVED,WALLS 4 0 0",
         "{text}"
     );
     assert_eq!(
-        lines[4], "0 AC1015 0,Defpoints,LABELS,POINTS,POLES,STATIONS,WALLS 0 2 2",
+        lines[4],
+        "0 AC1015 0,CLUTTER,Defpoints,LABELS,OPENINGS,POINTS,POLES,STATIONS,UNOBSERVED,WALLS 0 2 2",
         "{text}"
     );
     // The extents hold the drawing (in UTM, near the room), so a CAD opens on it.
     assert_eq!(lines[6], "0 0 0", "{text}");
     assert_eq!(
-        lines[7], "0 AC1015 0,Defpoints,LABELS,POINTS,POLES,STATIONS,WALLS 4 2 2",
+        lines[7],
+        "0 AC1015 0,CLUTTER,Defpoints,LABELS,OPENINGS,POINTS,POLES,STATIONS,UNOBSERVED,WALLS 4 2 2",
         "{text}"
     );
     for extents in [lines[2], lines[5], lines[8]] {

@@ -1,29 +1,58 @@
-//! Walls and a thinned point cloud of the whole survey in its final frame: the line segments
-//! of every station, merged where several stations saw the same wall, and the stations'
-//! scan points thinned to a minimum spacing. What `export` draws.
+//! The floor plan's walls, and a thinned point cloud of the whole survey, in its final
+//! frame: what `export` draws.
 //!
-//! Each segment's line `x cos α + y sin α = r` is carried into the final frame with its
-//! covariance propagated from the segment's own (α, r) covariance and its station's pose
-//! covariance. Two segments are the same wall when their (α, r) difference passes a χ² test
-//! and they overlap or leave only a small gap along the line; each segment joins the wall
-//! whose fused line it fits best (tested against the fused line, so walls do not chain). A group is fused by the information-weighted mean of its members' (α, r), and
-//! its extent is the union of the members' end points projected onto the fused line.
+//! A wall *face* is one line `x cos α + y sin α = r`, fused from the line segments of every
+//! station that saw it. Each segment is carried into the final frame with its (α, r)
+//! covariance propagated from its own and its station's pose covariance. A segment joins the
+//! face whose fused line it fits best by a χ² test (against the fused line, so faces do not
+//! chain) when it overlaps the face or leaves a gap no wider than the widest opening; faces
+//! whose fused lines pass the same test are then joined, since the greedy order can split
+//! one face. The fused line is the information-weighted mean of its members' lines.
+//!
+//! Where a face is solid is not the union of its segments' extents: a segment at grazing
+//! incidence runs straight across a doorway whose few beams it could not split on. It is
+//! read from the scans themselves. A beam whose return lies on the face's line is a *hit*;
+//! two neighbouring beams of one scan that both hit it make the stretch between them solid;
+//! a beam whose return lies well beyond the line *saw through* it there, and no stretch
+//! containing such a crossing is solid. The solid stretches, joined across gaps no wider
+//! than `max_gap` that nothing saw through, are the face's pieces; a gap between two pieces
+//! is an *opening* when beams crossed it and *unobserved* when none did. A station without a
+//! scan contributes its segments' extents as solid.
 
 use crate::model::pose::wrap_angle;
-use crate::model::{Features, PoseRecord};
+use crate::model::{Features, PoseRecord, Scan};
 use nalgebra::{Matrix2, Matrix2x3, Point2, Vector2};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
-/// How segments are grouped into walls.
+/// How segments are grouped into faces and faces cut into pieces.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Params {
     /// χ² bound (2 degrees of freedom) on the (α, r) difference of two segments of one
-    /// wall; 9.21 is the 99 % quantile.
+    /// face; 9.21 is the 99 % quantile.
     pub chi2: f64,
-    /// Largest gap along the line between two segments of one wall, m.
+    /// Widest gap along a face that nothing saw through and that is drawn closed, m.
     pub max_gap: f64,
+    /// Widest gap between two pieces of one face, m: an opening or an unobserved stretch
+    /// up to this width belongs to the face; pieces further apart are faces of their own.
+    /// 3 m holds a double door or a garage door.
+    pub max_bridge: f64,
+    /// A return within this distance of a face's line (normal to it) is a hit on it, m; at
+    /// least three times the points' scatter about their segments is used.
+    pub on_wall: f64,
+    /// A return this far beyond a face's line (normal to it) saw through it, m: more than
+    /// a scanner's range noise, less than any door reveal.
+    pub see_through: f64,
+    /// Two faces whose lines stay this close over the shorter one's extent are one, m,
+    /// whatever their χ²: the scans cannot tell them apart (the two sides of a thin
+    /// partition and a skirting board are further apart).
+    pub coincident: f64,
+    /// Pieces shorter than this are clutter (radiator columns, furniture legs, door
+    /// leaves seen edge-on), m.
+    pub min_length: f64,
+    /// Pieces whose position normal to the face is known worse than this are clutter, m.
+    pub max_sigma: f64,
 }
 
 impl Default for Params {
@@ -31,6 +60,12 @@ impl Default for Params {
         Params {
             chi2: 9.21,
             max_gap: 0.10,
+            max_bridge: 3.0,
+            on_wall: 0.01,
+            see_through: 0.05,
+            coincident: 0.005,
+            min_length: 0.25,
+            max_sigma: 0.01,
         }
     }
 }
@@ -48,11 +83,17 @@ pub struct Segment {
     pub r: f64,
     /// Covariance of (α, r): rad², rad·m, m².
     pub covariance: Matrix2<f64>,
+    /// Scatter of the segment's points about its line, m, from its own σ of r and its
+    /// point count.
+    pub point_sigma: f64,
 }
 
-/// A wall: one segment, or several fused.
+/// A solid piece of a wall face.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Wall {
+    /// The face it lies on (index among the outcome's faces); the pieces of one face share
+    /// its line.
+    pub face: usize,
     pub start: [f64; 2],
     pub end: [f64; 2],
     /// Normal direction, rad, (-π, π].
@@ -61,13 +102,16 @@ pub struct Wall {
     pub r: f64,
     /// σ of the direction, rad.
     pub sigma_alpha: f64,
-    /// σ of the wall's position normal to it, at its midpoint, m.
+    /// σ of the piece's position normal to it, at its midpoint, m.
     pub sigma_offset: f64,
-    /// Stations whose segments were fused, ascending.
+    /// Stations whose scans hit the piece, ascending.
     pub stations: Vec<u32>,
+    /// Segments of the face that overlap the piece.
     pub segments: usize,
-    /// Scan points behind the member segments.
+    /// Scan points on the piece.
     pub points: u32,
+    /// Shorter than `Params::min_length` or known worse than `Params::max_sigma`.
+    pub clutter: bool,
 }
 
 impl Wall {
@@ -76,10 +120,40 @@ impl Wall {
     }
 }
 
+/// What lies between two pieces of one face.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GapKind {
+    /// Beams went through: a doorway, a window, a passage.
+    Opening,
+    /// No beam reached it: hidden behind something, or never in view.
+    Unobserved,
+}
+
+/// A gap between two pieces of one face.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Gap {
+    pub face: usize,
+    pub kind: GapKind,
+    pub start: [f64; 2],
+    pub end: [f64; 2],
+    /// Beams that crossed the face's line in the gap.
+    pub crossings: u32,
+}
+
+impl Gap {
+    pub fn width(&self) -> f64 {
+        (self.end[0] - self.start[0]).hypot(self.end[1] - self.start[1])
+    }
+}
+
 /// The walls of a survey.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outcome {
     pub walls: Vec<Wall>,
+    pub gaps: Vec<Gap>,
+    /// Faces the pieces lie on.
+    pub faces: usize,
     /// Segments that went in.
     pub segments: usize,
     /// The point lines are taken about internally (mean station position), so that their
@@ -114,7 +188,20 @@ fn place_segment(
         alpha,
         r,
         covariance,
+        point_sigma: point_sigma(&l.covariance, l.points),
     })
+}
+
+/// The points' scatter about their line from the line's (α, r) covariance: the σ normal to
+/// the line at its best-determined point (where r and α decorrelate) is σ/√n there.
+fn point_sigma(covariance: &[f64; 4], points: u32) -> f64 {
+    let (var_alpha, cov, var_r) = (covariance[0], covariance[1], covariance[3]);
+    let normal = if var_alpha > 0.0 {
+        var_r - cov * cov / var_alpha
+    } else {
+        var_r
+    };
+    (normal.max(0.0) * f64::from(points.max(1))).sqrt()
 }
 
 /// `(α, r)` of `b` expressed like `a`'s: the same line with the normal flipped when the two
@@ -156,25 +243,105 @@ impl Group {
         })
     }
 
-    /// χ² of `s` against the fused line, if it also overlaps the wall or leaves a small gap.
-    fn test(&self, segments: &[Segment], s: &Segment, params: &Params) -> Option<f64> {
+    /// The fused line so far, and the covariance it is tested with: the stations' poses
+    /// are correlated (one adjustment), so the fused line is no better known than its best
+    /// (first) member.
+    fn fused(&self, segments: &[Segment]) -> Option<(Vector2<f64>, Matrix2<f64>)> {
         let cov = self.info.try_inverse()?;
-        let x = cov * self.rhs;
-        let base = segments[self.members[0]].alpha;
-        let (alpha, r) = aligned(base, s.alpha, s.r);
-        let d = Vector2::new(alpha - x[0], r - x[1]);
-        // The stations' poses are correlated (one adjustment), so the fused line is no
-        // better known than its best member: test against that member's covariance.
         let first = segments[self.members[0]].covariance;
         let reference = if first.determinant() > cov.determinant() {
             first
         } else {
             cov
         };
-        let chi2 = (d.transpose() * (reference + s.covariance).try_inverse()? * d)[0];
+        Some((cov * self.rhs, reference))
+    }
+
+    /// χ² of the line `(α, r)` with covariance `covariance` against the fused line.
+    fn chi2(
+        &self,
+        segments: &[Segment],
+        (alpha, r, covariance): (f64, f64, &Matrix2<f64>),
+    ) -> Option<f64> {
+        let (x, reference) = self.fused(segments)?;
+        let (alpha, r) = aligned(segments[self.members[0]].alpha, alpha, r);
+        let d = Vector2::new(alpha - x[0], r - x[1]);
+        Some((d.transpose() * (reference + covariance).try_inverse()? * d)[0])
+    }
+
+    /// The gap between the group and `from`…`to` along its direction (negative where they
+    /// overlap).
+    fn gap(&self, (from, to): (f64, f64)) -> f64 {
+        (from - self.span.1).max(self.span.0 - to)
+    }
+
+    /// χ² of one segment against the fused line, if it passes and the segment overlaps the
+    /// group or leaves a gap of at most `max_bridge`.
+    fn test_segment(&self, segments: &[Segment], s: &Segment, params: &Params) -> Option<f64> {
+        let base = segments[self.members[0]].alpha;
         let (u, v) = (along(base, &s.start), along(base, &s.end));
-        let gap = (u.min(v) - self.span.1).max(self.span.0 - u.max(v));
-        (chi2 <= params.chi2 && gap <= params.max_gap).then_some(chi2)
+        let chi2 = self.chi2(segments, (s.alpha, s.r, &s.covariance))?;
+        (chi2 <= params.chi2 && self.gap((u.min(v), u.max(v))) <= params.max_bridge).then_some(chi2)
+    }
+
+    /// Whether `other` is the same face: within `max_bridge` of this one along it, and its
+    /// fused line passes the test against this one's or stays within `coincident` of it
+    /// over the shorter one's extent.
+    fn joins(&self, other: &Group, segments: &[Segment], params: &Params) -> bool {
+        let base = segments[self.members[0]].alpha;
+        let span = other.span_along(segments, base);
+        if self.gap(span) > params.max_bridge {
+            return false;
+        }
+        let (Some((x, reference)), Some((own, _))) = (other.fused(segments), self.fused(segments))
+        else {
+            return false;
+        };
+        if self
+            .chi2(segments, (x[0], x[1], &reference))
+            .is_some_and(|c| c <= params.chi2)
+        {
+            return true;
+        }
+        let (alpha, r) = aligned(base, x[0], x[1]);
+        let (own, theirs) = (
+            Line {
+                alpha: own[0],
+                r: own[1],
+                covariance: Matrix2::zeros(),
+            },
+            Line {
+                alpha,
+                r,
+                covariance: Matrix2::zeros(),
+            },
+        );
+        // Over the shorter one's extent: a short line leaning across a long wall is that
+        // wall where it lies on it.
+        // At least `min_length` of it, so that a scrap at any angle is not "on" a wall.
+        let shorter = if span.1 - span.0 < self.span.1 - self.span.0 {
+            span
+        } else {
+            self.span
+        };
+        let (mid, half) = (
+            0.5 * (shorter.0 + shorter.1),
+            (0.5 * (shorter.1 - shorter.0)).max(0.5 * params.min_length),
+        );
+        [mid - half, mid + half]
+            .iter()
+            .all(|&u| (theirs.normal().dot(&own.at(u)) - theirs.r).abs() <= params.coincident)
+    }
+
+    /// The group's extent along the direction `base`.
+    fn span_along(&self, segments: &[Segment], base: f64) -> (f64, f64) {
+        self.members
+            .iter()
+            .flat_map(|&m| [&segments[m].start, &segments[m].end])
+            .map(|p| along(base, p))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), u| {
+                (lo.min(u), hi.max(u))
+            })
     }
 
     fn add(&mut self, segments: &[Segment], i: usize) -> Option<()> {
@@ -191,58 +358,393 @@ impl Group {
     }
 }
 
-/// Fuses one group (indices into `segments`, ascending) into a wall.
-fn fuse(segments: &[Segment], members: &[usize], origin: &Point2<f64>) -> Option<Wall> {
-    let first = &segments[members[0]];
-    let mut info = Matrix2::zeros();
-    let mut rhs = Vector2::zeros();
+/// A face's fused line, relative to the origin, in the alignment of its first member.
+#[derive(Clone)]
+struct Line {
+    alpha: f64,
+    r: f64,
+    covariance: Matrix2<f64>,
+}
+
+impl Line {
+    fn of(segments: &[Segment], members: &[usize]) -> Option<Line> {
+        let first = &segments[members[0]];
+        let mut info = Matrix2::zeros();
+        let mut rhs = Vector2::zeros();
+        for &m in members {
+            let s = &segments[m];
+            let (alpha, r) = aligned(first.alpha, s.alpha, s.r);
+            let w = s.covariance.try_inverse()?;
+            info += w;
+            rhs += w * Vector2::new(alpha, r);
+        }
+        let covariance = info.try_inverse()?;
+        let x = covariance * rhs;
+        Some(Line {
+            alpha: x[0],
+            r: x[1],
+            covariance,
+        })
+    }
+
+    fn normal(&self) -> Vector2<f64> {
+        let (s, c) = self.alpha.sin_cos();
+        Vector2::new(c, s)
+    }
+
+    /// The point of the line at `u` along it.
+    fn at(&self, u: f64) -> Vector2<f64> {
+        let n = self.normal();
+        n * self.r + Vector2::new(-n.y, n.x) * u
+    }
+
+    /// σ normal to the line at `u` along it.
+    fn sigma_at(&self, u: f64) -> f64 {
+        let j = Vector2::new(-u, 1.0);
+        (j.transpose() * self.covariance * j)[0].max(0.0).sqrt()
+    }
+}
+
+/// Joins groups whose fused lines pass the χ² test against each other (each no better
+/// known than its best member, as in `Group::test`) and whose extents are within
+/// `max_bridge`, until none do. The greedy pass can split one face when its first members
+/// happen to lean apart.
+fn join_groups(segments: &[Segment], groups: &mut Vec<Group>, params: &Params) {
+    let mut joined = true;
+    while joined {
+        joined = false;
+        let mut a = 0;
+        while a < groups.len() {
+            let mut b = a + 1;
+            while b < groups.len() {
+                if groups[a].joins(&groups[b], segments, params) {
+                    // The better-determined group leads: its first member is the
+                    // reference every later test is made against.
+                    if segments[groups[b].members[0]].points > segments[groups[a].members[0]].points
+                    {
+                        groups.swap(a, b);
+                    }
+                    let absorbed = groups.remove(b);
+                    for i in absorbed.members {
+                        // A member's covariance inverted when it joined its first group.
+                        let _ = groups[a].add(segments, i);
+                    }
+                    joined = true;
+                } else {
+                    b += 1;
+                }
+            }
+            a += 1;
+        }
+    }
+}
+
+/// What the scans say of a face: stretches between neighbouring beams that both hit its
+/// line, and where beams went through it.
+#[derive(Default)]
+struct Evidence {
+    /// (from, to along the line, station, hits).
+    solid: Vec<(f64, f64, u32, u32)>,
+    /// Where beams crossed the line, and how well: (along the line, σ along it).
+    crossings: Vec<(f64, f64)>,
+}
+
+/// A placed station's scan, which says where its faces are solid and where open.
+pub struct Sight<'a> {
+    pub station: u32,
+    pub pose: &'a PoseRecord,
+    pub scan: &'a Scan,
+}
+
+/// A face being read from the scans.
+struct Face {
+    line: Line,
+    /// The members' extent along the line, widened by `max_gap`.
+    extent: (f64, f64),
+    /// A return within this of the line is a hit, m.
+    band: f64,
+    /// A return this far beyond the line saw through it, m.
+    beyond: f64,
+    evidence: Evidence,
+    /// The last beam of the current scan that hit the face, and where.
+    last_hit: Option<(usize, f64)>,
+}
+
+impl Face {
+    fn of(segments: &[Segment], members: &[usize], params: &Params) -> Option<Face> {
+        let line = Line::of(segments, members)?;
+        let mut extent = (f64::INFINITY, f64::NEG_INFINITY);
+        let mut scatter: Vec<f64> = Vec::new();
+        for &m in members {
+            let s = &segments[m];
+            for p in [&s.start, &s.end] {
+                let u = along(line.alpha, p);
+                extent = (extent.0.min(u), extent.1.max(u));
+            }
+            scatter.push(s.point_sigma);
+        }
+        scatter.sort_by(f64::total_cmp);
+        let band = params.on_wall.max(3.0 * scatter[scatter.len() / 2]);
+        Some(Face {
+            line,
+            extent: (extent.0 - params.max_gap, extent.1 + params.max_gap),
+            band,
+            beyond: params.see_through.max(2.0 * band),
+            evidence: Evidence::default(),
+            last_hit: None,
+        })
+    }
+
+    fn along(&self, p: &Vector2<f64>) -> f64 {
+        let n = self.line.normal();
+        -p.x * n.y + p.y * n.x
+    }
+
+    fn within(&self, u: f64) -> bool {
+        u >= self.extent.0 && u <= self.extent.1
+    }
+}
+
+/// Reads one scan into the faces' evidence. A return is a hit on the one face whose line
+/// it lies closest to (within that face's band): a return belongs to one surface, so a
+/// spurious line leaning across a wall does not borrow the wall's hits.
+fn read_sight(faces: &mut [Face], sight: &Sight<'_>, origin: &Point2<f64>) {
+    let t = sight.pose.pose();
+    let from = Vector2::new(sight.pose.x - origin.x, sight.pose.y - origin.y);
+    // Which side of each line the scanner stands on; a scanner on the line sees nothing
+    // of it.
+    let sides: Vec<Option<f64>> = faces
+        .iter_mut()
+        .map(|f| {
+            f.last_hit = None;
+            let side = f.line.normal().dot(&from) - f.line.r;
+            (side.abs() >= f.band).then_some(side)
+        })
+        .collect();
+    for i in 0..sight.scan.ranges.len() {
+        if !sight.scan.is_valid(i) {
+            continue;
+        }
+        let (s, c) = sight.scan.bearing(i).sin_cos();
+        let range = f64::from(sight.scan.ranges[i]);
+        let hit = (t * Point2::new(range * c, range * s)).coords - origin.coords;
+        let mut best: Option<(usize, f64, f64)> = None;
+        for (k, (face, side)) in faces.iter_mut().zip(&sides).enumerate() {
+            let Some(side) = *side else { continue };
+            let n = face.line.normal();
+            let depth = n.dot(&hit) - face.line.r;
+            if depth.abs() <= face.band {
+                let u = face.along(&hit);
+                if face.within(u) && best.is_none_or(|b| depth.abs() < b.1) {
+                    best = Some((k, depth.abs(), u));
+                }
+            } else if depth * side < 0.0 && depth.abs() > face.beyond {
+                let crossing = from + (hit - from) * (side / (side - depth));
+                let u = face.along(&crossing);
+                if face.within(u) {
+                    // The band's uncertainty normal to the line, along it at this
+                    // incidence: a grazing beam says little about where it crossed.
+                    let sin = n.dot(&(hit - from).normalize()).abs();
+                    let sigma = face.band * (1.0 - sin * sin).sqrt() / sin.max(1e-6);
+                    face.evidence
+                        .crossings
+                        .push((u, sigma.max(0.5 * face.band)));
+                }
+            }
+        }
+        if let Some((k, _, u)) = best {
+            let face = &mut faces[k];
+            let from = match face.last_hit {
+                Some((j, p)) if j + 1 == i => p,
+                _ => u,
+            };
+            face.evidence
+                .solid
+                .push((from.min(u), from.max(u), sight.station, 1));
+            face.last_hit = Some((i, u));
+        }
+    }
+}
+
+/// A solid stretch of a face, along its line.
+struct Piece {
+    from: f64,
+    to: f64,
+    /// Stations whose hits make it, ascending.
+    stations: Vec<u32>,
+    hits: u32,
+}
+
+/// The solid pieces of one face along its line, from its evidence, and its crossings
+/// sorted; stations without a scan (`scanned` false)
+/// contribute their segments' extents.
+fn pieces(
+    face: Face,
+    segments: &[Segment],
+    members: &[usize],
+    scanned: &dyn Fn(u32) -> bool,
+    params: &Params,
+) -> (Vec<Piece>, Vec<(f64, f64)>) {
+    let mut evidence = face.evidence;
     for &m in members {
         let s = &segments[m];
-        let (alpha, r) = aligned(first.alpha, s.alpha, s.r);
-        let w = s.covariance.try_inverse()?;
-        info += w;
-        rhs += w * Vector2::new(alpha, r);
-    }
-    let covariance = info.try_inverse()?;
-    let x = covariance * rhs;
-    let (alpha, r) = (x[0], x[1]);
-    let (s, c) = alpha.sin_cos();
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for &m in members {
-        for p in [&segments[m].start, &segments[m].end] {
-            let u = along(alpha, p);
-            lo = lo.min(u);
-            hi = hi.max(u);
+        if !scanned(s.station) {
+            let (u, v) = (
+                along(face.line.alpha, &s.start),
+                along(face.line.alpha, &s.end),
+            );
+            evidence
+                .solid
+                .push((u.min(v), u.max(v), s.station, s.points));
         }
     }
-    let foot = Vector2::new(r * c, r * s);
-    let dir = Vector2::new(-s, c);
-    let start = origin.coords + foot + dir * lo;
-    let end = origin.coords + foot + dir * hi;
-    // σ normal to the wall at its midpoint: r − m·n with m the midpoint (relative to origin).
-    let mid = 0.5 * (lo + hi);
-    let j = Vector2::new(-mid, 1.0);
-    let mut stations: Vec<u32> = members.iter().map(|&m| segments[m].station).collect();
-    stations.sort_unstable();
-    stations.dedup();
-    let (alpha_abs, r_abs) = {
-        let r0 = r + origin.x * c + origin.y * s;
+    let mut crossings = evidence.crossings;
+    crossings.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    // Whether a beam certainly crossed between a and b: inside by more than its σ.
+    let crossed = |a: f64, b: f64| {
+        let k = crossings.partition_point(|&(u, _)| u <= a);
+        crossings[k..]
+            .iter()
+            .take_while(|&&(u, _)| u < b)
+            .any(|&(u, sigma)| u - sigma > a && u + sigma < b)
+    };
+    let mut solid: Vec<(f64, f64, u32, u32)> = evidence
+        .solid
+        .into_iter()
+        .filter(|&(a, b, _, _)| !crossed(a, b))
+        .collect();
+    solid.sort_by(|a, b| {
+        a.0.total_cmp(&b.0)
+            .then(a.1.total_cmp(&b.1))
+            .then(a.2.cmp(&b.2))
+    });
+    let mut out: Vec<Piece> = Vec::new();
+    for (a, b, station, hits) in solid {
+        match out.last_mut() {
+            Some(last) if a - last.to <= params.max_gap && !crossed(last.to, a) => {
+                last.to = last.to.max(b);
+                if !last.stations.contains(&station) {
+                    last.stations.push(station);
+                }
+                last.hits += hits;
+            }
+            _ => out.push(Piece {
+                from: a,
+                to: b,
+                stations: vec![station],
+                hits,
+            }),
+        }
+    }
+    // A lone hit is no stretch.
+    out.retain(|p| p.to > p.from);
+    for p in &mut out {
+        p.stations.sort_unstable();
+    }
+    (out, crossings)
+}
+
+/// The walls of one face: its pieces, and the openings and unobserved stretches between
+/// neighbouring pieces that are not clutter.
+fn face_walls(
+    face: Face,
+    segments: &[Segment],
+    members: &[usize],
+    index: usize,
+    scanned: &dyn Fn(u32) -> bool,
+    origin: &Point2<f64>,
+    params: &Params,
+) -> (Vec<Wall>, Vec<Gap>) {
+    let line = face.line.clone();
+    let (found, crossings) = pieces(face, segments, members, scanned, params);
+    let point = |u: f64| {
+        let p = origin.coords + line.at(u);
+        [p.x, p.y]
+    };
+    let (alpha, r) = {
+        let (s, c) = line.alpha.sin_cos();
+        let r0 = line.r + origin.x * c + origin.y * s;
         if r0 < 0.0 {
-            (wrap_angle(alpha + std::f64::consts::PI), -r0)
+            (wrap_angle(line.alpha + std::f64::consts::PI), -r0)
         } else {
-            (wrap_angle(alpha), r0)
+            (wrap_angle(line.alpha), r0)
         }
     };
-    Some(Wall {
-        start: [start.x, start.y],
-        end: [end.x, end.y],
-        alpha: alpha_abs,
-        r: r_abs,
-        sigma_alpha: covariance[(0, 0)].sqrt(),
-        sigma_offset: (j.transpose() * covariance * j)[0].sqrt(),
-        stations,
-        segments: members.len(),
-        points: members.iter().map(|&m| segments[m].points).sum(),
+    // A piece that no segment of the face overlaps is left out: the line is known only
+    // where its segments are, and beyond them it borrows the hits of whatever surface it
+    // leans across.
+    let placed: Vec<((f64, f64), Wall)> = found
+        .iter()
+        .filter_map(|p| {
+            let sigma_offset = line.sigma_at(0.5 * (p.from + p.to));
+            let overlapping = members
+                .iter()
+                .filter(|&&m| {
+                    let s = &segments[m];
+                    let (u, v) = (along(line.alpha, &s.start), along(line.alpha, &s.end));
+                    u.max(v) >= p.from && u.min(v) <= p.to
+                })
+                .count();
+            let wall = Wall {
+                face: index,
+                start: point(p.from),
+                end: point(p.to),
+                alpha,
+                r,
+                sigma_alpha: line.covariance[(0, 0)].max(0.0).sqrt(),
+                sigma_offset,
+                stations: p.stations.clone(),
+                segments: overlapping,
+                points: p.hits,
+                clutter: p.to - p.from < params.min_length || sigma_offset > params.max_sigma,
+            };
+            (overlapping > 0).then_some(((p.from, p.to), wall))
+        })
+        .collect();
+    // Between walls only: the gaps between fragments of clutter are nobody's doorways.
+    let solid: Vec<(f64, f64)> = placed
+        .iter()
+        .filter(|(_, w)| !w.clutter)
+        .map(|(span, _)| *span)
+        .collect();
+    let gaps = solid
+        .windows(2)
+        .filter(|w| w[1].0 - w[0].1 <= params.max_bridge)
+        .map(|w| {
+            let (a, b) = (w[0].1, w[1].0);
+            let k = crossings.partition_point(|&(u, _)| u <= a);
+            let crossed = crossings[k..].partition_point(|&(u, _)| u < b) as u32;
+            Gap {
+                face: index,
+                kind: if crossed > 0 {
+                    GapKind::Opening
+                } else {
+                    GapKind::Unobserved
+                },
+                start: point(a),
+                end: point(b),
+                crossings: crossed,
+            }
+        })
+        .collect();
+    (placed.into_iter().map(|(_, w)| w).collect(), gaps)
+}
+
+/// Whether another face's wall ends on an unseen gap: the gap is where a wall runs into
+/// this one (a T-junction of thick walls), solid, not a stretch nobody saw.
+fn is_junction(gap: &Gap, walls: &[Wall], tolerance: f64) -> bool {
+    let (a, b) = (Vector2::from(gap.start), Vector2::from(gap.end));
+    let distance = |p: Vector2<f64>| {
+        let d = b - a;
+        let t = ((p - a).dot(&d) / d.norm_squared().max(1e-12)).clamp(0.0, 1.0);
+        (a + d * t - p).norm()
+    };
+    walls.iter().any(|w| {
+        w.face != gap.face
+            && !w.clutter
+            && [w.start, w.end]
+                .iter()
+                .any(|&e| distance(Vector2::from(e)) <= tolerance)
     })
 }
 
@@ -258,17 +760,23 @@ pub fn segments(poses: &[PoseRecord], features: &[Features], origin: &Point2<f64
     out
 }
 
-/// Groups and fuses the segments of every station with a pose into walls, in the order of
-/// each wall's first segment (poses' order, then line order).
-pub fn walls(poses: &[PoseRecord], features: &[Features], params: &Params) -> Outcome {
+/// Groups the segments of every station with a pose into faces and cuts each into its
+/// pieces by what `sights` (the stations' scans) saw, in the order of each face's first
+/// segment (poses' order, then line order).
+pub fn walls(
+    poses: &[PoseRecord],
+    features: &[Features],
+    sights: &[Sight<'_>],
+    params: &Params,
+) -> Outcome {
     let n = poses.len().max(1) as f64;
     let origin = Point2::new(
         poses.iter().map(|p| p.x).sum::<f64>() / n,
         poses.iter().map(|p| p.y).sum::<f64>() / n,
     );
     let segs = segments(poses, features, &origin);
-    // Each segment joins the wall whose fused line it fits best, or starts one: tested
-    // against the fused line, not pairwise, so walls cannot chain through neighbours
+    // Each segment joins the face whose fused line it fits best, or starts one: tested
+    // against the fused line, not pairwise, so faces cannot chain through neighbours
     // that each agree with the next. The best-determined segments go first.
     let mut order: Vec<usize> = (0..segs.len()).collect();
     order.sort_by(|&a, &b| segs[b].points.cmp(&segs[a].points).then(a.cmp(&b)));
@@ -277,13 +785,14 @@ pub fn walls(poses: &[PoseRecord], features: &[Features], params: &Params) -> Ou
         let best = building
             .iter()
             .enumerate()
-            .filter_map(|(g, group)| group.test(&segs, &segs[i], params).map(|c| (g, c)))
+            .filter_map(|(g, group)| group.test_segment(&segs, &segs[i], params).map(|c| (g, c)))
             .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
         let joined = best.is_some_and(|(g, _)| building[g].add(&segs, i).is_some());
         if !joined {
             building.extend(Group::new(&segs, i));
         }
     }
+    join_groups(&segs, &mut building, params);
     let mut groups: Vec<Vec<usize>> = building
         .into_iter()
         .map(|mut g| {
@@ -292,11 +801,26 @@ pub fn walls(poses: &[PoseRecord], features: &[Features], params: &Params) -> Ou
         })
         .collect();
     groups.sort_by_key(|g| g[0]);
+    let (mut faces, members): (Vec<Face>, Vec<&Vec<usize>>) = groups
+        .iter()
+        .filter_map(|g| Face::of(&segs, g, params).map(|f| (f, g)))
+        .unzip();
+    for sight in sights {
+        read_sight(&mut faces, sight, &origin);
+    }
+    let scanned = |station: u32| sights.iter().any(|s| s.station == station);
+    let (mut walls, mut gaps) = (Vec::new(), Vec::new());
+    let count = faces.len();
+    for (index, (face, members)) in faces.into_iter().zip(members).enumerate() {
+        let (w, o) = face_walls(face, &segs, members, index, &scanned, &origin, params);
+        walls.extend(w);
+        gaps.extend(o);
+    }
+    gaps.retain(|g| g.kind == GapKind::Opening || !is_junction(g, &walls, params.max_gap));
     Outcome {
-        walls: groups
-            .iter()
-            .filter_map(|g| fuse(&segs, g, &origin))
-            .collect(),
+        walls,
+        gaps,
+        faces: count,
         segments: segs.len(),
         origin,
     }

@@ -18,8 +18,14 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LayerKind {
-    /// Line segments of all stations, merged across stations where they are one wall.
+    /// Wall faces fused across stations, in the pieces the scans found solid.
     Walls,
+    /// Pieces of faces too short or too poorly determined to be drawn as walls.
+    Clutter,
+    /// Gaps in a face that beams went through: doorways, windows, passages.
+    Openings,
+    /// Gaps in a face that no beam reached.
+    Unobserved,
     /// The stations' scan points, thinned.
     Points,
     /// Station positions with heading, σ, 95 % error ellipse and scan count.
@@ -38,6 +44,9 @@ impl LayerKind {
     pub fn name(self) -> &'static str {
         match self {
             LayerKind::Walls => "walls",
+            LayerKind::Clutter => "clutter",
+            LayerKind::Openings => "openings",
+            LayerKind::Unobserved => "unobserved",
             LayerKind::Points => "points",
             LayerKind::Stations => "stations",
             LayerKind::Trajectory => "trajectory",
@@ -51,7 +60,12 @@ impl LayerKind {
     pub fn needs_features(self) -> bool {
         matches!(
             self,
-            LayerKind::Walls | LayerKind::Features | LayerKind::Poles
+            LayerKind::Walls
+                | LayerKind::Clutter
+                | LayerKind::Openings
+                | LayerKind::Unobserved
+                | LayerKind::Features
+                | LayerKind::Poles
         )
     }
 }
@@ -341,19 +355,29 @@ fn g2o(layer: &Layer) -> String {
 fn dxf_layer(kind: LayerKind) -> &'static str {
     match kind {
         LayerKind::Walls => "WALLS",
+        LayerKind::Clutter => "CLUTTER",
+        LayerKind::Openings => "OPENINGS",
+        LayerKind::Unobserved => "UNOBSERVED",
         LayerKind::Points | LayerKind::Features => "POINTS",
         LayerKind::Poles => "POLES",
         LayerKind::Stations | LayerKind::Trajectory | LayerKind::Poses => "STATIONS",
     }
 }
 
-const DXF_LAYERS: [(&str, u8); 5] = [
-    ("WALLS", 7),
-    ("POINTS", 3),
-    ("STATIONS", 1),
-    ("LABELS", 5),
-    ("POLES", 4),
+/// The drawing's layers: name, colour (AutoCAD index) and line type.
+const DXF_LAYERS: [(&str, u8, &str); 8] = [
+    ("WALLS", 7, "CONTINUOUS"),
+    ("CLUTTER", 8, "CONTINUOUS"),
+    ("OPENINGS", 2, "CONTINUOUS"),
+    ("UNOBSERVED", 6, DASHED),
+    ("POINTS", 3, "CONTINUOUS"),
+    ("STATIONS", 1, "CONTINUOUS"),
+    ("LABELS", 5, "CONTINUOUS"),
+    ("POLES", 4, "CONTINUOUS"),
 ];
+
+/// The line type of what was not seen: 15 cm dashes, 10 cm apart, in drawing metres.
+const DASHED: &str = "DASHED";
 
 /// Label text height, m.
 const LABEL_HEIGHT: f64 = 0.1;
@@ -385,10 +409,19 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
         d.header.minimum_drawing_extents = Point::new(lo[0], lo[1], 0.0);
         d.header.maximum_drawing_extents = Point::new(hi[0], hi[1], 0.0);
     }
-    for (name, color) in DXF_LAYERS {
+    d.add_line_type(tables::LineType {
+        name: DASHED.into(),
+        description: "Dashed __ __ __".into(),
+        element_count: 2,
+        total_pattern_length: 0.25,
+        dash_dot_space_lengths: vec![0.15, -0.10],
+        ..Default::default()
+    });
+    for (name, color, line_type) in DXF_LAYERS {
         d.add_layer(tables::Layer {
             name: name.into(),
             color: Color::from_index(color),
+            line_type_name: line_type.into(),
             ..Default::default()
         });
     }

@@ -1,8 +1,9 @@
 //! The export's layers: the placed survey and its features drawn as GIS features with
-//! attributes — walls fused across stations, thinned points, stations with their error
+//! attributes — walls fused across stations and cut by what the scans saw, with their
+//! clutter, openings and unobserved stretches apart, thinned points, stations with their error
 //! ellipses, the trajectory, corners and poles, poses — for `io::export` to write.
 
-use crate::algo::walls::{self, CloudPoint};
+use crate::algo::walls::{self, CloudPoint, GapKind, Sight};
 use crate::io::export::{Feature, Geometry, Layer, LayerKind, Value};
 use crate::model::placed::{Placed, carry};
 use crate::model::pose::ellipse95;
@@ -97,35 +98,68 @@ fn sigmas(p: &PoseRecord) -> [f64; 3] {
     ]
 }
 
-/// Builds `kind` from the placed survey and its features (needed for walls and features).
-pub fn build(kind: LayerKind, placed: &Placed, features: &[Features], params: &Params) -> Layer {
-    let (fields, items): (Vec<&'static str>, Vec<Feature>) = match kind {
-        LayerKind::Walls => walls_layer(placed, features, &params.walls),
-        LayerKind::Points => points_layer(placed, params.d_gap),
-        LayerKind::Stations => stations_layer(placed, params.angle_unit),
-        LayerKind::Trajectory => trajectory_layer(placed),
-        LayerKind::Features => features_layer(placed, features),
-        LayerKind::Poles => poles_layer(placed, features),
-        LayerKind::Poses => poses_layer(placed),
-    };
-    Layer {
-        kind,
-        fields,
-        features: items,
-        crs: placed.crs.clone(),
-    }
-}
-
-fn walls_layer(
+/// Builds each of `kinds` from the placed survey and its features (needed for the walls
+/// and their kin, features and poles); the walls are found once for all their layers.
+pub fn build(
+    kinds: &[LayerKind],
     placed: &Placed,
     features: &[Features],
-    params: &walls::Params,
-) -> (Vec<&'static str>, Vec<Feature>) {
+    params: &Params,
+) -> Vec<Layer> {
+    let found = std::cell::OnceCell::new();
+    let walls = || found.get_or_init(|| placed_walls(placed, features, &params.walls));
+    kinds
+        .iter()
+        .map(|&kind| {
+            let (fields, items): (Vec<&'static str>, Vec<Feature>) = match kind {
+                LayerKind::Walls => walls_layer(placed, walls(), false),
+                LayerKind::Clutter => walls_layer(placed, walls(), true),
+                LayerKind::Openings => gaps_layer(walls(), GapKind::Opening),
+                LayerKind::Unobserved => gaps_layer(walls(), GapKind::Unobserved),
+                LayerKind::Points => points_layer(placed, params.d_gap),
+                LayerKind::Stations => stations_layer(placed, params.angle_unit),
+                LayerKind::Trajectory => trajectory_layer(placed),
+                LayerKind::Features => features_layer(placed, features),
+                LayerKind::Poles => poles_layer(placed, features),
+                LayerKind::Poses => poses_layer(placed),
+            };
+            Layer {
+                kind,
+                fields,
+                features: items,
+                crs: placed.crs.clone(),
+            }
+        })
+        .collect()
+}
+
+/// The placed survey's walls, cut by what its scans saw.
+fn placed_walls(placed: &Placed, features: &[Features], params: &walls::Params) -> walls::Outcome {
     let poses: Vec<PoseRecord> = placed.pairs().map(|(_, p)| p.clone()).collect();
-    let o = walls::walls(&poses, features, params);
+    let sights: Vec<Sight<'_>> = placed
+        .pairs()
+        .filter_map(|(s, p)| {
+            s.scan.as_ref().map(|scan| Sight {
+                station: s.id,
+                pose: p,
+                scan,
+            })
+        })
+        .collect();
+    walls::walls(&poses, features, &sights, params)
+}
+
+/// The solid pieces of the faces: the walls, or (`clutter`) the short and poorly
+/// determined ones.
+fn walls_layer(
+    placed: &Placed,
+    o: &walls::Outcome,
+    clutter: bool,
+) -> (Vec<&'static str>, Vec<Feature>) {
     let items = o
         .walls
         .iter()
+        .filter(|w| w.clutter == clutter)
         .enumerate()
         .map(|(k, w)| {
             let names: Vec<String> = w.stations.iter().map(|&s| name_of(placed, s)).collect();
@@ -133,6 +167,7 @@ fn walls_layer(
                 geometry: Geometry::LineString(vec![w.start, w.end]),
                 attributes: vec![
                     Value::Int(k as i64),
+                    Value::Int(w.face as i64),
                     Value::Real(w.length()),
                     Value::Real(w.alpha),
                     Value::Real(w.r),
@@ -149,6 +184,7 @@ fn walls_layer(
     (
         vec![
             "id",
+            "face",
             "length",
             "alpha",
             "r",
@@ -160,6 +196,27 @@ fn walls_layer(
         ],
         items,
     )
+}
+
+/// The gaps of one kind between pieces of a face: openings, or unobserved stretches.
+fn gaps_layer(o: &walls::Outcome, kind: GapKind) -> (Vec<&'static str>, Vec<Feature>) {
+    let items = o
+        .gaps
+        .iter()
+        .filter(|g| g.kind == kind)
+        .enumerate()
+        .map(|(k, g)| Feature {
+            geometry: Geometry::LineString(vec![g.start, g.end]),
+            attributes: vec![
+                Value::Int(k as i64),
+                Value::Int(g.face as i64),
+                Value::Real(g.width()),
+                Value::Int(i64::from(g.crossings)),
+            ],
+            label: None,
+        })
+        .collect();
+    (vec!["id", "face", "width", "crossings"], items)
 }
 
 fn points_layer(placed: &Placed, d_gap: f64) -> (Vec<&'static str>, Vec<Feature>) {

@@ -47,9 +47,20 @@ pub struct ExportArgs {
     /// χ² bound (2 dof) on the (α, r) difference of two segments of one wall.
     #[arg(value_parser = POSITIVE, long, default_value_t = walls::Params::default().chi2)]
     pub wall_chi2: f64,
-    /// Largest gap along a wall between segments that are merged, m.
+    /// Widest gap along a wall that no beam saw through and that is drawn closed, m.
     #[arg(value_parser = NON_NEGATIVE, long, default_value_t = walls::Params::default().max_gap)]
     pub wall_gap: f64,
+    /// A return within this distance of a wall's line is on the wall, m (at least three
+    /// times the scatter of the wall's points is used); a robot's map wants more.
+    #[arg(value_parser = POSITIVE, long, default_value_t = walls::Params::default().on_wall)]
+    pub wall_band: f64,
+    /// Pieces of wall shorter than this go to the clutter layer, m.
+    #[arg(value_parser = NON_NEGATIVE, long, default_value_t = walls::Params::default().min_length)]
+    pub clutter_length: f64,
+    /// Pieces of wall whose position is known worse than this (σ normal to the wall) go to
+    /// the clutter layer, m.
+    #[arg(value_parser = POSITIVE, long, default_value_t = walls::Params::default().max_sigma)]
+    pub clutter_sigma: f64,
     /// Unit of the stations' azimuths (clockwise from grid north, or from the local
     /// frame's y axis): degrees or gon (400 to the turn).
     #[arg(long, value_enum, default_value = "deg")]
@@ -136,14 +147,15 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
         walls: walls::Params {
             chi2: args.wall_chi2,
             max_gap: args.wall_gap,
+            on_wall: args.wall_band,
+            min_length: args.clutter_length,
+            max_sigma: args.clutter_sigma,
+            ..walls::Params::default()
         },
         d_gap: args.d_gap,
         angle_unit: args.angle_unit,
     };
-    let built: Vec<export::Layer> = kinds
-        .iter()
-        .map(|&kind| layers::build(kind, &placed, &features, &params))
-        .collect();
+    let built: Vec<export::Layer> = layers::build(&kinds, &placed, &features, &params);
     export::write(path, &built, format, args.projected)?;
     if !ctx.quiet {
         let counts: Vec<String> = built
