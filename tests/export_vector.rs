@@ -222,9 +222,9 @@ fn scan_of(pose: &PoseRecord, world: &[[[f64; 2]; 2]], rng: &mut rand_chacha::Ch
 }
 
 #[test]
-fn a_doorway_the_beams_went_through_stays_open_though_a_segment_spans_it() {
+fn a_doorway_the_beams_went_through_stays_open_though_a_segment_spans_it_and_corners_meet() {
     // The wall y = 2 with a 0.9 m doorway at x = 0 … 0.9, a room behind it, a radiator
-    // column in front of the wall's left part.
+    // column in front of the wall's left part, the wall x = -3 meeting it in a corner.
     let door = (0.0, 0.9);
     let world = [
         [[-3.0, 2.0], [door.0, 2.0]],
@@ -232,6 +232,7 @@ fn a_doorway_the_beams_went_through_stays_open_though_a_segment_spans_it() {
         [[-3.0, 5.0], [3.0, 5.0]],
         [[-3.0, -2.0], [3.0, -2.0]],
         [[-2.0, 1.9], [-1.96, 1.9]],
+        [[-3.0, -2.0], [-3.0, 2.0]],
     ];
     let poses = [
         pose_record(0, -2.0, 0.0, 0.3, "local"),
@@ -242,7 +243,7 @@ fn a_doorway_the_beams_went_through_stays_open_though_a_segment_spans_it() {
     // Station 0's segment runs across the doorway, as one at grazing incidence does; the
     // others split at the door.
     let features: Vec<Features> = vec![
-        features_seen(&poses[0], &[[[-3.0, 2.0], [3.0, 2.0]]], cov),
+        features_seen(&poses[0], &[[[-3.0, 2.0], [3.0, 2.0]], world[5]], cov),
         features_seen(&poses[1], &[world[0], world[1]], cov),
         features_seen(
             &poses[2],
@@ -265,7 +266,7 @@ fn a_doorway_the_beams_went_through_stays_open_though_a_segment_spans_it() {
     let on_the_wall: Vec<&walls::Wall> = o
         .walls
         .iter()
-        .filter(|w| !w.clutter && (w.start[1] - 2.0).abs() < 0.01)
+        .filter(|w| !w.clutter && (w.start[1] - 2.0).abs() < 0.01 && (w.end[1] - 2.0).abs() < 0.01)
         .collect();
     let mut spans: Vec<(f64, f64)> = on_the_wall
         .iter()
@@ -291,6 +292,32 @@ fn a_doorway_the_beams_went_through_stays_open_though_a_segment_spans_it() {
         openings[0]
     );
     assert!(openings[0].crossings > 10, "{:?}", openings[0]);
+    // The corner: both walls end at one point, the crossing of their lines, within 5 mm
+    // of the true corner (the lines are exact here; the snap closed what the last hits left).
+    let west = o
+        .walls
+        .iter()
+        .find(|w| !w.clutter && (w.start[0] + 3.0).abs() < 0.01 && (w.end[0] + 3.0).abs() < 0.01)
+        .expect("the wall x = -3");
+    let north_end = if west.start[1] > west.end[1] {
+        west.start
+    } else {
+        west.end
+    };
+    let left = on_the_wall
+        .iter()
+        .find(|w| w.start[0].min(w.end[0]) < -2.0)
+        .unwrap();
+    let west_end = if left.start[0] < left.end[0] {
+        left.start
+    } else {
+        left.end
+    };
+    assert_eq!(north_end, west_end, "{west:?} {left:?}");
+    assert!(
+        (north_end[0] + 3.0).hypot(north_end[1] - 2.0) < 0.005,
+        "{north_end:?}"
+    );
     // The column's 4 cm face is clutter, not wall.
     assert!(
         o.walls

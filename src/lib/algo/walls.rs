@@ -459,8 +459,11 @@ pub struct Sight<'a> {
 /// A face being read from the scans.
 struct Face {
     line: Line,
-    /// The members' extent along the line, widened by `max_gap`.
+    /// The members' extent along the line, widened by `max_gap`: where hits count.
     extent: (f64, f64),
+    /// The extent widened by `max_bridge`: where crossings count, so that a corner can
+    /// be closed only across a stretch no beam went through.
+    reach: (f64, f64),
     /// A return within this of the line is a hit, m.
     band: f64,
     /// A return this far beyond the line saw through it, m.
@@ -488,6 +491,7 @@ impl Face {
         Some(Face {
             line,
             extent: (extent.0 - params.max_gap, extent.1 + params.max_gap),
+            reach: (extent.0 - params.max_bridge, extent.1 + params.max_bridge),
             band,
             beyond: params.see_through.max(2.0 * band),
             evidence: Evidence::default(),
@@ -541,7 +545,7 @@ fn read_sight(faces: &mut [Face], sight: &Sight<'_>, origin: &Point2<f64>) {
             } else if depth * side < 0.0 && depth.abs() > face.beyond {
                 let crossing = from + (hit - from) * (side / (side - depth));
                 let u = face.along(&crossing);
-                if face.within(u) {
+                if u >= face.reach.0 && u <= face.reach.1 {
                     // The band's uncertainty normal to the line, along it at this
                     // incidence: a grazing beam says little about where it crossed.
                     let sin = n.dot(&(hit - from).normalize()).abs();
@@ -644,6 +648,17 @@ fn pieces(
     (out, crossings)
 }
 
+/// One face cut into its walls.
+struct Cut {
+    walls: Vec<Wall>,
+    gaps: Vec<Gap>,
+    line: Line,
+    /// Where beams crossed its line, sorted: (along it, σ along it).
+    crossings: Vec<(f64, f64)>,
+    /// Its hit band, m.
+    band: f64,
+}
+
 /// The walls of one face: its pieces, and the openings and unobserved stretches between
 /// neighbouring pieces that are not clutter.
 fn face_walls(
@@ -654,8 +669,8 @@ fn face_walls(
     scanned: &dyn Fn(u32) -> bool,
     origin: &Point2<f64>,
     params: &Params,
-) -> (Vec<Wall>, Vec<Gap>) {
-    let line = face.line.clone();
+) -> Cut {
+    let (line, band) = (face.line.clone(), face.band);
     let (found, crossings) = pieces(face, segments, members, scanned, params);
     let point = |u: f64| {
         let p = origin.coords + line.at(u);
@@ -727,24 +742,224 @@ fn face_walls(
             }
         })
         .collect();
-    (placed.into_iter().map(|(_, w)| w).collect(), gaps)
+    Cut {
+        walls: placed.into_iter().map(|(_, w)| w).collect(),
+        gaps,
+        line,
+        crossings,
+        band,
+    }
+}
+
+/// Whether no beam certainly crossed face `f`'s line between the points `p` and `q` (on
+/// it).
+fn unseen(
+    faces: &[FaceLine],
+    origin: &Point2<f64>,
+    f: usize,
+    p: &Vector2<f64>,
+    q: &Vector2<f64>,
+) -> bool {
+    let (line, crossings, _) = &faces[f];
+    let n = line.normal();
+    let along = |x: &Vector2<f64>| {
+        let r = x - origin.coords;
+        -r.x * n.y + r.y * n.x
+    };
+    let (a, b) = (along(p).min(along(q)), along(p).max(along(q)));
+    // Certainly inside, by more than its σ, as for a stretch of wall.
+    !crossings
+        .iter()
+        .any(|&(u, sigma)| u - sigma > a && u + sigma < b)
+}
+
+/// Whether another piece of wall `w`'s face lies on the stretch from `p` to `q`.
+fn beyond_own(walls: &[Wall], w: usize, p: &Vector2<f64>, q: &Vector2<f64>) -> bool {
+    let (p, q) = ([p.x, p.y], [q.x, q.y]);
+    walls.iter().enumerate().any(|(k, other)| {
+        k != w
+            && other.face == walls[w].face
+            && [other.start, other.end]
+                .iter()
+                .any(|e| distance_to_segment(&Vector2::from(*e), &p, &q) <= 1e-3)
+    })
+}
+
+/// A face's line, its crossings (along it, σ) and its hit band, m.
+type FaceLine = (Line, Vec<(f64, f64)>, f64);
+
+/// The smallest angle between two faces that meet at a corner; flatter meetings are left
+/// alone, where a few millimetres across would move the corner by decimetres along.
+const CORNER_ANGLE: f64 = 20.0 * std::f64::consts::PI / 180.0;
+
+/// Meets the walls at their corners: where the lines of two walls of different faces
+/// cross within `max_gap` of an end of each, both ends move to the crossing (an L); where
+/// it is that near an end of one and inside the other, that end moves onto the other (a
+/// T). The last hits of two faces stop short of their corner by the band and the beams'
+/// spacing there; as along a wall, a stretch a beam went through is not closed. Each end
+/// moves once, to its nearest crossing.
+fn snap_corners(walls: &mut [Wall], faces: &[FaceLine], origin: &Point2<f64>, params: &Params) {
+    let tolerance = params.max_gap;
+    // (distance moved, wall, end, the crossing)
+    let mut moves: Vec<(f64, usize, usize, [f64; 2])> = Vec::new();
+    let ends = |w: &Wall| [Vector2::from(w.start), Vector2::from(w.end)];
+    for i in 0..walls.len() {
+        for j in 0..walls.len() {
+            let (a, b) = (&walls[i], &walls[j]);
+            if i == j || a.face == b.face || a.clutter || b.clutter {
+                continue;
+            }
+            let (da, db) = (
+                (Vector2::from(a.end) - Vector2::from(a.start)).normalize(),
+                (Vector2::from(b.end) - Vector2::from(b.start)).normalize(),
+            );
+            let sin = da.x * db.y - da.y * db.x;
+            if sin.abs() < CORNER_ANGLE.sin() {
+                continue;
+            }
+            // a.start + s·da = b.start + t·db
+            let w = Vector2::from(b.start) - Vector2::from(a.start);
+            let s = (w.x * db.y - w.y * db.x) / sin;
+            let crossing = Vector2::from(a.start) + da * s;
+            let length = a.length();
+            let near_end = |e: &Vector2<f64>| (crossing - e).norm();
+            let [a0, a1] = ends(a);
+            let a_end = [near_end(&a0), near_end(&a1)];
+            let inside_a = s > tolerance && s < length - tolerance;
+            // Wall j's ends that the crossing is near, when wall i either ends there too
+            // or runs through it.
+            for (k, e) in ends(b).iter().enumerate() {
+                let d = near_end(e);
+                if d > tolerance || !unseen(faces, origin, b.face, e, &crossing) {
+                    continue;
+                }
+                let a_near = a_end.iter().any(|&x| x <= tolerance);
+                if a_near || inside_a {
+                    moves.push((d, j, k, [crossing.x, crossing.y]));
+                }
+            }
+        }
+    }
+    moves.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2)));
+    let mut moved = std::collections::HashSet::new();
+    for (_, w, end, to) in moves {
+        if moved.insert((w, end)) {
+            if end == 0 {
+                walls[w].start = to;
+            } else {
+                walls[w].end = to;
+            }
+        }
+    }
+}
+
+/// Whether a wall's end meets another wall: another's end, or a point on another, within
+/// 1 mm.
+fn is_met(walls: &[Wall], own: usize, end: [f64; 2]) -> bool {
+    let e = Vector2::from(end);
+    walls
+        .iter()
+        .enumerate()
+        .any(|(k, w)| k != own && !w.clutter && distance_to_segment(&e, &w.start, &w.end) <= 1e-3)
+}
+
+fn distance_to_segment(p: &Vector2<f64>, a: &[f64; 2], b: &[f64; 2]) -> f64 {
+    let (a, b) = (Vector2::from(*a), Vector2::from(*b));
+    let d = b - a;
+    let t = ((p - a).dot(&d) / d.norm_squared().max(1e-12)).clamp(0.0, 1.0);
+    (a + d * t - p).norm()
+}
+
+/// The corners no scan saw: two walls of different faces whose free ends stop short of the
+/// crossing of their lines, by more than `max_gap` (else they were snapped) and at most
+/// `max_bridge`, with no beam through either stretch and no other piece of their faces
+/// on it, are drawn to it as unobserved stretches. A wall end beside a doorway is not
+/// extended: the doorway's beams cross it.
+fn unseen_corners(
+    walls: &[Wall],
+    lines: &[FaceLine],
+    origin: &Point2<f64>,
+    params: &Params,
+) -> Vec<Gap> {
+    let free: Vec<[bool; 2]> = walls
+        .iter()
+        .enumerate()
+        .map(|(k, w)| [!is_met(walls, k, w.start), !is_met(walls, k, w.end)])
+        .collect();
+    // (the two stretches' length, wall, end, wall, end, the corner)
+    let mut corners: Vec<(f64, usize, usize, usize, usize, Vector2<f64>)> = Vec::new();
+    for i in 0..walls.len() {
+        for j in i + 1..walls.len() {
+            let (a, b) = (&walls[i], &walls[j]);
+            if a.face == b.face || a.clutter || b.clutter {
+                continue;
+            }
+            let (pa, pb) = (Vector2::from(a.start), Vector2::from(b.start));
+            let (da, db) = (Vector2::from(a.end) - pa, Vector2::from(b.end) - pb);
+            let sin = (da.x * db.y - da.y * db.x) / (da.norm() * db.norm());
+            if sin.abs() < CORNER_ANGLE.sin() {
+                continue;
+            }
+            let w = pb - pa;
+            let s = (w.x * db.y - w.y * db.x) / (da.x * db.y - da.y * db.x);
+            let t = (w.x * da.y - w.y * da.x) / (da.x * db.y - da.y * db.x);
+            // Beyond an end of each, not inside either.
+            if (0.0..=1.0).contains(&s) || (0.0..=1.0).contains(&t) {
+                continue;
+            }
+            let corner = pa + da * s;
+            let (ea, eb) = (usize::from(s > 1.0), usize::from(t > 1.0));
+            if !free[i][ea] || !free[j][eb] {
+                continue;
+            }
+            let end_a = if ea == 0 { pa } else { pa + da };
+            let end_b = if eb == 0 { pb } else { pb + db };
+            let (la, lb) = ((corner - end_a).norm(), (corner - end_b).norm());
+            if la.max(lb) > params.max_bridge
+                || !unseen(lines, origin, a.face, &end_a, &corner)
+                || !unseen(lines, origin, b.face, &end_b, &corner)
+                || beyond_own(walls, i, &end_a, &corner)
+                || beyond_own(walls, j, &end_b, &corner)
+            {
+                continue;
+            }
+            corners.push((la + lb, i, ea, j, eb, corner));
+        }
+    }
+    corners.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)).then(x.3.cmp(&y.3)));
+    let mut used = std::collections::HashSet::new();
+    let mut out = Vec::new();
+    for (_, i, ea, j, eb, corner) in corners {
+        if used.contains(&(i, ea)) || used.contains(&(j, eb)) {
+            continue;
+        }
+        used.insert((i, ea));
+        used.insert((j, eb));
+        for (w, e) in [(i, ea), (j, eb)] {
+            let end = if e == 0 { walls[w].start } else { walls[w].end };
+            if (Vector2::from(end) - corner).norm() > 1e-9 {
+                out.push(Gap {
+                    face: walls[w].face,
+                    kind: GapKind::Unobserved,
+                    start: end,
+                    end: [corner.x, corner.y],
+                    crossings: 0,
+                });
+            }
+        }
+    }
+    out
 }
 
 /// Whether another face's wall ends on an unseen gap: the gap is where a wall runs into
 /// this one (a T-junction of thick walls), solid, not a stretch nobody saw.
 fn is_junction(gap: &Gap, walls: &[Wall], tolerance: f64) -> bool {
-    let (a, b) = (Vector2::from(gap.start), Vector2::from(gap.end));
-    let distance = |p: Vector2<f64>| {
-        let d = b - a;
-        let t = ((p - a).dot(&d) / d.norm_squared().max(1e-12)).clamp(0.0, 1.0);
-        (a + d * t - p).norm()
-    };
     walls.iter().any(|w| {
         w.face != gap.face
             && !w.clutter
             && [w.start, w.end]
                 .iter()
-                .any(|&e| distance(Vector2::from(e)) <= tolerance)
+                .any(|&e| distance_to_segment(&Vector2::from(e), &gap.start, &gap.end) <= tolerance)
     })
 }
 
@@ -809,14 +1024,17 @@ pub fn walls(
         read_sight(&mut faces, sight, &origin);
     }
     let scanned = |station: u32| sights.iter().any(|s| s.station == station);
-    let (mut walls, mut gaps) = (Vec::new(), Vec::new());
+    let (mut walls, mut gaps, mut lines) = (Vec::new(), Vec::new(), Vec::new());
     let count = faces.len();
     for (index, (face, members)) in faces.into_iter().zip(members).enumerate() {
-        let (w, o) = face_walls(face, &segs, members, index, &scanned, &origin, params);
-        walls.extend(w);
-        gaps.extend(o);
+        let cut = face_walls(face, &segs, members, index, &scanned, &origin, params);
+        walls.extend(cut.walls);
+        gaps.extend(cut.gaps);
+        lines.push((cut.line, cut.crossings, cut.band));
     }
     gaps.retain(|g| g.kind == GapKind::Opening || !is_junction(g, &walls, params.max_gap));
+    snap_corners(&mut walls, &lines, &origin, params);
+    gaps.extend(unseen_corners(&walls, &lines, &origin, params));
     Outcome {
         walls,
         gaps,
