@@ -130,7 +130,7 @@ DEMO := yard interior intel
 final = $(if $(GEOREF_$(1)),georef.mcap,adjusted.mcap)
 
 DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-report.json \
-	grid.tif map.yaml grid.png walls.geojson openings.geojson walls.dxf plan.dxf stations.shp poses.csv
+	grid.tif map.yaml grid.png walls.geojson openings.geojson rooms.geojson walls.dxf plan.dxf stations.shp poses.csv
 
 demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f))) out/yard/georef-report.json \
 	out/interior/report.html out/yard/report.html out/interior/next.geojson out/intel/relations.md
@@ -216,10 +216,14 @@ out/%/walls.dxf: out/%/$$(call final,$$*) $(BIN)
 out/%/openings.geojson: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) export $< --layer openings $(EXPORT_$*) -o $@ $(OK3)
 
-# The plan a draughtsman opens: walls, openings, unobserved stretches (dashed) and clutter
-# each on a layer of its own, station marks and labels, poles as circles.
+out/%/rooms.geojson: out/%/$$(call final,$$*) $(BIN)
+	$(BIN) export $< --layer rooms $(EXPORT_$*) -o $@ $(OK3)
+
+# The plan a draughtsman opens: walls, openings, unobserved stretches (dashed), clutter and
+# rooms (closed, labelled with their area) each on a layer of its own, station marks and
+# labels, poles as circles.
 out/%/plan.dxf: out/%/$$(call final,$$*) $(BIN)
-	$(BIN) export $< --layer walls,openings,unobserved,clutter,stations,poles $(EXPORT_$*) -o $@ $(OK3)
+	$(BIN) export $< --layer walls,openings,unobserved,clutter,rooms,stations,poles $(EXPORT_$*) -o $@ $(OK3)
 
 out/%/stations.shp: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) export $< --layer stations $(EXPORT_$*) -o $@ $(OK3)

@@ -411,6 +411,36 @@ fn export(dir: &Path, crs: Option<&str>, layer: &str, name: &str, extra: &[&str]
     out
 }
 
+#[test]
+fn the_room_comes_out_as_one_closed_polygon_of_its_area_in_every_format() {
+    let dir = tempfile::tempdir().unwrap();
+    let geojson = export(
+        dir.path(),
+        Some(CRS),
+        "rooms",
+        "rooms.geojson",
+        &["--projected"],
+    );
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(geojson).unwrap()).unwrap();
+    let rooms = doc["features"].as_array().unwrap();
+    assert_eq!(rooms.len(), 1, "{doc}");
+    assert_eq!(rooms[0]["geometry"]["type"], "Polygon");
+    let ring = rooms[0]["geometry"]["coordinates"][0].as_array().unwrap();
+    assert_eq!(ring.first(), ring.last());
+    // The 4 × 4 m room, its corners met from 72-beam scans (5° apart).
+    let area = rooms[0]["properties"]["area"].as_f64().unwrap();
+    assert!((area - 16.0).abs() < 0.01, "{area}");
+    assert!((rooms[0]["properties"]["perimeter"].as_f64().unwrap() - 16.0).abs() < 0.01);
+    for name in ["rooms.gpkg", "rooms.shp"] {
+        let out = export(dir.path(), Some(CRS), "rooms", name, &[]);
+        if let Some(info) = ogrinfo(&out) {
+            assert!(info.contains("Geometry: Polygon"), "{name}: {info}");
+            assert!(info.contains("Feature Count: 1"), "{name}: {info}");
+        }
+    }
+}
+
 fn ogrinfo(path: &Path) -> Option<String> {
     ogrinfo_listing(path, &["-al", "-so", "-ro"])
 }
@@ -787,19 +817,19 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
     // Errors, version (AC1015 = R2000), layers, walls, station points, labels.
     assert_eq!(
         lines[1],
-        "0 AC1015 0,CLUTTER,Defpoints,LABELS,OPENINGS,POINTS,POLES,STATIONS,UNOBSERVED,WALLS 4 0 0",
+        "0 AC1015 0,CLUTTER,Defpoints,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 4 0 0",
         "{text}"
     );
     assert_eq!(
         lines[4],
-        "0 AC1015 0,CLUTTER,Defpoints,LABELS,OPENINGS,POINTS,POLES,STATIONS,UNOBSERVED,WALLS 0 2 2",
+        "0 AC1015 0,CLUTTER,Defpoints,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 0 2 2",
         "{text}"
     );
     // The extents hold the drawing (in UTM, near the room), so a CAD opens on it.
     assert_eq!(lines[6], "0 0 0", "{text}");
     assert_eq!(
         lines[7],
-        "0 AC1015 0,CLUTTER,Defpoints,LABELS,OPENINGS,POINTS,POLES,STATIONS,UNOBSERVED,WALLS 4 2 2",
+        "0 AC1015 0,CLUTTER,Defpoints,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 4 2 2",
         "{text}"
     );
     for extents in [lines[2], lines[5], lines[8]] {

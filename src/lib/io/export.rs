@@ -26,6 +26,8 @@ pub enum LayerKind {
     Openings,
     /// Gaps in a face that no beam reached.
     Unobserved,
+    /// Rooms: closed rings of walls, openings and unobserved stretches around stations.
+    Rooms,
     /// The stations' scan points, thinned.
     Points,
     /// Station positions with heading, σ, 95 % error ellipse and scan count.
@@ -47,6 +49,7 @@ impl LayerKind {
             LayerKind::Clutter => "clutter",
             LayerKind::Openings => "openings",
             LayerKind::Unobserved => "unobserved",
+            LayerKind::Rooms => "rooms",
             LayerKind::Points => "points",
             LayerKind::Stations => "stations",
             LayerKind::Trajectory => "trajectory",
@@ -64,6 +67,7 @@ impl LayerKind {
                 | LayerKind::Clutter
                 | LayerKind::Openings
                 | LayerKind::Unobserved
+                | LayerKind::Rooms
                 | LayerKind::Features
                 | LayerKind::Poles
         )
@@ -121,6 +125,8 @@ impl Format {
 pub enum Geometry {
     Point([f64; 2]),
     LineString(Vec<[f64; 2]>),
+    /// One ring, its first point repeated last.
+    Polygon(Vec<[f64; 2]>),
 }
 
 /// An attribute value.
@@ -224,6 +230,10 @@ pub fn geojson(layer: &Layer, projected: bool) -> Result<String> {
             Geometry::LineString(l) => json!({
                 "type": "LineString",
                 "coordinates": l.iter().map(coord).collect::<Result<Vec<_>>>()?,
+            }),
+            Geometry::Polygon(ring) => json!({
+                "type": "Polygon",
+                "coordinates": [ring.iter().map(coord).collect::<Result<Vec<_>>>()?],
             }),
         };
         let properties: Map<String, Json> = layer
@@ -358,6 +368,7 @@ fn dxf_layer(kind: LayerKind) -> &'static str {
         LayerKind::Clutter => "CLUTTER",
         LayerKind::Openings => "OPENINGS",
         LayerKind::Unobserved => "UNOBSERVED",
+        LayerKind::Rooms => "ROOMS",
         LayerKind::Points | LayerKind::Features => "POINTS",
         LayerKind::Poles => "POLES",
         LayerKind::Stations | LayerKind::Trajectory | LayerKind::Poses => "STATIONS",
@@ -365,11 +376,12 @@ fn dxf_layer(kind: LayerKind) -> &'static str {
 }
 
 /// The drawing's layers: name, colour (AutoCAD index) and line type.
-const DXF_LAYERS: [(&str, u8, &str); 8] = [
+const DXF_LAYERS: [(&str, u8, &str); 9] = [
     ("WALLS", 7, "CONTINUOUS"),
     ("CLUTTER", 8, "CONTINUOUS"),
     ("OPENINGS", 2, "CONTINUOUS"),
     ("UNOBSERVED", 6, DASHED),
+    ("ROOMS", 30, "CONTINUOUS"),
     ("POINTS", 3, "CONTINUOUS"),
     ("STATIONS", 1, "CONTINUOUS"),
     ("LABELS", 5, "CONTINUOUS"),
@@ -396,7 +408,7 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
         .flat_map(|l| &l.features)
         .flat_map(|f| match &f.geometry {
             Geometry::Point(p) => std::slice::from_ref(p),
-            Geometry::LineString(l) => l.as_slice(),
+            Geometry::LineString(l) | Geometry::Polygon(l) => l.as_slice(),
         });
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
     for p in corners {
@@ -468,9 +480,12 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
                 ));
                 l[0]
             }
-            (Geometry::LineString(l), _) => {
-                let pl = LwPolyline {
-                    vertices: l
+            (Geometry::LineString(l), _) | (Geometry::Polygon(l), _) => {
+                let closed = matches!(f.geometry, Geometry::Polygon(_));
+                // A closed polyline does not repeat its first vertex.
+                let vertices = if closed { &l[..l.len() - 1] } else { &l[..] };
+                let mut pl = LwPolyline {
+                    vertices: vertices
                         .iter()
                         .map(|p| LwPolylineVertex {
                             x: p[0],
@@ -480,6 +495,7 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
                         .collect(),
                     ..Default::default()
                 };
+                pl.set_is_closed(closed);
                 d.add_entity(on(target, EntityType::LwPolyline(pl)));
                 l[0]
             }
@@ -630,6 +646,15 @@ fn write_shapefile(path: &Path, layer: &Layer) -> Result<()> {
                     ),
                     &record,
                 ),
+                // The crate turns the ring clockwise, as a shapefile's outer ring is.
+                Geometry::Polygon(ring) => w.write_shape_and_record(
+                    &shapefile::Polygon::new(shapefile::PolygonRing::Outer(
+                        ring.iter()
+                            .map(|p| shapefile::Point::new(p[0], p[1]))
+                            .collect(),
+                    )),
+                    &record,
+                ),
             };
             written.map_err(|e| fail(e.to_string()))?;
         }
@@ -659,6 +684,10 @@ fn wkt(g: &Geometry) -> String {
             "LINESTRING ({})",
             l.iter().map(xy).collect::<Vec<_>>().join(", ")
         ),
+        Geometry::Polygon(ring) => format!(
+            "POLYGON (({}))",
+            ring.iter().map(xy).collect::<Vec<_>>().join(", ")
+        ),
     }
 }
 
@@ -674,10 +703,21 @@ fn write_gpkg(path: &Path, layer: &Layer) -> Result<()> {
     let ty = match layer.features.first().map(|f| &f.geometry) {
         Some(Geometry::LineString(_)) => OGRwkbGeometryType::wkbLineString,
         Some(Geometry::Point(_)) => OGRwkbGeometryType::wkbPoint,
-        None if matches!(layer.kind, LayerKind::Walls | LayerKind::Trajectory) => {
-            OGRwkbGeometryType::wkbLineString
-        }
-        None => OGRwkbGeometryType::wkbPoint,
+        Some(Geometry::Polygon(_)) => OGRwkbGeometryType::wkbPolygon,
+        // An empty layer still says what it would hold.
+        None => match layer.kind {
+            LayerKind::Walls
+            | LayerKind::Clutter
+            | LayerKind::Openings
+            | LayerKind::Unobserved
+            | LayerKind::Trajectory => OGRwkbGeometryType::wkbLineString,
+            LayerKind::Rooms => OGRwkbGeometryType::wkbPolygon,
+            LayerKind::Points
+            | LayerKind::Stations
+            | LayerKind::Features
+            | LayerKind::Poles
+            | LayerKind::Poses => OGRwkbGeometryType::wkbPoint,
+        },
     };
     let tmp = Temporary::beside(path, Some("gpkg"));
     let result = (|| -> Result<()> {

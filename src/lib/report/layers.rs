@@ -21,6 +21,9 @@ pub struct Params {
     pub d_gap: f64,
     /// The unit of the stations' azimuths.
     pub angle_unit: AngleUnit,
+    /// The narrowest room, m (twice its area over its perimeter): the band between a
+    /// thick wall's two faces is not one.
+    pub min_room_width: f64,
 }
 
 impl Default for Params {
@@ -29,6 +32,7 @@ impl Default for Params {
             walls: walls::Params::default(),
             d_gap: 0.02,
             angle_unit: AngleUnit::Degrees,
+            min_room_width: 0.5,
         }
     }
 }
@@ -116,6 +120,7 @@ pub fn build(
                 LayerKind::Clutter => walls_layer(placed, walls(), true),
                 LayerKind::Openings => gaps_layer(walls(), GapKind::Opening),
                 LayerKind::Unobserved => gaps_layer(walls(), GapKind::Unobserved),
+                LayerKind::Rooms => rooms_layer(placed, walls(), params.min_room_width),
                 LayerKind::Points => points_layer(placed, params.d_gap),
                 LayerKind::Stations => stations_layer(placed, params.angle_unit),
                 LayerKind::Trajectory => trajectory_layer(placed),
@@ -217,6 +222,35 @@ fn gaps_layer(o: &walls::Outcome, kind: GapKind) -> (Vec<&'static str>, Vec<Feat
         })
         .collect();
     (vec!["id", "face", "width", "crossings"], items)
+}
+
+/// The rooms the walls close, with their area, perimeter, openings and unobserved length.
+fn rooms_layer(
+    placed: &Placed,
+    o: &walls::Outcome,
+    min_width: f64,
+) -> (Vec<&'static str>, Vec<Feature>) {
+    let stations: Vec<Point2<f64>> = placed.pairs().map(|(_, p)| Point2::new(p.x, p.y)).collect();
+    let items = walls::rooms(o, &stations, min_width)
+        .into_iter()
+        .enumerate()
+        .map(|(k, r)| Feature {
+            geometry: Geometry::Polygon(r.ring.clone()),
+            attributes: vec![
+                Value::Text(format!("R{}", k + 1)),
+                Value::Real(r.area),
+                Value::Real(r.perimeter),
+                Value::Int(r.openings as i64),
+                Value::Real(r.unobserved),
+            ],
+            // DXF's own escape for ², which R2000's code page has not.
+            label: Some(format!("R{} {:.2} m\\U+00B2", k + 1, r.area)),
+        })
+        .collect();
+    (
+        vec!["name", "area", "perimeter", "openings", "unobserved"],
+        items,
+    )
 }
 
 fn points_layer(placed: &Placed, d_gap: f64) -> (Vec<&'static str>, Vec<Feature>) {

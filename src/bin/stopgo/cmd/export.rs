@@ -154,6 +154,7 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
         },
         d_gap: args.d_gap,
         angle_unit: args.angle_unit,
+        ..Params::default()
     };
     let built: Vec<export::Layer> = layers::build(&kinds, &placed, &features, &params);
     export::write(path, &built, format, args.projected)?;
