@@ -441,6 +441,51 @@ fn the_room_comes_out_as_one_closed_polygon_of_its_area_in_every_format() {
     }
 }
 
+#[test]
+fn a_png_of_the_plan_over_a_world_reads_back_as_a_picture_and_truth_wants_a_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("world.geojson");
+    let c = |x: f64, y: f64| format!("[{}, {}]", ROOM[0] + x, ROOM[1] + y);
+    std::fs::write(
+        &world,
+        format!(
+            r#"{{"type": "FeatureCollection", "features": [{{"type": "Feature", "properties": {{"name": "wall"}}, "geometry": {{"type": "LineString", "coordinates": [{}, {}]}}}}]}}"#,
+            c(-2.0, -2.0),
+            c(2.0, -2.0)
+        ),
+    )
+    .unwrap();
+    let png = export(
+        dir.path(),
+        Some(CRS),
+        "rooms,walls,stations",
+        "plan.png",
+        &["--truth", world.to_str().unwrap()],
+    );
+    if let Some(info) = client("gdalinfo", &["--version"])
+        .map(|bin| String::from_utf8(Command::new(bin).arg(&png).output().unwrap().stdout).unwrap())
+    {
+        assert!(
+            info.contains("Driver: PNG/Portable Network Graphics"),
+            "{info}"
+        );
+        // A 4 m room and its margins at 1 cm a pixel, three bands.
+        assert!(info.contains("Size is 500, 500"), "{info}");
+        assert!(info.contains("Band 3"), "{info}");
+    }
+    let input = dir.path().join("room-true.mcap");
+    stopgo()
+        .arg("export")
+        .arg(&input)
+        .args(["--layer", "walls", "-o"])
+        .arg(dir.path().join("walls.geojson"))
+        .args(["--truth", world.to_str().unwrap()])
+        .assert()
+        .code(1)
+        .stderr(predicates::str::contains("--truth draws under a .png only"));
+    assert!(!dir.path().join("walls.geojson").exists());
+}
+
 fn ogrinfo(path: &Path) -> Option<String> {
     ogrinfo_listing(path, &["-al", "-so", "-ro"])
 }

@@ -785,6 +785,50 @@ fn beyond_own(walls: &[Wall], w: usize, p: &Vector2<f64>, q: &Vector2<f64>) -> b
     })
 }
 
+/// Whether a wall other than `pair` comes within `tolerance` of the stretch from `p` to
+/// `q`: a stretch that runs behind another wall was hidden by it, not left unseen at a
+/// corner of its own.
+fn behind_another(
+    walls: &[Wall],
+    pair: [usize; 2],
+    p: &Vector2<f64>,
+    q: &Vector2<f64>,
+    tolerance: f64,
+) -> bool {
+    let (a, b) = ([p.x, p.y], [q.x, q.y]);
+    walls.iter().enumerate().any(|(k, w)| {
+        !pair.contains(&k)
+            && !w.clutter
+            && (segment_distance(&a, &b, &w.start, &w.end) <= tolerance)
+    })
+}
+
+/// The distance between two segments (0 where they cross).
+fn segment_distance(a: &[f64; 2], b: &[f64; 2], c: &[f64; 2], d: &[f64; 2]) -> f64 {
+    let (pa, pb, pc, pd) = (
+        Vector2::from(*a),
+        Vector2::from(*b),
+        Vector2::from(*c),
+        Vector2::from(*d),
+    );
+    let cross = |o: Vector2<f64>, u: Vector2<f64>, v: Vector2<f64>| {
+        (u - o).x * (v - o).y - (u - o).y * (v - o).x
+    };
+    let crosses =
+        cross(pa, pb, pc) * cross(pa, pb, pd) < 0.0 && cross(pc, pd, pa) * cross(pc, pd, pb) < 0.0;
+    if crosses {
+        return 0.0;
+    }
+    [
+        distance_to_segment(&pa, c, d),
+        distance_to_segment(&pb, c, d),
+        distance_to_segment(&pc, a, b),
+        distance_to_segment(&pd, a, b),
+    ]
+    .into_iter()
+    .fold(f64::INFINITY, f64::min)
+}
+
 /// A face's line, its crossings (along it, σ) and its hit band, m.
 type FaceLine = (Line, Vec<(f64, f64)>, f64);
 
@@ -872,8 +916,8 @@ fn distance_to_segment(p: &Vector2<f64>, a: &[f64; 2], b: &[f64; 2]) -> f64 {
 
 /// The corners no scan saw: two walls of different faces whose free ends stop short of the
 /// crossing of their lines, by more than `max_gap` (else they were snapped) and at most
-/// `max_bridge`, with no beam through either stretch and no other piece of their faces
-/// on it, are drawn to it as unobserved stretches. A wall end beside a doorway is not
+/// `max_bridge`, with no beam through either stretch, no other piece of their faces on
+/// it and no other wall within `max_gap` of it, are drawn to it as unobserved stretches. A wall end beside a doorway is not
 /// extended: the doorway's beams cross it.
 fn unseen_corners(
     walls: &[Wall],
@@ -920,6 +964,8 @@ fn unseen_corners(
                 || !unseen(lines, origin, b.face, &end_b, &corner)
                 || beyond_own(walls, i, &end_a, &corner)
                 || beyond_own(walls, j, &end_b, &corner)
+                || behind_another(walls, [i, j], &end_a, &corner, params.max_gap)
+                || behind_another(walls, [i, j], &end_b, &corner, params.max_gap)
             {
                 continue;
             }

@@ -85,6 +85,8 @@ pub enum Format {
     Gpkg,
     Csv,
     G2o,
+    /// A picture of the plan, north up, for a report or a first look.
+    Png,
 }
 
 impl Format {
@@ -106,6 +108,7 @@ impl Format {
             "gpkg" => Format::Gpkg,
             "csv" => Format::Csv,
             "g2o" => Format::G2o,
+            "png" => Format::Png,
             _ => return None,
         })
     }
@@ -156,7 +159,7 @@ pub struct Layer {
 }
 
 /// Writes `layers` to `path` in `format`; GeoJSON in WGS 84 unless `projected` (or
-/// local). Only a DXF holds several layers (each on its own CAD layer: a plan's walls,
+/// local). Only a DXF and a PNG hold several layers (each on its own CAD layer: a plan's walls,
 /// station marks and labels together); the other formats take one.
 ///
 /// # Errors
@@ -175,12 +178,13 @@ pub fn write(path: &Path, layers: &[Layer], format: Format, projected: bool) -> 
     }
     let layer = match (layers, format) {
         (_, Format::Dxf) => return write_dxf(path, layers),
+        (_, Format::Png) => return write_png(path, layers, &[]),
         ([one], _) => one,
         _ => {
             return Err(Error::file(
                 shown,
                 format!(
-                    "{} layers given, and a {format:?} file holds one; write one file per layer, or a .dxf",
+                    "{} layers given, and a {format:?} file holds one; write one file per layer, or a .dxf or .png",
                     layers.len()
                 ),
             ));
@@ -192,7 +196,7 @@ pub fn write(path: &Path, layers: &[Layer], format: Format, projected: bool) -> 
         Format::G2o => write_file_atomic(path, g2o(layer).as_bytes()),
         Format::Shp => write_shapefile(path, layer),
         Format::Gpkg => write_gpkg(path, layer),
-        Format::Dxf => unreachable!("written above"),
+        Format::Dxf | Format::Png => unreachable!("written above"),
     }
 }
 
@@ -403,20 +407,7 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
     d.header.default_drawing_units = Units::Meters;
     d.header.drawing_units = dxf::enums::DrawingUnits::Metric;
     // A CAD opens the drawing zoomed to these: at (0, 0) a plan at E 558 km is off screen.
-    let corners = layers
-        .iter()
-        .flat_map(|l| &l.features)
-        .flat_map(|f| match &f.geometry {
-            Geometry::Point(p) => std::slice::from_ref(p),
-            Geometry::LineString(l) | Geometry::Polygon(l) => l.as_slice(),
-        });
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for p in corners {
-        for k in 0..2 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
+    let (lo, hi) = extents(layers, &[]);
     if lo[0].is_finite() {
         d.header.minimum_drawing_extents = Point::new(lo[0], lo[1], 0.0);
         d.header.maximum_drawing_extents = Point::new(hi[0], hi[1], 0.0);
@@ -516,6 +507,121 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
     let text = String::from_utf8(written).map_err(|e| failed(e.to_string()))?;
     let text = with_table_handles(&text).map_err(failed)?;
     write_file_atomic(path, text.as_bytes())
+}
+
+/// The lower-left and upper-right corners of every point of `layers` and `extra`
+/// (infinite when there is none).
+fn extents(layers: &[Layer], extra: &[[[f64; 2]; 2]]) -> ([f64; 2], [f64; 2]) {
+    let points = layers
+        .iter()
+        .flat_map(|l| &l.features)
+        .flat_map(|f| match &f.geometry {
+            Geometry::Point(p) => std::slice::from_ref(p),
+            Geometry::LineString(l) | Geometry::Polygon(l) => l.as_slice(),
+        })
+        .chain(extra.iter().flatten());
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in points {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    (lo, hi)
+}
+
+/// The longer side of a plan's picture, pixels.
+const PNG_SIDE: f64 = 2000.0;
+
+/// How each layer is drawn in a picture: colour, line width in pixels, dashed.
+fn png_style(kind: LayerKind) -> (plotters::style::RGBColor, u32, bool) {
+    use plotters::style::RGBColor;
+    match kind {
+        LayerKind::Walls => (RGBColor(0, 0, 0), 2, false),
+        LayerKind::Clutter => (RGBColor(150, 150, 150), 1, false),
+        LayerKind::Openings => (RGBColor(0, 160, 0), 3, false),
+        LayerKind::Unobserved => (RGBColor(200, 0, 200), 2, true),
+        LayerKind::Rooms => (RGBColor(205, 225, 245), 1, false),
+        LayerKind::Stations | LayerKind::Poses | LayerKind::Trajectory => {
+            (RGBColor(0, 70, 220), 1, false)
+        }
+        LayerKind::Poles => (RGBColor(0, 130, 130), 2, false),
+        LayerKind::Points | LayerKind::Features => (RGBColor(120, 80, 0), 1, false),
+    }
+}
+
+/// The layers as a picture, north up, scaled so that the plan's longer side is
+/// [`PNG_SIDE`] pixels (at most 1 cm a pixel), over `underlay` (segments drawn wide in pale
+/// red: a simulator's world, to see the plan against the truth). Rooms are filled, the
+/// rest drawn in their layer's colour.
+///
+/// # Errors
+/// When the plan is empty or GDAL cannot write the file; nothing is left at `path` then.
+pub fn write_png(path: &Path, layers: &[Layer], underlay: &[[[f64; 2]; 2]]) -> Result<()> {
+    use plotters::prelude::*;
+    let shown = path.display().to_string();
+    let failed = |e: String| Error::file(shown.clone(), format!("PNG: {e}"));
+    let (lo, hi) = extents(layers, underlay);
+    if !lo[0].is_finite() {
+        return Err(failed("nothing to draw".into()));
+    }
+    let margin = 0.5;
+    let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]) + 2.0 * margin;
+    let scale = (PNG_SIDE / extent).min(100.0);
+    let size = (
+        (((hi[0] - lo[0]) + 2.0 * margin) * scale).ceil() as u32,
+        (((hi[1] - lo[1]) + 2.0 * margin) * scale).ceil() as u32,
+    );
+    let px = |p: &[f64; 2]| {
+        (
+            ((p[0] - lo[0] + margin) * scale).round() as i32,
+            ((hi[1] - p[1] + margin) * scale).round() as i32,
+        )
+    };
+    let mut rgb = vec![255u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let area = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
+        let draw = |e: std::result::Result<(), DrawingAreaErrorKind<_>>| {
+            e.map_err(|e| failed(e.to_string()))
+        };
+        for w in underlay {
+            draw(area.draw(&PathElement::new(
+                vec![px(&w[0]), px(&w[1])],
+                RGBColor(250, 170, 170).stroke_width(6),
+            )))?;
+        }
+        // Rooms under everything else.
+        let mut order: Vec<&Layer> = layers.iter().collect();
+        order.sort_by_key(|l| l.kind != LayerKind::Rooms);
+        for layer in order {
+            let (colour, width, dashed) = png_style(layer.kind);
+            let style = colour.stroke_width(width);
+            for f in &layer.features {
+                match &f.geometry {
+                    Geometry::Polygon(ring) => draw(area.draw(&Polygon::new(
+                        ring.iter().map(px).collect::<Vec<_>>(),
+                        colour.filled(),
+                    )))?,
+                    Geometry::LineString(l) if dashed => {
+                        let dash = (0.15 * scale).max(3.0) as u32;
+                        draw(area.draw(&plotters::element::DashedPathElement::new(
+                            l.iter().map(px).collect::<Vec<_>>(),
+                            dash,
+                            dash * 2 / 3,
+                            style,
+                        )))?
+                    }
+                    Geometry::LineString(l) => draw(area.draw(&PathElement::new(
+                        l.iter().map(px).collect::<Vec<_>>(),
+                        style,
+                    )))?,
+                    Geometry::Point(p) => draw(area.draw(&Circle::new(px(p), 3, style)))?,
+                }
+            }
+        }
+        area.present().map_err(|e| failed(e.to_string()))?;
+    }
+    crate::io::raster::write_rgb_image(path, (size.0 as usize, size.1 as usize), &rgb)
 }
 
 /// The dxf crate writes its TABLE heads without a handle (its table writer leaves that

@@ -179,7 +179,7 @@ pub fn write_png(path: &Path, grid: &Grid, thresholds: Thresholds) -> Result<()>
     let pixels = image_rows(grid, |i| {
         trinary_pixel(grid, thresholds, i, [PGM_FREE, PGM_OCCUPIED, PGM_UNKNOWN])
     });
-    write_png_bands(path, grid, &[pixels])
+    write_png_bands(path, (grid.width, grid.height), &[pixels])
 }
 
 /// A colour picture of the grid (north up): `colour[i]` is cell i's RGB, row-major from row 0.
@@ -188,24 +188,35 @@ pub fn write_png(path: &Path, grid: &Grid, thresholds: Thresholds) -> Result<()>
 /// When GDAL cannot write the file; nothing is left at `path` then.
 pub fn write_rgb_png(path: &Path, grid: &Grid, colour: &[[u8; 3]]) -> Result<()> {
     let bands: Vec<Vec<u8>> = (0..3).map(|k| image_rows(grid, |i| colour[i][k])).collect();
-    write_png_bands(path, grid, &bands)
+    write_png_bands(path, (grid.width, grid.height), &bands)
+}
+
+/// A picture as a PNG: `rgb` is its pixels row by row from the top, three bytes each.
+///
+/// # Errors
+/// When GDAL cannot write the file; nothing is left at `path` then.
+pub fn write_rgb_image(path: &Path, (width, height): (usize, usize), rgb: &[u8]) -> Result<()> {
+    let bands: Vec<Vec<u8>> = (0..3)
+        .map(|k| rgb.iter().skip(k).step_by(3).copied().collect())
+        .collect();
+    write_png_bands(path, (width, height), &bands)
 }
 
 /// A PNG of one (grey) or three (RGB) bands in image order, written atomically.
-fn write_png_bands(path: &Path, grid: &Grid, bands: &[Vec<u8>]) -> Result<()> {
+fn write_png_bands(path: &Path, (width, height): (usize, usize), bands: &[Vec<u8>]) -> Result<()> {
     let tmp = Temporary::beside(path, None);
     let err = |e| gdal_error(path, e);
     let mem = DriverManager::get_driver_by_name("MEM").map_err(err)?;
     let ds = mem
-        .create_with_band_type::<u8, _>("", grid.width, grid.height, bands.len())
+        .create_with_band_type::<u8, _>("", width, height, bands.len())
         .map_err(err)?;
     for (k, pixels) in bands.iter().enumerate() {
         ds.rasterband(k + 1)
             .and_then(|mut band| {
                 band.write(
                     (0, 0),
-                    (grid.width, grid.height),
-                    &mut Buffer::new((grid.width, grid.height), pixels.clone()),
+                    (width, height),
+                    &mut Buffer::new((width, height), pixels.clone()),
                 )
             })
             .map_err(err)?;

@@ -19,8 +19,9 @@ use stopgo::report::layers::{self, AngleUnit, Params};
     stopgo export georef.mcap --layer walls -o walls.geojson     (WGS 84 lon/lat)\n  \
     stopgo export georef.mcap --layer stations -o stations.shp   (+ .shx .dbf .prj)\n  \
     stopgo export adjusted.mcap --layer poses -o poses.csv\n\n\
-    stopgo export adjusted.mcap --layer walls -o walls.dxf --datum control.csv\n\n\
-    The format follows the extension of -o (.geojson .dxf .shp .gpkg .csv .g2o) unless \
+    stopgo export adjusted.mcap --layer walls -o walls.dxf --datum control.csv\n  \
+    stopgo export adjusted.mcap --layer rooms,walls,openings -o plan.png --truth world.geojson\n\n\
+    The format follows the extension of -o (.geojson .dxf .shp .gpkg .csv .g2o .png) unless \
     --format is given. Coordinates are the survey's CRS (or its local frame, or with \
     --datum the control points' frame); GeoJSON is WGS 84 unless --projected. CSV holds poses or points, g2o poses. Stations without a \
     pose are left out (exit code 3).")]
@@ -65,6 +66,10 @@ pub struct ExportArgs {
     /// frame's y axis): degrees or gon (400 to the turn).
     #[arg(long, value_enum, default_value = "deg")]
     pub angle_unit: AngleUnit,
+    /// A world (GeoJSON, as `simulate` takes and writes it) whose walls a PNG draws
+    /// under the plan, to see it against the truth.
+    #[arg(long, value_name = "WORLD")]
+    pub truth: Option<String>,
     /// Control points (GSI or CSV, as `compare --control` takes them): a survey in its
     /// local frame is written in their frame, by the rigid fit `compare` makes.
     #[arg(long, value_name = "CONTROL")]
@@ -78,7 +83,7 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
         Some(f) => f,
         None => Format::from_path(path).ok_or_else(|| {
             anyhow::anyhow!(
-                "{}: unknown export format; use .geojson, .dxf, .shp, .gpkg, .csv or .g2o, or --format",
+                "{}: unknown export format; use .geojson, .dxf, .shp, .gpkg, .csv, .g2o or .png, or --format",
                 args.output
             )
         })?,
@@ -90,9 +95,9 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
             kind.name()
         );
     }
-    if kinds.len() > 1 && format != Format::Dxf {
+    if kinds.len() > 1 && !matches!(format, Format::Dxf | Format::Png) {
         anyhow::bail!(
-            "{}: {} layers given, and a {format:?} file holds one; write one file per layer, or a .dxf",
+            "{}: {} layers given, and a {format:?} file holds one; write one file per layer, or a .dxf or .png",
             args.output,
             kinds.len()
         );
@@ -104,7 +109,8 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
         .fold(
             Files::new()
                 .reads_input(&input)
-                .reads_if(args.datum.as_ref()),
+                .reads_if(args.datum.as_ref())
+                .reads_if(args.truth.as_ref()),
             |f, p| f.writes_path(p),
         )
         .check()?;
@@ -157,7 +163,19 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
         ..Params::default()
     };
     let built: Vec<export::Layer> = layers::build(&kinds, &placed, &features, &params);
-    export::write(path, &built, format, args.projected)?;
+    match (&args.truth, format) {
+        (Some(world), Format::Png) => {
+            let world = stopgo::io::world::read_world(Path::new(world), placed.crs.as_deref())?;
+            let underlay: Vec<[[f64; 2]; 2]> = world
+                .walls
+                .iter()
+                .map(|w| [[w.a.x, w.a.y], [w.b.x, w.b.y]])
+                .collect();
+            export::write_png(path, &built, &underlay)?;
+        }
+        (Some(_), _) => anyhow::bail!("{}: --truth draws under a .png only", args.output),
+        (None, _) => export::write(path, &built, format, args.projected)?,
+    }
     if !ctx.quiet {
         let counts: Vec<String> = built
             .iter()
