@@ -722,24 +722,18 @@ fn face_walls(
         .filter(|(_, w)| !w.clutter)
         .map(|(span, _)| *span)
         .collect();
-    let gaps = solid
-        .windows(2)
-        .filter(|w| w[1].0 - w[0].1 <= params.max_bridge)
-        .map(|w| {
-            let (a, b) = (w[0].1, w[1].0);
-            let k = crossings.partition_point(|&(u, _)| u <= a);
-            let crossed = crossings[k..].partition_point(|&(u, _)| u < b) as u32;
-            Gap {
-                face: index,
-                kind: if crossed > 0 {
-                    GapKind::Opening
-                } else {
-                    GapKind::Unobserved
-                },
-                start: point(a),
-                end: point(b),
-                crossings: crossed,
-            }
+    let gaps = gaps_between(&solid, &crossings, params.max_bridge)
+        .into_iter()
+        .map(|(a, b, crossed)| Gap {
+            face: index,
+            kind: if crossed > 0 {
+                GapKind::Opening
+            } else {
+                GapKind::Unobserved
+            },
+            start: point(a),
+            end: point(b),
+            crossings: crossed,
         })
         .collect();
     Cut {
@@ -749,6 +743,25 @@ fn face_walls(
         crossings,
         band,
     }
+}
+
+/// The gaps of at most `max_bridge` between neighbouring stretches along a line, each
+/// with the number of crossings in it.
+fn gaps_between(
+    solid: &[(f64, f64)],
+    crossings: &[(f64, f64)],
+    max_bridge: f64,
+) -> Vec<(f64, f64, u32)> {
+    solid
+        .windows(2)
+        .filter(|w| w[1].0 - w[0].1 <= max_bridge)
+        .map(|w| {
+            let (a, b) = (w[0].1, w[1].0);
+            let k = crossings.partition_point(|&(u, _)| u <= a);
+            let crossed = crossings[k..].partition_point(|&(u, _)| u < b) as u32;
+            (a, b, crossed)
+        })
+        .collect()
 }
 
 /// Whether no beam certainly crossed face `f`'s line between the points `p` and `q` (on
