@@ -130,7 +130,7 @@ DEMO := yard interior intel
 final = $(if $(GEOREF_$(1)),georef.mcap,adjusted.mcap)
 
 DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-report.json \
-	grid.tif map.yaml grid.png walls.geojson openings.geojson rooms.geojson walls.dxf plan.dxf plan.png stations.shp poses.csv
+	grid.tif map.yaml grid.png walls.geojson openings.geojson rooms.geojson faces.csv walls.dxf plan.dxf plan.png stations.shp poses.csv
 
 demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f))) out/yard/georef-report.json \
 	out/interior/report.html out/yard/report.html out/interior/next.geojson out/intel/relations.md
@@ -222,6 +222,10 @@ PNG_TRUTH_yard := --truth sample-data/yard/raw/world.geojson
 
 out/%/plan.png: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) export $< --layer rooms,clutter,walls,openings,unobserved,stations,poles $(EXPORT_$*) $(PNG_TRUTH_$*) -o $@ $(OK3)
+
+# The table of the plan's wall faces.
+out/%/faces.csv: out/%/$$(call final,$$*) $(BIN)
+	$(BIN) export $< --layer faces $(EXPORT_$*) -o $@ $(OK3)
 
 out/%/rooms.geojson: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) export $< --layer rooms $(EXPORT_$*) -o $@ $(OK3)

@@ -432,6 +432,19 @@ fn the_room_comes_out_as_one_closed_polygon_of_its_area_in_every_format() {
     let area = rooms[0]["properties"]["area"].as_f64().unwrap();
     assert!((area - 16.0).abs() < 0.01, "{area}");
     assert!((rooms[0]["properties"]["perimeter"].as_f64().unwrap() - 16.0).abs() < 0.01);
+    // Its four faces, one piece each, in the faces table.
+    let faces =
+        std::fs::read_to_string(export(dir.path(), Some(CRS), "faces", "faces.csv", &[])).unwrap();
+    let rows: Vec<&str> = faces.lines().skip(1).collect();
+    assert_eq!(rows.len(), 4, "{faces}");
+    for row in rows {
+        let cells: Vec<&str> = row.split(',').collect();
+        assert_eq!(cells[1], "1", "{row}");
+        assert!(
+            (cells[2].parse::<f64>().unwrap() - 4.0).abs() < 0.01,
+            "{row}"
+        );
+    }
     for name in ["rooms.gpkg", "rooms.shp"] {
         let out = export(dir.path(), Some(CRS), "rooms", name, &[]);
         if let Some(info) = ogrinfo(&out) {
@@ -862,19 +875,19 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
     // Errors, version (AC1015 = R2000), layers, walls, station points, labels.
     assert_eq!(
         lines[1],
-        "0 AC1015 0,CLUTTER,Defpoints,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 4 0 0",
+        "0 AC1015 0,CLUTTER,Defpoints,FACES,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 4 0 0",
         "{text}"
     );
     assert_eq!(
         lines[4],
-        "0 AC1015 0,CLUTTER,Defpoints,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 0 2 2",
+        "0 AC1015 0,CLUTTER,Defpoints,FACES,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 0 2 2",
         "{text}"
     );
     // The extents hold the drawing (in UTM, near the room), so a CAD opens on it.
     assert_eq!(lines[6], "0 0 0", "{text}");
     assert_eq!(
         lines[7],
-        "0 AC1015 0,CLUTTER,Defpoints,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 4 2 2",
+        "0 AC1015 0,CLUTTER,Defpoints,FACES,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 4 2 2",
         "{text}"
     );
     for extents in [lines[2], lines[5], lines[8]] {

@@ -28,6 +28,9 @@ pub enum LayerKind {
     Unobserved,
     /// Rooms: closed rings of walls, openings and unobserved stretches around stations.
     Rooms,
+    /// One line per wall face, first piece to last, with its pieces, openings, unobserved
+    /// length and σ: the table of the plan's faces.
+    Faces,
     /// The stations' scan points, thinned.
     Points,
     /// Station positions with heading, σ, 95 % error ellipse and scan count.
@@ -50,6 +53,7 @@ impl LayerKind {
             LayerKind::Openings => "openings",
             LayerKind::Unobserved => "unobserved",
             LayerKind::Rooms => "rooms",
+            LayerKind::Faces => "faces",
             LayerKind::Points => "points",
             LayerKind::Stations => "stations",
             LayerKind::Trajectory => "trajectory",
@@ -68,6 +72,7 @@ impl LayerKind {
                 | LayerKind::Openings
                 | LayerKind::Unobserved
                 | LayerKind::Rooms
+                | LayerKind::Faces
                 | LayerKind::Features
                 | LayerKind::Poles
         )
@@ -113,10 +118,14 @@ impl Format {
         })
     }
 
-    /// Whether the format can carry `layer`: CSV holds poses and points, g2o only poses.
+    /// Whether the format can carry `layer`: CSV holds poses, points and the faces table,
+    /// g2o only poses.
     pub fn fits(self, layer: LayerKind) -> bool {
         match self {
-            Format::Csv => matches!(layer, LayerKind::Poses | LayerKind::Points),
+            Format::Csv => matches!(
+                layer,
+                LayerKind::Poses | LayerKind::Points | LayerKind::Faces
+            ),
             Format::G2o => layer == LayerKind::Poses,
             _ => true,
         }
@@ -171,7 +180,7 @@ pub fn write(path: &Path, layers: &[Layer], format: Format, projected: bool) -> 
         return Err(Error::file(
             shown,
             format!(
-                "a {} layer cannot be written as {format:?}; CSV holds poses or points, g2o poses",
+                "a {} layer cannot be written as {format:?}; CSV holds poses, points or faces, g2o poses",
                 layer.kind.name()
             ),
         ));
@@ -373,6 +382,7 @@ fn dxf_layer(kind: LayerKind) -> &'static str {
         LayerKind::Openings => "OPENINGS",
         LayerKind::Unobserved => "UNOBSERVED",
         LayerKind::Rooms => "ROOMS",
+        LayerKind::Faces => "FACES",
         LayerKind::Points | LayerKind::Features => "POINTS",
         LayerKind::Poles => "POLES",
         LayerKind::Stations | LayerKind::Trajectory | LayerKind::Poses => "STATIONS",
@@ -380,12 +390,13 @@ fn dxf_layer(kind: LayerKind) -> &'static str {
 }
 
 /// The drawing's layers: name, colour (AutoCAD index) and line type.
-const DXF_LAYERS: [(&str, u8, &str); 9] = [
+const DXF_LAYERS: [(&str, u8, &str); 10] = [
     ("WALLS", 7, "CONTINUOUS"),
     ("CLUTTER", 8, "CONTINUOUS"),
     ("OPENINGS", 2, "CONTINUOUS"),
     ("UNOBSERVED", 6, DASHED),
     ("ROOMS", 30, "CONTINUOUS"),
+    ("FACES", 140, "CONTINUOUS"),
     ("POINTS", 3, "CONTINUOUS"),
     ("STATIONS", 1, "CONTINUOUS"),
     ("LABELS", 5, "CONTINUOUS"),
@@ -542,6 +553,7 @@ fn png_style(kind: LayerKind) -> (plotters::style::RGBColor, u32, bool) {
         LayerKind::Openings => (RGBColor(0, 160, 0), 3, false),
         LayerKind::Unobserved => (RGBColor(200, 0, 200), 2, true),
         LayerKind::Rooms => (RGBColor(205, 225, 245), 1, false),
+        LayerKind::Faces => (RGBColor(240, 140, 0), 1, false),
         LayerKind::Stations | LayerKind::Poses | LayerKind::Trajectory => {
             (RGBColor(0, 70, 220), 1, false)
         }
@@ -699,6 +711,8 @@ fn dbf_name(field: &str) -> String {
         "ellipse_azimuth_gon" => "ell_az_gon",
         "sigma_alpha" => "sig_alpha",
         "sigma_offset" => "sig_offset",
+        "opening_width" => "open_width",
+        "unobserved" => "unobserved",
         other => other,
     };
     short.chars().take(10).collect()
@@ -816,6 +830,7 @@ fn write_gpkg(path: &Path, layer: &Layer) -> Result<()> {
             | LayerKind::Clutter
             | LayerKind::Openings
             | LayerKind::Unobserved
+            | LayerKind::Faces
             | LayerKind::Trajectory => OGRwkbGeometryType::wkbLineString,
             LayerKind::Rooms => OGRwkbGeometryType::wkbPolygon,
             LayerKind::Points

@@ -121,6 +121,7 @@ pub fn build(
                 LayerKind::Openings => gaps_layer(walls(), GapKind::Opening),
                 LayerKind::Unobserved => gaps_layer(walls(), GapKind::Unobserved),
                 LayerKind::Rooms => rooms_layer(placed, walls(), params.min_room_width),
+                LayerKind::Faces => faces_layer(placed, walls()),
                 LayerKind::Points => points_layer(placed, params.d_gap),
                 LayerKind::Stations => stations_layer(placed, params.angle_unit),
                 LayerKind::Trajectory => trajectory_layer(placed),
@@ -222,6 +223,74 @@ fn gaps_layer(o: &walls::Outcome, kind: GapKind) -> (Vec<&'static str>, Vec<Feat
         })
         .collect();
     (vec!["id", "face", "width", "crossings"], items)
+}
+
+/// One feature per wall face that has a wall (not only clutter): a line from its first
+/// piece's end to its last's, with the length drawn, the pieces, the openings and their
+/// width, the unobserved length, the line's σ (the offset's largest over the pieces) and
+/// the stations that hit it.
+fn faces_layer(placed: &Placed, o: &walls::Outcome) -> (Vec<&'static str>, Vec<Feature>) {
+    let mut items = Vec::new();
+    for face in 0..o.faces {
+        let pieces: Vec<&walls::Wall> = o
+            .walls
+            .iter()
+            .filter(|w| w.face == face && !w.clutter)
+            .collect();
+        let Some(first) = pieces.first() else {
+            continue;
+        };
+        let (s, c) = first.alpha.sin_cos();
+        let along = |p: &[f64; 2]| -p[0] * s + p[1] * c;
+        let ends = pieces.iter().flat_map(|w| [w.start, w.end]);
+        let from = ends.clone().min_by(|a, b| along(a).total_cmp(&along(b)));
+        let to = ends.max_by(|a, b| along(a).total_cmp(&along(b)));
+        let (Some(from), Some(to)) = (from, to) else {
+            continue;
+        };
+        let gaps = |kind: GapKind| {
+            o.gaps
+                .iter()
+                .filter(move |g| g.face == face && g.kind == kind)
+        };
+        let mut stations: Vec<u32> = pieces.iter().flat_map(|w| w.stations.clone()).collect();
+        stations.sort_unstable();
+        stations.dedup();
+        let names: Vec<String> = stations.iter().map(|&k| name_of(placed, k)).collect();
+        items.push(Feature {
+            geometry: Geometry::LineString(vec![from, to]),
+            attributes: vec![
+                Value::Int(face as i64),
+                Value::Int(pieces.len() as i64),
+                Value::Real(pieces.iter().fold(0.0, |sum, w| sum + w.length())),
+                Value::Int(gaps(GapKind::Opening).count() as i64),
+                Value::Real(gaps(GapKind::Opening).fold(0.0, |sum, g| sum + g.width())),
+                Value::Real(gaps(GapKind::Unobserved).fold(0.0, |sum, g| sum + g.width())),
+                Value::Real(first.alpha),
+                Value::Real(first.r),
+                Value::Real(first.sigma_alpha),
+                Value::Real(pieces.iter().map(|w| w.sigma_offset).fold(0.0, f64::max)),
+                Value::Text(names.join(",")),
+            ],
+            label: None,
+        });
+    }
+    (
+        vec![
+            "face",
+            "pieces",
+            "length",
+            "openings",
+            "opening_width",
+            "unobserved",
+            "alpha",
+            "r",
+            "sigma_alpha",
+            "sigma_offset",
+            "stations",
+        ],
+        items,
+    )
 }
 
 /// The rooms the walls close, with their area, perimeter, openings and unobserved length.

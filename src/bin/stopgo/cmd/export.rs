@@ -23,7 +23,7 @@ use stopgo::report::layers::{self, AngleUnit, Params};
     stopgo export adjusted.mcap --layer rooms,walls,openings -o plan.png --truth world.geojson\n\n\
     The format follows the extension of -o (.geojson .dxf .shp .gpkg .csv .g2o .png) unless \
     --format is given. Coordinates are the survey's CRS (or its local frame, or with \
-    --datum the control points' frame); GeoJSON is WGS 84 unless --projected. CSV holds poses or points, g2o poses. Stations without a \
+    --datum the control points' frame); GeoJSON is WGS 84 unless --projected. CSV holds poses, points or faces, g2o poses. Stations without a \
     pose are left out (exit code 3).")]
 pub struct ExportArgs {
     /// Survey file with `/stations` and `/poses` (`/features` for walls and features; `-` for stdin).
@@ -90,7 +90,7 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
     };
     if let Some(kind) = kinds.iter().find(|k| !format.fits(**k)) {
         anyhow::bail!(
-            "{}: a {} layer cannot be written as {format:?}; CSV holds poses or points, g2o poses",
+            "{}: a {} layer cannot be written as {format:?}; CSV holds poses, points or faces, g2o poses",
             args.output,
             kind.name()
         );
