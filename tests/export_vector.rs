@@ -329,7 +329,7 @@ fn a_doorway_the_beams_went_through_stays_open_though_a_segment_spans_it_and_cor
 }
 
 /// The fixture: a 4 m room seen from two stations, in UTM 33N (or local).
-fn room_survey(crs: Option<&str>) -> Vec<u8> {
+pub(crate) fn room_survey(crs: Option<&str>) -> Vec<u8> {
     let frame = crs.unwrap_or("local");
     let (ox, oy) = if crs.is_some() {
         (ROOM[0], ROOM[1])

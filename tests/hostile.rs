@@ -595,7 +595,7 @@ fn subcommands_on_mutated_files_end_cleanly() {
         .display()
         .to_string();
     let survey = || std::fs::read(repo("tests/fixtures/tiny.mcap")).unwrap();
-    let cases: [(&str, Vec<u8>, Vec<&str>); 15] = [
+    let cases: [(&str, Vec<u8>, Vec<&str>); 16] = [
         ("survey.mcap", survey(), vec!["info", "IN"]),
         (
             "survey.mcap",
@@ -633,6 +633,19 @@ fn subcommands_on_mutated_files_end_cleanly() {
             "survey.mcap",
             survey(),
             vec!["export", "IN", "-o", "OUT.shp", "--layer", "poses"],
+        ),
+        // A room whose scans make walls, so that the plan's steps see mutated scans.
+        (
+            "room.mcap",
+            crate::export_vector::room_survey(None),
+            vec![
+                "export",
+                "IN",
+                "-o",
+                "OUT.dxf",
+                "--layer",
+                "walls,openings,unobserved,clutter,rooms,faces",
+            ],
         ),
         (
             "survey.mcap",
