@@ -292,6 +292,8 @@ fn a_doorway_the_beams_went_through_stays_open_though_a_segment_spans_it_and_cor
         openings[0]
     );
     assert!(openings[0].crossings > 10, "{:?}", openings[0]);
+    // Station 2 stands in front of the door and sees through it.
+    assert!(openings[0].stations.contains(&2), "{:?}", openings[0]);
     // The corner: both walls end at one point, the crossing of their lines, within 5 mm
     // of the true corner (the lines are exact here; the snap closed what the last hits left).
     let west = o

@@ -139,6 +139,8 @@ pub struct Gap {
     pub end: [f64; 2],
     /// Beams that crossed the face's line in the gap.
     pub crossings: u32,
+    /// Stations whose beams crossed it, ascending.
+    pub stations: Vec<u32>,
 }
 
 impl Gap {
@@ -445,8 +447,8 @@ fn join_groups(segments: &[Segment], groups: &mut Vec<Group>, params: &Params) {
 struct Evidence {
     /// (from, to along the line, station, hits).
     solid: Vec<(f64, f64, u32, u32)>,
-    /// Where beams crossed the line, and how well: (along the line, σ along it).
-    crossings: Vec<(f64, f64)>,
+    /// Where beams crossed the line, and how well: (along the line, σ along it, station).
+    crossings: Vec<(f64, f64, u32)>,
 }
 
 /// A placed station's scan, which says where its faces are solid and where open.
@@ -552,7 +554,7 @@ fn read_sight(faces: &mut [Face], sight: &Sight<'_>, origin: &Point2<f64>) {
                     let sigma = face.band * (1.0 - sin * sin).sqrt() / sin.max(1e-6);
                     face.evidence
                         .crossings
-                        .push((u, sigma.max(0.5 * face.band)));
+                        .push((u, sigma.max(0.5 * face.band), sight.station));
                 }
             }
         }
@@ -588,7 +590,7 @@ fn pieces(
     members: &[usize],
     scanned: &dyn Fn(u32) -> bool,
     params: &Params,
-) -> (Vec<Piece>, Vec<(f64, f64)>) {
+) -> (Vec<Piece>, Vec<(f64, f64, u32)>) {
     let mut evidence = face.evidence;
     for &m in members {
         let s = &segments[m];
@@ -603,14 +605,18 @@ fn pieces(
         }
     }
     let mut crossings = evidence.crossings;
-    crossings.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    crossings.sort_by(|a, b| {
+        a.0.total_cmp(&b.0)
+            .then(a.1.total_cmp(&b.1))
+            .then(a.2.cmp(&b.2))
+    });
     // Whether a beam certainly crossed between a and b: inside by more than its σ.
     let crossed = |a: f64, b: f64| {
-        let k = crossings.partition_point(|&(u, _)| u <= a);
+        let k = crossings.partition_point(|&(u, _, _)| u <= a);
         crossings[k..]
             .iter()
-            .take_while(|&&(u, _)| u < b)
-            .any(|&(u, sigma)| u - sigma > a && u + sigma < b)
+            .take_while(|&&(u, _, _)| u < b)
+            .any(|&(u, sigma, _)| u - sigma > a && u + sigma < b)
     };
     let mut solid: Vec<(f64, f64, u32, u32)> = evidence
         .solid
@@ -653,8 +659,8 @@ struct Cut {
     walls: Vec<Wall>,
     gaps: Vec<Gap>,
     line: Line,
-    /// Where beams crossed its line, sorted: (along it, σ along it).
-    crossings: Vec<(f64, f64)>,
+    /// Where beams crossed its line, sorted: (along it, σ along it, station).
+    crossings: Vec<(f64, f64, u32)>,
     /// Its hit band, m.
     band: f64,
 }
@@ -724,7 +730,7 @@ fn face_walls(
         .collect();
     let gaps = gaps_between(&solid, &crossings, params.max_bridge)
         .into_iter()
-        .map(|(a, b, crossed)| Gap {
+        .map(|(a, b, crossed, stations)| Gap {
             face: index,
             kind: if crossed > 0 {
                 GapKind::Opening
@@ -734,6 +740,7 @@ fn face_walls(
             start: point(a),
             end: point(b),
             crossings: crossed,
+            stations,
         })
         .collect();
     Cut {
@@ -746,20 +753,23 @@ fn face_walls(
 }
 
 /// The gaps of at most `max_bridge` between neighbouring stretches along a line, each
-/// with the number of crossings in it.
+/// with the number of crossings in it and the stations whose beams crossed.
 fn gaps_between(
     solid: &[(f64, f64)],
-    crossings: &[(f64, f64)],
+    crossings: &[(f64, f64, u32)],
     max_bridge: f64,
-) -> Vec<(f64, f64, u32)> {
+) -> Vec<(f64, f64, u32, Vec<u32>)> {
     solid
         .windows(2)
         .filter(|w| w[1].0 - w[0].1 <= max_bridge)
         .map(|w| {
             let (a, b) = (w[0].1, w[1].0);
-            let k = crossings.partition_point(|&(u, _)| u <= a);
-            let crossed = crossings[k..].partition_point(|&(u, _)| u < b) as u32;
-            (a, b, crossed)
+            let k = crossings.partition_point(|&(u, _, _)| u <= a);
+            let inside = &crossings[k..][..crossings[k..].partition_point(|&(u, _, _)| u < b)];
+            let mut stations: Vec<u32> = inside.iter().map(|c| c.2).collect();
+            stations.sort_unstable();
+            stations.dedup();
+            (a, b, inside.len() as u32, stations)
         })
         .collect()
 }
@@ -783,7 +793,7 @@ fn unseen(
     // Certainly inside, by more than its σ, as for a stretch of wall.
     !crossings
         .iter()
-        .any(|&(u, sigma)| u - sigma > a && u + sigma < b)
+        .any(|&(u, sigma, _)| u - sigma > a && u + sigma < b)
 }
 
 /// Whether another piece of wall `w`'s face lies on the stretch from `p` to `q`.
@@ -842,8 +852,8 @@ fn segment_distance(a: &[f64; 2], b: &[f64; 2], c: &[f64; 2], d: &[f64; 2]) -> f
     .fold(f64::INFINITY, f64::min)
 }
 
-/// A face's line, its crossings (along it, σ) and its hit band, m.
-type FaceLine = (Line, Vec<(f64, f64)>, f64);
+/// A face's line, its crossings (along it, σ, station) and its hit band, m.
+type FaceLine = (Line, Vec<(f64, f64, u32)>, f64);
 
 /// The smallest angle between two faces that meet at a corner; flatter meetings are left
 /// alone, where a few millimetres across would move the corner by decimetres along.
@@ -1003,6 +1013,7 @@ fn unseen_corners(
                     start: end,
                     end: [corner.x, corner.y],
                     crossings: 0,
+                    stations: Vec::new(),
                 });
             }
         }
@@ -1429,6 +1440,7 @@ mod tests {
             start: a,
             end: b,
             crossings: 10,
+            stations: vec![0],
         };
         let o = Outcome {
             walls,

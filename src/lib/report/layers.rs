@@ -118,8 +118,8 @@ pub fn build(
             let (fields, items): (Vec<&'static str>, Vec<Feature>) = match kind {
                 LayerKind::Walls => walls_layer(placed, walls(), false),
                 LayerKind::Clutter => walls_layer(placed, walls(), true),
-                LayerKind::Openings => gaps_layer(walls(), GapKind::Opening),
-                LayerKind::Unobserved => gaps_layer(walls(), GapKind::Unobserved),
+                LayerKind::Openings => gaps_layer(placed, walls(), GapKind::Opening),
+                LayerKind::Unobserved => gaps_layer(placed, walls(), GapKind::Unobserved),
                 LayerKind::Rooms => rooms_layer(placed, walls(), params.min_room_width),
                 LayerKind::Faces => faces_layer(placed, walls()),
                 LayerKind::Points => points_layer(placed, params.d_gap),
@@ -204,25 +204,34 @@ fn walls_layer(
     )
 }
 
-/// The gaps of one kind between pieces of a face: openings, or unobserved stretches.
-fn gaps_layer(o: &walls::Outcome, kind: GapKind) -> (Vec<&'static str>, Vec<Feature>) {
+/// The gaps of one kind between pieces of a face: openings (with the stations whose beams
+/// went through), or unobserved stretches.
+fn gaps_layer(
+    placed: &Placed,
+    o: &walls::Outcome,
+    kind: GapKind,
+) -> (Vec<&'static str>, Vec<Feature>) {
     let items = o
         .gaps
         .iter()
         .filter(|g| g.kind == kind)
         .enumerate()
-        .map(|(k, g)| Feature {
-            geometry: Geometry::LineString(vec![g.start, g.end]),
-            attributes: vec![
-                Value::Int(k as i64),
-                Value::Int(g.face as i64),
-                Value::Real(g.width()),
-                Value::Int(i64::from(g.crossings)),
-            ],
-            label: None,
+        .map(|(k, g)| {
+            let names: Vec<String> = g.stations.iter().map(|&s| name_of(placed, s)).collect();
+            Feature {
+                geometry: Geometry::LineString(vec![g.start, g.end]),
+                attributes: vec![
+                    Value::Int(k as i64),
+                    Value::Int(g.face as i64),
+                    Value::Real(g.width()),
+                    Value::Int(i64::from(g.crossings)),
+                    Value::Text(names.join(",")),
+                ],
+                label: None,
+            }
         })
         .collect();
-    (vec!["id", "face", "width", "crossings"], items)
+    (vec!["id", "face", "width", "crossings", "stations"], items)
 }
 
 /// One feature per wall face that has a wall (not only clutter): a line from its first
