@@ -93,6 +93,12 @@ fn name_of(placed: &Placed, station: u32) -> String {
         .map_or_else(|| format!("S{station}"), |s| s.name.clone())
 }
 
+/// The stations' names, comma-separated, as one attribute.
+fn station_names(placed: &Placed, stations: &[u32]) -> Value {
+    let names: Vec<String> = stations.iter().map(|&s| name_of(placed, s)).collect();
+    Value::Text(names.join(","))
+}
+
 fn sigmas(p: &PoseRecord) -> [f64; 3] {
     let c = p.cov();
     [
@@ -167,24 +173,21 @@ fn walls_layer(
         .iter()
         .filter(|w| w.clutter == clutter)
         .enumerate()
-        .map(|(k, w)| {
-            let names: Vec<String> = w.stations.iter().map(|&s| name_of(placed, s)).collect();
-            Feature {
-                geometry: Geometry::LineString(vec![w.start, w.end]),
-                attributes: vec![
-                    Value::Int(k as i64),
-                    Value::Int(w.face as i64),
-                    Value::Real(w.length()),
-                    Value::Real(w.alpha),
-                    Value::Real(w.r),
-                    Value::Real(w.sigma_alpha),
-                    Value::Real(w.sigma_offset),
-                    Value::Int(w.segments as i64),
-                    Value::Int(i64::from(w.points)),
-                    Value::Text(names.join(",")),
-                ],
-                label: None,
-            }
+        .map(|(k, w)| Feature {
+            geometry: Geometry::LineString(vec![w.start, w.end]),
+            attributes: vec![
+                Value::Int(k as i64),
+                Value::Int(w.face as i64),
+                Value::Real(w.length()),
+                Value::Real(w.alpha),
+                Value::Real(w.r),
+                Value::Real(w.sigma_alpha),
+                Value::Real(w.sigma_offset),
+                Value::Int(w.segments as i64),
+                Value::Int(i64::from(w.points)),
+                station_names(placed, &w.stations),
+            ],
+            label: None,
         })
         .collect();
     (
@@ -216,19 +219,16 @@ fn gaps_layer(
         .iter()
         .filter(|g| g.kind == kind)
         .enumerate()
-        .map(|(k, g)| {
-            let names: Vec<String> = g.stations.iter().map(|&s| name_of(placed, s)).collect();
-            Feature {
-                geometry: Geometry::LineString(vec![g.start, g.end]),
-                attributes: vec![
-                    Value::Int(k as i64),
-                    Value::Int(g.face as i64),
-                    Value::Real(g.width()),
-                    Value::Int(i64::from(g.crossings)),
-                    Value::Text(names.join(",")),
-                ],
-                label: None,
-            }
+        .map(|(k, g)| Feature {
+            geometry: Geometry::LineString(vec![g.start, g.end]),
+            attributes: vec![
+                Value::Int(k as i64),
+                Value::Int(g.face as i64),
+                Value::Real(g.width()),
+                Value::Int(i64::from(g.crossings)),
+                station_names(placed, &g.stations),
+            ],
+            label: None,
         })
         .collect();
     (vec!["id", "face", "width", "crossings", "stations"], items)
@@ -265,7 +265,6 @@ fn faces_layer(placed: &Placed, o: &walls::Outcome) -> (Vec<&'static str>, Vec<F
         let mut stations: Vec<u32> = pieces.iter().flat_map(|w| w.stations.clone()).collect();
         stations.sort_unstable();
         stations.dedup();
-        let names: Vec<String> = stations.iter().map(|&k| name_of(placed, k)).collect();
         items.push(Feature {
             geometry: Geometry::LineString(vec![from, to]),
             attributes: vec![
@@ -279,7 +278,7 @@ fn faces_layer(placed: &Placed, o: &walls::Outcome) -> (Vec<&'static str>, Vec<F
                 Value::Real(first.r),
                 Value::Real(first.sigma_alpha),
                 Value::Real(pieces.iter().map(|w| w.sigma_offset).fold(0.0, f64::max)),
-                Value::Text(names.join(",")),
+                station_names(placed, &stations),
             ],
             label: None,
         });
