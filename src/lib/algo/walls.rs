@@ -318,9 +318,9 @@ impl Group {
                 covariance: Matrix2::zeros(),
             },
         );
-        // Over the shorter one's extent: a short line leaning across a long wall is that
-        // wall where it lies on it.
-        // At least `min_length` of it, so that a scrap at any angle is not "on" a wall.
+        // Over the shorter one's extent (a short line leaning across a long wall is that
+        // wall where it lies on it), and at least `min_length` of it, so that a scrap at
+        // any angle is not "on" a wall.
         let shorter = if span.1 - span.0 < self.span.1 - self.span.0 {
             span
         } else {
@@ -369,19 +369,14 @@ struct Line {
 }
 
 impl Line {
+    /// The members' fused line, as a [`Group`] of them in this order fuses it.
     fn of(segments: &[Segment], members: &[usize]) -> Option<Line> {
-        let first = &segments[members[0]];
-        let mut info = Matrix2::zeros();
-        let mut rhs = Vector2::zeros();
-        for &m in members {
-            let s = &segments[m];
-            let (alpha, r) = aligned(first.alpha, s.alpha, s.r);
-            let w = s.covariance.try_inverse()?;
-            info += w;
-            rhs += w * Vector2::new(alpha, r);
+        let mut group = Group::new(segments, members[0])?;
+        for &m in &members[1..] {
+            group.add(segments, m)?;
         }
-        let covariance = info.try_inverse()?;
-        let x = covariance * rhs;
+        let covariance = group.info.try_inverse()?;
+        let x = covariance * group.rhs;
         Some(Line {
             alpha: x[0],
             r: x[1],
@@ -407,9 +402,9 @@ impl Line {
     }
 }
 
-/// Joins groups whose fused lines pass the χ² test against each other (each no better
-/// known than its best member, as in `Group::test`) and whose extents are within
-/// `max_bridge`, until none do. The greedy pass can split one face when its first members
+/// Joins groups that [`Group::joins`] calls one face (their fused lines pass the χ² test,
+/// each no better known than its best member, or lie within `coincident`, and their
+/// extents are within `max_bridge`), until none do. The greedy pass can split one face when its first members
 /// happen to lean apart.
 fn join_groups(segments: &[Segment], groups: &mut Vec<Group>, params: &Params) {
     let mut joined = true;
@@ -502,8 +497,7 @@ impl Face {
     }
 
     fn along(&self, p: &Vector2<f64>) -> f64 {
-        let n = self.line.normal();
-        -p.x * n.y + p.y * n.x
+        along(self.line.alpha, &Point2::from(*p))
     }
 
     fn within(&self, u: f64) -> bool {
@@ -582,8 +576,7 @@ struct Piece {
 }
 
 /// The solid pieces of one face along its line, from its evidence, and its crossings
-/// sorted; stations without a scan (`scanned` false)
-/// contribute their segments' extents.
+/// sorted; stations without a scan (`scanned` false) contribute their segments' extents.
 fn pieces(
     face: Face,
     segments: &[Segment],
@@ -784,11 +777,7 @@ fn unseen(
     q: &Vector2<f64>,
 ) -> bool {
     let (line, crossings, _) = &faces[f];
-    let n = line.normal();
-    let along = |x: &Vector2<f64>| {
-        let r = x - origin.coords;
-        -r.x * n.y + r.y * n.x
-    };
+    let along = |x: &Vector2<f64>| along(line.alpha, &Point2::from(x - origin.coords));
     let (a, b) = (along(p).min(along(q)), along(p).max(along(q)));
     // Certainly inside, by more than its σ, as for a stretch of wall.
     !crossings
@@ -804,7 +793,7 @@ fn beyond_own(walls: &[Wall], w: usize, p: &Vector2<f64>, q: &Vector2<f64>) -> b
             && other.face == walls[w].face
             && [other.start, other.end]
                 .iter()
-                .any(|e| distance_to_segment(&Vector2::from(*e), &p, &q) <= 1e-3)
+                .any(|e| distance_to_segment(&Vector2::from(*e), &p, &q) <= MEETS)
     })
 }
 
@@ -920,14 +909,18 @@ fn snap_corners(walls: &mut [Wall], faces: &[FaceLine], origin: &Point2<f64>, pa
     }
 }
 
+/// How near two points are to be one: a wall's end on another wall, a vertex of the
+/// plan's graph, m.
+const MEETS: f64 = 1e-3;
+
 /// Whether a wall's end meets another wall: another's end, or a point on another, within
-/// 1 mm.
+/// [`MEETS`].
 fn is_met(walls: &[Wall], own: usize, end: [f64; 2]) -> bool {
     let e = Vector2::from(end);
     walls
         .iter()
         .enumerate()
-        .any(|(k, w)| k != own && !w.clutter && distance_to_segment(&e, &w.start, &w.end) <= 1e-3)
+        .any(|(k, w)| k != own && !w.clutter && distance_to_segment(&e, &w.start, &w.end) <= MEETS)
 }
 
 fn distance_to_segment(p: &Vector2<f64>, a: &[f64; 2], b: &[f64; 2]) -> f64 {
@@ -940,8 +933,8 @@ fn distance_to_segment(p: &Vector2<f64>, a: &[f64; 2], b: &[f64; 2]) -> f64 {
 /// The corners no scan saw: two walls of different faces whose free ends stop short of the
 /// crossing of their lines, by more than `max_gap` (else they were snapped) and at most
 /// `max_bridge`, with no beam through either stretch, no other piece of their faces on
-/// it and no other wall within `max_gap` of it, are drawn to it as unobserved stretches. A wall end beside a doorway is not
-/// extended: the doorway's beams cross it.
+/// it and no other wall within `max_gap` of it, are drawn to it as unobserved stretches.
+/// A wall end beside a doorway is not extended: the doorway's beams cross it.
 fn unseen_corners(
     walls: &[Wall],
     lines: &[FaceLine],
@@ -1031,7 +1024,7 @@ fn is_junction(gap: &Gap, walls: &[Wall]) -> bool {
             && !w.clutter
             && [w.start, w.end]
                 .iter()
-                .any(|&e| distance_to_segment(&Vector2::from(e), &gap.start, &gap.end) <= 1e-3)
+                .any(|&e| distance_to_segment(&Vector2::from(e), &gap.start, &gap.end) <= MEETS)
     })
 }
 
@@ -1148,8 +1141,6 @@ struct Graph {
 }
 
 impl Graph {
-    const SAME: f64 = 1e-3;
-
     fn of(o: &Outcome) -> Graph {
         let mut lines: Vec<(Vector2<f64>, Vector2<f64>, Edge)> = o
             .walls
@@ -1167,7 +1158,7 @@ impl Graph {
         let mut vertices: Vec<Vector2<f64>> = Vec::new();
         let index = |p: Vector2<f64>, vertices: &mut Vec<Vector2<f64>>| match vertices
             .iter()
-            .position(|v| (v - p).norm() <= Self::SAME)
+            .position(|v| (v - p).norm() <= MEETS)
         {
             Some(k) => k,
             None => {
@@ -1190,7 +1181,7 @@ impl Graph {
                     let d = pb - pa;
                     let t = (v - pa).dot(&d) / d.norm_squared().max(1e-12);
                     let off = (pa + d * t - v).norm();
-                    (off <= Self::SAME && t > 0.0 && t < 1.0 && k != a && k != b).then_some((t, k))
+                    (off <= MEETS && t > 0.0 && t < 1.0 && k != a && k != b).then_some((t, k))
                 })
                 .collect();
             on.sort_by(|x, y| x.0.total_cmp(&y.0));
