@@ -407,6 +407,28 @@ fn stage_exits_3_when_snooping_rejects_a_constraint() {
 }
 
 #[test]
+fn walls_without_features_stop_with_what_to_run_and_write_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let (bytes, _, _) = survey(false);
+    let input = dir.path().join("in.mcap");
+    std::fs::write(&input, bytes).unwrap();
+    let output = dir.path().join("out.mcap");
+    stopgo()
+        .args(["adjust", "--walls"])
+        .arg(&input)
+        .arg("-o")
+        .arg(&output)
+        .assert()
+        .code(1)
+        .stderr(
+            predicate::str::contains("in.mcap").and(predicate::str::contains(
+                "--walls needs the stations' line segments (/features)",
+            )),
+        );
+    assert!(!output.exists());
+}
+
+#[test]
 fn stage_names_a_constraint_to_a_missing_station() {
     let dir = tempfile::tempdir().unwrap();
     let input = dir.path().join("in.mcap");

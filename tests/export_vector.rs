@@ -27,6 +27,7 @@ fn segment(p: Point2<f64>, q: Point2<f64>, covariance: [f64; 4]) -> LineSegment 
         alpha: n.y.atan2(n.x),
         r: p.coords.dot(&n),
         covariance,
+        misfit: None,
         start: Xy { x: p.x, y: p.y },
         end: Xy { x: q.x, y: q.y },
         points: 100,

@@ -50,13 +50,20 @@ struct LoopCheck {
 /// folder and scores the adjusted poses against the truth, after the rigid fit of block
 /// 0's stations on the truth (the datum is arbitrary).
 fn survey(simulate: &[&str], ingest: &[&str]) -> Score {
-    survey_on_grid(simulate, ingest, None)
+    survey_on_grid(simulate, ingest, None, &[])
 }
 
 /// [`survey`] of a world in `grid`, a projected CRS: the truth is on its grid and the
 /// plan on the ground, so the truth is reduced to the ground by the grid's point scale
 /// factor at the first station before it is compared.
-fn survey_on_grid(simulate: &[&str], ingest: &[&str], grid: Option<&str>) -> Score {
+/// `adjust` runs with `adjust_args` (its statistics are those of the adjustment that gave
+/// the stations' coordinates).
+fn survey_on_grid(
+    simulate: &[&str],
+    ingest: &[&str],
+    grid: Option<&str>,
+    adjust_args: &[&str],
+) -> Score {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let raw = d.join("raw");
@@ -80,10 +87,16 @@ fn survey_on_grid(simulate: &[&str], ingest: &[&str], grid: Option<&str>) -> Sco
             .arg("-o")
             .arg(&a)
             .arg("--report")
-            .arg(&adjust_report),
+            .arg(&adjust_report)
+            .args(adjust_args),
     );
-    let adjusted: serde_json::Value =
+    let adjust_json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&adjust_report).unwrap()).unwrap();
+    let adjusted = if adjust_json["stations_from"] == "walls" {
+        &adjust_json["walls"]
+    } else {
+        &adjust_json
+    };
     let poses: Vec<PoseRecord> = SurveyFile::from_bytes("a", &std::fs::read(&a).unwrap())
         .unwrap()
         .decode(topics::POSES)
@@ -342,29 +355,31 @@ fn adjust_statistics_over_seeds() {
     ] {
         let args =
             std::fs::read_to_string(repo(&format!("sample-data/{sample}/simulate.args"))).unwrap();
-        println!(
-            "\n{sample}\n\n| seed | s0 | global test | Mahalanobis² | position RMS, mm |\n|---|---|---|---|---|"
-        );
-        let mut scores = Vec::new();
-        for seed in 1..=seeds {
-            let a = with_seed(&args, &seed.to_string());
-            let a: Vec<&str> = a.iter().map(String::as_str).collect();
-            let score = survey_on_grid(&a, &[log], grid);
-            assert_eq!(score.blocks, 1, "{sample} seed {seed}: {score:?}");
+        for (model, adjust_args) in [("constraints", &[][..]), ("walls", &["--walls"][..])] {
             println!(
-                "| {seed} | {:.3} | {} | {:.2} | {:.3} |",
-                score.s0,
-                if score.global_test_passed {
-                    "passed"
-                } else {
-                    "failed"
-                },
-                score.mahalanobis2,
-                score.rms_mm
+                "\n{sample}, {model}\n\n| seed | s0 | global test | Mahalanobis² | position RMS, mm |\n|---|---|---|---|---|"
             );
-            scores.push(score);
+            let mut scores = Vec::new();
+            for seed in 1..=seeds {
+                let a = with_seed(&args, &seed.to_string());
+                let a: Vec<&str> = a.iter().map(String::as_str).collect();
+                let score = survey_on_grid(&a, &[log], grid, adjust_args);
+                assert_eq!(score.blocks, 1, "{sample} seed {seed}: {score:?}");
+                println!(
+                    "| {seed} | {:.3} | {} | {:.2} | {:.3} |",
+                    score.s0,
+                    if score.global_test_passed {
+                        "passed"
+                    } else {
+                        "failed"
+                    },
+                    score.mahalanobis2,
+                    score.rms_mm
+                );
+                scores.push(score);
+            }
+            summarise(&format!("{sample}, {model}"), &scores);
         }
-        summarise(sample, &scores);
     }
 }
 
@@ -399,6 +414,42 @@ fn summarise(sample: &str, scores: &[Score]) {
          honest); {triangles} triangles' misclosures, median z²: {independent:.2} with the legs \
          independent, {own:.2} with their own parts as adjusted (χ²₃: 2.37)",
         heading_squares / heading_variances
+    );
+}
+
+/// The sample interior (seeds 2 and 6) adjusted with the walls as unknowns: each
+/// station's segments are independent observations, so the global test passes on clean
+/// data (with the constraints it fails low, s0 ≈ 0.8), the poses' covariances are honest,
+/// and the poses are closer to the truth than the constraints' adjustment puts them.
+#[test]
+fn the_walls_as_unknowns_pass_their_global_test_and_beat_the_constraints() {
+    let args = std::fs::read_to_string(repo("sample-data/interior/simulate.args")).unwrap();
+    let mut mahalanobis2 = Vec::new();
+    for seed in ["2", "6"] {
+        let a = with_seed(&args, seed);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        let constraints = survey(&a, &["laser.clf.gz"]);
+        let walls = survey_on_grid(&a, &["laser.clf.gz"], None, &["--walls"]);
+        eprintln!("interior seed {seed}: constraints {constraints:?}\nwalls {walls:?}");
+        assert!(!constraints.global_test_passed && constraints.s0 < 0.9);
+        assert!(
+            walls.global_test_passed && (0.95..=1.05).contains(&walls.s0),
+            "seed {seed}: s0 {:.3}",
+            walls.s0
+        );
+        assert!(
+            walls.rms_mm < constraints.rms_mm,
+            "seed {seed}: {:.3} mm with the walls, {:.3} mm with the constraints",
+            walls.rms_mm,
+            constraints.rms_mm
+        );
+        mahalanobis2.push(walls.mahalanobis2);
+    }
+    // Seeds 1–20 average 3.4 (1.7–9.7); two seeds' mean scatters more.
+    let mean = mahalanobis2.iter().sum::<f64>() / mahalanobis2.len() as f64;
+    assert!(
+        (1.5..=5.0).contains(&mean),
+        "poses' covariances against the truth: mean Mahalanobis² {mean:.2} ({mahalanobis2:?})"
     );
 }
 

@@ -197,6 +197,7 @@ pub fn tiny_survey() -> Vec<u8> {
                     alpha: 0.1,
                     r: 2.0,
                     covariance: [1e-6, 0.0, 0.0, 4e-6],
+                    misfit: None,
                     start: Xy { x: 2.0, y: -1.0 },
                     end: Xy { x: 1.8, y: 1.0 },
                     points: 40,

@@ -74,6 +74,8 @@ impl Default for Params {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Segment {
     pub station: u32,
+    /// Index of the segment among its station's lines.
+    pub line: usize,
     pub start: Point2<f64>,
     pub end: Point2<f64>,
     pub points: u32,
@@ -184,6 +186,7 @@ fn place_segment(
         + j_pose * pose.cov() * j_pose.transpose();
     Some(Segment {
         station: f.station,
+        line: k,
         start: t * Point2::new(l.start.x, l.start.y) - origin.coords,
         end: t * Point2::new(l.end.x, l.end.y) - origin.coords,
         points: l.points,
@@ -1040,15 +1043,17 @@ pub fn segments(poses: &[PoseRecord], features: &[Features], origin: &Point2<f64
     out
 }
 
-/// Groups the segments of every station with a pose into faces and cuts each into its
-/// pieces by what `sights` (the stations' scans) saw, in the order of each face's first
+/// The segments of every placed station grouped into faces: their frame's origin, the
+/// segments, and each face's members (ascending), in the order of each face's first
 /// segment (poses' order, then line order).
-pub fn walls(
-    poses: &[PoseRecord],
-    features: &[Features],
-    sights: &[Sight<'_>],
-    params: &Params,
-) -> Outcome {
+pub struct Grouped {
+    pub origin: Point2<f64>,
+    pub segments: Vec<Segment>,
+    pub faces: Vec<Vec<usize>>,
+}
+
+/// Groups the segments of every station with a pose into faces ([`Grouped`]).
+pub fn group(poses: &[PoseRecord], features: &[Features], params: &Params) -> Grouped {
     let n = poses.len().max(1) as f64;
     let origin = Point2::new(
         poses.iter().map(|p| p.x).sum::<f64>() / n,
@@ -1073,14 +1078,40 @@ pub fn walls(
         }
     }
     join_groups(&segs, &mut building, params);
-    let mut groups: Vec<Vec<usize>> = building
+    let mut faces: Vec<Vec<usize>> = building
         .into_iter()
         .map(|mut g| {
             g.members.sort_unstable();
             g.members
         })
         .collect();
-    groups.sort_by_key(|g| g[0]);
+    faces.sort_by_key(|g| g[0]);
+    Grouped {
+        origin,
+        segments: segs,
+        faces,
+    }
+}
+
+/// The fused line (α, r) of `members`, in the alignment of the first, relative to the
+/// segments' origin.
+pub fn fused_line(segments: &[Segment], members: &[usize]) -> Option<(f64, f64)> {
+    Line::of(segments, members).map(|l| (l.alpha, l.r))
+}
+
+/// Groups the segments of every station with a pose into faces ([`group`]) and cuts each
+/// into its pieces by what `sights` (the stations' scans) saw.
+pub fn walls(
+    poses: &[PoseRecord],
+    features: &[Features],
+    sights: &[Sight<'_>],
+    params: &Params,
+) -> Outcome {
+    let Grouped {
+        origin,
+        segments: segs,
+        faces: groups,
+    } = group(poses, features, params);
     let (mut faces, members): (Vec<Face>, Vec<&Vec<usize>>) = groups
         .iter()
         .filter_map(|g| Face::of(&segs, g, params).map(|f| (f, g)))

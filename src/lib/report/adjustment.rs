@@ -2,6 +2,7 @@
 //! observation named by its stations and kind, each station's coordinates with their σ,
 //! 95 % ellipse and how the network holds it, and the blocks the network falls into.
 
+use crate::algo::adjust::lines;
 use crate::algo::adjust::survey::SurveyOutcome;
 use crate::algo::georef;
 use crate::model::pose::ellipse95;
@@ -11,10 +12,12 @@ use serde_json::{Map, Value, json};
 use std::collections::BTreeMap;
 
 /// The report of `adjust` as JSON; `constraints` are the survey's, in the order the
-/// adjustment read them.
+/// adjustment read them; `walls`, the adjustment with the walls as unknowns when it gave
+/// the stations' coordinates.
 pub fn survey_report(
     result: &SurveyOutcome,
     constraints: &[Constraint],
+    walls: Option<&lines::Outcome>,
 ) -> serde_json::Result<Value> {
     let mut v = serde_json::to_value(&result.outcome)?;
     name_observations(&mut v, |k| {
@@ -55,8 +58,50 @@ pub fn survey_report(
         m.remove("covariances");
         m.insert("stations".into(), Value::Array(stations));
         m.insert("blocks".into(), Value::Array(blocks));
+        // Which adjustment the station table's coordinates and covariances come from.
+        m.insert(
+            "stations_from".into(),
+            if walls.is_some() {
+                "walls"
+            } else {
+                "constraints"
+            }
+            .into(),
+        );
+        if let Some(w) = walls {
+            m.insert("walls".into(), walls_report(w, constraints)?);
+        }
     }
     Ok(v)
+}
+
+/// The adjustment with the walls as unknowns: its statistics, the faces, every segment
+/// named by its station and line, and the odometry constraints named by their stations.
+fn walls_report(w: &lines::Outcome, constraints: &[Constraint]) -> serde_json::Result<Value> {
+    let odometry: Vec<Value> = w
+        .odometry
+        .iter()
+        .map(|(k, stats)| {
+            let c = &constraints[*k];
+            let mut row = serde_json::to_value(stats)?;
+            if let Some(m) = row.as_object_mut() {
+                m.insert("from".into(), c.from.into());
+                m.insert("to".into(), c.to.into());
+                m.insert("kind".into(), c.method.clone().into());
+            }
+            Ok(row)
+        })
+        .collect::<serde_json::Result<_>>()?;
+    Ok(json!({
+        "s0": w.s0,
+        "global_test": w.global_test,
+        "counts": w.counts,
+        "iterations": w.iterations,
+        "converged": w.converged,
+        "faces": w.faces,
+        "segments": w.sightings,
+        "odometry": odometry,
+    }))
 }
 
 /// The report of `georef` as JSON: its outcome, the joint adjustment's observations

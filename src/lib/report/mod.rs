@@ -29,8 +29,15 @@ pub struct Adjustment {
 }
 
 impl Adjustment {
-    /// Reads the fields it knows from an `adjust --report` JSON value.
+    /// Reads the fields it knows from an `adjust --report` JSON value: those of the
+    /// adjustment the stations' coordinates come from (`adjust --walls`: its `walls`).
     pub fn from_report(v: &serde_json::Value) -> Self {
+        let v = match v.get("walls") {
+            Some(walls) if v.get("stations_from").and_then(|s| s.as_str()) == Some("walls") => {
+                walls
+            }
+            _ => v,
+        };
         Adjustment {
             s0: v.get("s0").and_then(|s| s.as_f64()),
             counts: v

@@ -5,12 +5,12 @@ use crate::Outcome;
 use crate::cli::{Context, OPEN_PROBABILITY, POSITIVE, PROBABILITY};
 use clap::Args;
 use stopgo::algo::adjust::survey::{SurveyParams, adjust_survey};
-use stopgo::algo::adjust::{self, Kernel, Params};
+use stopgo::algo::adjust::{self, Kernel, Params, lines};
 use stopgo::io::g2o::Graph;
 use stopgo::io::mcap::topics;
 use stopgo::io::path::write_file_atomic;
 use stopgo::io::{Files, Input, Output};
-use stopgo::model::{Constraint, FrameTransform, PoseRecord, ScanCovariance, Station};
+use stopgo::model::{Constraint, Features, FrameTransform, PoseRecord, ScanCovariance, Station};
 use stopgo::stage::{Products, StageSpec, run_stage};
 
 /// Rejected constraints named in the warning; the report has the rest.
@@ -56,6 +56,13 @@ pub struct AdjustArgs {
     /// and the poses' covariances are too small.
     #[arg(long)]
     pub independent_constraints: bool,
+    /// Adjust again with the wall faces as unknowns: each station's straight line
+    /// segments (`/features`) are independent observations of the faces they lie on,
+    /// found at the constraints' adjustment; odometry joins; the stations' coordinates and
+    /// covariances come from this adjustment. Needs every station to see walls in two
+    /// directions or to have odometry.
+    #[arg(long)]
+    pub walls: bool,
     /// Write the statistics (s0, global test, per observation and pose) as JSON.
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<String>,
@@ -83,33 +90,54 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
     let spec = StageSpec::new("adjust", &params)?.replacing(&[topics::POSES, topics::TF]);
     let side = Files::new().writes_if(args.report.as_ref());
     let input = Input::from_arg(&args.input);
-    let (report, (result, constraints)) = run_stage(&input, &output, side, spec, |survey| {
-        let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
-        let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS)?;
-        let initial: Vec<PoseRecord> = if survey.has_topic(topics::POSES) {
-            survey.decode(topics::POSES)?
-        } else {
-            Vec::new()
-        };
-        // Empty for a survey registered before the scans' covariances were recorded.
-        let scan_covariances: Vec<ScanCovariance> = survey.decode(topics::SCAN_COVARIANCE)?;
-        let result = adjust_survey(
-            &stations,
-            &constraints,
-            &initial,
-            &scan_covariances,
-            &params,
-        )?;
-        let mut products = Products::new();
-        products.extend(topics::POSES, &result.poses)?;
-        let tf: Vec<FrameTransform> = result.poses.iter().map(FrameTransform::of).collect();
-        products.extend(topics::TF, &tf)?;
-        warnings(&result, &constraints, &mut products);
-        Ok((products, (result, constraints)))
-    })?;
+    let (report, (result, constraints, walls)) =
+        run_stage(&input, &output, side, spec, |survey| {
+            let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
+            let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS)?;
+            let initial: Vec<PoseRecord> = if survey.has_topic(topics::POSES) {
+                survey.decode(topics::POSES)?
+            } else {
+                Vec::new()
+            };
+            // Empty for a survey registered before the scans' covariances were recorded.
+            let scan_covariances: Vec<ScanCovariance> = survey.decode(topics::SCAN_COVARIANCE)?;
+            let mut result = adjust_survey(
+                &stations,
+                &constraints,
+                &initial,
+                &scan_covariances,
+                &params,
+            )?;
+            let walls = if args.walls {
+                let features: Vec<Features> = survey.decode(topics::FEATURES)?;
+                let w = lines::refine(&result, &constraints, &features, &lines::Params::default())?;
+                for (p, (x, c)) in result
+                    .poses
+                    .iter_mut()
+                    .zip(w.poses.iter().zip(&w.covariances))
+                {
+                    (p.x, p.y, p.theta, p.covariance) = (x[0], x[1], x[2], *c);
+                }
+                Some(w)
+            } else {
+                None
+            };
+            let mut products = Products::new();
+            products.extend(topics::POSES, &result.poses)?;
+            let tf: Vec<FrameTransform> = result.poses.iter().map(FrameTransform::of).collect();
+            products.extend(topics::TF, &tf)?;
+            warnings(&result, &constraints, &mut products);
+            if let Some(w) = &walls {
+                walls_warnings(w, &mut products);
+            }
+            Ok((products, (result, constraints, walls)))
+        })?;
     summary(ctx, &result);
+    if let Some(w) = &walls {
+        walls_summary(ctx, w);
+    }
     if let Some(path) = &args.report {
-        let v = stopgo::report::adjustment::survey_report(&result, &constraints)?;
+        let v = stopgo::report::adjustment::survey_report(&result, &constraints, walls.as_ref())?;
         let text = serde_json::to_string_pretty(&v)? + "\n";
         write_file_atomic(std::path::Path::new(path), text.as_bytes())?;
     }
@@ -196,6 +224,45 @@ fn warnings(
     }
 }
 
+/// The segments data snooping rejected in the adjustment with the walls as unknowns.
+fn walls_warnings(w: &lines::Outcome, products: &mut Products) {
+    let rejected: Vec<String> = w
+        .sightings
+        .iter()
+        .filter(|s| s.rejected)
+        .map(|s| format!("{}:{}", s.station, s.line))
+        .collect();
+    if !rejected.is_empty() {
+        let shown = rejected.len().min(REJECTIONS_LISTED);
+        products.warnings.push(format!(
+            "adjust --walls: {} segment{} rejected by data snooping (station:line): {}{}",
+            rejected.len(),
+            if rejected.len() == 1 { "" } else { "s" },
+            rejected[..shown].join(", "),
+            if rejected.len() > shown {
+                ", … (--report lists them all)"
+            } else {
+                ""
+            }
+        ));
+    }
+}
+
+/// The line of the adjustment with the walls as unknowns on stderr (unless quiet).
+fn walls_summary(ctx: &Context, w: &lines::Outcome) {
+    if !ctx.quiet {
+        let test = global_test_text(w.global_test.as_ref());
+        eprintln!(
+            "adjust --walls: {} segments on {} faces, {} odometry constraints, {} iterations, s0 = {:.3}, global test {test}; the stations' coordinates are this adjustment's",
+            w.counts.observations - w.odometry.iter().filter(|o| !o.1.rejected).count(),
+            w.faces.len(),
+            w.odometry.len(),
+            w.iterations,
+            w.s0,
+        );
+    }
+}
+
 /// The adjustment's line on stderr (unless quiet) and its χ² and times with `-v`.
 fn summary(ctx: &Context, result: &stopgo::algo::adjust::survey::SurveyOutcome) {
     let o = &result.outcome;
@@ -217,7 +284,7 @@ fn summary(ctx: &Context, result: &stopgo::algo::adjust::survey::SurveyOutcome) 
             o.observations.len(),
             o.iterations,
             o.s0,
-            global_test_text(o)
+            global_test_text(o.global_test.as_ref())
         );
     }
     ctx.info(&format!(
@@ -226,8 +293,8 @@ fn summary(ctx: &Context, result: &stopgo::algo::adjust::survey::SurveyOutcome) 
     ));
 }
 
-fn global_test_text(o: &adjust::Outcome) -> String {
-    match &o.global_test {
+fn global_test_text(test: Option<&adjust::GlobalTest>) -> String {
+    match test {
         Some(t) if t.passed => "passed".into(),
         Some(t) => format!(
             "failed (χ² = {:.1} outside [{:.1}, {:.1}])",

@@ -9,6 +9,7 @@
 
 pub mod control;
 pub mod graph;
+pub mod lines;
 pub mod marginals;
 pub mod scans;
 pub mod solver;
@@ -456,6 +457,12 @@ fn test_and_snoop(
     Ok(tested)
 }
 
+/// The critical |w| of an observation of `dim` components at the two-sided level `alpha`
+/// shared by them (Šidák).
+fn critical_w(alpha: f64, dim: usize) -> f64 {
+    stats::normal_quantile(1.0 - 0.5 * (1.0 - (1.0 - alpha).powf(1.0 / dim as f64)))
+}
+
 /// The global test of the a-posteriori variance factor at `alpha`: χ² of the residuals
 /// within its two-sided bounds for `dof` degrees of freedom; `None` without redundancy.
 fn global_test(chi2: f64, dof: usize, alpha: f64) -> Option<GlobalTest> {
@@ -706,9 +713,7 @@ fn observation_statistics(
     inverse: &SparseInverse,
     alpha: f64,
 ) -> Vec<ObservationStats> {
-    let critical: Vec<f64> = (1..=3)
-        .map(|dim| stats::normal_quantile(1.0 - 0.5 * (1.0 - (1.0 - alpha).powf(1.0 / dim as f64))))
-        .collect();
+    let critical: Vec<f64> = (1..=3).map(|dim| critical_w(alpha, dim)).collect();
     prepared
         .iter()
         .zip(active)

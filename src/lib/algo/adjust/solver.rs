@@ -16,6 +16,7 @@ use faer::sparse::linalg::cholesky::{
 use faer::sparse::linalg::{SupernodalThreshold, amd};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
+use nalgebra::{Matrix3, Vector3};
 
 /// Where an observation's blocks go in H: for each involved pose its block (None when the
 /// pose is held fixed) and the offsets of the blocks within their block columns.
@@ -178,33 +179,67 @@ impl System {
             let Some(bu) = slots.blocks[u] else { continue };
             let ju = &lin.jacobians[u].1;
             let jt_omega = ju.transpose() * omega;
-            let gu = jt_omega * lin.residual;
-            for r in 0..3 {
-                self.g[3 * bu + r] += gu[r];
-            }
-            let huu = jt_omega * ju;
-            let base = 3 * slots.diag[u];
-            for c in 0..3 {
-                let start = self.col_ptr[3 * bu + c] + base;
-                for r in 0..=c {
-                    self.h[start + r] += huu[(r, c)];
-                }
-            }
+            self.put_diagonal(
+                bu,
+                slots.diag[u],
+                &(jt_omega * ju),
+                &(jt_omega * lin.residual),
+            );
             if u == 1 {
                 if let Some(b0) = slots.blocks[0].filter(|&b0| b0 != bu) {
                     // Rows of the smaller block, columns of the larger.
                     let (row_u, col_u) = if b0 < bu { (0, 1) } else { (1, 0) };
                     let jr = &lin.jacobians[row_u].1;
                     let jc = &lin.jacobians[col_u].1;
-                    let hrc = jr.transpose() * omega * jc;
-                    let col_block = b0.max(bu);
-                    for c in 0..3 {
-                        let start = self.col_ptr[3 * col_block + c] + 3 * slots.off;
-                        for r in 0..3 {
-                            self.h[start + r] += hrc[(r, c)];
-                        }
-                    }
+                    self.put_off_diagonal(b0.max(bu), slots.off, &(jr.transpose() * omega * jc));
                 }
+            }
+        }
+    }
+
+    /// Adds `h` to the diagonal block of `pose` and `g` to its gradient (nothing when the
+    /// pose is held).
+    pub fn add_diagonal(&mut self, pose: usize, h: &Matrix3<f64>, g: &Vector3<f64>) {
+        if let Some(b) = self.block_of[pose] {
+            let diag = self.neighbours[b].len() - 1;
+            self.put_diagonal(b, diag, h, g);
+        }
+    }
+
+    /// Adds `h` (rows of pose `a`, columns of pose `b`) to H's block of the two poses
+    /// (nothing when either is held). The two must be linked in the pattern.
+    pub fn add_off_diagonal(&mut self, a: usize, b: usize, h: &Matrix3<f64>) {
+        if let (Some(ba), Some(bb)) = (self.block_of[a], self.block_of[b]) {
+            let (row, col, h) = if ba < bb {
+                (ba, bb, *h)
+            } else {
+                (bb, ba, h.transpose())
+            };
+            let off = self.position(col, row);
+            self.put_off_diagonal(col, off, &h);
+        }
+    }
+
+    /// Adds the upper triangle of `h` to block `b`'s diagonal block (at `diag` within its
+    /// column) and `g` to its gradient.
+    fn put_diagonal(&mut self, b: usize, diag: usize, h: &Matrix3<f64>, g: &Vector3<f64>) {
+        for r in 0..3 {
+            self.g[3 * b + r] += g[r];
+        }
+        for c in 0..3 {
+            let start = self.col_ptr[3 * b + c] + 3 * diag;
+            for r in 0..=c {
+                self.h[start + r] += h[(r, c)];
+            }
+        }
+    }
+
+    /// Adds `h` to the block at `off` within block column `col` (rows of a smaller block).
+    fn put_off_diagonal(&mut self, col: usize, off: usize, h: &Matrix3<f64>) {
+        for c in 0..3 {
+            let start = self.col_ptr[3 * col + c] + 3 * off;
+            for r in 0..3 {
+                self.h[start + r] += h[(r, c)];
             }
         }
     }

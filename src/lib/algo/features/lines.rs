@@ -251,10 +251,15 @@ fn segment(pts: &[Beam], f: &Fit) -> LineSegment {
         }
     };
     let (first, last) = (&pts[0], &pts[pts.len() - 1]);
+    let misfit = pts
+        .iter()
+        .map(|p| ((p.x * c + p.y * s - f.r) / p.sigma).powi(2))
+        .sum();
     LineSegment {
         alpha: f.alpha,
         r: f.r,
         covariance: f.cov,
+        misfit: Some(misfit),
         start: project(first),
         end: project(last),
         points: pts.len() as u32,

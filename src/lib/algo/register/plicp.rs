@@ -860,6 +860,7 @@ mod tests {
             alpha,
             r,
             covariance: [sigma_alpha * sigma_alpha, 0.0, 0.0, sigma_r * sigma_r],
+            misfit: None,
             start: Xy { x: a.x, y: a.y },
             end: Xy { x: b.x, y: b.y },
             points: 100,

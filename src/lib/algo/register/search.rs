@@ -332,6 +332,7 @@ mod tests {
             alpha,
             r,
             covariance: [0.0; 4],
+            misfit: None,
             start: Xy {
                 x: foot.x - t.x,
                 y: foot.y - t.y,

@@ -1,0 +1,1067 @@
+//! The adjustment with the walls as unknowns: every station's line segments are
+//! observations of the wall faces they lie on, and the faces' lines are adjusted with the
+//! poses.
+//!
+//! Why: a registration constraint is made of its two scans' range noise, so constraints
+//! sharing a station are correlated, and how much depends on what the two partners see in
+//! common; no one error term per scan models it (the loops close better than the
+//! constraints say, s0 ≈ 0.8 on clean data). A segment's (α, r) is fitted to points of
+//! its own, each beam in one segment only, so the segments of all stations are
+//! independent observations and their covariances from the fit are the whole story. The
+//! faces are found by [`walls::group`] at the poses of the constraints' adjustment.
+//!
+//! Model: a face is the line `x cos α + y sin α = r` in the survey frame (about an origin
+//! near the stations, so that r stays small); station i at (x, y, θ) sees it at
+//! α' = α − θ, r' = r − (x cos α + y sin α), with the normal flipped when the station is
+//! on its other side (r' < 0: α' + π, −r'). Odometry-only constraints join as relative
+//! poses. The datum station is held. Gauss-Newton on the poses with the faces eliminated
+//! (each face's 2×2 block, the Schur complement on the pose graph's sparse Cholesky), then
+//! Baarda's data snooping on the segments one at a time, the global test, redundancy
+//! numbers and the poses' and faces' covariances from the sparse inverse.
+
+use super::graph::Linearized;
+use super::marginals::SparseInverse;
+use super::solver::System;
+use super::{Counts, GlobalTest, Observation, Xyt, critical_w, global_test, stats};
+use crate::algo::walls;
+use crate::error::{Error, Result};
+use crate::model::pose::mat3_to_array;
+use crate::model::{Features, PoseRecord, wrap_angle};
+use nalgebra::{Matrix2, Matrix2x3, Matrix3, Matrix3x2, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeSet;
+use std::f64::consts::PI;
+
+/// How the adjustment with the walls as unknowns runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Params {
+    /// How segments are grouped into faces.
+    pub faces: walls::Params,
+    /// Baarda data snooping on the segments (and odometry).
+    pub snooping: bool,
+    pub snooping_alpha: f64,
+    pub max_rejections: usize,
+    pub global_alpha: f64,
+    /// Most Gauss-Newton iterations per adjustment.
+    pub max_iterations: u32,
+    /// A segment observes a line only when its points' misfit about it passes the χ² test
+    /// at this level: a row of radiator columns or a curved face fitted as a line is not
+    /// one wall seen from everywhere.
+    pub straightness_alpha: f64,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        let engine = super::Params::default();
+        Params {
+            faces: walls::Params::default(),
+            snooping: engine.snooping,
+            snooping_alpha: engine.snooping_alpha,
+            max_rejections: engine.max_rejections,
+            global_alpha: engine.global_alpha,
+            max_iterations: 50,
+            straightness_alpha: 0.001,
+        }
+    }
+}
+
+/// An adjusted face.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaceLine {
+    /// Normal direction, rad, and distance from the survey frame's origin, m.
+    pub alpha: f64,
+    pub r: f64,
+    /// Covariance of (α, r), row-major.
+    pub covariance: [f64; 4],
+    /// Stations whose segments observe it (kept ones), ascending.
+    pub stations: Vec<u32>,
+}
+
+/// What became of one segment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sighting {
+    pub station: u32,
+    /// Index among the station's lines.
+    pub line: u32,
+    /// Index among the outcome's faces.
+    pub face: usize,
+    /// eᵀΩe at the solution.
+    pub chi2: f64,
+    pub redundancy: f64,
+    pub w: Option<f64>,
+    pub critical: f64,
+    pub rejected: bool,
+}
+
+/// The adjusted poses and faces with their statistics.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// In the order of the input poses; poses outside the problem keep their input values.
+    pub poses: Vec<Xyt>,
+    /// Covariance of each pose (σ₀ = 1), zero for the datum and poses outside the problem.
+    pub covariances: Vec<[f64; 9]>,
+    /// Whether the pose took part (block 0 of the constraints' adjustment).
+    pub adjusted: Vec<bool>,
+    pub faces: Vec<FaceLine>,
+    pub sightings: Vec<Sighting>,
+    /// Odometry constraints, by index into the input, and their statistics.
+    pub odometry: Vec<(usize, super::ObservationStats)>,
+    pub s0: f64,
+    pub global_test: Option<GlobalTest>,
+    pub counts: Counts,
+    pub iterations: u32,
+    pub converged: bool,
+}
+
+/// A segment as an observation of its face from its pose.
+#[derive(Debug, Clone)]
+struct Obs {
+    pose: usize,
+    face: usize,
+    station: u32,
+    line: u32,
+    measured: Vector2<f64>,
+    information: Matrix2<f64>,
+    /// Ω = W·Wᵀ (W lower, Cholesky).
+    root: Matrix2<f64>,
+    /// The station sees the face's normal reversed.
+    flipped: bool,
+    /// Removed by data snooping.
+    rejected: bool,
+    /// Not rejected, and its face is seen from two stations.
+    active: bool,
+}
+
+/// The residual (predicted − measured) of a sighting and its Jacobians with respect to the
+/// pose (x, y, θ) and the face (α, r). `pose` is relative to the origin.
+fn predict(
+    obs: &Obs,
+    pose: &Xyt,
+    face: &Vector2<f64>,
+) -> (Vector2<f64>, Matrix2x3<f64>, Matrix2<f64>) {
+    let (s, c) = face[0].sin_cos();
+    let sign = if obs.flipped { -1.0 } else { 1.0 };
+    let alpha = face[0] - pose[2] + if obs.flipped { PI } else { 0.0 };
+    let r = sign * (face[1] - (pose[0] * c + pose[1] * s));
+    let residual = Vector2::new(wrap_angle(alpha - obs.measured[0]), r - obs.measured[1]);
+    let jp = Matrix2x3::new(0.0, 0.0, -1.0, -sign * c, -sign * s, 0.0);
+    let jl = Matrix2::new(1.0, 0.0, sign * (pose[0] * s - pose[1] * c), sign);
+    (residual, jp, jl)
+}
+
+/// One face's part of the normal equations: its own block and, per free pose that sees it,
+/// the pose–face block.
+struct FaceBlock {
+    hll: Matrix2<f64>,
+    gl: Vector2<f64>,
+    /// Per pose seeing the face.
+    poses: Vec<Coupling>,
+}
+
+/// (pose, H_pl, H_pp, g_p) of one pose seeing a face.
+type Coupling = (usize, Matrix3x2<f64>, Matrix3<f64>, Vector3<f64>);
+
+/// Per pose seeing a face, K = H_ll⁻¹·H_plᵀ; and the face's Q_ll.
+type Gain = (Vec<(usize, Matrix2x3<f64>)>, Matrix2<f64>);
+
+/// The problem being solved.
+struct Problem {
+    /// Station id of each pose.
+    ids: Vec<u32>,
+    poses: Vec<Xyt>,
+    held: Vec<bool>,
+    faces: Vec<Vector2<f64>>,
+    obs: Vec<Obs>,
+    odometry: Vec<(usize, Observation, bool)>,
+}
+
+impl Problem {
+    /// The faces with sightings from at least two stations; the others' sightings are
+    /// set inactive (they would only determine their own face).
+    fn live_faces(&mut self) -> Vec<bool> {
+        let mut stations: Vec<BTreeSet<usize>> = vec![BTreeSet::new(); self.faces.len()];
+        for o in self.obs.iter().filter(|o| !o.rejected) {
+            stations[o.face].insert(o.pose);
+        }
+        let live: Vec<bool> = stations.iter().map(|s| s.len() >= 2).collect();
+        for o in &mut self.obs {
+            o.active = !o.rejected && live[o.face];
+        }
+        live
+    }
+
+    fn system(&self, live: &[bool]) -> Result<System> {
+        let mut seen: Vec<Vec<usize>> = vec![Vec::new(); self.faces.len()];
+        for o in self.obs.iter().filter(|o| o.active) {
+            if !seen[o.face].contains(&o.pose) {
+                seen[o.face].push(o.pose);
+            }
+        }
+        let mut pairs: Vec<(usize, Option<usize>)> =
+            (0..self.poses.len()).map(|p| (p, None)).collect();
+        for (f, list) in seen.iter().enumerate().filter(|(f, _)| live[*f]) {
+            let _ = f;
+            for (k, &a) in list.iter().enumerate() {
+                pairs.extend(list[k + 1..].iter().map(|&b| (a, Some(b))));
+            }
+        }
+        pairs.extend(
+            self.odometry
+                .iter()
+                .filter(|o| o.2)
+                .map(|(_, o, _)| o.poses()),
+        );
+        System::new(self.poses.len(), &self.held, pairs.into_iter())
+    }
+
+    /// Σ eᵀΩe of the active observations.
+    fn cost(&self) -> f64 {
+        let lines: f64 = self
+            .obs
+            .iter()
+            .filter(|o| o.active)
+            .map(|o| {
+                let (e, _, _) = predict(o, &self.poses[o.pose], &self.faces[o.face]);
+                e.dot(&(o.information * e))
+            })
+            .sum();
+        let odometry: f64 = self
+            .odometry
+            .iter()
+            .filter(|o| o.2)
+            .map(|(_, o, _)| o.chi2(&self.poses))
+            .sum();
+        lines + odometry
+    }
+
+    /// Assembles the reduced normal equations (the faces eliminated) into `system`.
+    fn assemble(&self, system: &mut System, live: &[bool]) -> Vec<FaceBlock> {
+        system.clear();
+        let mut blocks: Vec<FaceBlock> = (0..self.faces.len())
+            .map(|_| FaceBlock {
+                hll: Matrix2::zeros(),
+                gl: Vector2::zeros(),
+                poses: Vec::new(),
+            })
+            .collect();
+        for o in self.obs.iter().filter(|o| o.active) {
+            let (e, jp, jl) = predict(o, &self.poses[o.pose], &self.faces[o.face]);
+            let b = &mut blocks[o.face];
+            let (jpt_w, jlt_w) = (
+                jp.transpose() * o.information,
+                jl.transpose() * o.information,
+            );
+            b.hll += jlt_w * jl;
+            b.gl += jlt_w * e;
+            let k = match b.poses.iter().position(|p| p.0 == o.pose) {
+                Some(k) => k,
+                None => {
+                    b.poses.push((
+                        o.pose,
+                        Matrix3x2::zeros(),
+                        Matrix3::zeros(),
+                        Vector3::zeros(),
+                    ));
+                    b.poses.len() - 1
+                }
+            };
+            let entry = &mut b.poses[k];
+            entry.1 += jpt_w * jl;
+            entry.2 += jpt_w * jp;
+            entry.3 += jpt_w * e;
+        }
+        for (f, b) in blocks.iter_mut().enumerate() {
+            if !live[f] {
+                continue;
+            }
+            b.poses.retain(|p| !self.held[p.0]);
+            let Some(hll_inv) = b.hll.try_inverse() else {
+                continue;
+            };
+            for (k, (a, hpl_a, hpp, gp)) in b.poses.iter().enumerate() {
+                let k_a = hpl_a * hll_inv;
+                system.add_diagonal(*a, &(hpp - k_a * hpl_a.transpose()), &(gp - k_a * b.gl));
+                for (bb, hpl_b, _, _) in &b.poses[k + 1..] {
+                    system.add_off_diagonal(*a, *bb, &(-k_a * hpl_b.transpose()));
+                }
+            }
+        }
+        for (_, o, active) in &self.odometry {
+            if *active {
+                let lin: Linearized = o.linearize(&self.poses);
+                let (a, b) = o.poses();
+                system.add(&lin, &system.slots(a, b), 1.0);
+            }
+        }
+        blocks
+    }
+
+    /// Gauss-Newton with step halving to the least-squares solution.
+    fn optimise(
+        &mut self,
+        system: &mut System,
+        live: &[bool],
+        max_iterations: u32,
+    ) -> Result<(u32, bool)> {
+        let mut cost = self.cost();
+        for it in 1..=max_iterations {
+            let blocks = self.assemble(system, live);
+            if !system.factor(0.0) {
+                return Err(self.singular(live));
+            }
+            let mut step: Vec<f64> = system.g.iter().map(|g| -g).collect();
+            system.solve(&mut step);
+            let pose_step = |p: usize| {
+                system.block(p).map_or(Vector3::zeros(), |b| {
+                    Vector3::new(step[3 * b], step[3 * b + 1], step[3 * b + 2])
+                })
+            };
+            let face_step: Vec<Vector2<f64>> = blocks
+                .iter()
+                .enumerate()
+                .map(|(f, b)| {
+                    let Some(inv) = b.hll.try_inverse().filter(|_| live[f]) else {
+                        return Vector2::zeros();
+                    };
+                    let coupled: Vector2<f64> = b
+                        .poses
+                        .iter()
+                        .map(|(p, hpl, _, _)| hpl.transpose() * pose_step(*p))
+                        .sum();
+                    -inv * (b.gl + coupled)
+                })
+                .collect();
+            let pose_steps: Vec<Vector3<f64>> = (0..self.poses.len()).map(pose_step).collect();
+            let (poses0, faces0) = (self.poses.clone(), self.faces.clone());
+            let mut scale = 1.0;
+            let mut new_cost = f64::INFINITY;
+            for _ in 0..10 {
+                for (p, d) in self
+                    .poses
+                    .iter_mut()
+                    .zip(&poses0)
+                    .zip(&pose_steps)
+                    .map(|((p, d0), s)| (p, (d0, s)))
+                {
+                    let (p0, s) = d;
+                    *p = [
+                        p0[0] + scale * s[0],
+                        p0[1] + scale * s[1],
+                        wrap_angle(p0[2] + scale * s[2]),
+                    ];
+                }
+                for ((f, f0), s) in self.faces.iter_mut().zip(&faces0).zip(&face_step) {
+                    *f = f0 + scale * s;
+                }
+                new_cost = self.cost();
+                if new_cost <= cost * (1.0 + 1e-12) {
+                    break;
+                }
+                scale *= 0.5;
+            }
+            if new_cost > cost * (1.0 + 1e-12) {
+                self.poses = poses0;
+                self.faces = faces0;
+                return Ok((it, true));
+            }
+            let largest = pose_steps
+                .iter()
+                .flat_map(|s| s.iter().copied())
+                .chain(face_step.iter().flat_map(|s| s.iter().copied()))
+                .fold(0.0f64, |m, v| m.max((scale * v).abs()));
+            let decrease = cost - new_cost;
+            cost = new_cost;
+            if largest < 1e-10 || decrease <= 1e-12 * cost {
+                return Ok((it, true));
+            }
+        }
+        Ok((max_iterations, false))
+    }
+}
+
+/// Faces closer than this in direction do not fix a station along them.
+const DISTINCT_DIRECTIONS: f64 = 20.0 * PI / 180.0;
+
+impl Problem {
+    /// The free stations that neither odometry nor two faces at least
+    /// [`DISTINCT_DIRECTIONS`] apart determine.
+    fn undetermined(&self, live: &[bool]) -> Vec<u32> {
+        let mut directions: Vec<Vec<f64>> = vec![Vec::new(); self.poses.len()];
+        for o in self.obs.iter().filter(|o| o.active && live[o.face]) {
+            directions[o.pose].push(self.faces[o.face][0]);
+        }
+        (0..self.poses.len())
+            .filter(|&p| !self.held[p])
+            .filter(|&p| {
+                !self
+                    .odometry
+                    .iter()
+                    .any(|(_, o, a)| *a && (o.poses().0 == p || o.poses().1 == Some(p)))
+            })
+            .filter(|&p| {
+                let d = &directions[p];
+                !d.iter().any(|a| {
+                    d.iter().any(|b| {
+                        let apart = wrap_angle(a - b).abs();
+                        apart.min(PI - apart) >= DISTINCT_DIRECTIONS
+                    })
+                })
+            })
+            .map(|p| self.ids[p])
+            .collect()
+    }
+
+    fn singular(&self, live: &[bool]) -> Error {
+        let weak = self.undetermined(live);
+        let which = if weak.is_empty() {
+            "the faces and odometry leave the network's shape undetermined".to_string()
+        } else {
+            format!(
+                "stations {} see no two walls at least 20° apart and have no odometry",
+                weak.iter()
+                    .map(u32::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        };
+        Error::data(
+            "adjust",
+            format!(
+                "--walls: the walls do not determine every station: {which}; adjust without --walls"
+            ),
+        )
+    }
+}
+
+/// Adjusts the poses of block 0 with the wall faces as unknowns, from `initial` (the
+/// constraints' adjustment: poses, covariances for grouping, datum `datum`) and the
+/// stations' segments; `odometry` constraints (scan-free, by index into the survey's
+/// constraints, with pose indices) join as relative poses.
+///
+/// # Errors
+/// When the normal equations are singular (a station sees too few walls and has no
+/// odometry).
+pub fn adjust(
+    initial: &[PoseRecord],
+    features: &[Features],
+    odometry: &[(usize, usize, usize, Xyt, Matrix3<f64>)],
+    datum: usize,
+    params: &Params,
+) -> Result<Outcome> {
+    let in_problem: Vec<bool> = initial.iter().map(|p| p.block == 0).collect();
+    let block0: Vec<PoseRecord> = initial.iter().filter(|p| p.block == 0).cloned().collect();
+    let grouped = walls::group(&block0, features, &params.faces);
+    let origin = grouped.origin;
+    let index_of = |station: u32| initial.iter().position(|p| p.station == station);
+    let mut faces = Vec::with_capacity(grouped.faces.len());
+    let mut obs = Vec::new();
+    for members in &grouped.faces {
+        let Some((alpha, r)) = walls::fused_line(&grouped.segments, members) else {
+            continue;
+        };
+        let face = faces.len();
+        faces.push(Vector2::new(alpha, r));
+        for &m in members {
+            let s = &grouped.segments[m];
+            let (Some(pose), Some(f)) = (
+                index_of(s.station),
+                crate::model::features::of_station(features, s.station),
+            ) else {
+                continue;
+            };
+            let l = &f.lines[s.line];
+            let dof = f64::from(l.points.saturating_sub(2).max(1));
+            if l.misfit
+                .is_some_and(|m| m > stats::chi2_quantile(1.0 - params.straightness_alpha, dof))
+            {
+                continue;
+            }
+            let information = Matrix2::from_row_slice(&l.covariance).try_inverse();
+            let Some(root) = information.and_then(|i| i.cholesky()).map(|c| c.l()) else {
+                continue;
+            };
+            let p = &initial[pose];
+            let predicted = wrap_angle(alpha - p.theta - l.alpha);
+            obs.push(Obs {
+                pose,
+                face,
+                station: s.station,
+                line: s.line as u32,
+                measured: Vector2::new(l.alpha, l.r),
+                information: information.expect("inverted above"),
+                root,
+                flipped: predicted.abs() > 0.5 * PI,
+                rejected: false,
+                active: true,
+            });
+        }
+    }
+    let held: Vec<bool> = (0..initial.len())
+        .map(|k| !in_problem[k] || k == datum)
+        .collect();
+    let poses: Vec<Xyt> = initial
+        .iter()
+        .map(|p| [p.x - origin.x, p.y - origin.y, p.theta])
+        .collect();
+    let mut problem = Problem {
+        ids: initial.iter().map(|p| p.station).collect(),
+        poses,
+        held,
+        faces,
+        obs,
+        odometry: odometry
+            .iter()
+            .filter(|o| in_problem[o.1] && in_problem[o.2])
+            .map(|&(k, from, to, measured, information)| {
+                (
+                    k,
+                    Observation::Relative {
+                        from,
+                        to,
+                        measured,
+                        information,
+                    },
+                    true,
+                )
+            })
+            .collect(),
+    };
+    let mut iterations = 0;
+    let mut converged;
+    let mut rejected = 0usize;
+    loop {
+        let live = problem.live_faces();
+        if !problem.undetermined(&live).is_empty() {
+            return Err(problem.singular(&live));
+        }
+        let mut system = problem.system(&live)?;
+        let (it, ok) = problem.optimise(&mut system, &live, params.max_iterations)?;
+        iterations += it;
+        converged = ok;
+        let tested = statistics(&problem, &mut system, &live, params.snooping_alpha)?;
+        let mut tested = tested;
+        let worst = tested
+            .worst
+            .take()
+            .filter(|w| params.snooping && w.1 > 1.0 && rejected < params.max_rejections);
+        match worst {
+            Some((Worst::Sighting(k), _)) => problem.obs[k].rejected = true,
+            Some((Worst::Odometry(k), _)) => problem.odometry[k].2 = false,
+            None => {
+                return Ok(finish(
+                    problem, tested, live, iterations, converged, &origin, initial, in_problem,
+                    params,
+                ));
+            }
+        }
+        rejected += 1;
+    }
+}
+
+enum Worst {
+    Sighting(usize),
+    Odometry(usize),
+}
+
+struct Tested {
+    sightings: Vec<(f64, f64, Option<f64>, f64)>,
+    odometry: Vec<super::ObservationStats>,
+    poses: Vec<Matrix3<f64>>,
+    faces: Vec<Matrix2<f64>>,
+    /// The observation with the largest |w| / critical among the active ones.
+    worst: Option<(Worst, f64)>,
+}
+
+/// Redundancy numbers, normalised residuals and covariances at the solution.
+fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64) -> Result<Tested> {
+    let blocks = problem.assemble(system, live);
+    if !system.factor_simplicial()? {
+        return Err(problem.singular(live));
+    }
+    let (col_ptr, row_idx, l) = system.factor_parts().expect("factored above");
+    let inverse = SparseInverse::new(col_ptr, row_idx, l);
+    let q = |a: usize, b: usize| match (system.block(a), system.block(b)) {
+        (Some(x), Some(y)) => inverse.block(x, y),
+        _ => Matrix3::zeros(),
+    };
+    let poses: Vec<Matrix3<f64>> = (0..problem.poses.len()).map(|p| q(p, p)).collect();
+    // Per face: each free pose's K = H_ll⁻¹·H_plᵀ, and Q_ll.
+    let gains: Vec<Gain> = blocks
+        .iter()
+        .enumerate()
+        .map(|(f, b)| {
+            let inv = b
+                .hll
+                .try_inverse()
+                .filter(|_| live[f])
+                .unwrap_or_else(Matrix2::zeros);
+            let k: Vec<(usize, Matrix2x3<f64>)> = b
+                .poses
+                .iter()
+                .map(|(p, hpl, _, _)| (*p, inv * hpl.transpose()))
+                .collect();
+            let mut qll = inv;
+            for (a, ka) in &k {
+                for (bb, kb) in &k {
+                    qll += ka * q(*a, *bb) * kb.transpose();
+                }
+            }
+            (k, qll)
+        })
+        .collect();
+    let critical2 = critical_w(alpha, 2);
+    let mut worst: Option<(Worst, f64)> = None;
+    let mut sightings = Vec::with_capacity(problem.obs.len());
+    for (k, o) in problem.obs.iter().enumerate() {
+        let (e, jp, jl) = predict(o, &problem.poses[o.pose], &problem.faces[o.face]);
+        let chi2 = e.dot(&(o.information * e));
+        let (gain, qll) = &gains[o.face];
+        let qpl: Matrix3x2<f64> = -gain
+            .iter()
+            .map(|(b, kb)| q(o.pose, *b) * kb.transpose())
+            .sum::<Matrix3x2<f64>>();
+        let cross = jp * qpl * jl.transpose();
+        let qy = jp * poses[o.pose] * jp.transpose()
+            + cross
+            + cross.transpose()
+            + jl * qll * jl.transpose();
+        // Whitened: e_w = Wᵀe (Ω = W·Wᵀ), R = I ∓ Wᵀ·Q_ŷ·W.
+        let wq = o.root.transpose() * qy * o.root;
+        let sign = if o.active { -1.0 } else { 1.0 };
+        let ew = o.root.transpose() * e;
+        let (redundancy, w) = stats::normalized_residual(
+            &Vector3::new(ew[0], ew[1], 0.0),
+            &Vector3::new(1.0 + sign * wq[(0, 0)], 1.0 + sign * wq[(1, 1)], 0.0),
+            2,
+        );
+        if o.active {
+            if let Some(w) = w {
+                let ratio = w.abs() / critical2;
+                if worst.as_ref().is_none_or(|x| ratio > x.1) {
+                    worst = Some((Worst::Sighting(k), ratio));
+                }
+            }
+        }
+        sightings.push((chi2, redundancy, w, critical2));
+    }
+    let mut odometry = Vec::with_capacity(problem.odometry.len());
+    for (k, (_, o, active)) in problem.odometry.iter().enumerate() {
+        let lin = o.linearize(&problem.poses);
+        let (w_root, _) = stats::whitener(&lin.information, 3, 1e-14);
+        let blocks: Vec<(usize, Matrix3<f64>)> = lin
+            .jacobians
+            .iter()
+            .map(|(p, j)| (*p, w_root * j))
+            .collect();
+        let mut aqa = Matrix3::zeros();
+        for (a, ja) in &blocks {
+            for (b, jb) in &blocks {
+                aqa += ja * q(*a, *b) * jb.transpose();
+            }
+        }
+        let sign = if *active { -1.0 } else { 1.0 };
+        let (redundancy, w) = stats::normalized_residual(
+            &(w_root * lin.residual),
+            &Vector3::from_fn(|c, _| 1.0 + sign * aqa[(c, c)]),
+            3,
+        );
+        let critical = critical_w(alpha, 3);
+        if *active {
+            if let Some(w) = w {
+                let ratio = w.abs() / critical;
+                if worst.as_ref().is_none_or(|x| ratio > x.1) {
+                    worst = Some((Worst::Odometry(k), ratio));
+                }
+            }
+        }
+        odometry.push(super::ObservationStats {
+            chi2: o.chi2(&problem.poses),
+            redundancy,
+            w,
+            critical,
+            rejected: !active,
+        });
+    }
+    Ok(Tested {
+        sightings,
+        odometry,
+        poses,
+        faces: gains.into_iter().map(|g| g.1).collect(),
+        worst,
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    problem: Problem,
+    tested: Tested,
+    live: Vec<bool>,
+    iterations: u32,
+    converged: bool,
+    origin: &nalgebra::Point2<f64>,
+    initial: &[PoseRecord],
+    adjusted: Vec<bool>,
+    params: &Params,
+) -> Outcome {
+    let components = 2 * problem.obs.iter().filter(|o| o.active).count()
+        + 3 * problem.odometry.iter().filter(|o| o.2).count();
+    let free = problem.held.iter().filter(|h| !**h).count();
+    let live_count = live.iter().filter(|l| **l).count();
+    let unknowns = 3 * free + 2 * live_count;
+    let redundancy = components.saturating_sub(unknowns);
+    let chi2 = problem.cost();
+    let observations = problem.obs.iter().filter(|o| o.active).count()
+        + problem.odometry.iter().filter(|o| o.2).count();
+    let rejected = problem.obs.iter().filter(|o| o.rejected).count()
+        + problem.odometry.iter().filter(|o| !o.2).count();
+    // Faces renumbered to the live ones.
+    let mut number = vec![usize::MAX; live.len()];
+    let mut faces = Vec::new();
+    for (f, &is_live) in live.iter().enumerate() {
+        if !is_live {
+            continue;
+        }
+        number[f] = faces.len();
+        let x = problem.faces[f];
+        // Back to the survey frame's origin.
+        let (s, c) = x[0].sin_cos();
+        let r = x[1] + origin.x * c + origin.y * s;
+        let j = Matrix2::new(1.0, 0.0, -origin.x * s + origin.y * c, 1.0);
+        let cov = j * tested.faces[f] * j.transpose();
+        let stations: BTreeSet<u32> = problem
+            .obs
+            .iter()
+            .filter(|o| o.active && o.face == f)
+            .map(|o| o.station)
+            .collect();
+        faces.push(FaceLine {
+            alpha: wrap_angle(x[0]),
+            r,
+            covariance: [cov[(0, 0)], cov[(0, 1)], cov[(1, 0)], cov[(1, 1)]],
+            stations: stations.into_iter().collect(),
+        });
+    }
+    let sightings = problem
+        .obs
+        .iter()
+        .zip(&tested.sightings)
+        .filter(|(o, _)| number[o.face] != usize::MAX)
+        .map(|(o, &(chi2, redundancy, w, critical))| Sighting {
+            station: o.station,
+            line: o.line,
+            face: number[o.face],
+            chi2,
+            redundancy,
+            w,
+            critical,
+            rejected: o.rejected,
+        })
+        .collect();
+    Outcome {
+        poses: problem
+            .poses
+            .iter()
+            .zip(initial)
+            .zip(&adjusted)
+            .map(|((p, i), &a)| {
+                if a {
+                    [p[0] + origin.x, p[1] + origin.y, p[2]]
+                } else {
+                    [i.x, i.y, i.theta]
+                }
+            })
+            .collect(),
+        covariances: tested.poses.iter().map(mat3_to_array).collect(),
+        adjusted,
+        faces,
+        sightings,
+        odometry: problem
+            .odometry
+            .iter()
+            .map(|o| o.0)
+            .zip(tested.odometry)
+            .collect(),
+        s0: if redundancy > 0 {
+            (chi2 / redundancy as f64).sqrt()
+        } else {
+            f64::NAN
+        },
+        global_test: global_test(chi2, redundancy, params.global_alpha),
+        counts: Counts {
+            observations,
+            rejected,
+            components,
+            unknowns,
+            redundancy,
+        },
+        iterations,
+        converged,
+    }
+}
+
+/// [`adjust`] after the constraints' adjustment `survey`: its poses as initial values and
+/// for grouping, its datum held, the scan-free constraints of `constraints` as odometry.
+///
+/// # Errors
+/// When the survey has no features, or as [`adjust`].
+pub fn refine(
+    survey: &super::survey::SurveyOutcome,
+    constraints: &[crate::model::Constraint],
+    features: &[Features],
+    params: &Params,
+) -> Result<Outcome> {
+    if features.iter().all(|f| f.lines.is_empty()) {
+        return Err(Error::data(
+            "adjust",
+            "--walls needs the stations' line segments (/features): run `stopgo features` before `register`",
+        ));
+    }
+    let index_of = |id: u32| survey.poses.iter().position(|p| p.station == id);
+    let odometry: Vec<(usize, usize, usize, Xyt, Matrix3<f64>)> = constraints
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.correspondences == 0)
+        .filter_map(|(k, c)| {
+            Some((
+                k,
+                index_of(c.from)?,
+                index_of(c.to)?,
+                [c.x, c.y, c.theta],
+                c.information_matrix(),
+            ))
+        })
+        .collect();
+    let datum = index_of(survey.datums[0]).expect("the datum is a station");
+    adjust(&survey.poses, features, &odometry, datum, params)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{LineSegment, Xy};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    /// A 10 × 6 m room, and a 10 cm wall across it from x = 6 to 10, its south face at
+    /// y = 2.45 and its north face at 2.55: (from, to).
+    const WALLS: [([f64; 2], [f64; 2]); 6] = [
+        ([0.0, 0.0], [10.0, 0.0]),
+        ([10.0, 0.0], [10.0, 6.0]),
+        ([10.0, 6.0], [0.0, 6.0]),
+        ([0.0, 6.0], [0.0, 0.0]),
+        ([6.0, 2.45], [10.0, 2.45]),
+        ([6.0, 2.55], [10.0, 2.55]),
+    ];
+    const STATIONS: [Xyt; 6] = [
+        [2.0, 1.5, 0.3],
+        [5.0, 1.2, -1.0],
+        [8.0, 1.6, 2.0],
+        [8.0, 4.5, -2.5],
+        [5.0, 4.8, 1.2],
+        [2.0, 4.4, 0.0],
+    ];
+    const SIGMA_ALPHA: f64 = 2e-3;
+    const SIGMA_R: f64 = 1e-3;
+
+    /// The wall `from`–`to` as a segment seen from `pose`, its (α, r) drawn with the
+    /// stated covariance (α and r correlated by 0.3).
+    fn seen(pose: &Xyt, (from, to): ([f64; 2], [f64; 2]), rng: &mut ChaCha8Rng) -> LineSegment {
+        let (s, c) = pose[2].sin_cos();
+        let local = |p: [f64; 2]| {
+            let (dx, dy) = (p[0] - pose[0], p[1] - pose[1]);
+            Xy {
+                x: c * dx + s * dy,
+                y: -s * dx + c * dy,
+            }
+        };
+        let (a, b) = (local(from), local(to));
+        let (dx, dy) = (b.x - a.x, b.y - a.y);
+        let mut n = (dy, -dx);
+        let len = dx.hypot(dy);
+        n = (n.0 / len, n.1 / len);
+        let mut r = a.x * n.0 + a.y * n.1;
+        if r < 0.0 {
+            (n, r) = ((-n.0, -n.1), -r);
+        }
+        let normal = Normal::new(0.0, 1.0).unwrap();
+        let (z1, z2): (f64, f64) = (normal.sample(rng), normal.sample(rng));
+        let rho = 0.3;
+        let covariance = [
+            SIGMA_ALPHA * SIGMA_ALPHA,
+            rho * SIGMA_ALPHA * SIGMA_R,
+            rho * SIGMA_ALPHA * SIGMA_R,
+            SIGMA_R * SIGMA_R,
+        ];
+        LineSegment {
+            alpha: n.1.atan2(n.0) + SIGMA_ALPHA * z1,
+            r: r + SIGMA_R * (rho * z1 + (1.0 - rho * rho).sqrt() * z2),
+            covariance,
+            misfit: None,
+            start: a,
+            end: b,
+            points: 200,
+            first_beam: 0,
+            last_beam: 199,
+        }
+    }
+
+    /// Every station sees the room's walls and the cross wall's face on its side, from
+    /// initial poses `offset` off in x, y and θ (the datum exact) with `variance` each
+    /// (which sets how far apart the grouping lets two segments of one face be).
+    fn survey(draw: u64, offset: f64, variance: f64) -> (Vec<PoseRecord>, Vec<Features>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(draw);
+        let features = STATIONS
+            .iter()
+            .enumerate()
+            .map(|(k, p)| Features {
+                stamp_ns: k as u64,
+                station: k as u32,
+                jump_edges: Vec::new(),
+                // The cross wall's face on the station's side.
+                lines: WALLS
+                    .iter()
+                    .enumerate()
+                    .filter(|(w, _)| *w != if p[1] < 2.5 { 5 } else { 4 })
+                    .map(|(_, &w)| seen(p, w, &mut rng))
+                    .collect(),
+                corners: Vec::new(),
+                poles: Vec::new(),
+            })
+            .collect();
+        let initial = STATIONS
+            .iter()
+            .enumerate()
+            .map(|(k, p)| {
+                // The datum is exact: the frame is its pose.
+                let e = if k == 0 { 0.0 } else { offset };
+                PoseRecord {
+                    stamp_ns: k as u64,
+                    station: k as u32,
+                    name: format!("S{k}"),
+                    frame_id: "local".into(),
+                    x: p[0] + e,
+                    y: p[1] - e,
+                    theta: p[2] + e,
+                    covariance: [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, variance],
+                    block: 0,
+                    constraints: 2,
+                    controlled: true,
+                }
+            })
+            .collect();
+        (initial, features)
+    }
+
+    #[test]
+    fn jacobians_match_finite_differences() {
+        for flipped in [false, true] {
+            let obs = Obs {
+                pose: 0,
+                face: 0,
+                station: 0,
+                line: 0,
+                measured: Vector2::new(0.4, 2.0),
+                information: Matrix2::identity(),
+                root: Matrix2::identity(),
+                flipped,
+                rejected: false,
+                active: true,
+            };
+            let (pose, face) = ([1.2, -0.7, 0.3], Vector2::new(0.9, 3.1));
+            let (_, jp, jl) = predict(&obs, &pose, &face);
+            let h = 1e-7;
+            for k in 0..3 {
+                let (mut a, mut b) = (pose, pose);
+                a[k] += h;
+                b[k] -= h;
+                let d = (predict(&obs, &a, &face).0 - predict(&obs, &b, &face).0) / (2.0 * h);
+                assert!(
+                    (d - jp.column(k)).norm() < 1e-6,
+                    "pose {k}, flipped {flipped}: {d} vs {}",
+                    jp.column(k)
+                );
+            }
+            for k in 0..2 {
+                let (mut a, mut b) = (face, face);
+                a[k] += h;
+                b[k] -= h;
+                let d = (predict(&obs, &pose, &a).0 - predict(&obs, &pose, &b).0) / (2.0 * h);
+                assert!(
+                    (d - jl.column(k)).norm() < 1e-6,
+                    "face {k}, flipped {flipped}"
+                );
+            }
+        }
+    }
+
+    /// Over 200 noisy draws of one survey, from initial poses 1 mm and 1 mrad off: the
+    /// poses' Mahalanobis² against the truth averages 3 and the global test passes at its
+    /// nominal rate (95 %).
+    #[test]
+    fn recovers_the_poses_with_honest_statistics() {
+        let draws = 200;
+        let (mut passed, mut m2, mut n) = (0, 0.0, 0);
+        for draw in 0..draws {
+            let (initial, features) = survey(draw, 0.001, 1e-6);
+            // Without data snooping, which would reject 0.1 % of good segments and bias
+            // the test low (the blunder test below checks it).
+            let params = Params {
+                snooping: false,
+                ..Params::default()
+            };
+            let o = adjust(&initial, &features, &[], 0, &params).unwrap();
+            assert!(o.converged);
+            assert_eq!(o.faces.len(), WALLS.len());
+            // 5 free poses and 6 faces, each station seeing 5 faces.
+            assert_eq!(o.counts.unknowns, 5 * 3 + 6 * 2);
+            // A segment the grouping's χ² gate leaves out (1 % by chance) observes nothing.
+            assert!(o.counts.components >= 6 * 5 * 2 - 4, "{:?}", o.counts);
+            passed += usize::from(o.global_test.as_ref().unwrap().passed);
+            for (k, truth) in STATIONS.iter().enumerate().skip(1) {
+                let p = &o.poses[k];
+                let e = Vector3::new(
+                    p[0] - truth[0],
+                    p[1] - truth[1],
+                    wrap_angle(p[2] - truth[2]),
+                );
+                let q = Matrix3::from_row_slice(&o.covariances[k]);
+                m2 += e.dot(&(q.try_inverse().unwrap() * e));
+                n += 1;
+            }
+        }
+        let mean = m2 / n as f64;
+        let rate = passed as f64 / draws as f64;
+        assert!((2.7..=3.3).contains(&mean), "mean Mahalanobis² {mean:.2}");
+        assert!(
+            (0.90..=0.99).contains(&rate),
+            "global test passed {rate:.2}"
+        );
+    }
+
+    #[test]
+    fn a_blunder_is_rejected_and_named() {
+        let (initial, mut features) = survey(7, 0.001, 1e-4);
+        // 20σ of the segment, within the grouping's gate (the poses' σ is 1 cm).
+        features[3].lines[1].r += 0.02;
+        let o = adjust(&initial, &features, &[], 0, &Params::default()).unwrap();
+        let rejected: Vec<(u32, u32)> = o
+            .sightings
+            .iter()
+            .filter(|s| s.rejected)
+            .map(|s| (s.station, s.line))
+            .collect();
+        assert_eq!(rejected, vec![(3, 1)]);
+        assert!(o.global_test.unwrap().passed);
+    }
+
+    #[test]
+    fn a_station_seeing_parallel_walls_only_is_named() {
+        let (initial, mut features) = survey(3, 0.0, 1e-6);
+        // Station 4 keeps only the room's south and north walls.
+        features[4].lines = vec![features[4].lines[0].clone(), features[4].lines[2].clone()];
+        let e = adjust(&initial, &features, &[], 0, &Params::default()).unwrap_err();
+        assert!(e.to_string().contains("stations 4 see no two walls"), "{e}");
+    }
+}
