@@ -472,8 +472,12 @@ pub fn adjust(
             };
             let l = &f.lines[s.line];
             let dof = f64::from(l.points.saturating_sub(2).max(1));
-            if l.misfit
-                .is_some_and(|m| m > stats::chi2_quantile(1.0 - params.straightness_alpha, dof))
+            // A segment shorter than a wall piece the plan draws is clutter there, and
+            // here it is mostly the arc of a column or a post between two jumps: its
+            // line depends on where it is seen from.
+            if l.length() < params.faces.min_length
+                || l.misfit
+                    .is_some_and(|m| m > stats::chi2_quantile(1.0 - params.straightness_alpha, dof))
             {
                 continue;
             }
