@@ -155,8 +155,11 @@ out/%/features.mcap: out/%/survey.mcap
 out/%/constraints.mcap: out/%/features.mcap
 	$(BIN) register $(REGISTER_$*) $< -o $@ $(OK3)
 
+# The walls as unknowns where every station sees walls in two directions (Intel's do not)
+# and no georef follows (its joint adjustment takes the constraints again, as the yard's).
+ADJUST_interior := --walls
 out/%/adjusted.mcap out/%/adjust-report.json: out/%/constraints.mcap
-	$(BIN) adjust $< -o out/$*/adjusted.mcap --report out/$*/adjust-report.json $(OK3)
+	$(BIN) adjust $(ADJUST_$*) $< -o out/$*/adjusted.mcap --report out/$*/adjust-report.json $(OK3)
 
 out/%/georef.mcap out/%/georef-report.json: out/%/adjusted.mcap
 	$(BIN) georef $(GEOREF_$*) $< -o out/$*/georef.mcap --report out/$*/georef-report.json $(OK3)

@@ -30,10 +30,10 @@ pub struct LineSegment {
     pub r: f64,
     /// Covariance of (α, r), row-major 2×2: rad², rad·m, m².
     pub covariance: [f64; 4],
-    /// Σ dᵢ²/σᵢ² of the fitted points about the line (d normal to it, σ the range σ): χ²
-    /// with `points − 2` degrees of freedom when the surface is straight and the range σ
-    /// honest, far more over a row of radiator columns or a curved face. Absent in files
-    /// written before it was recorded.
+    /// Σ dᵢ²/σᵢ² of the fitted points about the line (d normal to it, σ the range σ times
+    /// the cosine of the beam's incidence): χ² with `points − 2` degrees of freedom when
+    /// the surface is straight and the range σ honest, far more over a row of radiator
+    /// columns or a curved face. Absent in files written before it was recorded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub misfit: Option<f64>,
     /// End points, projected onto the line.

@@ -878,8 +878,13 @@ pub fn control(targets: &[Target], plan: &Plan, params: &Params) -> Result<Contr
 }
 
 /// Whether the control point lies beyond the plan point it was matched to, as seen from
-/// the station whose feature that is: the station saw that feature, not the point.
+/// the station whose feature that is, by more than the plan's band of "on the wall": the
+/// station saw another surface in front of the point. A few millimetres behind is the
+/// same surface, and such a point is a blunder by the test or nothing.
 fn hidden_behind_match(d: &Difference, plan: &Plan, to_truth: &Pose2) -> bool {
+    if d.d.abs() <= crate::algo::walls::Params::default().on_wall {
+        return false;
+    }
     let Some((_, station)) = plan.stations.iter().find(|(id, _)| *id == d.station) else {
         return false;
     };

@@ -241,6 +241,9 @@ fn refine(pts: &[Beam], pieces: &mut [(usize, usize)], d_line: f64) {
     }
 }
 
+/// The cosine of the incidence (84°) below which a point's misfit is taken at it.
+const GRAZING_COSINE: f64 = 0.1;
+
 fn segment(pts: &[Beam], f: &Fit) -> LineSegment {
     let (s, c) = f.alpha.sin_cos();
     let project = |p: &Beam| {
@@ -251,9 +254,15 @@ fn segment(pts: &[Beam], f: &Fit) -> LineSegment {
         }
     };
     let (first, last) = (&pts[0], &pts[pts.len() - 1]);
+    // A range error moves a point along its beam, so normal to the line by its σ times
+    // the cosine of the incidence; floored, since at grazing incidence the footprint
+    // along the surface, not the range, spreads the points.
     let misfit = pts
         .iter()
-        .map(|p| ((p.x * c + p.y * s - f.r) / p.sigma).powi(2))
+        .map(|p| {
+            let normal_sigma = p.sigma * (p.ux * c + p.uy * s).abs().max(GRAZING_COSINE);
+            ((p.x * c + p.y * s - f.r) / normal_sigma).powi(2)
+        })
         .sum();
     LineSegment {
         alpha: f.alpha,
