@@ -437,7 +437,7 @@ fn the_walls_as_unknowns_pass_their_global_test_with_honest_covariances() {
             "seed {seed}: s0 {:.3}",
             walls.s0
         );
-        // Seeds 1–20: 0.055–0.165 mm (the constraints' 0.069–0.223 mm).
+        // Seeds 1–20: 0.049–0.154 mm (the constraints' 0.069–0.223 mm).
         assert!(
             walls.rms_mm < 0.2,
             "seed {seed}: {:.3} mm with the walls, {:.3} mm with the constraints",
@@ -446,7 +446,7 @@ fn the_walls_as_unknowns_pass_their_global_test_with_honest_covariances() {
         );
         mahalanobis2.push(walls.mahalanobis2);
     }
-    // Seeds 1–20 average 3.27 (2.0–5.9); two seeds' mean scatters more.
+    // Seeds 1–20 average 3.16 (1.9–5.7); two seeds' mean scatters more.
     let mean = mahalanobis2.iter().sum::<f64>() / mahalanobis2.len() as f64;
     assert!(
         (1.5..=5.0).contains(&mean),

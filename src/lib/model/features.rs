@@ -39,9 +39,10 @@ pub struct LineSegment {
     /// End points, projected onto the line.
     pub start: Xy,
     pub end: Xy,
-    /// Number of scan points fitted.
+    /// Number of scan points the line is fitted to (the outermost point of a cluster's
+    /// end segment is left out of the fit: a mixed-pixel candidate).
     pub points: u32,
-    /// Beams of the first and last fitted point, in scan order; on a full-turn scan a
+    /// Beams of the run's first and last point, in scan order; on a full-turn scan a
     /// segment may wrap past the last beam (then `first_beam > last_beam`).
     pub first_beam: u32,
     pub last_beam: u32,

@@ -244,7 +244,9 @@ fn refine(pts: &[Beam], pieces: &mut [(usize, usize)], d_line: f64) {
 /// The cosine of the incidence (84°) below which a point's misfit is taken at it.
 const GRAZING_COSINE: f64 = 0.1;
 
-fn segment(pts: &[Beam], f: &Fit) -> LineSegment {
+/// The segment over `pts`, its line `f` fitted to `fitted` (all of `pts`, or all but a
+/// mixed-pixel candidate at an open end): the extent is the whole run's.
+fn segment(pts: &[Beam], fitted: &[Beam], f: &Fit) -> LineSegment {
     let (s, c) = f.alpha.sin_cos();
     let project = |p: &Beam| {
         let d = p.x * c + p.y * s - f.r;
@@ -257,7 +259,7 @@ fn segment(pts: &[Beam], f: &Fit) -> LineSegment {
     // A range error moves a point along its beam, so normal to the line by its σ times
     // the cosine of the incidence; floored, since at grazing incidence the footprint
     // along the surface, not the range, spreads the points.
-    let misfit = pts
+    let misfit = fitted
         .iter()
         .map(|p| {
             let normal_sigma = p.sigma * (p.ux * c + p.uy * s).abs().max(GRAZING_COSINE);
@@ -271,7 +273,7 @@ fn segment(pts: &[Beam], f: &Fit) -> LineSegment {
         misfit: Some(misfit),
         start: project(first),
         end: project(last),
-        points: pts.len() as u32,
+        points: fitted.len() as u32,
         first_beam: first.index,
         last_beam: last.index,
     }
@@ -287,17 +289,36 @@ pub fn extract(pts: &[Beam], closed: bool, params: &Params) -> Vec<LineSegment> 
         0
     };
     if shift == 0 {
-        return segments(pts, &found);
+        return segments(pts, &found, !closed && params.refit_ends);
     }
     let mut rotated = pts.to_vec();
     rotated.rotate_left(shift.rem_euclid(pts.len() as isize) as usize);
-    segments(&rotated, &pieces(&rotated, params))
+    segments(&rotated, &pieces(&rotated, params), false)
 }
 
-fn segments(pts: &[Beam], pieces: &[((usize, usize), Fit)]) -> Vec<LineSegment> {
+/// Fewest points a segment at an open end keeps its end point with: below, the line is
+/// not refitted without it.
+const REFIT_POINTS: usize = 6;
+
+/// The pieces as segments. At the ends of an `open` cluster the beam next to the range
+/// jump may return a mix of the near and far surfaces (a mixed pixel); one that lands
+/// within the split tolerance pulls a short segment's line by more than its points'
+/// scatter, so the end segments' lines are fitted without their outermost point (the
+/// extent keeps it).
+fn segments(pts: &[Beam], pieces: &[((usize, usize), Fit)], open: bool) -> Vec<LineSegment> {
     pieces
         .iter()
-        .map(|&((a, b), f)| segment(&pts[a..b], &f))
+        .map(|&((a, b), f)| {
+            let (from, to) = (
+                a + usize::from(open && a == 0),
+                b - usize::from(open && b == pts.len()),
+            );
+            let refit = (from, to) != (a, b) && to - from >= REFIT_POINTS;
+            match refit.then(|| fit(&pts[from..to])).flatten() {
+                Some(inner) => segment(&pts[a..b], &pts[from..to], &inner),
+                None => segment(&pts[a..b], &pts[a..b], &f),
+            }
+        })
         .collect()
 }
 

@@ -53,6 +53,9 @@ pub struct Params {
     pub pole_max_radius: f64,
     /// Largest RMS of the circle fit's residuals, in units of the range σ, for a pole.
     pub pole_max_rms_sigma: f64,
+    /// Fit the lines of the segments at an open cluster's ends without their outermost
+    /// point, a mixed-pixel candidate at the range jump (the extent keeps it).
+    pub refit_ends: bool,
 }
 
 impl Default for Params {
@@ -71,6 +74,7 @@ impl Default for Params {
             pole_min_radius: 0.02,
             pole_max_radius: 0.5,
             pole_max_rms_sigma: 3.0,
+            refit_ends: true,
         }
     }
 }

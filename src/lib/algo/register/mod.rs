@@ -334,8 +334,12 @@ fn clustered_with_own_sigma(scan: &Scan, fp: &features::Params, p: &Params) -> f
 
 fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
     let scan = station.scan.as_ref()?;
+    // PLICP matches the points themselves and the global search the segments' extents:
+    // refitting the end lines only costs the short clusters of a real scan (Intel) the
+    // lines they match with.
     let fp = features::Params {
         d_line: p.d_line,
+        refit_ends: false,
         ..p.features.clone()
     };
     let clustered = match p.range_sigma {
