@@ -595,7 +595,7 @@ fn subcommands_on_mutated_files_end_cleanly() {
         .display()
         .to_string();
     let survey = || std::fs::read(repo("tests/fixtures/tiny.mcap")).unwrap();
-    let cases: [(&str, Vec<u8>, Vec<&str>); 16] = [
+    let cases: [(&str, Vec<u8>, Vec<&str>); 17] = [
         ("survey.mcap", survey(), vec!["info", "IN"]),
         (
             "survey.mcap",
@@ -611,6 +611,11 @@ fn subcommands_on_mutated_files_end_cleanly() {
             "survey.mcap",
             survey(),
             vec!["adjust", "IN", "-o", "OUT.mcap"],
+        ),
+        (
+            "survey.mcap",
+            survey(),
+            vec!["adjust", "--walls", "IN", "-o", "OUT.mcap"],
         ),
         (
             "survey.mcap",
