@@ -1,10 +1,11 @@
 //! `stopgo adjust`: M3500 from its initial values, a generated 10,000-pose graph with a
-//! scaling series, and the marginal covariances of M3500.
+//! scaling series, the marginal covariances of M3500, and the walls as unknowns on a row
+//! of rooms whose two long walls every station sees.
 
 use crate::harness::{best_of, report_time};
 use std::time::Duration;
-use stopgo::algo::adjust::synthetic::{Spec, manhattan};
-use stopgo::algo::adjust::{self, Kernel, Params, Problem};
+use stopgo::algo::adjust::synthetic::{Spec, manhattan, row_of_rooms};
+use stopgo::algo::adjust::{self, Kernel, Params, Problem, lines};
 
 fn m3500() -> Problem {
     let path = concat!(
@@ -40,6 +41,7 @@ fn generated(poses: usize, corridor: Option<i64>) -> Problem {
 }
 
 pub fn run() {
+    walls();
     let problem = m3500();
     let (t, o) = best_of(5, || {
         adjust::solve(&problem, &solver_only()).expect("M3500 solves")
@@ -103,4 +105,34 @@ pub fn run() {
         "adjust corridor, µs per pose and iteration: {}",
         per_pose.join(", ")
     );
+}
+
+/// `adjust --walls` with its statistics on 100, 300 and 1000 stations. The budget is the
+/// adjustment's share (a tenth) of the 30 s a 1000-station survey may take end to end.
+/// A failure is printed as one, not hidden: at 1000 stations the row is 2.5 km long and
+/// the grouping's tests about the mean station lose the two long walls' separation.
+fn walls() {
+    for rooms in [50, 150, 500] {
+        let (initial, features, _) = row_of_rooms(rooms, 1);
+        let (t, o) = best_of(if rooms > 100 { 1 } else { 3 }, || {
+            lines::adjust(&initial, &features, &[], 0, &lines::Params::default())
+        });
+        let o = match o {
+            Ok(o) => o,
+            Err(e) => {
+                println!("adjust --walls {} stations: FAILED: {e}", initial.len());
+                continue;
+            }
+        };
+        report_time(
+            &format!(
+                "adjust --walls {} stations, {} faces (s0 {:.2})",
+                initial.len(),
+                o.faces.len(),
+                o.s0
+            ),
+            t,
+            Duration::from_secs_f64(3.0 * rooms as f64 / 500.0),
+        );
+    }
 }

@@ -842,11 +842,10 @@ pub fn refine(
 
 #[cfg(test)]
 mod tests {
+    use super::super::synthetic::{segment_seen, survey_poses};
     use super::*;
-    use crate::model::{LineSegment, Xy};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
-    use rand_distr::{Distribution, Normal};
 
     /// A 10 × 6 m room, and a 10 cm wall across it from x = 6 to 10, its south face at
     /// y = 2.45 and its north face at 2.55: (from, to).
@@ -866,50 +865,6 @@ mod tests {
         [5.0, 4.8, 1.2],
         [2.0, 4.4, 0.0],
     ];
-    const SIGMA_ALPHA: f64 = 2e-3;
-    const SIGMA_R: f64 = 1e-3;
-
-    /// The wall `from`–`to` as a segment seen from `pose`, its (α, r) drawn with the
-    /// stated covariance (α and r correlated by 0.3).
-    fn seen(pose: &Xyt, (from, to): ([f64; 2], [f64; 2]), rng: &mut ChaCha8Rng) -> LineSegment {
-        let (s, c) = pose[2].sin_cos();
-        let local = |p: [f64; 2]| {
-            let (dx, dy) = (p[0] - pose[0], p[1] - pose[1]);
-            Xy {
-                x: c * dx + s * dy,
-                y: -s * dx + c * dy,
-            }
-        };
-        let (a, b) = (local(from), local(to));
-        let (dx, dy) = (b.x - a.x, b.y - a.y);
-        let mut n = (dy, -dx);
-        let len = dx.hypot(dy);
-        n = (n.0 / len, n.1 / len);
-        let mut r = a.x * n.0 + a.y * n.1;
-        if r < 0.0 {
-            (n, r) = ((-n.0, -n.1), -r);
-        }
-        let normal = Normal::new(0.0, 1.0).unwrap();
-        let (z1, z2): (f64, f64) = (normal.sample(rng), normal.sample(rng));
-        let rho = 0.3;
-        let covariance = [
-            SIGMA_ALPHA * SIGMA_ALPHA,
-            rho * SIGMA_ALPHA * SIGMA_R,
-            rho * SIGMA_ALPHA * SIGMA_R,
-            SIGMA_R * SIGMA_R,
-        ];
-        LineSegment {
-            alpha: n.1.atan2(n.0) + SIGMA_ALPHA * z1,
-            r: r + SIGMA_R * (rho * z1 + (1.0 - rho * rho).sqrt() * z2),
-            covariance,
-            misfit: None,
-            start: a,
-            end: b,
-            points: 200,
-            first_beam: 0,
-            last_beam: 199,
-        }
-    }
 
     /// Every station sees the room's walls and the cross wall's face on its side, from
     /// initial poses `offset` off in x, y and θ (the datum exact) with `variance` each
@@ -928,33 +883,13 @@ mod tests {
                     .iter()
                     .enumerate()
                     .filter(|(w, _)| *w != if p[1] < 2.5 { 5 } else { 4 })
-                    .map(|(_, &w)| seen(p, w, &mut rng))
+                    .map(|(_, &w)| segment_seen(p, w, &mut rng))
                     .collect(),
                 corners: Vec::new(),
                 poles: Vec::new(),
             })
             .collect();
-        let initial = STATIONS
-            .iter()
-            .enumerate()
-            .map(|(k, p)| {
-                // The datum is exact: the frame is its pose.
-                let e = if k == 0 { 0.0 } else { offset };
-                PoseRecord {
-                    stamp_ns: k as u64,
-                    station: k as u32,
-                    name: format!("S{k}"),
-                    frame_id: "local".into(),
-                    x: p[0] + e,
-                    y: p[1] - e,
-                    theta: p[2] + e,
-                    covariance: [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, variance],
-                    block: 0,
-                    constraints: 2,
-                    controlled: true,
-                }
-            })
-            .collect();
+        let initial = survey_poses(&STATIONS, offset, variance);
         (initial, features)
     }
 

@@ -1,9 +1,11 @@
 //! Pose graphs with known truth, for tests and benchmarks: a walk on a Manhattan grid
 //! (unit steps, right-angle turns) in a bounded area, so it revisits places and closes
-//! loops, with odometry-chained initial values as in the standard g2o datasets.
+//! loops, with odometry-chained initial values as in the standard g2o datasets; and
+//! surveys of straight walls seen as line segments, for the adjustment with the walls as
+//! unknowns ([`super::lines`]).
 
 use super::{Observation, Problem, Xyt};
-use crate::model::{pose2, xyt};
+use crate::model::{Features, LineSegment, PoseRecord, Xy, pose2, xyt};
 use nalgebra::Matrix3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -127,4 +129,110 @@ pub fn manhattan(spec: &Spec) -> (Problem, Vec<Xyt>) {
         },
         truth,
     )
+}
+
+/// σ of a synthetic segment's direction (rad) and distance (m); the two correlate by
+/// [`SEGMENT_CORRELATION`].
+pub const SEGMENT_SIGMA: (f64, f64) = (2e-3, 1e-3);
+pub const SEGMENT_CORRELATION: f64 = 0.3;
+
+/// The wall `from`–`to` as the segment a station at `pose` fits to it: the true line in the
+/// station's frame (r ≥ 0) with (α, r) noise drawn from the covariance it carries
+/// ([`SEGMENT_SIGMA`]), its extent the wall's, 200 points.
+pub fn segment_seen(
+    pose: &Xyt,
+    (from, to): ([f64; 2], [f64; 2]),
+    rng: &mut impl Rng,
+) -> LineSegment {
+    let (s, c) = pose[2].sin_cos();
+    let local = |p: [f64; 2]| {
+        let (dx, dy) = (p[0] - pose[0], p[1] - pose[1]);
+        Xy {
+            x: c * dx + s * dy,
+            y: -s * dx + c * dy,
+        }
+    };
+    let (a, b) = (local(from), local(to));
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let len = dx.hypot(dy);
+    let mut n = (dy / len, -dx / len);
+    let mut r = a.x * n.0 + a.y * n.1;
+    if r < 0.0 {
+        (n, r) = ((-n.0, -n.1), -r);
+    }
+    let unit = Normal::new(0.0, 1.0).expect("σ 1 is valid");
+    let (z1, z2): (f64, f64) = (unit.sample(rng), unit.sample(rng));
+    let ((sa, sr), rho) = (SEGMENT_SIGMA, SEGMENT_CORRELATION);
+    LineSegment {
+        alpha: n.1.atan2(n.0) + sa * z1,
+        r: r + sr * (rho * z1 + (1.0 - rho * rho).sqrt() * z2),
+        covariance: [sa * sa, rho * sa * sr, rho * sa * sr, sr * sr],
+        misfit: None,
+        start: a,
+        end: b,
+        points: 200,
+        first_beam: 0,
+        last_beam: 199,
+    }
+}
+
+/// Pose records of `truth` as an earlier adjustment would give them: `offset` off in x,
+/// y and θ (station 0, the datum, exact) with `variance` on each.
+pub fn survey_poses(truth: &[Xyt], offset: f64, variance: f64) -> Vec<PoseRecord> {
+    truth
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let e = if k == 0 { 0.0 } else { offset };
+            PoseRecord {
+                stamp_ns: k as u64,
+                station: k as u32,
+                name: format!("S{k}"),
+                frame_id: "local".into(),
+                x: p[0] + e,
+                y: p[1] - e,
+                theta: p[2] + e,
+                covariance: [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, variance],
+                block: 0,
+                constraints: 2,
+                controlled: true,
+            }
+        })
+        .collect()
+}
+
+/// A row of `rooms` rooms, 5 × 4 m each along x, with two stations in each (turned at
+/// random) that see their room's four walls; the south and north walls run the whole
+/// row, so two faces are seen from every station, as a corridor's are. Returns the
+/// initial poses (1 mm off, σ 1 mm), the features and the true poses.
+pub fn row_of_rooms(rooms: usize, seed: u64) -> (Vec<PoseRecord>, Vec<Features>, Vec<Xyt>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut truth = Vec::with_capacity(2 * rooms);
+    let mut features = Vec::with_capacity(2 * rooms);
+    for room in 0..rooms {
+        let x0 = 5.0 * room as f64;
+        let walls = [
+            ([x0, 0.0], [x0 + 5.0, 0.0]),
+            ([x0 + 5.0, 0.0], [x0 + 5.0, 4.0]),
+            ([x0 + 5.0, 4.0], [x0, 4.0]),
+            ([x0, 4.0], [x0, 0.0]),
+        ];
+        for (dx, y) in [(1.5, 1.5), (3.5, 2.5)] {
+            let pose = [x0 + dx, y, rng.random_range(-3.1..3.1)];
+            let k = truth.len();
+            features.push(Features {
+                stamp_ns: k as u64,
+                station: k as u32,
+                jump_edges: Vec::new(),
+                lines: walls
+                    .iter()
+                    .map(|&w| segment_seen(&pose, w, &mut rng))
+                    .collect(),
+                corners: Vec::new(),
+                poles: Vec::new(),
+            });
+            truth.push(pose);
+        }
+    }
+    (survey_poses(&truth, 1e-3, 1e-6), features, truth)
 }
