@@ -96,7 +96,7 @@ hostile: setup-deps
 	STOPGO_BINARY_MUTATIONS=$(HOSTILE_RUNS) $(CARGO) test --release --test tests \
 	  hostile::subcommands_on_mutated_files_end_cleanly -- --nocapture
 
-## The adjustment's statistics over 20 seeds of the sample interior and yard, without GNSS (STOPGO_SEEDS=N for more).
+## The adjustment's statistics over 20 seeds of the sample interior and yard, without GNSS, with the constraints and with the walls as unknowns (STOPGO_SEEDS=N for more).
 adjust-stats: setup-deps
 	$(CARGO) test --release --test tests unseen::adjust_statistics_over_seeds -- --ignored --nocapture --test-threads 1
 
