@@ -61,7 +61,7 @@ impl Default for Params {
             chi2: 9.21,
             max_gap: 0.10,
             max_bridge: 3.0,
-            on_wall: 0.01,
+            on_wall: ON_WALL,
             see_through: 0.05,
             coincident: 0.005,
             min_length: 0.25,
@@ -69,6 +69,9 @@ impl Default for Params {
         }
     }
 }
+
+/// A return this close to a face's line is on it (the default of `Params::on_wall`), m.
+pub const ON_WALL: f64 = 0.01;
 
 /// A segment of one station in the final frame, with its line's covariance.
 #[derive(Debug, Clone, PartialEq)]

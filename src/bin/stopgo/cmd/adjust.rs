@@ -168,7 +168,7 @@ fn warnings(
     constraints: &[Constraint],
     products: &mut Products,
 ) {
-    let mut rejected: Vec<(f64, String)> = result
+    let rejected = result
         .outcome
         .rejected
         .iter()
@@ -177,26 +177,9 @@ fn warnings(
             (r.w, format!("{} → {} (w = {:.2})", c.from, c.to, r.w))
         })
         .collect();
-    rejected.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
-    if !rejected.is_empty() {
-        let shown: Vec<&str> = rejected
-            .iter()
-            .take(REJECTIONS_LISTED)
-            .map(|r| r.1.as_str())
-            .collect();
-        let more = rejected.len().saturating_sub(REJECTIONS_LISTED);
-        products.warnings.push(format!(
-            "adjust: {} constraint{} rejected by data snooping: {}{}",
-            rejected.len(),
-            if rejected.len() == 1 { "" } else { "s" },
-            shown.join(", "),
-            if more > 0 {
-                format!(", and {more} more (--report lists them all)")
-            } else {
-                String::new()
-            }
-        ));
-    }
+    products
+        .warnings
+        .extend(rejection_warning("adjust", "constraint", rejected));
     products.dropped = result.outcome.rejected.len() as u64;
     if result.datums.len() > 1 {
         let names: Vec<String> = (0..result.datums.len())
@@ -224,28 +207,49 @@ fn warnings(
     }
 }
 
+/// The observations data snooping rejected, largest |w| first, the first
+/// [`REJECTIONS_LISTED`] named (`(w, name)` each); `None` when there are none.
+fn rejection_warning(stage: &str, kind: &str, mut rejected: Vec<(f64, String)>) -> Option<String> {
+    if rejected.is_empty() {
+        return None;
+    }
+    rejected.sort_by(|a, b| b.0.abs().total_cmp(&a.0.abs()));
+    let shown: Vec<&str> = rejected
+        .iter()
+        .take(REJECTIONS_LISTED)
+        .map(|r| r.1.as_str())
+        .collect();
+    let more = rejected.len().saturating_sub(REJECTIONS_LISTED);
+    Some(format!(
+        "{stage}: {} {kind}{} rejected by data snooping: {}{}",
+        rejected.len(),
+        if rejected.len() == 1 { "" } else { "s" },
+        shown.join(", "),
+        if more > 0 {
+            format!(", and {more} more (--report lists them all)")
+        } else {
+            String::new()
+        }
+    ))
+}
+
 /// The segments data snooping rejected in the adjustment with the walls as unknowns.
 fn walls_warnings(w: &lines::Outcome, products: &mut Products) {
-    let rejected: Vec<String> = w
+    let rejected = w
         .sightings
         .iter()
-        .filter(|s| s.rejected)
-        .map(|s| format!("{}:{}", s.station, s.line))
+        .filter(|s| s.stats.rejected)
+        .map(|s| {
+            let w = s.stats.w.unwrap_or(0.0);
+            (
+                w,
+                format!("station {} line {} (w = {w:.2})", s.station, s.line),
+            )
+        })
         .collect();
-    if !rejected.is_empty() {
-        let shown = rejected.len().min(REJECTIONS_LISTED);
-        products.warnings.push(format!(
-            "adjust --walls: {} segment{} rejected by data snooping (station:line): {}{}",
-            rejected.len(),
-            if rejected.len() == 1 { "" } else { "s" },
-            rejected[..shown].join(", "),
-            if rejected.len() > shown {
-                ", … (--report lists them all)"
-            } else {
-                ""
-            }
-        ));
-    }
+    products
+        .warnings
+        .extend(rejection_warning("adjust --walls", "segment", rejected));
 }
 
 /// The line of the adjustment with the walls as unknowns on stderr (unless quiet).
@@ -254,7 +258,7 @@ fn walls_summary(ctx: &Context, w: &lines::Outcome) {
         let test = global_test_text(w.global_test.as_ref());
         eprintln!(
             "adjust --walls: {} segments on {} faces, {} odometry constraints, {} iterations, s0 = {:.3}, global test {test}; the stations' coordinates are this adjustment's",
-            w.counts.observations - w.odometry.iter().filter(|o| !o.1.rejected).count(),
+            w.sightings.iter().filter(|s| !s.stats.rejected).count(),
             w.faces.len(),
             w.odometry.len(),
             w.iterations,

@@ -22,7 +22,10 @@
 use super::graph::Linearized;
 use super::marginals::SparseInverse;
 use super::solver::System;
-use super::{Counts, GlobalTest, Observation, Xyt, critical_w, global_test, stats};
+use super::{
+    Counts, GlobalTest, Observation, ObservationStats, Test, Xyt, critical_w, global_test,
+    observation_test, stats,
+};
 use crate::algo::walls;
 use crate::error::{Error, Result};
 use crate::model::pose::mat3_to_array;
@@ -86,12 +89,8 @@ pub struct Sighting {
     pub line: u32,
     /// Index among the outcome's faces.
     pub face: usize,
-    /// eᵀΩe at the solution.
-    pub chi2: f64,
-    pub redundancy: f64,
-    pub w: Option<f64>,
-    pub critical: f64,
-    pub rejected: bool,
+    #[serde(flatten)]
+    pub stats: ObservationStats,
 }
 
 /// The adjusted poses and faces with their statistics.
@@ -106,7 +105,7 @@ pub struct Outcome {
     pub faces: Vec<FaceLine>,
     pub sightings: Vec<Sighting>,
     /// Odometry constraints, by index into the input, and their statistics.
-    pub odometry: Vec<(usize, super::ObservationStats)>,
+    pub odometry: Vec<(usize, ObservationStats)>,
     pub s0: f64,
     pub global_test: Option<GlobalTest>,
     pub counts: Counts,
@@ -200,8 +199,7 @@ impl Problem {
         }
         let mut pairs: Vec<(usize, Option<usize>)> =
             (0..self.poses.len()).map(|p| (p, None)).collect();
-        for (f, list) in seen.iter().enumerate().filter(|(f, _)| live[*f]) {
-            let _ = f;
+        for list in seen.iter().zip(live).filter(|(_, l)| **l).map(|(s, _)| s) {
             for (k, &a) in list.iter().enumerate() {
                 pairs.extend(list[k + 1..].iter().map(|&b| (a, Some(b))));
             }
@@ -308,7 +306,7 @@ impl Problem {
         for it in 1..=max_iterations {
             let blocks = self.assemble(system, live);
             if !system.factor(0.0) {
-                return Err(self.singular(live));
+                return Err(self.singular());
             }
             let mut step: Vec<f64> = system.g.iter().map(|g| -g).collect();
             system.solve(&mut step);
@@ -337,14 +335,7 @@ impl Problem {
             let mut scale = 1.0;
             let mut new_cost = f64::INFINITY;
             for _ in 0..10 {
-                for (p, d) in self
-                    .poses
-                    .iter_mut()
-                    .zip(&poses0)
-                    .zip(&pose_steps)
-                    .map(|((p, d0), s)| (p, (d0, s)))
-                {
-                    let (p0, s) = d;
+                for ((p, p0), s) in self.poses.iter_mut().zip(&poses0).zip(&pose_steps) {
                     *p = [
                         p0[0] + scale * s[0],
                         p0[1] + scale * s[1],
@@ -386,9 +377,9 @@ const DISTINCT_DIRECTIONS: f64 = 20.0 * PI / 180.0;
 impl Problem {
     /// The free stations that neither odometry nor two faces at least
     /// [`DISTINCT_DIRECTIONS`] apart determine.
-    fn undetermined(&self, live: &[bool]) -> Vec<u32> {
+    fn undetermined(&self) -> Vec<u32> {
         let mut directions: Vec<Vec<f64>> = vec![Vec::new(); self.poses.len()];
-        for o in self.obs.iter().filter(|o| o.active && live[o.face]) {
+        for o in self.obs.iter().filter(|o| o.active) {
             directions[o.pose].push(self.faces[o.face][0]);
         }
         (0..self.poses.len())
@@ -412,8 +403,8 @@ impl Problem {
             .collect()
     }
 
-    fn singular(&self, live: &[bool]) -> Error {
-        let weak = self.undetermined(live);
+    fn singular(&self) -> Error {
+        let weak = self.undetermined();
         let which = if weak.is_empty() {
             "the faces and odometry leave the network's shape undetermined".to_string()
         } else {
@@ -481,8 +472,10 @@ pub fn adjust(
             {
                 continue;
             }
-            let information = Matrix2::from_row_slice(&l.covariance).try_inverse();
-            let Some(root) = information.and_then(|i| i.cholesky()).map(|c| c.l()) else {
+            let Some(information) = Matrix2::from_row_slice(&l.covariance).try_inverse() else {
+                continue;
+            };
+            let Some(root) = information.cholesky().map(|c| c.l()) else {
                 continue;
             };
             let p = &initial[pose];
@@ -493,7 +486,7 @@ pub fn adjust(
                 station: s.station,
                 line: s.line as u32,
                 measured: Vector2::new(l.alpha, l.r),
-                information: information.expect("inverted above"),
+                information,
                 root,
                 flipped: predicted.abs() > 0.5 * PI,
                 rejected: false,
@@ -536,15 +529,14 @@ pub fn adjust(
     let mut rejected = 0usize;
     loop {
         let live = problem.live_faces();
-        if !problem.undetermined(&live).is_empty() {
-            return Err(problem.singular(&live));
+        if !problem.undetermined().is_empty() {
+            return Err(problem.singular());
         }
         let mut system = problem.system(&live)?;
         let (it, ok) = problem.optimise(&mut system, &live, params.max_iterations)?;
         iterations += it;
         converged = ok;
-        let tested = statistics(&problem, &mut system, &live, params.snooping_alpha)?;
-        let mut tested = tested;
+        let mut tested = statistics(&problem, &mut system, &live, params.snooping_alpha)?;
         let worst = tested
             .worst
             .take()
@@ -569,8 +561,8 @@ enum Worst {
 }
 
 struct Tested {
-    sightings: Vec<(f64, f64, Option<f64>, f64)>,
-    odometry: Vec<super::ObservationStats>,
+    sightings: Vec<ObservationStats>,
+    odometry: Vec<ObservationStats>,
     poses: Vec<Matrix3<f64>>,
     faces: Vec<Matrix2<f64>>,
     /// The observation with the largest |w| / critical among the active ones.
@@ -581,7 +573,7 @@ struct Tested {
 fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64) -> Result<Tested> {
     let blocks = problem.assemble(system, live);
     if !system.factor_simplicial()? {
-        return Err(problem.singular(live));
+        return Err(problem.singular());
     }
     let (col_ptr, row_idx, l) = system.factor_parts().expect("factored above");
     let inverse = SparseInverse::new(col_ptr, row_idx, l);
@@ -647,44 +639,33 @@ fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64)
                 }
             }
         }
-        sightings.push((chi2, redundancy, w, critical2));
-    }
-    let mut odometry = Vec::with_capacity(problem.odometry.len());
-    for (k, (_, o, active)) in problem.odometry.iter().enumerate() {
-        let lin = o.linearize(&problem.poses);
-        let (w_root, _) = stats::whitener(&lin.information, 3, 1e-14);
-        let blocks: Vec<(usize, Matrix3<f64>)> = lin
-            .jacobians
-            .iter()
-            .map(|(p, j)| (*p, w_root * j))
-            .collect();
-        let mut aqa = Matrix3::zeros();
-        for (a, ja) in &blocks {
-            for (b, jb) in &blocks {
-                aqa += ja * q(*a, *b) * jb.transpose();
-            }
-        }
-        let sign = if *active { -1.0 } else { 1.0 };
-        let (redundancy, w) = stats::normalized_residual(
-            &(w_root * lin.residual),
-            &Vector3::from_fn(|c, _| 1.0 + sign * aqa[(c, c)]),
-            3,
-        );
-        let critical = critical_w(alpha, 3);
-        if *active {
-            if let Some(w) = w {
-                let ratio = w.abs() / critical;
-                if worst.as_ref().is_none_or(|x| ratio > x.1) {
-                    worst = Some((Worst::Odometry(k), ratio));
-                }
-            }
-        }
-        odometry.push(super::ObservationStats {
-            chi2: o.chi2(&problem.poses),
+        sightings.push(ObservationStats {
+            chi2,
             redundancy,
             w,
-            critical,
+            critical: critical2,
+            rejected: o.rejected,
+        });
+    }
+    let critical3 = critical_w(alpha, 3);
+    let mut odometry = Vec::with_capacity(problem.odometry.len());
+    for (k, (_, o, active)) in problem.odometry.iter().enumerate() {
+        let (whitener, _) = stats::whitener(&o.information(), 3, 1e-14);
+        let test = Test {
+            whitener: &whitener,
+            active: *active,
+            critical: critical3,
+        };
+        let tested = observation_test(o, &test, &problem.poses, system, &inverse);
+        if let (true, Some(w)) = (*active, tested.w) {
+            let ratio = w.abs() / critical3;
+            if worst.as_ref().is_none_or(|x| ratio > x.1) {
+                worst = Some((Worst::Odometry(k), ratio));
+            }
+        }
+        odometry.push(ObservationStats {
             rejected: !active,
+            ..tested
         });
     }
     Ok(Tested {
@@ -749,17 +730,13 @@ fn finish(
     let sightings = problem
         .obs
         .iter()
-        .zip(&tested.sightings)
+        .zip(tested.sightings)
         .filter(|(o, _)| number[o.face] != usize::MAX)
-        .map(|(o, &(chi2, redundancy, w, critical))| Sighting {
+        .map(|(o, stats)| Sighting {
             station: o.station,
             line: o.line,
             face: number[o.face],
-            chi2,
-            redundancy,
-            w,
-            critical,
-            rejected: o.rejected,
+            stats,
         })
         .collect();
     Outcome {
@@ -988,7 +965,7 @@ mod tests {
         let rejected: Vec<(u32, u32)> = o
             .sightings
             .iter()
-            .filter(|s| s.rejected)
+            .filter(|s| s.stats.rejected)
             .map(|s| (s.station, s.line))
             .collect();
         assert_eq!(rejected, vec![(3, 1)]);

@@ -718,37 +718,64 @@ fn observation_statistics(
         .iter()
         .zip(active)
         .map(|(p, &is_active)| {
-            let lin = p.obs.linearize(poses);
-            let chi2 = lin.residual.dot(&(lin.information * lin.residual));
-            let e = p.whitener * lin.residual;
-            // A·Q·Aᵀ over the observation's free poses.
-            let count = if lin.binary { 2 } else { 1 };
-            let blocks: Vec<(usize, Matrix3<f64>)> = lin.jacobians[..count]
-                .iter()
-                .filter_map(|(pose, j)| system.block(*pose).map(|b| (b, p.whitener * j)))
-                .collect();
-            let mut aqa = Matrix3::zeros();
-            for (bu, au) in &blocks {
-                for (bv, av) in &blocks {
-                    aqa += au * inverse.block(*bu, *bv) * av.transpose();
-                }
-            }
-            let dim = p.obs.dim();
-            let diag = Vector3::from_fn(|c, _| if c < dim { 1.0 - aqa[(c, c)] } else { 0.0 });
-            // An inactive observation is predicted, not checked: R = I + A·Q·Aᵀ.
-            let diag = if is_active {
-                diag
-            } else {
-                Vector3::from_fn(|c, _| if c < dim { 1.0 + aqa[(c, c)] } else { 0.0 })
+            let test = Test {
+                whitener: &p.whitener,
+                active: is_active,
+                critical: critical[p.obs.dim() - 1],
             };
-            let (redundancy, w) = stats::normalized_residual(&e, &diag, dim);
-            ObservationStats {
-                chi2,
-                redundancy,
-                w,
-                critical: critical[dim - 1],
-                rejected: false,
-            }
+            observation_test(&p.obs, &test, poses, system, inverse)
         })
         .collect()
+}
+
+/// How one observation is tested: its information split as Ω = WᵀW, whether it took
+/// part, and the |w| it is tested against.
+struct Test<'a> {
+    whitener: &'a Matrix3<f64>,
+    active: bool,
+    critical: f64,
+}
+
+/// One observation's χ², redundancy number and largest w at `poses`, from the sparse
+/// inverse of the solution's normal equations.
+fn observation_test(
+    obs: &Observation,
+    test: &Test<'_>,
+    poses: &[Xyt],
+    system: &System,
+    inverse: &SparseInverse,
+) -> ObservationStats {
+    let lin = obs.linearize(poses);
+    let chi2 = lin.residual.dot(&(lin.information * lin.residual));
+    let e = test.whitener * lin.residual;
+    // A·Q·Aᵀ over the observation's free poses.
+    let count = if lin.binary { 2 } else { 1 };
+    let blocks: Vec<(usize, Matrix3<f64>)> = lin.jacobians[..count]
+        .iter()
+        .filter_map(|(pose, j)| system.block(*pose).map(|b| (b, test.whitener * j)))
+        .collect();
+    let mut aqa = Matrix3::zeros();
+    for (bu, au) in &blocks {
+        for (bv, av) in &blocks {
+            aqa += au * inverse.block(*bu, *bv) * av.transpose();
+        }
+    }
+    let dim = obs.dim();
+    // An inactive observation is predicted, not checked: R = I + A·Q·Aᵀ.
+    let sign = if test.active { -1.0 } else { 1.0 };
+    let diag = Vector3::from_fn(|c, _| {
+        if c < dim {
+            1.0 + sign * aqa[(c, c)]
+        } else {
+            0.0
+        }
+    });
+    let (redundancy, w) = stats::normalized_residual(&e, &diag, dim);
+    ObservationStats {
+        chi2,
+        redundancy,
+        w,
+        critical: test.critical,
+        rejected: false,
+    }
 }

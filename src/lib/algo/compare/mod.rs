@@ -882,7 +882,7 @@ pub fn control(targets: &[Target], plan: &Plan, params: &Params) -> Result<Contr
 /// station saw another surface in front of the point. A few millimetres behind is the
 /// same surface, and such a point is a blunder by the test or nothing.
 fn hidden_behind_match(d: &Difference, plan: &Plan, to_truth: &Pose2) -> bool {
-    if d.d.abs() <= crate::algo::walls::Params::default().on_wall {
+    if d.d.abs() <= crate::algo::walls::ON_WALL {
         return false;
     }
     let Some((_, station)) = plan.stations.iter().find(|(id, _)| *id == d.station) else {

@@ -296,8 +296,8 @@ pub fn extract(pts: &[Beam], closed: bool, params: &Params) -> Vec<LineSegment> 
     segments(&rotated, &pieces(&rotated, params), false)
 }
 
-/// Fewest points a segment at an open end keeps its end point with: below, the line is
-/// not refitted without it.
+/// Fewest points an end segment's line is refitted from once its outermost point is left
+/// out; a shorter one keeps its fit over all its points.
 const REFIT_POINTS: usize = 6;
 
 /// The pieces as segments. At the ends of an `open` cluster the beam next to the range
