@@ -290,3 +290,48 @@ fn demo_bag_ingests_one_station_per_scan() {
     assert_eq!(v["stations"], 360);
     assert_eq!(v["beams_per_scan"], serde_json::json!([681, 681]));
 }
+
+/// A CARMEN log of sweeps of 5 beams at the given times (s), each at the given ranges.
+fn carmen_sweeps(sweeps: &[(f64, f64)]) -> String {
+    sweeps
+        .iter()
+        .map(|(t, r)| {
+            let ranges: Vec<String> = (0..5)
+                .map(|k| format!("{:.3}", r + 0.1 * k as f64))
+                .collect();
+            format!(
+                "FLASER 5 {} 0 0 0 0 0 0 {t:.3} host {t:.3}\n",
+                ranges.join(" ")
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn a_gap_shorter_than_the_dwell_still_cuts_where_the_trolley_moved() {
+    // Sweeps 4.5 s apart at one set-up, then a move of 4.3 s to another: `gap=5` alone
+    // would fuse the six sweeps of two places into one station.
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("laser.clf");
+    let at = |t0: f64, r: f64| [(t0, r), (t0 + 4.5, r), (t0 + 9.0, r)];
+    let sweeps = [at(0.0, 1.0), at(13.3, 2.0)].concat();
+    std::fs::write(&log, carmen_sweeps(&sweeps)).unwrap();
+    let out = dir.path().join("survey.mcap");
+    stopgo()
+        .args(["ingest", "--stations", "gap=5"])
+        .arg(&log)
+        .arg("-o")
+        .arg(&out)
+        .assert()
+        .stderr(predicate::str::contains(
+            "--stations gap=5: the sweeps at 9.0 s and 13.3 s are 4.3 s apart, but 0 % of \
+             their beams agree (at rest: at least 90 %): a new station starts at 13.3 s",
+        ));
+    let v = summary(&out);
+    assert_eq!(v["scans_per_station"], serde_json::json!([3, 3]), "{v}");
+    // Sweeps that agree are still one station whatever their gap within `gap=`.
+    let same = [at(0.0, 1.0), at(13.3, 1.0)].concat();
+    std::fs::write(&log, carmen_sweeps(&same)).unwrap();
+    let (_dir, v) = ingest(&["--stations", "gap=5"], &[log]);
+    assert_eq!(v["stations"], 1, "{v}");
+}

@@ -62,9 +62,11 @@ impl Default for Params {
     }
 }
 
-fn agree(a: &Scan, b: &Scan, p: &Params) -> bool {
+/// The share of the beams both sweeps returned on whose ranges agree within 5σ + 1 cm;
+/// `None` when the sweeps are of different scanners or share no return.
+fn agreement(a: &Scan, b: &Scan, p: &Params) -> Option<f64> {
     if a.ranges.len() != b.ranges.len() {
-        return false;
+        return None;
     }
     let tol = 5.0 * p.range_sigma + 0.01;
     let (mut both, mut same) = (0usize, 0usize);
@@ -76,7 +78,7 @@ fn agree(a: &Scan, b: &Scan, p: &Params) -> bool {
             }
         }
     }
-    both > 0 && same as f64 >= p.agree_share * both as f64
+    (both > 0).then(|| same as f64 / both as f64)
 }
 
 /// The odometry reading at or just before `t`.
@@ -93,16 +95,52 @@ pub fn odometry_moved(odometry: &[Odometry], a: u64, b: u64, rest_m: f64) -> boo
     }
 }
 
-/// Cuts time-ordered sweeps into rests: ranges of sweep indices. In `auto` mode,
-/// `moved(t_a, t_b)` tells whether other sensors (odometry, GNSS) saw the trolley move
-/// between two sweeps: sweeps alone cannot tell a move along a corridor from a rest.
+/// Why two consecutive sweeps cannot be of one rest, if they cannot.
+fn moved_between(
+    a: &Scan,
+    b: &Scan,
+    p: &Params,
+    moved: &impl Fn(u64, u64) -> bool,
+) -> Option<String> {
+    if moved(a.stamp_ns, b.stamp_ns) {
+        return Some("the odometry or the GNSS moved".into());
+    }
+    match agreement(a, b, p) {
+        None => Some("they share no return".into()),
+        Some(share) if share < p.agree_share => Some(format!(
+            "{:.0} % of their beams agree (at rest: at least {:.0} %)",
+            100.0 * share,
+            100.0 * p.agree_share
+        )),
+        Some(_) => None,
+    }
+}
+
+/// Rests cut from time-ordered sweeps, with a warning for each cut that the mode alone
+/// would not have made.
+pub struct Rests {
+    /// Ranges of sweep indices, one a rest.
+    pub rests: Vec<Range<usize>>,
+    pub warnings: Vec<String>,
+}
+
+/// Cuts time-ordered sweeps into rests. `moved(t_a, t_b)` tells whether other sensors
+/// (odometry, GNSS) saw the trolley move between two sweeps: sweeps alone cannot tell a
+/// move along a corridor from a rest. `gap=` cuts where the sweeps are further apart in
+/// time, and also wherever they show the trolley moved: a dwell longer than the move
+/// between two stations would otherwise fuse two set-ups into one scan, a station that
+/// is no place at all.
 pub fn cut(
     scans: &[Scan],
     mode: &StationMode,
     p: &Params,
     moved: impl Fn(u64, u64) -> bool,
-) -> Vec<Range<usize>> {
-    let mut out: Vec<Range<usize>> = Vec::new();
+) -> Rests {
+    let mut out = Rests {
+        rests: Vec::new(),
+        warnings: Vec::new(),
+    };
+    let since_start = |s: &Scan| s.stamp_ns.saturating_sub(scans[0].stamp_ns) as f64 * 1e-9;
     let mut start = 0;
     for i in 1..=scans.len() {
         let split = i == scans.len() || {
@@ -110,14 +148,25 @@ pub fn cut(
             let dt = b.stamp_ns.saturating_sub(a.stamp_ns) as f64 * 1e-9;
             match mode {
                 StationMode::PerScan | StationMode::Markers => true,
-                StationMode::Gap(g) => dt > *g,
-                StationMode::Auto => {
-                    dt > p.max_gap_s || moved(a.stamp_ns, b.stamp_ns) || !agree(a, b, p)
-                }
+                StationMode::Gap(g) if dt > *g => true,
+                StationMode::Gap(g) => match moved_between(a, b, p, &moved) {
+                    Some(why) => {
+                        out.warnings.push(format!(
+                            "--stations gap={g}: the sweeps at {:.1} s and {:.1} s are {dt:.1} s \
+                             apart, but {why}: a new station starts at {:.1} s",
+                            since_start(a),
+                            since_start(b),
+                            since_start(b)
+                        ));
+                        true
+                    }
+                    None => false,
+                },
+                StationMode::Auto => dt > p.max_gap_s || moved_between(a, b, p, &moved).is_some(),
             }
         };
         if split && i > start {
-            out.push(start..i);
+            out.rests.push(start..i);
             start = i;
         }
     }
@@ -253,7 +302,8 @@ pub fn gnss_moved(fixes: &[GnssFix], a: u64, b: u64) -> bool {
 
 /// The stations of a recording, cut as `mode` says: at the markers `capture` recorded
 /// (`Markers`; an error without them), or at the rests its sweeps show, where neither the
-/// odometry nor the first antenna's fixes moved.
+/// odometry nor the first antenna's fixes moved. The warnings name the cuts the mode
+/// alone would not have made.
 ///
 /// # Errors
 /// `Markers` on a recording that holds none.
@@ -264,7 +314,9 @@ pub fn stations_of(
     odometry: &[Odometry],
     fixes: &[GnssFix],
     p: &Params,
-) -> Result<Vec<Station>> {
+) -> Result<(Vec<Station>, Vec<String>)> {
+    let moved =
+        |ta, tb| odometry_moved(odometry, ta, tb, p.odometry_rest_m) || gnss_moved(fixes, ta, tb);
     if *mode == StationMode::Markers {
         if markers.is_empty() {
             return Err(Error::parameter(
@@ -272,28 +324,121 @@ pub fn stations_of(
                 "the inputs hold no station markers",
             ));
         }
-        return Ok(stations_from_markers(scans, markers));
+        return Ok(stations_from_markers(scans, markers, p, moved));
     }
-    let rests = cut(scans, mode, p, |ta, tb| {
-        odometry_moved(odometry, ta, tb, p.odometry_rest_m) || gnss_moved(fixes, ta, tb)
-    });
-    Ok(stations(scans, &rests, &[]))
+    let cut = cut(scans, mode, p, moved);
+    Ok((stations(scans, &cut.rests, &[]), cut.warnings))
 }
 
 /// Stations from `capture`'s markers: each marker's sweeps fused, its id and name kept.
-/// A marker with no sweep inside its interval stays a bare marker.
-pub fn stations_from_markers(scans: &[Scan], markers: &[Station]) -> Vec<Station> {
-    markers
+/// A marker with no sweep inside its interval stays a bare marker. Where its sweeps show
+/// the trolley moved during the marker, only its longest rest (the first of equals) is
+/// fused, and a warning says so: sweeps of two places fused are no scan of either.
+fn stations_from_markers(
+    scans: &[Scan],
+    markers: &[Station],
+    p: &Params,
+    moved: impl Fn(u64, u64) -> bool,
+) -> (Vec<Station>, Vec<String>) {
+    let mut warnings = Vec::new();
+    let stations = markers
         .iter()
         .map(|m| {
             let lo = scans.partition_point(|s| s.stamp_ns < m.start_ns);
             let hi = scans.partition_point(|s| s.stamp_ns <= m.end_ns);
-            let sweeps = &scans[lo..hi];
+            let mut sweeps = &scans[lo..hi];
+            let rests = cut(sweeps, &StationMode::Auto, p, &moved).rests;
+            if rests.len() > 1 {
+                let longest = rests
+                    .iter()
+                    .rev()
+                    .max_by_key(|r| r.len())
+                    .cloned()
+                    .unwrap_or(0..sweeps.len());
+                warnings.push(format!(
+                    "station {}: its sweeps show the trolley moved during it ({} rests); \
+                     fused its longest rest, {} of {} sweeps",
+                    m.name,
+                    rests.len(),
+                    longest.len(),
+                    sweeps.len()
+                ));
+                sweeps = &sweeps[longest];
+            }
             Station {
                 scans_fused: sweeps.len() as u32,
                 scan: (!sweeps.is_empty()).then(|| fuse(sweeps)),
                 ..m.clone()
             }
         })
-        .collect()
+        .collect();
+    (stations, warnings)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A sweep of 5 beams at `t` seconds, every range `r` m plus 0.1 m a beam.
+    fn sweep(t: f64, r: f32) -> Scan {
+        Scan {
+            stamp_ns: (t * 1e9) as u64,
+            frame_id: "laser".into(),
+            start_angle: 0.0,
+            angle_step: 0.1,
+            ranges: (0..5).map(|k| r + 0.1 * k as f32).collect(),
+            intensities: Vec::new(),
+            range_min: 0.1,
+            range_max: 30.0,
+            range_sigma: Vec::new(),
+        }
+    }
+
+    /// A bare marker from 0 s to `end_s`.
+    fn marker(id: u32, name: &str, end_s: u64) -> Station {
+        Station {
+            id,
+            name: name.into(),
+            start_ns: 0,
+            end_ns: end_s * 1_000_000_000,
+            scans_fused: 0,
+            scan: None,
+        }
+    }
+
+    #[test]
+    fn a_marker_the_trolley_moved_in_fuses_its_longest_rest_only() {
+        // Two sweeps at one place, then three at another 2 m further, one marker round all.
+        let scans: Vec<Scan> = [(0.0, 1.0), (1.0, 1.0), (2.0, 3.0), (3.0, 3.0), (4.0, 3.0)]
+            .iter()
+            .map(|&(t, r)| sweep(t, r))
+            .collect();
+        let (stations, warnings) =
+            stations_from_markers(&scans, &[marker(7, "P7", 4)], &Params::default(), |_, _| {
+                false
+            });
+        assert_eq!(stations.len(), 1);
+        assert_eq!(stations[0].id, 7, "the marker's id is kept");
+        assert_eq!(stations[0].scans_fused, 3);
+        let fused = stations[0].scan.as_ref().unwrap();
+        assert!((fused.ranges[0] - 3.0).abs() < 1e-6, "{:?}", fused.ranges);
+        assert_eq!(
+            warnings,
+            [
+                "station P7: its sweeps show the trolley moved during it (2 rests); fused its \
+              longest rest, 3 of 5 sweeps"
+            ]
+        );
+    }
+
+    #[test]
+    fn a_marker_at_rest_fuses_every_sweep_without_a_warning() {
+        let scans: Vec<Scan> = (0..4).map(|k| sweep(f64::from(k), 2.0)).collect();
+        let (stations, warnings) =
+            stations_from_markers(&scans, &[marker(0, "S1", 3)], &Params::default(), |_, _| {
+                false
+            });
+        assert_eq!(stations[0].scans_fused, 4);
+        assert!(warnings.is_empty(), "{warnings:?}");
+    }
 }

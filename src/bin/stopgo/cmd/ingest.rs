@@ -136,7 +136,7 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
         ..Default::default()
     };
     let first_antenna = rec.fixes.values().next().map(Vec::as_slice).unwrap_or(&[]);
-    let stations = ingest::stations_of(
+    let (stations, cut_warnings) = ingest::stations_of(
         &rec.scans,
         &a.stations,
         &rec.markers,
@@ -171,6 +171,7 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
             .push(format!("{file}: skipped {n} records: {reason}"));
     }
     products.warnings.extend(rec.warnings.iter().cloned());
+    products.warnings.extend(cut_warnings);
     let spec = StageSpec::new(
         "ingest",
         &Provenance {
