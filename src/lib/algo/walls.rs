@@ -215,11 +215,23 @@ fn point_sigma(covariance: &[f64; 4], points: u32) -> f64 {
 /// `(α, r)` of `b` expressed like `a`'s: the same line with the normal flipped when the two
 /// normals point apart.
 fn aligned(a: f64, alpha: f64, r: f64) -> (f64, f64) {
+    let (alpha, r, _) = aligned_line(a, alpha, r, &Matrix2::zeros());
+    (alpha, r)
+}
+
+/// [`aligned`] with the line's (α, r) covariance: flipping the normal negates r, and with
+/// it the covariance of α and r. Far from the origin that covariance is most of r's
+/// variance, and left unflipped it made a wall seen from its far side agree with a line
+/// 4 m off.
+fn aligned_line(a: f64, alpha: f64, r: f64, covariance: &Matrix2<f64>) -> (f64, f64, Matrix2<f64>) {
     let d = wrap_angle(alpha - a);
     if d.abs() > std::f64::consts::FRAC_PI_2 {
-        (a + wrap_angle(d - std::f64::consts::PI), -r)
+        let mut flipped = *covariance;
+        flipped[(0, 1)] = -flipped[(0, 1)];
+        flipped[(1, 0)] = -flipped[(1, 0)];
+        (a + wrap_angle(d - std::f64::consts::PI), -r, flipped)
     } else {
-        (a + d, r)
+        (a + d, r, *covariance)
     }
 }
 
@@ -232,6 +244,8 @@ fn along(alpha: f64, p: &Point2<f64>) -> f64 {
 /// alignment of its first member.
 struct Group {
     members: Vec<usize>,
+    /// Each member's extent along the first member's direction.
+    spans: Vec<(f64, f64)>,
     info: Matrix2<f64>,
     rhs: Vector2<f64>,
     /// Extent along the first member's direction.
@@ -245,34 +259,63 @@ impl Group {
         let (u, v) = (along(s.alpha, &s.start), along(s.alpha, &s.end));
         Some(Group {
             members: vec![i],
+            spans: vec![(u.min(v), u.max(v))],
             rhs: info * Vector2::new(s.alpha, s.r),
             info,
             span: (u.min(v), u.max(v)),
         })
     }
 
-    /// The fused line so far, and the covariance it is tested with: the stations' poses
-    /// are correlated (one adjustment), so the fused line is no better known than its best
-    /// (first) member.
-    fn fused(&self, segments: &[Segment]) -> Option<(Vector2<f64>, Matrix2<f64>)> {
+    /// The fused line so far, and the covariance it is tested with where `near` (an
+    /// extent along the group's direction) lies. The stations' poses are correlated (one
+    /// adjustment), so the fused line is no better known than its best member there: the
+    /// one with most points among the members within `max_bridge` of `near` (the reach of
+    /// a join), else the nearest. A segment's line says little of where its wall lies a
+    /// kilometre along it, so the best member anywhere is no measure of the face elsewhere.
+    fn fused(
+        &self,
+        segments: &[Segment],
+        near: (f64, f64),
+        params: &Params,
+    ) -> Option<(Vector2<f64>, Matrix2<f64>)> {
         let cov = self.info.try_inverse()?;
-        let first = segments[self.members[0]].covariance;
-        let reference = if first.determinant() > cov.determinant() {
-            first
+        let gap = |span: &(f64, f64)| {
+            (near.0 - span.1)
+                .max(span.0 - near.1)
+                .max(0.0)
+                .max(params.max_bridge)
+        };
+        let (&best, _) = self
+            .members
+            .iter()
+            .zip(&self.spans)
+            .min_by(|(a, sa), (b, sb)| {
+                gap(sa)
+                    .total_cmp(&gap(sb))
+                    .then(segments[**b].points.cmp(&segments[**a].points))
+            })?;
+        let (base, s) = (segments[self.members[0]].alpha, &segments[best]);
+        let (_, _, local) = aligned_line(base, s.alpha, s.r, &s.covariance);
+        let reference = if local.determinant() > cov.determinant() {
+            local
         } else {
             cov
         };
         Some((cov * self.rhs, reference))
     }
 
-    /// χ² of the line `(α, r)` with covariance `covariance` against the fused line.
+    /// χ² of the line `(α, r)` with covariance `covariance`, seen over `near`, against the
+    /// fused line.
     fn chi2(
         &self,
         segments: &[Segment],
         (alpha, r, covariance): (f64, f64, &Matrix2<f64>),
+        near: (f64, f64),
+        params: &Params,
     ) -> Option<f64> {
-        let (x, reference) = self.fused(segments)?;
-        let (alpha, r) = aligned(segments[self.members[0]].alpha, alpha, r);
+        let (x, reference) = self.fused(segments, near, params)?;
+        let (alpha, r, covariance) =
+            aligned_line(segments[self.members[0]].alpha, alpha, r, covariance);
         let d = Vector2::new(alpha - x[0], r - x[1]);
         Some((d.transpose() * (reference + covariance).try_inverse()? * d)[0])
     }
@@ -288,8 +331,12 @@ impl Group {
     fn test_segment(&self, segments: &[Segment], s: &Segment, params: &Params) -> Option<f64> {
         let base = segments[self.members[0]].alpha;
         let (u, v) = (along(base, &s.start), along(base, &s.end));
-        let chi2 = self.chi2(segments, (s.alpha, s.r, &s.covariance))?;
-        (chi2 <= params.chi2 && self.gap((u.min(v), u.max(v))) <= params.max_bridge).then_some(chi2)
+        let span = (u.min(v), u.max(v));
+        if self.gap(span) > params.max_bridge {
+            return None;
+        }
+        let chi2 = self.chi2(segments, (s.alpha, s.r, &s.covariance), span, params)?;
+        (chi2 <= params.chi2).then_some(chi2)
     }
 
     /// Whether `other` is the same face: within `max_bridge` of this one along it, and its
@@ -301,12 +348,15 @@ impl Group {
         if self.gap(span) > params.max_bridge {
             return false;
         }
-        let (Some((x, reference)), Some((own, _))) = (other.fused(segments), self.fused(segments))
-        else {
+        let own_span = self.span_along(segments, segments[other.members[0]].alpha);
+        let (Some((x, reference)), Some((own, _))) = (
+            other.fused(segments, own_span, params),
+            self.fused(segments, span, params),
+        ) else {
             return false;
         };
         if self
-            .chi2(segments, (x[0], x[1], &reference))
+            .chi2(segments, (x[0], x[1], &reference), span, params)
             .is_some_and(|c| c <= params.chi2)
         {
             return true;
@@ -355,13 +405,14 @@ impl Group {
     fn add(&mut self, segments: &[Segment], i: usize) -> Option<()> {
         let s = &segments[i];
         let base = segments[self.members[0]].alpha;
-        let (alpha, r) = aligned(base, s.alpha, s.r);
-        let w = s.covariance.try_inverse()?;
+        let (alpha, r, covariance) = aligned_line(base, s.alpha, s.r, &s.covariance);
+        let w = covariance.try_inverse()?;
         self.info += w;
         self.rhs += w * Vector2::new(alpha, r);
         let (u, v) = (along(base, &s.start), along(base, &s.end));
         self.span = (self.span.0.min(u.min(v)), self.span.1.max(u.max(v)));
         self.members.push(i);
+        self.spans.push((u.min(v), u.max(v)));
         Some(())
     }
 }
@@ -1501,5 +1552,40 @@ mod tests {
     fn aligned_flips_an_opposite_normal() {
         let (a, r) = aligned(0.1, 0.1 + std::f64::consts::PI, 2.0);
         assert!((a - 0.1).abs() < 1e-12 && (r + 2.0).abs() < 1e-12);
+    }
+}
+
+#[cfg(test)]
+mod grouping {
+    use super::*;
+    use crate::algo::adjust::synthetic::row_of_rooms;
+
+    /// The largest distance of a face's members' ends from its fused line, m.
+    fn spread(segments: &[Segment], members: &[usize]) -> f64 {
+        let (alpha, r) = fused_line(segments, members).unwrap();
+        let (s, c) = alpha.sin_cos();
+        members
+            .iter()
+            .flat_map(|&m| [segments[m].start, segments[m].end])
+            .map(|p| (p.x * c + p.y * s - r).abs())
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn parallel_walls_stay_apart_far_from_the_mean_station() {
+        // 2.5 km of rooms in a row: the two long walls, 4 m apart, are tested 1.25 km
+        // from the mean station at the row's ends, where one segment's (α, r) about that
+        // origin says little of where its wall lies.
+        let (poses, features, _) = row_of_rooms(500, 1);
+        let grouped = group(&poses, &features, &Params::default());
+        let worst = grouped
+            .faces
+            .iter()
+            .map(|f| spread(&grouped.segments, f))
+            .fold(0.0, f64::max);
+        assert!(worst < 0.05, "a face spans {worst:.2} m across its line");
+        // The long walls are one face each, not cut up along the row.
+        let long = grouped.faces.iter().filter(|f| f.len() >= 100).count();
+        assert_eq!(long, 2, "faces of at least 100 segments");
     }
 }

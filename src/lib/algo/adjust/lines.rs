@@ -958,18 +958,33 @@ mod tests {
 
     #[test]
     fn a_blunder_is_rejected_and_named() {
-        let (initial, mut features) = survey(7, 0.001, 1e-4);
-        // 20σ of the segment, within the grouping's gate (the poses' σ is 1 cm).
-        features[3].lines[1].r += 0.02;
-        let o = adjust(&initial, &features, &[], 0, &Params::default()).unwrap();
-        let rejected: Vec<(u32, u32)> = o
-            .sightings
-            .iter()
-            .filter(|s| s.stats.rejected)
-            .map(|s| (s.station, s.line))
-            .collect();
-        assert_eq!(rejected, vec![(3, 1)]);
-        assert!(o.global_test.unwrap().passed);
+        // The south wall fixes station 3's y with the north wall and the cross wall: a
+        // blunder there is located. (Its x rests on the east and west walls alone, so a
+        // blunder on either gives both the same |w|: detected, not located.)
+        let (mut located, mut false_alarms, mut passed) = (0, 0, 0);
+        for draw in 1..=10 {
+            let (initial, mut features) = survey(draw, 0.001, 2.5e-5);
+            // 20σ of the segment, within the grouping's gate (the poses' σ is 5 mm and
+            // 5 mrad), which still keeps the cross wall's two faces, 10 cm apart, apart.
+            features[3].lines[0].r += 0.02;
+            let o = adjust(&initial, &features, &[], 0, &Params::default()).unwrap();
+            let rejected: Vec<(u32, u32)> = o
+                .sightings
+                .iter()
+                .filter(|s| s.stats.rejected)
+                .map(|s| (s.station, s.line))
+                .collect();
+            located += usize::from(rejected.contains(&(3, 0)));
+            false_alarms += usize::from(rejected.len() > 1);
+            passed += usize::from(o.global_test.unwrap().passed);
+        }
+        assert_eq!(located, 10, "the blunder rejected in every draw");
+        // About 60 segments a draw tested at a family-wise 5 %.
+        assert!(false_alarms <= 2, "{false_alarms} draws rejected more");
+        assert!(
+            passed >= 8,
+            "the global test passed {passed} of 10 once it was out"
+        );
     }
 
     #[test]
