@@ -109,8 +109,8 @@ pub fn run() {
 
 /// `adjust --walls` with its statistics on 100, 300 and 1000 stations. The budget is the
 /// adjustment's share (a tenth) of the 30 s a 1000-station survey may take end to end.
-/// A failure is printed as one, not hidden: at 1000 stations the row is 2.5 km long and
-/// the grouping's tests about the mean station lose the two long walls' separation.
+/// A failure is printed as one, not hidden. The row is 2.5 km long at 1000 stations, and
+/// its two long walls are seen by every station.
 fn walls() {
     for rooms in [50, 150, 500] {
         let (initial, features, _) = row_of_rooms(rooms, 1);

@@ -14,8 +14,8 @@
 //! near the stations, so that r stays small); station i at (x, y, θ) sees it at
 //! α' = α − θ, r' = r − (x cos α + y sin α), with the normal flipped when the station is
 //! on its other side (r' < 0: α' + π, −r'). Odometry-only constraints join as relative
-//! poses. The datum station is held. Gauss-Newton on the poses with the faces eliminated
-//! (each face's 2×2 block, the Schur complement on the pose graph's sparse Cholesky), then
+//! poses. The datum station is held. Gauss-Newton on poses and faces together (each face
+//! a block of the sparse Cholesky after the poses, ordered with them by AMD), then
 //! Baarda's data snooping on the segments one at a time, the global test, redundancy
 //! numbers and the poses' and faces' covariances from the sparse inverse.
 
@@ -149,21 +149,6 @@ fn predict(
     (residual, jp, jl)
 }
 
-/// One face's part of the normal equations: its own block and, per free pose that sees it,
-/// the pose–face block.
-struct FaceBlock {
-    hll: Matrix2<f64>,
-    gl: Vector2<f64>,
-    /// Per pose seeing the face.
-    poses: Vec<Coupling>,
-}
-
-/// (pose, H_pl, H_pp, g_p) of one pose seeing a face.
-type Coupling = (usize, Matrix3x2<f64>, Matrix3<f64>, Vector3<f64>);
-
-/// Per pose seeing a face, K = H_ll⁻¹·H_plᵀ; and the face's Q_ll.
-type Gain = (Vec<(usize, Matrix2x3<f64>)>, Matrix2<f64>);
-
 /// The problem being solved.
 struct Problem {
     /// Station id of each pose.
@@ -190,27 +175,40 @@ impl Problem {
         live
     }
 
+    /// The normal equations' pattern. Each live face is an unknown block of its own after
+    /// the poses, (α, r) and a third component held at zero by a unit diagonal: eliminating
+    /// the faces first would couple every pair of stations that see one face, and a
+    /// corridor's walls are seen by all of them.
     fn system(&self, live: &[bool]) -> Result<System> {
-        let mut seen: Vec<Vec<usize>> = vec![Vec::new(); self.faces.len()];
-        for o in self.obs.iter().filter(|o| o.active) {
-            if !seen[o.face].contains(&o.pose) {
-                seen[o.face].push(o.pose);
-            }
-        }
-        let mut pairs: Vec<(usize, Option<usize>)> =
-            (0..self.poses.len()).map(|p| (p, None)).collect();
-        for list in seen.iter().zip(live).filter(|(_, l)| **l).map(|(s, _)| s) {
-            for (k, &a) in list.iter().enumerate() {
-                pairs.extend(list[k + 1..].iter().map(|&b| (a, Some(b))));
-            }
-        }
-        pairs.extend(
-            self.odometry
-                .iter()
-                .filter(|o| o.2)
-                .map(|(_, o, _)| o.poses()),
-        );
-        System::new(self.poses.len(), &self.held, pairs.into_iter())
+        let n = self.poses.len();
+        let held: Vec<bool> = self
+            .held
+            .iter()
+            .copied()
+            .chain(live.iter().map(|l| !l))
+            .collect();
+        // Rejected sightings too: their tests need the pose–face covariance.
+        let sightings: BTreeSet<(usize, usize)> = self
+            .obs
+            .iter()
+            .filter(|o| live[o.face])
+            .map(|o| (o.pose, n + o.face))
+            .collect();
+        let pairs = (0..held.len())
+            .map(|b| (b, None))
+            .chain(sightings.iter().map(|&(p, f)| (p, Some(f))))
+            .chain(
+                self.odometry
+                    .iter()
+                    .filter(|o| o.2)
+                    .map(|(_, o, _)| o.poses()),
+            );
+        System::new(held.len(), &held, pairs)
+    }
+
+    /// The block of face `f` in the normal equations.
+    fn face_block(&self, f: usize) -> usize {
+        self.poses.len() + f
     }
 
     /// Σ eᵀΩe of the active observations.
@@ -233,57 +231,25 @@ impl Problem {
         lines + odometry
     }
 
-    /// Assembles the reduced normal equations (the faces eliminated) into `system`.
-    fn assemble(&self, system: &mut System, live: &[bool]) -> Vec<FaceBlock> {
+    /// Assembles the normal equations of poses and live faces into `system`.
+    fn assemble(&self, system: &mut System, live: &[bool]) {
         system.clear();
-        let mut blocks: Vec<FaceBlock> = (0..self.faces.len())
-            .map(|_| FaceBlock {
-                hll: Matrix2::zeros(),
-                gl: Vector2::zeros(),
-                poses: Vec::new(),
-            })
-            .collect();
         for o in self.obs.iter().filter(|o| o.active) {
             let (e, jp, jl) = predict(o, &self.poses[o.pose], &self.faces[o.face]);
-            let b = &mut blocks[o.face];
-            let (jpt_w, jlt_w) = (
+            // The face's Jacobian padded to its block's third, held component.
+            let jf = Matrix2x3::new(jl[(0, 0)], jl[(0, 1)], 0.0, jl[(1, 0)], jl[(1, 1)], 0.0);
+            let (jpt_w, jft_w) = (
                 jp.transpose() * o.information,
-                jl.transpose() * o.information,
+                jf.transpose() * o.information,
             );
-            b.hll += jlt_w * jl;
-            b.gl += jlt_w * e;
-            let k = match b.poses.iter().position(|p| p.0 == o.pose) {
-                Some(k) => k,
-                None => {
-                    b.poses.push((
-                        o.pose,
-                        Matrix3x2::zeros(),
-                        Matrix3::zeros(),
-                        Vector3::zeros(),
-                    ));
-                    b.poses.len() - 1
-                }
-            };
-            let entry = &mut b.poses[k];
-            entry.1 += jpt_w * jl;
-            entry.2 += jpt_w * jp;
-            entry.3 += jpt_w * e;
+            let face = self.face_block(o.face);
+            system.add_diagonal(o.pose, &(jpt_w * jp), &(jpt_w * e));
+            system.add_diagonal(face, &(jft_w * jf), &(jft_w * e));
+            system.add_off_diagonal(o.pose, face, &(jpt_w * jf));
         }
-        for (f, b) in blocks.iter_mut().enumerate() {
-            if !live[f] {
-                continue;
-            }
-            b.poses.retain(|p| !self.held[p.0]);
-            let Some(hll_inv) = b.hll.try_inverse() else {
-                continue;
-            };
-            for (k, (a, hpl_a, hpp, gp)) in b.poses.iter().enumerate() {
-                let k_a = hpl_a * hll_inv;
-                system.add_diagonal(*a, &(hpp - k_a * hpl_a.transpose()), &(gp - k_a * b.gl));
-                for (bb, hpl_b, _, _) in &b.poses[k + 1..] {
-                    system.add_off_diagonal(*a, *bb, &(-k_a * hpl_b.transpose()));
-                }
-            }
+        let held_component = Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, 1.0));
+        for f in (0..self.faces.len()).filter(|&f| live[f]) {
+            system.add_diagonal(self.face_block(f), &held_component, &Vector3::zeros());
         }
         for (_, o, active) in &self.odometry {
             if *active {
@@ -292,7 +258,6 @@ impl Problem {
                 system.add(&lin, &system.slots(a, b), 1.0);
             }
         }
-        blocks
     }
 
     /// Gauss-Newton with step halving to the least-squares solution.
@@ -304,33 +269,21 @@ impl Problem {
     ) -> Result<(u32, bool)> {
         let mut cost = self.cost();
         for it in 1..=max_iterations {
-            let blocks = self.assemble(system, live);
+            self.assemble(system, live);
             if !system.factor(0.0) {
                 return Err(self.singular());
             }
             let mut step: Vec<f64> = system.g.iter().map(|g| -g).collect();
             system.solve(&mut step);
-            let pose_step = |p: usize| {
-                system.block(p).map_or(Vector3::zeros(), |b| {
+            let block_step = |block: usize| {
+                system.block(block).map_or(Vector3::zeros(), |b| {
                     Vector3::new(step[3 * b], step[3 * b + 1], step[3 * b + 2])
                 })
             };
-            let face_step: Vec<Vector2<f64>> = blocks
-                .iter()
-                .enumerate()
-                .map(|(f, b)| {
-                    let Some(inv) = b.hll.try_inverse().filter(|_| live[f]) else {
-                        return Vector2::zeros();
-                    };
-                    let coupled: Vector2<f64> = b
-                        .poses
-                        .iter()
-                        .map(|(p, hpl, _, _)| hpl.transpose() * pose_step(*p))
-                        .sum();
-                    -inv * (b.gl + coupled)
-                })
+            let face_step: Vec<Vector2<f64>> = (0..self.faces.len())
+                .map(|f| block_step(self.face_block(f)).xy())
                 .collect();
-            let pose_steps: Vec<Vector3<f64>> = (0..self.poses.len()).map(pose_step).collect();
+            let pose_steps: Vec<Vector3<f64>> = (0..self.poses.len()).map(block_step).collect();
             let (poses0, faces0) = (self.poses.clone(), self.faces.clone());
             let mut scale = 1.0;
             let mut new_cost = f64::INFINITY;
@@ -571,7 +524,7 @@ struct Tested {
 
 /// Redundancy numbers, normalised residuals and covariances at the solution.
 fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64) -> Result<Tested> {
-    let blocks = problem.assemble(system, live);
+    problem.assemble(system, live);
     if !system.factor_simplicial()? {
         return Err(problem.singular());
     }
@@ -582,28 +535,10 @@ fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64)
         _ => Matrix3::zeros(),
     };
     let poses: Vec<Matrix3<f64>> = (0..problem.poses.len()).map(|p| q(p, p)).collect();
-    // Per face: each free pose's K = H_ll⁻¹·H_plᵀ, and Q_ll.
-    let gains: Vec<Gain> = blocks
-        .iter()
-        .enumerate()
-        .map(|(f, b)| {
-            let inv = b
-                .hll
-                .try_inverse()
-                .filter(|_| live[f])
-                .unwrap_or_else(Matrix2::zeros);
-            let k: Vec<(usize, Matrix2x3<f64>)> = b
-                .poses
-                .iter()
-                .map(|(p, hpl, _, _)| (*p, inv * hpl.transpose()))
-                .collect();
-            let mut qll = inv;
-            for (a, ka) in &k {
-                for (bb, kb) in &k {
-                    qll += ka * q(*a, *bb) * kb.transpose();
-                }
-            }
-            (k, qll)
+    let faces: Vec<Matrix2<f64>> = (0..problem.faces.len())
+        .map(|f| {
+            let b = problem.face_block(f);
+            q(b, b).fixed_view::<2, 2>(0, 0).into_owned()
         })
         .collect();
     let critical2 = critical_w(alpha, 2);
@@ -612,16 +547,14 @@ fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64)
     for (k, o) in problem.obs.iter().enumerate() {
         let (e, jp, jl) = predict(o, &problem.poses[o.pose], &problem.faces[o.face]);
         let chi2 = e.dot(&(o.information * e));
-        let (gain, qll) = &gains[o.face];
-        let qpl: Matrix3x2<f64> = -gain
-            .iter()
-            .map(|(b, kb)| q(o.pose, *b) * kb.transpose())
-            .sum::<Matrix3x2<f64>>();
+        let qpl: Matrix3x2<f64> = q(o.pose, problem.face_block(o.face))
+            .fixed_view::<3, 2>(0, 0)
+            .into_owned();
         let cross = jp * qpl * jl.transpose();
         let qy = jp * poses[o.pose] * jp.transpose()
             + cross
             + cross.transpose()
-            + jl * qll * jl.transpose();
+            + jl * faces[o.face] * jl.transpose();
         // Whitened: e_w = Wᵀe (Ω = W·Wᵀ), R = I ∓ Wᵀ·Q_ŷ·W.
         let wq = o.root.transpose() * qy * o.root;
         let sign = if o.active { -1.0 } else { 1.0 };
@@ -672,7 +605,7 @@ fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64)
         sightings,
         odometry,
         poses,
-        faces: gains.into_iter().map(|g| g.1).collect(),
+        faces,
         worst,
     })
 }
