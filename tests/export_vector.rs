@@ -764,7 +764,8 @@ fn export_datum_writes_the_interior_in_its_control_frame() {
 }
 
 /// A second reader of the DXF, independent of ezdxf: GDAL's DXF driver finds the same
-/// walls, point for point, as the projected GeoJSON of the same survey.
+/// walls, point for point, as the projected GeoJSON of the same survey: each piece of the
+/// GeoJSON is an edge of one of the DXF's polylines, and there are no others.
 #[test]
 fn gdal_reads_the_dxf_walls_where_the_geojson_has_them() {
     let dir = tempfile::tempdir().unwrap();
@@ -781,7 +782,12 @@ fn gdal_reads_the_dxf_walls_where_the_geojson_has_them() {
     };
     let read: Vec<Vec<[f64; 2]>> = listing
         .lines()
-        .filter_map(|l| l.trim().strip_prefix("LINESTRING Z ("))
+        .filter_map(|l| {
+            // A LINE comes back with z, a polyline without.
+            let l = l.trim();
+            l.strip_prefix("LINESTRING Z (")
+                .or_else(|| l.strip_prefix("LINESTRING ("))
+        })
         .map(|coordinates| {
             coordinates
                 .trim_end_matches(')')
@@ -808,17 +814,24 @@ fn gdal_reads_the_dxf_walls_where_the_geojson_has_them() {
                 .collect()
         })
         .collect();
-    assert_eq!(read.len(), written.len(), "{listing}");
-    assert!(!read.is_empty());
-    for (a, b) in read.iter().zip(&written) {
-        assert_eq!(a.len(), b.len(), "{listing}");
-        for (p, q) in a.iter().zip(b) {
-            // GDAL prints 15 significant digits: 1e-7 m at E 500 km.
-            assert!(
-                (p[0] - q[0]).abs() < 1e-6 && (p[1] - q[1]).abs() < 1e-6,
-                "{p:?} vs {q:?}"
-            );
-        }
+    // GDAL gives a closed polyline its first vertex again at the end.
+    let edges: Vec<[[f64; 2]; 2]> = read
+        .iter()
+        .flat_map(|l| l.windows(2).map(|w| [w[0], w[1]]))
+        .collect();
+    assert_eq!(edges.len(), written.len(), "{listing}");
+    assert!(!edges.is_empty());
+    // GDAL prints 15 significant digits: 1e-7 m at E 500 km; a corner is where the first
+    // piece at it ends, within the plan's 1 mm.
+    let near = |p: &[f64; 2], q: &[f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) < 1e-3;
+    for piece in &written {
+        let (a, b) = (&piece[0], &piece[piece.len() - 1]);
+        assert!(
+            edges
+                .iter()
+                .any(|[p, q]| (near(p, a) && near(q, b)) || (near(p, b) && near(q, a))),
+            "{piece:?} is no edge of {listing}"
+        );
     }
 }
 
@@ -841,7 +854,9 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
         \x20   print(len(mended.errors), len(mended.fixes), len(a.fixes))\n\
         \x20   msp = doc.modelspace()\n\
         \x20   print(len(a.errors), doc.dxfversion, ','.join(sorted(l.dxf.name for l in doc.layers)),\n\
-        \x20         len(msp.query('LINE[layer==\"WALLS\"]')), len(msp.query('POINT[layer==\"STATIONS\"]')),\n\
+        \x20         len(msp.query('LINE[layer==\"WALLS\"]')),\n\
+        \x20         ';'.join('%d%s' % (len(p), 'c' if p.closed else '') for p in msp.query('LWPOLYLINE[layer==\"WALLS\"]')),\n\
+        \x20         len(msp.query('POINT[layer==\"STATIONS\"]')),\n\
         \x20         len(msp.query('TEXT[layer==\"LABELS\"]')))\n\
         \x20   lo, hi = doc.header['$EXTMIN'], doc.header['$EXTMAX']\n\
         \x20   print(lo[0], lo[1], hi[0], hi[1])\n";
@@ -875,22 +890,23 @@ fn ezdxf_audits_the_dxf_with_no_errors_and_finds_the_layers() {
     // Nothing mended on reading or by the audit (errors, fixes; fixes).
     assert_eq!(lines[0], "0 0 0", "{text}");
     assert_eq!(lines[3], "0 0 0", "{text}");
-    // Errors, version (AC1015 = R2000), layers, walls, station points, labels.
+    // Errors, version (AC1015 = R2000), layers, wall lines, wall polylines (vertices,
+    // c when closed: the room's four walls are one), station points, labels.
     assert_eq!(
         lines[1],
-        "0 AC1015 0,CLUTTER,Defpoints,FACES,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 4 0 0",
+        "0 AC1015 0,CLUTTER,Defpoints,FACES,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 0 4c 0 0",
         "{text}"
     );
     assert_eq!(
         lines[4],
-        "0 AC1015 0,CLUTTER,Defpoints,FACES,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 0 2 2",
+        "0 AC1015 0,CLUTTER,Defpoints,FACES,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 0  2 2",
         "{text}"
     );
     // The extents hold the drawing (in UTM, near the room), so a CAD opens on it.
     assert_eq!(lines[6], "0 0 0", "{text}");
     assert_eq!(
         lines[7],
-        "0 AC1015 0,CLUTTER,Defpoints,FACES,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 4 2 2",
+        "0 AC1015 0,CLUTTER,Defpoints,FACES,LABELS,OPENINGS,POINTS,POLES,ROOMS,STATIONS,UNOBSERVED,WALLS 0 4c 2 2",
         "{text}"
     );
     for extents in [lines[2], lines[5], lines[8]] {

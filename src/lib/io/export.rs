@@ -444,8 +444,47 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
         e.common.layer = layer.into();
         e
     };
+    // A draughtsman edits a room's outline as one polyline, not as loose pieces.
+    for layer in layers.iter().filter(|l| l.kind == LayerKind::Walls) {
+        let pieces: Vec<&[[f64; 2]]> = layer
+            .features
+            .iter()
+            .filter_map(|f| match &f.geometry {
+                Geometry::LineString(l) if l.len() >= 2 => Some(&l[..]),
+                _ => None,
+            })
+            .collect();
+        for (vertices, closed) in chained(&pieces) {
+            let target = dxf_layer(layer.kind);
+            if vertices.len() == 2 && !closed {
+                let [a, b] = [vertices[0], vertices[1]];
+                d.add_entity(on(
+                    target,
+                    EntityType::Line(Line::new(
+                        Point::new(a[0], a[1], 0.0),
+                        Point::new(b[0], b[1], 0.0),
+                    )),
+                ));
+                continue;
+            }
+            let mut pl = LwPolyline {
+                vertices: vertices
+                    .iter()
+                    .map(|p| LwPolylineVertex {
+                        x: p[0],
+                        y: p[1],
+                        ..Default::default()
+                    })
+                    .collect(),
+                ..Default::default()
+            };
+            pl.set_is_closed(closed);
+            d.add_entity(on(target, EntityType::LwPolyline(pl)));
+        }
+    }
     for (layer, f) in layers
         .iter()
+        .filter(|l| l.kind != LayerKind::Walls)
         .flat_map(|l| l.features.iter().map(move |f| (l, f)))
     {
         let target = dxf_layer(layer.kind);
@@ -518,6 +557,136 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
     let text = String::from_utf8(written).map_err(|e| failed(e.to_string()))?;
     let text = with_table_handles(&text).map_err(failed)?;
     write_file_atomic(path, text.as_bytes())
+}
+
+/// How near two wall ends are to be one corner of a polyline: the plan's vertices meet
+/// within a millimetre (`algo::walls`), m.
+const JOINED: f64 = 1e-3;
+
+/// A piece runs straight on through a T when it turns by less than this from the one
+/// that came in, rad (1°).
+const STRAIGHT_ON: f64 = 0.017_453_292_519_943_295;
+
+/// Wall pieces chained into polylines through the corners where they meet (within
+/// [`JOINED`]): through a corner of two, and straight on through a T, where the stem's
+/// chain ends. A chain ends at a free end, and is closed when it comes back to its start. Returns each chain's vertices, a corner
+/// taking the first piece's end there, and whether it is closed. In the pieces' order,
+/// so the same plan draws the same chains.
+fn chained(pieces: &[&[[f64; 2]]]) -> Vec<(Vec<[f64; 2]>, bool)> {
+    let mut corners: Vec<[f64; 2]> = Vec::new();
+    let mut corner_of = |p: [f64; 2]| {
+        corners
+            .iter()
+            .position(|c| (c[0] - p[0]).hypot(c[1] - p[1]) <= JOINED)
+            .unwrap_or_else(|| {
+                corners.push(p);
+                corners.len() - 1
+            })
+    };
+    // A piece's ends as corners; its inner vertices ride along.
+    let ends: Vec<[usize; 2]> = pieces
+        .iter()
+        .map(|l| [corner_of(l[0]), corner_of(l[l.len() - 1])])
+        .collect();
+    let mut meeting: Vec<Vec<usize>> = vec![Vec::new(); corners.len()];
+    for (k, e) in ends.iter().enumerate() {
+        meeting[e[0]].push(k);
+        meeting[e[1]].push(k);
+    }
+    let mut used = vec![false; pieces.len()];
+    // Piece k's direction away from the corner at its end `at`.
+    let leaving = |k: usize, at: usize| -> [f64; 2] {
+        let l = pieces[k];
+        let (c, n) = if ends[k][0] == at {
+            (l[0], l[1])
+        } else {
+            (l[l.len() - 1], l[l.len() - 2])
+        };
+        let (dx, dy) = (n[0] - c[0], n[1] - c[1]);
+        let norm = dx.hypot(dy).max(f64::MIN_POSITIVE);
+        [dx / norm, dy / norm]
+    };
+    // The piece, other than `from`, that continues a chain through `corner`, if any: the
+    // other of two, or at a T the one that runs straight on (the wall the stem ends on).
+    let next = |corner: usize, from: usize, used: &[bool]| -> Option<usize> {
+        let others: Vec<usize> = meeting[corner]
+            .iter()
+            .copied()
+            .filter(|&k| k != from)
+            .collect();
+        let k = match others[..] {
+            [k] => k,
+            _ => {
+                let back = leaving(from, corner);
+                let mut straight = others.iter().copied().filter(|&k| {
+                    let d = leaving(k, corner);
+                    back[0] * d[0] + back[1] * d[1] < -STRAIGHT_ON.cos()
+                });
+                match (straight.next(), straight.next()) {
+                    (Some(k), None) => k,
+                    _ => return None,
+                }
+            }
+        };
+        (!used[k] && ends[k][0] != ends[k][1]).then_some(k)
+    };
+    // The piece's vertices from the corner `at` onwards, and the corner it ends at.
+    let walk = |k: usize, at: usize| -> (Vec<[f64; 2]>, usize) {
+        let mut v: Vec<[f64; 2]> = pieces[k].to_vec();
+        let far = if ends[k][0] == at {
+            ends[k][1]
+        } else {
+            v.reverse();
+            ends[k][0]
+        };
+        (v, far)
+    };
+    let mut out = Vec::new();
+    for start in 0..pieces.len() {
+        if used[start] {
+            continue;
+        }
+        used[start] = true;
+        let mut chain: Vec<usize> = vec![ends[start][0]];
+        let mut vertices: Vec<[f64; 2]> = vec![corners[ends[start][0]]];
+        let (inner, mut at) = walk(start, ends[start][0]);
+        vertices.extend(&inner[1..inner.len() - 1]);
+        vertices.push(corners[at]);
+        chain.push(at);
+        let mut last = start;
+        let mut closed = false;
+        while let Some(k) = next(at, last, &used) {
+            used[k] = true;
+            let (inner, far) = walk(k, at);
+            vertices.extend(&inner[1..inner.len() - 1]);
+            at = far;
+            last = k;
+            if at == chain[0] {
+                closed = true;
+                break;
+            }
+            vertices.push(corners[at]);
+            chain.push(at);
+        }
+        if !closed {
+            // Back from the start the other way.
+            let (mut at, mut last) = (chain[0], start);
+            let mut before: Vec<[f64; 2]> = Vec::new();
+            while let Some(k) = next(at, last, &used) {
+                used[k] = true;
+                let (inner, far) = walk(k, at);
+                before.extend(&inner[1..inner.len() - 1]);
+                before.push(corners[far]);
+                at = far;
+                last = k;
+            }
+            before.reverse();
+            before.extend(vertices);
+            vertices = before;
+        }
+        out.push((vertices, closed));
+    }
+    out
 }
 
 /// The lower-left and upper-right corners of every point of `layers` and `extra`
@@ -896,5 +1065,71 @@ mod tests {
     fn crs_urn_names_an_authority_code() {
         assert_eq!(crs_urn("EPSG:32633"), "urn:ogc:def:crs:EPSG::32633");
         assert_eq!(crs_urn("+proj=utm +zone=33"), "+proj=utm +zone=33");
+    }
+
+    #[test]
+    fn wall_pieces_chain_through_their_corners_and_stop_at_a_t() {
+        // A room's four walls (one reversed, one corner 0.4 mm apart), a doorway left
+        // open in a wall off it, and a T where a third piece meets a corner.
+        let room: [&[[f64; 2]]; 4] = [
+            &[[0.0, 0.0], [4.0, 0.0]],
+            &[[4.0, 3.0], [4.0, 0.0]],
+            &[[4.0, 3.0], [0.0, 3.0]],
+            &[[0.0, 3.0004], [0.0, 0.0]],
+        ];
+        let chains = chained(&room);
+        assert_eq!(chains.len(), 1, "{chains:?}");
+        let (vertices, closed) = &chains[0];
+        assert!(closed);
+        assert_eq!(
+            vertices,
+            &[[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]],
+            "each corner once, the first piece's end kept"
+        );
+        let open: [&[[f64; 2]]; 3] = [
+            &[[5.0, 1.0], [6.0, 1.0]],
+            &[[7.0, 1.0], [9.0, 1.0]],
+            &[[9.0, 1.0], [9.0, 2.0], [9.5, 3.0]],
+        ];
+        assert_eq!(
+            chained(&open),
+            [
+                (vec![[5.0, 1.0], [6.0, 1.0]], false),
+                (vec![[7.0, 1.0], [9.0, 1.0], [9.0, 2.0], [9.5, 3.0]], false),
+            ]
+        );
+        // Reached from its middle, a chain is drawn from one free end to the other.
+        let middle_first: [&[[f64; 2]]; 3] = [
+            &[[1.0, 0.0], [2.0, 0.0]],
+            &[[2.0, 0.0], [2.0, 1.0], [3.0, 1.0]],
+            &[[1.0, 0.0], [0.0, 0.0]],
+        ];
+        assert_eq!(
+            chained(&middle_first),
+            [(
+                vec![[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [2.0, 1.0], [3.0, 1.0]],
+                false
+            )]
+        );
+        let t: [&[[f64; 2]]; 3] = [
+            &[[0.0, 0.0], [1.0, 0.0]],
+            &[[1.0, 0.0], [2.0, 0.0]],
+            &[[1.0, 0.0], [1.0, 1.0]],
+        ];
+        assert_eq!(
+            chained(&t),
+            [
+                (vec![[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]], false),
+                (vec![[1.0, 0.0], [1.0, 1.0]], false),
+            ],
+            "through a T straight on; its stem on its own"
+        );
+        // Where no piece runs straight on, every chain ends at the corner.
+        let y: [&[[f64; 2]]; 3] = [
+            &[[0.0, 0.0], [1.0, 0.0]],
+            &[[1.0, 0.0], [2.0, 1.0]],
+            &[[1.0, 0.0], [2.0, -1.0]],
+        ];
+        assert_eq!(chained(&y).len(), 3);
     }
 }
