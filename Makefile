@@ -124,8 +124,12 @@ INGEST_interior := sample-data/interior/raw/laser.clf.gz sample-data/interior/ra
 INGEST_intel := sample-data/real/carmen/intel-corrected.log.gz
 INGEST_FLAGS_intel := --stations per-scan
 REGISTER_intel := --range-sigma 0.02
+# ACES (Austin), a real robot log not tuned on: processed as Intel is.
+INGEST_aces := sample-data/real/carmen/aces-corrected.log.gz
+INGEST_FLAGS_aces := --stations per-scan
+REGISTER_aces := --range-sigma 0.02
 GEOREF_yard := --antenna scanner=0,0,0.25 --antenna target=3,0,0.25
-DEMO := yard interior intel
+DEMO := yard interior intel aces
 # The survey's final stage: georeferenced where it has GNSS, else adjusted (local frame).
 final = $(if $(GEOREF_$(1)),georef.mcap,adjusted.mcap)
 
@@ -133,10 +137,12 @@ DEMO_FILES := info.txt features.mcap constraints.mcap adjusted.mcap adjust-repor
 	grid.tif map.yaml grid.png walls.geojson openings.geojson rooms.geojson faces.csv walls.dxf plan.dxf plan.png stations.shp poses.csv
 
 demo: $(foreach s,$(DEMO),$(foreach f,$(DEMO_FILES),out/$(s)/$(f))) out/yard/georef-report.json \
-	out/interior/report.html out/yard/report.html out/interior/next.geojson out/intel/relations.md
+	out/interior/report.html out/yard/report.html out/interior/next.geojson out/intel/relations.md \
+	out/intel/poses.md out/aces/poses.md
 	@for s in $(DEMO); do echo "== out/$$s: $$(ls out/$$s | tr '\n' ' ')"; cat out/$$s/info.txt; echo; done
 	@for s in interior yard; do echo "== out/$$s/report.md"; cat out/$$s/report.md; echo; done
 	@echo "== out/intel/relations.md"; sed -n '/^## Ground-truth/,/^## Adjustment/p' out/intel/relations.md | sed '$$d'
+	@for s in intel aces; do echo "== out/$$s/poses.md"; sed -n '/^## Truth poses/,/^## Adjustment/p' out/$$s/poses.md | sed '$$d'; done
 
 # Exit code 3 means "finished, some records or pairs dropped" (reported on stderr): the
 # output is complete, so the demo goes on; any other failure stops it.
@@ -203,12 +209,22 @@ out/intel/relations.md out/intel/relations.json: out/intel/adjusted.mcap sample-
 	$(BIN) compare $< --relations sample-data/real/relations/intel.relations \
 	  --relations-offset $(INTEL_RELATIONS_OFFSET) --markdown out/intel/relations.md --json out/intel/relations.json
 
+# The real logs against their own corrected poses (a SLAM solution good to a few
+# centimetres, not survey truth): how far the plan is from the trajectory they give.
+TRUTH_POSES_intel := sample-data/real/carmen/intel-corrected.log.gz
+TRUTH_POSES_aces := sample-data/real/carmen/aces-corrected.log.gz
+
+out/%/poses.md out/%/poses.json: out/%/adjusted.mcap out/%/adjust-report.json $$(TRUTH_POSES_$$*)
+	$(BIN) compare $< --truth-poses $(TRUTH_POSES_$*) --adjust-report out/$*/adjust-report.json \
+	  --markdown out/$*/poses.md --json out/$*/poses.json
+
 # ---- export: vector layers of an adjusted (or georeferenced) survey, one rule per output;
 # the interior, adjusted in its first station's frame, goes out in its control's frame ----
 
 EXPORT_interior := --datum sample-data/interior/raw/control.csv
 # A robot's map: its walls scatter by centimetres about their lines.
 EXPORT_intel := --wall-band 0.06 --clutter-sigma 0.05
+EXPORT_aces := $(EXPORT_intel)
 
 out/%/walls.geojson: out/%/$$(call final,$$*) $(BIN)
 	$(BIN) export $< --layer walls $(EXPORT_$*) -o $@ $(OK3)
