@@ -248,6 +248,58 @@ fn interior_consecutive_pairs_to_a_millimetre_with_honest_covariance() {
     adjusted_poses_match_the_truth(&survey, &truth("interior"));
 }
 
+/// The corrected laser pose of each station's scan in a CARMEN log.
+fn log_poses(log: &str, stations: &[Station]) -> Vec<[f64; 3]> {
+    let text =
+        stopgo::io::text::TextFile::from_bytes(log.into(), std::fs::read(repo(log)).unwrap())
+            .unwrap();
+    let carmen = stopgo::io::carmen::read(log, text.lines(), &Default::default()).unwrap();
+    stations
+        .iter()
+        .map(|s| {
+            let stamp = s.scan.as_ref().unwrap().stamp_ns;
+            carmen
+                .scans
+                .iter()
+                .find(|c| c.scan.stamp_ns == stamp)
+                .unwrap()
+                .laser_pose
+        })
+        .collect()
+}
+
+/// ACES, a real log nothing was tuned on, with its corrected poses as the prior: no scan
+/// constraint the network accepts is half a metre or 5° off the log. Its corridors repeat
+/// every door: a correlative search run before the odometry's noise was known found the
+/// next door's alias of a pair, which placed four stations one period off (2.1–3.1 m),
+/// and the loop pairs registered from those poses confirmed them.
+#[test]
+fn aces_with_its_poses_as_prior_accepts_no_constraint_half_a_metre_off_the_log() {
+    let log = "sample-data/real/carmen/aces-corrected.log.gz";
+    let survey = registered_with(&["--stations", "per-scan", log], &["--range-sigma", "0.02"]);
+    let stations: Vec<Station> = survey.decode(topics::STATIONS).unwrap();
+    assert_eq!(stations.len(), 440);
+    let truth = log_poses(log, &stations);
+    let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS).unwrap();
+    let scans: Vec<Constraint> = constraints
+        .into_iter()
+        .filter(|c| c.correspondences > 0)
+        .collect();
+    let e = errors(&scans, &truth, &stations);
+    let off: Vec<String> = scans
+        .iter()
+        .zip(&e)
+        .filter(|(_, x)| x.0[0].hypot(x.0[1]) > 0.5 || x.0[2].abs() > 5f64.to_radians())
+        .map(|(c, x)| format!("{} → {} ({:.2} m)", c.from, c.to, x.0[0].hypot(x.0[1])))
+        .collect();
+    assert!(
+        off.is_empty(),
+        "{} of {} off: {off:?}",
+        off.len(),
+        scans.len()
+    );
+}
+
 /// The Intel Research Lab log with its poses thrown away: consecutive scans registered
 /// from scratch, compared with the log's corrected poses.
 #[test]
@@ -262,22 +314,7 @@ fn intel_consecutive_scans_without_prior() {
     // The corrected poses are the laser poses of the log's FLASER lines. Four of those are
     // stamped before the one above them (file lines 5638 and 5629, …) and the stations are
     // in time order, so each station takes the pose of the scan with its stamp.
-    let text =
-        stopgo::io::text::TextFile::from_bytes(log.into(), std::fs::read(repo(log)).unwrap())
-            .unwrap();
-    let carmen = stopgo::io::carmen::read(log, text.lines(), &Default::default()).unwrap();
-    let truth: Vec<[f64; 3]> = stations
-        .iter()
-        .map(|s| {
-            let stamp = s.scan.as_ref().unwrap().stamp_ns;
-            carmen
-                .scans
-                .iter()
-                .find(|c| c.scan.stamp_ns == stamp)
-                .unwrap()
-                .laser_pose
-        })
-        .collect();
+    let truth = log_poses(log, &stations);
     let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS).unwrap();
     let e: Vec<_> = errors(&constraints, &truth, &stations)
         .into_iter()

@@ -895,6 +895,36 @@ fn register_pairs(
         .collect()
 }
 
+/// A pose the correlative search found where the odometry, at the noise the survey itself
+/// shows, says the station cannot be (beyond χ²₃ at 99.9 %) is kept as a hypothesis but
+/// made weak: it may be accepted where the strong ones place the station, never place it.
+/// The search runs with the odometry's noise as guessed before it was estimated, wide
+/// enough to reach the next door of a corridor, and an alias there that scores best
+/// placed a run of stations one door period off, which the loop pairs registered from
+/// those poses then confirmed.
+fn demote_aliases(
+    records: Vec<PairRecord>,
+    priors: &Priors,
+    noise: &prior::NoiseModel,
+) -> Vec<PairRecord> {
+    if priors.source != PriorSource::Odometry {
+        return records;
+    }
+    records
+        .into_iter()
+        .map(|mut r| {
+            if let (Ok(found), Some(prior)) = (&mut r.found, priors.between(r.i, r.j, noise)) {
+                for (m, how, strong) in found.iter_mut() {
+                    if *how == "global+plicp" && prior_disagreement(m, &prior) > CHI2_3_999 {
+                        *strong = false;
+                    }
+                }
+            }
+            r
+        })
+        .collect()
+}
+
 /// The hypotheses (one per match) and the odometry's, in a fixed order.
 struct Hypotheses {
     list: Vec<network::Hypothesis>,
@@ -1302,7 +1332,7 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
     } else {
         default_noise
     };
-    hyps.add(records);
+    hyps.add(demote_aliases(records, priors, &noise));
     let moves: Vec<(usize, usize, Prior)> = (1..n)
         .filter_map(|j| Some((j - 1, j, priors.between(j - 1, j, &noise)?)))
         .collect();
