@@ -417,15 +417,17 @@ fn summarise(sample: &str, scores: &[Score]) {
     );
 }
 
-/// The sample interior (seeds 2 and 6) adjusted with the walls as unknowns: each
+/// The sample interior (seeds 2, 6 and 7) adjusted with the walls as unknowns: each
 /// station's segments are independent observations, so the global test passes on clean
 /// data (with the constraints it fails low, s0 ≈ 0.8), the poses' covariances are honest,
-/// and the poses stay within 0.2 mm RMS of the truth.
+/// and the poses stay within 0.2 mm RMS of the truth. Seed 7 rejects an odometry
+/// constraint, whose test then needs a covariance no observation links any more (it
+/// stopped the stage with a panic once the faces were blocks of the factor).
 #[test]
 fn the_walls_as_unknowns_pass_their_global_test_with_honest_covariances() {
     let args = std::fs::read_to_string(repo("sample-data/interior/simulate.args")).unwrap();
     let mut mahalanobis2 = Vec::new();
-    for seed in ["2", "6"] {
+    for seed in ["2", "6", "7"] {
         let a = with_seed(&args, seed);
         let a: Vec<&str> = a.iter().map(String::as_str).collect();
         let constraints = survey(&a, &["laser.clf.gz"]);
@@ -446,7 +448,7 @@ fn the_walls_as_unknowns_pass_their_global_test_with_honest_covariances() {
         );
         mahalanobis2.push(walls.mahalanobis2);
     }
-    // Seeds 1–20 average 3.16 (1.9–5.7); two seeds' mean scatters more.
+    // Seeds 1–20 average 3.16 (1.9–5.7); three seeds' mean scatters more.
     let mean = mahalanobis2.iter().sum::<f64>() / mahalanobis2.len() as f64;
     assert!(
         (1.5..=5.0).contains(&mean),

@@ -197,12 +197,8 @@ impl Problem {
         let pairs = (0..held.len())
             .map(|b| (b, None))
             .chain(sightings.iter().map(|&(p, f)| (p, Some(f))))
-            .chain(
-                self.odometry
-                    .iter()
-                    .filter(|o| o.2)
-                    .map(|(_, o, _)| o.poses()),
-            );
+            // Rejected odometry too, for the same reason.
+            .chain(self.odometry.iter().map(|(_, o, _)| o.poses()));
         System::new(held.len(), &held, pairs)
     }
 
@@ -918,6 +914,28 @@ mod tests {
             passed >= 8,
             "the global test passed {passed} of 10 once it was out"
         );
+    }
+
+    #[test]
+    fn a_wrong_odometry_constraint_is_rejected_and_still_tested() {
+        // Station 1 → 2 by odometry, 5 cm off with a claimed σ of 1 mm: rejected, and
+        // still tested afterwards.
+        let (initial, features) = survey(3, 0.0, 1e-6);
+        let (a, b) = (STATIONS[1], STATIONS[2]);
+        let (s, c) = a[2].sin_cos();
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let measured = [
+            c * dx + s * dy + 0.05,
+            -s * dx + c * dy,
+            wrap_angle(b[2] - a[2]),
+        ];
+        let odometry = [(0, 1, 2, measured, Matrix3::identity() * 1e6)];
+        let o = adjust(&initial, &features, &odometry, 0, &Params::default()).unwrap();
+        let (k, stats) = &o.odometry[0];
+        assert_eq!(*k, 0);
+        assert!(stats.rejected, "{stats:?}");
+        assert!(stats.w.is_some_and(|w| w.abs() > 10.0), "{stats:?}");
+        assert!(o.global_test.unwrap().passed);
     }
 
     #[test]
