@@ -410,8 +410,8 @@ const DASHED: &str = "DASHED";
 const LABEL_HEIGHT: f64 = 0.1;
 
 fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
-    use dxf::entities::{Circle, Entity, EntityType, Line, LwPolyline, ModelPoint, Text};
-    use dxf::{Color, Drawing, LwPolylineVertex, Point, enums::AcadVersion, enums::Units, tables};
+    use dxf::entities::{Circle, Entity, EntityType, ModelPoint, Text};
+    use dxf::{Color, Drawing, Point, enums::AcadVersion, enums::Units, tables};
     let mut d = Drawing::new();
     fixed_header(&mut d.header);
     d.header.version = AcadVersion::R2000;
@@ -455,31 +455,7 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
             })
             .collect();
         for (vertices, closed) in chained(&pieces) {
-            let target = dxf_layer(layer.kind);
-            if vertices.len() == 2 && !closed {
-                let [a, b] = [vertices[0], vertices[1]];
-                d.add_entity(on(
-                    target,
-                    EntityType::Line(Line::new(
-                        Point::new(a[0], a[1], 0.0),
-                        Point::new(b[0], b[1], 0.0),
-                    )),
-                ));
-                continue;
-            }
-            let mut pl = LwPolyline {
-                vertices: vertices
-                    .iter()
-                    .map(|p| LwPolylineVertex {
-                        x: p[0],
-                        y: p[1],
-                        ..Default::default()
-                    })
-                    .collect(),
-                ..Default::default()
-            };
-            pl.set_is_closed(closed);
-            d.add_entity(on(target, EntityType::LwPolyline(pl)));
+            d.add_entity(on(dxf_layer(layer.kind), path_entity(&vertices, closed)));
         }
     }
     for (layer, f) in layers
@@ -511,33 +487,13 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
                 ));
                 *p
             }
-            (Geometry::LineString(l), _) if l.len() == 2 => {
-                d.add_entity(on(
-                    target,
-                    EntityType::Line(Line::new(
-                        Point::new(l[0][0], l[0][1], 0.0),
-                        Point::new(l[1][0], l[1][1], 0.0),
-                    )),
-                ));
+            (Geometry::LineString(l), _) => {
+                d.add_entity(on(target, path_entity(l, false)));
                 l[0]
             }
-            (Geometry::LineString(l), _) | (Geometry::Polygon(l), _) => {
-                let closed = matches!(f.geometry, Geometry::Polygon(_));
+            (Geometry::Polygon(l), _) => {
                 // A closed polyline does not repeat its first vertex.
-                let vertices = if closed { &l[..l.len() - 1] } else { &l[..] };
-                let mut pl = LwPolyline {
-                    vertices: vertices
-                        .iter()
-                        .map(|p| LwPolylineVertex {
-                            x: p[0],
-                            y: p[1],
-                            ..Default::default()
-                        })
-                        .collect(),
-                    ..Default::default()
-                };
-                pl.set_is_closed(closed);
-                d.add_entity(on(target, EntityType::LwPolyline(pl)));
+                d.add_entity(on(target, path_entity(&l[..l.len() - 1], true)));
                 l[0]
             }
         };
@@ -557,6 +513,31 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
     let text = String::from_utf8(written).map_err(|e| failed(e.to_string()))?;
     let text = with_table_handles(&text).map_err(failed)?;
     write_file_atomic(path, text.as_bytes())
+}
+
+/// A path as a DXF entity: a LINE where it is one open stretch, else an LWPOLYLINE.
+fn path_entity(vertices: &[[f64; 2]], closed: bool) -> dxf::entities::EntityType {
+    use dxf::entities::{EntityType, Line, LwPolyline};
+    use dxf::{LwPolylineVertex, Point};
+    if let ([a, b], false) = (vertices, closed) {
+        return EntityType::Line(Line::new(
+            Point::new(a[0], a[1], 0.0),
+            Point::new(b[0], b[1], 0.0),
+        ));
+    }
+    let mut pl = LwPolyline {
+        vertices: vertices
+            .iter()
+            .map(|p| LwPolylineVertex {
+                x: p[0],
+                y: p[1],
+                ..Default::default()
+            })
+            .collect(),
+        ..Default::default()
+    };
+    pl.set_is_closed(closed);
+    EntityType::LwPolyline(pl)
 }
 
 /// How near two wall ends are to be one corner of a polyline: the plan's vertices meet
@@ -647,12 +628,11 @@ fn chained(pieces: &[&[[f64; 2]]]) -> Vec<(Vec<[f64; 2]>, bool)> {
             continue;
         }
         used[start] = true;
-        let mut chain: Vec<usize> = vec![ends[start][0]];
-        let mut vertices: Vec<[f64; 2]> = vec![corners[ends[start][0]]];
-        let (inner, mut at) = walk(start, ends[start][0]);
+        let first = ends[start][0];
+        let mut vertices: Vec<[f64; 2]> = vec![corners[first]];
+        let (inner, mut at) = walk(start, first);
         vertices.extend(&inner[1..inner.len() - 1]);
         vertices.push(corners[at]);
-        chain.push(at);
         let mut last = start;
         let mut closed = false;
         while let Some(k) = next(at, last, &used) {
@@ -661,16 +641,15 @@ fn chained(pieces: &[&[[f64; 2]]]) -> Vec<(Vec<[f64; 2]>, bool)> {
             vertices.extend(&inner[1..inner.len() - 1]);
             at = far;
             last = k;
-            if at == chain[0] {
+            if at == first {
                 closed = true;
                 break;
             }
             vertices.push(corners[at]);
-            chain.push(at);
         }
         if !closed {
             // Back from the start the other way.
-            let (mut at, mut last) = (chain[0], start);
+            let (mut at, mut last) = (first, start);
             let mut before: Vec<[f64; 2]> = Vec::new();
             while let Some(k) = next(at, last, &used) {
                 used[k] = true;

@@ -118,7 +118,6 @@ impl Group {
         let gap = |span: &(f64, f64)| {
             (near.0 - span.1)
                 .max(span.0 - near.1)
-                .max(0.0)
                 .max(params.max_bridge)
         };
         let (&best, _) = self
