@@ -227,27 +227,26 @@ pub fn geojson(layer: &Layer, projected: bool) -> Result<String> {
         (Some(crs), false) => Some(Projection::new(crs)?),
         _ => None,
     };
-    let coord = |p: &[f64; 2]| -> Result<Json> {
+    let coord = |p: &[f64; 2]| -> Result<[f64; 2]> {
         Ok(match &projection {
             Some(proj) => {
                 let (lat, lon) = proj.to_geographic(p[0], p[1])?;
-                json!([lon, lat])
+                [lon, lat]
             }
-            None => json!([p[0], p[1]]),
+            None => *p,
         })
     };
     let mut features = Vec::with_capacity(layer.features.len());
     for f in &layer.features {
         let geometry = match &f.geometry {
-            Geometry::Point(p) => json!({"type": "Point", "coordinates": coord(p)?}),
-            Geometry::LineString(l) => json!({
-                "type": "LineString",
-                "coordinates": l.iter().map(coord).collect::<Result<Vec<_>>>()?,
-            }),
-            Geometry::Polygon(ring) => json!({
-                "type": "Polygon",
-                "coordinates": [ring.iter().map(coord).collect::<Result<Vec<_>>>()?],
-            }),
+            Geometry::Point(p) => geojson::GeometryValue::new_point(coord(p)?),
+            Geometry::LineString(l) => geojson::GeometryValue::new_line_string(
+                l.iter().map(coord).collect::<Result<Vec<_>>>()?,
+            ),
+            Geometry::Polygon(ring) => geojson::GeometryValue::new_polygon([ring
+                .iter()
+                .map(coord)
+                .collect::<Result<Vec<_>>>()?]),
         };
         let properties: Map<String, Json> = layer
             .fields
@@ -255,7 +254,7 @@ pub fn geojson(layer: &Layer, projected: bool) -> Result<String> {
             .zip(&f.attributes)
             .map(|(k, v)| (k.to_string(), json_value(v)))
             .collect();
-        features.push(json!({"type": "Feature", "geometry": geometry, "properties": properties}));
+        features.push(geojson_feature(geometry, Json::Object(properties)));
     }
     let frame = match (&layer.crs, projected) {
         (Some(crs), true) => Frame::Projected(crs),
@@ -283,19 +282,44 @@ impl<'a> Frame<'a> {
     }
 }
 
-/// A FeatureCollection named `name` of `features`, with `members` added at the top level
-/// and the member that says what the coordinates are, as pretty-printed text.
+/// A GeoJSON Feature of `geometry` with `properties` (an object; any other value leaves
+/// the feature without).
+pub fn geojson_feature(geometry: geojson::GeometryValue, properties: Json) -> geojson::Feature {
+    geojson::Feature {
+        geometry: Some(geojson::Geometry::new(geometry)),
+        properties: match properties {
+            Json::Object(members) => Some(members),
+            _ => None,
+        },
+        ..geojson::Feature::default()
+    }
+}
+
+/// `collection` as the project writes every GeoJSON file: pretty-printed, the members of
+/// each object in name order, a final newline.
 ///
 /// # Errors
-/// When the JSON cannot be serialised (a non-finite number).
+/// When the JSON cannot be serialised.
+pub fn geojson_text(collection: &geojson::FeatureCollection) -> Result<String> {
+    let value = serde_json::to_value(collection).map_err(|e| Error::library("serde_json", e))?;
+    let mut s =
+        serde_json::to_string_pretty(&value).map_err(|e| Error::library("serde_json", e))?;
+    s.push('\n');
+    Ok(s)
+}
+
+/// A FeatureCollection named `name` of `features`, with `members` added at the top level
+/// and the member that says what the coordinates are, as [`geojson_text`].
+///
+/// # Errors
+/// When the JSON cannot be serialised.
 pub fn feature_collection(
     name: &str,
     frame: Frame<'_>,
     members: Map<String, Json>,
-    features: Vec<Json>,
+    features: Vec<geojson::Feature>,
 ) -> Result<String> {
     let mut doc = Map::new();
-    doc.insert("type".into(), json!("FeatureCollection"));
     doc.insert("name".into(), json!(name));
     match frame {
         // RFC 7946 has no `crs` member; projected output is the 2008 format's named CRS,
@@ -320,11 +344,11 @@ pub fn feature_collection(
         Frame::Wgs84 => {}
     }
     doc.extend(members);
-    doc.insert("features".into(), Json::Array(features));
-    let mut s = serde_json::to_string_pretty(&Json::Object(doc))
-        .map_err(|e| Error::library("serde_json", e))?;
-    s.push('\n');
-    Ok(s)
+    geojson_text(&geojson::FeatureCollection {
+        bbox: None,
+        features,
+        foreign_members: Some(doc),
+    })
 }
 
 /// `EPSG:32633` → `urn:ogc:def:crs:EPSG::32633`; other definitions as given.

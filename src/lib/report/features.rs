@@ -1,18 +1,30 @@
 //! `features --geojson`: every station's features as one GeoJSON FeatureCollection, each
 //! in its station's sensor frame (m), for a look in QGIS or a GeoJSON viewer.
 
+use crate::error::Result;
+use crate::io::export::{geojson_feature, geojson_text};
 use crate::model::Features;
+use geojson::{FeatureCollection, GeometryValue};
 use serde_json::{Value, json};
 
-fn feature(station: u32, kind: &str, geometry: Value, mut properties: Value) -> Value {
+fn feature(
+    station: u32,
+    kind: &str,
+    geometry: GeometryValue,
+    mut properties: Value,
+) -> geojson::Feature {
     properties["station"] = json!(station);
     properties["kind"] = json!(kind);
-    json!({"type": "Feature", "geometry": geometry, "properties": properties})
+    geojson_feature(geometry, properties)
 }
 
-/// All stations' features as one FeatureCollection, coordinates in each sensor frame (m).
-pub fn geojson(all: &[Features]) -> Value {
-    let point = |x: f64, y: f64| json!({"type": "Point", "coordinates": [x, y]});
+/// All stations' features as one FeatureCollection, coordinates in each sensor frame (m),
+/// as GeoJSON text.
+///
+/// # Errors
+/// When the JSON cannot be serialised.
+pub fn geojson(all: &[Features]) -> Result<String> {
+    let point = |x: f64, y: f64| GeometryValue::new_point([x, y]);
     let mut out = Vec::new();
     for f in all {
         let s = f.station;
@@ -20,8 +32,7 @@ pub fn geojson(all: &[Features]) -> Value {
             out.push(feature(
                 s,
                 "line",
-                json!({"type": "LineString",
-                       "coordinates": [[l.start.x, l.start.y], [l.end.x, l.end.y]]}),
+                GeometryValue::new_line_string([[l.start.x, l.start.y], [l.end.x, l.end.y]]),
                 json!({"alpha": l.alpha, "r": l.r, "covariance": l.covariance,
                        "points": l.points, "first_beam": l.first_beam, "last_beam": l.last_beam}),
             ));
@@ -52,5 +63,5 @@ pub fn geojson(all: &[Features]) -> Value {
             ));
         }
     }
-    json!({"type": "FeatureCollection", "features": out})
+    geojson_text(&FeatureCollection::new(out))
 }

@@ -5,11 +5,12 @@
 use crate::algo::plan::explore::Exploration;
 use crate::algo::plan::{Candidate, Gap, Outcome};
 use crate::error::{Error, Result};
-use crate::io::export::{Frame, feature_collection};
+use crate::io::export::{Frame, feature_collection, geojson_feature};
 use crate::io::path::{Temporary, write_file_atomic};
 use crate::io::raster::write_rgb_png;
 use crate::model::grid::{Occupancy, Thresholds};
 use base64::Engine;
+use geojson::GeometryValue;
 use nalgebra::{Point2, Vector2};
 use serde_json::{Map, Value as Json, json};
 use std::path::Path;
@@ -21,8 +22,8 @@ fn round(x: f64, digits: i32) -> f64 {
 }
 
 /// A position to 0.1 mm.
-fn xy(p: &Point2<f64>) -> Json {
-    json!([round(p.x, 4), round(p.y, 4)])
+fn xy(p: &Point2<f64>) -> [f64; 2] {
+    [round(p.x, 4), round(p.y, 4)]
 }
 
 /// A unit vector to 1e-6.
@@ -30,23 +31,18 @@ fn vector(v: &Vector2<f64>) -> Json {
     json!([round(v.x, 6), round(v.y, 6)])
 }
 
-fn feature(geometry: Json, properties: Json) -> Json {
-    json!({"type": "Feature", "geometry": geometry, "properties": properties})
+fn point(p: &Point2<f64>, properties: Json) -> geojson::Feature {
+    geojson_feature(GeometryValue::new_point(xy(p)), properties)
 }
 
-fn point(p: &Point2<f64>, properties: Json) -> Json {
-    feature(json!({"type": "Point", "coordinates": xy(p)}), properties)
-}
-
-fn line(points: &[Point2<f64>], properties: Json) -> Json {
-    let coordinates: Vec<Json> = points.iter().map(xy).collect();
-    feature(
-        json!({"type": "LineString", "coordinates": coordinates}),
+fn line(points: &[Point2<f64>], properties: Json) -> geojson::Feature {
+    geojson_feature(
+        GeometryValue::new_line_string(points.iter().map(xy)),
         properties,
     )
 }
 
-fn candidate(c: &Candidate, kind: &str, rank: usize) -> Json {
+fn candidate(c: &Candidate, kind: &str, rank: usize) -> geojson::Feature {
     point(
         &c.position,
         json!({
@@ -60,7 +56,7 @@ fn candidate(c: &Candidate, kind: &str, rank: usize) -> Json {
     )
 }
 
-fn gap(id: usize, g: &Gap) -> Json {
+fn gap(id: usize, g: &Gap) -> geojson::Feature {
     point(
         &g.position,
         json!({
@@ -77,7 +73,7 @@ fn gap(id: usize, g: &Gap) -> Json {
     )
 }
 
-fn gaps(out: &Outcome) -> impl Iterator<Item = Json> + '_ {
+fn gaps(out: &Outcome) -> impl Iterator<Item = geojson::Feature> + '_ {
     out.gaps.iter().enumerate().map(|(i, g)| gap(i, g))
 }
 
@@ -121,7 +117,7 @@ pub fn plan_geojson(out: &Outcome, crs: Option<&str>) -> Result<String> {
 /// # Errors
 /// When a number is not finite.
 pub fn exploration_geojson(e: &Exploration, crs: Option<&str>) -> Result<String> {
-    let mut features: Vec<Json> = e
+    let mut features: Vec<geojson::Feature> = e
         .visits
         .iter()
         .enumerate()

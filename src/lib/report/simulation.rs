@@ -4,8 +4,10 @@
 
 use crate::algo::simulate::{AntennaLog, Simulation};
 use crate::error::{Error, Result};
+use crate::io::export::{geojson_feature, geojson_text};
 use crate::io::{carmen, gsi, nmea, scip};
 use crate::model::{time, xyt};
+use geojson::GeometryValue;
 use std::fmt::Write as _;
 
 /// Which files to write.
@@ -365,15 +367,14 @@ fn control_gsi(sim: &Simulation) -> String {
 }
 
 fn perimeter_geojson(sim: &Simulation) -> Result<String> {
-    let features: Vec<serde_json::Value> = sim
+    let mut features: Vec<geojson::Feature> = sim
         .perimeter
         .iter()
         .map(|(id, x, y)| {
-            serde_json::json!({
-                "type": "Feature",
-                "properties": {"id": id},
-                "geometry": {"type": "Point", "coordinates": [round4(*x), round4(*y)]}
-            })
+            geojson_feature(
+                GeometryValue::new_point([round4(*x), round4(*y)]),
+                serde_json::json!({"id": id}),
+            )
         })
         .collect();
     let mut ring: Vec<[f64; 2]> = sim
@@ -384,19 +385,17 @@ fn perimeter_geojson(sim: &Simulation) -> Result<String> {
     if let Some(&first) = ring.first() {
         ring.push(first);
     }
-    let mut all = features;
-    all.push(serde_json::json!({
-        "type": "Feature",
-        "properties": {"id": "perimeter"},
-        "geometry": {"type": "Polygon", "coordinates": [ring]}
-    }));
-    let mut fc = serde_json::json!({"type": "FeatureCollection", "features": all});
+    features.push(geojson_feature(
+        GeometryValue::new_polygon([ring]),
+        serde_json::json!({"id": "perimeter"}),
+    ));
+    let mut collection = geojson::FeatureCollection::new(features);
     if let Some(crs) = &sim.crs {
-        fc["crs"] = serde_json::json!(crs);
+        let mut members = serde_json::Map::new();
+        members.insert("crs".into(), serde_json::json!(crs));
+        collection.foreign_members = Some(members);
     }
-    serde_json::to_string_pretty(&fc)
-        .map(|t| t + "\n")
-        .map_err(|e| Error::library("serde_json", e))
+    geojson_text(&collection)
 }
 
 /// 0.1 mm: what a surveyor's coordinate list carries.

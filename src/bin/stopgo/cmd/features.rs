@@ -101,7 +101,7 @@ pub fn run(ctx: &Context, args: FeaturesArgs) -> anyhow::Result<Outcome> {
         Ok((products, outcome.features))
     })?;
     if let Some(path) = &args.geojson {
-        let text = serde_json::to_string_pretty(&geojson(&features))? + "\n";
+        let text = geojson(&features)?;
         stopgo::io::path::write_file_atomic(path, text.as_bytes())?;
     }
     Ok(super::finish(ctx, &report))
