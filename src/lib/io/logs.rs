@@ -149,20 +149,7 @@ fn read_file(rec: &mut Recording, name: &String, bytes: &[u8], options: &LogOpti
     if bytes.starts_with(rosbag::MAGIC) {
         return read_bag(rec, name, bytes, options);
     }
-    let text = if options.lenient {
-        TextFile::from_bytes_lenient(name.clone(), bytes.to_vec())?
-    } else {
-        TextFile::from_bytes(name.clone(), bytes.to_vec())?
-    };
-    if text.lines_not_utf8 > 0 {
-        *rec.skipped
-            .entry((name.clone(), "lines that are not UTF-8 text".into()))
-            .or_default() += text.lines_not_utf8;
-    }
-    if let Some(w) = &text.warning {
-        rec.warnings.push(w.clone());
-        rec.truncated = true;
-    }
+    let text = read_text(rec, name, bytes, options)?;
     let format = options
         .format
         .or_else(|| detect(&text.text))
@@ -174,142 +161,37 @@ fn read_file(rec: &mut Recording, name: &String, bytes: &[u8], options: &LogOpti
             )
         })?;
     let summary = match format {
-        Format::Carmen => {
-            let log = carmen::read(
-                name,
-                text.lines(),
-                &carmen::CarmenOptions {
-                    lenient: options.lenient,
-                    ..Default::default()
-                },
-            )?;
-            count_skipped(rec, name, &log.skipped);
-            // FLASER and ROBOTLASER1 carry the robot's pose at each scan.
-            let with_scans: Vec<Odometry> = log
-                .scans
-                .iter()
-                .map(|s| Odometry {
-                    stamp_ns: s.scan.stamp_ns,
-                    x: s.robot_pose[0],
-                    y: s.robot_pose[1],
-                    theta: s.robot_pose[2],
-                })
-                .collect();
-            let messages: std::collections::BTreeSet<&str> =
-                log.scans.iter().map(|s| s.message.as_str()).collect();
-            let scans_label = format!(
-                "the poses of the {} records",
-                messages.into_iter().collect::<Vec<_>>().join(", ")
-            );
-            let source = match options.odometry {
-                OdometrySource::Auto if moves(&with_scans) => OdometrySource::Scans,
-                OdometrySource::Auto => OdometrySource::Stream,
-                other => other,
-            };
-            match source {
-                OdometrySource::Scans => {
-                    add_odometry(rec, name, &scans_label, with_scans);
-                }
-                OdometrySource::Stream => {
-                    add_odometry(rec, name, "the ODOM lines", log.odometry.clone());
-                }
-                _ => {}
-            }
-            let n = log.scans.len();
-            rec.scans.extend(log.scans.into_iter().map(|s| s.scan));
-            format!(
-                "CARMEN: {n} scans, {} odometry readings",
-                log.odometry.len()
-            )
-        }
-        Format::Scip => {
-            let log = scip::read(
-                name,
-                text.lines(),
-                &scip::ScipOptions {
-                    lenient: options.lenient,
-                    ..Default::default()
-                },
-            )?;
-            count_skipped(rec, name, &log.skipped);
-            for (status, n) in &log.errors {
-                rec.warnings
-                    .push(format!("{name}: {n} replies with status {status}"));
-            }
-            let n = log.scans.len();
-            if log.scans.iter().any(|s| s.host_ns.is_none()) {
-                rec.warnings.push(format!(
-                    "{name}: replies without `# host_ns=` lines carry only the scanner's own clock"
-                ));
-            }
-            rec.scans.extend(log.scans.into_iter().map(|s| s.scan));
-            format!("SCIP 2.0: {n} scans")
-        }
-        Format::Nmea => {
-            let antenna = antenna_name(name, options);
-            let log = nmea::read(
-                name,
-                text.lines(),
-                &nmea::NmeaOptions {
-                    antenna: antenna.clone(),
-                    lenient: options.lenient,
-                },
-            )?;
-            count_skipped(rec, name, &log.skipped);
-            let source = Path::new(name)
-                .file_name()
-                .map(|f| f.to_string_lossy().into_owned())
-                .unwrap_or_else(|| name.clone());
-            let topic = format!("{}{source}", topics::RAW_PREFIX);
-            let summary = format!(
-                "NMEA ({antenna}): {} fixes, {} headings, {} unknown sentences",
-                log.fixes.len(),
-                log.headings.len(),
-                log.unknown.values().sum::<u64>()
-            );
-            rec.fixes
-                .entry(antenna.clone())
-                .or_default()
-                .extend(log.fixes);
-            if !log.headings.is_empty() {
-                rec.headings
-                    .entry(antenna)
-                    .or_default()
-                    .extend(log.headings);
-            }
-            rec.raw.push((topic, log.raw));
-            summary
-        }
+        Format::Carmen => read_carmen(rec, name, &text, options)?,
+        Format::Scip => read_scip(rec, name, &text, options)?,
+        Format::Nmea => read_nmea(rec, name, &text, options)?,
         Format::Gsi => {
-            let mut recovery = Recovery::new(name, options.lenient);
-            let blocks = gsi::read(&mut recovery, text.lines())?;
-            count_skipped(rec, name, &recovery.skipped);
+            let blocks = recovering(rec, name, options, |r| gsi::read(r, text.lines()))?;
             let points = gsi::to_control_points(&blocks);
             let n = points.len();
             rec.control.extend(points);
             format!("GSI: {n} control points")
         }
         Format::CsvPoints => {
-            let mut recovery = Recovery::new(name, options.lenient);
-            let points = csv::read_control_points(&mut recovery, text.lines())?;
-            count_skipped(rec, name, &recovery.skipped);
+            let points = recovering(rec, name, options, |r| {
+                csv::read_control_points(r, text.lines())
+            })?;
             let n = points.len();
             rec.control.extend(points);
             format!("CSV: {n} control points")
         }
         Format::CsvScans => {
-            let mut recovery = Recovery::new(name, options.lenient);
-            let scans = csv::read_scans(&mut recovery, text.lines(), "laser")?;
-            count_skipped(rec, name, &recovery.skipped);
+            let scans = recovering(rec, name, options, |r| {
+                csv::read_scans(r, text.lines(), "laser")
+            })?;
             let n = scans.len();
             rec.scans.extend(scans);
             format!("CSV: {n} scans")
         }
         Format::CsvFixes => {
             let antenna = antenna_name(name, options);
-            let mut recovery = Recovery::new(name, options.lenient);
-            let fixes = csv::read_fixes(&mut recovery, text.lines(), &antenna)?;
-            count_skipped(rec, name, &recovery.skipped);
+            let fixes = recovering(rec, name, options, |r| {
+                csv::read_fixes(r, text.lines(), &antenna)
+            })?;
             let summary = format!("CSV ({antenna}): {} fixes", fixes.len());
             rec.fixes.entry(antenna).or_default().extend(fixes);
             summary
@@ -323,6 +205,173 @@ fn read_file(rec: &mut Recording, name: &String, bytes: &[u8], options: &LogOpti
     };
     rec.files.push((name.clone(), summary));
     Ok(())
+}
+
+/// A text input, gunzipped; its lines that are not UTF-8 (blanked when lenient) and a
+/// damaged gzip's warning go into `rec`.
+fn read_text(
+    rec: &mut Recording,
+    name: &str,
+    bytes: &[u8],
+    options: &LogOptions,
+) -> Result<TextFile> {
+    let text = if options.lenient {
+        TextFile::from_bytes_lenient(name.to_string(), bytes.to_vec())?
+    } else {
+        TextFile::from_bytes(name.to_string(), bytes.to_vec())?
+    };
+    if text.lines_not_utf8 > 0 {
+        *rec.skipped
+            .entry((name.to_string(), "lines that are not UTF-8 text".into()))
+            .or_default() += text.lines_not_utf8;
+    }
+    if let Some(w) = &text.warning {
+        rec.warnings.push(w.clone());
+        rec.truncated = true;
+    }
+    Ok(text)
+}
+
+/// Runs a reader of records that recovers from bad ones when lenient, counting what it
+/// skipped.
+fn recovering<T>(
+    rec: &mut Recording,
+    name: &str,
+    options: &LogOptions,
+    read: impl FnOnce(&mut Recovery) -> Result<T>,
+) -> Result<T> {
+    let mut recovery = Recovery::new(name, options.lenient);
+    let read = read(&mut recovery)?;
+    count_skipped(rec, name, &recovery.skipped);
+    Ok(read)
+}
+
+/// A CARMEN log's scans and the odometry chosen by `options.odometry`; its summary line.
+fn read_carmen(
+    rec: &mut Recording,
+    name: &str,
+    text: &TextFile,
+    options: &LogOptions,
+) -> Result<String> {
+    let log = carmen::read(
+        name,
+        text.lines(),
+        &carmen::CarmenOptions {
+            lenient: options.lenient,
+            ..Default::default()
+        },
+    )?;
+    count_skipped(rec, name, &log.skipped);
+    // FLASER and ROBOTLASER1 carry the robot's pose at each scan.
+    let with_scans: Vec<Odometry> = log
+        .scans
+        .iter()
+        .map(|s| Odometry {
+            stamp_ns: s.scan.stamp_ns,
+            x: s.robot_pose[0],
+            y: s.robot_pose[1],
+            theta: s.robot_pose[2],
+        })
+        .collect();
+    let messages: std::collections::BTreeSet<&str> =
+        log.scans.iter().map(|s| s.message.as_str()).collect();
+    let scans_label = format!(
+        "the poses of the {} records",
+        messages.into_iter().collect::<Vec<_>>().join(", ")
+    );
+    let source = match options.odometry {
+        OdometrySource::Auto if moves(&with_scans) => OdometrySource::Scans,
+        OdometrySource::Auto => OdometrySource::Stream,
+        other => other,
+    };
+    match source {
+        OdometrySource::Scans => {
+            add_odometry(rec, name, &scans_label, with_scans);
+        }
+        OdometrySource::Stream => {
+            add_odometry(rec, name, "the ODOM lines", log.odometry.clone());
+        }
+        _ => {}
+    }
+    let n = log.scans.len();
+    rec.scans.extend(log.scans.into_iter().map(|s| s.scan));
+    Ok(format!(
+        "CARMEN: {n} scans, {} odometry readings",
+        log.odometry.len()
+    ))
+}
+
+/// A SCIP 2.0 log's scans, its sensor errors as warnings; its summary line.
+fn read_scip(
+    rec: &mut Recording,
+    name: &str,
+    text: &TextFile,
+    options: &LogOptions,
+) -> Result<String> {
+    let log = scip::read(
+        name,
+        text.lines(),
+        &scip::ScipOptions {
+            lenient: options.lenient,
+            ..Default::default()
+        },
+    )?;
+    count_skipped(rec, name, &log.skipped);
+    for (status, n) in &log.errors {
+        rec.warnings
+            .push(format!("{name}: {n} replies with status {status}"));
+    }
+    let n = log.scans.len();
+    if log.scans.iter().any(|s| s.host_ns.is_none()) {
+        rec.warnings.push(format!(
+            "{name}: replies without `# host_ns=` lines carry only the scanner's own clock"
+        ));
+    }
+    rec.scans.extend(log.scans.into_iter().map(|s| s.scan));
+    Ok(format!("SCIP 2.0: {n} scans"))
+}
+
+/// An NMEA log's fixes and headings under its antenna's name, and its raw sentences; its
+/// summary line.
+fn read_nmea(
+    rec: &mut Recording,
+    name: &str,
+    text: &TextFile,
+    options: &LogOptions,
+) -> Result<String> {
+    let antenna = antenna_name(name, options);
+    let log = nmea::read(
+        name,
+        text.lines(),
+        &nmea::NmeaOptions {
+            antenna: antenna.clone(),
+            lenient: options.lenient,
+        },
+    )?;
+    count_skipped(rec, name, &log.skipped);
+    let source = Path::new(name)
+        .file_name()
+        .map(|f| f.to_string_lossy().into_owned())
+        .unwrap_or_else(|| name.to_string());
+    let topic = format!("{}{source}", topics::RAW_PREFIX);
+    let summary = format!(
+        "NMEA ({antenna}): {} fixes, {} headings, {} unknown sentences",
+        log.fixes.len(),
+        log.headings.len(),
+        log.unknown.values().sum::<u64>()
+    );
+    rec.fixes
+        .entry(antenna.clone())
+        .or_default()
+        .extend(log.fixes);
+    if !log.headings.is_empty() {
+        rec.headings
+            .entry(antenna)
+            .or_default()
+            .extend(log.headings);
+    }
+    rec.raw.push((topic, log.raw));
+    Ok(summary)
 }
 
 /// Whether odometry readings ever leave the origin (a hand-pushed trolley logs zeros).
@@ -525,47 +574,7 @@ fn read_mcap(rec: &mut Recording, name: &str, bytes: &[u8], options: &LogOptions
             *ignored.entry(&channel.topic).or_default() += 1;
             continue;
         };
-        let decoded: std::result::Result<(), String> = match kind {
-            McapChannel::Cdr(t) => ros::Reader::cdr(&m.data)
-                .and_then(|mut r| t.decode(&mut r))
-                .map(|d| match d {
-                    ros::Decodable::Scan(s) => rec.scans.push(s),
-                    ros::Decodable::Fix(Some(mut f)) => {
-                        f.antenna = antenna_of(&channel.topic, &f.antenna);
-                        rec.fixes.entry(f.antenna.clone()).or_default().push(f);
-                    }
-                    ros::Decodable::Fix(None) => {}
-                    ros::Decodable::Odometry(o) => odometry.extend(o),
-                }),
-            McapChannel::Scan => {
-                json_record(&m.data, FoxgloveScan::into_scan).map(|s| rec.scans.push(s))
-            }
-            McapChannel::Fix => json_record(&m.data, |f: FoxgloveFix| {
-                Ok(GnssFix {
-                    stamp_ns: f.timestamp,
-                    antenna: f.frame_id,
-                    latitude: f.latitude,
-                    longitude: f.longitude,
-                    altitude: f.altitude,
-                    position_covariance: f.position_covariance,
-                    position_covariance_type: f.position_covariance_type,
-                    quality: FixQuality::Single,
-                    satellites: 0,
-                    hdop: None,
-                    sentence: String::new(),
-                })
-            })
-            .map(|mut f: GnssFix| {
-                f.antenna = antenna_of(&channel.topic, &f.antenna);
-                rec.fixes.entry(f.antenna.clone()).or_default().push(f);
-            }),
-            McapChannel::Station => serde_json::from_slice::<Station>(&m.data)
-                .map(|s| rec.markers.push(s))
-                .map_err(|e| e.to_string()),
-            McapChannel::Odometry => serde_json::from_slice::<Odometry>(&m.data)
-                .map(|o| odometry.push(o))
-                .map_err(|e| e.to_string()),
-        };
+        let decoded = decode_message(rec, kind, &channel.topic, &m.data, &mut odometry);
         if let Err(e) = decoded {
             if !options.lenient {
                 return Err(Error::Record {
@@ -612,4 +621,54 @@ fn read_mcap(rec: &mut Recording, name: &str, bytes: &[u8], options: &LogOptions
     }
     rec.files.push((name.to_string(), summary));
     Ok(())
+}
+
+/// One message of a channel stopgo reads, into `rec` (odometry into `odometry`, whose
+/// source is chosen once the file is read); the decoder's complaint if it does not fit.
+fn decode_message(
+    rec: &mut Recording,
+    kind: McapChannel,
+    topic: &str,
+    data: &[u8],
+    odometry: &mut Vec<Odometry>,
+) -> std::result::Result<(), String> {
+    match kind {
+        McapChannel::Cdr(t) => ros::Reader::cdr(data)
+            .and_then(|mut r| t.decode(&mut r))
+            .map(|d| match d {
+                ros::Decodable::Scan(s) => rec.scans.push(s),
+                ros::Decodable::Fix(Some(mut f)) => {
+                    f.antenna = antenna_of(topic, &f.antenna);
+                    rec.fixes.entry(f.antenna.clone()).or_default().push(f);
+                }
+                ros::Decodable::Fix(None) => {}
+                ros::Decodable::Odometry(o) => odometry.extend(o),
+            }),
+        McapChannel::Scan => json_record(data, FoxgloveScan::into_scan).map(|s| rec.scans.push(s)),
+        McapChannel::Fix => json_record(data, |f: FoxgloveFix| {
+            Ok(GnssFix {
+                stamp_ns: f.timestamp,
+                antenna: f.frame_id,
+                latitude: f.latitude,
+                longitude: f.longitude,
+                altitude: f.altitude,
+                position_covariance: f.position_covariance,
+                position_covariance_type: f.position_covariance_type,
+                quality: FixQuality::Single,
+                satellites: 0,
+                hdop: None,
+                sentence: String::new(),
+            })
+        })
+        .map(|mut f: GnssFix| {
+            f.antenna = antenna_of(topic, &f.antenna);
+            rec.fixes.entry(f.antenna.clone()).or_default().push(f);
+        }),
+        McapChannel::Station => serde_json::from_slice::<Station>(data)
+            .map(|s| rec.markers.push(s))
+            .map_err(|e| e.to_string()),
+        McapChannel::Odometry => serde_json::from_slice::<Odometry>(data)
+            .map(|o| odometry.push(o))
+            .map_err(|e| e.to_string()),
+    }
 }

@@ -397,32 +397,7 @@ fn parse_reply(block: &[(u64, &str)], log: &mut ScipLog) -> Result<Option<ScanRe
     let status = checked(status_line, status_text)?;
     match cmd {
         "PP" | "VV" => {
-            let mut kv = BTreeMap::new();
-            for &(l, t) in &block[2..] {
-                let (data, _) = t.rsplit_once(';').ok_or_else(|| {
-                    (
-                        l,
-                        "malformed field",
-                        FieldError::new("KEY:value;checksum", excerpt(t)),
-                    )
-                })?;
-                let sum = t[data.len() + 1..].chars().next();
-                if sum != Some(checksum(data)) {
-                    return Err((
-                        l,
-                        "checksum",
-                        FieldError::new(format!("checksum '{}'", checksum(data)), excerpt(t)),
-                    ));
-                }
-                let (k, v) = data.split_once(':').ok_or_else(|| {
-                    (
-                        l,
-                        "malformed field",
-                        FieldError::new("KEY:value", excerpt(t)),
-                    )
-                })?;
-                kv.insert(k.to_string(), (l, v.to_string()));
-            }
+            let kv = parameters(&block[2..])?;
             if cmd == "PP" {
                 log.geometry = Some(geometry_of(&kv, echo_line)?);
             } else {
@@ -437,106 +412,160 @@ fn parse_reply(block: &[(u64, &str)], log: &mut ScipLog) -> Result<Option<ScanRe
             }
             Ok(None)
         }
-        "MD" | "MS" | "ME" | "GD" | "GS" | "GE" => {
-            let is_m = cmd.starts_with('M');
-            let data_status = if is_m { "99" } else { "00" };
-            if status != data_status {
-                // `00` on `M…` acknowledges the command; anything else is a sensor error.
-                if !(is_m && status == "00" && block.len() == 2) {
-                    *log.errors.entry(format!("{cmd} {status}")).or_default() += 1;
-                }
-                return Ok(None);
-            }
-            let mut r = ScanReply {
-                command: cmd.to_string(),
-                start_step: number(echo_line, echo, 2..6, "start step")?,
-                end_step: number(echo_line, echo, 6..10, "end step")?,
-                cluster: number(echo_line, echo, 10..12, "cluster count")?,
-                scan_interval: if is_m {
-                    number(echo_line, echo, 12..13, "scan interval")?
-                } else {
-                    0
-                },
-                remaining: if is_m {
-                    Some(number(echo_line, echo, 13..15, "number of scans")?)
-                } else {
-                    None
-                },
-                status: status.to_string(),
-                timestamp_ms: 0,
-                ranges_mm: Vec::new(),
-                intensities: Vec::new(),
-            };
-            let Some(&(ts_line, ts_text)) = block.get(2) else {
-                return Err((
-                    status_line,
-                    "reply cut short",
-                    FieldError::new("a time stamp line", "the end of the reply"),
-                ));
-            };
-            let ts = checked(ts_line, ts_text)?;
-            r.timestamp_ms = decode(ts.as_bytes())
-                .filter(|_| ts.len() == 4)
-                .ok_or_else(|| {
-                    (
-                        ts_line,
-                        "malformed time stamp",
-                        FieldError::new("4 time stamp characters", excerpt(ts_text)),
-                    )
-                })?;
-            let chars = r.chars();
-            let with_intensity = cmd.ends_with('E');
-            let per_beam = if with_intensity { 2 * chars } else { chars };
-            let beams = ScanReply::beams(r.start_step, r.end_step, r.cluster);
-            r.ranges_mm.reserve(beams);
-            let mut carry: Vec<u8> = Vec::with_capacity(per_beam);
-            for &(l, t) in &block[3..] {
-                let data = checked(l, t)?;
-                for &b in data.as_bytes() {
-                    carry.push(b);
-                    if carry.len() == per_beam {
-                        let v = decode(&carry[..chars]);
-                        let i = if with_intensity {
-                            decode(&carry[chars..])
-                        } else {
-                            Some(0)
-                        };
-                        let (Some(v), Some(i)) = (v, i) else {
-                            return Err((
-                                l,
-                                "malformed data",
-                                FieldError::new("6-bit characters 0…o", excerpt(t)),
-                            ));
-                        };
-                        r.ranges_mm.push(v);
-                        if with_intensity {
-                            r.intensities.push(i);
-                        }
-                        carry.clear();
-                    }
-                }
-            }
-            let last = block[block.len() - 1].0;
-            if !carry.is_empty() || r.ranges_mm.len() != beams {
-                return Err((
-                    last,
-                    "wrong beam count",
-                    FieldError::new(
-                        format!(
-                            "{beams} beams for steps {}–{} by {}",
-                            r.start_step, r.end_step, r.cluster
-                        ),
-                        format!("{} beams and {} characters", r.ranges_mm.len(), carry.len()),
-                    ),
-                ));
-            }
-            Ok(Some(r))
-        }
+        "MD" | "MS" | "ME" | "GD" | "GS" | "GE" => scan_reply(block, cmd, status, log),
         other => {
             *log.other.entry(other.to_string()).or_default() += 1;
             Ok(None)
         }
     }
+}
+
+/// The `KEY:value;checksum` lines of a PP or VV reply, by key, each with its line.
+fn parameters(lines: &[(u64, &str)]) -> Result<BTreeMap<String, (u64, String)>, ReplyError> {
+    let mut kv = BTreeMap::new();
+    for &(l, t) in lines {
+        let (data, _) = t.rsplit_once(';').ok_or_else(|| {
+            (
+                l,
+                "malformed field",
+                FieldError::new("KEY:value;checksum", excerpt(t)),
+            )
+        })?;
+        let sum = t[data.len() + 1..].chars().next();
+        if sum != Some(checksum(data)) {
+            return Err((
+                l,
+                "checksum",
+                FieldError::new(format!("checksum '{}'", checksum(data)), excerpt(t)),
+            ));
+        }
+        let (k, v) = data.split_once(':').ok_or_else(|| {
+            (
+                l,
+                "malformed field",
+                FieldError::new("KEY:value", excerpt(t)),
+            )
+        })?;
+        kv.insert(k.to_string(), (l, v.to_string()));
+    }
+    Ok(kv)
+}
+
+/// A scan reply's echo, time stamp and data; a sensor error goes into `log`, an
+/// acknowledgement of an `M…` command is passed over.
+fn scan_reply(
+    block: &[(u64, &str)],
+    cmd: &str,
+    status: &str,
+    log: &mut ScipLog,
+) -> Result<Option<ScanReply>, ReplyError> {
+    let (echo_line, echo) = block[0];
+    let status_line = block[1].0;
+    let is_m = cmd.starts_with('M');
+    let data_status = if is_m { "99" } else { "00" };
+    if status != data_status {
+        // `00` on `M…` acknowledges the command; anything else is a sensor error.
+        if !(is_m && status == "00" && block.len() == 2) {
+            *log.errors.entry(format!("{cmd} {status}")).or_default() += 1;
+        }
+        return Ok(None);
+    }
+    let mut r = ScanReply {
+        command: cmd.to_string(),
+        start_step: number(echo_line, echo, 2..6, "start step")?,
+        end_step: number(echo_line, echo, 6..10, "end step")?,
+        cluster: number(echo_line, echo, 10..12, "cluster count")?,
+        scan_interval: if is_m {
+            number(echo_line, echo, 12..13, "scan interval")?
+        } else {
+            0
+        },
+        remaining: if is_m {
+            Some(number(echo_line, echo, 13..15, "number of scans")?)
+        } else {
+            None
+        },
+        status: status.to_string(),
+        timestamp_ms: 0,
+        ranges_mm: Vec::new(),
+        intensities: Vec::new(),
+    };
+    let Some(&(ts_line, ts_text)) = block.get(2) else {
+        return Err((
+            status_line,
+            "reply cut short",
+            FieldError::new("a time stamp line", "the end of the reply"),
+        ));
+    };
+    let ts = checked(ts_line, ts_text)?;
+    r.timestamp_ms = decode(ts.as_bytes())
+        .filter(|_| ts.len() == 4)
+        .ok_or_else(|| {
+            (
+                ts_line,
+                "malformed time stamp",
+                FieldError::new("4 time stamp characters", excerpt(ts_text)),
+            )
+        })?;
+    let chars = r.chars();
+    let with_intensity = cmd.ends_with('E');
+    let beams = ScanReply::beams(r.start_step, r.end_step, r.cluster);
+    r.ranges_mm.reserve(beams);
+    let left_over = decode_beams(&mut r, &block[3..], chars, with_intensity)?;
+    let last = block[block.len() - 1].0;
+    if left_over > 0 || r.ranges_mm.len() != beams {
+        return Err((
+            last,
+            "wrong beam count",
+            FieldError::new(
+                format!(
+                    "{beams} beams for steps {}–{} by {}",
+                    r.start_step, r.end_step, r.cluster
+                ),
+                format!("{} beams and {left_over} characters", r.ranges_mm.len()),
+            ),
+        ));
+    }
+    Ok(Some(r))
+}
+
+/// The data lines' beams appended to `r` (`chars` characters a range, as many again for
+/// an intensity); the characters left over after the last whole beam.
+fn decode_beams(
+    r: &mut ScanReply,
+    lines: &[(u64, &str)],
+    chars: usize,
+    with_intensity: bool,
+) -> Result<usize, ReplyError> {
+    let per_beam = if with_intensity { 2 * chars } else { chars };
+    let mut carry: Vec<u8> = Vec::with_capacity(per_beam);
+    for &(l, t) in lines {
+        let data = checked(l, t)?;
+        for &b in data.as_bytes() {
+            carry.push(b);
+            if carry.len() == per_beam {
+                let v = decode(&carry[..chars]);
+                let i = if with_intensity {
+                    decode(&carry[chars..])
+                } else {
+                    Some(0)
+                };
+                let (Some(v), Some(i)) = (v, i) else {
+                    return Err((
+                        l,
+                        "malformed data",
+                        FieldError::new("6-bit characters 0…o", excerpt(t)),
+                    ));
+                };
+                r.ranges_mm.push(v);
+                if with_intensity {
+                    r.intensities.push(i);
+                }
+                carry.clear();
+            }
+        }
+    }
+    Ok(carry.len())
 }
 
 fn geometry_of(kv: &BTreeMap<String, (u64, String)>, line: u64) -> Result<Geometry, ReplyError> {

@@ -3,9 +3,10 @@
 //! difference vectors and a scale bar (seed 001 Fig. 7b), station error ellipses, and the
 //! histogram of |d| (Fig. 7f). No scripts, no network.
 
-use super::{Report, markdown};
+use super::{Report, StationMark, markdown};
 use crate::algo::compare::{ControlOutcome, Difference, Histogram};
 use crate::error::{Error, Result};
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 const W: u32 = 900;
@@ -115,23 +116,7 @@ fn plan_svg(r: &Report, groups: &[Group], title: &str) -> Result<String> {
         .flat_map(|g| g.points.iter().copied())
         .collect();
     let (x0, x1, y0, y1) = bounds(r, &diffs);
-    let max_d = diffs.iter().map(|d| d.dx.hypot(d.dy)).fold(0.0, f64::max);
-    // Vectors drawn at up to a twentieth of the plot's width.
-    let exaggeration = if max_d > 0.0 {
-        nice((x1 - x0) / 20.0 / max_d * 5.0)
-    } else {
-        1.0
-    };
-    let max_sd = r
-        .stations
-        .iter()
-        .map(|s| s.covariance[0].max(s.covariance[3]).max(0.0).sqrt())
-        .fold(0.0, f64::max);
-    let ellipse_scale = if max_sd > 0.0 {
-        nice((x1 - x0) / 60.0 / max_sd * 5.0)
-    } else {
-        1.0
-    };
+    let (exaggeration, ellipse_scale) = scales(r, &diffs, x1 - x0);
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (W, H)).into_drawing_area();
@@ -201,54 +186,15 @@ fn plan_svg(r: &Report, groups: &[Group], title: &str) -> Result<String> {
             .label(format!("difference plan − truth × {exaggeration}"))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
         chart
-            .draw_series(r.stations.iter().map(|s| {
-                let c = nalgebra::Matrix2::new(
-                    s.covariance[0],
-                    s.covariance[1],
-                    s.covariance[2],
-                    s.covariance[3],
-                );
-                let e = nalgebra::SymmetricEigen::new(c);
-                let (a, b) = (
-                    e.eigenvalues[0].max(0.0).sqrt(),
-                    e.eigenvalues[1].max(0.0).sqrt(),
-                );
-                let v = e.eigenvectors.column(0);
-                let phi = v[1].atan2(v[0]);
-                let pts: Vec<(f64, f64)> = (0..=48)
-                    .map(|k| {
-                        let t = std::f64::consts::TAU * f64::from(k) / 48.0;
-                        let (u, w) = (ellipse_scale * a * t.cos(), ellipse_scale * b * t.sin());
-                        (
-                            s.x + u * phi.cos() - w * phi.sin(),
-                            s.y + u * phi.sin() + w * phi.cos(),
-                        )
-                    })
-                    .collect();
-                PathElement::new(pts, MAGENTA.stroke_width(1))
-            }))
+            .draw_series(
+                r.stations
+                    .iter()
+                    .map(|s| PathElement::new(ellipse(s, ellipse_scale), MAGENTA.stroke_width(1))),
+            )
             .map_err(plot_error)?
             .label(format!("station 1σ ellipses × {ellipse_scale}"))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], MAGENTA));
-        // Scale bar of the exaggerated vectors, in the lower left corner.
-        let bar = nice((x1 - x0) / 5.0);
-        let (bx, by) = (x0 + 0.04 * (x1 - x0), y0 + 0.05 * (y1 - y0));
-        chart
-            .draw_series(std::iter::once(PathElement::new(
-                vec![(bx, by), (bx + bar, by)],
-                BLACK.stroke_width(3),
-            )))
-            .map_err(plot_error)?;
-        chart
-            .draw_series(std::iter::once(Text::new(
-                format!(
-                    "{bar} m plan; {:.1} mm difference",
-                    bar / exaggeration * 1e3
-                ),
-                (bx, by + 0.02 * (y1 - y0)),
-                ("sans-serif", 13),
-            )))
-            .map_err(plot_error)?;
+        scale_bar(&mut chart, (x0, x1, y0, y1), exaggeration)?;
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.85))
@@ -258,6 +204,84 @@ fn plan_svg(r: &Report, groups: &[Group], title: &str) -> Result<String> {
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
+}
+
+/// How much the difference vectors are drawn enlarged (at up to a twentieth of the plot's
+/// `width`) and the station ellipses (at up to a sixtieth), as round numbers.
+fn scales(r: &Report, diffs: &[&Difference], width: f64) -> (f64, f64) {
+    let max_d = diffs.iter().map(|d| d.dx.hypot(d.dy)).fold(0.0, f64::max);
+    let exaggeration = if max_d > 0.0 {
+        nice(width / 20.0 / max_d * 5.0)
+    } else {
+        1.0
+    };
+    let max_sd = r
+        .stations
+        .iter()
+        .map(|s| s.covariance[0].max(s.covariance[3]).max(0.0).sqrt())
+        .fold(0.0, f64::max);
+    let ellipse_scale = if max_sd > 0.0 {
+        nice(width / 60.0 / max_sd * 5.0)
+    } else {
+        1.0
+    };
+    (exaggeration, ellipse_scale)
+}
+
+/// A station's 1σ position ellipse × `scale`, as a closed outline of 49 points.
+fn ellipse(s: &StationMark, scale: f64) -> Vec<(f64, f64)> {
+    let c = nalgebra::Matrix2::new(
+        s.covariance[0],
+        s.covariance[1],
+        s.covariance[2],
+        s.covariance[3],
+    );
+    let e = nalgebra::SymmetricEigen::new(c);
+    let (a, b) = (
+        e.eigenvalues[0].max(0.0).sqrt(),
+        e.eigenvalues[1].max(0.0).sqrt(),
+    );
+    let v = e.eigenvectors.column(0);
+    let phi = v[1].atan2(v[0]);
+    (0..=48)
+        .map(|k| {
+            let t = std::f64::consts::TAU * f64::from(k) / 48.0;
+            let (u, w) = (scale * a * t.cos(), scale * b * t.sin());
+            (
+                s.x + u * phi.cos() - w * phi.sin(),
+                s.y + u * phi.sin() + w * phi.cos(),
+            )
+        })
+        .collect()
+}
+
+type Plot<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The scale bar of the exaggerated vectors, in the lower left corner of `bounds`.
+fn scale_bar(
+    chart: &mut Plot<'_, '_>,
+    (x0, x1, y0, y1): (f64, f64, f64, f64),
+    exaggeration: f64,
+) -> Result<()> {
+    let bar = nice((x1 - x0) / 5.0);
+    let (bx, by) = (x0 + 0.04 * (x1 - x0), y0 + 0.05 * (y1 - y0));
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            vec![(bx, by), (bx + bar, by)],
+            BLACK.stroke_width(3),
+        )))
+        .map_err(plot_error)?;
+    chart
+        .draw_series(std::iter::once(Text::new(
+            format!(
+                "{bar} m plan; {:.1} mm difference",
+                bar / exaggeration * 1e3
+            ),
+            (bx, by + 0.02 * (y1 - y0)),
+            ("sans-serif", 13),
+        )))
+        .map_err(plot_error)?;
+    Ok(())
 }
 
 /// The histogram of |d| in millimetres.

@@ -184,47 +184,8 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
     };
     let placed_plan = compare::PlacedPlan::new(&placed, &features);
     let plan = placed_plan.plan();
-    let mut control_source = args.control.clone();
-    let mut control: Option<Vec<ControlPoint>> = match &args.control {
-        Some(p) => Some(gsi::read_control_file(&Input::from_arg(p))?),
-        None => None,
-    };
-    if control.is_none()
-        && args.perimeter.is_none()
-        && args.truth_poses.is_none()
-        && args.relations.is_none()
-    {
-        if !survey.has_topic(topics::CONTROL) {
-            anyhow::bail!(
-                "{}: compare: nothing to compare with: give --control, --perimeter, --truth-poses or --relations (the survey has no /control channel)",
-                survey.source
-            );
-        }
-        control = Some(survey.decode(topics::CONTROL)?);
-        control_source = Some(format!("{} /control", survey.source));
-    }
-    let mut r = Report {
-        survey: survey.source.clone(),
-        header: header(&Summary::of(&survey)?, &args),
-        frame: placed.frame().to_string(),
-        verdict: Verdict::default(),
-        pass: false,
-        tolerances: Tolerances {
-            max_error_m: args.max_error,
-            max_rmse_m: args.max_rmse,
-            ..Tolerances::default()
-        },
-        control: None,
-        perimeter: None,
-        poses: None,
-        relations: None,
-        adjustment: Adjustment::default(),
-        provenance: survey.provenance()?,
-        segments: Vec::new(),
-        stations: Vec::new(),
-        outlines: Vec::new(),
-        unmatched_marks: Vec::new(),
-    };
+    let (control, control_source) = control_points(&args, &survey)?;
+    let mut r = blank_report(&survey, &placed, &args)?;
     if let Some(points) = &control {
         r.control = Some(control_section(
             ctx,
@@ -255,31 +216,9 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
         r.relations = Some(relations_section(path, &args, &placed)?);
     }
     plot_in_truth_frame(&mut r, &placed_plan, &placed);
-    r.adjustment = match &args.adjust_report {
-        Some(path) => {
-            let bytes = Input::from_arg(path).read_all()?;
-            let v: serde_json::Value = serde_json::from_slice(&bytes)
-                .map_err(|e| anyhow::anyhow!("{path}: not an `adjust --report` JSON: {e}"))?;
-            Adjustment::from_report(&v)
-        }
-        None => Adjustment::default(),
-    };
+    r.adjustment = adjustment(args.adjust_report.as_deref())?;
     r.check();
-    if let Some(p) = &args.json {
-        write_file_atomic(std::path::Path::new(p), r.to_json().as_bytes())?;
-    }
-    if let Some(p) = &args.markdown {
-        write_file_atomic(
-            std::path::Path::new(p),
-            report::markdown::render(&r).as_bytes(),
-        )?;
-    }
-    if let Some(p) = &args.report {
-        write_file_atomic(
-            std::path::Path::new(p),
-            report::html::render(&r)?.as_bytes(),
-        )?;
-    }
+    write_reports(&r, &args)?;
     if !ctx.quiet {
         print_figures(&r);
     }
@@ -291,6 +230,94 @@ pub fn run(ctx: &Context, args: CompareArgs) -> anyhow::Result<Outcome> {
     } else {
         Outcome::LostData
     })
+}
+
+/// The report's header, frame and tolerances, before any section is scored.
+fn blank_report(
+    survey: &SurveyFile,
+    placed: &stopgo::model::placed::Placed,
+    args: &CompareArgs,
+) -> anyhow::Result<Report> {
+    Ok(Report {
+        survey: survey.source.clone(),
+        header: header(&Summary::of(survey)?, args),
+        frame: placed.frame().to_string(),
+        verdict: Verdict::default(),
+        pass: false,
+        tolerances: Tolerances {
+            max_error_m: args.max_error,
+            max_rmse_m: args.max_rmse,
+            ..Tolerances::default()
+        },
+        control: None,
+        perimeter: None,
+        poses: None,
+        relations: None,
+        adjustment: Adjustment::default(),
+        provenance: survey.provenance()?,
+        segments: Vec::new(),
+        stations: Vec::new(),
+        outlines: Vec::new(),
+        unmatched_marks: Vec::new(),
+    })
+}
+
+/// The control points to check against: `--control`'s, else the survey's own `/control`
+/// channel when nothing else is given to compare with; and where they came from.
+fn control_points(
+    args: &CompareArgs,
+    survey: &SurveyFile,
+) -> anyhow::Result<(Option<Vec<ControlPoint>>, Option<String>)> {
+    let mut source = args.control.clone();
+    let mut control: Option<Vec<ControlPoint>> = match &args.control {
+        Some(p) => Some(gsi::read_control_file(&Input::from_arg(p))?),
+        None => None,
+    };
+    if control.is_none()
+        && args.perimeter.is_none()
+        && args.truth_poses.is_none()
+        && args.relations.is_none()
+    {
+        if !survey.has_topic(topics::CONTROL) {
+            anyhow::bail!(
+                "{}: compare: nothing to compare with: give --control, --perimeter, --truth-poses or --relations (the survey has no /control channel)",
+                survey.source
+            );
+        }
+        control = Some(survey.decode(topics::CONTROL)?);
+        source = Some(format!("{} /control", survey.source));
+    }
+    Ok((control, source))
+}
+
+/// The adjustment's figures from an `adjust --report` JSON, if one is given.
+fn adjustment(path: Option<&str>) -> anyhow::Result<Adjustment> {
+    Ok(match path {
+        Some(path) => {
+            let bytes = Input::from_arg(path).read_all()?;
+            let v: serde_json::Value = serde_json::from_slice(&bytes)
+                .map_err(|e| anyhow::anyhow!("{path}: not an `adjust --report` JSON: {e}"))?;
+            Adjustment::from_report(&v)
+        }
+        None => Adjustment::default(),
+    })
+}
+
+/// The report in each format asked for, each file written whole or not at all.
+fn write_reports(r: &Report, args: &CompareArgs) -> anyhow::Result<()> {
+    if let Some(p) = &args.json {
+        write_file_atomic(std::path::Path::new(p), r.to_json().as_bytes())?;
+    }
+    if let Some(p) = &args.markdown {
+        write_file_atomic(
+            std::path::Path::new(p),
+            report::markdown::render(r).as_bytes(),
+        )?;
+    }
+    if let Some(p) = &args.report {
+        write_file_atomic(std::path::Path::new(p), report::html::render(r)?.as_bytes())?;
+    }
+    Ok(())
 }
 
 /// The control points against the plan, with a warning for those unmatched, those

@@ -79,29 +79,7 @@ pub struct ExportArgs {
 pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
     let path = Path::new(&args.output);
     let kinds: Vec<LayerKind> = args.layer.clone();
-    let format = match args.format {
-        Some(f) => f,
-        None => Format::from_path(path).ok_or_else(|| {
-            anyhow::anyhow!(
-                "{}: unknown export format; use .geojson, .dxf, .shp, .gpkg, .csv, .g2o or .png, or --format",
-                args.output
-            )
-        })?,
-    };
-    if let Some(kind) = kinds.iter().find(|k| !format.fits(**k)) {
-        anyhow::bail!(
-            "{}: a {} layer cannot be written as {format:?}; CSV holds poses, points or faces, g2o poses",
-            args.output,
-            kind.name()
-        );
-    }
-    if kinds.len() > 1 && !matches!(format, Format::Dxf | Format::Png) {
-        anyhow::bail!(
-            "{}: {} layers given, and a {format:?} file holds one; write one file per layer, or a .dxf or .png",
-            args.output,
-            kinds.len()
-        );
-    }
+    let format = format_of(&args, path, &kinds)?;
     let input = Input::from_arg(&args.input);
     format
         .files(path)
@@ -120,22 +98,7 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
         .unplaced_warning("export")
         .inspect(|w| ctx.warn(w))
         .is_some();
-    let needing = kinds.iter().find(|k| k.needs_features());
-    let features: Vec<Features> = if needing.is_some() || args.datum.is_some() {
-        if !survey.has_topic(topics::FEATURES) {
-            anyhow::bail!(
-                "{}: no /features channel, which the {}; run `stopgo features` before `register`",
-                survey.source,
-                match needing {
-                    Some(kind) => format!("{} layer needs", kind.name()),
-                    None => "fit to --datum needs".to_string(),
-                }
-            );
-        }
-        survey.decode(topics::FEATURES)?
-    } else {
-        Vec::new()
-    };
+    let features = features_for(&survey, &kinds, args.datum.is_some())?;
     let placed = match &args.datum {
         Some(control) => in_control_frame(ctx, &survey.source, placed, &features, control)?,
         None => placed,
@@ -149,19 +112,7 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
             args.output
         ));
     }
-    let params = Params {
-        walls: walls::Params {
-            chi2: args.wall_chi2,
-            max_gap: args.wall_gap,
-            on_wall: args.wall_band,
-            min_length: args.clutter_length,
-            max_sigma: args.clutter_sigma,
-            ..walls::Params::default()
-        },
-        d_gap: args.d_gap,
-        angle_unit: args.angle_unit,
-        ..Params::default()
-    };
+    let params = params_of(&args);
     let built: Vec<export::Layer> = layers::build(&kinds, &placed, &features, &params);
     match (&args.truth, format) {
         (Some(world), Format::Png) => {
@@ -193,6 +144,76 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
     } else {
         Outcome::Ok
     })
+}
+
+/// The format `--format` names or the output's extension implies, once it is known to
+/// hold the layers asked for.
+fn format_of(args: &ExportArgs, path: &Path, kinds: &[LayerKind]) -> anyhow::Result<Format> {
+    let format = match args.format {
+        Some(f) => f,
+        None => Format::from_path(path).ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: unknown export format; use .geojson, .dxf, .shp, .gpkg, .csv, .g2o or .png, or --format",
+                args.output
+            )
+        })?,
+    };
+    if let Some(kind) = kinds.iter().find(|k| !format.fits(**k)) {
+        anyhow::bail!(
+            "{}: a {} layer cannot be written as {format:?}; CSV holds poses, points or faces, g2o poses",
+            args.output,
+            kind.name()
+        );
+    }
+    if kinds.len() > 1 && !matches!(format, Format::Dxf | Format::Png) {
+        anyhow::bail!(
+            "{}: {} layers given, and a {format:?} file holds one; write one file per layer, or a .dxf or .png",
+            args.output,
+            kinds.len()
+        );
+    }
+    Ok(format)
+}
+
+/// The survey's `/features`, where a layer or the fit to `--datum` needs them.
+fn features_for(
+    survey: &SurveyFile,
+    kinds: &[LayerKind],
+    to_datum: bool,
+) -> anyhow::Result<Vec<Features>> {
+    let needing = kinds.iter().find(|k| k.needs_features());
+    Ok(if needing.is_some() || to_datum {
+        if !survey.has_topic(topics::FEATURES) {
+            anyhow::bail!(
+                "{}: no /features channel, which the {}; run `stopgo features` before `register`",
+                survey.source,
+                match needing {
+                    Some(kind) => format!("{} layer needs", kind.name()),
+                    None => "fit to --datum needs".to_string(),
+                }
+            );
+        }
+        survey.decode(topics::FEATURES)?
+    } else {
+        Vec::new()
+    })
+}
+
+/// The walls' and openings' parameters from the command line.
+fn params_of(args: &ExportArgs) -> Params {
+    Params {
+        walls: walls::Params {
+            chi2: args.wall_chi2,
+            max_gap: args.wall_gap,
+            on_wall: args.wall_band,
+            min_length: args.clutter_length,
+            max_sigma: args.clutter_sigma,
+            ..walls::Params::default()
+        },
+        d_gap: args.d_gap,
+        angle_unit: args.angle_unit,
+        ..Params::default()
+    }
 }
 
 /// `placed` carried into the frame of the control points in `control` by the rigid fit

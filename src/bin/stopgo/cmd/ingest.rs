@@ -9,10 +9,11 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use stopgo::algo::ingest::{self, StationMode};
 use stopgo::io::detect::Format;
-use stopgo::io::logs::{LogOptions, OdometrySource, read_logs};
+use stopgo::io::logs::{LogOptions, OdometrySource, Recording, read_logs};
 use stopgo::io::mcap::topics;
 use stopgo::io::path::same_file;
 use stopgo::io::{Files, Input, Output};
+use stopgo::model::Station;
 use stopgo::stage::{Products, StageSpec, write_new};
 
 #[derive(Args)]
@@ -76,24 +77,7 @@ struct Provenance<'a> {
 pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
     let output = Output::from_arg(&a.output);
     check_binary_output(&output)?;
-    // A `--gnss NAME=FILE` whose file is not among the inputs is read as one more input:
-    // naming a file to read is the user's intent, and skipping it would lose its fixes.
-    let mut inputs = a.inputs.clone();
-    let mut antennas = BTreeMap::new();
-    for g in &a.gnss {
-        let (name, file) = g
-            .split_once('=')
-            .with_context(|| format!("--gnss {g}: expected NAME=FILE"))?;
-        let given = inputs
-            .iter()
-            .find(|i| *i != "-" && same_file(Path::new(i), Path::new(file)))
-            .cloned();
-        let input = given.unwrap_or_else(|| {
-            inputs.push(file.to_string());
-            file.to_string()
-        });
-        antennas.insert(input, name.to_string());
-    }
+    let (inputs, antennas) = inputs_and_antennas(&a)?;
     inputs
         .iter()
         .map(|i| Input::from_arg(i))
@@ -144,33 +128,7 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
         first_antenna,
         &params,
     )?;
-    let mut products = Products::new();
-    products.extend(topics::SCAN, &rec.scans)?;
-    products.extend(topics::STATIONS, &stations)?;
-    for (antenna, fixes) in &rec.fixes {
-        products.extend(&topics::gnss(antenna), fixes)?;
-    }
-    for (antenna, headings) in &rec.headings {
-        products.extend(&topics::gnss_heading(antenna), headings)?;
-    }
-    products.extend(topics::ODOM, &rec.odometry)?;
-    if !rec.odometry_sources.is_empty() {
-        products.set_survey("odometry", rec.odometry_sources.join("; "));
-    }
-    products.extend(topics::CONTROL, &rec.control)?;
-    for (topic, lines) in &rec.raw {
-        products.extend(topic, lines)?;
-    }
-    if let Some(crs) = &a.crs {
-        products.set_survey("crs", crs.clone());
-    }
-    products.dropped = rec.dropped();
-    for ((file, reason), n) in &rec.skipped {
-        products
-            .warnings
-            .push(format!("{file}: skipped {n} records: {reason}"));
-    }
-    products.warnings.extend(rec.warnings.iter().cloned());
+    let mut products = products_of(&rec, &stations, a.crs.as_ref())?;
     products.warnings.extend(cut_warnings);
     let spec = StageSpec::new(
         "ingest",
@@ -192,4 +150,63 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
         rec.scans.len()
     ));
     Ok(finish(ctx, &report))
+}
+
+/// The files to read and the antenna each `--gnss NAME=FILE` names, by input.
+fn inputs_and_antennas(a: &IngestArgs) -> anyhow::Result<(Vec<String>, BTreeMap<String, String>)> {
+    // A `--gnss NAME=FILE` whose file is not among the inputs is read as one more input:
+    // naming a file to read is the user's intent, and skipping it would lose its fixes.
+    let mut inputs = a.inputs.clone();
+    let mut antennas = BTreeMap::new();
+    for g in &a.gnss {
+        let (name, file) = g
+            .split_once('=')
+            .with_context(|| format!("--gnss {g}: expected NAME=FILE"))?;
+        let given = inputs
+            .iter()
+            .find(|i| *i != "-" && same_file(Path::new(i), Path::new(file)))
+            .cloned();
+        let input = given.unwrap_or_else(|| {
+            inputs.push(file.to_string());
+            file.to_string()
+        });
+        antennas.insert(input, name.to_string());
+    }
+    Ok((inputs, antennas))
+}
+
+/// The recording's channels, its odometry source and CRS, and what reading it dropped.
+fn products_of(
+    rec: &Recording,
+    stations: &[Station],
+    crs: Option<&String>,
+) -> anyhow::Result<Products> {
+    let mut products = Products::new();
+    products.extend(topics::SCAN, &rec.scans)?;
+    products.extend(topics::STATIONS, stations)?;
+    for (antenna, fixes) in &rec.fixes {
+        products.extend(&topics::gnss(antenna), fixes)?;
+    }
+    for (antenna, headings) in &rec.headings {
+        products.extend(&topics::gnss_heading(antenna), headings)?;
+    }
+    products.extend(topics::ODOM, &rec.odometry)?;
+    if !rec.odometry_sources.is_empty() {
+        products.set_survey("odometry", rec.odometry_sources.join("; "));
+    }
+    products.extend(topics::CONTROL, &rec.control)?;
+    for (topic, lines) in &rec.raw {
+        products.extend(topic, lines)?;
+    }
+    if let Some(crs) = crs {
+        products.set_survey("crs", crs.clone());
+    }
+    products.dropped = rec.dropped();
+    for ((file, reason), n) in &rec.skipped {
+        products
+            .warnings
+            .push(format!("{file}: skipped {n} records: {reason}"));
+    }
+    products.warnings.extend(rec.warnings.iter().cloned());
+    Ok(products)
 }

@@ -393,56 +393,7 @@ pub fn adjust(
     let block0: Vec<PoseRecord> = initial.iter().filter(|p| p.block == 0).cloned().collect();
     let grouped = walls::group(&block0, features, &params.faces);
     let origin = grouped.origin;
-    let index_of = |station: u32| initial.iter().position(|p| p.station == station);
-    let mut faces = Vec::with_capacity(grouped.faces.len());
-    let mut obs = Vec::new();
-    for members in &grouped.faces {
-        let Some((alpha, r)) = walls::fused_line(&grouped.segments, members) else {
-            continue;
-        };
-        let face = faces.len();
-        faces.push(Vector2::new(alpha, r));
-        for &m in members {
-            let s = &grouped.segments[m];
-            let (Some(pose), Some(f)) = (
-                index_of(s.station),
-                crate::model::features::of_station(features, s.station),
-            ) else {
-                continue;
-            };
-            let l = &f.lines[s.line];
-            let dof = f64::from(l.points.saturating_sub(2).max(1));
-            // A segment shorter than a wall piece the plan draws is clutter there, and
-            // here it is mostly the arc of a column or a post between two jumps: its
-            // line depends on where it is seen from.
-            if l.length() < params.faces.min_length
-                || l.misfit
-                    .is_some_and(|m| m > stats::chi2_quantile(1.0 - params.straightness_alpha, dof))
-            {
-                continue;
-            }
-            let Some(information) = Matrix2::from_row_slice(&l.covariance).try_inverse() else {
-                continue;
-            };
-            let Some(root) = information.cholesky().map(|c| c.l()) else {
-                continue;
-            };
-            let p = &initial[pose];
-            let predicted = wrap_angle(alpha - p.theta - l.alpha);
-            obs.push(Obs {
-                pose,
-                face,
-                station: s.station,
-                line: s.line as u32,
-                measured: Vector2::new(l.alpha, l.r),
-                information,
-                root,
-                flipped: predicted.abs() > 0.5 * PI,
-                rejected: false,
-                active: true,
-            });
-        }
-    }
+    let (faces, obs) = sightings(&grouped, initial, features, params);
     let held: Vec<bool> = (0..initial.len())
         .map(|k| !in_problem[k] || k == datum)
         .collect();
@@ -502,6 +453,67 @@ pub fn adjust(
         }
         rejected += 1;
     }
+}
+
+/// The faces of `grouped` that fuse to a line, as unknowns (α, r), and each station's
+/// sighting of them that is long and straight enough, as an observation of its pose.
+fn sightings(
+    grouped: &walls::Grouped,
+    initial: &[PoseRecord],
+    features: &[Features],
+    params: &Params,
+) -> (Vec<Vector2<f64>>, Vec<Obs>) {
+    let index_of = |station: u32| initial.iter().position(|p| p.station == station);
+    let mut faces = Vec::with_capacity(grouped.faces.len());
+    let mut obs = Vec::new();
+    for members in &grouped.faces {
+        let Some((alpha, r)) = walls::fused_line(&grouped.segments, members) else {
+            continue;
+        };
+        let face = faces.len();
+        faces.push(Vector2::new(alpha, r));
+        for &m in members {
+            let s = &grouped.segments[m];
+            let (Some(pose), Some(f)) = (
+                index_of(s.station),
+                crate::model::features::of_station(features, s.station),
+            ) else {
+                continue;
+            };
+            let l = &f.lines[s.line];
+            let dof = f64::from(l.points.saturating_sub(2).max(1));
+            // A segment shorter than a wall piece the plan draws is clutter there, and
+            // here it is mostly the arc of a column or a post between two jumps: its
+            // line depends on where it is seen from.
+            if l.length() < params.faces.min_length
+                || l.misfit
+                    .is_some_and(|m| m > stats::chi2_quantile(1.0 - params.straightness_alpha, dof))
+            {
+                continue;
+            }
+            let Some(information) = Matrix2::from_row_slice(&l.covariance).try_inverse() else {
+                continue;
+            };
+            let Some(root) = information.cholesky().map(|c| c.l()) else {
+                continue;
+            };
+            let p = &initial[pose];
+            let predicted = wrap_angle(alpha - p.theta - l.alpha);
+            obs.push(Obs {
+                pose,
+                face,
+                station: s.station,
+                line: s.line as u32,
+                measured: Vector2::new(l.alpha, l.r),
+                information,
+                root,
+                flipped: predicted.abs() > 0.5 * PI,
+                rejected: false,
+                active: true,
+            });
+        }
+    }
+    (faces, obs)
 }
 
 enum Worst {

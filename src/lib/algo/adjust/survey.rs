@@ -110,46 +110,12 @@ pub fn survey_problem(
         .transpose()?;
     let by_station = scans::by_station(scan_covariances);
     let scan_of = |id: u32| by_station.get(&id).copied().unwrap_or_else(Matrix3::zeros);
-    let mut own_share_floored = Vec::with_capacity(constraints.len());
-    let mut observations = Vec::with_capacity(constraints.len());
-    let mut used = Vec::with_capacity(constraints.len());
-    let mut links: Vec<Vec<(usize, usize, bool)>> = vec![Vec::new(); stations.len()];
-    for (k, c) in constraints.iter().enumerate() {
-        let lookup =
-            |id: u32| {
-                index.get(&id).copied().ok_or_else(|| {
-                Error::data("adjust", format!(
-                    "constraint {k} ({} → {}) names station {id}, which is not on /stations",
-                    c.from, c.to
-                ))
-            })
-            };
-        let (from, to) = (lookup(c.from)?, lookup(c.to)?);
-        if from == to {
-            return Err(Error::data(
-                "adjust",
-                format!("constraint {k} links station {} to itself", c.from),
-            ));
-        }
-        links[from].push((to, observations.len(), true));
-        links[to].push((from, observations.len(), false));
-        let measured = [c.x, c.y, c.theta];
-        let (information, floored) = scans::information(
-            &c.information_matrix(),
-            &measured,
-            &scan_of(c.from),
-            &scan_of(c.to),
-            c.correspondences > 0,
-        );
-        own_share_floored.push(floored);
-        observations.push(Observation::Relative {
-            from,
-            to,
-            measured,
-            information,
-        });
-        used.push(k);
-    }
+    let Relatives {
+        observations,
+        own_share_floored,
+        used,
+        links,
+    } = relatives(stations.len(), constraints, &index, &scan_of)?;
     // A network that falls apart is adjusted block by block, each held at its own first
     // station (the datum's block at the datum): one solve, independent blocks.
     let edges: Vec<(usize, usize)> = observations
@@ -196,6 +162,73 @@ pub fn survey_problem(
             own_share_floored: own_share_floored.iter().filter(|&&f| f).count(),
         },
         own_share_floored,
+    })
+}
+
+/// The constraints as relative observations, with what [`survey_problem`] keeps of each.
+struct Relatives {
+    observations: Vec<Observation>,
+    /// Whether the constraint's own share of its covariance was floored ([`scans`]).
+    own_share_floored: Vec<bool>,
+    /// The constraint each observation stands for.
+    used: Vec<usize>,
+    /// Each station's neighbours: (station, observation, whether it is the `from` end).
+    links: Vec<Vec<(usize, usize, bool)>>,
+}
+
+/// Each constraint between stations of `index` as a relative observation whose
+/// information has the scans' shared error (`scan_of`) taken out.
+fn relatives(
+    stations: usize,
+    constraints: &[Constraint],
+    index: &HashMap<u32, usize>,
+    scan_of: &dyn Fn(u32) -> Matrix3<f64>,
+) -> Result<Relatives> {
+    let mut own_share_floored = Vec::with_capacity(constraints.len());
+    let mut observations = Vec::with_capacity(constraints.len());
+    let mut used = Vec::with_capacity(constraints.len());
+    let mut links: Vec<Vec<(usize, usize, bool)>> = vec![Vec::new(); stations];
+    for (k, c) in constraints.iter().enumerate() {
+        let lookup =
+            |id: u32| {
+                index.get(&id).copied().ok_or_else(|| {
+                Error::data("adjust", format!(
+                    "constraint {k} ({} → {}) names station {id}, which is not on /stations",
+                    c.from, c.to
+                ))
+            })
+            };
+        let (from, to) = (lookup(c.from)?, lookup(c.to)?);
+        if from == to {
+            return Err(Error::data(
+                "adjust",
+                format!("constraint {k} links station {} to itself", c.from),
+            ));
+        }
+        links[from].push((to, observations.len(), true));
+        links[to].push((from, observations.len(), false));
+        let measured = [c.x, c.y, c.theta];
+        let (information, floored) = scans::information(
+            &c.information_matrix(),
+            &measured,
+            &scan_of(c.from),
+            &scan_of(c.to),
+            c.correspondences > 0,
+        );
+        own_share_floored.push(floored);
+        observations.push(Observation::Relative {
+            from,
+            to,
+            measured,
+            information,
+        });
+        used.push(k);
+    }
+    Ok(Relatives {
+        observations,
+        own_share_floored,
+        used,
+        links,
     })
 }
 

@@ -1024,8 +1024,6 @@ fn joint_problem<'a>(setup: &JointSetup<'a>) -> Result<Option<JointProblem<'a>>>
             setup.frame.grid.at(&Vector2::new(p.x, p.y)).map(|f| f.0)
         })
         .collect::<Result<_>>()?;
-    // Lengths on the grid are the local ones times the scale factor k.
-    let on_grid = |k: f64| Matrix3::from_diagonal(&nalgebra::Vector3::new(k, k, 1.0));
     let by_station = adjust::scans::by_station(input.scans);
     let scan: Vec<Matrix3<f64>> = stations
         .iter()
@@ -1038,9 +1036,40 @@ fn joint_problem<'a>(setup: &JointSetup<'a>) -> Result<Option<JointProblem<'a>>>
             on_grid(ks) * c * on_grid(ks)
         })
         .collect();
+    let (mut observations, mut sources) = constraints_on_grid(input.constraints, &index, &k, &scan);
+    let (gnss, gnss_sources) = gnss_observations(setup, &index, &k, origin);
+    observations.extend(gnss);
+    sources.extend(gnss_sources);
+    Ok(Some(JointProblem {
+        stations,
+        origin,
+        scan,
+        problem: adjust::Problem {
+            poses,
+            fixed: Vec::new(),
+            observations,
+        },
+        sources,
+    }))
+}
+
+/// Lengths on the grid are the local ones times the scale factor `k`.
+fn on_grid(k: f64) -> Matrix3<f64> {
+    Matrix3::from_diagonal(&nalgebra::Vector3::new(k, k, 1.0))
+}
+
+/// The scan constraints between stations of the problem (`index`), scaled onto the grid
+/// by the mean scale factor `k` of their two stations, with the scans' shared error
+/// (`scan`) taken out of their information.
+fn constraints_on_grid<'a>(
+    constraints: &'a [Constraint],
+    index: &HashMap<u32, usize>,
+    k: &[f64],
+    scan: &[Matrix3<f64>],
+) -> (Vec<Observation>, Vec<Source<'a>>) {
     let mut observations = Vec::new();
     let mut sources = Vec::new();
-    for c in input.constraints {
+    for c in constraints {
         let (Some(&a), Some(&b)) = (index.get(&c.from), index.get(&c.to)) else {
             continue;
         };
@@ -1065,6 +1094,19 @@ fn joint_problem<'a>(setup: &JointSetup<'a>) -> Result<Option<JointProblem<'a>>>
         });
         sources.push(Source::Constraint(c));
     }
+    (observations, sources)
+}
+
+/// Each antenna mean on a station of the problem at its lever arm (on the grid, relative
+/// to `origin`), and each heading.
+fn gnss_observations<'a>(
+    setup: &JointSetup<'a>,
+    index: &HashMap<u32, usize>,
+    k: &[f64],
+    origin: Vector2<f64>,
+) -> (Vec<Observation>, Vec<Source<'a>>) {
+    let mut observations = Vec::new();
+    let mut sources = Vec::new();
     for p in &setup.frame.positions {
         let Some(&i) = index.get(&p.station) else {
             continue;
@@ -1092,17 +1134,7 @@ fn joint_problem<'a>(setup: &JointSetup<'a>) -> Result<Option<JointProblem<'a>>>
         });
         sources.push(Source::Heading(h));
     }
-    Ok(Some(JointProblem {
-        stations,
-        origin,
-        scan,
-        problem: adjust::Problem {
-            poses,
-            fixed: Vec::new(),
-            observations,
-        },
-        sources,
-    }))
+    (observations, sources)
 }
 
 /// The joint adjustment of the constraints, antennas and headings, with each GNSS

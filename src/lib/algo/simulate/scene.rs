@@ -411,72 +411,9 @@ pub fn generate(seed: u64, p: &SceneParams) -> Result<Scene, String> {
     // Furniture against a wall of each room (clear of its doorways), a pillar in the
     // largest room, small round objects anywhere free.
     for room in &rooms {
-        for _ in 0..rng.random_range(0..=p.furniture_per_room) {
-            let h = Vector2::new(rng.random_range(0.25..1.0), rng.random_range(0.2..0.35));
-            let (c, h) = match rng.random_range(0..4) {
-                0 => (
-                    Point2::new(
-                        uniform(&mut rng, (room.x0 + 1.0, room.x1 - 1.0)),
-                        room.y0 + 0.2 + h.y,
-                    ),
-                    h,
-                ),
-                1 => (
-                    Point2::new(
-                        uniform(&mut rng, (room.x0 + 1.0, room.x1 - 1.0)),
-                        room.y1 - 0.2 - h.y,
-                    ),
-                    h,
-                ),
-                2 => (
-                    Point2::new(
-                        room.x0 + 0.2 + h.y,
-                        uniform(&mut rng, (room.y0 + 1.0, room.y1 - 1.0)),
-                    ),
-                    Vector2::new(h.y, h.x),
-                ),
-                _ => (
-                    Point2::new(
-                        room.x1 - 0.2 - h.y,
-                        uniform(&mut rng, (room.y0 + 1.0, room.y1 - 1.0)),
-                    ),
-                    Vector2::new(h.y, h.x),
-                ),
-            };
-            // Not in front of a doorway: nothing within 1 m of the box's centre line
-            // may be open wall.
-            let near_door = split.iter().any(|w| {
-                w.doors.iter().any(|&(a, b)| {
-                    let mid = w.point(0.5 * (a + b));
-                    (mid - c).norm() < 0.5 * (b - a) + h.x.max(h.y) + 1.0
-                })
-            });
-            if !near_door && plan.clearance(&c) > h.x.min(h.y) {
-                box_walls(c, h, &mut plan.walls);
-            }
-        }
+        furnish(room, &split, &mut plan, p, &mut rng);
     }
-    if let Some(big) = rooms.iter().max_by(|a, b| a.area().total_cmp(&b.area())) {
-        let inner = Rect {
-            x0: big.x0 + 1.5,
-            y0: big.y0 + 1.5,
-            x1: big.x1 - 1.5,
-            y1: big.y1 - 1.5,
-        };
-        if inner.width() > 0.0 && inner.height() > 0.0 {
-            if let Some(c) = free_point(&inner, &plan, 1.2, &mut rng) {
-                if rng.random::<bool>() {
-                    plan.obstacles.push(Obstacle {
-                        center: c,
-                        radius: rng.random_range(0.15..0.35),
-                    });
-                } else {
-                    let h = rng.random_range(0.2..0.3);
-                    box_walls(c, Vector2::new(h, h), &mut plan.walls);
-                }
-            }
-        }
-    }
+    add_pillar(&rooms, &mut plan, &mut rng);
     for _ in 0..p.round_objects {
         let room = rooms[rng.random_range(0..rooms.len())];
         if let Some(c) = free_point(&room, &plan, 0.6, &mut rng) {
@@ -492,7 +429,109 @@ pub fn generate(seed: u64, p: &SceneParams) -> Result<Scene, String> {
         Vector2::new(rng.random_range(-50.0..50.0), rng.random_range(-50.0..50.0)),
         rng.random_range(0.0..TAU),
     );
-    let world = World {
+    let world = placed(&plan, &placement);
+    let stations = positions
+        .iter()
+        .enumerate()
+        .map(|(k, q)| {
+            let q = placement * q;
+            StationPlan {
+                name: format!("S{:02}", k + 1),
+                pose: pose2(q.x, q.y, rng.random_range(-180.0f64..180.0).to_radians()),
+                dwell_s: 10.0,
+            }
+        })
+        .collect();
+    Ok(Scene {
+        world,
+        stations,
+        station_rooms,
+    })
+}
+
+/// Up to `p.furniture_per_room` boxes against the walls of `room`, none in front of a
+/// doorway nor where it would not fit.
+fn furnish(
+    room: &Rect,
+    split: &[SplitWall],
+    plan: &mut Plan,
+    p: &SceneParams,
+    rng: &mut ChaCha8Rng,
+) {
+    for _ in 0..rng.random_range(0..=p.furniture_per_room) {
+        let h = Vector2::new(rng.random_range(0.25..1.0), rng.random_range(0.2..0.35));
+        let (c, h) = match rng.random_range(0..4) {
+            0 => (
+                Point2::new(
+                    uniform(rng, (room.x0 + 1.0, room.x1 - 1.0)),
+                    room.y0 + 0.2 + h.y,
+                ),
+                h,
+            ),
+            1 => (
+                Point2::new(
+                    uniform(rng, (room.x0 + 1.0, room.x1 - 1.0)),
+                    room.y1 - 0.2 - h.y,
+                ),
+                h,
+            ),
+            2 => (
+                Point2::new(
+                    room.x0 + 0.2 + h.y,
+                    uniform(rng, (room.y0 + 1.0, room.y1 - 1.0)),
+                ),
+                Vector2::new(h.y, h.x),
+            ),
+            _ => (
+                Point2::new(
+                    room.x1 - 0.2 - h.y,
+                    uniform(rng, (room.y0 + 1.0, room.y1 - 1.0)),
+                ),
+                Vector2::new(h.y, h.x),
+            ),
+        };
+        // Not in front of a doorway: nothing within 1 m of the box's centre line
+        // may be open wall.
+        let near_door = split.iter().any(|w| {
+            w.doors.iter().any(|&(a, b)| {
+                let mid = w.point(0.5 * (a + b));
+                (mid - c).norm() < 0.5 * (b - a) + h.x.max(h.y) + 1.0
+            })
+        });
+        if !near_door && plan.clearance(&c) > h.x.min(h.y) {
+            box_walls(c, h, &mut plan.walls);
+        }
+    }
+}
+
+/// A round or square pillar well inside the largest room, where one fits.
+fn add_pillar(rooms: &[Rect], plan: &mut Plan, rng: &mut ChaCha8Rng) {
+    if let Some(big) = rooms.iter().max_by(|a, b| a.area().total_cmp(&b.area())) {
+        let inner = Rect {
+            x0: big.x0 + 1.5,
+            y0: big.y0 + 1.5,
+            x1: big.x1 - 1.5,
+            y1: big.y1 - 1.5,
+        };
+        if inner.width() > 0.0 && inner.height() > 0.0 {
+            if let Some(c) = free_point(&inner, plan, 1.2, rng) {
+                if rng.random::<bool>() {
+                    plan.obstacles.push(Obstacle {
+                        center: c,
+                        radius: rng.random_range(0.15..0.35),
+                    });
+                } else {
+                    let h = rng.random_range(0.2..0.3);
+                    box_walls(c, Vector2::new(h, h), &mut plan.walls);
+                }
+            }
+        }
+    }
+}
+
+/// The plan turned and moved by `placement`.
+fn placed(plan: &Plan, placement: &Isometry2<f64>) -> World {
+    World {
         walls: plan
             .walls
             .iter()
@@ -511,24 +550,7 @@ pub fn generate(seed: u64, p: &SceneParams) -> Result<Scene, String> {
             .collect(),
         crs: None,
         perimeter: Vec::new(),
-    };
-    let stations = positions
-        .iter()
-        .enumerate()
-        .map(|(k, q)| {
-            let q = placement * q;
-            StationPlan {
-                name: format!("S{:02}", k + 1),
-                pose: pose2(q.x, q.y, rng.random_range(-180.0f64..180.0).to_radians()),
-                dwell_s: 10.0,
-            }
-        })
-        .collect();
-    Ok(Scene {
-        world,
-        stations,
-        station_rooms,
-    })
+    }
 }
 
 /// Stations room by room, the rooms in the order a walk through the doorways visits them
