@@ -950,6 +950,7 @@ impl Hypotheses {
                             pair,
                             weight: m.correspondences as f64 * m.inlier_ratio,
                             strong,
+                            measured: true,
                         });
                         self.matches.push((m, how));
                     }
@@ -974,6 +975,7 @@ impl Hypotheses {
             // Less than any match: the scans win a tie.
             weight: 0.5,
             strong: true,
+            measured: false,
         });
         self.matches.push((
             Match {
@@ -1047,6 +1049,31 @@ fn free_space_conflict(a: &Prepared, b: &Prepared, pose: &Pose2, points: usize) 
         }
     };
     share(a, b, pose).max(share(b, a, &pose.inverse()))
+}
+
+/// Poses around `pose` that a relative pose of covariance `cov` reaches: 1, 2 and 3 σ
+/// either way along each principal axis, and the corners of the 2 σ box.
+fn poses_within(pose: &Pose2, cov: &Matrix3<f64>) -> Vec<Pose2> {
+    let e = nalgebra::SymmetricEigen::new(*cov);
+    let axes: Vec<Vector3<f64>> = (0..3)
+        .map(|k| e.eigenvectors.column(k) * e.eigenvalues[k].max(0.0).sqrt())
+        .collect();
+    let mut offsets: Vec<Vector3<f64>> = Vec::new();
+    for axis in &axes {
+        for k in [1.0, 2.0, 3.0] {
+            offsets.push(axis * k);
+            offsets.push(-axis * k);
+        }
+    }
+    for corner in 0..8 {
+        let sign = |bit: usize| if corner & (1 << bit) == 0 { 2.0 } else { -2.0 };
+        offsets.push(axes[0] * sign(0) + axes[1] * sign(1) + axes[2] * sign(2));
+    }
+    let [x, y, t] = xyt(pose);
+    offsets
+        .iter()
+        .map(|d| crate::model::pose2(x + d.x, y + d.y, wrap_angle(t + d.z)))
+        .collect()
 }
 
 /// What a match is worth as a hypothesis.
@@ -1341,7 +1368,12 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
     }
     // Placed stations must not see through each other's surfaces; those that see each
     // other's agree with a placement silently.
-    let check = |a: usize, pa: &Pose2, b: usize, pb: &Pose2| -> network::Seen {
+    let check = |a: usize,
+                 pa: &Pose2,
+                 b: usize,
+                 pb: &Pose2,
+                 tolerance: &dyn Fn() -> Option<Matrix3<f64>>|
+     -> network::Seen {
         let (Some(sa), Some(sb)) = (&prepared[a], &prepared[b]) else {
             return network::Seen::Overlap(0.0);
         };
@@ -1351,6 +1383,15 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
         }
         let conflict = free_space_conflict(sa, sb, &rel, NETWORK_TEST_POINTS);
         if conflict > p.max_free_share {
+            let free_nearby = tolerance().is_some_and(|cov| {
+                poses_within(&rel, &cov).iter().any(|q| {
+                    free_space_conflict(sa, sb, q, NETWORK_TEST_POINTS) <= p.max_free_share
+                })
+            });
+            // Nothing said either way: the priors between the two allow a pose that agrees.
+            if free_nearby {
+                return network::Seen::Overlap(0.0);
+            }
             return network::Seen::Conflict(format!(
                 "{:.0} % of one scan's points lie where the other saw free space",
                 100.0 * conflict

@@ -49,6 +49,9 @@ pub struct Hypothesis {
     /// It fixes every direction well enough to place a station; a weak one (a corridor)
     /// is accepted or rejected by the placement the strong ones make.
     pub strong: bool,
+    /// It comes from the scans (a match), not from a prior (odometry, GNSS): only a
+    /// strong match ties two stations' surfaces to each other to the scans' precision.
+    pub measured: bool,
 }
 
 /// How strictly hypotheses must agree.
@@ -334,8 +337,46 @@ pub enum Seen {
     Overlap(f64),
 }
 
-/// Checks two stations at the given poses against what each saw.
-pub type Check<'a> = dyn Fn(usize, &Pose2, usize, &Pose2) -> Seen + Sync + 'a;
+/// Checks two stations at the given poses against what each saw. The last argument gives,
+/// when asked, the covariance of the second's pose in the first's frame where no chain of
+/// strong matches ties the two (`None` where one does): a placement through a prior is
+/// only as good as the prior, and free space refutes it only beyond that tolerance.
+pub type Check<'a> =
+    dyn Fn(usize, &Pose2, usize, &Pose2, &dyn Fn() -> Option<Matrix3<f64>>) -> Seen + Sync + 'a;
+
+/// Stations tied to each other by chains of accepted strong matches (union–find, by size).
+struct Islands {
+    parent: Vec<usize>,
+    size: Vec<usize>,
+}
+
+impl Islands {
+    fn new(n: usize) -> Self {
+        Islands {
+            parent: (0..n).collect(),
+            size: vec![1; n],
+        }
+    }
+
+    fn root(&self, mut s: usize) -> usize {
+        while self.parent[s] != s {
+            s = self.parent[s];
+        }
+        s
+    }
+
+    fn tie(&mut self, a: usize, b: usize) {
+        let (mut a, mut b) = (self.root(a), self.root(b));
+        if a == b {
+            return;
+        }
+        if self.size[a] < self.size[b] {
+            std::mem::swap(&mut a, &mut b);
+        }
+        self.parent[b] = a;
+        self.size[a] += self.size[b];
+    }
+}
 
 /// What growing needs of the hypotheses, computed once for every seed tried.
 struct Growth<'a> {
@@ -348,9 +389,29 @@ struct Growth<'a> {
     by_station: Vec<Vec<usize>>,
     /// The hypotheses of each pair.
     by_pair: BTreeMap<usize, Vec<usize>>,
+    /// Per station, the prior of the move to the next one (pose, covariance), if any.
+    moves: Vec<Option<(Pose2, Matrix3<f64>)>>,
 }
 
 impl Growth<'_> {
+    /// The covariance of `b`'s pose in `a`'s frame along the priors of the moves between
+    /// them: how well the priors alone know where one stands from the other.
+    fn chain_covariance(&self, a: usize, b: usize) -> Option<Matrix3<f64>> {
+        let (lo, hi) = (a.min(b), a.max(b));
+        let mut pose = Pose2::identity();
+        let mut cov = Matrix3::zeros();
+        for step in &self.moves[lo..hi] {
+            let (m, cm) = step.as_ref()?;
+            cov = compose_covariance(&pose, &cov, m, cm);
+            pose *= m;
+        }
+        Some(if a < b {
+            cov
+        } else {
+            inverse_covariance(&pose, &cov)
+        })
+    }
+
     fn alternatives(&self, k: usize) -> usize {
         self.by_pair[&self.hyps[k].pair].len()
     }
@@ -458,6 +519,7 @@ impl Growth<'_> {
         c: &Candidate,
         members: &[usize],
         placed: &[Option<Placed>],
+        islands: &Islands,
         verdicts: &mut [Option<Verdict>],
     ) -> Option<(Vec<usize>, Pose2, Matrix3<f64>, usize, bool)> {
         let mut best: Option<(usize, Vec<usize>, Pose2, Matrix3<f64>, usize)> = None;
@@ -466,6 +528,12 @@ impl Growth<'_> {
             let chosen: Vec<&Prediction> = cluster.iter().map(|&a| &c.preds[a]).collect();
             let (pose, cov) = combine(&chosen);
             let partners: Vec<usize> = chosen.iter().map(|q| q.partner).collect();
+            // The islands the cluster's strong matches tie the station to.
+            let tied_to: Vec<usize> = chosen
+                .iter()
+                .filter(|q| self.hyps[q.hypothesis].measured && self.hyps[q.hypothesis].strong)
+                .map(|q| islands.root(q.partner))
+                .collect();
             let mut silent = 0;
             let mut conflict = None;
             // The nearest placed stations: those most likely to have seen this one's
@@ -489,7 +557,14 @@ impl Growth<'_> {
             near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             for &(_, m) in &near {
                 let q = placed[m].expect("a member is placed");
-                match (self.check)(c.station, &pose, m, &q.pose) {
+                let tolerance = || {
+                    if tied_to.contains(&islands.root(m)) {
+                        None
+                    } else {
+                        self.chain_covariance(c.station, m)
+                    }
+                };
+                match (self.check)(c.station, &pose, m, &q.pose, &tolerance) {
                     Seen::Conflict(why) => {
                         conflict = Some((m, why));
                         break;
@@ -537,6 +612,7 @@ impl Growth<'_> {
         let (n, hyps, p) = (self.n, self.hyps, self.p);
         let mut verdicts: Vec<Option<Verdict>> = vec![None; hyps.len()];
         let mut placed: Vec<Option<Placed>> = vec![None; n];
+        let mut islands = Islands::new(n);
         let mut blocks = 0;
         loop {
             let seed = first.filter(|_| blocks == 0).or_else(|| {
@@ -572,6 +648,9 @@ impl Growth<'_> {
                 let h = &hyps[k];
                 verdicts[k] = Some(Verdict::Accepted);
                 self.reject_rivals(k, &mut verdicts);
+                if h.measured {
+                    islands.tie(h.from, h.to);
+                }
                 placed[h.to] = Some(Placed {
                     block,
                     pose: h.pose,
@@ -606,7 +685,7 @@ impl Growth<'_> {
                 }
                 let Some(c) = best else { break };
                 let Some((cluster, pose, cov, support, ambiguous)) =
-                    self.choose(&c, &members, &placed, &mut verdicts)
+                    self.choose(&c, &members, &placed, &islands, &mut verdicts)
                 else {
                     // Nothing placed the station: what conflicted is rejected; a single
                     // hypothesis of an ambiguous pair that no placed station confirms is
@@ -631,6 +710,9 @@ impl Growth<'_> {
                         && disagreement(&pose, &cov, &q.pose, &q.covariance) <= p.gate;
                     if weak_agrees || chosen.iter().any(|a| a.hypothesis == k) {
                         verdicts[k] = Some(Verdict::Accepted);
+                        if hyps[k].measured && hyps[k].strong {
+                            islands.tie(c.station, q.partner);
+                        }
                     } else {
                         let [x, y, t] = xyt(&(pose.inverse() * q.pose));
                         let chi2 = disagreement(&pose, &cov, &q.pose, &q.covariance);
@@ -748,6 +830,14 @@ pub fn grow(n: usize, hyps: &[Hypothesis], p: &GrowParams, check: &Check) -> Gro
         by_station[h.to].push(k);
         by_pair.entry(h.pair).or_default().push(k);
     }
+    let mut moves: Vec<Option<(Pose2, Matrix3<f64>)>> = vec![None; n];
+    for h in hyps.iter().filter(|h| !h.measured) {
+        if h.to == h.from + 1 && moves[h.from].is_none() {
+            moves[h.from] = Some((h.pose, h.covariance));
+        } else if h.from == h.to + 1 && moves[h.to].is_none() {
+            moves[h.to] = Some((h.pose.inverse(), inverse_covariance(&h.pose, &h.covariance)));
+        }
+    }
     let growth = Growth {
         n,
         hyps,
@@ -757,6 +847,7 @@ pub fn grow(n: usize, hyps: &[Hypothesis], p: &GrowParams, check: &Check) -> Gro
         triangles: triangle_support(n, hyps, p),
         by_station,
         by_pair,
+        moves,
     };
     let mut order: Vec<usize> = (0..hyps.len()).filter(|&k| hyps[k].strong).collect();
     order.sort_by(|a, b| {
@@ -860,6 +951,7 @@ mod tests {
             pair,
             weight: 100.0,
             strong: true,
+            measured: true,
         }
     }
 
@@ -902,7 +994,7 @@ mod tests {
         // 2 → 4 off by a metre and 30°, as sure of itself as the rest.
         let wrong = hyps.iter().position(|h| h.from == 2 && h.to == 4).unwrap();
         hyps[wrong].pose *= pose2(1.0, 0.2, 0.5);
-        let g = grow(8, &hyps, &GrowParams::default(), &|_, _, _, _| {
+        let g = grow(8, &hyps, &GrowParams::default(), &|_, _, _, _, _| {
             Seen::Overlap(0.0)
         });
         assert_eq!(g.blocks, 1);
@@ -932,7 +1024,7 @@ mod tests {
         odometry.covariance = Matrix3::from_diagonal(&Vector3::new(1e-3, 1e-3, 1e-4));
         odometry.weight = 0.5;
         hyps.push(odometry);
-        let g = grow(4, &hyps, &GrowParams::default(), &|_, _, _, _| {
+        let g = grow(4, &hyps, &GrowParams::default(), &|_, _, _, _, _| {
             Seen::Overlap(0.0)
         });
         assert_eq!(g.blocks, 1);
@@ -963,7 +1055,7 @@ mod tests {
                 pair += 1;
             }
         }
-        let g = grow(5, &hyps, &GrowParams::default(), &|_, _, _, _| {
+        let g = grow(5, &hyps, &GrowParams::default(), &|_, _, _, _, _| {
             Seen::Overlap(0.0)
         });
         assert_eq!(g.blocks, 1);
@@ -979,7 +1071,7 @@ mod tests {
             hyp(0, 2, &truth, Pose2::identity(), 2),
             hyp(3, 4, &truth, Pose2::identity(), 3),
         ];
-        let g = grow(6, &hyps, &GrowParams::default(), &|_, _, _, _| {
+        let g = grow(6, &hyps, &GrowParams::default(), &|_, _, _, _, _| {
             Seen::Overlap(0.0)
         });
         assert_eq!(g.blocks, 3);
@@ -988,6 +1080,62 @@ mod tests {
         assert_placed_like(&g, &truth, &[0, 1, 2]);
         assert_placed_like(&g, &truth, &[3, 4]);
         assert_eq!(g.placements[4].support, 1);
+    }
+
+    /// Stations 0–2 tied by matches, station 3 reached only by 2 → 3, and the free-space
+    /// check between 3 and 2 failing at the nominal pose but passing within a tolerance;
+    /// also the covariance of 2's pose in 3's frame by 2 → 3.
+    fn placed_through(measured: bool) -> (Grown, Vec<Option<Matrix3<f64>>>, Matrix3<f64>) {
+        let truth = stations(4);
+        let mut hyps = vec![
+            hyp(0, 1, &truth, Pose2::identity(), 0),
+            hyp(0, 2, &truth, Pose2::identity(), 1),
+            hyp(1, 2, &truth, Pose2::identity(), 2),
+        ];
+        let mut last = hyp(2, 3, &truth, pose2(0.03, -0.02, 0.004), 3);
+        last.covariance = Matrix3::from_diagonal(&Vector3::new(4e-4, 4e-4, 1e-4));
+        last.measured = measured;
+        let back = inverse_covariance(&last.pose, &last.covariance);
+        hyps.push(last);
+        let asked = std::sync::Mutex::new(Vec::new());
+        // One seed, from the triangle: a seed's own pair is not checked here (its match was).
+        let params = GrowParams {
+            seeds: 1,
+            ..GrowParams::default()
+        };
+        let g = grow(4, &hyps, &params, &|a,
+                                          _,
+                                          b,
+                                          _,
+                                          tolerance: &dyn Fn() -> Option<
+            Matrix3<f64>,
+        >| {
+            if (a, b) != (3, 2) {
+                return Seen::Overlap(0.0);
+            }
+            let t = tolerance();
+            asked.lock().unwrap().push(t);
+            match t {
+                Some(_) => Seen::Overlap(0.0),
+                None => Seen::Conflict("sees through".into()),
+            }
+        });
+        (g, asked.into_inner().unwrap(), back)
+    }
+
+    #[test]
+    fn free_space_refutes_a_placement_through_a_prior_only_beyond_the_priors_tolerance() {
+        // Through odometry: the check is given the prior's covariance, turned to 2's pose
+        // in 3's frame.
+        let (g, asked, back) = placed_through(false);
+        assert_eq!(g.blocks, 1);
+        let c = asked[0].expect("a tolerance for a placement through a prior");
+        assert!((c - back).norm() < 1e-12, "{c} against {back}");
+        // Through a strong match: no tolerance, and the conflict refuses it.
+        let (g, asked, _) = placed_through(true);
+        assert!(asked.iter().all(Option::is_none), "{asked:?}");
+        assert_eq!(g.blocks, 2);
+        assert_eq!(g.placements[3].block, 1);
     }
 
     #[test]
