@@ -1038,27 +1038,42 @@ pub fn perimeter(outlines: &[Outline], plan: &Plan, params: &Params) -> Result<P
     })
 }
 
-/// Compares the plan's station poses with a reference trajectory: by station name, else
-/// by time.
+/// Whether two station names are the same station: equal, or equal but for the zero
+/// padding of their number (`S01` and `S1`: the simulator pads, `ingest` does not).
+fn same_station(a: &str, b: &str) -> bool {
+    let split = |n: &str| {
+        let digits = n.len() - n.trim_end_matches(|c: char| c.is_ascii_digit()).len();
+        let (prefix, number) = n.split_at(n.len() - digits);
+        (
+            prefix.to_string(),
+            number.trim_start_matches('0').to_string(),
+        )
+    };
+    // A reference without names (a CARMEN log's poses) is matched by time.
+    !a.is_empty() && (a == b || split(a) == split(b))
+}
+
+/// Compares the plan's station poses with a reference trajectory: each station by its
+/// name, else by time.
 pub fn poses(
     truth: &[TruthPose],
     plan: &[PoseRecord],
     local: bool,
     params: &Params,
 ) -> Result<PosesOutcome> {
-    let by_name = plan.iter().any(|p| truth.iter().any(|t| t.name == p.name));
     let tol = (params.time_tolerance * 1e9) as u64;
     let mut pairs: Vec<(&TruthPose, &PoseRecord)> = Vec::new();
     let mut unmatched = Vec::new();
     for p in plan {
-        let t = if by_name {
-            truth.iter().find(|t| t.name == p.name)
-        } else {
-            truth
-                .iter()
-                .min_by_key(|t| t.stamp_ns.abs_diff(p.stamp_ns))
-                .filter(|t| t.stamp_ns.abs_diff(p.stamp_ns) <= tol)
-        };
+        let t = truth
+            .iter()
+            .find(|t| same_station(&t.name, &p.name))
+            .or_else(|| {
+                truth
+                    .iter()
+                    .min_by_key(|t| t.stamp_ns.abs_diff(p.stamp_ns))
+                    .filter(|t| t.stamp_ns.abs_diff(p.stamp_ns) <= tol)
+            });
         match t {
             Some(t) => pairs.push((t, p)),
             None => unmatched.push(p.name.clone()),
@@ -1147,4 +1162,76 @@ pub fn poses(
         unmatched,
         datum,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(name: &str, stamp_ns: u64, x: f64) -> PoseRecord {
+        PoseRecord {
+            stamp_ns,
+            station: 0,
+            name: name.to_string(),
+            frame_id: "local".to_string(),
+            x,
+            y: 0.0,
+            theta: 0.0,
+            covariance: [0.0; 9],
+            block: 0,
+            constraints: 0,
+            controlled: false,
+        }
+    }
+
+    fn truth(name: &str, stamp_ns: u64, x: f64) -> TruthPose {
+        TruthPose {
+            name: name.to_string(),
+            stamp_ns,
+            x,
+            y: 0.0,
+            heading: 0.0,
+        }
+    }
+
+    #[test]
+    fn station_names_match_up_to_the_zero_padding_of_their_number() {
+        assert!(same_station("S01", "S1"));
+        assert!(same_station("S010", "S10"));
+        assert!(same_station("S0", "S00"));
+        assert!(!same_station("S1", "S10"));
+        assert!(!same_station("P1", "S1"));
+        assert!(!same_station("", ""));
+        assert!(same_station("corner", "corner"));
+    }
+
+    #[test]
+    fn every_station_is_matched_by_its_name_or_else_by_its_time() {
+        let second = 1_000_000_000;
+        let plan = [
+            record("S1", 0, 0.0),
+            record("S10", 10 * second, 1.0),
+            record("X", 20 * second, 2.0),
+            record("Y", 90 * second, 3.0),
+        ];
+        // Names padded as the simulator writes them, times off by more than the tolerance
+        // except for the third station's, and the fourth's nowhere.
+        let reference = [
+            truth("S01", 3 * second, 0.0),
+            truth("S010", 15 * second, 1.0),
+            truth("T3", 20 * second + second / 10, 2.0),
+        ];
+        let params = Params {
+            align: Align::None,
+            ..Params::default()
+        };
+        let o = poses(&reference, &plan, false, &params).unwrap();
+        assert_eq!(o.unmatched, vec!["Y".to_string()]);
+        assert_eq!(o.errors.len(), 3);
+        assert!(
+            o.errors.iter().all(|e| e.dx.abs() < 1e-12),
+            "{:?}",
+            o.errors
+        );
+    }
 }
