@@ -1064,7 +1064,7 @@ fn export_refuses_a_survey_without_poses_and_a_layer_the_format_cannot_hold() {
             &room,
             "points",
             "p.g2o",
-            "points layer cannot be written as G2o",
+            "points layer cannot be written as g2o",
         ),
         (&room, "walls", "w.xyz", "unknown export format"),
         // Only a DXF holds several layers.
@@ -1072,7 +1072,7 @@ fn export_refuses_a_survey_without_poses_and_a_layer_the_format_cannot_hold() {
             &room,
             "walls,stations",
             "two.gpkg",
-            "2 layers given, and a Gpkg file holds one",
+            "2 layers given, and a GeoPackage file holds one",
         ),
     ] {
         stopgo()

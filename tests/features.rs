@@ -289,7 +289,7 @@ fn stage_writes_one_record_per_station_and_geojson() {
             .assert()
             // Station 1 has no scan: skipped, so the run finished with data dropped.
             .code(3)
-            .stderr(predicates::str::contains("without a scan, skipped: [1]"));
+            .stderr(predicates::str::contains("without a scan, skipped: 1\n"));
         std::fs::read(&out).unwrap()
     };
     let first = run();

@@ -95,6 +95,19 @@ pub enum Format {
 }
 
 impl Format {
+    /// The format's name as its users know it, for messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Geojson => "GeoJSON",
+            Format::Dxf => "DXF",
+            Format::Shp => "Shapefile",
+            Format::Gpkg => "GeoPackage",
+            Format::Csv => "CSV",
+            Format::G2o => "g2o",
+            Format::Png => "PNG",
+        }
+    }
+
     /// Every file an export to `path` writes: a shapefile is four.
     pub fn files(self, path: &Path) -> Vec<PathBuf> {
         match self {
@@ -434,7 +447,42 @@ const DASHED: &str = "DASHED";
 const LABEL_HEIGHT: f64 = 0.1;
 
 fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
-    use dxf::entities::{Circle, Entity, EntityType, ModelPoint, Text};
+    let mut d = dxf_drawing(layers);
+    // A draughtsman edits a room's outline as one polyline, not as loose pieces.
+    for layer in layers.iter().filter(|l| l.kind == LayerKind::Walls) {
+        let pieces: Vec<&[[f64; 2]]> = layer
+            .features
+            .iter()
+            .filter_map(|f| match &f.geometry {
+                Geometry::LineString(l) if l.len() >= 2 => Some(&l[..]),
+                _ => None,
+            })
+            .collect();
+        for (vertices, closed) in chained(&pieces) {
+            d.add_entity(on_layer(
+                dxf_layer(layer.kind),
+                path_entity(&vertices, closed),
+            ));
+        }
+    }
+    for (layer, f) in layers
+        .iter()
+        .filter(|l| l.kind != LayerKind::Walls)
+        .flat_map(|l| l.features.iter().map(move |f| (l, f)))
+    {
+        add_dxf_feature(&mut d, layer, f);
+    }
+    let failed = |e: String| Error::file(path.display().to_string(), format!("DXF: {e}"));
+    let mut written = Vec::new();
+    d.save(&mut written).map_err(|e| failed(e.to_string()))?;
+    let text = String::from_utf8(written).map_err(|e| failed(e.to_string()))?;
+    let text = with_table_handles(&text).map_err(failed)?;
+    write_file_atomic(path, text.as_bytes())
+}
+
+/// An R2000 drawing in metres, zoomed to the layers' extents, with the line types and
+/// layers the plan uses.
+fn dxf_drawing(layers: &[Layer]) -> dxf::Drawing {
     use dxf::{Color, Drawing, Point, enums::AcadVersion, enums::Units, tables};
     let mut d = Drawing::new();
     fixed_header(&mut d.header);
@@ -463,80 +511,63 @@ fn write_dxf(path: &Path, layers: &[Layer]) -> Result<()> {
             ..Default::default()
         });
     }
-    let on = |layer: &str, specific: EntityType| {
-        let mut e = Entity::new(specific);
-        e.common.layer = layer.into();
-        e
+    d
+}
+
+/// An entity on a layer.
+fn on_layer(layer: &str, specific: dxf::entities::EntityType) -> dxf::entities::Entity {
+    let mut e = dxf::entities::Entity::new(specific);
+    e.common.layer = layer.into();
+    e
+}
+
+/// One feature of a layer other than the walls, with its label.
+fn add_dxf_feature(d: &mut dxf::Drawing, layer: &Layer, f: &Feature) {
+    use dxf::Point;
+    use dxf::entities::{Circle, EntityType, ModelPoint, Text};
+    let target = dxf_layer(layer.kind);
+    // A pole is drawn as the circle it is.
+    let radius = (layer.kind == LayerKind::Poles)
+        .then(|| layer.fields.iter().position(|&n| n == "radius"))
+        .flatten()
+        .and_then(|k| match f.attributes.get(k) {
+            Some(Value::Real(r)) if r.is_finite() && *r > 0.0 => Some(*r),
+            _ => None,
+        });
+    let anchor = match (&f.geometry, radius) {
+        (Geometry::Point(p), Some(radius)) => {
+            d.add_entity(on_layer(
+                target,
+                EntityType::Circle(Circle::new(Point::new(p[0], p[1], 0.0), radius)),
+            ));
+            *p
+        }
+        (Geometry::Point(p), None) => {
+            d.add_entity(on_layer(
+                target,
+                EntityType::ModelPoint(ModelPoint::new(Point::new(p[0], p[1], 0.0))),
+            ));
+            *p
+        }
+        (Geometry::LineString(l), _) => {
+            d.add_entity(on_layer(target, path_entity(l, false)));
+            l[0]
+        }
+        (Geometry::Polygon(l), _) => {
+            // A closed polyline does not repeat its first vertex.
+            d.add_entity(on_layer(target, path_entity(&l[..l.len() - 1], true)));
+            l[0]
+        }
     };
-    // A draughtsman edits a room's outline as one polyline, not as loose pieces.
-    for layer in layers.iter().filter(|l| l.kind == LayerKind::Walls) {
-        let pieces: Vec<&[[f64; 2]]> = layer
-            .features
-            .iter()
-            .filter_map(|f| match &f.geometry {
-                Geometry::LineString(l) if l.len() >= 2 => Some(&l[..]),
-                _ => None,
-            })
-            .collect();
-        for (vertices, closed) in chained(&pieces) {
-            d.add_entity(on(dxf_layer(layer.kind), path_entity(&vertices, closed)));
-        }
-    }
-    for (layer, f) in layers
-        .iter()
-        .filter(|l| l.kind != LayerKind::Walls)
-        .flat_map(|l| l.features.iter().map(move |f| (l, f)))
-    {
-        let target = dxf_layer(layer.kind);
-        // A pole is drawn as the circle it is.
-        let radius = (layer.kind == LayerKind::Poles)
-            .then(|| layer.fields.iter().position(|&n| n == "radius"))
-            .flatten()
-            .and_then(|k| match f.attributes.get(k) {
-                Some(Value::Real(r)) if r.is_finite() && *r > 0.0 => Some(*r),
-                _ => None,
-            });
-        let anchor = match (&f.geometry, radius) {
-            (Geometry::Point(p), Some(radius)) => {
-                d.add_entity(on(
-                    target,
-                    EntityType::Circle(Circle::new(Point::new(p[0], p[1], 0.0), radius)),
-                ));
-                *p
-            }
-            (Geometry::Point(p), None) => {
-                d.add_entity(on(
-                    target,
-                    EntityType::ModelPoint(ModelPoint::new(Point::new(p[0], p[1], 0.0))),
-                ));
-                *p
-            }
-            (Geometry::LineString(l), _) => {
-                d.add_entity(on(target, path_entity(l, false)));
-                l[0]
-            }
-            (Geometry::Polygon(l), _) => {
-                // A closed polyline does not repeat its first vertex.
-                d.add_entity(on(target, path_entity(&l[..l.len() - 1], true)));
-                l[0]
-            }
+    if let Some(label) = &f.label {
+        let text = Text {
+            location: Point::new(anchor[0], anchor[1], 0.0),
+            text_height: LABEL_HEIGHT,
+            value: label.clone(),
+            ..Default::default()
         };
-        if let Some(label) = &f.label {
-            let text = Text {
-                location: Point::new(anchor[0], anchor[1], 0.0),
-                text_height: LABEL_HEIGHT,
-                value: label.clone(),
-                ..Default::default()
-            };
-            d.add_entity(on("LABELS", EntityType::Text(text)));
-        }
+        d.add_entity(on_layer("LABELS", EntityType::Text(text)));
     }
-    let failed = |e: String| Error::file(path.display().to_string(), format!("DXF: {e}"));
-    let mut written = Vec::new();
-    d.save(&mut written).map_err(|e| failed(e.to_string()))?;
-    let text = String::from_utf8(written).map_err(|e| failed(e.to_string()))?;
-    let text = with_table_handles(&text).map_err(failed)?;
-    write_file_atomic(path, text.as_bytes())
 }
 
 /// A path as a DXF entity: a LINE where it is one open stretch, else an LWPOLYLINE.

@@ -133,9 +133,10 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
             .map(|l| format!("{} {}", l.features.len(), l.kind.name()))
             .collect();
         eprintln!(
-            "export: {} features → {} ({format:?}, {})",
+            "export: {} features → {} ({}, {})",
             counts.join(" + "),
             args.output,
+            format.name(),
             placed.frame()
         );
     }
@@ -160,16 +161,18 @@ fn format_of(args: &ExportArgs, path: &Path, kinds: &[LayerKind]) -> anyhow::Res
     };
     if let Some(kind) = kinds.iter().find(|k| !format.fits(**k)) {
         anyhow::bail!(
-            "{}: a {} layer cannot be written as {format:?}; CSV holds poses, points or faces, g2o poses",
+            "{}: a {} layer cannot be written as {}; CSV holds poses, points or faces, g2o poses",
             args.output,
-            kind.name()
+            kind.name(),
+            format.name()
         );
     }
     if kinds.len() > 1 && !matches!(format, Format::Dxf | Format::Png) {
         anyhow::bail!(
-            "{}: {} layers given, and a {format:?} file holds one; write one file per layer, or a .dxf or .png",
+            "{}: {} layers given, and a {} file holds one; write one file per layer, or a .dxf or .png",
             args.output,
-            kinds.len()
+            kinds.len(),
+            format.name()
         );
     }
     Ok(format)

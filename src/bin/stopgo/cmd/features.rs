@@ -75,8 +75,13 @@ pub fn run(ctx: &Context, args: FeaturesArgs) -> anyhow::Result<Outcome> {
         if !outcome.skipped.is_empty() {
             products.dropped = outcome.skipped.len() as u64;
             products.warnings.push(format!(
-                "features: stations without a scan, skipped: {:?}",
-                outcome.skipped
+                "features: stations without a scan, skipped: {}",
+                outcome
+                    .skipped
+                    .iter()
+                    .map(u32::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ));
         }
         if stations.is_empty() {

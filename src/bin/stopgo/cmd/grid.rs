@@ -102,54 +102,11 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
         .writes_path(path)
         .writes_if(image)
         .check()?;
-    let report = |o: &grid::Outcome| {
-        let g = &o.grid;
-        if !ctx.quiet {
-            eprintln!(
-                "grid: {} × {} cells of {} m, {} beams, {} cell updates, {} cells known",
-                g.width, g.height, g.resolution, o.rays, o.updates, o.known_cells
-            );
-        }
-    };
     if ext == "mcap" {
-        let spec = StageSpec::new(
-            "grid",
-            &Recorded {
-                grid: &params,
-                values,
-                thresholds,
-            },
-        )?
-        .replacing(&[topics::GRID]);
-        let output = Output::from_arg(&args.output);
-        let (stage_report, lost) = run_stage(&input, &output, Files::new(), spec, |survey| {
-            let placed = survey.placed()?;
-            let lost = placed
-                .unplaced_warning("grid")
-                .inspect(|w| ctx.warn(w))
-                .is_some();
-            let o = build(&placed, &params)?;
-            report(&o);
-            let stamp = placed.poses.iter().map(|p| p.stamp_ns).max().unwrap_or(0);
-            let mut products = Products::new();
-            products.push(
-                topics::GRID,
-                &raster::grid_message(&o.grid, placed.frame(), stamp),
-            )?;
-            products.dropped = placed.unplaced.len() as u64;
-            Ok((products, lost))
-        })?;
-        let outcome = super::finish(ctx, &stage_report);
-        return Ok(if lost { Outcome::LostData } else { outcome });
+        return grid_channel(ctx, &input, &args.output, &params, values, thresholds);
     }
     let survey = SurveyFile::read(&input)?;
-    let placed = survey.placed()?;
-    let lost = placed
-        .unplaced_warning("grid")
-        .inspect(|w| ctx.warn(w))
-        .is_some();
-    let o = build(&placed, &params)?;
-    report(&o);
+    let (placed, lost, o) = placed_grid(ctx, &survey, &params)?;
     match ext.as_str() {
         "tif" | "tiff" => {
             if placed.crs.is_none() {
@@ -165,4 +122,61 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
     } else {
         Outcome::Ok
     })
+}
+
+/// The survey with its grid added as a `/grid` channel.
+fn grid_channel(
+    ctx: &Context,
+    input: &Input,
+    output: &str,
+    params: &Params,
+    values: Values,
+    thresholds: Thresholds,
+) -> anyhow::Result<Outcome> {
+    let spec = StageSpec::new(
+        "grid",
+        &Recorded {
+            grid: params,
+            values,
+            thresholds,
+        },
+    )?
+    .replacing(&[topics::GRID]);
+    let output = Output::from_arg(output);
+    let (stage_report, lost) = run_stage(input, &output, Files::new(), spec, |survey| {
+        let (placed, lost, o) = placed_grid(ctx, survey, params)?;
+        let stamp = placed.poses.iter().map(|p| p.stamp_ns).max().unwrap_or(0);
+        let mut products = Products::new();
+        products.push(
+            topics::GRID,
+            &raster::grid_message(&o.grid, placed.frame(), stamp),
+        )?;
+        products.dropped = placed.unplaced.len() as u64;
+        Ok((products, lost))
+    })?;
+    let outcome = super::finish(ctx, &stage_report);
+    Ok(if lost { Outcome::LostData } else { outcome })
+}
+
+/// The survey's placed stations and the grid of their beams, said on stderr; whether
+/// stations without a pose were left out (and warned of).
+fn placed_grid(
+    ctx: &Context,
+    survey: &SurveyFile,
+    params: &Params,
+) -> stopgo::Result<(Placed, bool, grid::Outcome)> {
+    let placed = survey.placed()?;
+    let lost = placed
+        .unplaced_warning("grid")
+        .inspect(|w| ctx.warn(w))
+        .is_some();
+    let o = build(&placed, params)?;
+    if !ctx.quiet {
+        let g = &o.grid;
+        eprintln!(
+            "grid: {} × {} cells of {} m, {} beams, {} cell updates, {} cells known",
+            g.width, g.height, g.resolution, o.rays, o.updates, o.known_cells
+        );
+    }
+    Ok((placed, lost, o))
 }

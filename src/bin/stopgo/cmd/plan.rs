@@ -151,24 +151,7 @@ pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
         );
     }
     let features: Vec<Features> = survey.decode(topics::FEATURES)?;
-    let mut unplannable = Vec::new();
-    let views: Vec<View<'_>> = placed
-        .pairs()
-        .filter_map(|(s, p)| {
-            let view = s.scan.as_ref().and_then(|scan| {
-                let f = stopgo::model::features::of_station(&features, s.id)?;
-                Some(View {
-                    pose: p.pose(),
-                    scan,
-                    features: f,
-                })
-            });
-            if view.is_none() {
-                unplannable.push(s.name.clone());
-            }
-            view
-        })
-        .collect();
+    let (views, unplannable) = views(&placed, &features);
     if !unplannable.is_empty() {
         ctx.warn(&format!(
             "plan: {} station(s) with a pose but no scan or features left out: {}",
@@ -193,25 +176,7 @@ pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
         write_html(Path::new(html), &out, params.thresholds)?;
     }
     if !ctx.quiet {
-        match out.next() {
-            Some(c) => eprintln!(
-                "plan: {} gaps ({} given up); next station ({:.2}, {:.2}) sees {} of them, \
-                 {:.2} m away → {}",
-                out.gaps.len(),
-                out.gaps.len() - out.open_gaps(),
-                c.position.x,
-                c.position.y,
-                c.gaps.len(),
-                out.path_length,
-                args.output
-            ),
-            None => eprintln!(
-                "plan: no gap left to close from a reachable cell ({} gaps, {} given up) → {}",
-                out.gaps.len(),
-                out.gaps.len() - out.open_gaps(),
-                args.output
-            ),
-        }
+        say_next(&out, &args.output);
     }
     Ok(
         if lost || !unplannable.is_empty() || survey.truncated.is_some() {
@@ -220,6 +185,56 @@ pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
             Outcome::Ok
         },
     )
+}
+
+/// The view of each placed station that has a scan and features, and the names of those
+/// that have not.
+fn views<'a>(
+    placed: &'a stopgo::model::placed::Placed,
+    features: &'a [Features],
+) -> (Vec<View<'a>>, Vec<String>) {
+    let mut unplannable = Vec::new();
+    let views: Vec<View<'a>> = placed
+        .pairs()
+        .filter_map(|(s, p)| {
+            let view = s.scan.as_ref().and_then(|scan| {
+                let f = stopgo::model::features::of_station(features, s.id)?;
+                Some(View {
+                    pose: p.pose(),
+                    scan,
+                    features: f,
+                })
+            });
+            if view.is_none() {
+                unplannable.push(s.name.clone());
+            }
+            view
+        })
+        .collect();
+    (views, unplannable)
+}
+
+/// The plan's next station, or that none is left, on stderr.
+fn say_next(out: &plan::Outcome, output: &str) {
+    match out.next() {
+        Some(c) => eprintln!(
+            "plan: {} gaps ({} given up); next station ({:.2}, {:.2}) sees {} of them, \
+             {:.2} m away → {}",
+            out.gaps.len(),
+            out.gaps.len() - out.open_gaps(),
+            c.position.x,
+            c.position.y,
+            c.gaps.len(),
+            out.path_length,
+            output
+        ),
+        None => eprintln!(
+            "plan: no gap left to close from a reachable cell ({} gaps, {} given up) → {}",
+            out.gaps.len(),
+            out.gaps.len() - out.open_gaps(),
+            output
+        ),
+    }
 }
 
 fn run_explore(

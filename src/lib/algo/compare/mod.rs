@@ -1053,14 +1053,13 @@ fn same_station(a: &str, b: &str) -> bool {
     !a.is_empty() && (a == b || split(a) == split(b))
 }
 
-/// Compares the plan's station poses with a reference trajectory: each station by its
-/// name, else by time.
-pub fn poses(
-    truth: &[TruthPose],
-    plan: &[PoseRecord],
-    local: bool,
+/// Each station paired with its reference pose (by name, else by time), and the names of
+/// those that have none.
+fn matched<'a>(
+    truth: &'a [TruthPose],
+    plan: &'a [PoseRecord],
     params: &Params,
-) -> Result<PosesOutcome> {
+) -> (Vec<(&'a TruthPose, &'a PoseRecord)>, Vec<String>) {
     let tol = (params.time_tolerance * 1e9) as u64;
     let mut pairs: Vec<(&TruthPose, &PoseRecord)> = Vec::new();
     let mut unmatched = Vec::new();
@@ -1079,6 +1078,46 @@ pub fn poses(
             None => unmatched.push(p.name.clone()),
         }
     }
+    (pairs, unmatched)
+}
+
+/// The rigid fit of the stations onto their reference poses, every station weighted
+/// alike.
+fn trajectory_datum(pairs: &[(&TruthPose, &PoseRecord)]) -> Result<Datum> {
+    let hp: Vec<helmert::Pair> = pairs
+        .iter()
+        .map(|(t, p)| helmert::Pair {
+            local: Vector2::new(p.x, p.y),
+            grid: Vector2::new(t.x, t.y),
+            covariance: Matrix2::identity(),
+        })
+        .collect();
+    let fit = helmert::fit(&hp, Some(1.0)).ok_or_else(|| {
+        Error::data(
+            "compare",
+            "too few distinct stations to align the truth poses",
+        )
+    })?;
+    Ok(Datum {
+        tx_m: fit.tx,
+        ty_m: fit.ty,
+        rotation_deg: fit.rotation.to_degrees(),
+        sigma: [0.0; 3],
+        s0: fit.s0,
+        dof: fit.dof,
+        pairs: hp.len(),
+    })
+}
+
+/// Compares the plan's station poses with a reference trajectory: each station by its
+/// name, else by time.
+pub fn poses(
+    truth: &[TruthPose],
+    plan: &[PoseRecord],
+    local: bool,
+    params: &Params,
+) -> Result<PosesOutcome> {
+    let (pairs, unmatched) = matched(truth, plan, params);
     if pairs.is_empty() {
         return Err(Error::data(
             "compare",
@@ -1091,29 +1130,7 @@ pub fn poses(
         Align::None => false,
     };
     let datum = if helmert {
-        let hp: Vec<helmert::Pair> = pairs
-            .iter()
-            .map(|(t, p)| helmert::Pair {
-                local: Vector2::new(p.x, p.y),
-                grid: Vector2::new(t.x, t.y),
-                covariance: Matrix2::identity(),
-            })
-            .collect();
-        let fit = helmert::fit(&hp, Some(1.0)).ok_or_else(|| {
-            Error::data(
-                "compare",
-                "too few distinct stations to align the truth poses",
-            )
-        })?;
-        Some(Datum {
-            tx_m: fit.tx,
-            ty_m: fit.ty,
-            rotation_deg: fit.rotation.to_degrees(),
-            sigma: [0.0; 3],
-            s0: fit.s0,
-            dof: fit.dof,
-            pairs: hp.len(),
-        })
+        Some(trajectory_datum(&pairs)?)
     } else {
         None
     };

@@ -292,33 +292,7 @@ impl SurveyFile {
                 McapRecord::Schema { header, data } => {
                     schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
                 }
-                McapRecord::Channel(c) => {
-                    if channel_index.contains_key(&c.id) {
-                        continue; // repeated in the summary section
-                    }
-                    let (schema_name, schema_encoding, schema_data) = if c.schema_id == 0 {
-                        (String::new(), String::new(), Vec::new())
-                    } else {
-                        schemas.get(&c.schema_id).cloned().ok_or_else(|| {
-                            Error::file(
-                                &file.source,
-                                format!(
-                                    "channel {} names schema {}, which was not defined before it",
-                                    c.topic, c.schema_id
-                                ),
-                            )
-                        })?
-                    };
-                    channel_index.insert(c.id, file.channels.len());
-                    file.channels.push(ChannelInfo {
-                        topic: c.topic,
-                        schema_name,
-                        schema_encoding,
-                        schema_data,
-                        message_encoding: c.message_encoding,
-                        metadata: c.metadata,
-                    });
-                }
+                McapRecord::Channel(c) => file.add_channel(c, &schemas, &mut channel_index)?,
                 McapRecord::Message { header, data } => {
                     let channel =
                         *channel_index
@@ -355,6 +329,41 @@ impl SurveyFile {
             file.truncated = Some("ends without MCAP's closing magic bytes (cut short?)".into());
         }
         Ok(file)
+    }
+
+    /// A channel record, its schema looked up, unless the summary section repeats it.
+    fn add_channel(
+        &mut self,
+        c: mcap::records::Channel,
+        schemas: &HashMap<u16, (String, String, Vec<u8>)>,
+        channel_index: &mut HashMap<u16, usize>,
+    ) -> Result<()> {
+        if channel_index.contains_key(&c.id) {
+            return Ok(()); // repeated in the summary section
+        }
+        let (schema_name, schema_encoding, schema_data) = if c.schema_id == 0 {
+            (String::new(), String::new(), Vec::new())
+        } else {
+            schemas.get(&c.schema_id).cloned().ok_or_else(|| {
+                Error::file(
+                    &self.source,
+                    format!(
+                        "channel {} names schema {}, which was not defined before it",
+                        c.topic, c.schema_id
+                    ),
+                )
+            })?
+        };
+        channel_index.insert(c.id, self.channels.len());
+        self.channels.push(ChannelInfo {
+            topic: c.topic,
+            schema_name,
+            schema_encoding,
+            schema_data,
+            message_encoding: c.message_encoding,
+            metadata: c.metadata,
+        });
+        Ok(())
     }
 
     /// The channels on `topic` (normally one) by index.
