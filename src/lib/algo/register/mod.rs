@@ -1051,28 +1051,35 @@ fn free_space_conflict(a: &Prepared, b: &Prepared, pose: &Pose2, points: usize) 
     share(a, b, pose).max(share(b, a, &pose.inverse()))
 }
 
-/// Poses around `pose` that a relative pose of covariance `cov` reaches: 1, 2 and 3 σ
-/// either way along each principal axis, and the corners of the 2 σ box.
-fn poses_within(pose: &Pose2, cov: &Matrix3<f64>) -> Vec<Pose2> {
+/// Poses around `pose` that a relative pose of covariance `cov` reaches within the
+/// network's `gate` (χ²₃): a lattice 1 σ apart along the covariance's principal axes,
+/// nearest first.
+fn poses_within(pose: &Pose2, cov: &Matrix3<f64>, gate: f64) -> Vec<Pose2> {
     let e = nalgebra::SymmetricEigen::new(*cov);
     let axes: Vec<Vector3<f64>> = (0..3)
         .map(|k| e.eigenvectors.column(k) * e.eigenvalues[k].max(0.0).sqrt())
         .collect();
-    let mut offsets: Vec<Vector3<f64>> = Vec::new();
-    for axis in &axes {
-        for k in [1.0, 2.0, 3.0] {
-            offsets.push(axis * k);
-            offsets.push(-axis * k);
+    let reach = gate.sqrt().floor() as i32;
+    let mut steps: Vec<[i32; 3]> = Vec::new();
+    for i in -reach..=reach {
+        for j in -reach..=reach {
+            for k in -reach..=reach {
+                let d2 = f64::from(i * i + j * j + k * k);
+                if d2 > 0.0 && d2 <= gate {
+                    steps.push([i, j, k]);
+                }
+            }
         }
     }
-    for corner in 0..8 {
-        let sign = |bit: usize| if corner & (1 << bit) == 0 { 2.0 } else { -2.0 };
-        offsets.push(axes[0] * sign(0) + axes[1] * sign(1) + axes[2] * sign(2));
-    }
+    steps.sort_by_key(|s| s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
     let [x, y, t] = xyt(pose);
-    offsets
+    steps
         .iter()
-        .map(|d| crate::model::pose2(x + d.x, y + d.y, wrap_angle(t + d.z)))
+        .map(|s| {
+            let d =
+                axes[0] * f64::from(s[0]) + axes[1] * f64::from(s[1]) + axes[2] * f64::from(s[2]);
+            crate::model::pose2(x + d.x, y + d.y, wrap_angle(t + d.z))
+        })
         .collect()
 }
 
@@ -1384,7 +1391,7 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
         let conflict = free_space_conflict(sa, sb, &rel, NETWORK_TEST_POINTS);
         if conflict > p.max_free_share {
             let free_nearby = tolerance().is_some_and(|cov| {
-                poses_within(&rel, &cov).iter().any(|q| {
+                poses_within(&rel, &cov, p.network.gate).iter().any(|q| {
                     free_space_conflict(sa, sb, q, NETWORK_TEST_POINTS) <= p.max_free_share
                 })
             });
@@ -1619,6 +1626,34 @@ mod tests {
         let exact = world.cast(at, &laser.layout());
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         laser.scan(&laser.sweep(&exact, &mut rng), 0)
+    }
+
+    #[test]
+    fn the_poses_a_prior_allows_fill_its_gate_nearest_first() {
+        let nominal = crate::model::pose2(2.0, -1.0, 0.3);
+        let cov = Matrix3::new(0.04, 0.01, 0.001, 0.01, 0.02, -0.0005, 0.001, -0.0005, 1e-4);
+        let information = cov.try_inverse().unwrap();
+        let poses = poses_within(&nominal, &cov, 16.27);
+        // Every lattice point 0 < i² + j² + k² ≤ 16 of steps −4…4.
+        let expected = (-4i32..=4)
+            .flat_map(|i| {
+                (-4i32..=4).flat_map(move |j| (-4i32..=4).map(move |k| i * i + j * j + k * k))
+            })
+            .filter(|&d| d > 0 && d <= 16)
+            .count();
+        assert_eq!(poses.len(), expected);
+        let [x0, y0, t0] = xyt(&nominal);
+        let mut last = 0.0;
+        for q in &poses {
+            let [x, y, t] = xyt(q);
+            let d = Vector3::new(x - x0, y - y0, wrap_angle(t - t0));
+            let m2 = (d.transpose() * information * d)[0];
+            // Whole σ steps along the principal axes, within the gate, nearest first.
+            assert!((m2 - m2.round()).abs() < 1e-6 && m2 <= 16.27 + 1e-9, "{m2}");
+            assert!(m2 >= last - 1e-9);
+            last = m2;
+        }
+        assert!((last - 16.0).abs() < 1e-6);
     }
 
     #[test]
