@@ -1326,25 +1326,7 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
         tried: BTreeMap::new(),
     };
     let has_prior = priors.source != PriorSource::None;
-    let mut initial: Vec<(usize, usize)> = match p.pairs {
-        Pairs::Consecutive => (1..n).map(|j| (j - 1, j)).collect(),
-        Pairs::SkipOne | Pairs::Loops => (1..n)
-            .map(|j| (j - 1, j))
-            .chain((2..n).map(|j| (j - 2, j)))
-            .collect(),
-        Pairs::All => (0..n)
-            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
-            .collect(),
-    };
-    // Without a prior a small survey is searched pair by pair: it costs seconds, and no
-    // ranking can be surer than the search itself.
-    if p.pairs == Pairs::Loops && !has_prior && n <= p.all_pairs_up_to {
-        initial = (0..n)
-            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
-            .collect();
-    }
-    initial.sort_unstable();
-    initial.dedup();
+    let initial = initial_pairs(n, p, has_prior);
     // The odometry's noise: given, or estimated from the consecutive pairs' matches.
     let default_noise = priors.noise.clone().unwrap_or_default();
     let with_prior = |list: &[(usize, usize)], noise: &prior::NoiseModel| {
@@ -1379,36 +1361,11 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
                  pa: &Pose2,
                  b: usize,
                  pb: &Pose2,
-                 tolerance: &dyn Fn() -> Option<Matrix3<f64>>|
-     -> network::Seen {
-        let (Some(sa), Some(sb)) = (&prepared[a], &prepared[b]) else {
-            return network::Seen::Overlap(0.0);
-        };
-        let rel = pa.inverse() * pb;
-        if rel.translation.vector.norm() > sa.reach + sb.reach {
-            return network::Seen::Overlap(0.0);
+                 tolerance: &dyn Fn() -> Option<Matrix3<f64>>| {
+        match (&prepared[a], &prepared[b]) {
+            (Some(sa), Some(sb)) => seen(sa, pa, sb, pb, tolerance, p),
+            _ => network::Seen::Overlap(0.0),
         }
-        let conflict = free_space_conflict(sa, sb, &rel, NETWORK_TEST_POINTS);
-        if conflict > p.max_free_share {
-            let free_nearby = tolerance().is_some_and(|cov| {
-                poses_within(&rel, &cov, p.network.gate).iter().any(|q| {
-                    free_space_conflict(sa, sb, q, NETWORK_TEST_POINTS) <= p.max_free_share
-                })
-            });
-            // Nothing said either way: the priors between the two allow a pose that agrees.
-            if free_nearby {
-                return network::Seen::Overlap(0.0);
-            }
-            return network::Seen::Conflict(format!(
-                "{:.0} % of one scan's points lie where the other saw free space",
-                100.0 * conflict
-            ));
-        }
-        network::Seen::Overlap(predicted_overlap(sa, sb, &rel).min(predicted_overlap(
-            sb,
-            sa,
-            &rel.inverse(),
-        )))
     };
     let mut grown = network::grow(n, &hyps.list, &p.network, &check);
     if p.pairs == Pairs::Loops {
@@ -1440,6 +1397,69 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
         Some(noise).filter(|_| priors.source == PriorSource::Odometry),
         p,
     )
+}
+
+/// The pairs registered first: consecutive (and skip-one) stations, or every pair, as
+/// `p.pairs` says; every pair of a small survey without a prior.
+fn initial_pairs(n: usize, p: &Params, has_prior: bool) -> Vec<(usize, usize)> {
+    let mut initial: Vec<(usize, usize)> = match p.pairs {
+        Pairs::Consecutive => (1..n).map(|j| (j - 1, j)).collect(),
+        Pairs::SkipOne | Pairs::Loops => (1..n)
+            .map(|j| (j - 1, j))
+            .chain((2..n).map(|j| (j - 2, j)))
+            .collect(),
+        Pairs::All => (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .collect(),
+    };
+    // Without a prior a small survey is searched pair by pair: it costs seconds, and no
+    // ranking can be surer than the search itself.
+    if p.pairs == Pairs::Loops && !has_prior && n <= p.all_pairs_up_to {
+        initial = (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .collect();
+    }
+    initial.sort_unstable();
+    initial.dedup();
+    initial
+}
+
+/// What stations a (at `pa`) and b (at `pb`) make of each other: a conflict where one's
+/// points lie in the other's free space beyond what the priors between them allow
+/// (`tolerance`), else their predicted overlap.
+fn seen(
+    sa: &Prepared,
+    pa: &Pose2,
+    sb: &Prepared,
+    pb: &Pose2,
+    tolerance: &dyn Fn() -> Option<Matrix3<f64>>,
+    p: &Params,
+) -> network::Seen {
+    let rel = pa.inverse() * pb;
+    if rel.translation.vector.norm() > sa.reach + sb.reach {
+        return network::Seen::Overlap(0.0);
+    }
+    let conflict = free_space_conflict(sa, sb, &rel, NETWORK_TEST_POINTS);
+    if conflict > p.max_free_share {
+        let free_nearby = tolerance().is_some_and(|cov| {
+            poses_within(&rel, &cov, p.network.gate)
+                .iter()
+                .any(|q| free_space_conflict(sa, sb, q, NETWORK_TEST_POINTS) <= p.max_free_share)
+        });
+        // Nothing said either way: the priors between the two allow a pose that agrees.
+        if free_nearby {
+            return network::Seen::Overlap(0.0);
+        }
+        return network::Seen::Conflict(format!(
+            "{:.0} % of one scan's points lie where the other saw free space",
+            100.0 * conflict
+        ));
+    }
+    network::Seen::Overlap(predicted_overlap(sa, sb, &rel).min(predicted_overlap(
+        sb,
+        sa,
+        &rel.inverse(),
+    )))
 }
 
 /// The constraints the network accepted (a prior only where no match of its pair was),

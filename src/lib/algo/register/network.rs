@@ -604,27 +604,104 @@ impl Growth<'_> {
             (cluster, pose, cov, support, tied || c.ambiguous)
         })
     }
+    /// The strongest undecided hypothesis between two unplaced stations: the next block's
+    /// seed.
+    fn next_seed(&self, verdicts: &[Option<Verdict>], placed: &[Option<Placed>]) -> Option<usize> {
+        (0..self.hyps.len())
+            .filter(|&k| {
+                self.hyps[k].strong
+                    && verdicts[k].is_none()
+                    && placed[self.hyps[k].from].is_none()
+                    && placed[self.hyps[k].to].is_none()
+            })
+            .max_by(|a, b| self.seed_order(a).cmp(&self.seed_order(b)).then(b.cmp(a)))
+    }
+
+    /// The unplaced stations an undecided hypothesis links to a member of the block.
+    fn frontier(
+        &self,
+        members: &[usize],
+        placed: &[Option<Placed>],
+        verdicts: &[Option<Verdict>],
+    ) -> std::collections::BTreeSet<usize> {
+        members
+            .iter()
+            .flat_map(|&m| self.by_station[m].iter())
+            .filter(|&&k| verdicts[k].is_none())
+            .map(|&k| {
+                if placed[self.hyps[k].from].is_some() {
+                    self.hyps[k].to
+                } else {
+                    self.hyps[k].from
+                }
+            })
+            .filter(|&s| placed[s].is_none())
+            .collect()
+    }
+
+    /// The verdict on each undecided prediction of a station placed at (pose, covariance)
+    /// by `chosen`, with `support` agreeing constraints: the chosen and the weak ones that
+    /// agree are accepted (a strong match ties its two stations' islands), the others
+    /// rejected with their misclosure.
+    fn judge(
+        &self,
+        c: &Candidate,
+        chosen: &[&Prediction],
+        (pose, cov, support): (&Pose2, &Matrix3<f64>, usize),
+        verdicts: &mut [Option<Verdict>],
+        islands: &mut Islands,
+    ) {
+        for q in &c.preds {
+            let k = q.hypothesis;
+            if verdicts[k].is_some() {
+                continue;
+            }
+            let weak_agrees = !self.hyps[k].strong
+                && disagreement(pose, cov, &q.pose, &q.covariance) <= self.p.gate;
+            if weak_agrees || chosen.iter().any(|a| a.hypothesis == k) {
+                verdicts[k] = Some(Verdict::Accepted);
+                if self.hyps[k].measured && self.hyps[k].strong {
+                    islands.tie(c.station, q.partner);
+                }
+            } else {
+                let [x, y, t] = xyt(&(pose.inverse() * q.pose));
+                let chi2 = disagreement(pose, cov, &q.pose, &q.covariance);
+                let plural = if support == 1 { "" } else { "s" };
+                // The set counts one hypothesis a partner: one that agrees was
+                // outweighed by another of its partner, not contradicted.
+                let why = if chi2 <= self.p.gate {
+                    format!(
+                        "agrees with the pose {support} agreeing constraint{plural} give (misclosure {:.3} m, {:.2}°, χ² {chi2:.0} ≤ {:.1}), but another hypothesis of the same partner stands in that set",
+                        x.hypot(y),
+                        t.to_degrees(),
+                        self.p.gate
+                    )
+                } else {
+                    format!(
+                        "misclosure {:.3} m, {:.2}° against the pose {support} agreeing constraint{plural} give (χ² {chi2:.0} > {:.1})",
+                        x.hypot(y),
+                        t.to_degrees(),
+                        self.p.gate
+                    )
+                };
+                verdicts[k] = Some(Verdict::Rejected(why));
+            }
+        }
+    }
 
     /// Grows every block, the first from `first` (a hypothesis), the others each from the
     /// best seed left. Returns the network and its score: the hypotheses it accepts, then
     /// their weight.
     fn run(&self, first: Option<usize>) -> (Grown, (usize, f64)) {
-        let (n, hyps, p) = (self.n, self.hyps, self.p);
+        let (n, hyps) = (self.n, self.hyps);
         let mut verdicts: Vec<Option<Verdict>> = vec![None; hyps.len()];
         let mut placed: Vec<Option<Placed>> = vec![None; n];
         let mut islands = Islands::new(n);
         let mut blocks = 0;
         loop {
-            let seed = first.filter(|_| blocks == 0).or_else(|| {
-                (0..hyps.len())
-                    .filter(|&k| {
-                        hyps[k].strong
-                            && verdicts[k].is_none()
-                            && placed[hyps[k].from].is_none()
-                            && placed[hyps[k].to].is_none()
-                    })
-                    .max_by(|a, b| self.seed_order(a).cmp(&self.seed_order(b)).then(b.cmp(a)))
-            });
+            let seed = first
+                .filter(|_| blocks == 0)
+                .or_else(|| self.next_seed(&verdicts, &placed));
             let start = match seed {
                 Some(k) => hyps[k].from,
                 None => match placed.iter().position(Option::is_none) {
@@ -662,19 +739,7 @@ impl Growth<'_> {
             }
             let mut last_adjusted = members.len();
             loop {
-                let frontier: std::collections::BTreeSet<usize> = members
-                    .iter()
-                    .flat_map(|&m| self.by_station[m].iter())
-                    .filter(|&&k| verdicts[k].is_none())
-                    .map(|&k| {
-                        if placed[hyps[k].from].is_some() {
-                            hyps[k].to
-                        } else {
-                            hyps[k].from
-                        }
-                    })
-                    .filter(|&s| placed[s].is_none())
-                    .collect();
+                let frontier = self.frontier(&members, &placed, &verdicts);
                 let mut best: Option<Candidate> = None;
                 for s in frontier {
                     if let Some(c) = self.candidate(s, block, &placed, &verdicts) {
@@ -701,42 +766,13 @@ impl Growth<'_> {
                     continue;
                 };
                 let chosen: Vec<&Prediction> = cluster.iter().map(|&a| &c.preds[a]).collect();
-                for q in &c.preds {
-                    let k = q.hypothesis;
-                    if verdicts[k].is_some() {
-                        continue;
-                    }
-                    let weak_agrees = !hyps[k].strong
-                        && disagreement(&pose, &cov, &q.pose, &q.covariance) <= p.gate;
-                    if weak_agrees || chosen.iter().any(|a| a.hypothesis == k) {
-                        verdicts[k] = Some(Verdict::Accepted);
-                        if hyps[k].measured && hyps[k].strong {
-                            islands.tie(c.station, q.partner);
-                        }
-                    } else {
-                        let [x, y, t] = xyt(&(pose.inverse() * q.pose));
-                        let chi2 = disagreement(&pose, &cov, &q.pose, &q.covariance);
-                        let plural = if support == 1 { "" } else { "s" };
-                        // The set counts one hypothesis a partner: one that agrees was
-                        // outweighed by another of its partner, not contradicted.
-                        let why = if chi2 <= p.gate {
-                            format!(
-                                "agrees with the pose {support} agreeing constraint{plural} give (misclosure {:.3} m, {:.2}°, χ² {chi2:.0} ≤ {:.1}), but another hypothesis of the same partner stands in that set",
-                                x.hypot(y),
-                                t.to_degrees(),
-                                p.gate
-                            )
-                        } else {
-                            format!(
-                                "misclosure {:.3} m, {:.2}° against the pose {support} agreeing constraint{plural} give (χ² {chi2:.0} > {:.1})",
-                                x.hypot(y),
-                                t.to_degrees(),
-                                p.gate
-                            )
-                        };
-                        verdicts[k] = Some(Verdict::Rejected(why));
-                    }
-                }
+                self.judge(
+                    &c,
+                    &chosen,
+                    (&pose, &cov, support),
+                    &mut verdicts,
+                    &mut islands,
+                );
                 for q in &chosen {
                     self.reject_rivals(q.hypothesis, &mut verdicts);
                 }
