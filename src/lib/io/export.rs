@@ -605,94 +605,28 @@ const STRAIGHT_ON: f64 = 0.017_453_292_519_943_295;
 
 /// Wall pieces chained into polylines through the corners where they meet (within
 /// [`JOINED`]): through a corner of two, and straight on through a T, where the stem's
-/// chain ends. A chain ends at a free end, and is closed when it comes back to its start. Returns each chain's vertices, a corner
-/// taking the first piece's end there, and whether it is closed. In the pieces' order,
-/// so the same plan draws the same chains.
+/// chain ends. A chain ends at a free end, and is closed when it comes back to its start.
+/// Returns each chain's vertices, a corner taking the first piece's end there, and whether
+/// it is closed. In the pieces' order, so the same plan draws the same chains.
 fn chained(pieces: &[&[[f64; 2]]]) -> Vec<(Vec<[f64; 2]>, bool)> {
-    let mut corners: Vec<[f64; 2]> = Vec::new();
-    let mut corner_of = |p: [f64; 2]| {
-        corners
-            .iter()
-            .position(|c| (c[0] - p[0]).hypot(c[1] - p[1]) <= JOINED)
-            .unwrap_or_else(|| {
-                corners.push(p);
-                corners.len() - 1
-            })
-    };
-    // A piece's ends as corners; its inner vertices ride along.
-    let ends: Vec<[usize; 2]> = pieces
-        .iter()
-        .map(|l| [corner_of(l[0]), corner_of(l[l.len() - 1])])
-        .collect();
-    let mut meeting: Vec<Vec<usize>> = vec![Vec::new(); corners.len()];
-    for (k, e) in ends.iter().enumerate() {
-        meeting[e[0]].push(k);
-        meeting[e[1]].push(k);
-    }
+    let net = Corners::of(pieces);
     let mut used = vec![false; pieces.len()];
-    // Piece k's direction away from the corner at its end `at`.
-    let leaving = |k: usize, at: usize| -> [f64; 2] {
-        let l = pieces[k];
-        let (c, n) = if ends[k][0] == at {
-            (l[0], l[1])
-        } else {
-            (l[l.len() - 1], l[l.len() - 2])
-        };
-        let (dx, dy) = (n[0] - c[0], n[1] - c[1]);
-        let norm = dx.hypot(dy).max(f64::MIN_POSITIVE);
-        [dx / norm, dy / norm]
-    };
-    // The piece, other than `from`, that continues a chain through `corner`, if any: the
-    // other of two, or at a T the one that runs straight on (the wall the stem ends on).
-    let next = |corner: usize, from: usize, used: &[bool]| -> Option<usize> {
-        let others: Vec<usize> = meeting[corner]
-            .iter()
-            .copied()
-            .filter(|&k| k != from)
-            .collect();
-        let k = match others[..] {
-            [k] => k,
-            _ => {
-                let back = leaving(from, corner);
-                let mut straight = others.iter().copied().filter(|&k| {
-                    let d = leaving(k, corner);
-                    back[0] * d[0] + back[1] * d[1] < -STRAIGHT_ON.cos()
-                });
-                match (straight.next(), straight.next()) {
-                    (Some(k), None) => k,
-                    _ => return None,
-                }
-            }
-        };
-        (!used[k] && ends[k][0] != ends[k][1]).then_some(k)
-    };
-    // The piece's vertices from the corner `at` onwards, and the corner it ends at.
-    let walk = |k: usize, at: usize| -> (Vec<[f64; 2]>, usize) {
-        let mut v: Vec<[f64; 2]> = pieces[k].to_vec();
-        let far = if ends[k][0] == at {
-            ends[k][1]
-        } else {
-            v.reverse();
-            ends[k][0]
-        };
-        (v, far)
-    };
     let mut out = Vec::new();
     for start in 0..pieces.len() {
         if used[start] {
             continue;
         }
         used[start] = true;
-        let first = ends[start][0];
-        let mut vertices: Vec<[f64; 2]> = vec![corners[first]];
-        let (inner, mut at) = walk(start, first);
+        let first = net.ends[start][0];
+        let mut vertices: Vec<[f64; 2]> = vec![net.corners[first]];
+        let (inner, mut at) = net.walk(start, first);
         vertices.extend(&inner[1..inner.len() - 1]);
-        vertices.push(corners[at]);
+        vertices.push(net.corners[at]);
         let mut last = start;
         let mut closed = false;
-        while let Some(k) = next(at, last, &used) {
+        while let Some(k) = net.next(at, last, &used) {
             used[k] = true;
-            let (inner, far) = walk(k, at);
+            let (inner, far) = net.walk(k, at);
             vertices.extend(&inner[1..inner.len() - 1]);
             at = far;
             last = k;
@@ -700,17 +634,17 @@ fn chained(pieces: &[&[[f64; 2]]]) -> Vec<(Vec<[f64; 2]>, bool)> {
                 closed = true;
                 break;
             }
-            vertices.push(corners[at]);
+            vertices.push(net.corners[at]);
         }
         if !closed {
             // Back from the start the other way.
             let (mut at, mut last) = (first, start);
             let mut before: Vec<[f64; 2]> = Vec::new();
-            while let Some(k) = next(at, last, &used) {
+            while let Some(k) = net.next(at, last, &used) {
                 used[k] = true;
-                let (inner, far) = walk(k, at);
+                let (inner, far) = net.walk(k, at);
                 before.extend(&inner[1..inner.len() - 1]);
-                before.push(corners[far]);
+                before.push(net.corners[far]);
                 at = far;
                 last = k;
             }
@@ -721,6 +655,96 @@ fn chained(pieces: &[&[[f64; 2]]]) -> Vec<(Vec<[f64; 2]>, bool)> {
         out.push((vertices, closed));
     }
     out
+}
+
+/// The corners wall pieces meet at, and which pieces meet at each.
+struct Corners<'a> {
+    pieces: &'a [&'a [[f64; 2]]],
+    corners: Vec<[f64; 2]>,
+    /// Each piece's two ends, as corners; its inner vertices ride along.
+    ends: Vec<[usize; 2]>,
+    /// The pieces that end at each corner.
+    meeting: Vec<Vec<usize>>,
+}
+
+impl<'a> Corners<'a> {
+    fn of(pieces: &'a [&'a [[f64; 2]]]) -> Self {
+        let mut corners: Vec<[f64; 2]> = Vec::new();
+        let mut corner_of = |p: [f64; 2]| {
+            corners
+                .iter()
+                .position(|c| (c[0] - p[0]).hypot(c[1] - p[1]) <= JOINED)
+                .unwrap_or_else(|| {
+                    corners.push(p);
+                    corners.len() - 1
+                })
+        };
+        let ends: Vec<[usize; 2]> = pieces
+            .iter()
+            .map(|l| [corner_of(l[0]), corner_of(l[l.len() - 1])])
+            .collect();
+        let mut meeting: Vec<Vec<usize>> = vec![Vec::new(); corners.len()];
+        for (k, e) in ends.iter().enumerate() {
+            meeting[e[0]].push(k);
+            meeting[e[1]].push(k);
+        }
+        Corners {
+            pieces,
+            corners,
+            ends,
+            meeting,
+        }
+    }
+
+    /// Piece k's direction away from the corner at its end `at`.
+    fn leaving(&self, k: usize, at: usize) -> [f64; 2] {
+        let l = self.pieces[k];
+        let (c, n) = if self.ends[k][0] == at {
+            (l[0], l[1])
+        } else {
+            (l[l.len() - 1], l[l.len() - 2])
+        };
+        let (dx, dy) = (n[0] - c[0], n[1] - c[1]);
+        let norm = dx.hypot(dy).max(f64::MIN_POSITIVE);
+        [dx / norm, dy / norm]
+    }
+
+    /// The piece, other than `from`, that continues a chain through `corner`, if any: the
+    /// other of two, or at a T the one that runs straight on (the wall the stem ends on).
+    fn next(&self, corner: usize, from: usize, used: &[bool]) -> Option<usize> {
+        let others: Vec<usize> = self.meeting[corner]
+            .iter()
+            .copied()
+            .filter(|&k| k != from)
+            .collect();
+        let k = match others[..] {
+            [k] => k,
+            _ => {
+                let back = self.leaving(from, corner);
+                let mut straight = others.iter().copied().filter(|&k| {
+                    let d = self.leaving(k, corner);
+                    back[0] * d[0] + back[1] * d[1] < -STRAIGHT_ON.cos()
+                });
+                match (straight.next(), straight.next()) {
+                    (Some(k), None) => k,
+                    _ => return None,
+                }
+            }
+        };
+        (!used[k] && self.ends[k][0] != self.ends[k][1]).then_some(k)
+    }
+
+    /// The piece's vertices from the corner `at` onwards, and the corner it ends at.
+    fn walk(&self, k: usize, at: usize) -> (Vec<[f64; 2]>, usize) {
+        let mut v: Vec<[f64; 2]> = self.pieces[k].to_vec();
+        let far = if self.ends[k][0] == at {
+            self.ends[k][1]
+        } else {
+            v.reverse();
+            self.ends[k][0]
+        };
+        (v, far)
+    }
 }
 
 /// The lower-left and upper-right corners of every point of `layers` and `extra`

@@ -118,7 +118,8 @@ const D_GAP_MAX: f64 = 1.0;
 const ZONE_MIN: f64 = 0.01 * std::f64::consts::PI / 180.0;
 
 impl Params {
-    /// The first parameter out of its range, named as its command-line flag.
+    /// The first parameter out of its range, named as its command-line flag. Long
+    /// because it is a table, one row a parameter.
     fn check(&self) -> Result<()> {
         let length = |v: f64, lo: f64, hi: f64, strict: bool| {
             v.is_finite() && (if strict { v > lo } else { v >= lo }) && v <= hi
