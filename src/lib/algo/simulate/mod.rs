@@ -146,12 +146,14 @@ fn scale_at(projection: Option<&Projection>, p: &Point2<f64>) -> Result<f64> {
     }
 }
 
-/// Runs the simulation.
-///
-/// # Errors
-/// When GNSS is asked for in a world without a CRS, the CRS is unknown to PROJ, or a
-/// station's rest is too short for its sweeps.
-pub fn simulate(world: &World, stations: &[StationPlan], params: &Params) -> Result<Simulation> {
+/// The world's projection (for grid scale factors and GNSS), once the inputs are known to
+/// make a simulation: stations, a CRS where GNSS is asked for, rests long enough for the
+/// sweeps.
+fn checked_projection(
+    world: &World,
+    stations: &[StationPlan],
+    params: &Params,
+) -> Result<Option<Projection>> {
     if stations.is_empty() {
         return Err(Error::data("simulate", "the world has no stations"));
     }
@@ -162,17 +164,27 @@ pub fn simulate(world: &World, stations: &[StationPlan], params: &Params) -> Res
             "GNSS needs a world in a projected CRS: give --crs or a `crs` member in the world",
         ));
     }
-    let laser = &params.laser;
-    let sweep_time = 0.5 + f64::from(params.sweeps_per_station) * laser.sweep_period_s;
+    let sweep_time = 0.5 + f64::from(params.sweeps_per_station) * params.laser.sweep_period_s;
     if let Some(s) = stations.iter().find(|s| s.dwell_s < sweep_time) {
         return Err(Error::data(
             "simulate",
             format!(
                 "station {}: a rest of {} s is too short for {} sweeps of {} s",
-                s.name, s.dwell_s, params.sweeps_per_station, laser.sweep_period_s
+                s.name, s.dwell_s, params.sweeps_per_station, params.laser.sweep_period_s
             ),
         ));
     }
+    Ok(projection)
+}
+
+/// Runs the simulation.
+///
+/// # Errors
+/// When GNSS is asked for in a world without a CRS, the CRS is unknown to PROJ, or a
+/// station's rest is too short for its sweeps.
+pub fn simulate(world: &World, stations: &[StationPlan], params: &Params) -> Result<Simulation> {
+    let projection = checked_projection(world, stations, params)?;
+    let laser = &params.laser;
     let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
     let traj = Trajectory::plan(stations, &params.motion, params.start_unix_s);
     let span = traj.span();

@@ -564,14 +564,63 @@ fn place_stations(
     p: &SceneParams,
     rng: &mut ChaCha8Rng,
 ) -> (Vec<Point2<f64>>, Vec<usize>) {
+    let doors = doorways(rooms, split);
+    let order = walk_order(rooms.len(), &doors, rng);
+    let mut positions: Vec<Point2<f64>> = Vec::new();
+    let mut station_rooms = Vec::new();
+    for &r in &order {
+        let room = &rooms[r];
+        let count = (room.area() / p.floor_per_station_m2).round().max(1.0) as usize;
+        let own: Vec<Point2<f64>> = (0..count)
+            .filter_map(|_| free_point(room, plan, p.clearance_m, rng))
+            .collect();
+        if own.is_empty() {
+            continue;
+        }
+        // Nearest-neighbour order from where the walk is.
+        let ordered = nearest_first(own, positions.last().copied());
+        if let Some(&last) = positions.last() {
+            let first = ordered[0];
+            let far = (first - last).norm() > p.max_spacing_m || !plan.sees(&last, &first);
+            if far || rng.random::<f64>() < p.door_station_prob {
+                // The doorway nearest both, on the side of the room the walk enters.
+                let door = doors
+                    .iter()
+                    .filter(|d| d.0 == r || d.1 == r)
+                    .min_by(|a, b| {
+                        let cost = |d: &Doorway| (d.2 - last).norm() + (d.2 - first).norm();
+                        cost(a).total_cmp(&cost(b))
+                    });
+                if let Some(&(_, _, c, n)) = door {
+                    let side = if (first - c).dot(&n) > 0.0 { 1.0 } else { -1.0 };
+                    let q = c + n * side * rng.random_range(0.0..0.5);
+                    if plan.clearance(&q) >= p.clearance_m.min(0.3) {
+                        positions.push(q);
+                        station_rooms.push(r);
+                    }
+                }
+            }
+        }
+        for q in ordered {
+            positions.push(q);
+            station_rooms.push(r);
+        }
+    }
+    (positions, station_rooms)
+}
+
+/// A doorway: the rooms either side, its centre and its normal.
+type Doorway = (usize, usize, Point2<f64>, Vector2<f64>);
+
+/// Every doorway of the split walls, with the rooms it joins.
+fn doorways(rooms: &[Rect], split: &[SplitWall]) -> Vec<Doorway> {
     // Which room a point lies in (the split walls' sides changed as rooms split).
     let room_of = |q: &Point2<f64>| {
         rooms
             .iter()
             .position(|r| q.x >= r.x0 && q.x <= r.x1 && q.y >= r.y0 && q.y <= r.y1)
     };
-    // Doorways as (room, room, centre, normal).
-    let mut doors: Vec<(usize, usize, Point2<f64>, Vector2<f64>)> = Vec::new();
+    let mut doors: Vec<Doorway> = Vec::new();
     for w in split {
         for &(a, b) in &w.doors {
             let c = w.point(0.5 * (a + b));
@@ -581,8 +630,14 @@ fn place_stations(
             }
         }
     }
+    doors
+}
+
+/// The rooms in the order a walk through the doorways visits them: depth first from the
+/// first room, the doors out of each in random order.
+fn walk_order(rooms: usize, doors: &[Doorway], rng: &mut ChaCha8Rng) -> Vec<usize> {
     let mut order = Vec::new();
-    let mut seen = vec![false; rooms.len()];
+    let mut seen = vec![false; rooms];
     let mut stack = vec![0usize];
     while let Some(r) = stack.pop() {
         if seen[r] {
@@ -611,57 +666,21 @@ fn place_stations(
         }
         stack.extend(next);
     }
-    let mut positions: Vec<Point2<f64>> = Vec::new();
-    let mut station_rooms = Vec::new();
-    for &r in &order {
-        let room = &rooms[r];
-        let count = (room.area() / p.floor_per_station_m2).round().max(1.0) as usize;
-        let mut own: Vec<Point2<f64>> = (0..count)
-            .filter_map(|_| free_point(room, plan, p.clearance_m, rng))
-            .collect();
-        if own.is_empty() {
-            continue;
-        }
-        // Nearest-neighbour order from where the walk is.
-        let mut here = positions.last().copied().unwrap_or(own[0]);
-        let mut ordered = Vec::new();
-        while !own.is_empty() {
-            let k = (0..own.len())
-                .min_by(|&a, &b| (own[a] - here).norm().total_cmp(&(own[b] - here).norm()))
-                .expect("not empty");
-            here = own.swap_remove(k);
-            ordered.push(here);
-        }
-        if let Some(&last) = positions.last() {
-            let first = ordered[0];
-            let far = (first - last).norm() > p.max_spacing_m || !plan.sees(&last, &first);
-            if far || rng.random::<f64>() < p.door_station_prob {
-                // The doorway nearest both, on the side of the room the walk enters.
-                let door = doors
-                    .iter()
-                    .filter(|d| d.0 == r || d.1 == r)
-                    .min_by(|a, b| {
-                        let cost = |d: &(usize, usize, Point2<f64>, Vector2<f64>)| {
-                            (d.2 - last).norm() + (d.2 - first).norm()
-                        };
-                        cost(a).total_cmp(&cost(b))
-                    });
-                if let Some(&(_, _, c, n)) = door {
-                    let side = if (first - c).dot(&n) > 0.0 { 1.0 } else { -1.0 };
-                    let q = c + n * side * rng.random_range(0.0..0.5);
-                    if plan.clearance(&q) >= p.clearance_m.min(0.3) {
-                        positions.push(q);
-                        station_rooms.push(r);
-                    }
-                }
-            }
-        }
-        for q in ordered {
-            positions.push(q);
-            station_rooms.push(r);
-        }
+    order
+}
+
+/// The points in nearest-neighbour order, from `from` (else the first).
+fn nearest_first(mut own: Vec<Point2<f64>>, from: Option<Point2<f64>>) -> Vec<Point2<f64>> {
+    let mut here = from.unwrap_or(own[0]);
+    let mut ordered = Vec::new();
+    while !own.is_empty() {
+        let k = (0..own.len())
+            .min_by(|&a, &b| (own[a] - here).norm().total_cmp(&(own[b] - here).norm()))
+            .expect("not empty");
+        here = own.swap_remove(k);
+        ordered.push(here);
     }
-    (positions, station_rooms)
+    ordered
 }
 
 #[cfg(test)]
