@@ -618,30 +618,15 @@ fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64)
     })
 }
 
-#[allow(clippy::too_many_arguments)]
-fn finish(
-    problem: Problem,
-    tested: Tested,
-    live: Vec<bool>,
-    iterations: u32,
-    converged: bool,
+/// The live faces back in the survey frame's origin, with their covariances and the
+/// stations that saw them; each face's number among the live ones (`usize::MAX` for a
+/// dead one).
+fn live_faces_in_survey_frame(
+    problem: &Problem,
+    tested: &Tested,
+    live: &[bool],
     origin: &nalgebra::Point2<f64>,
-    initial: &[PoseRecord],
-    adjusted: Vec<bool>,
-    params: &Params,
-) -> Outcome {
-    let components = 2 * problem.obs.iter().filter(|o| o.active).count()
-        + 3 * problem.odometry.iter().filter(|o| o.2).count();
-    let free = problem.held.iter().filter(|h| !**h).count();
-    let live_count = live.iter().filter(|l| **l).count();
-    let unknowns = 3 * free + 2 * live_count;
-    let redundancy = components.saturating_sub(unknowns);
-    let chi2 = problem.cost();
-    let observations = problem.obs.iter().filter(|o| o.active).count()
-        + problem.odometry.iter().filter(|o| o.2).count();
-    let rejected = problem.obs.iter().filter(|o| o.rejected).count()
-        + problem.odometry.iter().filter(|o| !o.2).count();
-    // Faces renumbered to the live ones.
+) -> (Vec<usize>, Vec<FaceLine>) {
     let mut number = vec![usize::MAX; live.len()];
     let mut faces = Vec::new();
     for (f, &is_live) in live.iter().enumerate() {
@@ -668,6 +653,33 @@ fn finish(
             stations: stations.into_iter().collect(),
         });
     }
+    (number, faces)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    problem: Problem,
+    tested: Tested,
+    live: Vec<bool>,
+    iterations: u32,
+    converged: bool,
+    origin: &nalgebra::Point2<f64>,
+    initial: &[PoseRecord],
+    adjusted: Vec<bool>,
+    params: &Params,
+) -> Outcome {
+    let components = 2 * problem.obs.iter().filter(|o| o.active).count()
+        + 3 * problem.odometry.iter().filter(|o| o.2).count();
+    let free = problem.held.iter().filter(|h| !**h).count();
+    let live_count = live.iter().filter(|l| **l).count();
+    let unknowns = 3 * free + 2 * live_count;
+    let redundancy = components.saturating_sub(unknowns);
+    let chi2 = problem.cost();
+    let observations = problem.obs.iter().filter(|o| o.active).count()
+        + problem.odometry.iter().filter(|o| o.2).count();
+    let rejected = problem.obs.iter().filter(|o| o.rejected).count()
+        + problem.odometry.iter().filter(|o| !o.2).count();
+    let (number, faces) = live_faces_in_survey_frame(&problem, &tested, &live, origin);
     let sightings = problem
         .obs
         .iter()
