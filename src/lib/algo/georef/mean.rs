@@ -95,8 +95,12 @@ pub fn robust_sigma(values: &[f64]) -> f64 {
     1.4826 * median(&dev)
 }
 
-/// The mean of `epochs`, or `None` when none survives the tests.
-pub fn mean<const D: usize>(epochs: &[Epoch<D>], params: &MeanParams) -> Option<Mean<D>> {
+/// The epochs of the best fix quality within the χ² test of their median, and those
+/// rejected, with why; `None` without epochs.
+fn screened<'a, const D: usize>(
+    epochs: &'a [Epoch<D>],
+    params: &MeanParams,
+) -> Option<(Vec<&'a Epoch<D>>, Vec<Rejected>)> {
     let best = epochs.iter().map(|e| e.quality).max()?;
     let mut rejected = Vec::new();
     let candidates: Vec<&Epoch<D>> = epochs
@@ -133,10 +137,15 @@ pub fn mean<const D: usize>(epochs: &[Epoch<D>], params: &MeanParams) -> Option<
             kept.push(e);
         }
     }
-    if kept.is_empty() {
-        return None;
-    }
-    rejected.sort_by_key(|r| r.stamp_ns);
+    Some((kept, rejected))
+}
+
+/// The epochs' inverse-variance weighted mean and its covariance (row-major), the
+/// epochs correlated in time with `params.correlation_s`.
+fn correlated_mean<const D: usize>(
+    kept: &[&Epoch<D>],
+    params: &MeanParams,
+) -> ([f64; D], Vec<f64>) {
     let rho = |a: &Epoch<D>, b: &Epoch<D>| {
         if params.correlation_s > 0.0 {
             let dt = (a.stamp_ns.abs_diff(b.stamp_ns)) as f64 * 1e-9;
@@ -188,6 +197,17 @@ pub fn mean<const D: usize>(epochs: &[Epoch<D>], params: &MeanParams) -> Option<
             covariance[p * D + q] /= totals[p] * totals[q];
         }
     }
+    (value, covariance)
+}
+
+/// The mean of `epochs`, or `None` when none survives the tests.
+pub fn mean<const D: usize>(epochs: &[Epoch<D>], params: &MeanParams) -> Option<Mean<D>> {
+    let (kept, mut rejected) = screened(epochs, params)?;
+    if kept.is_empty() {
+        return None;
+    }
+    rejected.sort_by_key(|r| r.stamp_ns);
+    let (value, covariance) = correlated_mean(&kept, params);
     let mean_var = kept.iter().map(|e| e.sigma[0] * e.sigma[0]).sum::<f64>() / kept.len() as f64;
     Some(Mean {
         value,
