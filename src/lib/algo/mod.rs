@@ -1,7 +1,8 @@
-//! The algorithms, one module per stage: pure functions from `Params` to an `Outcome`, no I/O.
+//! The algorithms, one module per stage and the pieces stages share: pure functions from `Params` to an `Outcome`, no I/O.
 
 pub mod adjust;
 pub mod compare;
+pub mod disjoint;
 pub mod features;
 pub mod georef;
 pub mod grid;

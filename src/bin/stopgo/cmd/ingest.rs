@@ -128,7 +128,7 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
         first_antenna,
         &params,
     )?;
-    let mut products = products_of(&rec, &stations, a.crs.as_ref())?;
+    let mut products = products_of(&rec, &stations, a.crs.as_deref())?;
     products.warnings.extend(cut_warnings);
     let spec = StageSpec::new(
         "ingest",
@@ -179,7 +179,7 @@ fn inputs_and_antennas(a: &IngestArgs) -> anyhow::Result<(Vec<String>, BTreeMap<
 fn products_of(
     rec: &Recording,
     stations: &[Station],
-    crs: Option<&String>,
+    crs: Option<&str>,
 ) -> anyhow::Result<Products> {
     let mut products = Products::new();
     products.extend(topics::SCAN, &rec.scans)?;
@@ -199,7 +199,7 @@ fn products_of(
         products.extend(topic, lines)?;
     }
     if let Some(crs) = crs {
-        products.set_survey("crs", crs.clone());
+        products.set_survey("crs", crs.to_string());
     }
     products.dropped = rec.dropped();
     for ((file, reason), n) in &rec.skipped {

@@ -5,6 +5,8 @@
 //! stays joined to the datum whatever single constraint is removed is *controlled*
 //! (2-edge-connected to it, Tarjan 1974).
 
+use crate::algo::disjoint::DisjointSets;
+
 /// How one station is held.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Control {
@@ -27,21 +29,11 @@ pub fn blocks(
     edges: &[(usize, usize)],
     datum: Option<usize>,
 ) -> (Vec<usize>, Vec<usize>) {
-    let mut parent: Vec<usize> = (0..n).collect();
-    fn root(parent: &mut [usize], mut a: usize) -> usize {
-        while parent[a] != a {
-            parent[a] = parent[parent[a]];
-            a = parent[a];
-        }
-        a
-    }
+    let mut sets = DisjointSets::new(n);
     for &(a, b) in edges {
-        let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
-        if ra != rb {
-            parent[ra.max(rb)] = ra.min(rb);
-        }
+        sets.join(a, b);
     }
-    let roots: Vec<usize> = (0..n).map(|s| root(&mut parent, s)).collect();
+    let roots: Vec<usize> = (0..n).map(|s| sets.root(s)).collect();
     let mut groups: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
     for (s, &r) in roots.iter().enumerate() {
         groups.entry(r).or_default().push(s);

@@ -12,6 +12,7 @@
 //! (a door jamb, the edge of a cupboard) and there is nothing left to see.
 
 use super::{Gap, Params, View};
+use crate::algo::disjoint::DisjointSets;
 use crate::model::grid::{Grid, Occupancy};
 use nalgebra::{Point2, Vector2};
 use std::collections::HashMap;
@@ -180,15 +181,6 @@ impl<'a> Cloud<'a> {
     }
 }
 
-/// Union–find root with path halving.
-fn root(parent: &mut [usize], mut i: usize) -> usize {
-    while parent[i] != i {
-        parent[i] = parent[parent[i]];
-        i = parent[i];
-    }
-    i
-}
-
 /// Whether the grid shows free space just beyond `end` along `direction`: the wall ends.
 fn wall_ends(grid: &Grid, end: &Point2<f64>, direction: &Vector2<f64>, params: &Params) -> bool {
     [1.5, 2.5].iter().all(|k| {
@@ -203,7 +195,7 @@ fn wall_ends(grid: &Grid, end: &Point2<f64>, direction: &Vector2<f64>, params: &
 pub fn find(views: &[View<'_>], grid: &Grid, params: &Params) -> Found {
     let (runs, segments) = runs(views, params);
     let cloud = Cloud::new(&runs, params.d_gap);
-    let mut parent: Vec<usize> = (0..runs.len()).collect();
+    let mut sets = DisjointSets::new(runs.len());
     for (r, run) in runs.iter().enumerate() {
         // Runs meet at their ends or overlap along a stretch: the ends and every
         // `UNION_STRIDE`-th point find every contact (and spare the bulk of the queries
@@ -219,10 +211,7 @@ pub fn find(views: &[View<'_>], grid: &Grid, params: &Params) -> Found {
                 if !run.same_side(&runs[s]) {
                     continue;
                 }
-                let (a, b) = (root(&mut parent, r), root(&mut parent, s));
-                if a != b {
-                    parent[a.max(b)] = a.min(b);
-                }
+                sets.join(r, s);
             }
         }
     }
@@ -230,7 +219,7 @@ pub fn find(views: &[View<'_>], grid: &Grid, params: &Params) -> Found {
     let mut fragment_of = HashMap::new();
     let fragment: Vec<usize> = (0..runs.len())
         .map(|r| {
-            let root = root(&mut parent, r);
+            let root = sets.root(r);
             let next = fragment_of.len();
             *fragment_of.entry(root).or_insert(next)
         })

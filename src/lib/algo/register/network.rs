@@ -29,6 +29,7 @@
 
 use super::compose_covariance;
 use crate::algo::adjust::{self, Observation, Problem};
+use crate::algo::disjoint::DisjointSets;
 use crate::model::{Pose2, wrap_angle, xyt};
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
@@ -344,40 +345,6 @@ pub enum Seen {
 pub type Check<'a> =
     dyn Fn(usize, &Pose2, usize, &Pose2, &dyn Fn() -> Option<Matrix3<f64>>) -> Seen + Sync + 'a;
 
-/// Stations tied to each other by chains of accepted strong matches (union–find, by size).
-struct Islands {
-    parent: Vec<usize>,
-    size: Vec<usize>,
-}
-
-impl Islands {
-    fn new(n: usize) -> Self {
-        Islands {
-            parent: (0..n).collect(),
-            size: vec![1; n],
-        }
-    }
-
-    fn root(&self, mut s: usize) -> usize {
-        while self.parent[s] != s {
-            s = self.parent[s];
-        }
-        s
-    }
-
-    fn tie(&mut self, a: usize, b: usize) {
-        let (mut a, mut b) = (self.root(a), self.root(b));
-        if a == b {
-            return;
-        }
-        if self.size[a] < self.size[b] {
-            std::mem::swap(&mut a, &mut b);
-        }
-        self.parent[b] = a;
-        self.size[a] += self.size[b];
-    }
-}
-
 /// What growing needs of the hypotheses, computed once for every seed tried.
 struct Growth<'a> {
     n: usize,
@@ -519,7 +486,7 @@ impl Growth<'_> {
         c: &Candidate,
         members: &[usize],
         placed: &[Option<Placed>],
-        islands: &Islands,
+        islands: &DisjointSets,
         verdicts: &mut [Option<Verdict>],
     ) -> Option<(Vec<usize>, Pose2, Matrix3<f64>, usize, bool)> {
         let mut best: Option<(usize, Vec<usize>, Pose2, Matrix3<f64>, usize)> = None;
@@ -532,7 +499,7 @@ impl Growth<'_> {
             let tied_to: Vec<usize> = chosen
                 .iter()
                 .filter(|q| self.hyps[q.hypothesis].measured && self.hyps[q.hypothesis].strong)
-                .map(|q| islands.root(q.partner))
+                .map(|q| islands.root_of(q.partner))
                 .collect();
             let mut silent = 0;
             let mut conflict = None;
@@ -558,7 +525,7 @@ impl Growth<'_> {
             for &(_, m) in &near {
                 let q = placed[m].expect("a member is placed");
                 let tolerance = || {
-                    if tied_to.contains(&islands.root(m)) {
+                    if tied_to.contains(&islands.root_of(m)) {
                         None
                     } else {
                         self.chain_covariance(c.station, m)
@@ -604,6 +571,7 @@ impl Growth<'_> {
             (cluster, pose, cov, support, tied || c.ambiguous)
         })
     }
+
     /// The strongest undecided hypothesis between two unplaced stations: the next block's
     /// seed.
     fn next_seed(&self, verdicts: &[Option<Verdict>], placed: &[Option<Placed>]) -> Option<usize> {
@@ -649,7 +617,7 @@ impl Growth<'_> {
         chosen: &[&Prediction],
         (pose, cov, support): (&Pose2, &Matrix3<f64>, usize),
         verdicts: &mut [Option<Verdict>],
-        islands: &mut Islands,
+        islands: &mut DisjointSets,
     ) {
         for q in &c.preds {
             let k = q.hypothesis;
@@ -661,7 +629,7 @@ impl Growth<'_> {
             if weak_agrees || chosen.iter().any(|a| a.hypothesis == k) {
                 verdicts[k] = Some(Verdict::Accepted);
                 if self.hyps[k].measured && self.hyps[k].strong {
-                    islands.tie(c.station, q.partner);
+                    islands.join(c.station, q.partner);
                 }
             } else {
                 let [x, y, t] = xyt(&(pose.inverse() * q.pose));
@@ -696,7 +664,8 @@ impl Growth<'_> {
         let (n, hyps) = (self.n, self.hyps);
         let mut verdicts: Vec<Option<Verdict>> = vec![None; hyps.len()];
         let mut placed: Vec<Option<Placed>> = vec![None; n];
-        let mut islands = Islands::new(n);
+        // Stations tied to each other by chains of accepted strong matches.
+        let mut islands = DisjointSets::new(n);
         let mut blocks = 0;
         loop {
             let seed = first
@@ -726,7 +695,7 @@ impl Growth<'_> {
                 verdicts[k] = Some(Verdict::Accepted);
                 self.reject_rivals(k, &mut verdicts);
                 if h.measured {
-                    islands.tie(h.from, h.to);
+                    islands.join(h.from, h.to);
                 }
                 placed[h.to] = Some(Placed {
                     block,
