@@ -95,20 +95,33 @@ fn sources(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
-#[test]
-fn every_library_module_names_only_the_layers_below_it() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/lib");
+/// What `check` finds in each source file under `dir` (at least `at_least` of them), by
+/// its path relative to `dir` and its text.
+fn broken_in(
+    dir: &str,
+    at_least: usize,
+    check: impl Fn(&Path, &str) -> Vec<String>,
+) -> Vec<String> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join(dir);
     let mut files = Vec::new();
     sources(&root, &mut files);
     files.sort();
-    assert!(files.len() > 50, "the library's sources were not found");
-    let broken: Vec<String> = files
+    assert!(
+        files.len() >= at_least,
+        "the sources of {dir} were not found"
+    );
+    files
         .iter()
         .flat_map(|f| {
             let text = std::fs::read_to_string(f).expect("source is UTF-8");
-            violations(f.strip_prefix(&root).expect("under src/lib"), &text)
+            check(f.strip_prefix(&root).expect("under its folder"), &text)
         })
-        .collect();
+        .collect()
+}
+
+#[test]
+fn every_library_module_names_only_the_layers_below_it() {
+    let broken = broken_in("src/lib", 50, violations);
     assert!(
         broken.is_empty(),
         "imports against the layers (ARCHITECTURE.md):\n{}",
@@ -146,4 +159,46 @@ fn the_layer_check_sees_crate_paths_and_super_chains_that_leave_the_layer() {
         ["algo/plan/mod.rs:1 (algo) names io"]
     );
     assert!(violations(Path::new("stage.rs"), "use crate::algo::x;\n").is_empty());
+}
+
+/// Lines of the commands' sources (src/bin) that do a stage's work: name a channel,
+/// decode one, or run a stage from a closure of their own instead of a `stage` module.
+fn stage_work_in_commands(text: &str) -> Vec<usize> {
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim_start().starts_with("//"))
+        .filter(|(_, l)| {
+            l.contains("topics::")
+                || l.contains(".decode(")
+                || l.contains(".decode::<")
+                || (l.contains("run_stage(") && l.contains('|'))
+        })
+        .map(|(k, _)| k + 1)
+        .collect()
+}
+
+#[test]
+fn the_commands_leave_the_channels_to_the_stages() {
+    let broken = broken_in("src/bin", 10, |file, text| {
+        stage_work_in_commands(text)
+            .into_iter()
+            .map(|line| format!("src/bin/{}:{line}", file.display()))
+            .collect()
+    });
+    assert!(
+        broken.is_empty(),
+        "a command doing a stage's work (ARCHITECTURE.md, \"The way through the code\"):\n{}",
+        broken.join("\n")
+    );
+}
+
+#[test]
+fn the_command_check_sees_channels_decoding_and_closures() {
+    let text = "use stopgo::io::mcap::topics;\n\
+                let s: Vec<Station> = survey.decode(topics::STATIONS)?;\n\
+                let h = survey.decode::<GnssHeading>(&t)?;\n\
+                let (r, o) = run_stage(&input, &output, side, spec, |survey| {\n\
+                let (r, o) = run_stage(&input, &output, side, &params)?;\n\
+                // survey.decode(topics::STATIONS) in a comment\n";
+    assert_eq!(stage_work_in_commands(text), [2, 3, 4]);
 }

@@ -5,6 +5,7 @@
 //! Control points: `id,x,y` required; `z`, `sigma_x`, `sigma_y`, `sigma_z`, `code`
 //! optional (m; a missing σ is 0, unknown). Perimeters: `id,x,y[,z]`, one row per vertex
 //! in order, consecutive rows with the same id forming one perimeter.
+//! Reference trajectories: `station,time,x,y,heading` (s, m, rad), a row a station.
 //!
 //! Scans and fixes, for instruments without a driver (`time` is seconds, Unix or since
 //! the log's start; angles are radians, counter-clockwise; ranges metres, 0 = no return):
@@ -21,7 +22,7 @@ use super::text::{Recovery, excerpt};
 use crate::error::{Error, Result};
 use crate::model::gnss::covariance_type;
 use crate::model::time::from_seconds;
-use crate::model::{ControlPoint, FixQuality, GnssFix, Scan};
+use crate::model::{ControlPoint, FixQuality, GnssFix, Scan, TruthPose};
 
 /// A surveyed outline: ordered vertices (x, y, z), m.
 #[derive(Debug, Clone, PartialEq)]
@@ -231,6 +232,27 @@ pub fn read_perimeters<'a>(
         p.closed = p.vertices.len() > 2 && p.vertices.first() == p.vertices.last();
     }
     Ok(out)
+}
+
+/// Reads a reference trajectory from CSV: `station,time,x,y,heading` (s, m, rad).
+pub fn read_truth_poses<'a>(
+    name: &str,
+    lines: impl IntoIterator<Item = (u64, &'a str)>,
+) -> Result<Vec<TruthPose>> {
+    let required = ["station", "time", "x", "y", "heading"];
+    let (cols, rows) = rows(&mut Recovery::strict(name), lines, &required)?;
+    let [station, time, x, y, heading] = required.map(|c| cols.index(c).unwrap_or_default());
+    rows.iter()
+        .map(|(line, f)| {
+            Ok(TruthPose {
+                name: f[station].to_string(),
+                stamp_ns: from_seconds(number(name, *line, f, time, "time, s")?),
+                x: coordinate(name, *line, f, x, "x, m")?,
+                y: coordinate(name, *line, f, y, "y, m")?,
+                heading: number(name, *line, f, heading, "heading, rad")?,
+            })
+        })
+        .collect()
 }
 
 /// Reads perimeters from GeoJSON: every Polygon (exterior ring) and LineString, in a

@@ -20,7 +20,7 @@ pub use control::ControlPoint;
 pub use features::{Corner, Features, JumpEdge, LineSegment, Pole, Xy};
 pub use gnss::{FixQuality, GnssFix, GnssHeading};
 pub use grid::GridMessage;
-pub use pose::{Cov3, FrameTransform, Pose2, PoseRecord, pose2, wrap_angle, xyt};
+pub use pose::{Cov3, FrameTransform, Pose2, PoseRecord, TruthPose, pose2, wrap_angle, xyt};
 pub use raw::{Odometry, RawLine};
 pub use relation::Relation;
 pub use scan::Scan;

@@ -157,3 +157,14 @@ mod tests {
         assert!((dir - t).abs() < 1e-9, "{dir}");
     }
 }
+
+/// A reference pose (from `simulate`'s truth or a corrected log).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TruthPose {
+    pub name: String,
+    pub stamp_ns: u64,
+    pub x: f64,
+    pub y: f64,
+    /// rad.
+    pub heading: f64,
+}

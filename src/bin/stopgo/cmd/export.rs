@@ -5,14 +5,12 @@ use crate::Outcome;
 use crate::cli::{Context, NON_NEGATIVE, POSITIVE};
 use clap::Args;
 use std::path::Path;
-use stopgo::algo::compare::{self, PlacedPlan, Target};
 use stopgo::algo::walls;
-use stopgo::io::export::{self, Format, LayerKind};
-use stopgo::io::mcap::{SurveyFile, topics};
-use stopgo::io::{Files, Input, gsi};
-use stopgo::model::Features;
-use stopgo::model::placed::Placed;
-use stopgo::report::layers::{self, AngleUnit, Params};
+use stopgo::io::export::{Format, LayerKind};
+use stopgo::io::mcap::SurveyFile;
+use stopgo::io::{Files, Input};
+use stopgo::report::layers::{AngleUnit, Params};
+use stopgo::stage;
 
 #[derive(Args)]
 #[command(after_help = "Examples:\n  \
@@ -78,8 +76,12 @@ pub struct ExportArgs {
 
 pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
     let path = Path::new(&args.output);
-    let kinds: Vec<LayerKind> = args.layer.clone();
-    let format = format_of(&args, path, &kinds)?;
+    let params = stage::export::Params {
+        layers: args.layer.clone(),
+        drawing: params_of(&args),
+        datum: args.datum.clone(),
+    };
+    let format = format_of(&args, path, &params.layers)?;
     let input = Input::from_arg(&args.input);
     format
         .files(path)
@@ -93,16 +95,21 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
         )
         .check()?;
     let survey = SurveyFile::read(&input)?;
-    let placed = survey.placed()?;
-    let lost = placed
-        .unplaced_warning("export")
-        .inspect(|w| ctx.warn(w))
-        .is_some();
-    let features = features_for(&survey, &kinds, args.datum.is_some())?;
-    let placed = match &args.datum {
-        Some(control) => in_control_frame(ctx, &survey.source, placed, &features, control)?,
-        None => placed,
-    };
+    let exported = stage::export::export(&survey, &params)?;
+    if let Some(w) = &exported.left_out {
+        ctx.warn(w);
+    }
+    if let (Some(datum), Some(control), false) = (&exported.datum, &args.datum, ctx.quiet) {
+        eprintln!(
+            "export: in the frame of {control}: {} points fitted, shift ({:.4}, {:.4}) m, rotation {:.5}°, s0 {}",
+            datum.pairs,
+            datum.tx_m,
+            datum.ty_m,
+            datum.rotation_deg,
+            datum.s0.map_or("–".to_string(), |s| format!("{s:.2}"))
+        );
+    }
+    let placed = &exported.placed;
     if placed.crs.is_none() && args.datum.is_none() && !ctx.quiet {
         eprintln!("export: the survey is in a local frame; coordinates are local metres");
     }
@@ -112,23 +119,16 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
             args.output
         ));
     }
-    let params = params_of(&args);
-    let built: Vec<export::Layer> = layers::build(&kinds, &placed, &features, &params);
-    match (&args.truth, format) {
-        (Some(world), Format::Png) => {
-            let world = stopgo::io::world::read_world(Path::new(world), placed.crs.as_deref())?;
-            let underlay: Vec<[[f64; 2]; 2]> = world
-                .walls
-                .iter()
-                .map(|w| [[w.a.x, w.a.y], [w.b.x, w.b.y]])
-                .collect();
-            export::write_png(path, &built, &underlay)?;
-        }
-        (Some(_), _) => anyhow::bail!("{}: --truth draws under a .png only", args.output),
-        (None, _) => export::write(path, &built, format, args.projected)?,
-    }
+    stage::export::write(
+        path,
+        &exported,
+        format,
+        args.projected,
+        args.truth.as_deref(),
+    )?;
     if !ctx.quiet {
-        let counts: Vec<String> = built
+        let counts: Vec<String> = exported
+            .layers
             .iter()
             .map(|l| format!("{} {}", l.features.len(), l.kind.name()))
             .collect();
@@ -140,11 +140,13 @@ pub fn run(ctx: &Context, args: ExportArgs) -> anyhow::Result<Outcome> {
             placed.frame()
         );
     }
-    Ok(if lost || survey.truncated.is_some() {
-        Outcome::LostData
-    } else {
-        Outcome::Ok
-    })
+    Ok(
+        if exported.left_out.is_some() || survey.truncated.is_some() {
+            Outcome::LostData
+        } else {
+            Outcome::Ok
+        },
+    )
 }
 
 /// The format `--format` names or the output's extension implies, once it is known to
@@ -178,30 +180,6 @@ fn format_of(args: &ExportArgs, path: &Path, kinds: &[LayerKind]) -> anyhow::Res
     Ok(format)
 }
 
-/// The survey's `/features`, where a layer or the fit to `--datum` needs them.
-fn features_for(
-    survey: &SurveyFile,
-    kinds: &[LayerKind],
-    to_datum: bool,
-) -> anyhow::Result<Vec<Features>> {
-    let needing = kinds.iter().find(|k| k.needs_features());
-    Ok(if needing.is_some() || to_datum {
-        if !survey.has_topic(topics::FEATURES) {
-            anyhow::bail!(
-                "{}: no /features channel, which the {}; run `stopgo features` before `register`",
-                survey.source,
-                match needing {
-                    Some(kind) => format!("{} layer needs", kind.name()),
-                    None => "fit to --datum needs".to_string(),
-                }
-            );
-        }
-        survey.decode(topics::FEATURES)?
-    } else {
-        Vec::new()
-    })
-}
-
 /// The walls' and openings' parameters from the command line.
 fn params_of(args: &ExportArgs) -> Params {
     Params {
@@ -217,39 +195,4 @@ fn params_of(args: &ExportArgs) -> Params {
         angle_unit: args.angle_unit,
         ..Params::default()
     }
-}
-
-/// `placed` carried into the frame of the control points in `control` by the rigid fit
-/// `compare` makes of the plan to them (its datum); a survey with a CRS is refused.
-fn in_control_frame(
-    ctx: &Context,
-    source: &str,
-    placed: Placed,
-    features: &[Features],
-    control: &str,
-) -> anyhow::Result<Placed> {
-    if let Some(crs) = &placed.crs {
-        anyhow::bail!(
-            "{source}: export --datum: the survey is already in {crs}; --datum carries a local plan into its control's frame"
-        );
-    }
-    let points = gsi::read_control_file(&Input::from_arg(control))?;
-    let targets: Vec<Target> = points.iter().map(Target::from_control).collect();
-    let plan = PlacedPlan::new(&placed, features);
-    let outcome = compare::control(&targets, &plan.plan(), &compare::Params::default())
-        .map_err(|e| anyhow::anyhow!("{control}: export --datum: {e}"))?;
-    let datum = outcome
-        .datum
-        .ok_or_else(|| anyhow::anyhow!("{control}: export --datum: no datum was fitted"))?;
-    if !ctx.quiet {
-        eprintln!(
-            "export: in the frame of {control}: {} points fitted, shift ({:.4}, {:.4}) m, rotation {:.5}°, s0 {}",
-            datum.pairs,
-            datum.tx_m,
-            datum.ty_m,
-            datum.rotation_deg,
-            datum.s0.map_or("–".to_string(), |s| format!("{s:.2}"))
-        );
-    }
-    Ok(placed.carried(&datum.pose()))
 }

@@ -4,14 +4,11 @@
 use crate::Outcome;
 use crate::cli::{Context, POSITIVE};
 use clap::Args;
-use serde::Serialize;
 use std::path::PathBuf;
-use stopgo::algo::features::{self, DEFAULT_RANGE_SIGMA, Params};
-use stopgo::io::mcap::topics;
+use stopgo::algo::features::{self, DEFAULT_RANGE_SIGMA};
 use stopgo::io::{Files, Input, Output};
-use stopgo::model::Station;
-use stopgo::report::features::geojson;
-use stopgo::stage::{Products, StageSpec, run_stage};
+use stopgo::stage::features::{Params, summary, write_geojson};
+use stopgo::stage::run_stage;
 
 #[derive(Args)]
 #[command(after_help = "Examples:\n  \
@@ -38,76 +35,27 @@ pub struct FeaturesArgs {
     pub params: Option<String>,
 }
 
-/// What provenance records: the extractor's parameters and the σ default.
-#[derive(Serialize)]
-struct Recorded<'a> {
-    range_sigma: f64,
-    #[serde(flatten)]
-    params: &'a Params,
-}
-
 pub fn run(ctx: &Context, args: FeaturesArgs) -> anyhow::Result<Outcome> {
-    let params: Params = match &args.params {
+    let extractor: features::Params = match &args.params {
         Some(text) => serde_json::from_str(text)
             .map_err(|e| anyhow::anyhow!("--params: not valid extractor parameters: {e}"))?,
-        None => Params::default(),
+        None => features::Params::default(),
     };
     if !(args.range_sigma.is_finite() && args.range_sigma > 0.0) {
         anyhow::bail!("--range-sigma must be a positive number of metres");
     }
     let output = Output::from_arg(&args.output);
     super::check_binary_output(&output)?;
-    let spec = StageSpec::new(
-        "features",
-        &Recorded {
-            range_sigma: args.range_sigma,
-            params: &params,
-        },
-    )?
-    .replacing(&[topics::FEATURES]);
+    let params = Params {
+        range_sigma: args.range_sigma,
+        extractor,
+    };
     let side = Files::new().writes_if(args.geojson.as_ref());
     let input = Input::from_arg(&args.input);
-    let (report, features) = run_stage(&input, &output, side, spec, |survey| {
-        let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
-        let outcome = features::extract_stations(&stations, args.range_sigma, &params);
-        let mut products = Products::new();
-        products.extend(topics::FEATURES, &outcome.features)?;
-        if !outcome.skipped.is_empty() {
-            products.dropped = outcome.skipped.len() as u64;
-            products.warnings.push(format!(
-                "features: stations without a scan, skipped: {}",
-                outcome
-                    .skipped
-                    .iter()
-                    .map(u32::to_string)
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ));
-        }
-        if stations.is_empty() {
-            products
-                .warnings
-                .push(format!("features: {} has no stations", survey.source));
-        }
-        ctx.info(&format!(
-            "features: {} stations, {} lines, {} corners",
-            outcome.features.len(),
-            outcome
-                .features
-                .iter()
-                .map(|f| f.lines.len())
-                .sum::<usize>(),
-            outcome
-                .features
-                .iter()
-                .map(|f| f.corners.len())
-                .sum::<usize>()
-        ));
-        Ok((products, outcome.features))
-    })?;
+    let (report, features) = run_stage(&input, &output, side, &params)?;
+    ctx.info(&summary(&features));
     if let Some(path) = &args.geojson {
-        let text = geojson(&features)?;
-        stopgo::io::path::write_file_atomic(path, text.as_bytes())?;
+        write_geojson(path, &features)?;
     }
     Ok(super::finish(ctx, &report))
 }

@@ -5,17 +5,10 @@ use crate::Outcome;
 use crate::cli::{Context, NON_NEGATIVE};
 use anyhow::Context as _;
 use clap::Args;
-use stopgo::algo::georef::{self, Input, Instruments, Method, Params};
-use stopgo::io::mcap::{SurveyFile, topics};
-use stopgo::io::path::write_file_atomic;
+use stopgo::algo::georef::{self, Instruments, Method, Params};
 use stopgo::io::{Files, Input as InputFile, Output};
-use stopgo::model::{
-    Constraint, FrameTransform, GnssFix, GnssHeading, PoseRecord, ScanCovariance, Station,
-};
-use stopgo::stage::{Products, StageSpec, run_stage};
-
-/// Survey-metadata key of the instruments (lever arms) as JSON.
-const INSTRUMENTS_KEY: &str = "instruments";
+use stopgo::stage::georef::write_report;
+use stopgo::stage::run_stage;
 
 #[derive(Args)]
 #[command(after_help = "Examples:\n  \
@@ -89,19 +82,11 @@ pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
     let output = Output::from_arg(&args.output);
     super::check_binary_output(&output)?;
     let params = params(&args)?;
-    let spec = StageSpec::new("georef", &params)?.replacing(&[topics::POSES, topics::TF]);
     let side = Files::new()
         .reads_if(args.instruments.as_ref())
         .writes_if(args.report.as_ref());
     let input = InputFile::from_arg(&args.input);
-    let (report, o) = run_stage(&input, &output, side, spec, |survey| {
-        let params = with_survey_instruments(survey, &params)?;
-        let data = Decoded::of(survey)?;
-        let input = data.input();
-        let outcome = georef::georef(&input, &params)?;
-        let products = products(&outcome, &params)?;
-        Ok((products, outcome))
-    })?;
+    let (report, o) = run_stage(&input, &output, side, &params)?;
     if !ctx.quiet {
         eprintln!("{}", summary(&o));
     }
@@ -109,9 +94,7 @@ pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
         eprintln!("{}", residual_table(&o));
     }
     if let Some(path) = &args.report {
-        let v = stopgo::report::adjustment::georef_report(&o)?;
-        let text = serde_json::to_string_pretty(&v)? + "\n";
-        write_file_atomic(std::path::Path::new(path), text.as_bytes())?;
+        write_report(path, &o)?;
     }
     Ok(super::finish(ctx, &report))
 }
@@ -137,110 +120,6 @@ fn params(args: &GeorefArgs) -> anyhow::Result<Params> {
     params.positions.correlation_s = args.correlation;
     params.adjust.snooping = !args.no_snooping;
     Ok(params)
-}
-
-/// The parameters with the survey's own instrument record, where none was given.
-fn with_survey_instruments(survey: &SurveyFile, params: &Params) -> stopgo::Result<Params> {
-    let mut params = params.clone();
-    if params.instruments.antennas.is_empty() {
-        if let Some(text) = survey.survey_metadata().get(INSTRUMENTS_KEY) {
-            params.instruments = serde_json::from_str(text).map_err(|e| {
-                stopgo::Error::file(
-                    &survey.source,
-                    format!(
-                        "metadata stopgo.survey/{INSTRUMENTS_KEY} is not an instrument record: {e}"
-                    ),
-                )
-            })?;
-        }
-    }
-    Ok(params)
-}
-
-/// What georeferencing reads from the survey, owned; the local poses checked to be
-/// `adjust`'s, not a georeferenced survey's.
-struct Decoded {
-    stations: Vec<Station>,
-    constraints: Vec<Constraint>,
-    local: Vec<PoseRecord>,
-    fixes: Vec<GnssFix>,
-    headings: Vec<GnssHeading>,
-    scans: Vec<ScanCovariance>,
-}
-
-impl Decoded {
-    fn of(survey: &SurveyFile) -> stopgo::Result<Self> {
-        let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
-        let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS)?;
-        let local: Vec<PoseRecord> = survey.decode(topics::POSES)?;
-        if let Some(p) = local.iter().find(|p| p.frame_id != "local") {
-            return Err(stopgo::Error::file(
-                &survey.source,
-                format!(
-                    "/poses are in frame `{}`, not the local frame of `stopgo adjust`: georeference the adjusted survey, not a georeferenced one",
-                    p.frame_id
-                ),
-            ));
-        }
-        let gnss = survey.gnss()?;
-        let fixes: Vec<GnssFix> = gnss.into_values().flatten().collect();
-        let mut headings: Vec<GnssHeading> = Vec::new();
-        for t in survey.topics_under(topics::GNSS_PREFIX) {
-            if t.ends_with("/heading") {
-                headings.extend(survey.decode::<GnssHeading>(&t)?);
-            }
-        }
-        // Empty for a survey registered before the scans' covariances were recorded.
-        let scans: Vec<ScanCovariance> = survey.decode(topics::SCAN_COVARIANCE)?;
-        Ok(Decoded {
-            stations,
-            constraints,
-            local,
-            fixes,
-            headings,
-            scans,
-        })
-    }
-
-    fn input(&self) -> Input<'_> {
-        Input {
-            scans: &self.scans,
-            stations: &self.stations,
-            constraints: &self.constraints,
-            local: &self.local,
-            fixes: &self.fixes,
-            headings: &self.headings,
-        }
-    }
-}
-
-/// The georeferenced poses, their transforms at the stations' heights, the CRS and the
-/// instruments used, and the warnings.
-fn products(outcome: &georef::Outcome, params: &Params) -> stopgo::Result<Products> {
-    let mut products = Products::new();
-    products.extend(topics::POSES, &outcome.poses)?;
-    let tf: Vec<FrameTransform> = outcome
-        .poses
-        .iter()
-        .zip(&outcome.heights)
-        .map(|(p, h)| {
-            let mut t = FrameTransform::of(p);
-            t.translation.z = *h;
-            t
-        })
-        .collect();
-    products.extend(topics::TF, &tf)?;
-    products.set_survey("crs", outcome.crs.clone());
-    products.set_survey(
-        INSTRUMENTS_KEY,
-        serde_json::to_string(&params.instruments)
-            .map_err(|e| stopgo::Error::library("serde_json", e))?,
-    );
-    products.warnings.extend(outcome.warnings.iter().cloned());
-    if let Some(j) = &outcome.joint {
-        products.dropped = j.adjustment.rejected.len() as u64;
-    }
-    Ok(products)
 }
 
 /// The one line georef prints: stations, CRS, grid factor and convergence, the joint

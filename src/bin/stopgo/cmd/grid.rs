@@ -4,15 +4,14 @@
 use crate::Outcome;
 use crate::cli::{Bounds, Context, OPEN_PROBABILITY, PROBABILITY};
 use clap::Args;
-use serde::Serialize;
 use std::path::Path;
-use stopgo::algo::grid::{self, Params, StationScan};
-use stopgo::io::mcap::{SurveyFile, topics};
+use stopgo::algo::grid;
+use stopgo::io::mcap::SurveyFile;
 use stopgo::io::raster::{self, Values};
 use stopgo::io::{Files, Input, Output};
 use stopgo::model::grid::Thresholds;
-use stopgo::model::placed::Placed;
-use stopgo::stage::{Products, StageSpec, run_stage};
+use stopgo::stage::grid::{Gridded, Params};
+use stopgo::stage::{self, run_stage};
 
 #[derive(Args)]
 #[command(after_help = "Examples:\n  \
@@ -30,16 +29,16 @@ pub struct GridArgs {
     #[arg(short, long)]
     pub output: String,
     /// Cell size, m.
-    #[arg(value_parser = Bounds::closed(0.001, 1000.0), long, default_value_t = Params::default().resolution)]
+    #[arg(value_parser = Bounds::closed(0.001, 1000.0), long, default_value_t = grid::Params::default().resolution)]
     pub resolution: f64,
     /// What GeoTIFF cells hold.
     #[arg(long, value_enum, default_value_t = Values::Probability)]
     pub values: Values,
     /// Occupancy probability of a beam's end cell.
-    #[arg(value_parser = OPEN_PROBABILITY, long, default_value_t = Params::default().p_hit)]
+    #[arg(value_parser = OPEN_PROBABILITY, long, default_value_t = grid::Params::default().p_hit)]
     pub p_hit: f64,
     /// Occupancy probability of a cell a beam passes.
-    #[arg(value_parser = OPEN_PROBABILITY, long, default_value_t = Params::default().p_miss)]
+    #[arg(value_parser = OPEN_PROBABILITY, long, default_value_t = grid::Params::default().p_miss)]
     pub p_miss: f64,
     /// Probability above which a cell is occupied (trinary outputs).
     #[arg(value_parser = PROBABILITY, long, default_value_t = Thresholds::default().occupied)]
@@ -49,39 +48,20 @@ pub struct GridArgs {
     pub free: f64,
 }
 
-#[derive(Serialize)]
-struct Recorded<'a> {
-    #[serde(flatten)]
-    grid: &'a Params,
-    values: Values,
-    thresholds: Thresholds,
-}
-
-fn build(placed: &Placed, params: &Params) -> stopgo::Result<grid::Outcome> {
-    let scans: Vec<StationScan<'_>> = placed
-        .pairs()
-        .filter_map(|(s, p)| {
-            s.scan.as_ref().map(|scan| StationScan {
-                pose: p.pose(),
-                scan,
-            })
-        })
-        .collect();
-    grid::build(&scans, params)
-}
-
 pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
     let params = Params {
-        resolution: args.resolution,
-        p_hit: args.p_hit,
-        p_miss: args.p_miss,
-        ..Params::default()
+        grid: grid::Params {
+            resolution: args.resolution,
+            p_hit: args.p_hit,
+            p_miss: args.p_miss,
+            ..grid::Params::default()
+        },
+        values: args.values,
+        thresholds: Thresholds {
+            occupied: args.occupied,
+            free: args.free,
+        },
     };
-    let thresholds = Thresholds {
-        occupied: args.occupied,
-        free: args.free,
-    };
-    let values = args.values;
     let path = Path::new(&args.output);
     let ext = path
         .extension()
@@ -103,19 +83,25 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
         .writes_if(image)
         .check()?;
     if ext == "mcap" {
-        return grid_channel(ctx, &input, &args.output, &params, values, thresholds);
+        let output = Output::from_arg(&args.output);
+        let (report, gridded) = run_stage(&input, &output, Files::new(), &params)?;
+        let lost = said(ctx, &gridded);
+        let outcome = super::finish(ctx, &report);
+        return Ok(if lost { Outcome::LostData } else { outcome });
     }
     let survey = SurveyFile::read(&input)?;
-    let (placed, lost, o) = placed_grid(ctx, &survey, &params)?;
+    let gridded = stage::grid::grid(&survey, &params.grid)?;
+    let lost = said(ctx, &gridded);
+    let (crs, g) = (gridded.placed.crs.as_deref(), &gridded.outcome.grid);
     match ext.as_str() {
         "tif" | "tiff" => {
-            if placed.crs.is_none() {
+            if crs.is_none() {
                 ctx.warn("grid: the survey is in a local frame; the GeoTIFF has no CRS");
             }
-            raster::write_geotiff(path, &o.grid, values, thresholds, placed.crs.as_deref())?
+            raster::write_geotiff(path, g, params.values, params.thresholds, crs)?
         }
-        "yaml" | "yml" => raster::write_ros_map(path, &o.grid, thresholds)?,
-        _ => raster::write_png(path, &o.grid, thresholds)?,
+        "yaml" | "yml" => raster::write_ros_map(path, g, params.thresholds)?,
+        _ => raster::write_png(path, g, params.thresholds)?,
     }
     Ok(if lost || survey.truncated.is_some() {
         Outcome::LostData
@@ -124,59 +110,14 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
     })
 }
 
-/// The survey with its grid added as a `/grid` channel.
-fn grid_channel(
-    ctx: &Context,
-    input: &Input,
-    output: &str,
-    params: &Params,
-    values: Values,
-    thresholds: Thresholds,
-) -> anyhow::Result<Outcome> {
-    let spec = StageSpec::new(
-        "grid",
-        &Recorded {
-            grid: params,
-            values,
-            thresholds,
-        },
-    )?
-    .replacing(&[topics::GRID]);
-    let output = Output::from_arg(output);
-    let (stage_report, lost) = run_stage(input, &output, Files::new(), spec, |survey| {
-        let (placed, lost, o) = placed_grid(ctx, survey, params)?;
-        let stamp = placed.poses.iter().map(|p| p.stamp_ns).max().unwrap_or(0);
-        let mut products = Products::new();
-        products.push(
-            topics::GRID,
-            &raster::grid_message(&o.grid, placed.frame(), stamp),
-        )?;
-        products.dropped = placed.unplaced.len() as u64;
-        Ok((products, lost))
-    })?;
-    let outcome = super::finish(ctx, &stage_report);
-    Ok(if lost { Outcome::LostData } else { outcome })
-}
-
-/// The survey's placed stations and the grid of their beams, said on stderr; whether
-/// stations without a pose were left out (and warned of).
-fn placed_grid(
-    ctx: &Context,
-    survey: &SurveyFile,
-    params: &Params,
-) -> stopgo::Result<(Placed, bool, grid::Outcome)> {
-    let placed = survey.placed()?;
-    let lost = placed
-        .unplaced_warning("grid")
-        .inspect(|w| ctx.warn(w))
-        .is_some();
-    let o = build(&placed, params)?;
-    if !ctx.quiet {
-        let g = &o.grid;
-        eprintln!(
-            "grid: {} × {} cells of {} m, {} beams, {} cell updates, {} cells known",
-            g.width, g.height, g.resolution, o.rays, o.updates, o.known_cells
-        );
+/// Warns of the stations left out and says the grid's line (unless quiet); whether
+/// stations were left out.
+fn said(ctx: &Context, gridded: &Gridded) -> bool {
+    if let Some(w) = &gridded.left_out {
+        ctx.warn(w);
     }
-    Ok((placed, lost, o))
+    if !ctx.quiet {
+        eprintln!("{}", gridded.summary());
+    }
+    gridded.left_out.is_some()
 }

@@ -8,13 +8,11 @@ use clap::Args;
 use std::collections::BTreeMap;
 use std::path::Path;
 use stopgo::algo::ingest::{self, StationMode};
-use stopgo::io::detect::Format;
-use stopgo::io::logs::{LogOptions, OdometrySource, Recording, read_logs};
-use stopgo::io::mcap::topics;
+use stopgo::io::logs::OdometrySource;
 use stopgo::io::path::same_file;
 use stopgo::io::{Files, Input, Output};
-use stopgo::model::Station;
-use stopgo::stage::{Products, StageSpec, write_new};
+use stopgo::stage::ingest::Params;
+use stopgo::stage::write_new;
 
 #[derive(Args)]
 #[command(
@@ -63,17 +61,6 @@ pub struct IngestArgs {
     pub crs: Option<String>,
 }
 
-/// What the stage records as its parameters (provenance).
-#[derive(serde::Serialize)]
-struct Provenance<'a> {
-    stations: &'a StationMode,
-    format: &'a Option<String>,
-    gnss: &'a [String],
-    odometry: OdometrySource,
-    lenient: bool,
-    params: &'a ingest::Params,
-}
-
 pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
     let output = Output::from_arg(&a.output);
     check_binary_output(&output)?;
@@ -83,23 +70,22 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
         .map(|i| Input::from_arg(i))
         .fold(Files::new().writes(&output), |f, i| f.reads_input(&i))
         .check()?;
-    let options = LogOptions {
-        format: a.format.as_deref().map(|f| match f {
-            "carmen" => Format::Carmen,
-            "scip" => Format::Scip,
-            "nmea" => Format::Nmea,
-            "gsi" => Format::Gsi,
-            "csv-scans" => Format::CsvScans,
-            "csv-fixes" => Format::CsvFixes,
-            _ => Format::CsvPoints,
-        }),
-        antennas,
-        lenient: a.lenient,
+    let params = Params {
+        stations: a.stations.clone(),
+        format: a.format.clone(),
+        gnss: a.gnss.clone(),
         odometry: if a.ignore_odometry {
             OdometrySource::None
         } else {
             a.odometry
         },
+        lenient: a.lenient,
+        cut: ingest::Params {
+            range_sigma: a.range_sigma,
+            ..Default::default()
+        },
+        crs: a.crs.clone(),
+        antennas,
     };
     let bar = ctx.bar(inputs.len() as u64, "reading");
     let inputs: Vec<(String, Vec<u8>)> = inputs
@@ -111,43 +97,15 @@ pub fn run(ctx: &Context, a: IngestArgs) -> anyhow::Result<Outcome> {
         })
         .collect::<stopgo::Result<_>>()?;
     bar.finish_and_clear();
-    let rec = read_logs(&inputs, &options)?;
-    for (file, what) in &rec.files {
+    let (products, ingested) = params.run(&inputs)?;
+    for (file, what) in &ingested.files {
         ctx.info(&format!("{file}: {what}"));
     }
-    let params = ingest::Params {
-        range_sigma: a.range_sigma,
-        ..Default::default()
-    };
-    let first_antenna = rec.fixes.values().next().map(Vec::as_slice).unwrap_or(&[]);
-    let (stations, cut_warnings) = ingest::stations_of(
-        &rec.scans,
-        &a.stations,
-        &rec.markers,
-        &rec.odometry,
-        first_antenna,
-        &params,
-    )?;
-    let mut products = products_of(&rec, &stations, a.crs.as_deref())?;
-    products.warnings.extend(cut_warnings);
-    let spec = StageSpec::new(
-        "ingest",
-        &Provenance {
-            stations: &a.stations,
-            format: &a.format,
-            gnss: &a.gnss,
-            odometry: options.odometry,
-            lenient: a.lenient,
-            params: &params,
-        },
-    )?
-    .inputs(a.inputs.clone());
-    let mut report = write_new(&output, &spec, products)?;
-    report.input_truncated = rec.truncated;
+    let mut report = write_new(&output, &params.spec(a.inputs.clone())?, products)?;
+    report.input_truncated = ingested.truncated;
     ctx.info(&format!(
         "{} stations from {} scans → {output}",
-        stations.len(),
-        rec.scans.len()
+        ingested.stations, ingested.scans
     ));
     Ok(finish(ctx, &report))
 }
@@ -173,40 +131,4 @@ fn inputs_and_antennas(a: &IngestArgs) -> anyhow::Result<(Vec<String>, BTreeMap<
         antennas.insert(input, name.to_string());
     }
     Ok((inputs, antennas))
-}
-
-/// The recording's channels, its odometry source and CRS, and what reading it dropped.
-fn products_of(
-    rec: &Recording,
-    stations: &[Station],
-    crs: Option<&str>,
-) -> anyhow::Result<Products> {
-    let mut products = Products::new();
-    products.extend(topics::SCAN, &rec.scans)?;
-    products.extend(topics::STATIONS, stations)?;
-    for (antenna, fixes) in &rec.fixes {
-        products.extend(&topics::gnss(antenna), fixes)?;
-    }
-    for (antenna, headings) in &rec.headings {
-        products.extend(&topics::gnss_heading(antenna), headings)?;
-    }
-    products.extend(topics::ODOM, &rec.odometry)?;
-    if !rec.odometry_sources.is_empty() {
-        products.set_survey("odometry", rec.odometry_sources.join("; "));
-    }
-    products.extend(topics::CONTROL, &rec.control)?;
-    for (topic, lines) in &rec.raw {
-        products.extend(topic, lines)?;
-    }
-    if let Some(crs) = crs {
-        products.set_survey("crs", crs.to_string());
-    }
-    products.dropped = rec.dropped();
-    for ((file, reason), n) in &rec.skipped {
-        products
-            .warnings
-            .push(format!("{file}: skipped {n} records: {reason}"));
-    }
-    products.warnings.extend(rec.warnings.iter().cloned());
-    Ok(products)
 }

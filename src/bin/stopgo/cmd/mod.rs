@@ -60,24 +60,3 @@ pub fn finish(ctx: &Context, report: &StageReport) -> Outcome {
         Outcome::Ok
     }
 }
-
-/// Station ids as a short list: `3, 4, 7–12`.
-pub fn id_list(ids: &[u32]) -> String {
-    let mut parts: Vec<String> = Vec::new();
-    let mut k = 0;
-    while k < ids.len() {
-        let mut e = k;
-        while e + 1 < ids.len() && ids[e + 1] == ids[e] + 1 {
-            e += 1;
-        }
-        parts.push(if e > k + 1 {
-            format!("{}–{}", ids[k], ids[e])
-        } else if e == k + 1 {
-            format!("{}, {}", ids[k], ids[e])
-        } else {
-            ids[k].to_string()
-        });
-        k = e + 1;
-    }
-    parts.join(", ")
-}

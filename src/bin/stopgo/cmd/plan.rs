@@ -3,20 +3,19 @@
 
 use crate::Outcome;
 use crate::cli::{Bounds, Context, NON_NEGATIVE, POSITIVE};
-use anyhow::Context as _;
 use clap::Args;
 use nalgebra::Point2;
 use std::path::Path;
 use std::time::Instant;
 use stopgo::algo::features;
 use stopgo::algo::plan::explore::{ExploreParams, explore};
-use stopgo::algo::plan::{self, Params, View};
+use stopgo::algo::plan::{self, Params};
 use stopgo::algo::simulate::laser::{LASER_PRESETS, LaserModel};
-use stopgo::io::mcap::{SurveyFile, topics};
+use stopgo::io::mcap::SurveyFile;
 use stopgo::io::world::{COORDINATE_LIMIT, read_world};
 use stopgo::io::{Files, Input, Output};
-use stopgo::model::Features;
 use stopgo::report::plan::{exploration_geojson, plan_geojson, write_html, write_score_png};
+use stopgo::stage;
 
 #[derive(Args)]
 #[command(after_help = "Examples:\n  \
@@ -139,79 +138,29 @@ pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
     };
     args.check_outputs(&output, input_path)?;
     let survey = SurveyFile::read(&input)?;
-    let placed = survey.placed()?;
-    let lost = placed
-        .unplaced_warning("plan")
-        .inspect(|w| ctx.warn(w))
-        .is_some();
-    if !survey.has_topic(topics::FEATURES) {
-        anyhow::bail!(
-            "{}: no /features channel; run `stopgo features` before `register`",
-            survey.source
-        );
-    }
-    let features: Vec<Features> = survey.decode(topics::FEATURES)?;
-    let (views, unplannable) = views(&placed, &features);
-    if !unplannable.is_empty() {
-        ctx.warn(&format!(
-            "plan: {} station(s) with a pose but no scan or features left out: {}",
-            unplannable.len(),
-            unplannable.join(", ")
-        ));
-    }
-    let Some(last) = views.last() else {
-        anyhow::bail!(
-            "{}: no station has a pose, a scan and features to plan from",
-            survey.source
-        );
-    };
     let params = args.params();
-    let out =
-        plan::plan(&views, last.position(), &params).with_context(|| survey.source.clone())?;
-    output.write_atomic(plan_geojson(&out, placed.crs.as_deref())?.as_bytes())?;
+    let planned = stage::plan::plan(&survey, &params)?;
+    for w in &planned.warnings {
+        ctx.warn(w);
+    }
+    let out = &planned.outcome;
+    output.write_atomic(plan_geojson(out, planned.crs.as_deref())?.as_bytes())?;
     if let Some(png) = &args.png {
-        write_score_png(Path::new(png), &out, params.thresholds)?;
+        write_score_png(Path::new(png), out, params.thresholds)?;
     }
     if let Some(html) = &args.html {
-        write_html(Path::new(html), &out, params.thresholds)?;
+        write_html(Path::new(html), out, params.thresholds)?;
     }
     if !ctx.quiet {
-        say_next(&out, &args.output);
+        say_next(out, &args.output);
     }
     Ok(
-        if lost || !unplannable.is_empty() || survey.truncated.is_some() {
+        if !planned.warnings.is_empty() || survey.truncated.is_some() {
             Outcome::LostData
         } else {
             Outcome::Ok
         },
     )
-}
-
-/// The view of each placed station that has a scan and features, and the names of those
-/// that have not.
-fn views<'a>(
-    placed: &'a stopgo::model::placed::Placed,
-    features: &'a [Features],
-) -> (Vec<View<'a>>, Vec<String>) {
-    let mut unplannable = Vec::new();
-    let views: Vec<View<'a>> = placed
-        .pairs()
-        .filter_map(|(s, p)| {
-            let view = s.scan.as_ref().and_then(|scan| {
-                let f = stopgo::model::features::of_station(features, s.id)?;
-                Some(View {
-                    pose: p.pose(),
-                    scan,
-                    features: f,
-                })
-            });
-            if view.is_none() {
-                unplannable.push(s.name.clone());
-            }
-            view
-        })
-        .collect();
-    (views, unplannable)
 }
 
 /// The plan's next station, or that none is left, on stderr.

@@ -4,12 +4,10 @@ use super::{check_binary_output, finish};
 use crate::Outcome;
 use crate::cli::{Bounds, Context, POSITIVE};
 use clap::Args;
-use stopgo::algo::adjust;
-use stopgo::algo::register::{self, PriorSource, Priors, prior};
-use stopgo::io::mcap::topics;
+use stopgo::algo::register::{self, prior};
 use stopgo::io::{Files, Input, Output};
-use stopgo::model::{GnssHeading, Odometry, Station};
-use stopgo::stage::{Products, StageSpec, run_stage};
+use stopgo::stage::register::{Params, summary, write_g2o, write_report};
+use stopgo::stage::run_stage;
 
 #[derive(Args)]
 #[command(
@@ -107,53 +105,21 @@ fn noise_model(text: &str) -> anyhow::Result<prior::NoiseModel> {
 pub fn run(ctx: &Context, a: RegisterArgs) -> anyhow::Result<Outcome> {
     let output = Output::from_arg(&a.output);
     check_binary_output(&output)?;
-    let noise = a.odometry_sigma.as_deref().map(noise_model).transpose()?;
-    let params = params(&a)?;
-    let spec = StageSpec::new("register", &params)?
-        .replacing(&[topics::CONSTRAINTS, topics::SCAN_COVARIANCE]);
+    let params = Params {
+        register: params(&a)?,
+        no_prior: a.no_prior,
+        odometry_noise: a.odometry_sigma.as_deref().map(noise_model).transpose()?,
+    };
     let side = Files::new()
         .writes_if(a.report.as_ref())
         .writes_if(a.g2o.as_ref());
-    let (report, (stations, outcome)) =
-        run_stage(&Input::from_arg(&a.input), &output, side, spec, |survey| {
-            let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
-            let priors = priors(survey, &stations, a.no_prior, &noise)?;
-            let outcome = register::register(&stations, &priors, &params);
-            let mut products = Products::new();
-            products.extend(topics::CONSTRAINTS, &outcome.constraints)?;
-            products.extend(topics::SCAN_COVARIANCE, &outcome.scan_covariances)?;
-            network_warnings(&outcome, &mut products);
-            ctx.info(&summary(
-                &stations,
-                &outcome,
-                &priors,
-                &noise,
-                a.report.is_some(),
-            ));
-            Ok((products, (stations, outcome)))
-        })?;
+    let (report, outcome) = run_stage(&Input::from_arg(&a.input), &output, side, &params)?;
+    ctx.info(&summary(&outcome, &params, a.report.is_some()));
     if let Some(path) = &a.g2o {
-        // The constraints as measured: the g2o format has no place for what their scans share.
-        let graph =
-            adjust::survey::survey_problem(&stations, &outcome.constraints, &[], &[], None)?;
-        let ids: Vec<u32> = stations.iter().map(|s| s.id).collect();
-        let g = stopgo::io::g2o::Graph::from_problem(&ids, &graph.problem);
-        stopgo::io::path::write_file_atomic(
-            std::path::Path::new(path),
-            g.to_text(&graph.problem.poses).as_bytes(),
-        )?;
+        write_g2o(path, &outcome)?;
     }
     if let Some(path) = &a.report {
-        let json = serde_json::json!({
-            "stations": outcome.stations,
-            "blocks": outcome.blocks,
-            "pairs_tried": outcome.pairs_tried,
-            "constraints": outcome.constraints.len(),
-            "odometry_noise": outcome.noise,
-            "rejected": outcome.rejected,
-        });
-        let text = serde_json::to_string_pretty(&json)? + "\n";
-        stopgo::io::path::write_file_atomic(std::path::Path::new(path), text.as_bytes())?;
+        write_report(path, &outcome)?;
     }
     Ok(finish(ctx, &report))
 }
@@ -183,139 +149,4 @@ fn params(a: &RegisterArgs) -> anyhow::Result<register::Params> {
         )
     })?;
     Ok(params)
-}
-
-/// The priors the survey offers: its odometry, else its GNSS (the first antenna's
-/// positions, the second's or the headings for the heading), else none.
-fn priors(
-    survey: &stopgo::io::mcap::SurveyFile,
-    stations: &[Station],
-    no_prior: bool,
-    noise: &Option<prior::NoiseModel>,
-) -> stopgo::Result<Priors> {
-    let odometry: Vec<Odometry> = survey.decode(topics::ODOM)?;
-    let gnss = survey.gnss()?;
-    Ok(if no_prior {
-        Priors::none(stations.len())
-    } else if !odometry.is_empty() {
-        Priors {
-            poses: prior::odometry_poses(stations, &odometry),
-            source: PriorSource::Odometry,
-            noise: noise.clone(),
-        }
-    } else if let Some((antenna, fixes)) = gnss.iter().next() {
-        let headings: Vec<GnssHeading> = survey.decode(&topics::gnss_heading(antenna))?;
-        let target = gnss.iter().nth(1).map(|(_, f)| f.as_slice());
-        Priors {
-            poses: prior::gnss_poses(stations, fixes, target, &headings),
-            source: PriorSource::Gnss,
-            noise: None,
-        }
-    } else {
-        Priors::none(stations.len())
-    })
-}
-
-/// A network in several blocks (which, and between which stations a new set-up would
-/// join them: data dropped from the datum's frame) and stations placed two ways.
-fn network_warnings(outcome: &register::Outcome, products: &mut Products) {
-    if outcome.blocks > 1 {
-        let blocks: Vec<String> = (0..outcome.blocks)
-            .map(|b| {
-                let ids: Vec<u32> = outcome
-                    .stations
-                    .iter()
-                    .filter(|s| s.block == b)
-                    .map(|s| s.station)
-                    .collect();
-                format!("[{}]", super::id_list(&ids))
-            })
-            .collect();
-        // Where the trolley went from one block to another: a station set up between
-        // the two would see what both saw.
-        let crossings: Vec<String> = outcome
-            .stations
-            .windows(2)
-            .filter(|w| w[0].block != w[1].block)
-            .map(|w| format!("{}–{}", w[0].station, w[1].station))
-            .collect();
-        products.warnings.push(format!(
-            "the network falls into {} blocks that share no frame: {} (adjust holds each on its own); a station set up between stations {} would join them",
-            outcome.blocks,
-            blocks.join(" "),
-            crossings.join(", ")
-        ));
-        products.dropped = outcome.stations.iter().filter(|s| s.block != 0).count() as u64;
-    }
-    let ambiguous: Vec<u32> = outcome
-        .stations
-        .iter()
-        .filter(|s| s.ambiguous)
-        .map(|s| s.station)
-        .collect();
-    if !ambiguous.is_empty() {
-        products.warnings.push(format!(
-            "stations {} could be placed two ways; the larger agreeing set was taken",
-            super::id_list(&ambiguous)
-        ));
-    }
-}
-
-/// The one line `-v` prints: stations, pairs, constraints, blocks, what failed, the
-/// stations held by one constraint, and the priors with their noise.
-fn summary(
-    stations: &[Station],
-    outcome: &register::Outcome,
-    priors: &Priors,
-    noise: &Option<prior::NoiseModel>,
-    reported: bool,
-) -> String {
-    let single: Vec<u32> = outcome
-        .stations
-        .iter()
-        .filter(|s| s.block == 0 && s.constraints == 1)
-        .map(|s| s.station)
-        .collect();
-    let (failed, contradicted): (Vec<_>, Vec<_>) = outcome
-        .rejected
-        .iter()
-        .partition(|r| r.stage == "registration");
-    format!(
-        "register: {} stations, {} pairs tried, {} constraints, {} block{}; {} pairs gave no pose, {} hypotheses rejected by the network{}; {} station{} held by one constraint{}; priors from {}{}",
-        stations.len(),
-        outcome.pairs_tried,
-        outcome.constraints.len(),
-        outcome.blocks,
-        if outcome.blocks == 1 { "" } else { "s" },
-        failed.len(),
-        contradicted.len(),
-        if reported {
-            " (listed in --report)"
-        } else {
-            ""
-        },
-        single.len(),
-        if single.len() == 1 { "" } else { "s" },
-        if single.is_empty() {
-            String::new()
-        } else {
-            format!(" ({})", super::id_list(&single))
-        },
-        match priors.source {
-            PriorSource::None => "none",
-            PriorSource::Gnss => "GNSS",
-            PriorSource::Odometry => "odometry",
-        },
-        match &outcome.noise {
-            Some(n) if noise.is_none() => format!(
-                " (noise estimated: σ_xy {:.3} m + {:.3}·d, σ_θ {:.4} rad + {:.3}·|turn| + {:.4}·d)",
-                n.translation_m,
-                n.translation_per_m,
-                n.rotation_rad,
-                n.rotation_per_rad,
-                n.rotation_per_m
-            ),
-            _ => String::new(),
-        }
-    )
 }

@@ -374,16 +374,7 @@ pub struct PerimeterOutcome {
     pub histogram: Histogram,
 }
 
-/// A reference pose (from `simulate`'s truth or a corrected log).
-#[derive(Debug, Clone, PartialEq)]
-pub struct TruthPose {
-    pub name: String,
-    pub stamp_ns: u64,
-    pub x: f64,
-    pub y: f64,
-    /// rad.
-    pub heading: f64,
-}
+pub use crate::model::TruthPose;
 
 /// One station's pose error (plan − truth after the datum).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

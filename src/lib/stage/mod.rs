@@ -1,5 +1,20 @@
-//! The frame every stage runs in: read a survey, copy what it does not replace, add its
-//! products and its provenance, and write the result whole or not at all.
+//! The stages, one module per subcommand that reads or makes a survey, and the frame they
+//! run in: read a survey, copy what it does not replace, add its products and its
+//! provenance, and write the result whole or not at all.
+//!
+//! A stage module knows the channels: it decodes what its algorithm needs, calls it, and
+//! turns its outcome into products, warnings and side files. The commands above it only
+//! turn arguments into the stage's parameters and print.
+
+pub mod adjust;
+pub mod compare;
+pub mod export;
+pub mod features;
+pub mod georef;
+pub mod grid;
+pub mod ingest;
+pub mod plan;
+pub mod register;
 
 use crate::error::{Error, Result};
 use crate::io::mcap::{
@@ -163,20 +178,38 @@ pub fn assemble(input: &SurveyFile, spec: &StageSpec, products: &Products) -> Re
     w.into_bytes()
 }
 
-/// Runs a stage on a survey file: reads `input`, calls `stage`, writes `output` atomically,
-/// and hands back what the stage made besides its products (its outcome, for the command
-/// to print or write). `side` declares the other files the stage reads and writes
-/// (reports, parameter files), checked with `input` and `output` before anything is read.
+/// A step from one survey to the next, given its parameters.
+pub trait Stage {
+    /// What the stage hands back besides its products, for the command to print or write.
+    type Outcome;
+
+    /// Its name, its parameters as provenance records them, and the topics it replaces.
+    ///
+    /// # Errors
+    /// When the parameters do not serialise.
+    fn spec(&self) -> Result<StageSpec>;
+
+    /// Decodes what it needs from `survey`, runs its algorithm and returns the products.
+    ///
+    /// # Errors
+    /// A channel that does not decode, or what the algorithm refuses.
+    fn run(&self, survey: &SurveyFile) -> Result<(Products, Self::Outcome)>;
+}
+
+/// Runs `stage` on a survey file: reads `input`, writes `output` atomically, and hands back
+/// what the stage made besides its products (its outcome, for the command to print or
+/// write). `side` declares the other files the stage reads and writes (reports, parameter
+/// files), checked with `input` and `output` before anything is read.
 ///
 /// # Errors
 /// Whatever the check, reading, the stage or writing returns; nothing is written then.
-pub fn run_stage<T>(
+pub fn run_stage<S: Stage>(
     input: &Input,
     output: &Output,
     side: Files,
-    mut spec: StageSpec,
-    stage: impl FnOnce(&SurveyFile) -> Result<(Products, T)>,
-) -> Result<(StageReport, T)> {
+    stage: &S,
+) -> Result<(StageReport, S::Outcome)> {
+    let mut spec = stage.spec()?;
     side.reads_input(input).writes(output).check()?;
     let survey = SurveyFile::read(input)?;
     if spec.inputs.is_empty() {
@@ -188,7 +221,7 @@ pub fn run_stage<T>(
         report.warnings.push(format!("{}: {why}", survey.source));
     }
     // What the algorithms report without a file is about this survey.
-    let (products, outcome) = stage(&survey).map_err(|e| e.in_file(&survey.source))?;
+    let (products, outcome) = stage.run(&survey).map_err(|e| e.in_file(&survey.source))?;
     let bytes = assemble(&survey, &spec, &products)?;
     output.write_atomic(&bytes)?;
     report.dropped = products.dropped;
@@ -207,4 +240,36 @@ pub fn write_new(output: &Output, spec: &StageSpec, products: Products) -> Resul
         written: products.messages.len(),
         warnings: products.warnings,
     })
+}
+
+/// Station ids as a short list: `3, 4, 7–12`.
+pub fn id_list(ids: &[u32]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut k = 0;
+    while k < ids.len() {
+        let mut e = k;
+        while e + 1 < ids.len() && ids[e + 1] == ids[e] + 1 {
+            e += 1;
+        }
+        parts.push(if e > k + 1 {
+            format!("{}–{}", ids[k], ids[e])
+        } else if e == k + 1 {
+            format!("{}, {}", ids[k], ids[e])
+        } else {
+            ids[k].to_string()
+        });
+        k = e + 1;
+    }
+    parts.join(", ")
+}
+
+/// Writes `value` as pretty JSON with a final newline, whole or not at all.
+///
+/// # Errors
+/// When it does not serialise or the file cannot be written.
+pub fn write_json(path: &str, value: &impl Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)
+        .map_err(|e| Error::library("serde_json", format!("{path}: {e}")))?
+        + "\n";
+    crate::io::path::write_file_atomic(std::path::Path::new(path), text.as_bytes())
 }
