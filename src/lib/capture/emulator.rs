@@ -615,6 +615,61 @@ fn civil_from_days(z: i64) -> (i32, u32, u32) {
     (y as i32, m, d)
 }
 
+/// The emulators of a simulated survey's folder (`laser.scip`, `gnss-<antenna>.nmea`),
+/// replaying on one scene clock, and the devices they appear as.
+pub struct Folder {
+    /// Running while these live.
+    pub emulators: Vec<Emulator>,
+    pub lidar: super::DeviceSpec,
+    /// Each receiver by antenna name, in file-name order.
+    pub gnss: Vec<(String, super::DeviceSpec)>,
+}
+
+/// Starts the emulators of the survey folder `dir`.
+///
+/// # Errors
+/// No readable `laser.scip`, a log that does not parse, or an emulator that cannot start.
+pub fn start_folder(dir: &std::path::Path, options: &EmulatorOptions) -> Result<Folder> {
+    let spec = |e: &Emulator| super::DeviceSpec {
+        path: e.path().to_string(),
+        baud: options.baud,
+    };
+    let laser_path = dir.join("laser.scip");
+    let text = crate::io::text::read_text(&laser_path)?;
+    let content = ScipContent::read(&laser_path.display().to_string(), &text)?;
+    let scene = Arc::new(AtomicU64::new(content.start_ns()));
+    let laser = scip(content, options.clone(), Some(scene.clone()))?;
+    let lidar = spec(&laser);
+    let mut emulators = vec![laser];
+    let mut entries: Vec<_> = std::fs::read_dir(dir)
+        .map_err(|e| Error::io(dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    entries.sort();
+    let mut gnss = Vec::new();
+    for path in entries {
+        let Some(antenna) = path
+            .file_name()
+            .and_then(|f| f.to_str())
+            .and_then(|f| f.strip_prefix("gnss-"))
+            .and_then(|f| f.strip_suffix(".nmea"))
+            .map(str::to_string)
+        else {
+            continue;
+        };
+        let text = crate::io::text::read_text(&path)?;
+        let content = NmeaContent::read(&path.display().to_string(), &text)?;
+        let e = nmea(content, options.clone(), Some(scene.clone()))?;
+        gnss.push((antenna, spec(&e)));
+        emulators.push(e);
+    }
+    Ok(Folder {
+        emulators,
+        lidar,
+        gnss,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

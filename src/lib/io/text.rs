@@ -80,6 +80,39 @@ impl TextFile {
     }
 }
 
+/// Station names from a file: one per line, or the `name` column of a CSV; blank lines
+/// and `#` comments are skipped.
+///
+/// # Errors
+/// When the file cannot be read or names no station.
+pub fn read_station_names(path: &str) -> Result<Vec<String>> {
+    let text = read_text(path)?;
+    let mut lines = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .peekable();
+    let csv = lines
+        .peek()
+        .is_some_and(|h| h.split(',').next().map(str::trim) == Some("name"));
+    if csv {
+        lines.next();
+    }
+    let names: Vec<String> = lines
+        .map(|l| {
+            if csv {
+                l.split(',').next().unwrap_or(l).trim().to_string()
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    if names.is_empty() {
+        return Err(Error::file(path, "no station names in it"));
+    }
+    Ok(names)
+}
+
 /// A text file whole (gunzipped when it is gzip), its first line that is not UTF-8
 /// named in the error.
 ///

@@ -15,6 +15,7 @@ pub mod grid;
 pub mod ingest;
 pub mod plan;
 pub mod register;
+pub mod simulate;
 
 use crate::error::{Error, Result};
 use crate::io::mcap::{

@@ -8,7 +8,7 @@ use std::io::BufRead;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
-use stopgo::capture::emulator::{self, Emulator, EmulatorOptions, NmeaContent, ScipContent};
+use stopgo::capture::emulator::{self, Emulator, EmulatorOptions};
 use stopgo::capture::probe::probe;
 use stopgo::capture::scip_driver::ScanMode;
 use stopgo::capture::{CaptureParams, Control, DeviceSpec, Key, Status, record};
@@ -96,36 +96,6 @@ fn parse_duration(s: &str) -> Result<Duration, String> {
         .ok_or_else(|| format!("expected a duration like 10s, 500ms or 2m, found '{s}'"))
 }
 
-/// Station names from a file: one per line, or the `name` column of a CSV.
-fn planned_names(path: &str) -> anyhow::Result<Vec<String>> {
-    let text = stopgo::io::text::read_text(path).with_context(|| format!("--stations {path}"))?;
-    let mut lines = text
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty() && !l.starts_with('#'))
-        .peekable();
-    let csv = lines
-        .peek()
-        .is_some_and(|h| h.split(',').next().map(str::trim) == Some("name"));
-    if csv {
-        lines.next();
-    }
-    let names: Vec<String> = lines
-        .map(|l| {
-            if csv {
-                l.split(',').next().unwrap_or(l).trim().to_string()
-            } else {
-                l.to_string()
-            }
-        })
-        .collect();
-    anyhow::ensure!(
-        !names.is_empty(),
-        "--stations {path}: no station names in it"
-    );
-    Ok(names)
-}
-
 /// Starts the emulators of a survey folder and points `params` at their devices.
 fn start_emulators(
     ctx: &Context,
@@ -133,48 +103,19 @@ fn start_emulators(
     speed: f64,
     params: &mut CaptureParams,
 ) -> anyhow::Result<Vec<Emulator>> {
-    let dir = std::path::Path::new(dir);
     let options = EmulatorOptions {
         speed,
         ..Default::default()
     };
-    let spec = |e: &Emulator| DeviceSpec {
-        path: e.path().to_string(),
-        baud: options.baud,
-    };
-    let laser_path = dir.join("laser.scip");
-    let text = stopgo::io::text::read_text(&laser_path)
-        .with_context(|| format!("--emulate: {}", laser_path.display()))?;
-    let content = ScipContent::read(&laser_path.display().to_string(), &text)?;
-    let scene = Arc::new(std::sync::atomic::AtomicU64::new(content.start_ns()));
-    let laser = emulator::scip(content, options.clone(), Some(scene.clone()))?;
-    params.lidar = Some(spec(&laser));
-    ctx.info(&format!("emulated laser on {}", laser.path()));
-    let mut emulators = vec![laser];
-    let mut entries: Vec<_> = std::fs::read_dir(dir)
-        .with_context(|| format!("--emulate {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .collect();
-    entries.sort();
-    for path in entries {
-        let Some(antenna) = path
-            .file_name()
-            .and_then(|f| f.to_str())
-            .and_then(|f| f.strip_prefix("gnss-"))
-            .and_then(|f| f.strip_suffix(".nmea"))
-            .map(str::to_string)
-        else {
-            continue;
-        };
-        let text = stopgo::io::text::read_text(&path)
-            .with_context(|| format!("--emulate: {}", path.display()))?;
-        let content = NmeaContent::read(&path.display().to_string(), &text)?;
-        let e = emulator::nmea(content, options.clone(), Some(scene.clone()))?;
-        ctx.info(&format!("emulated receiver {antenna} on {}", e.path()));
-        params.gnss.push((antenna, spec(&e)));
-        emulators.push(e);
+    let folder = emulator::start_folder(std::path::Path::new(dir), &options)
+        .with_context(|| format!("--emulate {dir}"))?;
+    ctx.info(&format!("emulated laser on {}", folder.lidar.path));
+    for (antenna, device) in &folder.gnss {
+        ctx.info(&format!("emulated receiver {antenna} on {}", device.path));
     }
-    Ok(emulators)
+    params.lidar = Some(folder.lidar);
+    params.gnss.extend(folder.gnss);
+    Ok(folder.emulators)
 }
 
 fn status_line(s: &Status) -> String {
@@ -288,7 +229,8 @@ fn params_and_devices(
         ..Default::default()
     };
     if let Some(f) = &a.stations {
-        params.planned = planned_names(f)?;
+        params.planned =
+            stopgo::io::text::read_station_names(f).with_context(|| format!("--stations {f}"))?;
     }
     let emulators = match &a.emulate {
         Some(dir) => start_emulators(ctx, dir, a.emulate_speed, &mut params)?,

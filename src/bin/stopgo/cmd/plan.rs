@@ -6,16 +6,15 @@ use crate::cli::{Bounds, Context, NON_NEGATIVE, POSITIVE};
 use clap::Args;
 use nalgebra::Point2;
 use std::path::Path;
-use std::time::Instant;
 use stopgo::algo::features;
-use stopgo::algo::plan::explore::{ExploreParams, explore};
+use stopgo::algo::plan::explore::ExploreParams;
 use stopgo::algo::plan::{self, Params};
 use stopgo::algo::simulate::laser::{LASER_PRESETS, LaserModel};
 use stopgo::io::mcap::SurveyFile;
-use stopgo::io::world::{COORDINATE_LIMIT, read_world};
+use stopgo::io::world::COORDINATE_LIMIT;
 use stopgo::io::{Files, Input, Output};
-use stopgo::report::plan::{exploration_geojson, plan_geojson, write_html, write_score_png};
 use stopgo::stage;
+use stopgo::stage::plan::Maps;
 
 #[derive(Args)]
 #[command(after_help = "Examples:\n  \
@@ -114,6 +113,14 @@ impl PlanArgs {
         }
     }
 
+    /// The score map and its page, where asked for.
+    fn maps(&self) -> Maps<'_> {
+        Maps {
+            png: self.png.as_deref().map(Path::new),
+            html: self.html.as_deref().map(Path::new),
+        }
+    }
+
     /// Refuses outputs (-o, --png, --html) that would overwrite `input` or one another.
     fn check_outputs(&self, output: &Output, input: Option<&Path>) -> anyhow::Result<()> {
         Files::new()
@@ -143,14 +150,8 @@ pub fn run(ctx: &Context, args: PlanArgs) -> anyhow::Result<Outcome> {
     for w in &planned.warnings {
         ctx.warn(w);
     }
+    planned.write(&output, &args.maps(), params.thresholds)?;
     let out = &planned.outcome;
-    output.write_atomic(plan_geojson(out, planned.crs.as_deref())?.as_bytes())?;
-    if let Some(png) = &args.png {
-        write_score_png(Path::new(png), out, params.thresholds)?;
-    }
-    if let Some(html) = &args.html {
-        write_html(Path::new(html), out, params.thresholds)?;
-    }
     if !ctx.quiet {
         say_next(out, &args.output);
     }
@@ -193,7 +194,6 @@ fn run_explore(
     output: &Output,
 ) -> anyhow::Result<Outcome> {
     args.check_outputs(output, Some(world_path))?;
-    let world = read_world(world_path, None)?;
     let start = args.start.expect("clap requires --start with --explore");
     let laser = LaserModel::preset(&args.laser).expect("clap checks the preset");
     let params = ExploreParams {
@@ -203,16 +203,7 @@ fn run_explore(
         max_stations: args.max_stations,
         seed: args.seed,
     };
-    let t = Instant::now();
-    let e = explore(&world, start, &params)?;
-    let elapsed = t.elapsed();
-    output.write_atomic(exploration_geojson(&e, world.crs.as_deref())?.as_bytes())?;
-    if let Some(png) = &args.png {
-        write_score_png(Path::new(png), &e.last, params.plan.thresholds)?;
-    }
-    if let Some(html) = &args.html {
-        write_html(Path::new(html), &e.last, params.plan.thresholds)?;
-    }
+    let (e, seconds) = stage::plan::explore(world_path, start, &params, output, &args.maps())?;
     let report = format!(
         "stations      {}\n\
          path length   {:.1} m\n\
@@ -226,7 +217,7 @@ fn run_explore(
         params.plan.d_gap,
         e.last.open_gaps(),
         e.last.gaps.len() - e.last.open_gaps(),
-        elapsed.as_secs_f64()
+        seconds
     );
     if *output == Output::Stdout {
         eprint!("{report}");

@@ -8,15 +8,11 @@ use std::path::PathBuf;
 use stopgo::algo::simulate::gnss::{GNSS_PRESETS, GnssModel};
 use stopgo::algo::simulate::laser::{LASER_PRESETS, LaserModel};
 use stopgo::algo::simulate::motion::OdometryModel;
-use stopgo::algo::simulate::scene::{SceneParams, generate};
-use stopgo::algo::simulate::{Antenna, Params, simulate, stations_along};
-use stopgo::io::Files;
-use stopgo::io::path::write_files_atomic;
-use stopgo::io::world::{
-    parse_stations, parse_waypoints, parse_world, stations_csv, world_geojson,
-};
-use stopgo::model::world::{StationPlan, World};
-use stopgo::report::simulation::{Formats, files};
+use stopgo::algo::simulate::scene::SceneParams;
+use stopgo::algo::simulate::{Antenna, Params};
+use stopgo::report::simulation::Formats;
+use stopgo::stage;
+use stopgo::stage::simulate::{Scene, Stations};
 
 #[derive(Args)]
 #[command(
@@ -142,86 +138,45 @@ fn numbers(s: &str, n: usize, what: &str) -> anyhow::Result<Vec<f64>> {
     }
 }
 
-fn read(path: &PathBuf) -> anyhow::Result<String> {
-    Ok(stopgo::io::text::read_text(path)?)
-}
-
 pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
-    let (world, world_text, stations, extra) = world_and_stations(&a)?;
-    let params = params(&a, laser(&a)?)?;
-    let formats = formats(&a)?;
-    let sim = simulate(&world, &stations, &params)?;
-    let mut out = files(&sim, &world_text, formats)?;
-    out.extend(extra);
-    let files: Vec<(PathBuf, &[u8])> = out
-        .iter()
-        .map(|(name, bytes)| (a.output.join(name), bytes.as_slice()))
-        .collect();
-    files
-        .iter()
-        .fold(
-            Files::new()
-                .reads_if(a.world.as_ref())
-                .reads_if(a.stations.as_ref())
-                .reads_if(a.path.as_ref()),
-            |f, (path, _)| f.writes_path(path),
-        )
-        .check()?;
-    std::fs::create_dir_all(&a.output).map_err(|e| stopgo::Error::io(&a.output, e))?;
-    write_files_atomic(&files)?;
+    let params = stage::simulate::Params {
+        scene: match &a.world {
+            Some(path) => Scene::World {
+                path: path.clone(),
+                crs: a.crs.clone(),
+            },
+            None => Scene::Generated {
+                seed: a.scene_seed,
+                params: SceneParams {
+                    rooms: a.rooms,
+                    area_m2: a.area,
+                    ..SceneParams::default()
+                },
+            },
+        },
+        stations: match (&a.stations, &a.path) {
+            (Some(p), _) => Some(Stations::File(p.clone())),
+            (None, Some(p)) => Some(Stations::Along {
+                path: p.clone(),
+                spacing: a.spacing.unwrap_or(1.0),
+            }),
+            (None, None) => None,
+        },
+        dwell_s: a.dwell,
+        simulation: params(&a, laser(&a)?)?,
+        formats: formats(&a)?,
+        output: a.output.clone(),
+    };
+    let sim = stage::simulate::simulate(&params)?;
     ctx.info(&format!(
         "{} stations, {} sweeps, {} GNSS epochs, {} control points → {}",
-        sim.stations.len(),
-        sim.sweeps.len(),
-        sim.gnss.iter().map(|g| g.epochs.len()).sum::<usize>(),
-        sim.control.len(),
+        sim.stations,
+        sim.sweeps,
+        sim.gnss_epochs,
+        sim.control_points,
         a.output.display()
     ));
     Ok(Outcome::Ok)
-}
-
-/// The world and its stations: read from `--world` and `--stations`/`--path`, or a
-/// generated scene (whose stations are an output too, with the files it adds).
-type WorldAndStations = (World, String, Vec<StationPlan>, Vec<(String, Vec<u8>)>);
-
-fn world_and_stations(a: &SimulateArgs) -> anyhow::Result<WorldAndStations> {
-    // A generated scene's world and stations are outputs too.
-    let mut extra: Vec<(String, Vec<u8>)> = Vec::new();
-    let (world, world_text, scene_stations) = match &a.world {
-        Some(path) => {
-            let text = read(path)?;
-            let world = parse_world(&path.display().to_string(), &text, a.crs.as_deref())?;
-            (world, text, None)
-        }
-        None => {
-            let params = SceneParams {
-                rooms: a.rooms,
-                area_m2: a.area,
-                ..SceneParams::default()
-            };
-            let mut scene =
-                generate(a.scene_seed, &params).map_err(|e| anyhow::anyhow!("--scene: {e}"))?;
-            for s in &mut scene.stations {
-                s.dwell_s = a.dwell;
-            }
-            let text = world_geojson(&scene.world);
-            extra.push((
-                "stations.csv".into(),
-                stations_csv(&scene.stations).into_bytes(),
-            ));
-            (scene.world, text, Some(scene.stations))
-        }
-    };
-    let stations = match (&a.stations, &a.path, scene_stations) {
-        (Some(p), _, _) => parse_stations(&p.display().to_string(), &read(p)?, a.dwell)?,
-        (None, Some(p), _) => {
-            let waypoints = parse_waypoints(&p.display().to_string(), &read(p)?)?;
-            stations_along(&waypoints, a.spacing.unwrap_or(1.0), a.dwell)?
-        }
-        (None, None, Some(generated)) => generated,
-        (None, None, None) => bail!("give --stations FILE, --path FILE --spacing M, or --scene"),
-    };
-    Ok((world, world_text, stations, extra))
 }
 
 /// The laser preset with the command line's overrides.

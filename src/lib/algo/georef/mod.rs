@@ -343,25 +343,7 @@ fn primary_and_secondary(instruments: &Instruments) -> (Option<String>, Option<S
 /// When there are no fixes, an antenna with fixes has no lever arm, PROJ cannot use the
 /// CRS, no station can be placed, or the joint adjustment fails.
 pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
-    if input.fixes.is_empty() {
-        return Err(Error::data(
-            "georef",
-            "the survey has no GNSS fixes (/gnss/<antenna>)",
-        ));
-    }
-    let mut by_antenna: BTreeMap<&str, Vec<&GnssFix>> = BTreeMap::new();
-    for f in input.fixes {
-        by_antenna.entry(f.antenna.as_str()).or_default().push(f);
-    }
-    let levers = &params.instruments.antennas;
-    if let Some(a) = by_antenna.keys().find(|a| !levers.contains_key(**a)) {
-        return Err(Error::data(
-            "georef",
-            format!(
-                "antenna `{a}` has fixes on /gnss/{a} but no lever arm: give --antenna {a}=X,Y,Z or --instruments FILE.json"
-            ),
-        ));
-    }
+    let by_antenna = fixes_by_antenna(input.fixes, params)?;
     let crs = resolve_crs(&params.crs, input.fixes);
     let proj = Projection::new(&crs)?;
     let mut warnings = Vec::new();
@@ -399,23 +381,10 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
         Err(e) => return Err(e),
     };
     warnings.extend(rejection_warnings(&frame, joint.as_ref()));
-    let poses = match (params.method, &joint) {
-        (Method::Joint, Some(j)) => j.poses.clone(),
-        (Method::Joint, None) => {
-            return Err(Error::data(
-                "georef",
-                "the joint adjustment has nothing to adjust (no station with both a position and a heading or constraints)",
-            ));
-        }
-        (Method::Helmert, _) if helmert.poses.is_empty() => {
-            return Err(Error::data(
-                "georef",
-                "--method helmert needs the adjusted local poses (/poses from `stopgo adjust`) on at least two stations with fixes",
-            ));
-        }
-        (Method::Helmert, _) => helmert.poses,
-    };
-    let poses = with_local_network(poses, input.local);
+    let poses = with_local_network(
+        chosen_poses(params.method, joint.as_ref(), helmert.poses)?,
+        input.local,
+    );
     let heights = poses
         .iter()
         .map(|p| frame.ground_height(p.station))
@@ -437,6 +406,53 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
         heights,
         warnings,
     })
+}
+
+/// The fixes by antenna, each antenna known to have a lever arm.
+fn fixes_by_antenna<'a>(
+    fixes: &'a [GnssFix],
+    params: &Params,
+) -> Result<BTreeMap<&'a str, Vec<&'a GnssFix>>> {
+    if fixes.is_empty() {
+        return Err(Error::data(
+            "georef",
+            "the survey has no GNSS fixes (/gnss/<antenna>)",
+        ));
+    }
+    let mut by_antenna: BTreeMap<&str, Vec<&GnssFix>> = BTreeMap::new();
+    for f in fixes {
+        by_antenna.entry(f.antenna.as_str()).or_default().push(f);
+    }
+    let levers = &params.instruments.antennas;
+    if let Some(a) = by_antenna.keys().find(|a| !levers.contains_key(**a)) {
+        return Err(Error::data(
+            "georef",
+            format!(
+                "antenna `{a}` has fixes on /gnss/{a} but no lever arm: give --antenna {a}=X,Y,Z or --instruments FILE.json"
+            ),
+        ));
+    }
+    Ok(by_antenna)
+}
+
+/// The poses of the method asked for: the joint adjustment's, or the Helmert fit's.
+fn chosen_poses(
+    method: Method,
+    joint: Option<&JointReport>,
+    helmert: Vec<PoseRecord>,
+) -> Result<Vec<PoseRecord>> {
+    match (method, joint) {
+        (Method::Joint, Some(j)) => Ok(j.poses.clone()),
+        (Method::Joint, None) => Err(Error::data(
+            "georef",
+            "the joint adjustment has nothing to adjust (no station with both a position and a heading or constraints)",
+        )),
+        (Method::Helmert, _) if helmert.is_empty() => Err(Error::data(
+            "georef",
+            "--method helmert needs the adjusted local poses (/poses from `stopgo adjust`) on at least two stations with fixes",
+        )),
+        (Method::Helmert, _) => Ok(helmert),
+    }
 }
 
 /// Each antenna's mean position over each station's rest; a station with too few usable

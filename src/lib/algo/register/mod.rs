@@ -1535,31 +1535,47 @@ fn outcome(
             }
         }
     }
-    for (&(i, j), failure) in &hyps.tried {
-        if let Some(reason) = failure {
-            out.rejected.push(Rejected {
-                from: id(i),
-                to: id(j),
-                consecutive: j == i + 1,
-                stage: "registration",
-                reason: reason.clone(),
-            });
-        }
-    }
+    out.rejected.extend(registration_failures(stations, hyps));
     out.scan_covariances = scan_covariances(prepared, &matched_poses, p);
-    out.stations = grown
+    out.stations = station_rows(stations, grown, &per_station);
+    out
+}
+
+/// The pairs whose registration gave no pose, with why.
+fn registration_failures<'a>(
+    stations: &'a [Station],
+    hyps: &'a Hypotheses,
+) -> impl Iterator<Item = Rejected> + 'a {
+    hyps.tried.iter().filter_map(|(&(i, j), failure)| {
+        failure.as_ref().map(|reason| Rejected {
+            from: stations[i].id,
+            to: stations[j].id,
+            consecutive: j == i + 1,
+            stage: "registration",
+            reason: reason.clone(),
+        })
+    })
+}
+
+/// Each station's row of the network: its block, support, constraints written and
+/// whether it could be placed two ways.
+fn station_rows(
+    stations: &[Station],
+    grown: &network::Grown,
+    constraints: &[usize],
+) -> Vec<StationNetwork> {
+    grown
         .placements
         .iter()
         .enumerate()
         .map(|(k, pl)| StationNetwork {
-            station: id(k),
+            station: stations[k].id,
             block: pl.block,
             support: pl.support,
-            constraints: per_station[k],
+            constraints: constraints[k],
             ambiguous: pl.ambiguous,
         })
-        .collect();
-    out
+        .collect()
 }
 
 /// Each station's scan covariance from the overlaps of its matched constraints (`from`,
