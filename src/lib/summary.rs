@@ -196,6 +196,13 @@ impl Summary {
                 let _ = writeln!(s, "  {antenna:<12} {}", qualities_text(q));
             }
         }
+        self.write_channels(&mut s);
+        self.write_provenance(&mut s);
+        s
+    }
+
+    /// The channels, one line each: topic, messages, schema and encoding.
+    fn write_channels(&self, s: &mut String) {
         let _ = writeln!(s, "Channels:");
         let width = self
             .channels
@@ -210,6 +217,10 @@ impl Summary {
                 c.topic, c.messages, c.schema, c.encoding
             );
         }
+    }
+
+    /// The stages that made the file, one line each, their parameters cut short.
+    fn write_provenance(&self, s: &mut String) {
         let _ = writeln!(s, "Provenance:");
         if self.provenance.is_empty() {
             let _ = writeln!(s, "  (none)");
@@ -229,7 +240,6 @@ impl Summary {
                 p.inputs.join(", ")
             );
         }
-        s
     }
 }
 

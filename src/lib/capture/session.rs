@@ -619,7 +619,8 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
         }
     }
 
-    fn run(&mut self, rx: &Receiver<Event>, expected: usize) -> Result<()> {
+    /// The recording's provenance: capture's parameters and when it started.
+    fn write_provenance(&mut self) -> Result<()> {
         let mut parameters = serde_json::to_value(self.p)
             .map_err(|e| Error::library("serde_json", format!("capture's parameters: {e}")))?;
         if let Some(obj) = parameters.as_object_mut() {
@@ -628,18 +629,67 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
         self.w.metadata(
             PROVENANCE,
             Provenance::of("capture", parameters, Vec::new()).record(),
-        )?;
-        // Every device must answer before the first station.
+        )
+    }
+
+    /// Waits for every device to answer; false when the operator stopped first.
+    fn wait_until_ready(&mut self, rx: &Receiver<Event>, expected: usize) -> Result<bool> {
         while self.ready < expected {
             if self.c.stop.load(Ordering::SeqCst) {
                 self.out.ended = Ended::StoppedBeforeReady;
-                return Ok(());
+                return Ok(false);
             }
             match rx.recv_timeout(Duration::from_millis(100)) {
                 Ok(e) => self.handle(e)?,
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => break,
             }
+        }
+        Ok(true)
+    }
+
+    /// The operator's keys since the last look: Enter starts or ends a station, q stops.
+    fn operator_keys(&mut self) -> Result<()> {
+        let keys: Vec<Key> = self
+            .c
+            .keys
+            .as_ref()
+            .map(|k| k.try_iter().collect())
+            .unwrap_or_default();
+        for k in keys {
+            match k {
+                Key::Quit => self.c.stop.store(true, Ordering::SeqCst),
+                Key::Enter(name) => {
+                    if self.active.is_some() {
+                        self.end_station()?;
+                    } else {
+                        self.start_station(name);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// How the recording ends when a device has been away longer than the reopen timeout.
+    fn device_away_too_long(&self) -> Option<Ended> {
+        let limit = self.p.reopen_timeout_s * 1e9;
+        self.out
+            .gaps
+            .iter()
+            .find(|g| g.to_ns.is_none() && (now_ns() - g.from_ns) as f64 > limit)
+            .map(|g| Ended::DeviceAway {
+                device: g.device.clone(),
+                timeout_s: self.p.reopen_timeout_s,
+                reason: g.reason.clone(),
+            })
+    }
+
+    fn run(&mut self, rx: &Receiver<Event>, expected: usize) -> Result<()> {
+        self.write_provenance()?;
+        // Every device must answer before the first station.
+        if !self.wait_until_ready(rx, expected)? {
+            return Ok(());
         }
         (self.c.message)("recording");
         if self.p.unattended() {
@@ -657,24 +707,7 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
                     break;
                 }
             }
-            let keys: Vec<Key> = self
-                .c
-                .keys
-                .as_ref()
-                .map(|k| k.try_iter().collect())
-                .unwrap_or_default();
-            for k in keys {
-                match k {
-                    Key::Quit => self.c.stop.store(true, Ordering::SeqCst),
-                    Key::Enter(name) => {
-                        if self.active.is_some() {
-                            self.end_station()?;
-                        } else {
-                            self.start_station(name);
-                        }
-                    }
-                }
-            }
+            self.operator_keys()?;
             if self.station_complete() {
                 self.end_station()?;
                 if self.p.unattended() {
@@ -690,18 +723,8 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
                 self.out.ended = Ended::Stopped;
                 break;
             }
-            let limit = self.p.reopen_timeout_s * 1e9;
-            if let Some(g) = self
-                .out
-                .gaps
-                .iter()
-                .find(|g| g.to_ns.is_none() && (now_ns() - g.from_ns) as f64 > limit)
-            {
-                self.out.ended = Ended::DeviceAway {
-                    device: g.device.clone(),
-                    timeout_s: self.p.reopen_timeout_s,
-                    reason: g.reason.clone(),
-                };
+            if let Some(ended) = self.device_away_too_long() {
+                self.out.ended = ended;
                 break;
             }
             if last_flush.elapsed() >= flush_every {

@@ -520,14 +520,13 @@ struct Item<'a> {
     sentence: Option<Sentence<'a>>,
 }
 
-/// Reads a log: `lines` are (1-based line number, text) as [`super::text::numbered`] gives.
-pub fn read<'a>(
-    name: &str,
+/// Each line with its sentence decoded: none for blank lines, comments and gpsd's JSON
+/// (counted in `unknown`), nor for a bad sentence, which `recovery` counts or refuses.
+fn sentences<'a>(
     lines: impl IntoIterator<Item = (u64, &'a str)>,
-    options: &NmeaOptions,
-) -> Result<NmeaLog> {
-    let mut recovery = Recovery::new(name, options.lenient);
-    let mut log = NmeaLog::default();
+    recovery: &mut Recovery,
+    unknown: &mut BTreeMap<String, u64>,
+) -> Result<Vec<Item<'a>>> {
     let mut items = Vec::new();
     let mut split = Vec::new();
     for (line, text) in lines {
@@ -536,7 +535,7 @@ pub fn read<'a>(
             None
         } else if t.starts_with('#') || t.starts_with('{') {
             if t.starts_with('{') {
-                *log.unknown.entry("gpsd-json".into()).or_default() += 1;
+                *unknown.entry("gpsd-json".into()).or_default() += 1;
             }
             None
         } else {
@@ -559,6 +558,18 @@ pub fn read<'a>(
             sentence,
         });
     }
+    Ok(items)
+}
+
+/// Reads a log: `lines` are (1-based line number, text) as [`super::text::numbered`] gives.
+pub fn read<'a>(
+    name: &str,
+    lines: impl IntoIterator<Item = (u64, &'a str)>,
+    options: &NmeaOptions,
+) -> Result<NmeaLog> {
+    let mut recovery = Recovery::new(name, options.lenient);
+    let mut log = NmeaLog::default();
+    let items = sentences(lines, &mut recovery, &mut log.unknown)?;
     let stamps = epoch_stamps(name, &items, &mut recovery)?;
     let source: std::sync::Arc<str> = name.into();
     log.raw.reserve(items.len());

@@ -118,22 +118,9 @@ pub fn parse_world(name: &str, text: &str, crs: Option<&str>) -> Result<World> {
                 }
             }
             GeometryValue::Point { coordinates } => {
-                let radius = prop("radius").and_then(|r| r.as_f64()).ok_or_else(|| {
-                    Error::file(
-                        name,
-                        format!("feature {i}: a Point needs a numeric `radius`"),
-                    )
-                })?;
-                if !(radius > 0.0 && radius <= COORDINATE_LIMIT) {
-                    return Err(Error::file(
-                        name,
-                        format!("feature {i}: radius must be > 0 and ≤ {COORDINATE_LIMIT:e}"),
-                    ));
-                }
-                world.obstacles.push(Obstacle {
-                    center: point(name, &what, coordinates)?,
-                    radius,
-                });
+                world
+                    .obstacles
+                    .push(obstacle(name, &what, coordinates, prop("radius"))?);
             }
             other => {
                 return Err(Error::file(
@@ -146,24 +133,58 @@ pub fn parse_world(name: &str, text: &str, crs: Option<&str>) -> Result<World> {
             }
         }
         if prop("perimeter").and_then(|p| p.as_bool()) == Some(true) {
-            let ids: Vec<String> = prop("ids")
-                .and_then(|v| v.as_array())
-                .map(|a| {
-                    a.iter()
-                        .map(|x| x.to_string().trim_matches('"').to_string())
-                        .collect()
-                })
-                .unwrap_or_default();
-            for (k, p) in ring.iter().enumerate() {
-                let id = ids.get(k).cloned().unwrap_or_else(|| format!("P{}", k + 1));
-                world.perimeter.push((id, point(name, &what, p)?));
-            }
+            perimeter_points(name, &what, &ring, prop("ids"), &mut world.perimeter)?;
         }
     }
     if world.walls.is_empty() && world.obstacles.is_empty() {
         return Err(Error::file(name, "the world has no walls or obstacles"));
     }
     Ok(world)
+}
+
+/// A pillar: a Point feature with its `radius`.
+fn obstacle(
+    name: &str,
+    what: &str,
+    center: &Position,
+    radius: Option<&serde_json::Value>,
+) -> Result<Obstacle> {
+    let radius = radius
+        .and_then(|r| r.as_f64())
+        .ok_or_else(|| Error::file(name, format!("{what}: a Point needs a numeric `radius`")))?;
+    if !(radius > 0.0 && radius <= COORDINATE_LIMIT) {
+        return Err(Error::file(
+            name,
+            format!("{what}: radius must be > 0 and ≤ {COORDINATE_LIMIT:e}"),
+        ));
+    }
+    Ok(Obstacle {
+        center: point(name, what, center)?,
+        radius,
+    })
+}
+
+/// The points of a ring flagged `perimeter`, named by its `ids` (else P1, P2, …).
+fn perimeter_points(
+    name: &str,
+    what: &str,
+    ring: &[Position],
+    ids: Option<&serde_json::Value>,
+    perimeter: &mut Vec<(String, Point2<f64>)>,
+) -> Result<()> {
+    let ids: Vec<String> = ids
+        .and_then(|v| v.as_array())
+        .map(|a| {
+            a.iter()
+                .map(|x| x.to_string().trim_matches('"').to_string())
+                .collect()
+        })
+        .unwrap_or_default();
+    for (k, p) in ring.iter().enumerate() {
+        let id = ids.get(k).cloned().unwrap_or_else(|| format!("P{}", k + 1));
+        perimeter.push((id, point(name, what, p)?));
+    }
+    Ok(())
 }
 
 /// Reads a world file.

@@ -145,33 +145,7 @@ fn plan_svg(r: &Report, groups: &[Group], title: &str) -> Result<String> {
             .map_err(plot_error)?
             .label("plan (placed wall segments)")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RGBColor(90, 90, 90)));
-        for o in &r.outlines {
-            chart
-                .draw_series(std::iter::once(PathElement::new(
-                    o.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(),
-                    GREEN.stroke_width(2),
-                )))
-                .map_err(plot_error)?;
-        }
-        for g in groups.iter().filter(|g| !g.points.is_empty()) {
-            let (color, marker) = (g.color, g.marker);
-            chart
-                .draw_series(g.points.iter().map(|d| symbol(marker, (d.x, d.y), color)))
-                .map_err(plot_error)?
-                .label(g.label)
-                .legend(move |(x, y)| symbol(marker, (x + 8, y), color));
-        }
-        if !r.unmatched_marks.is_empty() {
-            chart
-                .draw_series(
-                    r.unmatched_marks
-                        .iter()
-                        .map(|p| Circle::new((p[0], p[1]), 4, BLACK.stroke_width(1))),
-                )
-                .map_err(plot_error)?
-                .label("control point, unmatched")
-                .legend(|(x, y)| Circle::new((x + 8, y), 4, BLACK.stroke_width(1)));
-        }
+        draw_truth(&mut chart, r, groups)?;
         chart
             .draw_series(diffs.iter().map(|d| {
                 PathElement::new(
@@ -204,6 +178,39 @@ fn plan_svg(r: &Report, groups: &[Group], title: &str) -> Result<String> {
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
+}
+
+/// The truth on the plot: the perimeter's outlines, the points by status, the unmatched
+/// control points.
+fn draw_truth<'a>(chart: &mut Plot<'a, 'a>, r: &Report, groups: &[Group]) -> Result<()> {
+    for o in &r.outlines {
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                o.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>(),
+                GREEN.stroke_width(2),
+            )))
+            .map_err(plot_error)?;
+    }
+    for g in groups.iter().filter(|g| !g.points.is_empty()) {
+        let (color, marker) = (g.color, g.marker);
+        chart
+            .draw_series(g.points.iter().map(|d| symbol(marker, (d.x, d.y), color)))
+            .map_err(plot_error)?
+            .label(g.label)
+            .legend(move |(x, y)| symbol(marker, (x + 8, y), color));
+    }
+    if !r.unmatched_marks.is_empty() {
+        chart
+            .draw_series(
+                r.unmatched_marks
+                    .iter()
+                    .map(|p| Circle::new((p[0], p[1]), 4, BLACK.stroke_width(1))),
+            )
+            .map_err(plot_error)?
+            .label("control point, unmatched")
+            .legend(|(x, y)| Circle::new((x + 8, y), 4, BLACK.stroke_width(1)));
+    }
+    Ok(())
 }
 
 /// How much the difference vectors are drawn enlarged (at up to a twentieth of the plot's

@@ -530,6 +530,44 @@ struct Tested {
     worst: Option<(Worst, f64)>,
 }
 
+/// A sighting's χ², redundancy number and w, from the covariance of its prediction
+/// (`q`: the inverse's blocks).
+fn sighting_stats(
+    problem: &Problem,
+    o: &Obs,
+    q: &dyn Fn(usize, usize) -> Matrix3<f64>,
+    poses: &[Matrix3<f64>],
+    faces: &[Matrix2<f64>],
+    critical: f64,
+) -> ObservationStats {
+    let (e, jp, jl) = predict(o, &problem.poses[o.pose], &problem.faces[o.face]);
+    let chi2 = e.dot(&(o.information * e));
+    let qpl: Matrix3x2<f64> = q(o.pose, problem.face_block(o.face))
+        .fixed_view::<3, 2>(0, 0)
+        .into_owned();
+    let cross = jp * qpl * jl.transpose();
+    let qy = jp * poses[o.pose] * jp.transpose()
+        + cross
+        + cross.transpose()
+        + jl * faces[o.face] * jl.transpose();
+    // Whitened: e_w = Wᵀe (Ω = W·Wᵀ), R = I ∓ Wᵀ·Q_ŷ·W.
+    let wq = o.root.transpose() * qy * o.root;
+    let sign = if o.active { -1.0 } else { 1.0 };
+    let ew = o.root.transpose() * e;
+    let (redundancy, w) = stats::normalized_residual(
+        &Vector3::new(ew[0], ew[1], 0.0),
+        &Vector3::new(1.0 + sign * wq[(0, 0)], 1.0 + sign * wq[(1, 1)], 0.0),
+        2,
+    );
+    ObservationStats {
+        chi2,
+        redundancy,
+        w,
+        critical,
+        rejected: o.rejected,
+    }
+}
+
 /// Redundancy numbers, normalised residuals and covariances at the solution.
 fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64) -> Result<Tested> {
     problem.assemble(system, live);
@@ -553,25 +591,8 @@ fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64)
     let mut worst: Option<(Worst, f64)> = None;
     let mut sightings = Vec::with_capacity(problem.obs.len());
     for (k, o) in problem.obs.iter().enumerate() {
-        let (e, jp, jl) = predict(o, &problem.poses[o.pose], &problem.faces[o.face]);
-        let chi2 = e.dot(&(o.information * e));
-        let qpl: Matrix3x2<f64> = q(o.pose, problem.face_block(o.face))
-            .fixed_view::<3, 2>(0, 0)
-            .into_owned();
-        let cross = jp * qpl * jl.transpose();
-        let qy = jp * poses[o.pose] * jp.transpose()
-            + cross
-            + cross.transpose()
-            + jl * faces[o.face] * jl.transpose();
-        // Whitened: e_w = Wᵀe (Ω = W·Wᵀ), R = I ∓ Wᵀ·Q_ŷ·W.
-        let wq = o.root.transpose() * qy * o.root;
-        let sign = if o.active { -1.0 } else { 1.0 };
-        let ew = o.root.transpose() * e;
-        let (redundancy, w) = stats::normalized_residual(
-            &Vector3::new(ew[0], ew[1], 0.0),
-            &Vector3::new(1.0 + sign * wq[(0, 0)], 1.0 + sign * wq[(1, 1)], 0.0),
-            2,
-        );
+        let stats = sighting_stats(problem, o, &q, &poses, &faces, critical2);
+        let w = stats.w;
         if o.active {
             if let Some(w) = w {
                 let ratio = w.abs() / critical2;
@@ -580,13 +601,7 @@ fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64)
                 }
             }
         }
-        sightings.push(ObservationStats {
-            chi2,
-            redundancy,
-            w,
-            critical: critical2,
-            rejected: o.rejected,
-        });
+        sightings.push(stats);
     }
     let critical3 = critical_w(alpha, 3);
     let mut odometry = Vec::with_capacity(problem.odometry.len());

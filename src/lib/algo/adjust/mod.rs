@@ -610,7 +610,9 @@ fn try_step(
 /// (far from the optimum a stiff graph such as INTEL climbs before it falls), but after
 /// [`Params::watchdog`] steps without a new best the best poses are restored and
 /// Levenberg-Marquardt (Nielsen's λ update) takes over, accepting only steps that lower
-/// the cost. Returns the iterations and whether it converged.
+/// the cost. Returns the iterations and whether it converged. Long because both methods
+/// share one state (the best poses, λ, ν, the trial step) across the switch: split, each
+/// half would take all of it.
 fn optimise(
     system: &mut System,
     prepared: &[Prepared],

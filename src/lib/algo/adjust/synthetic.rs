@@ -30,7 +30,8 @@ pub struct Spec {
 }
 
 /// A problem (initial values chained from the noisy odometry, first pose held) and the
-/// true poses.
+/// true poses. Long because it is one walk: the moves, the odometry and the loop
+/// closures draw from one random stream, whose order is what a seed stands for.
 pub fn manhattan(spec: &Spec) -> (Problem, Vec<Xyt>) {
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     // About four visits per place, so loops close often.

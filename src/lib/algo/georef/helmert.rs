@@ -147,42 +147,49 @@ pub fn fit(pairs: &[Pair], scale: Option<f64>) -> Option<Fit> {
         Some(k) => {
             fit.similarity = false;
             fit.scale = k;
-            let mut inverse = DMatrix::zeros(3, 3);
-            for _ in 0..10 {
-                let (sn, cs) = fit.rotation.sin_cos();
-                let rows: Vec<_> = pairs
-                    .iter()
-                    .zip(&weights)
-                    .map(|(p, w)| {
-                        let (x, y) = (p.local.x, p.local.y);
-                        let a = DMatrix::from_row_slice(
-                            2,
-                            3,
-                            &[
-                                1.0,
-                                0.0,
-                                -k * (sn * x + cs * y),
-                                0.0,
-                                1.0,
-                                k * (cs * x - sn * y),
-                            ],
-                        );
-                        (a, p.grid - fit.apply(&p.local), *w)
-                    })
-                    .collect();
-                let (step, inv) = solve(&rows, 3)?;
-                fit.tx += step[0];
-                fit.ty += step[1];
-                fit.rotation += step[2];
-                inverse = inv;
-                if step.norm() < 1e-12 {
-                    break;
-                }
-            }
-            fit.covariance = inverse.transpose().as_slice().to_vec();
+            fit.covariance = rigid_iterations(pairs, &weights, &mut fit)?;
         }
     }
     Some(finish(pairs, fit, &weights))
+}
+
+/// Gauss-Newton on (tx, ty, φ) with the scale held at `fit.scale`, from the similarity's
+/// values in `fit`: the covariance of (tx, ty, φ), row by row.
+fn rigid_iterations(pairs: &[Pair], weights: &[Matrix2<f64>], fit: &mut Fit) -> Option<Vec<f64>> {
+    let k = fit.scale;
+    let mut inverse = DMatrix::zeros(3, 3);
+    for _ in 0..10 {
+        let (sn, cs) = fit.rotation.sin_cos();
+        let rows: Vec<_> = pairs
+            .iter()
+            .zip(weights)
+            .map(|(p, w)| {
+                let (x, y) = (p.local.x, p.local.y);
+                let a = DMatrix::from_row_slice(
+                    2,
+                    3,
+                    &[
+                        1.0,
+                        0.0,
+                        -k * (sn * x + cs * y),
+                        0.0,
+                        1.0,
+                        k * (cs * x - sn * y),
+                    ],
+                );
+                (a, p.grid - fit.apply(&p.local), *w)
+            })
+            .collect();
+        let (step, inv) = solve(&rows, 3)?;
+        fit.tx += step[0];
+        fit.ty += step[1];
+        fit.rotation += step[2];
+        inverse = inv;
+        if step.norm() < 1e-12 {
+            break;
+        }
+    }
+    Some(inverse.transpose().as_slice().to_vec())
 }
 
 #[cfg(test)]

@@ -246,6 +246,50 @@ struct Pyramid {
     penalty: f64,
 }
 
+/// The grid over the points, the segments and the sensor's origin with `margin` cells
+/// around: its origin, width and height.
+fn extent(
+    reference: &[Point2<f64>],
+    segments: &[[Point2<f64>; 2]],
+    resolution: f64,
+    margin: i32,
+) -> (Vector2<f64>, i32, i32) {
+    let (mut lo, mut hi) = (Vector2::zeros(), Vector2::zeros());
+    for p in reference.iter().chain(segments.iter().flatten()) {
+        lo = lo.inf(&p.coords);
+        hi = hi.sup(&p.coords);
+    }
+    let origin = lo - Vector2::repeat(f64::from(margin) * resolution);
+    let width = ((hi.x - lo.x) / resolution).ceil() as i32 + 1 + 2 * margin;
+    let height = ((hi.y - lo.y) / resolution).ceil() as i32 + 1 + 2 * margin;
+    (origin, width, height)
+}
+
+/// The next level of a max pyramid: each cell the max of `prev` over the cells `s` and
+/// less to its right and above it (`unknown` beyond the grid), rows first.
+fn coarser(prev: &[u16], width: i32, height: i32, s: i32, unknown: u16) -> Vec<u16> {
+    let at = |g: &[u16], x: i32, y: i32| {
+        if x < width && y < height {
+            g[(y * width + x) as usize]
+        } else {
+            unknown
+        }
+    };
+    let mut rows = vec![0u16; prev.len()];
+    for y in 0..height {
+        for x in 0..width {
+            rows[(y * width + x) as usize] = at(prev, x, y).max(at(prev, x + s, y));
+        }
+    }
+    let mut next = vec![0u16; prev.len()];
+    for y in 0..height {
+        for x in 0..width {
+            next[(y * width + x) as usize] = at(&rows, x, y).max(at(&rows, x, y + s));
+        }
+    }
+    next
+}
+
 /// The stored value of a cell's value `v` ∈ [−`penalty`, 1].
 fn stored(v: f64, penalty: f64) -> u16 {
     (FULL * (v + penalty) / (1.0 + penalty)).round() as u16
@@ -261,17 +305,10 @@ impl Pyramid {
         depth: u32,
         penalty: f64,
     ) -> Self {
-        let (mut lo, mut hi) = (Vector2::zeros(), Vector2::zeros());
-        for p in reference.iter().chain(segments.iter().flatten()) {
-            lo = lo.inf(&p.coords);
-            hi = hi.sup(&p.coords);
-        }
         let reach = (3.0 * blur / resolution).ceil() as i32;
         // Blocks start up to 2^depth − 1 cells below a point and still see it.
         let margin = (1 << depth) + reach + 1;
-        let origin = lo - Vector2::repeat(f64::from(margin) * resolution);
-        let width = ((hi.x - lo.x) / resolution).ceil() as i32 + 1 + 2 * margin;
-        let height = ((hi.y - lo.y) / resolution).ceil() as i32 + 1 + 2 * margin;
+        let (origin, width, height) = extent(reference, segments, resolution, margin);
         let store = |v: f64| stored(v, penalty);
         let unknown = store(0.0);
         let mut base = vec![unknown; (width * height) as usize];
@@ -323,27 +360,13 @@ impl Pyramid {
         }
         let mut levels = vec![base];
         for h in 1..=depth {
-            let s = 1 << (h - 1);
-            let prev = &levels[h as usize - 1];
-            let at = |g: &[u16], x: i32, y: i32| {
-                if x < width && y < height {
-                    g[(y * width + x) as usize]
-                } else {
-                    unknown
-                }
-            };
-            let mut rows = vec![0u16; prev.len()];
-            for y in 0..height {
-                for x in 0..width {
-                    rows[(y * width + x) as usize] = at(prev, x, y).max(at(prev, x + s, y));
-                }
-            }
-            let mut next = vec![0u16; prev.len()];
-            for y in 0..height {
-                for x in 0..width {
-                    next[(y * width + x) as usize] = at(&rows, x, y).max(at(&rows, x, y + s));
-                }
-            }
+            let next = coarser(
+                &levels[h as usize - 1],
+                width,
+                height,
+                1 << (h - 1),
+                unknown,
+            );
             levels.push(next);
         }
         Pyramid {

@@ -429,15 +429,16 @@ fn level_sides<'a>(
     ]
 }
 
-/// Registers `to` against `from`, starting at `prior`: coarse levels on a sparse cloud,
-/// then d_area and d_line halved while the segments still fix every direction.
-fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Result<Match, String> {
+/// Pre-matching: the prior brought within d_area by coarse levels on sparse clouds, their
+/// d_area halved from the prior's own reach.
+fn pre_match(
+    from: &Prepared,
+    to: &Prepared,
+    prior: &Prior,
+    anchor: (&Pose2, &Matrix3<f64>),
+    p: &Params,
+) -> Result<Pose2, String> {
     let mut pose = prior.pose;
-    let info = prior
-        .covariance
-        .try_inverse()
-        .unwrap_or_else(Matrix3::zeros);
-    let anchor = (&prior.pose, &info);
     let mut d = prior.start_d_area(p);
     while d > p.d_area * 1.001 {
         let coarse = [
@@ -460,6 +461,18 @@ fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Resu
         }
         d *= 0.5;
     }
+    Ok(pose)
+}
+
+/// Registers `to` against `from`, starting at `prior`: coarse levels on a sparse cloud,
+/// then d_area and d_line halved while the segments still fix every direction.
+fn match_pair(from: &Prepared, to: &Prepared, prior: &Prior, p: &Params) -> Result<Match, String> {
+    let info = prior
+        .covariance
+        .try_inverse()
+        .unwrap_or_else(Matrix3::zeros);
+    let anchor = (&prior.pose, &info);
+    let mut pose = pre_match(from, to, prior, anchor, p)?;
     let d_area = |k: u32| p.d_area / f64::from(1u32 << k);
     // Halving stops before the thresholds cut into the noise or leave a direction unfixed.
     let noisy = |k: u32| d_area(k) < 4.0 * to.sigma.max(from.sigma);

@@ -503,26 +503,7 @@ impl Growth<'_> {
                 .collect();
             let mut silent = 0;
             let mut conflict = None;
-            // The nearest placed stations: those most likely to have seen this one's
-            // surroundings, and a bound on the work in a large survey.
-            let mut near: Vec<(f64, usize)> = members
-                .iter()
-                .map(|&m| {
-                    let q = placed[m].expect("a member is placed");
-                    (
-                        (q.pose.translation.vector - pose.translation.vector).norm(),
-                        m,
-                    )
-                })
-                .collect();
-            if near.len() > NETWORK_CHECKS {
-                near.select_nth_unstable_by(NETWORK_CHECKS, |a, b| {
-                    a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
-                });
-                near.truncate(NETWORK_CHECKS);
-            }
-            near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            for &(_, m) in &near {
+            for m in nearest_members(members, placed, &pose) {
                 let q = placed[m].expect("a member is placed");
                 let tolerance = || {
                     if tied_to.contains(&islands.root_of(m)) {
@@ -680,86 +661,15 @@ impl Growth<'_> {
             };
             let block = blocks;
             blocks += 1;
-            placed[start] = Some(Placed {
+            let mut members =
+                self.seed_block(seed, start, block, &mut verdicts, &mut placed, &mut islands);
+            self.grow_block(
                 block,
-                pose: Pose2::identity(),
-                covariance: Matrix3::zeros(),
-                support: 0,
-                ambiguous: false,
-            });
-            let mut members = vec![start];
-            // The seed's closed triangles are its evidence: it places its other station,
-            // unless it closes none and its pair has another pose.
-            if let Some(k) = seed.filter(|&k| self.triangles[k] > 0 || self.alternatives(k) == 1) {
-                let h = &hyps[k];
-                verdicts[k] = Some(Verdict::Accepted);
-                self.reject_rivals(k, &mut verdicts);
-                if h.measured {
-                    islands.join(h.from, h.to);
-                }
-                placed[h.to] = Some(Placed {
-                    block,
-                    pose: h.pose,
-                    covariance: h.covariance + self.floor,
-                    support: 1,
-                    ambiguous: false,
-                });
-                members.push(h.to);
-            }
-            let mut last_adjusted = members.len();
-            loop {
-                let frontier = self.frontier(&members, &placed, &verdicts);
-                let mut best: Option<Candidate> = None;
-                for s in frontier {
-                    if let Some(c) = self.candidate(s, block, &placed, &verdicts) {
-                        if best.as_ref().is_none_or(|b| c.beats(b)) {
-                            best = Some(c);
-                        }
-                    }
-                }
-                let Some(c) = best else { break };
-                let Some((cluster, pose, cov, support, ambiguous)) =
-                    self.choose(&c, &members, &placed, &islands, &mut verdicts)
-                else {
-                    // Nothing placed the station: what conflicted is rejected; a single
-                    // hypothesis of an ambiguous pair that no placed station confirms is
-                    // left unused.
-                    for q in &c.preds {
-                        if verdicts[q.hypothesis].is_none() {
-                            verdicts[q.hypothesis] = Some(Verdict::Unused(
-                                "one pose of an ambiguous pair that no other station confirms"
-                                    .into(),
-                            ));
-                        }
-                    }
-                    continue;
-                };
-                let chosen: Vec<&Prediction> = cluster.iter().map(|&a| &c.preds[a]).collect();
-                self.judge(
-                    &c,
-                    &chosen,
-                    (&pose, &cov, support),
-                    &mut verdicts,
-                    &mut islands,
-                );
-                for q in &chosen {
-                    self.reject_rivals(q.hypothesis, &mut verdicts);
-                }
-                placed[c.station] = Some(Placed {
-                    block,
-                    pose,
-                    covariance: cov,
-                    support,
-                    ambiguous,
-                });
-                members.push(c.station);
-                // Chained predictions drift: adjust the block now and then (each time it
-                // has grown by a quarter), so the next predictions start from its poses.
-                if members.len() >= 4 && members.len() * 4 >= last_adjusted * 5 {
-                    readjust(&members, hyps, &verdicts, &mut placed);
-                    last_adjusted = members.len();
-                }
-            }
+                &mut members,
+                &mut verdicts,
+                &mut placed,
+                &mut islands,
+            );
             if members.len() > 1 {
                 readjust(&members, hyps, &verdicts, &mut placed);
             }
@@ -773,6 +683,141 @@ impl Growth<'_> {
         );
         (finish(n, blocks, placed, verdicts), score)
     }
+
+    /// Places a block's first station at the origin and, where the seed hypothesis's
+    /// closed triangles vouch for it (or its pair has no other pose), its other station:
+    /// the block's members so far.
+    fn seed_block(
+        &self,
+        seed: Option<usize>,
+        start: usize,
+        block: usize,
+        verdicts: &mut [Option<Verdict>],
+        placed: &mut [Option<Placed>],
+        islands: &mut DisjointSets,
+    ) -> Vec<usize> {
+        let hyps = self.hyps;
+        placed[start] = Some(Placed {
+            block,
+            pose: Pose2::identity(),
+            covariance: Matrix3::zeros(),
+            support: 0,
+            ambiguous: false,
+        });
+        let mut members = vec![start];
+        // The seed's closed triangles are its evidence: it places its other station,
+        // unless it closes none and its pair has another pose.
+        if let Some(k) = seed.filter(|&k| self.triangles[k] > 0 || self.alternatives(k) == 1) {
+            let h = &hyps[k];
+            verdicts[k] = Some(Verdict::Accepted);
+            self.reject_rivals(k, verdicts);
+            if h.measured {
+                islands.join(h.from, h.to);
+            }
+            placed[h.to] = Some(Placed {
+                block,
+                pose: h.pose,
+                covariance: h.covariance + self.floor,
+                support: 1,
+                ambiguous: false,
+            });
+            members.push(h.to);
+        }
+        members
+    }
+
+    /// Grows a block one station at a time, the best candidate of its frontier first,
+    /// until no station can join it.
+    fn grow_block(
+        &self,
+        block: usize,
+        members: &mut Vec<usize>,
+        verdicts: &mut [Option<Verdict>],
+        placed: &mut [Option<Placed>],
+        islands: &mut DisjointSets,
+    ) {
+        let hyps = self.hyps;
+        let mut last_adjusted = members.len();
+        while let Some(c) = self.best_candidate(members, block, placed, verdicts) {
+            let Some((cluster, pose, cov, support, ambiguous)) =
+                self.choose(&c, members, placed, islands, verdicts)
+            else {
+                // Nothing placed the station: what conflicted is rejected; a single
+                // hypothesis of an ambiguous pair that no placed station confirms is
+                // left unused.
+                for q in &c.preds {
+                    if verdicts[q.hypothesis].is_none() {
+                        verdicts[q.hypothesis] = Some(Verdict::Unused(
+                            "one pose of an ambiguous pair that no other station confirms".into(),
+                        ));
+                    }
+                }
+                continue;
+            };
+            let chosen: Vec<&Prediction> = cluster.iter().map(|&a| &c.preds[a]).collect();
+            self.judge(&c, &chosen, (&pose, &cov, support), verdicts, islands);
+            for q in &chosen {
+                self.reject_rivals(q.hypothesis, verdicts);
+            }
+            placed[c.station] = Some(Placed {
+                block,
+                pose,
+                covariance: cov,
+                support,
+                ambiguous,
+            });
+            members.push(c.station);
+            // Chained predictions drift: adjust the block now and then (each time it
+            // has grown by a quarter), so the next predictions start from its poses.
+            if members.len() >= 4 && members.len() * 4 >= last_adjusted * 5 {
+                readjust(members, hyps, verdicts, placed);
+                last_adjusted = members.len();
+            }
+        }
+    }
+
+    /// The frontier station that would join the block best, with its predictions.
+    fn best_candidate(
+        &self,
+        members: &[usize],
+        block: usize,
+        placed: &[Option<Placed>],
+        verdicts: &[Option<Verdict>],
+    ) -> Option<Candidate> {
+        let mut best: Option<Candidate> = None;
+        for s in self.frontier(members, placed, verdicts) {
+            if let Some(c) = self.candidate(s, block, placed, verdicts) {
+                if best.as_ref().is_none_or(|b| c.beats(b)) {
+                    best = Some(c);
+                }
+            }
+        }
+        best
+    }
+}
+
+/// The [`NETWORK_CHECKS`] placed members nearest `pose`, nearest first (ties: the lowest
+/// station): those most likely to have seen its surroundings, and a bound on the work in a
+/// large survey.
+fn nearest_members(members: &[usize], placed: &[Option<Placed>], pose: &Pose2) -> Vec<usize> {
+    let mut near: Vec<(f64, usize)> = members
+        .iter()
+        .map(|&m| {
+            let q = placed[m].expect("a member is placed");
+            (
+                (q.pose.translation.vector - pose.translation.vector).norm(),
+                m,
+            )
+        })
+        .collect();
+    if near.len() > NETWORK_CHECKS {
+        near.select_nth_unstable_by(NETWORK_CHECKS, |a, b| {
+            a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
+        });
+        near.truncate(NETWORK_CHECKS);
+    }
+    near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    near.into_iter().map(|(_, m)| m).collect()
 }
 
 /// Blocks renumbered by size, largest first (ties: the lowest station), and every

@@ -99,6 +99,27 @@ fn xy(p: &Xy) -> Point2<f64> {
     Point2::new(p.x, p.y)
 }
 
+impl Segment {
+    /// A feature segment in the form the lookups use: its line, normal, start, unit
+    /// direction and length.
+    fn of(line: &LineSegment) -> Self {
+        let (a, b) = (xy(&line.start), xy(&line.end));
+        let len = (b - a).norm();
+        Segment {
+            r: line.r,
+            covariance: Matrix2::from_row_slice(&line.covariance),
+            n: Vector2::new(line.alpha.cos(), line.alpha.sin()),
+            start: a,
+            t: if len > 0.0 {
+                (b - a) / len
+            } else {
+                Vector2::zeros()
+            },
+            len,
+        }
+    }
+}
+
 impl SegmentIndex {
     /// The index of `lines` at least `min_length` long for lookups within `d_area`; `None`
     /// when no segment is that long.
@@ -107,22 +128,7 @@ impl SegmentIndex {
         let segments: Vec<Segment> = lines
             .iter()
             .filter(|l| l.length() >= min_length)
-            .map(|line| {
-                let (a, b) = (xy(&line.start), xy(&line.end));
-                let len = (b - a).norm();
-                Segment {
-                    r: line.r,
-                    covariance: Matrix2::from_row_slice(&line.covariance),
-                    n: Vector2::new(line.alpha.cos(), line.alpha.sin()),
-                    start: a,
-                    t: if len > 0.0 {
-                        (b - a) / len
-                    } else {
-                        Vector2::zeros()
-                    },
-                    len,
-                }
-            })
+            .map(Segment::of)
             .collect();
         if segments.is_empty() {
             return None;
