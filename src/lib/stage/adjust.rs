@@ -10,14 +10,17 @@ use crate::io::g2o::Graph;
 use crate::io::mcap::{SurveyFile, topics};
 use crate::io::path::write_file_atomic;
 use crate::model::{Constraint, Features, FrameTransform, PoseRecord, ScanCovariance, Station};
+use serde::Serialize;
 use std::path::Path;
 
 /// Rejected constraints named in the warning; the report has the rest.
 const REJECTIONS_LISTED: usize = 5;
 
-/// The adjustment's parameters, and whether the walls are unknowns of it.
-#[derive(Debug, Clone)]
+/// The adjustment's parameters, and whether the walls are unknowns of it, as provenance
+/// records them.
+#[derive(Debug, Clone, Serialize)]
 pub struct Params {
+    #[serde(flatten)]
     pub survey: SurveyParams,
     /// The segments on `/features` as observations of the faces they lie on, the faces
     /// as unknowns; the stations' coordinates come from that adjustment.
@@ -35,7 +38,7 @@ impl Stage for Params {
     type Outcome = Outcome;
 
     fn spec(&self) -> Result<StageSpec> {
-        Ok(StageSpec::new("adjust", &self.survey)?.replacing(&[topics::POSES, topics::TF]))
+        Ok(StageSpec::new("adjust", self)?.replacing(&[topics::POSES, topics::TF]))
     }
 
     fn run(&self, survey: &SurveyFile) -> Result<(Products, Outcome)> {
@@ -322,5 +325,23 @@ impl G2oOutcome {
             "s0": o.s0,
             "rejected": o.rejected.len(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn provenance_records_whether_the_walls_were_unknowns() {
+        for walls in [false, true] {
+            let params = Params {
+                survey: SurveyParams::default(),
+                walls,
+            };
+            let recorded = params.spec().unwrap().parameters;
+            assert_eq!(recorded["walls"], walls);
+            assert!(recorded.get("kernel").is_some(), "{recorded}");
+        }
     }
 }

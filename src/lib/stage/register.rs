@@ -8,10 +8,13 @@ use crate::error::Result;
 use crate::io::g2o::Graph;
 use crate::io::mcap::{SurveyFile, topics};
 use crate::model::{GnssHeading, Odometry, Station};
+use serde::Serialize;
 
-/// The registration's parameters and where its priors come from.
-#[derive(Debug, Clone)]
+/// The registration's parameters and where its priors come from, as provenance records
+/// them.
+#[derive(Debug, Clone, Serialize)]
 pub struct Params {
+    #[serde(flatten)]
     pub register: register::Params,
     /// Register without odometry or GNSS priors.
     pub no_prior: bool,
@@ -30,7 +33,7 @@ impl Stage for Params {
     type Outcome = Outcome;
 
     fn spec(&self) -> Result<StageSpec> {
-        Ok(StageSpec::new("register", &self.register)?
+        Ok(StageSpec::new("register", self)?
             .replacing(&[topics::CONSTRAINTS, topics::SCAN_COVARIANCE]))
     }
 
@@ -219,4 +222,29 @@ pub fn summary(outcome: &Outcome, params: &Params, reported: bool) -> String {
             _ => String::new(),
         }
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn provenance_records_where_the_priors_come_from() {
+        let noise = prior::NoiseModel {
+            translation_m: 0.05,
+            translation_per_m: 0.01,
+            rotation_rad: 0.01,
+            rotation_per_rad: 0.05,
+            rotation_per_m: 0.001,
+        };
+        let params = Params {
+            register: register::Params::default(),
+            no_prior: true,
+            odometry_noise: Some(noise),
+        };
+        let recorded = params.spec().unwrap().parameters;
+        assert_eq!(recorded["no_prior"], true);
+        assert_eq!(recorded["odometry_noise"]["translation_m"], 0.05);
+        assert_eq!(recorded["d_area"], register::Params::default().d_area);
+    }
 }
