@@ -273,6 +273,13 @@ fn poses_section(out: &mut String, p: &super::PosesSection) {
         mm(Some(o.ate_max_m))
     );
     let _ = writeln!(out, "| heading RMSE, deg | {:.4} |", o.heading_rmse_deg);
+    if !o.left_out.is_empty() {
+        let _ = writeln!(
+            out,
+            "| left out of the datum (beyond 3 robust σ) | {} |",
+            o.left_out.join(", ")
+        );
+    }
     let _ = writeln!(
         out,
         "| RPE RMSE, mm / deg | {} / {} |",

@@ -1,6 +1,7 @@
 //! The check against a reference trajectory: each station matched by name or time, a rigid
 //! fit, the absolute and relative pose errors.
 
+use super::datum::robust_limit;
 use super::{Align, Datum, Params, rms};
 use crate::algo::georef::helmert;
 use crate::error::{Error, Result};
@@ -27,6 +28,10 @@ pub struct PosesOutcome {
     pub errors: Vec<PoseError>,
     pub unmatched: Vec<String>,
     pub datum: Option<Datum>,
+    /// Stations the datum was fitted without: beyond 3 robust σ of its residuals. Their
+    /// errors are in `errors` and the figures all the same.
+    #[serde(default)]
+    pub left_out: Vec<String>,
     /// Absolute trajectory error: √(mean |Δp|²), m.
     pub ate_rmse_m: f64,
     pub ate_max_m: f64,
@@ -108,6 +113,38 @@ fn trajectory_datum(pairs: &[(&TruthPose, &PoseRecord)]) -> Result<Datum> {
     })
 }
 
+/// The rigid fit of the stations onto their reference poses, refitted without the
+/// stations beyond 3 robust σ of its residuals (and beyond 3 × the σ floor, so that
+/// exact data lose none) until none is left out anew: one station placed metres off
+/// must not turn the rest. Returns the datum and the stations it leaves out, in order.
+fn robust_trajectory_datum(
+    pairs: &[(&TruthPose, &PoseRecord)],
+    params: &Params,
+) -> Result<(Datum, Vec<usize>)> {
+    let mut kept: Vec<usize> = (0..pairs.len()).collect();
+    for _ in 0..params.iterations.max(1) {
+        let subset: Vec<(&TruthPose, &PoseRecord)> = kept.iter().map(|&k| pairs[k]).collect();
+        let t = trajectory_datum(&subset)?.pose();
+        let residual = |(r, p): &(&TruthPose, &PoseRecord)| {
+            (t * nalgebra::Point2::new(p.x, p.y) - nalgebra::Point2::new(r.x, r.y)).norm()
+        };
+        let d: Vec<f64> = subset.iter().map(residual).collect();
+        let limit = robust_limit(&d).max(3.0 * params.sigma_floor);
+        let next: Vec<usize> = (0..pairs.len())
+            .filter(|&k| residual(&pairs[k]) <= limit)
+            .collect();
+        // Two stations fix a rigid datum; fewer inliers than that is no consensus.
+        if next == kept || next.len() < 2 {
+            break;
+        }
+        kept = next;
+    }
+    let subset: Vec<(&TruthPose, &PoseRecord)> = kept.iter().map(|&k| pairs[k]).collect();
+    let datum = trajectory_datum(&subset)?;
+    let left_out = (0..pairs.len()).filter(|k| !kept.contains(k)).collect();
+    Ok((datum, left_out))
+}
+
 /// Compares the plan's station poses with a reference trajectory: each station by its
 /// name, else by time.
 pub fn poses(
@@ -128,10 +165,11 @@ pub fn poses(
         Align::Helmert => true,
         Align::None => false,
     };
-    let datum = if helmert {
-        Some(trajectory_datum(&pairs)?)
+    let (datum, left_out) = if helmert {
+        let (d, out) = robust_trajectory_datum(&pairs, params)?;
+        (Some(d), out)
     } else {
-        None
+        (None, Vec::new())
     };
     let t = datum
         .as_ref()
@@ -174,6 +212,7 @@ pub fn poses(
         heading_rmse_deg: rms(errors.iter().map(|e| e.dheading_deg)).unwrap_or(0.0),
         rpe_rmse_m: rms(rel.iter().map(|r| r.0)),
         rpe_heading_rmse_deg: rms(rel.iter().map(|r| r.1)),
+        left_out: left_out.iter().map(|&k| pairs[k].1.name.clone()).collect(),
         errors,
         unmatched,
         datum,
@@ -293,5 +332,44 @@ mod tests {
         assert!(o.ate_rmse_m < 1e-9 && o.heading_rmse_deg < 1e-9);
         assert!(o.rpe_rmse_m.unwrap() < 1e-9);
         assert!(o.unmatched.is_empty());
+    }
+
+    #[test]
+    fn a_station_placed_metres_off_is_left_out_of_the_datum_and_turns_nothing() {
+        let datum = pose2(10.0, 20.0, 0.3);
+        let truth: Vec<TruthPose> = (0..8)
+            .map(|k| {
+                let p = datum * pose2(k as f64 * 2.0, (k % 2) as f64 * 3.0, 0.0);
+                TruthPose {
+                    name: format!("S{k}"),
+                    stamp_ns: k,
+                    x: p.translation.x,
+                    y: p.translation.y,
+                    heading: p.rotation.angle(),
+                }
+            })
+            .collect();
+        let mut plan: Vec<PoseRecord> = (0..8)
+            .map(|k| PoseRecord {
+                y: (k % 2) as f64 * 3.0,
+                ..record(&format!("S{k}"), k, k as f64 * 2.0)
+            })
+            .collect();
+        // Station S5 placed 9.8 m off, as a wrong constraint would.
+        plan[5].x += 9.0;
+        plan[5].y -= 4.0;
+        let o = poses(&truth, &plan, true, &Params::default()).unwrap();
+        assert_eq!(o.left_out, ["S5"]);
+        let d = o.datum.unwrap();
+        assert!(
+            (d.tx_m - 10.0).abs() < 1e-9 && (d.ty_m - 20.0).abs() < 1e-9,
+            "{d:?}"
+        );
+        assert!((d.rotation_deg - 0.3f64.to_degrees()).abs() < 1e-9);
+        for e in o.errors.iter().filter(|e| e.station != "S5") {
+            assert!(e.dx.hypot(e.dy) < 1e-9, "{e:?}");
+        }
+        // The figures still count the station: the check is of every station.
+        assert!((o.ate_max_m - 9f64.hypot(4.0)).abs() < 1e-9);
     }
 }
