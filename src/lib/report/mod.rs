@@ -322,12 +322,6 @@ impl Report {
         };
         self.pass = self.verdict == Verdict::Pass;
     }
-
-    /// The JSON report.
-    pub fn to_json(&self) -> String {
-        // Plain data with finite numbers, which serde_json always writes.
-        serde_json::to_string_pretty(self).unwrap_or_default() + "\n"
-    }
 }
 
 /// Millimetres with one decimal, or `–`.

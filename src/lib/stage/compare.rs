@@ -1,6 +1,7 @@
 //! `compare`: the placed survey against control points, a perimeter, truth poses or
 //! ground-truth relations, as the report a client reads.
 
+use super::write_json;
 use crate::algo::compare::{self, Outline, Target, TruthPose};
 use crate::error::{Error, Result};
 use crate::io::mcap::{SurveyFile, topics};
@@ -230,7 +231,7 @@ pub fn write_reports(
     html: Option<&str>,
 ) -> Result<()> {
     if let Some(p) = json {
-        write_file_atomic(Path::new(p), r.to_json().as_bytes())?;
+        write_json(p, r)?;
     }
     if let Some(p) = markdown {
         write_file_atomic(Path::new(p), report::markdown::render(r).as_bytes())?;

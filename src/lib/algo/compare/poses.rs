@@ -121,28 +121,35 @@ fn robust_trajectory_datum(
     pairs: &[(&TruthPose, &PoseRecord)],
     params: &Params,
 ) -> Result<(Datum, Vec<usize>)> {
-    let mut kept: Vec<usize> = (0..pairs.len()).collect();
-    for _ in 0..params.iterations.max(1) {
-        let subset: Vec<(&TruthPose, &PoseRecord)> = kept.iter().map(|&k| pairs[k]).collect();
-        let t = trajectory_datum(&subset)?.pose();
-        let residual = |(r, p): &(&TruthPose, &PoseRecord)| {
-            (t * nalgebra::Point2::new(p.x, p.y) - nalgebra::Point2::new(r.x, r.y)).norm()
-        };
-        let d: Vec<f64> = subset.iter().map(residual).collect();
-        let limit = robust_limit(&d).max(3.0 * params.sigma_floor);
-        let next: Vec<usize> = (0..pairs.len())
-            .filter(|&k| residual(&pairs[k]) <= limit)
+    let mut kept = vec![true; pairs.len()];
+    let mut rounds = params.iterations.max(1);
+    loop {
+        let subset: Vec<(&TruthPose, &PoseRecord)> = (0..pairs.len())
+            .filter(|&k| kept[k])
+            .map(|k| pairs[k])
             .collect();
+        let datum = trajectory_datum(&subset)?;
+        let t = datum.pose();
+        let d: Vec<f64> = pairs
+            .iter()
+            .map(|(r, p)| {
+                (t * nalgebra::Point2::new(p.x, p.y) - nalgebra::Point2::new(r.x, r.y)).norm()
+            })
+            .collect();
+        let kept_d: Vec<f64> = (0..pairs.len())
+            .filter(|&k| kept[k])
+            .map(|k| d[k])
+            .collect();
+        let limit = robust_limit(&kept_d).max(3.0 * params.sigma_floor);
+        let next: Vec<bool> = d.iter().map(|&e| e <= limit).collect();
+        rounds -= 1;
         // Two stations fix a rigid datum; fewer inliers than that is no consensus.
-        if next == kept || next.len() < 2 {
-            break;
+        if next == kept || next.iter().filter(|&&k| k).count() < 2 || rounds == 0 {
+            let left_out = (0..pairs.len()).filter(|&k| !kept[k]).collect();
+            return Ok((datum, left_out));
         }
         kept = next;
     }
-    let subset: Vec<(&TruthPose, &PoseRecord)> = kept.iter().map(|&k| pairs[k]).collect();
-    let datum = trajectory_datum(&subset)?;
-    let left_out = (0..pairs.len()).filter(|k| !kept.contains(k)).collect();
-    Ok((datum, left_out))
 }
 
 /// Compares the plan's station poses with a reference trajectory: each station by its
