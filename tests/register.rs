@@ -181,9 +181,15 @@ fn interior_consecutive_pairs_to_a_millimetre_with_honest_covariance() {
     // The odometry beside the matches is an observation of its own, not a registration.
     let (odometry, constraints): (Vec<Constraint>, Vec<Constraint>) =
         all.into_iter().partition(|c| c.method == "odometry");
+    // A degenerate match (the corridor) stands for its move's odometry along the axis it
+    // does not observe: that move is not written again beside it.
+    let carried = constraints
+        .iter()
+        .filter(|c| c.degenerate && c.to == c.from + 1)
+        .count();
     assert!(
-        odometry.len() + 2 >= stations.len() - 1,
-        "the odometry of every consecutive pair the match agrees with is kept: {}",
+        odometry.len() + carried + 2 >= stations.len() - 1,
+        "the odometry of every consecutive pair the match agrees with is kept: {} (and {carried} carried by degenerate matches)",
         odometry.len()
     );
     let e = errors(&constraints, &truth("interior"), &stations);

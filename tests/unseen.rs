@@ -480,3 +480,70 @@ fn the_sample_interior_with_other_seeds_holds_to_3_mm() {
         "poses' covariances against the truth: mean Mahalanobis² {mean:.2} (seeds 2, 6: {mahalanobis2:?})"
     );
 }
+
+/// A featureless corridor (two parallel walls 2 m apart and 100 m long, their ends beyond
+/// the scanner's 8 m) with a robot's odometry: the scans fix each station across the
+/// corridor and in heading but say nothing along it, where only the odometry's moves do.
+/// They once fell apart into blocks of two stations (each match "too weak" along the axis,
+/// the odometry's move refused on its own).
+#[test]
+fn a_featureless_corridor_holds_together_on_its_odometry() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("corridor.geojson");
+    let wall = |y: f64| {
+        format!(
+            r#"{{"type":"Feature","properties":{{}},"geometry":{{"type":"LineString","coordinates":[[-50,{y}],[50,{y}]]}}}}"#
+        )
+    };
+    std::fs::write(
+        &world,
+        format!(
+            r#"{{"type":"FeatureCollection","features":[{},{}]}}"#,
+            wall(-1.0),
+            wall(1.0)
+        ),
+    )
+    .unwrap();
+    // 12 stations about 1 m apart, off the centre line and turned up to 14° either way.
+    let stations = dir.path().join("stations.csv");
+    let mut csv = String::from("name,x,y,heading_deg\n");
+    for k in 0..12 {
+        let k = f64::from(k);
+        let wobble = (k * 2.3).sin();
+        csv += &format!(
+            "S{},{:.2},{:.2},{:.1}\n",
+            k + 1.0,
+            -5.5 + 1.05 * k + 0.15 * wobble,
+            0.35 * (k * 1.7).cos(),
+            14.0 * wobble
+        );
+    }
+    std::fs::write(&stations, csv).unwrap();
+    for (seed, scanner) in [
+        ("1", ["--laser", "bosch-3600", "--sigma", "0.002"]),
+        ("2", ["--laser", "utm-30lx", "--sigma", "0.003"]),
+    ] {
+        let mut args = vec![
+            "--world",
+            world.to_str().unwrap(),
+            "--stations",
+            stations.to_str().unwrap(),
+            "--range-max",
+            "8",
+            "--odometry",
+            "robot",
+            "--seed",
+            seed,
+            "--formats",
+            "clf,truth",
+        ];
+        args.extend_from_slice(&scanner);
+        let score = survey(&args, &["laser.clf"]);
+        eprintln!("corridor {scanner:?}: {score:?}");
+        assert_eq!(score.blocks, 1, "one network: {score:?}");
+        // Along the axis the stations are where the odometry's moves put them (5 mm a
+        // √m of random wheel travel, ±0.2 % scale), a few centimetres over 11 m.
+        assert!(score.worst_mm < 60.0, "{score:?}");
+        assert!(score.unflagged_far.is_empty(), "{score:?}");
+    }
+}

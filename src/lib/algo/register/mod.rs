@@ -161,7 +161,8 @@ pub struct Prior {
     pub pose: Pose2,
     /// Covariance of (x, y, θ).
     pub covariance: Matrix3<f64>,
-    /// `odometry`, `gnss`, `chain`, `identity`.
+    /// `odometry` (one move), `chain` (moves summed, or carried across blocks), `gnss`,
+    /// `network` (the network's poses), `global` and `features` (a search's seed), `identity`.
     pub source: &'static str,
 }
 
@@ -213,26 +214,49 @@ fn prior_disagreement(m: &Match, prior: &Prior) -> f64 {
 }
 
 /// Where the segments leave a direction (nearly) unobserved, the scans say nothing along
-/// it: the match takes the prior's value there, and its variance there is the prior's.
-/// The covariance says so instead of claiming what the scans cannot give.
+/// it: the match takes the prior's value there, and where the prior is an observation
+/// that nothing else in the network holds (one move of the odometry), its variance there
+/// is the prior's, and the match stands for that move there. Any other prior (GNSS, which
+/// `georef` adjusts as an observation of its own; a chain of moves; the network's own
+/// poses; a search's seed; none) observes nothing the match may claim, and a direction
+/// the scans do not observe at all gets [`UNOBSERVED_VARIANCE`].
 fn defer_to_prior(mut m: Match, prior: &Prior) -> Match {
     if !m.degenerate {
         return m;
     }
-    // Compare translation and rotation at a typical range of 5 m.
-    let s = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 5.0));
-    let e = nalgebra::SymmetricEigen::new(s * m.covariance * s);
-    let k = e.eigenvalues.imax();
-    let u = s.try_inverse().unwrap_or_else(Matrix3::identity) * e.eigenvectors.column(k);
-    let u = u / u.norm();
+    let unobserved = m.unobserved.take();
+    let u = unobserved.unwrap_or_else(|| {
+        // Compare translation and rotation at a typical range of 5 m.
+        let s = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 5.0));
+        let e = nalgebra::SymmetricEigen::new(s * m.covariance * s);
+        let u = s.try_inverse().unwrap_or_else(Matrix3::identity)
+            * e.eigenvectors.column(e.eigenvalues.imax());
+        u / u.norm()
+    });
     let [x, y, t] = xyt(&m.pose);
     let [px, py, pt] = xyt(&prior.pose);
     let toward = u * u.dot(&Vector3::new(px - x, py - y, wrap_angle(pt - t)));
     m.pose = crate::model::pose2(x + toward.x, y + toward.y, wrap_angle(t + toward.z));
     let along = (u.transpose() * prior.covariance * u)[0];
-    m.covariance += u * u.transpose() * along;
+    let uu = u * u.transpose();
+    m.covariance = if prior.source == "odometry" {
+        // What little the scans saw along u is given up with their value there.
+        let across = Matrix3::identity() - uu;
+        across * m.covariance * across + uu * along
+    } else {
+        let nothing = if unobserved.is_some() {
+            UNOBSERVED_VARIANCE
+        } else {
+            0.0
+        };
+        m.covariance + uu * (along + nothing)
+    };
     m
 }
+
+/// The variance (m², rad²) a match claims along a direction nothing observes: huge, so
+/// that it is never mistaken for a measurement there.
+const UNOBSERVED_VARIANCE: f64 = 1e6;
 
 /// χ²₃ at 99.9 %.
 const CHI2_3_999: f64 = 16.27;
@@ -800,7 +824,10 @@ impl Priors {
         let (covariance, source) = match self.source {
             PriorSource::None => return None,
             PriorSource::Gnss => (prior::gnss_covariance(), "gnss"),
-            PriorSource::Odometry => (noise.covariance(&pose), "odometry"),
+            // Only a single move is an observation of its own: a longer one is the sum of
+            // moves the consecutive pairs observe already.
+            PriorSource::Odometry if j == i + 1 => (noise.covariance(&pose), "odometry"),
+            PriorSource::Odometry => (noise.covariance(&pose), "chain"),
         };
         Some(Prior {
             pose,
@@ -1000,6 +1027,7 @@ impl Hypotheses {
                 rms: 0.0,
                 s0: 1.0,
                 degenerate: false,
+                unobserved: None,
             },
             prior.source,
         ));
@@ -1264,13 +1292,13 @@ fn bridging_pairs(
                             Prior {
                                 pose: rel,
                                 covariance,
-                                source: odometry.source,
+                                source: "chain",
                             }
                         } else {
                             Prior {
                                 pose: rel.inverse(),
                                 covariance: network::inverse_covariance(&rel, &covariance),
-                                source: odometry.source,
+                                source: "chain",
                             }
                         };
                         Some((overlap, a.min(k), a.max(k), prior))
@@ -1354,6 +1382,11 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
             .filter(|r| r.j == r.i + 1)
             .filter_map(|r| {
                 let (m, _, _) = r.found.as_ref().ok()?.first()?;
+                // A corridor's match copies the prior along its axis: zero errors there
+                // would shrink the estimate.
+                if m.degenerate {
+                    return None;
+                }
                 Some((prior::relative(&priors.poses, r.i, r.j)?, m.pose))
             })
             .collect();
@@ -1494,20 +1527,24 @@ fn outcome(
     };
     // Each pair's accepted match. A prior the network accepted where a match holds the move
     // too adds nothing, except the odometry: it is an observation of its own and observes
-    // what the match barely does (a corridor's axis), unless the two contradict each other.
-    let matched: BTreeMap<(usize, usize), (&Pose2, &Matrix3<f64>)> = hyps
+    // what the match barely does, unless the two contradict each other. A degenerate
+    // match (a corridor's axis) has taken the odometry's value and variance along what it
+    // does not observe: written beside it, the odometry would count twice there.
+    let matched: BTreeMap<(usize, usize), &Match> = hyps
         .list
         .iter()
         .zip(&grown.verdicts)
         .zip(&hyps.matches)
         .filter(|((_, v), (m, _))| **v == network::Verdict::Accepted && m.correspondences > 0)
-        .map(|((h, _), (m, _))| ((h.from, h.to), (&m.pose, &m.covariance)))
+        .map(|((h, _), (m, _))| ((h.from, h.to), m))
         .collect();
     let written = |h: &network::Hypothesis, verdict: &network::Verdict, m: &Match, how: &str| {
         let own_match = matched.get(&(h.from, h.to));
         if how == "odometry" {
-            let agrees = own_match.is_some_and(|(pose, cov)| {
-                network::disagreement(pose, cov, &h.pose, &h.covariance) <= p.network.gate
+            let agrees = own_match.is_some_and(|own| {
+                !own.degenerate
+                    && network::disagreement(&own.pose, &own.covariance, &h.pose, &h.covariance)
+                        <= p.network.gate
             });
             if agrees {
                 return true;
@@ -1719,6 +1756,52 @@ mod tests {
         let seen = (across.transpose() * information * across)[0];
         assert!((seen / 1e6 - 1.0).abs() < 1e-3, "{seen}");
         assert!((information[(2, 2)] / 1e8 - 1.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn a_corridor_match_takes_one_odometry_move_along_its_axis_and_nothing_from_other_priors() {
+        // A corridor at 30°: the scans fix 20 µm across it and 0.001° in heading, and say
+        // nothing along it.
+        let (s, c) = 30f64.to_radians().sin_cos();
+        let r = Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
+        let along = Vector3::new(c, s, 0.0);
+        let matched = Match {
+            pose: crate::model::pose2(1.0, 0.5, 0.01),
+            covariance: r
+                * Matrix3::from_diagonal(&Vector3::new(0.0, 4e-10, 3e-10))
+                * r.transpose(),
+            iterations: 3,
+            correspondences: 2000,
+            inlier_ratio: 0.9,
+            rms: 0.002,
+            s0: 1.0,
+            degenerate: true,
+            unobserved: Some(along),
+        };
+        // The odometry has the station 3 cm further along, 1 cm aside, σ 2 cm.
+        let moved = along * 0.03 + Vector3::new(-s, c, 0.0) * 0.01;
+        let prior = |source| Prior {
+            pose: crate::model::pose2(1.0 + moved.x, 0.5 + moved.y, 0.012),
+            covariance: Matrix3::from_diagonal(&Vector3::new(4e-4, 4e-4, 1e-4)),
+            source,
+        };
+        let taken = defer_to_prior(matched.clone(), &prior("odometry"));
+        let [x, y, t] = xyt(&taken.pose);
+        // Along the axis the odometry's value, across and in heading the scans'.
+        assert!((x - (1.0 + 0.03 * c)).abs() < 1e-12 && (y - (0.5 + 0.03 * s)).abs() < 1e-12);
+        assert!((t - 0.01).abs() < 1e-15, "{t}");
+        let local = r.transpose() * taken.covariance * r;
+        assert!((local[(0, 0)] - 4e-4).abs() < 1e-15, "{local}");
+        assert!((local[(1, 1)] - 4e-10).abs() < 1e-18, "{local}");
+        assert!((local[(2, 2)] - 3e-10).abs() < 1e-18, "{local}");
+        assert!(taken.covariance.cholesky().is_some(), "positive definite");
+        assert!(taken.unobserved.is_none());
+        // A chain of moves, GNSS or a seed observes nothing the match may claim.
+        for source in ["chain", "gnss", "network", "identity"] {
+            let kept = defer_to_prior(matched.clone(), &prior(source));
+            let local = r.transpose() * kept.covariance * r;
+            assert!(local[(0, 0)] > 1e5, "{source}: {local}");
+        }
     }
 
     #[test]

@@ -63,6 +63,10 @@ pub struct Match {
     pub s0: f64,
     /// The segments leave a direction (nearly) unobserved.
     pub degenerate: bool,
+    /// The direction of (x, y, θ) the segments do not observe at all (a corridor's axis),
+    /// unit length: `covariance` holds nothing along it, and whoever takes the match must
+    /// say what it knows there (a prior's variance, or that nothing is known).
+    pub unobserved: Option<Vector3<f64>>,
 }
 
 /// A segment's geometry in the form the lookup needs, computed once per index.
@@ -627,25 +631,19 @@ fn statistics(
     let vtpv = (sums.vtpv - 2.0 * step.dot(&g) + (step.transpose() * h * step)[0]).max(0.0);
     let redundancy = used.saturating_sub(3).max(1) as f64;
     let s0 = (vtpv / redundancy).sqrt();
-    let e = SymmetricEigen::new(h);
-    let max = e.eigenvalues.max();
-    let mut h_inv = Matrix3::zeros();
     // Translation and rotation have different units: judge observability on the
     // rotation scaled by a typical range (5 m).
     let scale = rotation_scaled();
-    let scaled = SymmetricEigen::new(scale * h * scale).eigenvalues;
-    let degenerate = scaled.min() < 1e-4 * scaled.max();
-    for i in 0..3 {
-        let lambda = e.eigenvalues[i];
-        let v = e.eigenvectors.column(i);
-        // An unobserved direction gets a huge variance instead of a made-up small one.
-        let inv = if lambda > max * 1e-12 {
-            1.0 / lambda
-        } else {
-            1e6
-        };
-        h_inv += v * v.transpose() * inv;
-    }
+    let scaled = SymmetricEigen::new(scale * h * scale);
+    let (weakest, strongest) = (scaled.eigenvalues.imin(), scaled.eigenvalues.max());
+    let degenerate = scaled.eigenvalues[weakest] < 1e-4 * strongest;
+    // A direction without information is left out of the inverse: the reciprocal of a
+    // near-zero eigenvalue would swamp the others' precision in every later product.
+    let h_inv = observed_inverse(&h);
+    let unobserved = (scaled.eigenvalues[weakest] <= OBSERVED_RELATIVE * strongest).then(|| {
+        let along = scale * scaled.eigenvectors.column(weakest);
+        along / along.norm()
+    });
     let mut line_part = Matrix3::zeros();
     for (side, lines) in sides.iter().zip(per_line) {
         for (k, m) in lines.iter().enumerate() {
@@ -669,6 +667,7 @@ fn statistics(
         rms: (sum_d2 / used.max(1) as f64).sqrt(),
         s0,
         degenerate,
+        unobserved,
     }
 }
 
@@ -793,8 +792,11 @@ fn rotation_scaled() -> Matrix3<f64> {
 /// the matches do.
 fn observed_inverse(information: &Matrix3<f64>) -> Matrix3<f64> {
     let scale = rotation_scaled();
-    scale * eigen_inverse(&(scale * information * scale), 1e-9) * scale
+    scale * eigen_inverse(&(scale * information * scale), OBSERVED_RELATIVE) * scale
 }
+
+/// Information below this share of the largest (rotation scaled) counts as none.
+const OBSERVED_RELATIVE: f64 = 1e-9;
 
 /// The inverse of a symmetric matrix through its eigenvalues, over those that are
 /// positive and above `min_relative` of the largest; the others count as nothing.
