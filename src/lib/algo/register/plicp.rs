@@ -644,6 +644,16 @@ fn statistics(
         let along = scale * scaled.eigenvectors.column(weakest);
         along / along.norm()
     });
+    // Only the weakest direction is named; should another have no information either
+    // (no match that fixes anything gets here with two), it gets a huge variance, never
+    // the zero of the inverse that leaves it out.
+    let mut unnamed = Matrix3::zeros();
+    for k in (0..3).filter(|&k| k != weakest) {
+        if scaled.eigenvalues[k] <= OBSERVED_RELATIVE * strongest {
+            let along = scale * scaled.eigenvectors.column(k);
+            unnamed += along * along.transpose() / along.norm_squared() * 1e6;
+        }
+    }
     let mut line_part = Matrix3::zeros();
     for (side, lines) in sides.iter().zip(per_line) {
         for (k, m) in lines.iter().enumerate() {
@@ -657,7 +667,7 @@ fn statistics(
     // Scale by how much the second side added: ×2 for two equal sides, ×1 for one.
     let largest = per_side.iter().copied().max().unwrap_or(0).max(1);
     let reuse = used as f64 / largest as f64;
-    let covariance = (h_inv * s0 * s0 + h_inv * line_part * h_inv) * reuse;
+    let covariance = (h_inv * s0 * s0 + h_inv * line_part * h_inv) * reuse + unnamed;
     Match {
         pose: *pose,
         covariance: 0.5 * (covariance + covariance.transpose()),
