@@ -457,6 +457,19 @@ fn a_device_that_comes_back_is_reopened_and_the_gap_recorded() {
         markers.iter().map(|m| m.scans_fused).collect::<Vec<_>>(),
         [3, 3, 3]
     );
+    // The scanner restarted its counter: its clock is fitted anew, so the scans after the
+    // gap are stamped after it and fall in the stations that counted them (they were put
+    // back at the first run's time, all in the second station, and the third had none).
+    let scans: Vec<Scan> = capture.decode(topics::SCAN).unwrap();
+    assert!(
+        scans.windows(2).all(|w| w[0].stamp_ns < w[1].stamp_ns),
+        "{:?}",
+        scans.iter().map(|s| s.stamp_ns).collect::<Vec<_>>()
+    );
+    for m in &markers {
+        let held = scans.iter().filter(|s| m.contains(s.stamp_ns)).count();
+        assert_eq!(held, 3, "station {}: {held} scans by their stamps", m.name);
+    }
     let raw: Vec<RawLine> = capture.decode("/raw/scip").unwrap();
     let lost = raw.iter().position(|l| l.text.contains("device lost"));
     let back = raw

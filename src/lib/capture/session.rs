@@ -140,7 +140,9 @@ pub struct CaptureOutcome {
     /// Sensor status reports other than data, by message.
     pub sensor_status: BTreeMap<String, u64>,
     pub gaps: Vec<Gap>,
-    pub clock: Option<ClockFit>,
+    /// The scanner's clock against the host's, one fit for each run of the scanner
+    /// between reopens: a scanner that comes back restarts its counter.
+    pub clocks: Vec<ClockFit>,
     /// Per antenna: median of (host arrival − receiver time), ms: the host clock's error
     /// against GNSS time plus the serial delay.
     pub gnss_arrival_lag_ms: BTreeMap<String, f64>,
@@ -567,6 +569,8 @@ struct Session<'a, 'c, W: Write + Seek> {
     c: Control<'c>,
     wanted: Arc<AtomicU32>,
     clock: ClockMap,
+    /// The fits of the scanner's earlier runs, before it was reopened.
+    clocks: Vec<ClockFit>,
     out: CaptureOutcome,
     active: Option<Active>,
     next_id: u32,
@@ -607,6 +611,7 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
             c,
             wanted,
             clock: ClockMap::default(),
+            clocks: Vec::new(),
             out: CaptureOutcome::default(),
             active: None,
             next_id: 0,
@@ -854,6 +859,10 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
                 self.write_raw(&topic, &raw)?;
                 if !self.device_info.contains_key(&device) {
                     self.ready += 1;
+                } else if device == "laser" {
+                    // Reopened: its counter starts anew, and the old fit would put every
+                    // new scan back at the time the first run began.
+                    self.clocks.extend(std::mem::take(&mut self.clock).fit());
                 }
                 self.device_info.insert(device, info);
             }
@@ -999,7 +1008,8 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
     /// Writes the session's summary and closes the file.
     fn finish(mut self) -> Result<CaptureOutcome> {
         let mut outcome = std::mem::take(&mut self.out);
-        outcome.clock = self.clock.fit();
+        outcome.clocks = std::mem::take(&mut self.clocks);
+        outcome.clocks.extend(self.clock.fit());
         for (a, lags) in &mut self.lags {
             lags.sort_by(f64::total_cmp);
             outcome

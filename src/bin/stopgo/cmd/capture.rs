@@ -296,9 +296,14 @@ fn report(ctx: &Context, output: &str, outcome: &stopgo::capture::CaptureOutcome
         fixes.join(", "),
         outcome.ended
     ));
-    if let Some(c) = &outcome.clock {
+    for (k, c) in outcome.clocks.iter().enumerate() {
+        let run = if outcome.clocks.len() > 1 {
+            format!(" (run {} of {}: reopened)", k + 1, outcome.clocks.len())
+        } else {
+            String::new()
+        };
         ctx.info(&format!(
-            "scanner clock: drift {:+.1} ppm, arrival delay above the envelope median {:.2} ms, max {:.2} ms ({} scans)",
+            "scanner clock{run}: drift {:+.1} ppm, arrival delay above the envelope median {:.2} ms, max {:.2} ms ({} scans)",
             c.drift_ppm, c.delay_median_ms, c.delay_max_ms, c.pairs
         ));
     }
