@@ -219,7 +219,7 @@ fn prior_disagreement(m: &Match, prior: &Prior) -> f64 {
 /// is the prior's, and the match stands for that move there. Any other prior (GNSS, which
 /// `georef` adjusts as an observation of its own; a chain of moves; the network's own
 /// poses; a search's seed; none) observes nothing the match may claim, and a direction
-/// the scans do not observe at all gets [`UNOBSERVED_VARIANCE`].
+/// the scans do not observe at all gets [`plicp::UNOBSERVED_VARIANCE`].
 fn defer_to_prior(mut m: Match, prior: &Prior) -> Match {
     if !m.degenerate {
         return m;
@@ -239,13 +239,14 @@ fn defer_to_prior(mut m: Match, prior: &Prior) -> Match {
     m.pose = crate::model::pose2(x + toward.x, y + toward.y, wrap_angle(t + toward.z));
     let along = (u.transpose() * prior.covariance * u)[0];
     let uu = u * u.transpose();
-    m.covariance = if prior.source == "odometry" {
+    m.carries_move = prior.source == "odometry";
+    m.covariance = if m.carries_move {
         // What little the scans saw along u is given up with their value there.
         let across = Matrix3::identity() - uu;
         across * m.covariance * across + uu * along
     } else {
         let nothing = if unobserved.is_some() {
-            UNOBSERVED_VARIANCE
+            plicp::UNOBSERVED_VARIANCE
         } else {
             0.0
         };
@@ -253,10 +254,6 @@ fn defer_to_prior(mut m: Match, prior: &Prior) -> Match {
     };
     m
 }
-
-/// The variance (m², rad²) a match claims along a direction nothing observes: huge, so
-/// that it is never mistaken for a measurement there.
-const UNOBSERVED_VARIANCE: f64 = 1e6;
 
 /// χ²₃ at 99.9 %.
 const CHI2_3_999: f64 = 16.27;
@@ -1028,6 +1025,7 @@ impl Hypotheses {
                 s0: 1.0,
                 degenerate: false,
                 unobserved: None,
+                carries_move: false,
             },
             prior.source,
         ));
@@ -1382,9 +1380,9 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
             .filter(|r| r.j == r.i + 1)
             .filter_map(|r| {
                 let (m, _, _) = r.found.as_ref().ok()?.first()?;
-                // A corridor's match copies the prior along its axis: zero errors there
+                // A corridor's match copies the move along its axis: zero errors there
                 // would shrink the estimate.
-                if m.degenerate {
+                if m.carries_move {
                     return None;
                 }
                 Some((prior::relative(&priors.poses, r.i, r.j)?, m.pose))
@@ -1527,9 +1525,9 @@ fn outcome(
     };
     // Each pair's accepted match. A prior the network accepted where a match holds the move
     // too adds nothing, except the odometry: it is an observation of its own and observes
-    // what the match barely does, unless the two contradict each other. A degenerate
-    // match (a corridor's axis) has taken the odometry's value and variance along what it
-    // does not observe: written beside it, the odometry would count twice there.
+    // what the match barely does, unless the two contradict each other. A match that
+    // carries the move (a corridor's, along its axis) holds it already: written beside
+    // it, the odometry would count twice there.
     let matched: BTreeMap<(usize, usize), &Match> = hyps
         .list
         .iter()
@@ -1542,7 +1540,7 @@ fn outcome(
         let own_match = matched.get(&(h.from, h.to));
         if how == "odometry" {
             let agrees = own_match.is_some_and(|own| {
-                !own.degenerate
+                !own.carries_move
                     && network::disagreement(&own.pose, &own.covariance, &h.pose, &h.covariance)
                         <= p.network.gate
             });
@@ -1777,6 +1775,7 @@ mod tests {
             s0: 1.0,
             degenerate: true,
             unobserved: Some(along),
+            carries_move: false,
         };
         // The odometry has the station 3 cm further along, 1 cm aside, σ 2 cm.
         let moved = along * 0.03 + Vector3::new(-s, c, 0.0) * 0.01;
@@ -1795,12 +1794,13 @@ mod tests {
         assert!((local[(1, 1)] - 4e-10).abs() < 1e-18, "{local}");
         assert!((local[(2, 2)] - 3e-10).abs() < 1e-18, "{local}");
         assert!(taken.covariance.cholesky().is_some(), "positive definite");
-        assert!(taken.unobserved.is_none());
+        assert!(taken.unobserved.is_none() && taken.carries_move);
         // A chain of moves, GNSS or a seed observes nothing the match may claim.
         for source in ["chain", "gnss", "network", "identity"] {
             let kept = defer_to_prior(matched.clone(), &prior(source));
             let local = r.transpose() * kept.covariance * r;
             assert!(local[(0, 0)] > 1e5, "{source}: {local}");
+            assert!(!kept.carries_move, "{source}");
         }
     }
 

@@ -67,6 +67,10 @@ pub struct Match {
     /// unit length: `covariance` holds nothing along it, and whoever takes the match must
     /// say what it knows there (a prior's variance, or that nothing is known).
     pub unobserved: Option<Vector3<f64>>,
+    /// It took one odometry move's value and variance along the direction it does not
+    /// observe (see `defer_to_prior`): that move is in it, and its error against the
+    /// move says nothing of the odometry there.
+    pub carries_move: bool,
 }
 
 /// A segment's geometry in the form the lookup needs, computed once per index.
@@ -640,20 +644,22 @@ fn statistics(
     // A direction without information is left out of the inverse: the reciprocal of a
     // near-zero eigenvalue would swamp the others' precision in every later product.
     let h_inv = observed_inverse(&h);
-    let unobserved = (scaled.eigenvalues[weakest] <= OBSERVED_RELATIVE * strongest).then(|| {
-        let along = scale * scaled.eigenvectors.column(weakest);
-        along / along.norm()
-    });
+    let empty: Vec<usize> = (0..3)
+        .filter(|&k| scaled.eigenvalues[k] <= OBSERVED_RELATIVE * strongest)
+        .collect();
+    let direction = |k: usize| {
+        let v = scale * scaled.eigenvectors.column(k);
+        v / v.norm()
+    };
+    let unobserved = empty.contains(&weakest).then(|| direction(weakest));
     // Only the weakest direction is named; should another have no information either
     // (no match that fixes anything gets here with two), it gets a huge variance, never
     // the zero of the inverse that leaves it out.
-    let mut unnamed = Matrix3::zeros();
-    for k in (0..3).filter(|&k| k != weakest) {
-        if scaled.eigenvalues[k] <= OBSERVED_RELATIVE * strongest {
-            let along = scale * scaled.eigenvectors.column(k);
-            unnamed += along * along.transpose() / along.norm_squared() * 1e6;
-        }
-    }
+    let unnamed: Matrix3<f64> = empty
+        .iter()
+        .filter(|&&k| k != weakest)
+        .map(|&k| direction(k) * direction(k).transpose() * UNOBSERVED_VARIANCE)
+        .sum();
     let mut line_part = Matrix3::zeros();
     for (side, lines) in sides.iter().zip(per_line) {
         for (k, m) in lines.iter().enumerate() {
@@ -678,6 +684,7 @@ fn statistics(
         s0,
         degenerate,
         unobserved,
+        carries_move: false,
     }
 }
 
@@ -804,6 +811,10 @@ fn observed_inverse(information: &Matrix3<f64>) -> Matrix3<f64> {
     let scale = rotation_scaled();
     scale * eigen_inverse(&(scale * information * scale), OBSERVED_RELATIVE) * scale
 }
+
+/// The variance (m², rad²) a match claims along a direction nothing observes: huge, so
+/// that it is never mistaken for a measurement there.
+pub(super) const UNOBSERVED_VARIANCE: f64 = 1e6;
 
 /// Information below this share of the largest (rotation scaled) counts as none.
 const OBSERVED_RELATIVE: f64 = 1e-9;
