@@ -103,6 +103,12 @@ pub struct Params {
     /// searched against this many stations of other blocks, those its descriptor ranks
     /// first.
     pub descriptor_partners: usize,
+    /// … and at most this many of the search's poses are refined and tested for such a
+    /// pair (`global.candidates` for the others). These pairs are guesses: in the
+    /// 1100-station benchmark 3 % of them registered, and nearly all the rest went through
+    /// every candidate to be refused by free space, twice as long as with two. A pair that
+    /// does overlap is rarely alone: its blocks' neighbouring stations propose it again.
+    pub descriptor_candidates: usize,
     /// Rounds of new pairs from the grown network, at most.
     pub rounds: u32,
     /// What the search without a prior looks at.
@@ -146,6 +152,7 @@ impl Default for Params {
             loop_prior_sigma_m: 0.05,
             loop_prior_sigma_rad: 1f64.to_radians(),
             descriptor_partners: 5,
+            descriptor_candidates: 2,
             rounds: 4,
             search: search::SearchParams::default(),
             network: network::GrowParams::default(),
@@ -1414,8 +1421,8 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
     let mut grown = network::grow(n, &hyps.list, &p.network, &check);
     if p.pairs == Pairs::Loops {
         for _ in 0..p.rounds {
-            let mut more = loop_pairs(&prepared, &grown, &hyps, p);
-            if grown.blocks > 1 {
+            let loops = loop_pairs(&prepared, &grown, &hyps, p);
+            let (joining, bridges) = if grown.blocks > 1 {
                 // The odometry's bridges first: the descriptor's wide searches only for
                 // the blocks no bridge is left to try for.
                 let bridges = bridging_pairs(&prepared, &grown, &moves, &hyps.tried, p);
@@ -1423,13 +1430,25 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
                     .iter()
                     .flat_map(|&(a, b, _)| [grown.placements[a].block, grown.placements[b].block])
                     .collect();
-                more.extend(joining_pairs(&prepared, &grown, &hyps.tried, &bridged, p));
-                more.extend(bridges);
-            }
-            if more.is_empty() {
+                let joining = joining_pairs(&prepared, &grown, &hyps.tried, &bridged, p);
+                (joining, bridges)
+            } else {
+                (Vec::new(), Vec::new())
+            };
+            if loops.is_empty() && joining.is_empty() && bridges.is_empty() {
                 break;
             }
-            hyps.add(register_pairs(&prepared, &more, p));
+            let guesses = Params {
+                global: global::GlobalParams {
+                    candidates: p.descriptor_candidates.min(p.global.candidates),
+                    ..p.global.clone()
+                },
+                ..p.clone()
+            };
+            let mut records = register_pairs(&prepared, &loops, p);
+            records.extend(register_pairs(&prepared, &joining, &guesses));
+            records.extend(register_pairs(&prepared, &bridges, p));
+            hyps.add(records);
             grown = network::grow(n, &hyps.list, &p.network, &check);
         }
     }
