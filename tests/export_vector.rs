@@ -591,6 +591,61 @@ fn ogrinfo_reads_every_vector_format_with_its_crs_geometry_and_count() {
     }
 }
 
+/// Every field of every layer a GeoPackage holds is described, with its unit, in the
+/// schema extension's `gpkg_data_columns`, read back through GDAL.
+#[test]
+fn a_geopackage_describes_every_field_with_its_unit() {
+    let dir = tempfile::tempdir().unwrap();
+    let layers = [
+        "walls",
+        "openings",
+        "unobserved",
+        "clutter",
+        "faces",
+        "rooms",
+        "points",
+        "stations",
+        "trajectory",
+        "features",
+        "poles",
+        "poses",
+    ];
+    for layer in layers {
+        let out = export(dir.path(), Some(CRS), layer, &format!("{layer}.gpkg"), &[]);
+        let Some(info) = ogrinfo(&out) else { return };
+        let fields: Vec<&str> = info
+            .lines()
+            .filter_map(|l| l.split_once(": ").map(|(name, _)| name))
+            .filter(|name| !name.contains(' ') && !name.is_empty())
+            .filter(|name| {
+                info.contains(&format!("{name}: String"))
+                    || info.contains(&format!("{name}: Real"))
+                    || info.contains(&format!("{name}: Integer64"))
+            })
+            .collect();
+        assert!(!fields.is_empty(), "{layer}: no fields in {info}");
+        let sql = format!(
+            "SELECT column_name, name, description FROM gpkg_data_columns WHERE table_name = '{layer}'"
+        );
+        let described = ogrinfo_listing(&out, &["-ro", "-q", "-sql", &sql]).unwrap();
+        for field in fields {
+            assert!(
+                described.contains(&format!("column_name (String) = {field}\n")),
+                "{layer}.{field} is not described: {described}"
+            );
+        }
+        if layer == "stations" {
+            for text in [
+                "name (String) = σx [m]",
+                "description (String) = covariance of x and y, m²",
+                "name (String) = azimuth [°]",
+            ] {
+                assert!(described.contains(text), "{text} in {described}");
+            }
+        }
+    }
+}
+
 /// A survey in its local frame never passes for WGS 84: its GeoJSON and GeoPackage open
 /// in GDAL with the engineering CRS, and its Shapefile has no `.prj`, with a warning.
 #[test]

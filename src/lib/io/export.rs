@@ -945,6 +945,99 @@ fn dbf_name(field: &str) -> String {
     short.chars().take(10).collect()
 }
 
+/// A layer's field as a GeoPackage's `gpkg_data_columns` describes it to a GIS: its alias
+/// with the unit in brackets, and what it holds; `None` for a field it does not know. Angles that are not
+/// azimuths (a wall's normal, a pose's heading) are counter-clockwise from the x axis.
+fn field_description(field: &str) -> Option<(&'static str, &'static str)> {
+    Some(match field {
+        "id" => ("id", "feature number within its layer"),
+        "name" => ("name", "name of the station, room or pole"),
+        "station" => ("station", "name of the station"),
+        "stations" => (
+            "stations",
+            "names of the stations that saw it, comma-separated",
+        ),
+        "face" => ("wall face", "number of the wall face it lies on"),
+        "time" => (
+            "time [s]",
+            "time of the station's first scan, s on the survey's clock",
+        ),
+        "x" => ("x [m]", "easting or local x, m"),
+        "y" => ("y [m]", "northing or local y, m"),
+        "heading" => (
+            "heading [rad]",
+            "heading of the scanner's x axis, rad counter-clockwise from x",
+        ),
+        "azimuth_deg" => (
+            "azimuth [°]",
+            "azimuth of the scanner's x axis, degrees clockwise from grid north (y)",
+        ),
+        "azimuth_gon" => (
+            "azimuth [gon]",
+            "azimuth of the scanner's x axis, gon clockwise from grid north (y)",
+        ),
+        "sigma_x" => ("σx [m]", "standard deviation of x, m"),
+        "sigma_y" => ("σy [m]", "standard deviation of y, m"),
+        "covariance_xy" => ("σxy [m²]", "covariance of x and y, m²"),
+        "sigma_heading" => ("σ heading [rad]", "standard deviation of the heading, rad"),
+        "sigma_azimuth_deg" => (
+            "σ azimuth [°]",
+            "standard deviation of the azimuth, degrees",
+        ),
+        "sigma_azimuth_gon" => ("σ azimuth [gon]", "standard deviation of the azimuth, gon"),
+        "ellipse_a95" => (
+            "ellipse a 95 % [m]",
+            "semi-major axis of the 95 % confidence ellipse, m",
+        ),
+        "ellipse_b95" => (
+            "ellipse b 95 % [m]",
+            "semi-minor axis of the 95 % confidence ellipse, m",
+        ),
+        "ellipse_azimuth_deg" => (
+            "ellipse azimuth [°]",
+            "azimuth of the ellipse's major axis, degrees clockwise from grid north, 0-180",
+        ),
+        "ellipse_azimuth_gon" => (
+            "ellipse azimuth [gon]",
+            "azimuth of the ellipse's major axis, gon clockwise from grid north, 0-200",
+        ),
+        "scans" => ("scans", "sweeps fused into the station's scan"),
+        "length" => ("length [m]", "length, m"),
+        "alpha" => (
+            "α [rad]",
+            "direction of the wall's normal, rad counter-clockwise from x",
+        ),
+        "r" => (
+            "r [m]",
+            "distance of the wall's line from the origin along its normal, m",
+        ),
+        "sigma_alpha" => (
+            "σα [rad]",
+            "standard deviation of the wall's direction, rad",
+        ),
+        "sigma_offset" => (
+            "σ offset [m]",
+            "standard deviation of the wall's position across it, m (largest over its pieces)",
+        ),
+        "segments" => ("segments", "station segments fused into it"),
+        "points" => ("points", "scan points on it"),
+        "width" => ("width [m]", "width between the last hits on either side, m"),
+        "crossings" => ("crossings", "beams that passed through it"),
+        "pieces" => ("pieces", "wall pieces drawn on the face"),
+        "openings" => ("openings", "number of openings"),
+        "opening_width" => ("opening width [m]", "total width of the openings, m"),
+        "unobserved" => ("unobserved [m]", "length that no beam reached, m"),
+        "area" => ("area [m²]", "area, m²"),
+        "perimeter" => ("perimeter [m]", "perimeter, m"),
+        "count" => ("count", "poses on the trajectory"),
+        "kind" => ("kind", "corner, jump_edge or pole"),
+        "sigma" => ("σ [m]", "standard deviation of its position, m"),
+        "radius" => ("radius [m]", "radius of the pole, m"),
+        "sightings" => ("sightings", "stations' sightings fused into it"),
+        _ => return None,
+    })
+}
+
 /// The sibling files of a shapefile, by extension.
 fn shapefile_parts(base: &Path) -> [PathBuf; 4] {
     ["shp", "shx", "dbf", "prj"].map(|e| base.with_extension(e))
@@ -1109,10 +1202,56 @@ fn write_gpkg(path: &Path, layer: &Layer) -> Result<()> {
             }
             feature.create(&lyr).map_err(fail)?;
         }
+        describe_fields(&ds, layer).map_err(fail)?;
         ds.close().map_err(fail)
     })();
     result?;
     tmp.commit(path)
+}
+
+/// The GeoPackage schema extension's `gpkg_data_columns` (OGC 12-128r18 §F.9): each
+/// field's alias (in `name` and `title`, `name` being where GDAL ≥ 3.7 reads a field's
+/// alternative name) and its description, which GDAL 3.6 cannot write itself.
+fn describe_fields(ds: &gdal::Dataset, layer: &Layer) -> gdal::errors::Result<()> {
+    let quoted = |s: &str| format!("'{}'", s.replace('\'', "''"));
+    let table = quoted(layer.kind.name());
+    let rows: Vec<String> = layer
+        .fields
+        .iter()
+        .filter_map(|f| {
+            let (alias, description) = field_description(f)?;
+            Some(format!(
+                "({table}, {}, {}, {}, {})",
+                quoted(f),
+                quoted(alias),
+                quoted(alias),
+                quoted(description)
+            ))
+        })
+        .collect();
+    if rows.is_empty() {
+        return Ok(());
+    }
+    let statements = [
+        "CREATE TABLE IF NOT EXISTS gpkg_data_columns (table_name TEXT NOT NULL, \
+         column_name TEXT NOT NULL, name TEXT, title TEXT, description TEXT, mime_type TEXT, \
+         constraint_name TEXT, CONSTRAINT pk_gdc PRIMARY KEY (table_name, column_name), \
+         CONSTRAINT gdc_tn UNIQUE (table_name, name))"
+            .to_string(),
+        "INSERT INTO gpkg_extensions (table_name, column_name, extension_name, definition, scope) \
+         VALUES ('gpkg_data_columns', NULL, 'gpkg_schema', \
+         'http://www.geopackage.org/spec121/#extension_schema', 'read-write')"
+            .to_string(),
+        format!(
+            "INSERT INTO gpkg_data_columns (table_name, column_name, name, title, description) \
+             VALUES {}",
+            rows.join(", ")
+        ),
+    ];
+    for sql in &statements {
+        ds.execute_sql(sql, None, gdal::vector::sql::Dialect::DEFAULT)?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]
