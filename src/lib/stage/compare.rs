@@ -67,7 +67,11 @@ pub fn compare(survey: &SurveyFile, params: &Params) -> Result<Compared> {
     let mut warnings = Vec::new();
     let mut r = blank_report(survey, &placed, params)?;
     if let Some((points, source)) = control_points(params, survey)? {
-        let section = control_section(&points, source, &plan, &params.compare)?;
+        let judged = compare::Params {
+            tolerance_m: params.max_error_m,
+            ..params.compare.clone()
+        };
+        let section = control_section(&points, source, &plan, &judged)?;
         warnings.extend(section_warnings(&section));
         r.unmatched_marks = unmatched_marks(&points, &section);
         r.control = Some(section);

@@ -150,7 +150,8 @@ pub fn control(targets: &[Target], plan: &Plan, params: &Params) -> Result<Contr
         return Err(Error::data("compare", "no control points"));
     }
     let (all, unmatched, datum) = align_and_match(targets, plan, params, params.match_radius)?;
-    let limit = robust_limit(&all.iter().map(|d| d.d.abs()).collect::<Vec<_>>());
+    let limit = robust_limit(&all.iter().map(|d| d.d.abs()).collect::<Vec<_>>())
+        .max(params.tolerance_m.unwrap_or(0.0));
     let (differences, beyond): (Vec<Difference>, Vec<Difference>) =
         all.into_iter().partition(|d| d.d.abs() <= limit);
     let to_truth = datum.as_ref().map_or_else(Pose2::identity, Datum::pose);
@@ -332,5 +333,43 @@ mod tests {
         let ids = |v: &[Difference]| v.iter().map(|d| d.id.clone()).collect::<Vec<_>>();
         assert_eq!(ids(&o.not_in_plan), ["behind"]);
         assert_eq!(ids(&o.outliers), ["in front"]);
+    }
+
+    /// A point 5 mm off among points that scatter by 1 mm is beyond 3 robust σ (4.4 mm):
+    /// a blunder where no tolerance is given or a tighter one, used where the check's
+    /// tolerance allows it.
+    #[test]
+    fn a_point_within_the_tolerance_is_used_whatever_the_robust_test_says() {
+        let (s, c) = room(&Pose2::identity());
+        let plan = Plan {
+            segments: &s,
+            corners: &c,
+            stations: &[(0, Point2::new(3.0, 2.0))],
+            local: false,
+        };
+        let wall_point = |id: String, x: f64, y: f64| Target {
+            id,
+            kind: Kind::Wall,
+            position: Point2::new(x, y),
+            sigma: [0.002; 2],
+        };
+        let mut t: Vec<Target> = [0.2, 0.5, 1.0, 1.2, 2.0, 2.5, 3.3, 3.6, 4.4, 4.7, 5.0, 5.5]
+            .iter()
+            .enumerate()
+            .map(|(k, x)| wall_point(format!("S{k}"), *x, if k % 2 == 0 { 0.001 } else { -0.001 }))
+            .collect();
+        t.push(wall_point("off".into(), 2.8, 0.005));
+        let outliers = |tolerance_m| {
+            let params = Params {
+                tolerance_m,
+                ..Params::default()
+            };
+            let o = control(&t, &plan, &params).unwrap();
+            assert_eq!(o.differences.len() + o.outliers.len(), t.len());
+            o.outliers.iter().map(|d| d.id.clone()).collect::<Vec<_>>()
+        };
+        assert_eq!(outliers(None), ["off"]);
+        assert_eq!(outliers(Some(0.003)), ["off"]);
+        assert!(outliers(Some(0.006)).is_empty());
     }
 }

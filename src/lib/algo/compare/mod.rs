@@ -70,6 +70,10 @@ pub struct Params {
     pub time_tolerance: f64,
     /// Confidence of the mean-offset test.
     pub confidence: f64,
+    /// The tolerance the check is judged by (`--max-error`), m: a control point within it
+    /// is used whatever the robust test says, since leaving it out of a check it passes
+    /// could only flatter the figures (on a plan of 1.4 mm RMSE, 3 robust σ is 4 mm).
+    pub tolerance_m: Option<f64>,
 }
 
 impl Default for Params {
@@ -87,6 +91,7 @@ impl Default for Params {
             hausdorff_step: 0.05,
             time_tolerance: 0.5,
             confidence: 0.95,
+            tolerance_m: None,
         }
     }
 }
@@ -281,9 +286,9 @@ pub struct ControlOutcome {
     /// The matched points the statistics are over.
     pub differences: Vec<Difference>,
     pub unmatched: Vec<String>,
-    /// Matched points beyond 3 robust standard deviations (1.4826 · median |d|) where the
-    /// plan shows a feature in front of the station's view of them, or none: blunders,
-    /// left out of the statistics but not of the verdict.
+    /// Matched points beyond 3 robust standard deviations (1.4826 · median |d|) and the
+    /// tolerance where the plan shows a feature in front of the station's view of them, or
+    /// none: blunders, left out of the statistics but not of the verdict.
     pub outliers: Vec<Difference>,
     /// Matched points beyond that limit that lie behind the feature they were matched to,
     /// as its station saw it: their own feature is hidden (the wall behind a radiator)
