@@ -560,6 +560,8 @@ struct Active {
     start_ns: u64,
     started: Instant,
     scans: u32,
+    /// Stamp of the first scan counted for the station.
+    first_scan_ns: Option<u64>,
     fixes: BTreeMap<String, u32>,
 }
 
@@ -779,6 +781,7 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
             start_ns: now_ns(),
             started: Instant::now(),
             scans: 0,
+            first_scan_ns: None,
             fixes: BTreeMap::new(),
         });
     }
@@ -788,10 +791,23 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
             return Ok(());
         };
         self.wanted.store(0, Ordering::SeqCst);
+        // In GD mode every scan the station counted was requested by it, so it is the
+        // station's, and `ingest --stations markers` finds it by stamp: the marker begins no
+        // later than the first. That stamp is the clock map's estimate of when the scan was
+        // taken and can fall a millisecond or two before the request (seen in the
+        // emulator's 20× replay, stations 1.4 ms apart); the marker stays after the last
+        // one's end. In MD mode a scan in flight at the start was taken before it.
+        let after_last = self.out.stations.last().map_or(0, |m| m.end_ns + 1);
+        let start_ns = match a.first_scan_ns {
+            Some(first) if self.p.scan_mode == ScanMode::Gd => {
+                first.min(a.start_ns).max(after_last)
+            }
+            _ => a.start_ns,
+        };
         let marker = Station {
             id: a.id,
             name: a.name.clone(),
-            start_ns: a.start_ns,
+            start_ns,
             end_ns: now_ns(),
             scans_fused: a.scans,
             scan: None,
@@ -881,6 +897,7 @@ impl<'a, 'c, W: Write + Seek> Session<'a, 'c, W> {
                 self.recent_scans.push_back(Instant::now());
                 if let Some(a) = &mut self.active {
                     a.scans += 1;
+                    a.first_scan_ns.get_or_insert(scan.stamp_ns);
                 }
             }
             Event::Dropped {
