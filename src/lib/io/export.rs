@@ -946,8 +946,9 @@ fn dbf_name(field: &str) -> String {
 }
 
 /// A layer's field as a GeoPackage's `gpkg_data_columns` describes it to a GIS: its alias
-/// with the unit in brackets, and what it holds; `None` for a field it does not know. Angles that are not
-/// azimuths (a wall's normal, a pose's heading) are counter-clockwise from the x axis.
+/// with the unit in brackets, and what it holds; `None` for a field it does not know.
+/// Angles that are not azimuths (a wall's normal, a pose's heading) are counter-clockwise
+/// from the x axis.
 fn field_description(field: &str) -> Option<(&'static str, &'static str)> {
     Some(match field {
         "id" => ("id", "feature number within its layer"),
@@ -960,7 +961,7 @@ fn field_description(field: &str) -> Option<(&'static str, &'static str)> {
         "face" => ("wall face", "number of the wall face it lies on"),
         "time" => (
             "time [s]",
-            "time of the station's first scan, s on the survey's clock",
+            "time stamp of the station's pose, s on the survey's clock",
         ),
         "x" => ("x [m]", "easting or local x, m"),
         "y" => ("y [m]", "northing or local y, m"),
@@ -1017,7 +1018,8 @@ fn field_description(field: &str) -> Option<(&'static str, &'static str)> {
         ),
         "sigma_offset" => (
             "σ offset [m]",
-            "standard deviation of the wall's position across it, m (largest over its pieces)",
+            "standard deviation of the wall's position across it at the piece's middle (a \
+             face: the largest over its pieces), m",
         ),
         "segments" => ("segments", "station segments fused into it"),
         "points" => ("points", "scan points on it"),
@@ -1232,23 +1234,22 @@ fn describe_fields(ds: &gdal::Dataset, layer: &Layer) -> gdal::errors::Result<()
     if rows.is_empty() {
         return Ok(());
     }
+    let described = format!(
+        "INSERT INTO gpkg_data_columns (table_name, column_name, name, title, description) \
+         VALUES {}",
+        rows.join(", ")
+    );
     let statements = [
         "CREATE TABLE IF NOT EXISTS gpkg_data_columns (table_name TEXT NOT NULL, \
          column_name TEXT NOT NULL, name TEXT, title TEXT, description TEXT, mime_type TEXT, \
          constraint_name TEXT, CONSTRAINT pk_gdc PRIMARY KEY (table_name, column_name), \
-         CONSTRAINT gdc_tn UNIQUE (table_name, name))"
-            .to_string(),
+         CONSTRAINT gdc_tn UNIQUE (table_name, name))",
         "INSERT INTO gpkg_extensions (table_name, column_name, extension_name, definition, scope) \
          VALUES ('gpkg_data_columns', NULL, 'gpkg_schema', \
-         'http://www.geopackage.org/spec121/#extension_schema', 'read-write')"
-            .to_string(),
-        format!(
-            "INSERT INTO gpkg_data_columns (table_name, column_name, name, title, description) \
-             VALUES {}",
-            rows.join(", ")
-        ),
+         'http://www.geopackage.org/spec121/#extension_schema', 'read-write')",
+        &described,
     ];
-    for sql in &statements {
+    for sql in statements {
         ds.execute_sql(sql, None, gdal::vector::sql::Dialect::DEFAULT)?;
     }
     Ok(())

@@ -67,11 +67,7 @@ pub fn compare(survey: &SurveyFile, params: &Params) -> Result<Compared> {
     let mut warnings = Vec::new();
     let mut r = blank_report(survey, &placed, params)?;
     if let Some((points, source)) = control_points(params, survey)? {
-        let judged = compare::Params {
-            tolerance_m: params.max_error_m,
-            ..params.compare.clone()
-        };
-        let section = control_section(&points, source, &plan, &judged)?;
+        let section = control_section(&points, source, &plan, params)?;
         warnings.extend(section_warnings(&section));
         r.unmatched_marks = unmatched_marks(&points, &section);
         r.control = Some(section);
@@ -246,15 +242,15 @@ pub fn write_reports(
     Ok(())
 }
 
-/// The control points against the plan.
+/// The control points against the plan, judged by the check's tolerance.
 fn control_section(
     points: &[ControlPoint],
     source: String,
     plan: &compare::Plan,
-    params: &compare::Params,
+    params: &Params,
 ) -> Result<ControlSection> {
     let targets: Vec<Target> = points.iter().map(Target::from_control).collect();
-    let o = compare::control(&targets, plan, params)?;
+    let o = compare::control(&targets, plan, &params.compare, params.max_error_m)?;
     Ok(ControlSection::new(source, o))
 }
 

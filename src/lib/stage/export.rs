@@ -129,7 +129,7 @@ fn control_datum(
     let points = gsi::read_control_file(&Input::from_arg(control))?;
     let targets: Vec<Target> = points.iter().map(Target::from_control).collect();
     let plan = PlacedPlan::new(placed, features);
-    let outcome = compare::control(&targets, &plan.plan(), &compare::Params::default())
+    let outcome = compare::control(&targets, &plan.plan(), &compare::Params::default(), None)
         .map_err(|e| Error::file(control, format!("export --datum: {e}")))?;
     outcome
         .datum

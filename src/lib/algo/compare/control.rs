@@ -144,14 +144,21 @@ fn control_stats(diffs: &[Difference], datum: bool, confidence: f64) -> ControlS
     }
 }
 
-/// Compares the plan with control points.
-pub fn control(targets: &[Target], plan: &Plan, params: &Params) -> Result<ControlOutcome> {
+/// Compares the plan with control points. A point within `tolerance` (the check's
+/// `--max-error`, m) is used whatever the robust test says: leaving it out of a check it
+/// passes could only flatter the figures (on a plan of 1.4 mm RMSE, 3 robust σ is 4 mm).
+pub fn control(
+    targets: &[Target],
+    plan: &Plan,
+    params: &Params,
+    tolerance: Option<f64>,
+) -> Result<ControlOutcome> {
     if targets.is_empty() {
         return Err(Error::data("compare", "no control points"));
     }
     let (all, unmatched, datum) = align_and_match(targets, plan, params, params.match_radius)?;
     let limit = robust_limit(&all.iter().map(|d| d.d.abs()).collect::<Vec<_>>())
-        .max(params.tolerance_m.unwrap_or(0.0));
+        .max(tolerance.unwrap_or(0.0));
     let (differences, beyond): (Vec<Difference>, Vec<Difference>) =
         all.into_iter().partition(|d| d.d.abs() <= limit);
     let to_truth = datum.as_ref().map_or_else(Pose2::identity, Datum::pose);
@@ -206,7 +213,7 @@ mod tests {
             stations: &[(0, Point2::new(3.0, 2.0))],
             local: false,
         };
-        let o = control(&targets(), &plan, &Params::default()).unwrap();
+        let o = control(&targets(), &plan, &Params::default(), None).unwrap();
         assert!(o.unmatched.is_empty() && o.outliers.is_empty());
         let off = o.stats.offset.as_ref().unwrap();
         assert!(
@@ -232,7 +239,7 @@ mod tests {
             stations: &[],
             local: false,
         };
-        let o = control(&targets(), &plan, &Params::default()).unwrap();
+        let o = control(&targets(), &plan, &Params::default(), None).unwrap();
         assert!(
             matches!(&o.statement, AccuracyStatement::NotStated { reason } if reason.contains("at least 20")),
             "{:?}",
@@ -266,7 +273,7 @@ mod tests {
                 stations: &[],
                 local: false,
             };
-            control(&targets, &plan, &Params::default())
+            control(&targets, &plan, &Params::default(), None)
                 .unwrap()
                 .statement
         };
@@ -329,7 +336,7 @@ mod tests {
                 sigma: [0.002; 2],
             });
         }
-        let o = control(&t, &plan, &Params::default()).unwrap();
+        let o = control(&t, &plan, &Params::default(), None).unwrap();
         let ids = |v: &[Difference]| v.iter().map(|d| d.id.clone()).collect::<Vec<_>>();
         assert_eq!(ids(&o.not_in_plan), ["behind"]);
         assert_eq!(ids(&o.outliers), ["in front"]);
@@ -359,12 +366,8 @@ mod tests {
             .map(|(k, x)| wall_point(format!("S{k}"), *x, if k % 2 == 0 { 0.001 } else { -0.001 }))
             .collect();
         t.push(wall_point("off".into(), 2.8, 0.005));
-        let outliers = |tolerance_m| {
-            let params = Params {
-                tolerance_m,
-                ..Params::default()
-            };
-            let o = control(&t, &plan, &params).unwrap();
+        let outliers = |tolerance| {
+            let o = control(&t, &plan, &Params::default(), tolerance).unwrap();
             assert_eq!(o.differences.len() + o.outliers.len(), t.len());
             o.outliers.iter().map(|d| d.id.clone()).collect::<Vec<_>>()
         };

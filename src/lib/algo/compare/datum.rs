@@ -363,6 +363,7 @@ mod tests {
                 align: Align::Auto,
                 ..Params::default()
             },
+            None,
         )
         .unwrap();
         let d = o.datum.unwrap();

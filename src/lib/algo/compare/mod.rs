@@ -70,10 +70,6 @@ pub struct Params {
     pub time_tolerance: f64,
     /// Confidence of the mean-offset test.
     pub confidence: f64,
-    /// The tolerance the check is judged by (`--max-error`), m: a control point within it
-    /// is used whatever the robust test says, since leaving it out of a check it passes
-    /// could only flatter the figures (on a plan of 1.4 mm RMSE, 3 robust σ is 4 mm).
-    pub tolerance_m: Option<f64>,
 }
 
 impl Default for Params {
@@ -91,7 +87,6 @@ impl Default for Params {
             hausdorff_step: 0.05,
             time_tolerance: 0.5,
             confidence: 0.95,
-            tolerance_m: None,
         }
     }
 }

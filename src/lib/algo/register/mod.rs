@@ -1420,6 +1420,13 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
     };
     let mut grown = network::grow(n, &hyps.list, &p.network, &check);
     if p.pairs == Pairs::Loops {
+        let guesses = Params {
+            global: global::GlobalParams {
+                candidates: p.descriptor_candidates.min(p.global.candidates),
+                ..p.global.clone()
+            },
+            ..p.clone()
+        };
         for _ in 0..p.rounds {
             let loops = loop_pairs(&prepared, &grown, &hyps, p);
             let (joining, bridges) = if grown.blocks > 1 {
@@ -1438,13 +1445,6 @@ pub fn register(stations: &[Station], priors: &Priors, p: &Params) -> Outcome {
             if loops.is_empty() && joining.is_empty() && bridges.is_empty() {
                 break;
             }
-            let guesses = Params {
-                global: global::GlobalParams {
-                    candidates: p.descriptor_candidates.min(p.global.candidates),
-                    ..p.global.clone()
-                },
-                ..p.clone()
-            };
             let mut records = register_pairs(&prepared, &loops, p);
             records.extend(register_pairs(&prepared, &joining, &guesses));
             records.extend(register_pairs(&prepared, &bridges, p));
