@@ -7,7 +7,7 @@ BIN := target/release/stopgo
 DEBS := libproj-dev libgdal-dev pkg-config clang gdal-bin proj-bin python3-venv chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study adjust-stats fuzz fuzz-ci hostile
+.PHONY: setup setup-deps build test lint demo bench man clean sample-data arm-study adjust-stats georef-stats fuzz fuzz-ci hostile
 
 ## Install the Debian packages stopgo links against (when missing), then build.
 setup: setup-deps build
@@ -99,6 +99,10 @@ hostile: setup-deps
 ## The adjustment's statistics over 20 seeds of the sample interior and yard, without GNSS, with the constraints and with the walls as unknowns (STOPGO_SEEDS=N for more).
 adjust-stats: setup-deps
 	$(CARGO) test --release --test tests unseen::adjust_statistics_over_seeds -- --ignored --nocapture --test-threads 1
+
+## The georeferencing adjustment's statistics over 20 seeds of the yard, with the constraints and with the walls as unknowns (STOPGO_SEEDS=N).
+georef-stats: setup-deps
+	$(CARGO) test --release --test tests georef::georef_statistics_over_seeds -- --ignored --nocapture --test-threads 1
 
 man: build
 	$(BIN) man target/man
@@ -196,9 +200,12 @@ COMPARE_IN_interior := out/interior/adjusted.mcap
 COMPARE_interior := --control sample-data/interior/raw/control.csv --max-error 0.006
 COMPARE_IN_yard := out/yard/georef.mcap
 COMPARE_yard := --perimeter sample-data/yard/raw/perimeter.geojson
+# The statistics of the adjustment that placed the stations: the yard's are georef's.
+ADJUST_REPORT_yard := out/yard/georef-report.json
+adjust_report = $(or $(ADJUST_REPORT_$(1)),out/$(1)/adjust-report.json)
 
-out/%/report.html out/%/report.json out/%/report.md: $$(COMPARE_IN_$$*) out/%/adjust-report.json
-	$(BIN) compare $< $(COMPARE_$*) --adjust-report out/$*/adjust-report.json \
+out/%/report.html out/%/report.json out/%/report.md: $$(COMPARE_IN_$$*) $$(call adjust_report,$$*)
+	$(BIN) compare $< $(COMPARE_$*) --adjust-report $(call adjust_report,$*) \
 	  --report out/$*/report.html --json out/$*/report.json --markdown out/$*/report.md $(OK3)
 
 # Intel scored with Kümmerle et al.'s ground-truth relations; their clock is the corrected

@@ -115,7 +115,7 @@ fn walls() {
     for rooms in [50, 150, 500] {
         let (initial, features, _) = row_of_rooms(rooms, 1);
         let (t, o) = best_of(if rooms > 100 { 1 } else { 3 }, || {
-            lines::adjust(&initial, &features, &[], 0, &lines::Params::default())
+            lines::adjust(&initial, &features, &[], Some(0), &lines::Params::default())
         });
         let o = match o {
             Ok(o) => o,

@@ -248,6 +248,7 @@ fn run_line(line: &Line, ground_to_grid: bool) -> georef::Outcome {
         fixes: &line.fixes,
         headings: &line.headings,
         scans: &[],
+        features: &[],
     };
     georef::georef(&input, &params).unwrap()
 }
@@ -380,34 +381,99 @@ fn assert_traceable(report: &str, poses: usize) {
         );
         // The 95 % semi-major axis is √5.99 σ along its direction, so at least 2.4 σx.
         assert!(sx > 0.0 && a >= 2.44 * sx, "{s}");
-        assert_eq!(
-            s["controlled"].as_bool().unwrap(),
-            !s["gnss_antennas"].as_array().unwrap().is_empty()
-        );
+        // Its own antennas control a station; the local network may control others.
+        if !s["gnss_antennas"].as_array().unwrap().is_empty() {
+            assert_eq!(s["controlled"], true, "{s}");
+        }
     }
 }
 
-/// The full chain on the yard sample: error budget per station ≈ 2–7 mm (1σ, position)
-/// and 0.01–0.04° (heading) from the reported covariances; 3 cm and 0.1° is > 4σ of the
-/// worst of them.
-#[test]
-fn yard_end_to_end_lands_on_the_truth() {
-    let dir = tempfile::tempdir().unwrap();
-    let p = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
-    let raw = |n: &str| yard(&format!("raw/{n}"));
-    for args in [
-        vec![
+/// The commands from the yard's raw logs (`raw`) to its local adjustment, `a.mcap` in
+/// `out`.
+fn to_adjusted(raw: &dyn Fn(&str) -> String, out: &dyn Fn(&str) -> String) -> Vec<Vec<String>> {
+    let step = |a: &[&str]| a.iter().map(|s| s.to_string()).collect();
+    vec![
+        step(&[
             "ingest",
             &raw("laser.scip"),
             &raw("gnss-scanner.nmea"),
             &raw("gnss-target.nmea"),
             "-o",
-            &p("s.mcap"),
-        ],
-        vec!["features", &p("s.mcap"), "-o", &p("f.mcap")],
-        vec!["register", &p("f.mcap"), "-o", &p("r.mcap")],
-        vec!["adjust", &p("r.mcap"), "-o", &p("a.mcap")],
-    ] {
+            &out("s.mcap"),
+        ]),
+        step(&["features", &out("s.mcap"), "-o", &out("f.mcap")]),
+        step(&["register", &out("f.mcap"), "-o", &out("r.mcap")]),
+        step(&["adjust", &out("r.mcap"), "-o", &out("a.mcap")]),
+    ]
+}
+
+/// Every pose of the yard within 3 cm and 0.1° of the truth: more than 4σ of the worst
+/// station's error budget (2–7 mm and 0.01–0.04°, 1σ, from the covariances).
+fn assert_on_the_yard_truth(poses: &[PoseRecord], model: &str) {
+    let (dp, dt) = worst_error(
+        poses,
+        &truth_poses(&repo("sample-data/yard/raw/truth-poses.csv")),
+    );
+    assert!(
+        dp < 0.03 && dt < 0.1f64.to_radians(),
+        "{model}: worst {dp} m, {}°",
+        dt.to_degrees()
+    );
+}
+
+/// `georef --walls` on the adjusted yard `adjusted`: the stations' segments observe the
+/// faces instead of the scan constraints. Its poses are the report's and the file's, its
+/// antennas and headings are named in its statistics, and it lands on the truth as the
+/// constraints' joint adjustment (`constraints`) does: both are held by the same
+/// antennas (20 seeds: position RMS 1.3–4.9 mm either way).
+fn walls_land_where_the_constraints_do(
+    adjusted: &str,
+    constraints: &[PoseRecord],
+    p: &dyn Fn(&str) -> String,
+) {
+    let (g, report) = (p("gw.mcap"), p("walls.json"));
+    let mut args = vec!["georef", "--walls", adjusted, "-o", &g, "--report", &report];
+    args.extend(LEVERS);
+    let (err, code) = run(&args);
+    assert!(code == 0 || code == 3, "{err}");
+    assert!(err.contains("georef --walls:"), "{err}");
+    let file = SurveyFile::from_bytes("gw.mcap", &std::fs::read(&g).unwrap()).unwrap();
+    validate_file(&file);
+    let poses: Vec<PoseRecord> = file.decode(topics::POSES).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(v["joint"]["stations_from"], "walls");
+    let walls = &v["joint"]["walls"];
+    assert!(walls["global_test"]["dof"].as_u64() > Some(50), "{walls}");
+    let observations = walls["observations"].as_array().unwrap();
+    // Two antennas and a heading at each of the 7 stations; no scan constraint.
+    assert_eq!(observations.len(), 21);
+    assert!(observations.iter().all(|o| {
+        matches!(o["kind"].as_str(), Some("antenna" | "heading")) && o["station"].is_u64()
+    }));
+    assert!(!walls["segments"].as_array().unwrap().is_empty());
+    for (row, pose) in v["stations"].as_array().unwrap().iter().zip(&poses) {
+        assert_eq!(row["x_m"].as_f64(), Some(pose.x));
+    }
+    assert_on_the_yard_truth(&poses, "walls");
+    for (w, c) in poses.iter().zip(constraints) {
+        let apart = (w.x - c.x).hypot(w.y - c.y);
+        let sigma = (w.covariance[0] + w.covariance[4]).sqrt();
+        assert!(
+            apart < 3.0 * sigma,
+            "{}: walls and constraints {apart} m apart, σ {sigma}",
+            w.name
+        );
+    }
+}
+
+/// The full chain on the yard sample lands on the truth, with the constraints and with
+/// the walls as unknowns.
+#[test]
+fn yard_end_to_end_lands_on_the_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
+    for args in to_adjusted(&|n| yard(&format!("raw/{n}")), &p) {
         let (err, code) = run(&args.iter().map(|s| &**s).collect::<Vec<_>>());
         assert_eq!(code, 0, "{args:?}: {err}");
     }
@@ -425,15 +491,8 @@ fn yard_end_to_end_lands_on_the_truth() {
     let poses: Vec<PoseRecord> = file.decode(topics::POSES).unwrap();
     assert_eq!(poses.len(), 7);
     assert!(poses.iter().all(|p| p.frame_id == "EPSG:32633"));
-    let (dp, dt) = worst_error(
-        &poses,
-        &truth_poses(&repo("sample-data/yard/raw/truth-poses.csv")),
-    );
-    assert!(
-        dp < 0.03 && dt < 0.1f64.to_radians(),
-        "worst {dp} m, {}°",
-        dt.to_degrees()
-    );
+    assert_on_the_yard_truth(&poses, "constraints");
+    walls_land_where_the_constraints_do(&a, &poses, &p);
     // The poles fused from every station that saw them stand where the world's trees are,
     // with their radii; a DXF draws them as circles. (The lamp post, 6 cm, is too thin
     // for the scanner's beams to fit an arc to.)
@@ -623,6 +682,20 @@ const SEED_000: [(f64, &str); 5] = [
     (0.5, "not determined"),
 ];
 
+/// A study's set-up: its number of seeds (from `variable`, else `default`), a scratch
+/// directory and a copy of the binary in it (a long study must not see it rebuilt under
+/// its feet).
+fn study(variable: &str, default: u64) -> (u64, tempfile::TempDir, std::path::PathBuf) {
+    let seeds = std::env::var(variable)
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default);
+    let dir = tempfile::tempdir().unwrap();
+    let bin = dir.path().join("stopgo");
+    std::fs::copy(assert_cmd::cargo::cargo_bin("stopgo"), &bin).unwrap();
+    (seeds, dir, bin)
+}
+
 /// The arm study (`make arm-study`): the yard for each arm length and several seeds,
 /// RMS over stations and seeds of the heading and position error of (i) the arm alone
 /// (scanner antenna + direction to the target antenna, station by station), (ii) the
@@ -631,13 +704,7 @@ const SEED_000: [(f64, &str); 5] = [
 #[test]
 #[ignore = "a study, not a test: make arm-study"]
 fn arm_study() {
-    let seeds: u64 = std::env::var("ARM_STUDY_SEEDS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(10);
-    let dir = tempfile::tempdir().unwrap();
-    let bin = dir.path().join("stopgo");
-    std::fs::copy(assert_cmd::cargo::cargo_bin("stopgo"), &bin).unwrap();
+    let (seeds, dir, bin) = study("ARM_STUDY_SEEDS", 10);
     let (world, stations) = (yard("world.geojson"), yard("stations.csv"));
     println!(
         "| arm | seed 000 (Fig. 17) | arm alone: heading RMS | arm alone: position RMS | joint: heading RMS | joint: position RMS | joint + HDT: heading RMS | joint + HDT: position RMS | determined (local adjustment connected) |"
@@ -762,6 +829,84 @@ fn arm_study() {
         println!(
             "| {arm} m | {paper} | {} | {} | {} | {} | {} | {} | {determined}/{runs} ({locally_adjusted}) |",
             a.0, a.1, j.0, j.1, h.0, h.1
+        );
+    }
+}
+
+/// The georeferencing adjustment's statistics over seeds of the yard sample (`make
+/// georef-stats`; `STOPGO_SEEDS`, 20 by default), with the constraints and with the walls
+/// as unknowns (`--walls`): per seed s0, the global test of the adjustment that placed
+/// the stations, the poses' Mahalanobis² against the truth in the grid (3-D, nominal 3;
+/// position alone, nominal 2) and the position RMS; then the share of seeds that pass
+/// (nominal 95 % at α = 5 %), as Markdown.
+#[test]
+#[ignore = "a study of a minute: make georef-stats"]
+fn georef_statistics_over_seeds() {
+    let (seeds, dir, bin) = study("STOPGO_SEEDS", 20);
+    let args = std::fs::read_to_string(repo("sample-data/yard/simulate.args")).unwrap();
+    let ok = |args: &[&str]| {
+        let (err, code) = run_copy(&bin, args);
+        assert!(code == 0 || code == 3, "{args:?}: {err}");
+    };
+    for (model, extra) in [("constraints", None), ("walls", Some("--walls"))] {
+        println!(
+            "\nyard, georef, {model}\n\n| seed | s0 | global test | Mahalanobis² | position M² | position RMS, mm |\n|---|---|---|---|---|---|"
+        );
+        let (mut passed, mut m2, mut m2_position) = (0, 0.0, 0.0);
+        for seed in 1..=seeds {
+            let d = dir.path().join(seed.to_string());
+            let p = |n: &str| d.join(n).to_string_lossy().into_owned();
+            if !d.join("a.mcap").exists() {
+                let mut sim: Vec<String> = args.split_whitespace().map(str::to_string).collect();
+                let k = sim.iter().position(|a| a == "--seed").unwrap();
+                sim[k + 1] = seed.to_string();
+                sim.extend(["-o".to_string(), p("raw")]);
+                let sim: Vec<&str> = sim.iter().map(String::as_str).collect();
+                ok(&[&["simulate"], &sim[..]].concat());
+                for step in to_adjusted(&|n| p(&format!("raw/{n}")), &p) {
+                    ok(&step.iter().map(String::as_str).collect::<Vec<_>>());
+                }
+            }
+            let (a, g, report) = (p("a.mcap"), p("g.mcap"), p("g.json"));
+            let mut georef = vec!["georef", &a, "-o", &g, "--report", &report];
+            georef.extend(LEVERS);
+            georef.extend(extra);
+            ok(&georef);
+            let v: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+            let statistics = stopgo::report::Adjustment::from_report(&v);
+            let s0 = statistics.s0.unwrap();
+            let pass = statistics.global_test_passed.unwrap();
+            let file = SurveyFile::from_bytes(&g, &std::fs::read(&g).unwrap()).unwrap();
+            let poses: Vec<PoseRecord> = file.decode(topics::POSES).unwrap();
+            let truth = truth_poses(&d.join("raw/truth-poses.csv"));
+            let (mut seed_m2, mut seed_position, mut squares) = (0.0, 0.0, 0.0);
+            for q in &poses {
+                let t = &truth.iter().find(|t| t.0 == q.name).unwrap().1;
+                let e = nalgebra::Vector3::new(q.x - t[0], q.y - t[1], wrap_angle(q.theta - t[2]));
+                let c = nalgebra::Matrix3::from_row_slice(&q.covariance);
+                seed_m2 += e.dot(&(c.try_inverse().unwrap() * e));
+                let c2 = c.fixed_view::<2, 2>(0, 0).into_owned();
+                seed_position += e.xy().dot(&(c2.try_inverse().unwrap() * e.xy()));
+                squares += e.xy().norm_squared();
+            }
+            let n = poses.len() as f64;
+            let rms = (squares / n).sqrt() * 1e3;
+            println!(
+                "| {seed} | {s0:.3} | {} | {:.2} | {:.2} | {rms:.2} |",
+                if pass { "passed" } else { "failed" },
+                seed_m2 / n,
+                seed_position / n
+            );
+            passed += usize::from(pass);
+            m2 += seed_m2 / n;
+            m2_position += seed_position / n;
+        }
+        let n = seeds as f64;
+        println!(
+            "\nyard, georef, {model}, {seeds} seeds: global test passed {passed} / {seeds}, mean Mahalanobis² {:.2} (nominal 3), position {:.2} (nominal 2)",
+            m2 / n,
+            m2_position / n
         );
     }
 }

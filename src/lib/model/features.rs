@@ -99,3 +99,66 @@ pub struct Features {
     pub corners: Vec<Corner>,
     pub poles: Vec<Pole>,
 }
+
+impl Xy {
+    fn scaled(self, k: f64) -> Xy {
+        Xy {
+            x: k * self.x,
+            y: k * self.y,
+        }
+    }
+}
+
+/// A 2×2 covariance (row-major) of quantities scaled by `a` and `b`.
+fn scaled_covariance(c: &[f64; 4], a: f64, b: f64) -> [f64; 4] {
+    [c[0] * a * a, c[1] * a * b, c[2] * a * b, c[3] * b * b]
+}
+
+impl Features {
+    /// The features with every length multiplied by `k` (ground to grid: a projection
+    /// scales the station's neighbourhood uniformly), angles unchanged.
+    pub fn scaled(&self, k: f64) -> Features {
+        Features {
+            stamp_ns: self.stamp_ns,
+            station: self.station,
+            jump_edges: self
+                .jump_edges
+                .iter()
+                .map(|e| JumpEdge {
+                    position: e.position.scaled(k),
+                    ..e.clone()
+                })
+                .collect(),
+            lines: self
+                .lines
+                .iter()
+                .map(|l| LineSegment {
+                    r: k * l.r,
+                    covariance: scaled_covariance(&l.covariance, 1.0, k),
+                    start: l.start.scaled(k),
+                    end: l.end.scaled(k),
+                    ..l.clone()
+                })
+                .collect(),
+            corners: self
+                .corners
+                .iter()
+                .map(|c| Corner {
+                    position: c.position.scaled(k),
+                    covariance: scaled_covariance(&c.covariance, k, k),
+                    ..c.clone()
+                })
+                .collect(),
+            poles: self
+                .poles
+                .iter()
+                .map(|p| Pole {
+                    center: p.center.scaled(k),
+                    radius: k * p.radius,
+                    covariance: scaled_covariance(&p.covariance, k, k),
+                    ..p.clone()
+                })
+                .collect(),
+        }
+    }
+}

@@ -69,25 +69,31 @@ pub fn survey_report(
             .into(),
         );
         if let Some(w) = walls {
-            m.insert("walls".into(), walls_report(w, constraints)?);
+            let label = |k: usize| {
+                let c = &constraints[k];
+                json!({"from": c.from, "to": c.to, "kind": c.method})
+            };
+            m.insert("walls".into(), walls_report(w, "odometry", label)?);
         }
     }
     Ok(v)
 }
 
 /// The adjustment with the walls as unknowns: its statistics, the faces, every segment
-/// named by its station and line, and the odometry constraints named by their stations.
-fn walls_report(w: &lines::Outcome, constraints: &[Constraint]) -> serde_json::Result<Value> {
-    let odometry: Vec<Value> = w
-        .odometry
+/// named by its station and line, and its other observations under `others`, each named
+/// by `label` of its index (an object: stations and kind).
+fn walls_report(
+    w: &lines::Outcome,
+    others: &str,
+    label: impl Fn(usize) -> Value,
+) -> serde_json::Result<Value> {
+    let observations: Vec<Value> = w
+        .pose_observations
         .iter()
         .map(|(k, stats)| {
-            let c = &constraints[*k];
             let mut row = serde_json::to_value(stats)?;
-            if let Some(m) = row.as_object_mut() {
-                m.insert("from".into(), c.from.into());
-                m.insert("to".into(), c.to.into());
-                m.insert("kind".into(), c.method.clone().into());
+            if let (Some(m), Value::Object(fields)) = (row.as_object_mut(), label(*k)) {
+                m.extend(fields);
             }
             Ok(row)
         })
@@ -100,27 +106,46 @@ fn walls_report(w: &lines::Outcome, constraints: &[Constraint]) -> serde_json::R
         "converged": w.converged,
         "faces": w.faces,
         "segments": w.sightings,
-        "odometry": odometry,
+        others: observations,
     }))
 }
 
 /// The report of `georef` as JSON: its outcome, the joint adjustment's observations
 /// named, and a station table in the CRS. A station is `controlled` when a GNSS antenna
-/// mean at it entered the result: its coordinates are then checked by an observation of
-/// the CRS itself, not only carried there by the registration.
+/// mean at it entered the result (its coordinates are then checked by an observation of
+/// the CRS itself, not only carried there by the registration) or the local network
+/// controls it.
 pub fn georef_report(o: &georef::Outcome) -> serde_json::Result<Value> {
     let mut v = serde_json::to_value(o)?;
-    if let (Some(j), Some(adjustment)) = (&o.joint, v.pointer_mut("/joint/adjustment")) {
-        name_observations(adjustment, |k| {
+    if let Some(j) = &o.joint {
+        let label = |k: usize| {
             j.observed
                 .get(k)
                 .and_then(|label| serde_json::to_value(label).ok())
                 .unwrap_or(Value::Null)
-        });
-        if let Some(m) = adjustment.as_object_mut() {
-            // Reduced by `origin`: `joint.poses` has them in the CRS, labelled.
-            m.remove("poses");
-            m.remove("covariances");
+        };
+        if let Some(adjustment) = v.pointer_mut("/joint/adjustment") {
+            name_observations(adjustment, label);
+            if let Some(m) = adjustment.as_object_mut() {
+                // Reduced by `origin`: `joint.poses` has them in the CRS, labelled.
+                m.remove("poses");
+                m.remove("covariances");
+            }
+        }
+        if let Some(m) = v.pointer_mut("/joint").and_then(Value::as_object_mut) {
+            // Which adjustment `poses`, `residuals` and the station table come from.
+            m.insert(
+                "stations_from".into(),
+                if j.walls.is_some() {
+                    "walls"
+                } else {
+                    "adjustment"
+                }
+                .into(),
+            );
+            if let Some(w) = &j.walls {
+                m.insert("walls".into(), walls_report(w, "observations", label)?);
+            }
         }
     }
     let mut antennas: BTreeMap<u32, Vec<&str>> = BTreeMap::new();
@@ -135,7 +160,7 @@ pub fn georef_report(o: &georef::Outcome) -> serde_json::Result<Value> {
             let used = antennas.get(&p.station).cloned().unwrap_or_default();
             let mut row = station_row(p);
             row.insert("height_ellipsoidal_m".into(), (*h).into());
-            row.insert("controlled".into(), (!used.is_empty()).into());
+            row.insert("controlled".into(), p.controlled.into());
             row.insert("gnss_antennas".into(), used.into());
             Value::Object(row)
         })

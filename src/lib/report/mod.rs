@@ -29,13 +29,15 @@ pub struct Adjustment {
 }
 
 impl Adjustment {
-    /// Reads the fields it knows from an `adjust --report` JSON value: those of the
-    /// adjustment the stations' coordinates come from (`adjust --walls`: its `walls`).
+    /// Reads the fields it knows from an `adjust --report` or `georef --report` JSON
+    /// value: those of the adjustment the stations' coordinates come from (`--walls`: its
+    /// `walls`; a georef report's joint adjustment).
     pub fn from_report(v: &serde_json::Value) -> Self {
-        let v = match v.get("walls") {
-            Some(walls) if v.get("stations_from").and_then(|s| s.as_str()) == Some("walls") => {
-                walls
-            }
+        let v = v.get("joint").filter(|j| j.is_object()).unwrap_or(v);
+        let from = |key: &str| v.get(key).unwrap_or(v);
+        let v = match v.get("stations_from").and_then(|s| s.as_str()) {
+            Some("walls") => from("walls"),
+            Some("adjustment") => from("adjustment"),
             _ => v,
         };
         Adjustment {
@@ -331,4 +333,43 @@ pub fn mm(v: Option<f64>) -> String {
 
 fn max_abs(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |m, x| m.max(x.abs()))
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::report::Adjustment;
+    use serde_json::json;
+
+    fn statistics(s0: f64, passed: bool) -> serde_json::Value {
+        json!({"s0": s0, "global_test": {"passed": passed}})
+    }
+
+    /// The figures are those of the adjustment the stations came from, whichever stage
+    /// wrote the report.
+    #[test]
+    fn a_report_gives_the_statistics_of_the_adjustment_that_placed_the_stations() {
+        let mut adjust = statistics(0.8, false);
+        assert_eq!(Adjustment::from_report(&adjust).s0, Some(0.8));
+        adjust["walls"] = statistics(1.0, true);
+        adjust["stations_from"] = "constraints".into();
+        assert_eq!(Adjustment::from_report(&adjust).s0, Some(0.8));
+        adjust["stations_from"] = "walls".into();
+        let walls = Adjustment::from_report(&adjust);
+        assert_eq!(
+            (walls.s0, walls.global_test_passed),
+            (Some(1.0), Some(true))
+        );
+        let mut georef = json!({
+            "crs": "EPSG:32633",
+            "joint": {"adjustment": statistics(0.9, true), "stations_from": "adjustment"},
+        });
+        assert_eq!(Adjustment::from_report(&georef).s0, Some(0.9));
+        georef["joint"]["walls"] = statistics(1.1, false);
+        georef["joint"]["stations_from"] = "walls".into();
+        let walls = Adjustment::from_report(&georef);
+        assert_eq!(
+            (walls.s0, walls.global_test_passed),
+            (Some(1.1), Some(false))
+        );
+    }
 }

@@ -223,13 +223,14 @@ pub fn summary(result: &SurveyOutcome) -> String {
     )
 }
 
-/// The line of the adjustment with the walls as unknowns.
-pub fn walls_summary(w: &lines::Outcome) -> String {
+/// The line of `stage`'s adjustment with the walls as unknowns; `others` names what its
+/// other observations are.
+pub fn walls_summary(stage: &str, w: &lines::Outcome, others: &str) -> String {
     format!(
-        "adjust --walls: {} segments on {} faces, {} odometry constraints, {} iterations, s0 = {:.3}, global test {}; the stations' coordinates are this adjustment's",
+        "{stage} --walls: {} segments on {} faces, {} {others}, {} iterations, s0 = {:.3}, global test {}; the stations' coordinates are this adjustment's",
         w.sightings.iter().filter(|s| !s.stats.rejected).count(),
         w.faces.len(),
-        w.odometry.len(),
+        w.pose_observations.len(),
         w.iterations,
         w.s0,
         global_test_text(w.global_test.as_ref()),

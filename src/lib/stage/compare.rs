@@ -206,13 +206,18 @@ fn control_points(
     )))
 }
 
-/// The adjustment's figures from an `adjust --report` JSON, if one is given.
+/// The adjustment's figures from an `adjust --report` or `georef --report` JSON, if one
+/// is given.
 fn adjustment(path: Option<&str>) -> Result<Adjustment> {
     Ok(match path {
         Some(path) => {
             let bytes = Input::from_arg(path).read_all()?;
-            let v: serde_json::Value = serde_json::from_slice(&bytes)
-                .map_err(|e| Error::file(path, format!("not an `adjust --report` JSON: {e}")))?;
+            let v: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
+                Error::file(
+                    path,
+                    format!("not an `adjust --report` or `georef --report` JSON: {e}"),
+                )
+            })?;
             Adjustment::from_report(&v)
         }
         None => Adjustment::default(),

@@ -6,7 +6,7 @@ use crate::algo::georef::{self, Input, Params};
 use crate::error::{Error, Result};
 use crate::io::mcap::{SurveyFile, topics};
 use crate::model::{
-    Constraint, FrameTransform, GnssFix, GnssHeading, PoseRecord, ScanCovariance, Station,
+    Constraint, Features, FrameTransform, GnssFix, GnssHeading, PoseRecord, ScanCovariance, Station,
 };
 
 /// Survey-metadata key of the instruments (lever arms) as JSON.
@@ -21,7 +21,7 @@ impl Stage for Params {
 
     fn run(&self, survey: &SurveyFile) -> Result<(Products, georef::Outcome)> {
         let params = with_survey_instruments(survey, self)?;
-        let data = Decoded::of(survey)?;
+        let data = Decoded::of(survey, self.walls)?;
         let outcome = georef::georef(&data.input(), &params)?;
         let products = products(&outcome, &params)?;
         Ok((products, outcome))
@@ -55,10 +55,12 @@ struct Decoded {
     fixes: Vec<GnssFix>,
     headings: Vec<GnssHeading>,
     scans: Vec<ScanCovariance>,
+    features: Vec<Features>,
 }
 
 impl Decoded {
-    fn of(survey: &SurveyFile) -> Result<Self> {
+    /// `features`: whether the stations' features are read (for the walls).
+    fn of(survey: &SurveyFile, features: bool) -> Result<Self> {
         let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
         let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS)?;
         let local: Vec<PoseRecord> = survey.decode(topics::POSES)?;
@@ -81,6 +83,11 @@ impl Decoded {
         }
         // Empty for a survey registered before the scans' covariances were recorded.
         let scans: Vec<ScanCovariance> = survey.decode(topics::SCAN_COVARIANCE)?;
+        let features = if features {
+            survey.decode(topics::FEATURES)?
+        } else {
+            Vec::new()
+        };
         Ok(Decoded {
             stations,
             constraints,
@@ -88,6 +95,7 @@ impl Decoded {
             fixes,
             headings,
             scans,
+            features,
         })
     }
 
@@ -99,6 +107,7 @@ impl Decoded {
             local: &self.local,
             fixes: &self.fixes,
             headings: &self.headings,
+            features: &self.features,
         }
     }
 }
@@ -126,7 +135,7 @@ fn products(outcome: &georef::Outcome, params: &Params) -> Result<Products> {
     );
     products.warnings.extend(outcome.warnings.iter().cloned());
     if let Some(j) = &outcome.joint {
-        products.dropped = j.adjustment.rejected.len() as u64;
+        products.dropped = j.rejected_count() as u64;
     }
     Ok(products)
 }

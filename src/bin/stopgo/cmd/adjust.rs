@@ -96,7 +96,10 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
     ));
     if let Some(w) = &outcome.walls {
         if !ctx.quiet {
-            eprintln!("{}", stage::adjust::walls_summary(w));
+            eprintln!(
+                "{}",
+                stage::adjust::walls_summary("adjust", w, "odometry constraints")
+            );
         }
     }
     if let Some(path) = &args.report {

@@ -62,7 +62,8 @@ pub struct CompareArgs {
     /// Surveyor named in the report's header.
     #[arg(long)]
     pub surveyor: Option<String>,
-    /// `adjust --report` JSON, for the adjustment's s0, redundancy and rejections.
+    /// `adjust --report` or `georef --report` JSON, for the s0, redundancy and rejections
+    /// of the adjustment that gave the stations' coordinates.
     #[arg(long)]
     pub adjust_report: Option<String>,
     /// Largest allowed difference, m (exit 3 beyond).

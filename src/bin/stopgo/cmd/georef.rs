@@ -47,6 +47,11 @@ pub struct GeorefArgs {
     /// Keep every observation (no data snooping).
     #[arg(long)]
     pub no_snooping: bool,
+    /// Adjust again with the walls as unknowns, as `adjust --walls` does: the stations'
+    /// segments (/features) observe the wall faces instead of the scan constraints, with
+    /// the antennas, headings and odometry; the stations' coordinates come from that.
+    #[arg(long)]
+    pub walls: bool,
     /// Write everything (means, rejected epochs, fits, residuals, statistics) as JSON.
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<String>,
@@ -90,6 +95,16 @@ pub fn run(ctx: &Context, args: GeorefArgs) -> anyhow::Result<Outcome> {
     if !ctx.quiet {
         eprintln!("{}", summary(&o));
     }
+    if let (false, Some(w)) = (ctx.quiet, o.joint.as_ref().and_then(|j| j.walls.as_ref())) {
+        eprintln!(
+            "{}",
+            stopgo::stage::adjust::walls_summary(
+                "georef",
+                w,
+                "antenna, heading and odometry observations"
+            )
+        );
+    }
     if ctx.verbose > 0 && !ctx.quiet {
         eprintln!("{}", residual_table(&o));
     }
@@ -115,6 +130,7 @@ fn params(args: &GeorefArgs) -> anyhow::Result<Params> {
         instruments: given,
         method: args.method,
         use_headings: !args.no_headings,
+        walls: args.walls,
         ..Params::default()
     };
     params.positions.correlation_s = args.correlation;

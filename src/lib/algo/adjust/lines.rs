@@ -41,7 +41,7 @@ use std::f64::consts::PI;
 pub struct Params {
     /// How segments are grouped into faces.
     pub faces: walls::Params,
-    /// Baarda data snooping on the segments (and odometry).
+    /// Baarda data snooping on the segments (and the other observations).
     pub snooping: bool,
     pub snooping_alpha: f64,
     pub max_rejections: usize,
@@ -104,8 +104,9 @@ pub struct Outcome {
     pub adjusted: Vec<bool>,
     pub faces: Vec<FaceLine>,
     pub sightings: Vec<Sighting>,
-    /// Odometry constraints, by index into the input, and their statistics.
-    pub odometry: Vec<(usize, ObservationStats)>,
+    /// The observations of the poses besides the segments (odometry constraints; GNSS
+    /// antennas and headings in `georef`), by the caller's index, and their statistics.
+    pub pose_observations: Vec<(usize, ObservationStats)>,
     pub s0: f64,
     pub global_test: Option<GlobalTest>,
     pub counts: Counts,
@@ -157,7 +158,8 @@ struct Problem {
     held: Vec<bool>,
     faces: Vec<Vector2<f64>>,
     obs: Vec<Obs>,
-    odometry: Vec<(usize, Observation, bool)>,
+    /// The other observations of the poses: the caller's index, the observation, active.
+    others: Vec<(usize, Observation, bool)>,
 }
 
 impl Problem {
@@ -197,8 +199,8 @@ impl Problem {
         let pairs = (0..held.len())
             .map(|b| (b, None))
             .chain(sightings.iter().map(|&(p, f)| (p, Some(f))))
-            // Rejected odometry too, for the same reason.
-            .chain(self.odometry.iter().map(|(_, o, _)| o.poses()));
+            // Rejected ones too, for the same reason.
+            .chain(self.others.iter().map(|(_, o, _)| o.poses()));
         System::new(held.len(), &held, pairs)
     }
 
@@ -218,13 +220,13 @@ impl Problem {
                 e.dot(&(o.information * e))
             })
             .sum();
-        let odometry: f64 = self
-            .odometry
+        let others: f64 = self
+            .others
             .iter()
             .filter(|o| o.2)
             .map(|(_, o, _)| o.chi2(&self.poses))
             .sum();
-        lines + odometry
+        lines + others
     }
 
     /// Assembles the normal equations of poses and live faces into `system`.
@@ -247,7 +249,7 @@ impl Problem {
         for f in (0..self.faces.len()).filter(|&f| live[f]) {
             system.add_diagonal(self.face_block(f), &held_component, &Vector3::zeros());
         }
-        for (_, o, active) in &self.odometry {
+        for (_, o, active) in &self.others {
             if *active {
                 let lin: Linearized = o.linearize(&self.poses);
                 let (a, b) = o.poses();
@@ -324,8 +326,8 @@ impl Problem {
 const DISTINCT_DIRECTIONS: f64 = 20.0 * PI / 180.0;
 
 impl Problem {
-    /// The free stations that neither odometry nor two faces at least
-    /// [`DISTINCT_DIRECTIONS`] apart determine.
+    /// The free stations that neither another observation (odometry, GNSS) nor two faces
+    /// at least [`DISTINCT_DIRECTIONS`] apart determine.
     fn undetermined(&self) -> Vec<u32> {
         let mut directions: Vec<Vec<f64>> = vec![Vec::new(); self.poses.len()];
         for o in self.obs.iter().filter(|o| o.active) {
@@ -335,7 +337,7 @@ impl Problem {
             .filter(|&p| !self.held[p])
             .filter(|&p| {
                 !self
-                    .odometry
+                    .others
                     .iter()
                     .any(|(_, o, a)| *a && (o.poses().0 == p || o.poses().1 == Some(p)))
             })
@@ -355,10 +357,11 @@ impl Problem {
     fn singular(&self) -> Error {
         let weak = self.undetermined();
         let which = if weak.is_empty() {
-            "the faces and odometry leave the network's shape undetermined".to_string()
+            "the faces and the other observations leave the network's shape undetermined"
+                .to_string()
         } else {
             format!(
-                "stations {} see no two walls at least 20° apart and have no odometry",
+                "stations {} see no two walls at least 20° apart and have no odometry or GNSS",
                 weak.iter()
                     .map(u32::to_string)
                     .collect::<Vec<_>>()
@@ -375,18 +378,20 @@ impl Problem {
 }
 
 /// Adjusts the poses of block 0 with the wall faces as unknowns, from `initial` (the
-/// constraints' adjustment: poses, covariances for grouping, datum `datum`) and the
-/// stations' segments; `odometry` constraints (scan-free, by index into the survey's
-/// constraints, with pose indices) join as relative poses.
+/// constraints' adjustment: poses, covariances for grouping) and the stations' segments.
+/// `others` are the other observations of the poses (by the caller's index, with pose
+/// indices into `initial`, in its frame): odometry constraints as relative poses, GNSS
+/// antennas and headings as absolute ones. The pose `datum` is held; without one the
+/// absolute observations give the frame.
 ///
 /// # Errors
-/// When the normal equations are singular (a station sees too few walls and has no
-/// odometry).
+/// When the normal equations are singular (a station sees too few walls and nothing else
+/// observes it).
 pub fn adjust(
     initial: &[PoseRecord],
     features: &[Features],
-    odometry: &[(usize, usize, usize, Xyt, Matrix3<f64>)],
-    datum: usize,
+    others: &[(usize, Observation)],
+    datum: Option<usize>,
     params: &Params,
 ) -> Result<Outcome> {
     let in_problem: Vec<bool> = initial.iter().map(|p| p.block == 0).collect();
@@ -395,7 +400,7 @@ pub fn adjust(
     let origin = grouped.origin;
     let (faces, obs) = sightings(&grouped, initial, features, params);
     let held: Vec<bool> = (0..initial.len())
-        .map(|k| !in_problem[k] || k == datum)
+        .map(|k| !in_problem[k] || Some(k) == datum)
         .collect();
     let poses: Vec<Xyt> = initial
         .iter()
@@ -407,21 +412,13 @@ pub fn adjust(
         held,
         faces,
         obs,
-        odometry: odometry
+        others: others
             .iter()
-            .filter(|o| in_problem[o.1] && in_problem[o.2])
-            .map(|&(k, from, to, measured, information)| {
-                (
-                    k,
-                    Observation::Relative {
-                        from,
-                        to,
-                        measured,
-                        information,
-                    },
-                    true,
-                )
+            .filter(|(_, o)| match o.poses() {
+                (a, Some(b)) => in_problem[a] && in_problem[b],
+                (a, None) => in_problem[a],
             })
+            .map(|(k, o)| (*k, moved_to(o, &origin), true))
             .collect(),
     };
     let mut iterations = 0;
@@ -443,7 +440,7 @@ pub fn adjust(
             .filter(|w| params.snooping && w.1 > 1.0 && rejected < params.max_rejections);
         match worst {
             Some((Worst::Sighting(k), _)) => problem.obs[k].rejected = true,
-            Some((Worst::Odometry(k), _)) => problem.odometry[k].2 = false,
+            Some((Worst::Other(k), _)) => problem.others[k].2 = false,
             None => {
                 return Ok(finish(
                     problem, tested, live, iterations, converged, &origin, initial, in_problem,
@@ -453,6 +450,22 @@ pub fn adjust(
         }
         rejected += 1;
     }
+}
+
+/// An observation of the poses in the frame whose origin is `origin` (of the caller's
+/// frame): the problem's poses are reduced to the faces' origin, absolute positions with
+/// them; relative poses and headings do not depend on it.
+fn moved_to(o: &Observation, origin: &nalgebra::Point2<f64>) -> Observation {
+    let mut o = o.clone();
+    match &mut o {
+        Observation::LeverArm { measured, .. } => *measured -= origin.coords,
+        Observation::Prior { measured, .. } => {
+            measured[0] -= origin.x;
+            measured[1] -= origin.y;
+        }
+        Observation::Relative { .. } | Observation::Heading { .. } => {}
+    }
+    o
 }
 
 /// The faces of `grouped` that fuse to a line, as unknowns (α, r), and each station's
@@ -518,12 +531,12 @@ fn sightings(
 
 enum Worst {
     Sighting(usize),
-    Odometry(usize),
+    Other(usize),
 }
 
 struct Tested {
     sightings: Vec<ObservationStats>,
-    odometry: Vec<ObservationStats>,
+    others: Vec<ObservationStats>,
     poses: Vec<Matrix3<f64>>,
     faces: Vec<Matrix2<f64>>,
     /// The observation with the largest |w| / critical among the active ones.
@@ -603,30 +616,30 @@ fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64)
         }
         sightings.push(stats);
     }
-    let critical3 = critical_w(alpha, 3);
-    let mut odometry = Vec::with_capacity(problem.odometry.len());
-    for (k, (_, o, active)) in problem.odometry.iter().enumerate() {
-        let (whitener, _) = stats::whitener(&o.information(), 3, 1e-14);
+    let mut others = Vec::with_capacity(problem.others.len());
+    for (k, (_, o, active)) in problem.others.iter().enumerate() {
+        let (whitener, _) = stats::whitener(&o.information(), o.dim(), 1e-14);
+        let critical = critical_w(alpha, o.dim());
         let test = Test {
             whitener: &whitener,
             active: *active,
-            critical: critical3,
+            critical,
         };
         let tested = observation_test(o, &test, &problem.poses, system, &inverse);
         if let (true, Some(w)) = (*active, tested.w) {
-            let ratio = w.abs() / critical3;
+            let ratio = w.abs() / critical;
             if worst.as_ref().is_none_or(|x| ratio > x.1) {
-                worst = Some((Worst::Odometry(k), ratio));
+                worst = Some((Worst::Other(k), ratio));
             }
         }
-        odometry.push(ObservationStats {
+        others.push(ObservationStats {
             rejected: !active,
             ..tested
         });
     }
     Ok(Tested {
         sightings,
-        odometry,
+        others,
         poses,
         faces,
         worst,
@@ -684,16 +697,21 @@ fn finish(
     params: &Params,
 ) -> Outcome {
     let components = 2 * problem.obs.iter().filter(|o| o.active).count()
-        + 3 * problem.odometry.iter().filter(|o| o.2).count();
+        + problem
+            .others
+            .iter()
+            .filter(|o| o.2)
+            .map(|o| o.1.dim())
+            .sum::<usize>();
     let free = problem.held.iter().filter(|h| !**h).count();
     let live_count = live.iter().filter(|l| **l).count();
     let unknowns = 3 * free + 2 * live_count;
     let redundancy = components.saturating_sub(unknowns);
     let chi2 = problem.cost();
     let observations = problem.obs.iter().filter(|o| o.active).count()
-        + problem.odometry.iter().filter(|o| o.2).count();
+        + problem.others.iter().filter(|o| o.2).count();
     let rejected = problem.obs.iter().filter(|o| o.rejected).count()
-        + problem.odometry.iter().filter(|o| !o.2).count();
+        + problem.others.iter().filter(|o| !o.2).count();
     let (number, faces) = live_faces_in_survey_frame(&problem, &tested, &live, origin);
     let sightings = problem
         .obs
@@ -725,11 +743,11 @@ fn finish(
         adjusted,
         faces,
         sightings,
-        odometry: problem
-            .odometry
+        pose_observations: problem
+            .others
             .iter()
             .map(|o| o.0)
-            .zip(tested.odometry)
+            .zip(tested.others)
             .collect(),
         s0: if redundancy > 0 {
             (chi2 / redundancy as f64).sqrt()
@@ -750,7 +768,8 @@ fn finish(
 }
 
 /// [`adjust`] after the constraints' adjustment `survey`: its poses as initial values and
-/// for grouping, its datum held, the scan-free constraints of `constraints` as odometry.
+/// for grouping, its datum held, the scan-free constraints of `constraints` as odometry
+/// (by their index in `constraints`).
 ///
 /// # Errors
 /// When the survey has no features, or as [`adjust`].
@@ -767,22 +786,24 @@ pub fn refine(
         ));
     }
     let index_of = |id: u32| survey.poses.iter().position(|p| p.station == id);
-    let odometry: Vec<(usize, usize, usize, Xyt, Matrix3<f64>)> = constraints
+    let odometry: Vec<(usize, Observation)> = constraints
         .iter()
         .enumerate()
         .filter(|(_, c)| c.correspondences == 0)
         .filter_map(|(k, c)| {
             Some((
                 k,
-                index_of(c.from)?,
-                index_of(c.to)?,
-                [c.x, c.y, c.theta],
-                c.information_matrix(),
+                Observation::Relative {
+                    from: index_of(c.from)?,
+                    to: index_of(c.to)?,
+                    measured: [c.x, c.y, c.theta],
+                    information: c.information_matrix(),
+                },
             ))
         })
         .collect();
     let datum = index_of(survey.datums[0]).expect("the datum is a station");
-    adjust(&survey.poses, features, &odometry, datum, params)
+    adjust(&survey.poses, features, &odometry, Some(datum), params)
 }
 
 #[cfg(test)]
@@ -895,7 +916,7 @@ mod tests {
                 snooping: false,
                 ..Params::default()
             };
-            let o = adjust(&initial, &features, &[], 0, &params).unwrap();
+            let o = adjust(&initial, &features, &[], Some(0), &params).unwrap();
             assert!(o.converged);
             assert_eq!(o.faces.len(), WALLS.len());
             // 5 free poses and 6 faces, each station seeing 5 faces.
@@ -935,7 +956,7 @@ mod tests {
             // 20σ of the segment, within the grouping's gate (the poses' σ is 5 mm and
             // 5 mrad), which still keeps the cross wall's two faces, 10 cm apart, apart.
             features[3].lines[0].r += 0.02;
-            let o = adjust(&initial, &features, &[], 0, &Params::default()).unwrap();
+            let o = adjust(&initial, &features, &[], Some(0), &Params::default()).unwrap();
             let rejected: Vec<(u32, u32)> = o
                 .sightings
                 .iter()
@@ -968,13 +989,115 @@ mod tests {
             -s * dx + c * dy,
             wrap_angle(b[2] - a[2]),
         ];
-        let odometry = [(0, 1, 2, measured, Matrix3::identity() * 1e6)];
-        let o = adjust(&initial, &features, &odometry, 0, &Params::default()).unwrap();
-        let (k, stats) = &o.odometry[0];
+        let odometry = [(
+            0,
+            Observation::Relative {
+                from: 1,
+                to: 2,
+                measured,
+                information: Matrix3::identity() * 1e6,
+            },
+        )];
+        let o = adjust(&initial, &features, &odometry, Some(0), &Params::default()).unwrap();
+        let (k, stats) = &o.pose_observations[0];
         assert_eq!(*k, 0);
         assert!(stats.rejected, "{stats:?}");
         assert!(stats.w.is_some_and(|w| w.abs() > 10.0), "{stats:?}");
         assert!(o.global_test.unwrap().passed);
+    }
+
+    /// With antennas on every station and one heading, no datum is held and the result is
+    /// in their frame: the same survey far from the origin (E 558 km, N 4219 km, as a UTM
+    /// grid has it) gives the same poses moved by the same shift, within 2σ of the truth.
+    #[test]
+    fn absolute_observations_give_the_frame_far_from_the_origin() {
+        let (initial, features) = survey(5, 0.002, 1e-6);
+        let gnss = |shift: [f64; 2]| -> Vec<(usize, Observation)> {
+            let mut o: Vec<(usize, Observation)> = STATIONS
+                .iter()
+                .enumerate()
+                .map(|(k, p)| {
+                    // 1 mm off in a pattern, σ 2 mm.
+                    let e = 0.001 * [1.0, -1.0, 0.5, 0.0, -0.5, 1.0][k];
+                    (
+                        k,
+                        Observation::LeverArm {
+                            pose: k,
+                            lever: Vector2::new(0.3, 0.0),
+                            measured: Vector2::new(
+                                p[0] + 0.3 * p[2].cos() + shift[0] + e,
+                                p[1] + 0.3 * p[2].sin() + shift[1] - e,
+                            ),
+                            information: Matrix2::identity() / 4e-6,
+                        },
+                    )
+                })
+                .collect();
+            o.push((
+                STATIONS.len(),
+                Observation::Heading {
+                    pose: 2,
+                    measured: STATIONS[2][2] + 2e-4,
+                    information: 1.0 / 1e-6,
+                },
+            ));
+            o
+        };
+        let moved = |shift: [f64; 2]| -> Vec<PoseRecord> {
+            initial
+                .iter()
+                .map(|p| PoseRecord {
+                    x: p.x + shift[0],
+                    y: p.y + shift[1],
+                    ..p.clone()
+                })
+                .collect()
+        };
+        let near = adjust(
+            &moved([0.0; 2]),
+            &features,
+            &gnss([0.0; 2]),
+            None,
+            &Params::default(),
+        )
+        .unwrap();
+        let shift = [558_000.0, 4_219_000.0];
+        let far = adjust(
+            &moved(shift),
+            &features,
+            &gnss(shift),
+            None,
+            &Params::default(),
+        )
+        .unwrap();
+        assert_eq!(near.pose_observations.len(), STATIONS.len() + 1);
+        for (k, truth) in STATIONS.iter().enumerate() {
+            let (a, b) = (near.poses[k], far.poses[k]);
+            assert!(
+                (b[0] - shift[0] - a[0]).abs() < 1e-6 && (b[1] - shift[1] - a[1]).abs() < 1e-6,
+                "station {k}: {a:?} near, {b:?} far"
+            );
+            assert!((b[2] - a[2]).abs() < 1e-9);
+            let q = Matrix3::from_row_slice(&near.covariances[k]);
+            for (axis, e) in [
+                a[0] - truth[0],
+                a[1] - truth[1],
+                wrap_angle(a[2] - truth[2]),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                let sigma = q[(axis, axis)].sqrt();
+                assert!(sigma > 0.0, "station {k} is free, not held");
+                assert!(
+                    e.abs() < 2.0 * sigma.max(1e-4),
+                    "station {k} axis {axis}: {e} vs σ {sigma}"
+                );
+            }
+        }
+        // 6 antennas (2 components) and a heading beside the segments; 6 free poses.
+        assert_eq!(near.counts.unknowns, 6 * 3 + 6 * 2);
+        assert!(near.global_test.is_some_and(|t| t.passed));
     }
 
     #[test]
@@ -982,7 +1105,7 @@ mod tests {
         let (initial, mut features) = survey(3, 0.0, 1e-6);
         // Station 4 keeps only the room's south and north walls.
         features[4].lines = vec![features[4].lines[0].clone(), features[4].lines[2].clone()];
-        let e = adjust(&initial, &features, &[], 0, &Params::default()).unwrap_err();
+        let e = adjust(&initial, &features, &[], Some(0), &Params::default()).unwrap_err();
         assert!(e.to_string().contains("stations 4 see no two walls"), "{e}");
     }
 }

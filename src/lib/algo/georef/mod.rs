@@ -18,12 +18,13 @@
 pub mod helmert;
 pub mod mean;
 
-use crate::algo::adjust::{self, Observation};
+use crate::algo::adjust::{self, Observation, ObservationStats, Xyt, lines};
 use crate::error::{Error, Result};
 use crate::geo::Projection;
 use crate::model::pose::mat3_to_array;
 use crate::model::{
-    Constraint, GnssFix, GnssHeading, PoseRecord, ScanCovariance, Station, gnss, wrap_angle,
+    Constraint, Features, GnssFix, GnssHeading, PoseRecord, ScanCovariance, Station, gnss,
+    wrap_angle,
 };
 use mean::{Epoch, MeanParams, Rejected};
 use nalgebra::{Matrix2, Matrix3, Vector2};
@@ -83,6 +84,9 @@ pub struct Params {
     pub ground_to_grid: bool,
     /// The joint adjustment's engine.
     pub adjust: adjust::Params,
+    /// Adjust again with the walls as unknowns (the segments on `/features` observing the
+    /// faces, as `adjust --walls` does): the stations' coordinates come from that.
+    pub walls: bool,
 }
 
 impl Default for Params {
@@ -102,6 +106,7 @@ impl Default for Params {
             use_headings: true,
             ground_to_grid: true,
             adjust: adjust::Params::default(),
+            walls: false,
         }
     }
 }
@@ -120,6 +125,8 @@ pub struct Input<'a> {
     /// What each station's scan shares among its constraints (`/scan_covariance`; may be
     /// empty: the constraints are then taken as independent).
     pub scans: &'a [ScanCovariance],
+    /// The stations' features (`/features`); only `walls` reads them.
+    pub features: &'a [Features],
 }
 
 /// One antenna's position at one station, in the CRS.
@@ -195,6 +202,39 @@ pub struct JointReport {
     #[serde(skip)]
     pub observed: Vec<Observed>,
     pub poses: Vec<PoseRecord>,
+    /// The adjustment with the walls as unknowns (`walls`), which then gave `poses` and
+    /// `residuals`; `adjustment` stays the constraints' joint adjustment it started from.
+    #[serde(skip)]
+    pub walls: Option<lines::Outcome>,
+}
+
+impl JointReport {
+    /// The observations of the result's adjustment that data snooping rejected, by index
+    /// into `observed`, with their w; the walls' segments are not among them.
+    pub fn rejected_observations(&self) -> Vec<(usize, f64)> {
+        match &self.walls {
+            Some(w) => w
+                .pose_observations
+                .iter()
+                .filter(|(_, s)| s.rejected)
+                .map(|(k, s)| (*k, s.w.unwrap_or(f64::NAN)))
+                .collect(),
+            None => self
+                .adjustment
+                .rejected
+                .iter()
+                .map(|r| (r.observation, r.w))
+                .collect(),
+        }
+    }
+
+    /// How many observations the result's adjustment rejected, segments included.
+    pub fn rejected_count(&self) -> usize {
+        match &self.walls {
+            Some(w) => w.counts.rejected,
+            None => self.adjustment.rejected.len(),
+        }
+    }
 }
 
 /// One observation of the joint adjustment, by its stations and kind.
@@ -384,6 +424,7 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
     let poses = with_local_network(
         chosen_poses(params.method, joint.as_ref(), helmert.poses)?,
         input.local,
+        &frame.positions,
     );
     let heights = poses
         .iter()
@@ -851,14 +892,21 @@ fn helmert_fits(f: &Frame) -> Helmert {
 fn rejection_warnings(f: &Frame, joint: Option<&JointReport>) -> Vec<String> {
     let mut warnings = Vec::new();
     if let Some(j) = joint {
-        for r in &j.adjustment.rejected {
-            let Some(Observed::Constraint { from, to, .. }) = j.observed.get(r.observation) else {
+        for (observation, w) in j.rejected_observations() {
+            let Some(Observed::Constraint { from, to, .. }) = j.observed.get(observation) else {
                 continue;
             };
-            let w = r.w;
             warnings.push(format!(
                 "georef: constraint {from} → {to} rejected by data snooping (w = {w:.2})"
             ));
+        }
+        if let Some(w) = &j.walls {
+            let segments = w.sightings.iter().filter(|s| s.stats.rejected).count();
+            if segments > 0 {
+                warnings.push(format!(
+                    "georef --walls: {segments} segments rejected by data snooping (--report lists them)"
+                ));
+            }
         }
         for r in j.residuals.iter().filter(|r| r.rejected) {
             warnings.push(format!(
@@ -889,7 +937,13 @@ fn rejection_warnings(f: &Frame, joint: Option<&JointReport>) -> Vec<String> {
 
 /// The poses with how the local network holds each station (its block, constraints and
 /// control), which goes with it into the CRS.
-fn with_local_network(poses: Vec<PoseRecord>, local: &[PoseRecord]) -> Vec<PoseRecord> {
+/// A station is also controlled where an antenna mean of its own holds it in the CRS:
+/// no constraint's loss would cut it from the frame.
+fn with_local_network(
+    poses: Vec<PoseRecord>,
+    local: &[PoseRecord],
+    positions: &[AntennaMean],
+) -> Vec<PoseRecord> {
     let local: HashMap<u32, &PoseRecord> = local.iter().map(|p| (p.station, p)).collect();
     poses
         .into_iter()
@@ -897,6 +951,9 @@ fn with_local_network(poses: Vec<PoseRecord>, local: &[PoseRecord]) -> Vec<PoseR
             if let Some(l) = local.get(&p.station) {
                 (p.block, p.constraints, p.controlled) = (l.block, l.constraints, l.controlled);
             }
+            p.controlled |= positions
+                .iter()
+                .any(|m| m.station == p.station && m.used > 0);
             p
         })
         .collect()
@@ -993,6 +1050,8 @@ struct JointProblem<'a> {
     /// Grid coordinates are reduced to this round origin.
     origin: Vector2<f64>,
     scan: Vec<Matrix3<f64>>,
+    /// Each station's ground-to-grid factor.
+    scale: Vec<f64>,
     problem: adjust::Problem,
     sources: Vec<Source<'a>>,
 }
@@ -1060,6 +1119,7 @@ fn joint_problem<'a>(setup: &JointSetup<'a>) -> Result<Option<JointProblem<'a>>>
         stations,
         origin,
         scan,
+        scale: k,
         problem: adjust::Problem {
             poses,
             fixed: Vec::new(),
@@ -1156,27 +1216,85 @@ fn gnss_observations<'a>(
 /// The joint adjustment of the constraints, antennas and headings, with each GNSS
 /// observation's residual and the poses in the grid.
 fn joint(setup: &JointSetup) -> Result<Option<JointReport>> {
-    let Some(JointProblem {
-        stations,
-        origin,
-        scan,
-        problem,
-        sources,
-    }) = joint_problem(setup)?
-    else {
+    let Some(joint) = joint_problem(setup)? else {
         return Ok(None);
     };
-    let outcome = adjust::solve(&problem, &setup.frame.params.adjust)?;
-    let name = |id: u32| setup.frame.station_name(id);
-    let mut residuals = Vec::new();
-    for ((obs, source), st) in problem
-        .observations
+    let outcome = adjust::solve(&joint.problem, &setup.frame.params.adjust)?;
+    let (poses, residuals, walls) = if setup.frame.params.walls {
+        let w = walls_adjustment(setup, &joint, &outcome)?;
+        let stats: Vec<(usize, &ObservationStats)> =
+            w.pose_observations.iter().map(|(k, s)| (*k, s)).collect();
+        // No scan constraint is in it: a pose's covariance is the adjustment's own.
+        let covariances: Vec<Matrix3<f64>> = w
+            .covariances
+            .iter()
+            .map(|c| Matrix3::from_row_slice(c))
+            .collect();
+        let poses = joint_poses(setup, &joint, &w.poses, &covariances);
+        let residuals = gnss_residuals(setup, &joint, &w.poses, &stats);
+        (poses, residuals, Some(w))
+    } else {
+        let stats: Vec<(usize, &ObservationStats)> =
+            outcome.observations.iter().enumerate().collect();
+        // The frame is the absolute observations': each pose carries its own scan's error.
+        let covariances: Vec<Matrix3<f64>> = outcome
+            .poses
+            .iter()
+            .zip(&outcome.covariances)
+            .zip(&joint.scan)
+            .map(|((p, c), own)| {
+                Matrix3::from_row_slice(c) + adjust::scans::pose_covariance(p, own, None)
+            })
+            .collect();
+        let poses = joint_poses(setup, &joint, &outcome.poses, &covariances);
+        let residuals = gnss_residuals(setup, &joint, &outcome.poses, &stats);
+        (poses, residuals, None)
+    };
+    Ok(Some(JointReport {
+        adjustment: outcome,
+        origin: [joint.origin.x, joint.origin.y],
+        residuals,
+        observed: joint.sources.iter().map(Source::observed).collect(),
+        poses,
+        walls,
+    }))
+}
+
+/// The joint problem's poses (reduced by its origin) and covariances as records in the CRS.
+fn joint_poses(
+    setup: &JointSetup,
+    joint: &JointProblem,
+    poses: &[Xyt],
+    covariances: &[Matrix3<f64>],
+) -> Vec<PoseRecord> {
+    let origin = joint.origin;
+    joint
+        .stations
         .iter()
-        .zip(&sources)
-        .zip(&outcome.observations)
-    {
-        let r = obs.residual(&outcome.poses);
-        let (station, observation, v, normalized) = match source {
+        .zip(poses.iter().zip(covariances))
+        .map(|(s, (p, c))| {
+            record(
+                s,
+                &setup.frame.crs,
+                [p[0] + origin.x, p[1] + origin.y, p[2]],
+                c,
+            )
+        })
+        .collect()
+}
+
+/// Each GNSS observation's residual at `poses` with its statistics (`stats`: by index into
+/// the joint problem's observations; those without are left out).
+fn gnss_residuals(
+    setup: &JointSetup,
+    joint: &JointProblem,
+    poses: &[Xyt],
+    stats: &[(usize, &ObservationStats)],
+) -> Vec<Residual> {
+    let mut residuals = Vec::new();
+    for &(k, st) in stats {
+        let r = joint.problem.observations[k].residual(poses);
+        let (station, observation, v, normalized) = match &joint.sources[k] {
             Source::Constraint(_) => continue,
             Source::Antenna(p) => {
                 let v = Vector2::new(r.x, r.y);
@@ -1196,7 +1314,7 @@ fn joint(setup: &JointSetup) -> Result<Option<JointReport>> {
         };
         residuals.push(Residual {
             station,
-            name: name(station),
+            name: setup.frame.station_name(station),
             observation,
             v,
             normalized,
@@ -1205,26 +1323,63 @@ fn joint(setup: &JointSetup) -> Result<Option<JointReport>> {
             rejected: st.rejected,
         });
     }
-    // The frame is the absolute observations': each pose carries its own scan's error.
-    let poses = stations
+    residuals
+}
+
+/// The joint adjustment again with the walls as unknowns ([`lines::adjust`]): each
+/// station's segments, on the grid, observe the faces they lie on, grouped at the
+/// constraints' joint solution `outcome`; the scan constraints stay out (the segments are
+/// what they were made of), odometry, antennas and headings join, and the antennas and
+/// headings give the frame. Its other observations are numbered as the joint problem's.
+///
+/// # Errors
+/// When a station sees too few walls and nothing else observes it.
+fn walls_adjustment(
+    setup: &JointSetup,
+    joint: &JointProblem,
+    outcome: &adjust::Outcome,
+) -> Result<lines::Outcome> {
+    let initial: Vec<PoseRecord> = joint
+        .stations
         .iter()
         .zip(outcome.poses.iter().zip(&outcome.covariances))
-        .zip(&scan)
-        .map(|((s, (p, c)), own)| {
-            let added = adjust::scans::pose_covariance(p, own, None);
-            record(
-                s,
-                &setup.frame.crs,
-                [p[0] + origin.x, p[1] + origin.y, p[2]],
-                &(Matrix3::from_row_slice(c) + added),
-            )
+        .map(|(s, (p, c))| record(s, &setup.frame.crs, *p, &Matrix3::from_row_slice(c)))
+        .collect();
+    let features: Vec<Features> = joint
+        .stations
+        .iter()
+        .zip(&joint.scale)
+        .filter_map(|(s, &k)| {
+            crate::model::features::of_station(setup.frame.input.features, s.id)
+                .map(|f| f.scaled(k))
         })
         .collect();
-    Ok(Some(JointReport {
-        adjustment: outcome,
-        origin: [origin.x, origin.y],
-        residuals,
-        observed: sources.iter().map(Source::observed).collect(),
-        poses,
-    }))
+    if features.iter().all(|f| f.lines.is_empty()) {
+        return Err(Error::data(
+            "georef",
+            "--walls needs the stations' line segments (/features): run `stopgo features` before `register`",
+        ));
+    }
+    let others: Vec<(usize, Observation)> = joint
+        .problem
+        .observations
+        .iter()
+        .zip(&joint.sources)
+        .enumerate()
+        .filter(
+            |(_, (_, source))| !matches!(source, Source::Constraint(c) if c.correspondences > 0),
+        )
+        .map(|(k, (o, _))| (k, o.clone()))
+        .collect();
+    let params = lines::Params {
+        snooping: setup.frame.params.adjust.snooping,
+        ..lines::Params::default()
+    };
+    lines::adjust(&initial, &features, &others, None, &params).map_err(|e| {
+        Error::data(
+            "georef",
+            e.to_string()
+                .replace("adjust without --walls", "georeference without --walls"),
+        )
+    })
 }
