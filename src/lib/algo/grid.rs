@@ -32,6 +32,12 @@ pub struct Params {
     pub p_max: f64,
     /// Unknown cells kept around the beams' extent, cells.
     pub margin: usize,
+    /// Along a beam without a return, the cells up to this distance are free (0: none).
+    /// Nothing within the scanner's range reflected it, which a dark, glancing or
+    /// mirroring surface also causes, so how far it vouches for free space is the
+    /// surveyor's call; the scanner's whole range would draw rays through windows and
+    /// doors to the edge of a huge grid.
+    pub no_return_free_m: f64,
     /// Refuse grids larger than this, cells (memory guard).
     pub max_cells: usize,
 }
@@ -46,6 +52,7 @@ impl Default for Params {
             p_min: 0.12,
             p_max: 0.97,
             margin: 2,
+            no_return_free_m: 0.0,
             max_cells: 400_000_000,
         }
     }
@@ -56,6 +63,8 @@ impl Default for Params {
 pub struct Ray {
     pub from: [f64; 2],
     pub to: [f64; 2],
+    /// Whether `to` is a return (its cell is hit); else every cell is passed through.
+    pub hit: bool,
 }
 
 /// A grid and what it took to make it.
@@ -87,18 +96,34 @@ const BAND_ROWS: usize = 32;
 /// them), there are no valid beams, or the grid would exceed `max_cells`.
 pub fn build(stations: &[StationScan<'_>], params: &Params) -> Result<Outcome> {
     check(params)?;
-    let world: Vec<(Point2<f64>, Point2<f64>)> = stations
+    let mut world: Vec<(Point2<f64>, Point2<f64>, bool)> = stations
         .iter()
         .flat_map(|s| {
             let origin = s.pose * Point2::origin();
-            s.scan.points().map(move |(_, p)| (origin, s.pose * p))
+            s.scan
+                .points()
+                .map(move |(_, p)| (origin, s.pose * p, true))
         })
         .collect();
     if world.is_empty() {
         return Err(Error::data("grid", "no station has a valid beam to map"));
     }
+    if params.no_return_free_m > 0.0 {
+        let free = params.no_return_free_m;
+        for s in stations {
+            let origin = s.pose * Point2::origin();
+            world.extend(
+                (0..s.scan.ranges.len())
+                    .filter(|&i| s.scan.is_no_return(i))
+                    .map(|i| {
+                        let (sin, cos) = s.scan.bearing(i).sin_cos();
+                        (origin, s.pose * Point2::new(free * cos, free * sin), false)
+                    }),
+            );
+        }
+    }
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for (a, b) in &world {
+    for (a, b, _) in &world {
         for p in [a, b] {
             for k in 0..2 {
                 lo[k] = lo[k].min(p[k]);
@@ -127,9 +152,10 @@ pub fn build(stations: &[StationScan<'_>], params: &Params) -> Result<Outcome> {
     let to_cell = |p: &Point2<f64>| [(p.x - origin[0]) / res, (p.y - origin[1]) / res];
     let rays: Vec<Ray> = world
         .iter()
-        .map(|(a, b)| Ray {
+        .map(|(a, b, hit)| Ray {
             from: to_cell(a),
             to: to_cell(b),
+            hit: *hit,
         })
         .collect();
     let (log_odds, updates) = integrate(&rays, width, height, params);
@@ -156,16 +182,19 @@ fn check(p: &Params) -> Result<()> {
         && p.p_miss < 0.5
         && 0.5 < p.p_hit
         && p.p_hit < p.p_max
-        && p.p_max < 1.0;
+        && p.p_max < 1.0
+        && p.no_return_free_m >= 0.0
+        && p.no_return_free_m.is_finite();
     if ok {
         Ok(())
     } else {
         Err(Error::parameter(
             "grid",
             format!(
-                "need resolution > 0 and 0 < p_min < p_miss < 0.5 < p_hit < p_max < 1, got \
-             resolution {} m, p_min {}, p_miss {}, p_hit {}, p_max {}",
-                p.resolution, p.p_min, p.p_miss, p.p_hit, p.p_max
+                "need resolution > 0, 0 < p_min < p_miss < 0.5 < p_hit < p_max < 1 and a \
+             finite no-return distance ≥ 0, got resolution {} m, p_min {}, p_miss {}, p_hit {}, \
+             p_max {}, no-return distance {} m",
+                p.resolution, p.p_min, p.p_miss, p.p_hit, p.p_max, p.no_return_free_m
             ),
         ))
     }
@@ -180,7 +209,10 @@ pub fn integrate(rays: &[Ray], width: usize, height: usize, params: &Params) -> 
         min: log_odds(params.p_min) as f32,
         max: log_odds(params.p_max) as f32,
     };
-    let traversals: Vec<Traversal> = rays.par_iter().map(Traversal::new).collect();
+    let traversals: Vec<(Traversal, bool)> = rays
+        .par_iter()
+        .map(|r| (Traversal::new(r), r.hit))
+        .collect();
     let mut cells = vec![f32::NAN; width * height];
     let updates: u64 = cells
         .par_chunks_mut(BAND_ROWS * width)
@@ -188,11 +220,11 @@ pub fn integrate(rays: &[Ray], width: usize, height: usize, params: &Params) -> 
         .map(|(band, chunk)| {
             let rows = band * BAND_ROWS..band * BAND_ROWS + chunk.len() / width;
             let mut n = 0u64;
-            for t in &traversals {
+            for (t, hit) in &traversals {
                 t.for_rows(rows.clone(), |col, row, last| {
                     let c = &mut chunk[(row - rows.start) * width + col];
                     let l = if c.is_nan() { 0.0 } else { *c };
-                    let step = if last { model.hit } else { model.miss };
+                    let step = if last && *hit { model.hit } else { model.miss };
                     *c = (l + step).clamp(model.min, model.max);
                     n += 1;
                 });
@@ -336,6 +368,7 @@ mod tests {
         let ray = Ray {
             from: [0.5, 0.5],
             to: [3.5, 1.9],
+            hit: true,
         };
         // Crossings: x = 1 at t = 1/6, y = 1 at t = 0.357, x = 2 at 0.5, x = 3 at 0.833.
         assert_eq!(
@@ -360,7 +393,11 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         for _ in 0..2000 {
             let mut p = || [rng.random_range(0.0..50.0), rng.random_range(0.0..50.0)];
-            let ray = Ray { from: p(), to: p() };
+            let ray = Ray {
+                from: p(),
+                to: p(),
+                hit: true,
+            };
             let whole = cells(&ray, 0..50);
             // Each step moves to a 4-neighbour and the last cell holds the end point.
             for w in whole.windows(2) {
@@ -384,11 +421,11 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_wall_is_occupied_the_room_free_and_behind_it_unknown() {
-        // One scanner at the origin, a wall at x = 2 m seen over ±45°.
+    /// A scanner over ±45° before a wall at x = 2 m; `no_return(a)` beams (by bearing)
+    /// return nothing.
+    fn wall_scan(no_return: impl Fn(f64) -> bool) -> Scan {
         let n = 91;
-        let scan = Scan {
+        Scan {
             stamp_ns: 0,
             frame_id: "laser".into(),
             start_angle: -std::f64::consts::FRAC_PI_4,
@@ -397,14 +434,62 @@ mod tests {
                 .map(|i| {
                     let a = -std::f64::consts::FRAC_PI_4
                         + std::f64::consts::FRAC_PI_2 * i as f64 / (n - 1) as f64;
-                    (2.0 / a.cos()) as f32
+                    if no_return(a) {
+                        0.0
+                    } else {
+                        (2.0 / a.cos()) as f32
+                    }
                 })
                 .collect(),
             intensities: Vec::new(),
             range_min: 0.1,
             range_max: 10.0,
             range_sigma: Vec::new(),
+        }
+    }
+
+    /// A door in the wall (bearings within ±10°) returns nothing: free up to the stated
+    /// distance along those beams when one is given, else unknown; the wall's beams are
+    /// the same either way.
+    #[test]
+    fn a_beam_without_return_is_free_only_to_the_stated_distance() {
+        let scan = wall_scan(|a| a.abs() < 10f64.to_radians());
+        let pose = crate::model::pose2(10.0, 20.0, 0.3);
+        let grid = |free: f64| {
+            let params = Params {
+                no_return_free_m: free,
+                ..Params::default()
+            };
+            build(&[StationScan { pose, scan: &scan }], &params).unwrap()
         };
+        let (none, three) = (grid(0.0), grid(3.0));
+        let probability = |o: &Outcome, x: f64, y: f64| {
+            let p = pose * Point2::new(x, y);
+            o.grid.cell_of(p.x, p.y).and_then(|c| o.grid.probability(c))
+        };
+        for (x, y) in [(1.0, 0.0), (2.5, 0.1), (2.9, -0.2)] {
+            assert_eq!(probability(&none, x, y), None, "({x}, {y}) without");
+            assert!(
+                probability(&three, x, y).is_some_and(|p| p < 0.5),
+                "({x}, {y}) with 3 m: {:?}",
+                probability(&three, x, y)
+            );
+        }
+        // Beyond the stated distance, and beside the door behind the wall: unknown.
+        assert_eq!(probability(&three, 3.2, 0.0), None);
+        assert_eq!(probability(&three, 2.5, 1.5), None);
+        // Past the wall where it stands (the bearing of 30°): occupied in both.
+        for o in [&none, &three] {
+            assert!(
+                probability(o, 2.0 + 1e-3, 2.0 * 30f64.to_radians().tan()).is_some_and(|p| p > 0.5)
+            );
+        }
+        assert_eq!(three.rays - none.rays, 19);
+    }
+
+    #[test]
+    fn a_wall_is_occupied_the_room_free_and_behind_it_unknown() {
+        let scan = wall_scan(|_| false);
         let pose = crate::model::pose2(10.0, 20.0, 0.3);
         let params = Params::default();
         let out = build(&[StationScan { pose, scan: &scan }], &params).unwrap();
@@ -433,6 +518,7 @@ mod tests {
             .map(|_| Ray {
                 from: [rng.random_range(0.0..200.0), rng.random_range(0.0..200.0)],
                 to: [rng.random_range(0.0..200.0), rng.random_range(0.0..200.0)],
+                hit: rng.random(),
             })
             .collect();
         let p = Params::default();

@@ -37,6 +37,14 @@ impl Scan {
         r.is_finite() && r >= self.range_min && r <= self.range_max && r > 0.0
     }
 
+    /// Whether beam `i` is no return: 0 (the readers' no return: nothing within range, a
+    /// dropout, or a SCIP error code) or beyond `range_max` (a SICK's no-echo code), as
+    /// against a return below `range_min`.
+    pub fn is_no_return(&self, i: usize) -> bool {
+        let r = self.ranges[i];
+        r == 0.0 || !r.is_finite() || r > self.range_max
+    }
+
     /// Bearing of beam `i`, rad.
     pub fn bearing(&self, i: usize) -> f64 {
         self.start_angle + self.angle_step * i as f64

@@ -2,7 +2,7 @@
 //! GeoTIFF, ROS map_server PGM + YAML, a PNG preview, or a `foxglove.Grid` channel.
 
 use crate::Outcome;
-use crate::cli::{Bounds, Context, OPEN_PROBABILITY, PROBABILITY};
+use crate::cli::{Bounds, Context, NON_NEGATIVE, OPEN_PROBABILITY, PROBABILITY};
 use clap::Args;
 use std::path::Path;
 use stopgo::algo::grid;
@@ -46,6 +46,11 @@ pub struct GridArgs {
     /// Probability below which a cell is free (trinary outputs).
     #[arg(value_parser = PROBABILITY, long, default_value_t = Thresholds::default().free)]
     pub free: f64,
+    /// Along a beam without a return, mark the cells free up to this distance, m (0:
+    /// none). A no-return also comes from dark, glancing or mirroring surfaces and from
+    /// dropouts: state how far it vouches for free space.
+    #[arg(value_parser = NON_NEGATIVE, long, value_name = "M", default_value_t = grid::Params::default().no_return_free_m)]
+    pub no_return_free: f64,
 }
 
 pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
@@ -54,6 +59,7 @@ pub fn run(ctx: &Context, args: GridArgs) -> anyhow::Result<Outcome> {
             resolution: args.resolution,
             p_hit: args.p_hit,
             p_miss: args.p_miss,
+            no_return_free_m: args.no_return_free,
             ..grid::Params::default()
         },
         values: args.values,
