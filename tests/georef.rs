@@ -465,6 +465,21 @@ fn walls_land_where_the_constraints_do(
             w.name
         );
     }
+    // Registered straight from the ingested survey, it has no segments: an error naming
+    // the file and what to run, and no output.
+    let (r, a) = (p("r-raw.mcap"), p("a-raw.mcap"));
+    assert_eq!(run(&["register", &p("s.mcap"), "-o", &r]).1, 0);
+    assert_eq!(run(&["adjust", &r, "-o", &a]).1, 0);
+    let none = p("none.mcap");
+    let mut args = vec!["georef", "--walls", &a, "-o", &none];
+    args.extend(LEVERS);
+    let (err, code) = run(&args);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains(&a) && err.contains("run `stopgo features` before `register`"),
+        "{err}"
+    );
+    assert!(!std::path::Path::new(&none).exists());
 }
 
 /// The full chain on the yard sample lands on the truth, with the constraints and with
