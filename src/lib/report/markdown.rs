@@ -381,8 +381,11 @@ fn check_points(out: &mut String, o: &ControlOutcome) {
             ));
         }
     }
-    for id in &o.unmatched {
-        rows.push((id, format!("| {id} | | | | | unmatched |")));
+    for u in &o.unmatched {
+        rows.push((
+            &u.id,
+            format!("| {} | | | | | unmatched: {} |", u.id, u.reason()),
+        ));
     }
     rows.sort_by(|a, b| a.0.cmp(b.0));
     out.push_str(

@@ -268,7 +268,11 @@ fn section_warnings(section: &ControlSection) -> Vec<String> {
         warnings.push(format!(
             "compare: {} control points unmatched: {}",
             o.unmatched.len(),
-            o.unmatched.join(", ")
+            o.unmatched
+                .iter()
+                .map(|u| format!("{} ({})", u.id, u.reason()))
+                .collect::<Vec<_>>()
+                .join(", ")
         ));
     }
     for (list, what) in [
@@ -300,7 +304,7 @@ fn unmatched_marks(points: &[ControlPoint], control: &ControlSection) -> Vec<[f6
     points
         .iter()
         .map(Target::from_control)
-        .filter(|t| control.outcome.unmatched.contains(&t.id))
+        .filter(|t| control.outcome.unmatched.iter().any(|u| u.id == t.id))
         .map(|t| [t.position.x, t.position.y])
         .collect()
 }

@@ -204,15 +204,76 @@ mod tests {
     use crate::model::placed::{PlacedCorner, PlacedSegment};
     use crate::model::pose2;
 
+    /// One station in the middle of the room.
+    const ROOM_STATION: [(u32, Point2<f64>); 1] = [(0, Point2::new(3.0, 2.0))];
+
+    /// The room's plan in the truth's frame, seen from [`ROOM_STATION`].
+    fn room_plan<'a>(segments: &'a [PlacedSegment], corners: &'a [PlacedCorner]) -> Plan<'a> {
+        Plan {
+            segments,
+            corners,
+            stations: &ROOM_STATION,
+            local: false,
+        }
+    }
+
+    /// A cupboard corner 0.4 m inside the room, a point of a wall 0.3 m in front of the
+    /// room's wall and one 2 cm past the end of a wall piece match nothing; each says how
+    /// far its nearest feature is, the last that no piece reaches it.
+    #[test]
+    fn an_unmatched_point_names_its_nearest_feature() {
+        let (s, c) = room(&Pose2::identity());
+        let plan = room_plan(&s, &c);
+        let mut t = targets();
+        t.push(Target {
+            id: "C9".into(),
+            kind: Kind::Corner,
+            position: Point2::new(0.4, 4.0 - 0.3),
+            sigma: [0.002; 2],
+        });
+        t.push(Target {
+            id: "W9".into(),
+            kind: Kind::Wall,
+            position: Point2::new(4.0, 0.3),
+            sigma: [0.002; 2],
+        });
+        // The room's south wall, cut at x = 5 m: the point at x = 5.02 is past its end.
+        let mut cut = s.clone();
+        cut[0].end = Point2::new(5.0, 0.0);
+        t.push(Target {
+            id: "W8".into(),
+            kind: Kind::Wall,
+            position: Point2::new(5.02, 0.0),
+            sigma: [0.002; 2],
+        });
+        let plan = Plan {
+            segments: &cut,
+            ..plan
+        };
+        let o = control(&t, &plan, &Params::default(), None).unwrap();
+        let ids: Vec<&str> = o.unmatched.iter().map(|u| u.id.as_str()).collect();
+        assert_eq!(ids, ["C9", "W9", "W8"]);
+        let near = |k: usize| o.unmatched[k].nearest_m.unwrap();
+        assert!((near(0) - 0.5).abs() < 1e-12, "{:?}", o.unmatched[0]);
+        assert!((near(1) - 0.3).abs() < 1e-12, "{:?}", o.unmatched[1]);
+        assert_eq!(
+            o.unmatched[1].reason(),
+            format!(
+                "nearest plan wall 300 mm away, radius {:.0} mm",
+                Params::default().match_radius * 1e3
+            )
+        );
+        assert!(!o.unmatched[1].beyond_piece_end);
+        assert_eq!(
+            o.unmatched[2].reason(),
+            "no plan wall piece reaches it, the nearest ends 20 mm away"
+        );
+    }
+
     #[test]
     fn an_injected_offset_is_reported_exactly_without_a_datum() {
         let (s, c) = room(&pose2(0.003, -0.002, 0.0));
-        let plan = Plan {
-            segments: &s,
-            corners: &c,
-            stations: &[(0, Point2::new(3.0, 2.0))],
-            local: false,
-        };
+        let plan = room_plan(&s, &c);
         let o = control(&targets(), &plan, &Params::default(), None).unwrap();
         assert!(o.unmatched.is_empty() && o.outliers.is_empty());
         let off = o.stats.offset.as_ref().unwrap();
@@ -309,12 +370,7 @@ mod tests {
             line: 4,
             points: 400,
         });
-        let plan = Plan {
-            segments: &s,
-            corners: &c,
-            stations: &[(0, Point2::new(3.0, 2.0))],
-            local: false,
-        };
+        let plan = room_plan(&s, &c);
         let mut t = targets();
         for (id, x, y) in [("behind", 4.0, 4.0), ("in front", 1.5, 3.93)] {
             t.push(Target {
@@ -348,12 +404,7 @@ mod tests {
     #[test]
     fn a_point_within_the_tolerance_is_used_whatever_the_robust_test_says() {
         let (s, c) = room(&Pose2::identity());
-        let plan = Plan {
-            segments: &s,
-            corners: &c,
-            stations: &[(0, Point2::new(3.0, 2.0))],
-            local: false,
-        };
+        let plan = room_plan(&s, &c);
         let wall_point = |id: String, x: f64, y: f64| Target {
             id,
             kind: Kind::Wall,

@@ -2,7 +2,7 @@
 //! frame: candidates within the radius, a coarse datum by voting, the weighted fit, and
 //! the robust rematch rounds.
 
-use super::{Align, Datum, Difference, Kind, Params, Plan, Target};
+use super::{Align, Datum, Difference, Kind, Params, Plan, Target, Unmatched};
 use crate::algo::georef::helmert;
 use crate::error::{Error, Result};
 use crate::model::placed::{PlacedCorner, PlacedSegment};
@@ -80,20 +80,55 @@ pub(super) fn nearest_on_segments<'a>(
         .min_by(|a, b| (a.1 - p).norm().total_cmp(&(b.1 - p).norm()))
 }
 
-/// Matches every target under the datum `t` (plan → truth): differences and unmatched ids.
+/// Distance from `p` (the plan's frame) to the nearest plan feature of `kind`, whatever
+/// the radius: a corner, or the nearest point of a segment; and, for a wall, whether that
+/// point is a piece's end with `p` beyond it.
+fn nearest(kind: Kind, p: &Point2<f64>, plan: &Plan) -> (Option<f64>, bool) {
+    match kind {
+        Kind::Corner => (
+            plan.corners
+                .iter()
+                .map(|c| (c.position - p).norm())
+                .min_by(f64::total_cmp),
+            false,
+        ),
+        Kind::Wall | Kind::Vertex => plan
+            .segments
+            .iter()
+            .filter_map(|s| foot(s, p))
+            .map(|(f, t)| ((f - p).norm(), !(0.0..=1.0).contains(&t)))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map_or((None, false), |(d, beyond)| {
+                (Some(d), beyond && kind == Kind::Wall)
+            }),
+    }
+}
+
+/// Matches every target under the datum `t` (plan → truth): hits, and the targets without
+/// one with how far their nearest feature is.
 fn match_all(
     targets: &[Target],
     plan: &Plan,
     t: &Pose2,
     radius: f64,
-) -> (Vec<(usize, Hit)>, Vec<String>) {
+) -> (Vec<(usize, Hit)>, Vec<Unmatched>) {
     let inv = t.inverse();
     let mut hits = Vec::new();
     let mut unmatched = Vec::new();
     for (i, target) in targets.iter().enumerate() {
-        match find(target.kind, &(inv * target.position), plan, radius) {
+        let p = inv * target.position;
+        match find(target.kind, &p, plan, radius) {
             Some(h) => hits.push((i, h)),
-            None => unmatched.push(target.id.clone()),
+            None => {
+                let (nearest_m, beyond_piece_end) = nearest(target.kind, &p, plan);
+                unmatched.push(Unmatched {
+                    id: target.id.clone(),
+                    kind: target.kind,
+                    nearest_m,
+                    beyond_piece_end,
+                    radius_m: radius,
+                });
+            }
         }
     }
     (hits, unmatched)
@@ -292,7 +327,7 @@ pub(super) fn align_and_match(
     plan: &Plan,
     params: &Params,
     radius: f64,
-) -> Result<(Vec<Difference>, Vec<String>, Option<Datum>)> {
+) -> Result<(Vec<Difference>, Vec<Unmatched>, Option<Datum>)> {
     let helmert = match params.align {
         Align::Auto => plan.local,
         Align::Helmert => true,

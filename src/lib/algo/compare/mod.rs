@@ -134,6 +134,45 @@ impl PlacedPlan {
     }
 }
 
+/// A truth point no plan feature of its kind matched, and why: how far the nearest one is.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Unmatched {
+    pub id: String,
+    pub kind: Kind,
+    /// Distance from the point (under the datum) to the nearest plan feature of its kind:
+    /// a corner, a wall piece, any segment for a vertex; none when the plan has none.
+    pub nearest_m: Option<f64>,
+    /// A wall point whose nearest wall piece ends short of it: no piece reaches it, however
+    /// close the end (a wall the plan lacks there, as behind a radiator).
+    #[serde(default)]
+    pub beyond_piece_end: bool,
+    /// The match radius.
+    pub radius_m: f64,
+}
+
+impl Unmatched {
+    /// Why, in words: "nearest plan corner 253 mm away, radius 100 mm".
+    pub fn reason(&self) -> String {
+        let feature = match self.kind {
+            Kind::Corner => "corner",
+            Kind::Wall => "wall",
+            Kind::Vertex => "segment",
+        };
+        match self.nearest_m {
+            Some(d) if self.beyond_piece_end => format!(
+                "no plan wall piece reaches it, the nearest ends {:.0} mm away",
+                d * 1e3
+            ),
+            Some(d) => format!(
+                "nearest plan {feature} {:.0} mm away, radius {:.0} mm",
+                d * 1e3,
+                self.radius_m * 1e3
+            ),
+            None => format!("no plan {feature}"),
+        }
+    }
+}
+
 /// What a truth point is matched to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -280,7 +319,7 @@ pub struct Histogram {
 pub struct ControlOutcome {
     /// The matched points the statistics are over.
     pub differences: Vec<Difference>,
-    pub unmatched: Vec<String>,
+    pub unmatched: Vec<Unmatched>,
     /// Matched points beyond 3 robust standard deviations (1.4826 · median |d|) and the
     /// tolerance where the plan shows a feature in front of the station's view of them, or
     /// none: blunders, left out of the statistics but not of the verdict.

@@ -2,7 +2,7 @@
 //! the directed Hausdorff distance of the edges, and the areas.
 
 use super::datum::{align_and_match, nearest_on_segments};
-use super::{Datum, Difference, Histogram, Kind, Params, Plan, Target, histogram};
+use super::{Datum, Difference, Histogram, Kind, Params, Plan, Target, Unmatched, histogram};
 use crate::error::{Error, Result};
 use crate::model::Pose2;
 use nalgebra::Point2;
@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PerimeterOutcome {
     pub differences: Vec<Difference>,
-    pub unmatched: Vec<String>,
+    pub unmatched: Vec<Unmatched>,
     pub datum: Option<Datum>,
     /// Mean and max distance of a vertex to the plan, m.
     pub mean_m: f64,
@@ -245,7 +245,16 @@ mod tests {
     #[test]
     fn vertices_beyond_the_radius_are_unmatched_and_an_empty_outline_is_refused() {
         let o = against_the_room(&[outline(1.0)], 0.5).unwrap();
-        assert_eq!(o.unmatched, ["P/1", "P/2", "P/3", "P/4"]);
+        let ids: Vec<&str> = o.unmatched.iter().map(|u| u.id.as_str()).collect();
+        assert_eq!(ids, ["P/1", "P/2", "P/3", "P/4"]);
+        // Each names how far the outline is from it, beyond the radius.
+        assert!(
+            o.unmatched
+                .iter()
+                .all(|u| u.nearest_m.is_some_and(|d| d > u.radius_m)),
+            "{:?}",
+            o.unmatched
+        );
         let empty = Outline {
             vertices: Vec::new(),
             ..outline(0.0)
