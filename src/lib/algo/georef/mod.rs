@@ -936,9 +936,9 @@ fn rejection_warnings(f: &Frame, joint: Option<&JointReport>) -> Vec<String> {
 }
 
 /// The poses with how the local network holds each station (its block, constraints and
-/// control), which goes with it into the CRS.
-/// A station is also controlled where an antenna mean of its own holds it in the CRS:
-/// no constraint's loss would cut it from the frame.
+/// control), which goes with it into the CRS. A station is also controlled where an
+/// antenna mean of its own holds it in the CRS: no constraint's loss would cut it from the
+/// frame.
 fn with_local_network(
     poses: Vec<PoseRecord>,
     local: &[PoseRecord],
