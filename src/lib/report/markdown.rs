@@ -309,7 +309,8 @@ fn stations(out: &mut String, r: &Report) {
         out,
         "\n## Appendix: stations\n\nIn {}; σ and the 95 % ellipse (direction \
          counter-clockwise from x) from the adjustment's covariance. Controlled: no single \
-         constraint's loss would cut the station from the datum.\n",
+         constraint's loss would cut the station from the datum (in a CRS, its own GNSS \
+         antennas hold it, or the network does).\n",
         match r.datum() {
             Some(_) => "the truth's frame (the plan moved by the datum above)".to_string(),
             None => format!("the plan's frame ({})", r.frame),

@@ -61,7 +61,8 @@ pub struct StationMark {
     pub y: f64,
     /// Row-major covariance of (x, y), m².
     pub covariance: [f64; 4],
-    /// No single constraint's loss would cut the station from the datum.
+    /// No single constraint's loss would cut the station from the datum (in a CRS: its own
+    /// GNSS antennas hold it, or the network does).
     #[serde(default)]
     pub controlled: bool,
 }
