@@ -425,7 +425,7 @@ fn assert_on_the_yard_truth(poses: &[PoseRecord], model: &str) {
 /// faces instead of the scan constraints. Its poses are the report's and the file's, its
 /// antennas and headings are named in its statistics, and it lands on the truth as the
 /// constraints' joint adjustment (`constraints`) does: both are held by the same
-/// antennas (20 seeds: position RMS 1.3–4.9 mm either way).
+/// antennas (20 seeds: position RMS 1.1–4.9 mm either way, `make georef-stats`).
 fn walls_land_where_the_constraints_do(
     adjusted: &str,
     constraints: &[PoseRecord],
@@ -476,7 +476,9 @@ fn walls_land_where_the_constraints_do(
     let (err, code) = run(&args);
     assert_eq!(code, 1, "{err}");
     assert!(
-        err.contains(&a) && err.contains("run `stopgo features` before `register`"),
+        err.contains(&a)
+            && err.contains("georef: --walls needs")
+            && err.contains("run `stopgo features` before `register`"),
         "{err}"
     );
     assert!(!std::path::Path::new(&none).exists());
@@ -865,9 +867,12 @@ fn georef_statistics_over_seeds() {
     };
     for (model, extra) in [("constraints", None), ("walls", Some("--walls"))] {
         println!(
-            "\nyard, georef, {model}\n\n| seed | s0 | global test | Mahalanobis² | position M² | position RMS, mm |\n|---|---|---|---|---|---|"
+            "\nyard, georef, {model}\n\n| seed | s0 | global test | Mahalanobis² | position M² | position RMS, mm | segments χ²/r | GNSS χ²/r |\n|---|---|---|---|---|---|---|---|"
         );
         let (mut passed, mut m2, mut m2_position) = (0, 0.0, 0.0);
+        // Each seed's χ²/r of the walls' segments and of their other observations, and
+        // their redundancies.
+        let mut groups: Vec<[(f64, f64); 2]> = Vec::new();
         for seed in 1..=seeds {
             let d = dir.path().join(seed.to_string());
             let p = |n: &str| d.join(n).to_string_lossy().into_owned();
@@ -907,12 +912,22 @@ fn georef_statistics_over_seeds() {
             }
             let n = poses.len() as f64;
             let rms = (squares / n).sqrt() * 1e3;
+            let walls = &v["joint"]["walls"];
+            let group = |key: &str| chi2_over_redundancy(&walls[key]);
+            let (segments, gnss) = (group("segments"), group("observations"));
+            let shown =
+                |g: Option<(f64, f64)>| g.map_or("—".to_string(), |g| format!("{:.2}", g.0));
             println!(
-                "| {seed} | {s0:.3} | {} | {:.2} | {:.2} | {rms:.2} |",
+                "| {seed} | {s0:.3} | {} | {:.2} | {:.2} | {rms:.2} | {} | {} |",
                 if pass { "passed" } else { "failed" },
                 seed_m2 / n,
-                seed_position / n
+                seed_position / n,
+                shown(segments),
+                shown(gnss)
             );
+            if let (Some(s), Some(g)) = (segments, gnss) {
+                groups.push([s, g]);
+            }
             passed += usize::from(pass);
             m2 += seed_m2 / n;
             m2_position += seed_position / n;
@@ -923,5 +938,32 @@ fn georef_statistics_over_seeds() {
             m2 / n,
             m2_position / n
         );
+        for (k, what) in ["segments", "GNSS observations"].iter().enumerate() {
+            let (values, redundancy): (Vec<f64>, Vec<f64>) = groups.iter().map(|g| g[k]).unzip();
+            if values.len() < 2 {
+                continue;
+            }
+            let m = values.len() as f64;
+            let mean = values.iter().sum::<f64>() / m;
+            let sd = (values.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (m - 1.0)).sqrt();
+            let r = redundancy.iter().sum::<f64>() / m;
+            println!(
+                "{what}' χ²/r over the seeds: mean {mean:.2}, sd {sd:.3} (independent errors: {:.3} for r = {r:.0})",
+                (2.0 / r).sqrt()
+            );
+        }
     }
+}
+
+/// Σχ² over Σ redundancy of the kept (not rejected) entries of a report's list, with that
+/// redundancy; `None` without a list.
+fn chi2_over_redundancy(list: &serde_json::Value) -> Option<(f64, f64)> {
+    let kept: Vec<&serde_json::Value> = list
+        .as_array()?
+        .iter()
+        .filter(|x| x["rejected"] == false)
+        .collect();
+    let sum = |key: &str| kept.iter().filter_map(|x| x[key].as_f64()).sum::<f64>();
+    let redundancy = sum("redundancy");
+    (redundancy > 0.0).then(|| (sum("chi2") / redundancy, redundancy))
 }

@@ -132,6 +132,15 @@ impl Error {
         }
     }
 
+    /// A stage's error as another stage that called it reports it: the data of `georef`,
+    /// not of `adjust`, when georef runs adjust's algorithm.
+    pub fn for_stage(self, stage: &'static str) -> Self {
+        match self {
+            Error::Data { message, .. } => Error::Data { stage, message },
+            other => other,
+        }
+    }
+
     /// Whether this is a closed pipe on output, which a Unix tool treats as success.
     pub fn is_broken_pipe(&self) -> bool {
         matches!(self, Error::Io { source, .. } if source.kind() == std::io::ErrorKind::BrokenPipe)

@@ -371,7 +371,7 @@ impl Problem {
         Error::data(
             "adjust",
             format!(
-                "--walls: the walls do not determine every station: {which}; adjust without --walls"
+                "--walls: the walls do not determine every station: {which}; run without --walls"
             ),
         )
     }
@@ -385,8 +385,9 @@ impl Problem {
 /// absolute observations give the frame.
 ///
 /// # Errors
-/// When the normal equations are singular (a station sees too few walls and nothing else
-/// observes it).
+/// When the stations have no segments, or the normal equations are singular (a station
+/// sees too few walls and nothing else observes it). The errors are `adjust`'s; another
+/// stage that calls it names itself ([`Error::for_stage`]).
 pub fn adjust(
     initial: &[PoseRecord],
     features: &[Features],
@@ -394,6 +395,12 @@ pub fn adjust(
     datum: Option<usize>,
     params: &Params,
 ) -> Result<Outcome> {
+    if features.iter().all(|f| f.lines.is_empty()) {
+        return Err(Error::data(
+            "adjust",
+            "--walls needs the stations' line segments (/features): run `stopgo features` before `register`",
+        ));
+    }
     let in_problem: Vec<bool> = initial.iter().map(|p| p.block == 0).collect();
     let block0: Vec<PoseRecord> = initial.iter().filter(|p| p.block == 0).cloned().collect();
     let grouped = walls::group(&block0, features, &params.faces);
@@ -772,19 +779,13 @@ fn finish(
 /// (by their index in `constraints`).
 ///
 /// # Errors
-/// When the survey has no features, or as [`adjust`].
+/// As [`adjust`].
 pub fn refine(
     survey: &super::survey::SurveyOutcome,
     constraints: &[crate::model::Constraint],
     features: &[Features],
     params: &Params,
 ) -> Result<Outcome> {
-    if features.iter().all(|f| f.lines.is_empty()) {
-        return Err(Error::data(
-            "adjust",
-            "--walls needs the stations' line segments (/features): run `stopgo features` before `register`",
-        ));
-    }
     let index_of = |id: u32| survey.poses.iter().position(|p| p.station == id);
     let odometry: Vec<(usize, Observation)> = constraints
         .iter()

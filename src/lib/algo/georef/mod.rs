@@ -1333,7 +1333,7 @@ fn gnss_residuals(
 /// headings give the frame. Its other observations are numbered as the joint problem's.
 ///
 /// # Errors
-/// When a station sees too few walls and nothing else observes it.
+/// As [`lines::adjust`], in `georef`'s name.
 fn walls_adjustment(
     setup: &JointSetup,
     joint: &JointProblem,
@@ -1354,12 +1354,6 @@ fn walls_adjustment(
                 .map(|f| f.scaled(k))
         })
         .collect();
-    if features.iter().all(|f| f.lines.is_empty()) {
-        return Err(Error::data(
-            "georef",
-            "--walls needs the stations' line segments (/features): run `stopgo features` before `register`",
-        ));
-    }
     let others: Vec<(usize, Observation)> = joint
         .problem
         .observations
@@ -1375,11 +1369,5 @@ fn walls_adjustment(
         snooping: setup.frame.params.adjust.snooping,
         ..lines::Params::default()
     };
-    lines::adjust(&initial, &features, &others, None, &params).map_err(|e| {
-        Error::data(
-            "georef",
-            e.to_string()
-                .replace("adjust without --walls", "georeference without --walls"),
-        )
-    })
+    lines::adjust(&initial, &features, &others, None, &params).map_err(|e| e.for_stage("georef"))
 }
