@@ -364,11 +364,18 @@ fn assert_traceable(report: &str, poses: usize) {
             "antenna" | "heading" => {
                 assert!(ob["station"].is_u64() && ob["antenna"].is_string(), "{ob}")
             }
+            "antenna_link" => assert!(
+                ob["from"].is_u64() && ob["to"].is_u64() && ob["antenna"].is_string(),
+                "{ob}"
+            ),
             other => panic!("observation of kind {other}"),
         }
     }
+    // Each antenna's rests are one series: linked from station to station.
     assert!(
-        kinds.contains("constraint") && kinds.contains("antenna"),
+        ["constraint", "antenna", "antenna_link"]
+            .iter()
+            .all(|k| kinds.contains(*k)),
         "{kinds:?}"
     );
     assert!(v["joint"]["adjustment"].get("poses").is_none());
@@ -446,10 +453,13 @@ fn walls_land_where_the_constraints_do(
     let walls = &v["joint"]["walls"];
     assert!(walls["global_test"]["dof"].as_u64() > Some(50), "{walls}");
     let observations = walls["observations"].as_array().unwrap();
-    // Two antennas and a heading at each of the 7 stations; no scan constraint.
-    assert_eq!(observations.len(), 21);
-    assert!(observations.iter().all(|o| {
-        matches!(o["kind"].as_str(), Some("antenna" | "heading")) && o["station"].is_u64()
+    // Two antennas and a heading at each of the 7 stations, and each antenna's 6 links
+    // from station to station; no scan constraint.
+    assert_eq!(observations.len(), 33);
+    assert!(observations.iter().all(|o| match o["kind"].as_str() {
+        Some("antenna" | "heading") => o["station"].is_u64(),
+        Some("antenna_link") => o["from"].is_u64() && o["to"].is_u64(),
+        _ => false,
     }));
     assert!(!walls["segments"].as_array().unwrap().is_empty());
     for (row, pose) in v["stations"].as_array().unwrap().iter().zip(&poses) {
@@ -865,7 +875,14 @@ fn georef_statistics_over_seeds() {
         let (err, code) = run_copy(&bin, args);
         assert!(code == 0 || code == 3, "{args:?}: {err}");
     };
-    for (model, extra) in [("constraints", None), ("walls", Some("--walls"))] {
+    for (model, extra) in [
+        ("constraints", None),
+        (
+            "constraints, independent rests",
+            Some("--independent-rests"),
+        ),
+        ("walls", Some("--walls")),
+    ] {
         println!(
             "\nyard, georef, {model}\n\n| seed | s0 | global test | Mahalanobis² | position M² | position RMS, mm | segments χ²/r | GNSS χ²/r |\n|---|---|---|---|---|---|---|---|"
         );
@@ -873,6 +890,8 @@ fn georef_statistics_over_seeds() {
         // Each seed's χ²/r of the walls' segments and of their other observations, and
         // their redundancies.
         let mut groups: Vec<[(f64, f64); 2]> = Vec::new();
+        // Each kind's χ²/r in the constraints' joint adjustment, seed by seed.
+        let mut kinds: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
         for seed in 1..=seeds {
             let d = dir.path().join(seed.to_string());
             let p = |n: &str| d.join(n).to_string_lossy().into_owned();
@@ -928,6 +947,17 @@ fn georef_statistics_over_seeds() {
             if let (Some(s), Some(g)) = (segments, gnss) {
                 groups.push([s, g]);
             }
+            let observations = v["joint"]["adjustment"]["observations"].as_array().unwrap();
+            for kind in ["constraint", "antenna", "antenna_link", "heading"] {
+                let of_kind: Vec<serde_json::Value> = observations
+                    .iter()
+                    .filter(|o| o["kind"] == kind)
+                    .cloned()
+                    .collect();
+                if let Some((ratio, _)) = chi2_over_redundancy(&of_kind.into()) {
+                    kinds.entry(kind.to_string()).or_default().push(ratio);
+                }
+            }
             passed += usize::from(pass);
             m2 += seed_m2 / n;
             m2_position += seed_position / n;
@@ -938,21 +968,38 @@ fn georef_statistics_over_seeds() {
             m2 / n,
             m2_position / n
         );
+        let spread: Vec<String> = kinds
+            .iter()
+            .map(|(kind, values)| {
+                let (mean, sd) = mean_and_sd(values);
+                format!("{kind} {mean:.2} (sd {sd:.2})")
+            })
+            .collect();
+        println!(
+            "χ²/r of the joint adjustment's observations by kind over the seeds: {}",
+            spread.join(", ")
+        );
         for (k, what) in ["segments", "GNSS observations"].iter().enumerate() {
             let (values, redundancy): (Vec<f64>, Vec<f64>) = groups.iter().map(|g| g[k]).unzip();
             if values.len() < 2 {
                 continue;
             }
-            let m = values.len() as f64;
-            let mean = values.iter().sum::<f64>() / m;
-            let sd = (values.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (m - 1.0)).sqrt();
-            let r = redundancy.iter().sum::<f64>() / m;
+            let (mean, sd) = mean_and_sd(&values);
+            let r = redundancy.iter().sum::<f64>() / values.len() as f64;
             println!(
                 "{what}' χ²/r over the seeds: mean {mean:.2}, sd {sd:.3} (independent errors: {:.3} for r = {r:.0})",
                 (2.0 / r).sqrt()
             );
         }
     }
+}
+
+/// The mean and the sample standard deviation.
+fn mean_and_sd(values: &[f64]) -> (f64, f64) {
+    let m = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / m;
+    let sd = (values.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (m - 1.0)).sqrt();
+    (mean, sd)
 }
 
 /// Σχ² over Σ redundancy of the kept (not rejected) entries of a report's list, with that

@@ -30,6 +30,19 @@ pub enum Observation {
         measured: Vector2<f64>,
         information: Matrix2<f64>,
     },
+    /// Two lever-arm points of one antenna's time-correlated error, at poses `from` and
+    /// `to`: `p_to − Φ·p_from`, with `p = t + R(θ)·l` (each pose with its own lever, e.g.
+    /// scaled to the grid) and Φ the `transition` of the error from one to the other (the
+    /// innovation of a Gauss-Markov error, `georef::series`).
+    LeverArmLink {
+        from: usize,
+        to: usize,
+        lever_from: Vector2<f64>,
+        lever_to: Vector2<f64>,
+        transition: Matrix2<f64>,
+        measured: Vector2<f64>,
+        information: Matrix2<f64>,
+    },
     /// The heading θ of a pose (rad), e.g. from a dual-antenna receiver; information in 1/rad².
     Heading {
         pose: usize,

@@ -41,6 +41,11 @@ pub struct GeorefArgs {
     /// Correlation time of the fixes' errors, s (Gauss-Markov; 0: white).
     #[arg(value_parser = NON_NEGATIVE, long, value_name = "S", default_value_t = Params::default().positions.correlation_s)]
     pub correlation: f64,
+    /// Take each station's antenna means as independent of the other stations'. By
+    /// default an antenna's epochs over the whole survey are one Gauss-Markov series with
+    /// that correlation time, so stations closer in time than it share their error.
+    #[arg(long)]
+    pub independent_rests: bool,
     /// Ignore the dual-antenna headings.
     #[arg(long)]
     pub no_headings: bool,
@@ -131,6 +136,7 @@ fn params(args: &GeorefArgs) -> anyhow::Result<Params> {
         method: args.method,
         use_headings: !args.no_headings,
         walls: args.walls,
+        independent_rests: args.independent_rests,
         ..Params::default()
     };
     params.positions.correlation_s = args.correlation;

@@ -28,6 +28,18 @@ fn rot(theta: f64) -> Matrix2<f64> {
 /// J = R(π/2): the derivative of R(θ) is J·R(θ).
 const J: Matrix2<f64> = Matrix2::new(0.0, -1.0, 1.0, 0.0);
 
+/// The point at `lever` on a pose, t + R(θ)·l, and its Jacobian (rows beyond 2 zero).
+fn lever_point(p: &Xyt, lever: &Vector2<f64>) -> (Vector2<f64>, Matrix3<f64>) {
+    let rl = rot(p[2]) * lever;
+    let jrl = J * rl;
+    let mut jp = Matrix3::zeros();
+    jp[(0, 0)] = 1.0;
+    jp[(1, 1)] = 1.0;
+    jp[(0, 2)] = jrl.x;
+    jp[(1, 2)] = jrl.y;
+    (Vector2::new(p[0] + rl.x, p[1] + rl.y), jp)
+}
+
 /// The inverse of SE(2)'s V(φ) is [α β; −β α] with α = (φ/2)·cot(φ/2), β = φ/2.
 /// Returns α and dα/dφ (series near 0, where cot blows up).
 fn alpha(phi: f64) -> (f64, f64) {
@@ -48,7 +60,9 @@ impl Observation {
     /// The poses it involves (one or two).
     pub fn poses(&self) -> (usize, Option<usize>) {
         match *self {
-            Observation::Relative { from, to, .. } => (from, Some(to)),
+            Observation::Relative { from, to, .. } | Observation::LeverArmLink { from, to, .. } => {
+                (from, Some(to))
+            }
             Observation::LeverArm { pose, .. }
             | Observation::Heading { pose, .. }
             | Observation::Prior { pose, .. } => (pose, None),
@@ -59,7 +73,7 @@ impl Observation {
     pub fn dim(&self) -> usize {
         match self {
             Observation::Relative { .. } | Observation::Prior { .. } => 3,
-            Observation::LeverArm { .. } => 2,
+            Observation::LeverArm { .. } | Observation::LeverArmLink { .. } => 2,
             Observation::Heading { .. } => 1,
         }
     }
@@ -75,7 +89,8 @@ impl Observation {
             Observation::Relative { information, .. } | Observation::Prior { information, .. } => {
                 *information
             }
-            Observation::LeverArm { information, .. } => {
+            Observation::LeverArm { information, .. }
+            | Observation::LeverArmLink { information, .. } => {
                 let mut m = Matrix3::zeros();
                 m.fixed_view_mut::<2, 2>(0, 0).copy_from(information);
                 m
@@ -145,19 +160,28 @@ impl Observation {
                 measured,
                 ..
             } => {
-                let p = poses[pose];
-                let rl = rot(p[2]) * lever;
-                out.residual =
-                    Vector3::new(p[0] + rl.x - measured.x, p[1] + rl.y - measured.y, 0.0);
-                if jacobians {
-                    let jrl = J * rl;
-                    let mut jp = Matrix3::zeros();
-                    jp[(0, 0)] = 1.0;
-                    jp[(1, 1)] = 1.0;
-                    jp[(0, 2)] = jrl.x;
-                    jp[(1, 2)] = jrl.y;
-                    out.jacobians[0] = (pose, jp);
-                }
+                let (p, jp) = lever_point(&poses[pose], &lever);
+                let v = p - measured;
+                out.residual = Vector3::new(v.x, v.y, 0.0);
+                out.jacobians[0] = (pose, jp);
+            }
+            Observation::LeverArmLink {
+                from,
+                to,
+                lever_from,
+                lever_to,
+                transition,
+                measured,
+                ..
+            } => {
+                let (pf, jf) = lever_point(&poses[from], &lever_from);
+                let (pt, jt) = lever_point(&poses[to], &lever_to);
+                let v = pt - transition * pf - measured;
+                out.residual = Vector3::new(v.x, v.y, 0.0);
+                out.binary = true;
+                let mut phi = Matrix3::zeros();
+                phi.fixed_view_mut::<2, 2>(0, 0).copy_from(&transition);
+                out.jacobians = [(from, -(phi * jf)), (to, jt)];
             }
             Observation::Heading { pose, measured, .. } => {
                 out.residual = Vector3::new(wrap_angle(poses[pose][2] - measured), 0.0, 0.0);
@@ -246,6 +270,15 @@ mod tests {
                 Observation::LeverArm {
                     pose: 1,
                     lever: Vector2::new(m[0] * 0.1, m[1] * 0.1),
+                    measured: Vector2::new(m[1], m[0]),
+                    information: Matrix2::identity(),
+                },
+                Observation::LeverArmLink {
+                    from: 0,
+                    to: 1,
+                    lever_from: Vector2::new(m[1] * 0.1, m[0] * 0.2),
+                    lever_to: Vector2::new(m[0] * 0.1, m[1] * 0.1),
+                    transition: Matrix2::new(0.6, 0.1, -0.05, 0.5),
                     measured: Vector2::new(m[1], m[0]),
                     information: Matrix2::identity(),
                 },

@@ -466,6 +466,12 @@ fn moved_to(o: &Observation, origin: &nalgebra::Point2<f64>) -> Observation {
     let mut o = o.clone();
     match &mut o {
         Observation::LeverArm { measured, .. } => *measured -= origin.coords,
+        // p_to − Φ·p_from with both points moved by the origin.
+        Observation::LeverArmLink {
+            measured,
+            transition,
+            ..
+        } => *measured -= (Matrix2::identity() - *transition) * origin.coords,
         Observation::Prior { measured, .. } => {
             measured[0] -= origin.x;
             measured[1] -= origin.y;

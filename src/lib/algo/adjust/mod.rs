@@ -491,7 +491,8 @@ fn set_information(obs: &mut Observation, omega: &Matrix3<f64>) {
         Observation::Relative { information, .. } | Observation::Prior { information, .. } => {
             *information = *omega
         }
-        Observation::LeverArm { information, .. } => {
+        Observation::LeverArm { information, .. }
+        | Observation::LeverArmLink { information, .. } => {
             *information = omega.fixed_view::<2, 2>(0, 0).into_owned()
         }
         Observation::Heading { information, .. } => *information = omega[(0, 0)],

@@ -74,6 +74,8 @@ pub struct Mean<const D: usize> {
     pub rejected: Vec<Rejected>,
     /// Epochs of the first axis' σ the mean is worth: σ̄² / var(mean).
     pub effective_epochs: f64,
+    /// The epochs it is the mean of, in time order.
+    pub kept: Vec<Epoch<D>>,
 }
 
 /// Median of a non-empty slice (sorted copy).
@@ -209,12 +211,15 @@ pub fn mean<const D: usize>(epochs: &[Epoch<D>], params: &MeanParams) -> Option<
     rejected.sort_by_key(|r| r.stamp_ns);
     let (value, covariance) = correlated_mean(&kept, params);
     let mean_var = kept.iter().map(|e| e.sigma[0] * e.sigma[0]).sum::<f64>() / kept.len() as f64;
+    let mut kept: Vec<Epoch<D>> = kept.into_iter().copied().collect();
+    kept.sort_by_key(|e| e.stamp_ns);
     Some(Mean {
         value,
         effective_epochs: mean_var / covariance[0],
         covariance,
         used: kept.len(),
         rejected,
+        kept,
     })
 }
 

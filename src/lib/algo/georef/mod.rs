@@ -17,6 +17,7 @@
 
 pub mod helmert;
 pub mod mean;
+pub mod series;
 
 use crate::algo::adjust::{self, Observation, ObservationStats, Xyt, lines};
 use crate::error::{Error, Result};
@@ -69,6 +70,9 @@ pub struct Params {
     pub method: Method,
     /// Means of the fixes: correlation time of their errors (s), outlier test level.
     pub positions: MeanParams,
+    /// Take each rest's antenna means as independent of the other rests' instead of one
+    /// Gauss-Markov series per antenna across the survey ([`series`]).
+    pub independent_rests: bool,
     /// Means of the headings; a moving baseline's noise is close to white.
     pub headings: MeanParams,
     /// σ (m, per horizontal axis; twice that vertically) of a fix whose covariance is unknown.
@@ -96,6 +100,7 @@ impl Default for Params {
             instruments: Instruments::default(),
             method: Method::Joint,
             positions: MeanParams::default(),
+            independent_rests: false,
             headings: MeanParams {
                 correlation_s: 0.0,
                 ..MeanParams::default()
@@ -170,7 +175,8 @@ pub struct HeadingMean {
 pub struct Residual {
     pub station: u32,
     pub name: String,
-    /// The antenna, or `heading:<antenna>`.
+    /// The antenna, `link:<antenna>` for its error carried from the station before (its
+    /// `v` is the innovation f_to − Φ·f_from − m), or `heading:<antenna>`.
     pub observation: String,
     /// Adjusted − observed: (east, north) m, or (θ, 0) rad for a heading.
     pub v: [f64; 2],
@@ -243,8 +249,12 @@ impl JointReport {
 pub enum Observed {
     /// A registration constraint; `method` as `register` recorded it.
     Constraint { from: u32, to: u32, method: String },
-    /// An antenna's mean position at a station, through its lever arm.
+    /// An antenna's position at a station, through its lever arm: the mean, or with the
+    /// rests as one series what the rest's own epochs say ([`series::Own`]).
     Antenna { station: u32, antenna: String },
+    /// An antenna's error carried from the rest at one station to the next's
+    /// ([`series::Link`]).
+    AntennaLink { from: u32, to: u32, antenna: String },
     /// A dual-antenna heading at a station.
     Heading { station: u32, antenna: String },
 }
@@ -387,8 +397,8 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
     let crs = resolve_crs(&params.crs, input.fixes);
     let proj = Projection::new(&crs)?;
     let mut warnings = Vec::new();
-    let positions = antenna_means(input, params, &proj, &by_antenna, &mut warnings)?;
-    let frame = Frame::new(*input, params, crs, &proj, positions)?;
+    let (positions, rest_epochs) = antenna_means(input, params, &proj, &by_antenna, &mut warnings)?;
+    let frame = Frame::new(*input, params, crs, &proj, positions, rest_epochs)?;
     let headings = if params.use_headings {
         heading_means(&frame, &mut warnings)?
     } else {
@@ -496,16 +506,17 @@ fn chosen_poses(
     }
 }
 
-/// Each antenna's mean position over each station's rest; a station with too few usable
-/// epochs of an antenna is left out with a warning.
+/// Each antenna's mean position over each station's rest, with the epochs it is the mean
+/// of; a station with too few usable epochs of an antenna is left out with a warning.
 fn antenna_means(
     input: &Input,
     params: &Params,
     proj: &Projection,
     by_antenna: &BTreeMap<&str, Vec<&GnssFix>>,
     warnings: &mut Vec<String>,
-) -> Result<Vec<AntennaMean>> {
+) -> Result<(Vec<AntennaMean>, Vec<Vec<Epoch<3>>>)> {
     let mut positions = Vec::new();
+    let mut rest_epochs = Vec::new();
     for s in input.stations {
         for (antenna, fixes) in by_antenna {
             let rest: Vec<&GnssFix> = fixes
@@ -518,18 +529,21 @@ fn antenna_means(
             }
             let epochs = position_epochs(proj, &rest, params.unknown_sigma_m)?;
             match mean::mean(&epochs, &params.positions) {
-                Some(m) if m.used >= params.min_epochs => positions.push(AntennaMean {
-                    station: s.id,
-                    antenna: antenna.to_string(),
-                    x: m.value[0],
-                    y: m.value[1],
-                    height: m.value[2],
-                    covariance: m.covariance,
-                    epochs: epochs.len(),
-                    used: m.used,
-                    effective_epochs: m.effective_epochs,
-                    rejected: m.rejected,
-                }),
+                Some(m) if m.used >= params.min_epochs => {
+                    positions.push(AntennaMean {
+                        station: s.id,
+                        antenna: antenna.to_string(),
+                        x: m.value[0],
+                        y: m.value[1],
+                        height: m.value[2],
+                        covariance: m.covariance,
+                        epochs: epochs.len(),
+                        used: m.used,
+                        effective_epochs: m.effective_epochs,
+                        rejected: m.rejected,
+                    });
+                    rest_epochs.push(m.kept);
+                }
                 _ => warnings.push(format!(
                     "georef: station {} ({}), antenna {antenna}: fewer than {} usable epochs of {}; left out",
                     s.id, s.name, params.min_epochs, epochs.len()
@@ -543,7 +557,7 @@ fn antenna_means(
             "no station has GNSS fixes during its rest (check /stations against /gnss/* times)",
         ));
     }
-    Ok(positions)
+    Ok((positions, rest_epochs))
 }
 
 /// What the steps of [`georef`] share: the CRS and its grid, the antenna means, and the
@@ -554,6 +568,8 @@ struct Frame<'a> {
     crs: String,
     grid: Grid<'a>,
     positions: Vec<AntennaMean>,
+    /// The epochs each of `positions` is the mean of.
+    rest_epochs: Vec<Vec<Epoch<3>>>,
     primary: Option<String>,
     secondary: Option<String>,
     centroid: Vector2<f64>,
@@ -574,6 +590,7 @@ impl<'a> Frame<'a> {
         crs: String,
         proj: &'a Projection,
         positions: Vec<AntennaMean>,
+        rest_epochs: Vec<Vec<Epoch<3>>>,
     ) -> Result<Self> {
         let (primary, secondary) = primary_and_secondary(&params.instruments);
         let n = positions.len() as f64;
@@ -605,6 +622,7 @@ impl<'a> Frame<'a> {
             crs,
             grid,
             positions,
+            rest_epochs,
             primary,
             secondary,
             centroid,
@@ -1020,6 +1038,10 @@ struct JointSetup<'a> {
 enum Source<'a> {
     Constraint(&'a Constraint),
     Antenna(&'a AntennaMean),
+    AntennaLink {
+        from: &'a AntennaMean,
+        to: &'a AntennaMean,
+    },
     Heading(&'a HeadingMean),
 }
 
@@ -1034,6 +1056,11 @@ impl Source<'_> {
             Source::Antenna(p) => Observed::Antenna {
                 station: p.station,
                 antenna: p.antenna.clone(),
+            },
+            Source::AntennaLink { from, to } => Observed::AntennaLink {
+                from: from.station,
+                to: to.station,
+                antenna: to.antenna.clone(),
             },
             Source::Heading(h) => Observed::Heading {
                 station: h.station,
@@ -1173,31 +1200,81 @@ fn constraints_on_grid<'a>(
     (observations, sources)
 }
 
-/// Each antenna mean on a station of the problem at its lever arm (on the grid, relative
-/// to `origin`), and each heading.
+/// One rest of an antenna on a station of the joint problem: the station's index there,
+/// the antenna's mean and the epochs it is the mean of.
+type Rest<'a> = (usize, &'a AntennaMean, &'a [Epoch<3>]);
+
+/// Each antenna's positions on stations of the problem at its lever arm (on the grid,
+/// relative to `origin`): one series per antenna ([`series`]), or with
+/// `independent_rests` each rest's mean alone; then each heading.
 fn gnss_observations<'a>(
     setup: &JointSetup<'a>,
     index: &HashMap<u32, usize>,
     k: &[f64],
     origin: Vector2<f64>,
 ) -> (Vec<Observation>, Vec<Source<'a>>) {
+    let f = setup.frame;
     let mut observations = Vec::new();
     let mut sources = Vec::new();
-    for p in &setup.frame.positions {
-        let Some(&i) = index.get(&p.station) else {
+    let lever = |p: &AntennaMean, i: usize| {
+        let l = f.lever(&p.antenna);
+        Vector2::new(l[0], l[1]) * k[i]
+    };
+    // Each antenna's rests on the problem's stations, in time order.
+    let mut by_antenna: BTreeMap<&str, Vec<Rest>> = BTreeMap::new();
+    for (p, epochs) in f.positions.iter().zip(&f.rest_epochs) {
+        if let (Some(&i), false) = (index.get(&p.station), epochs.is_empty()) {
+            by_antenna
+                .entry(p.antenna.as_str())
+                .or_default()
+                .push((i, p, epochs.as_slice()));
+        }
+    }
+    for rests in by_antenna.values_mut() {
+        rests.sort_by_key(|(_, _, epochs)| epochs[0].stamp_ns);
+        if f.params.independent_rests {
+            for &(i, p, _) in rests.iter() {
+                let Some(information) = cov2(&p.covariance).try_inverse() else {
+                    continue;
+                };
+                observations.push(Observation::LeverArm {
+                    pose: i,
+                    lever: lever(p, i),
+                    measured: Vector2::new(p.x, p.y) - origin,
+                    information,
+                });
+                sources.push(Source::Antenna(p));
+            }
             continue;
-        };
-        let Some(information) = cov2(&p.covariance).try_inverse() else {
-            continue;
-        };
-        let l = setup.frame.lever(&p.antenna);
-        observations.push(Observation::LeverArm {
-            pose: i,
-            lever: Vector2::new(l[0], l[1]) * k[i],
-            measured: Vector2::new(p.x, p.y) - origin,
-            information,
-        });
-        sources.push(Source::Antenna(p));
+        }
+        let epochs: Vec<&[Epoch<3>]> = rests.iter().map(|r| r.2).collect();
+        let w = series::whitened(&epochs, f.params.positions.correlation_s, &origin);
+        for (r, &(i, p, _)) in rests.iter().enumerate() {
+            if r > 0
+                && let Some(link) = &w.links[r - 1]
+            {
+                let (h, q, _) = rests[r - 1];
+                observations.push(Observation::LeverArmLink {
+                    from: h,
+                    to: i,
+                    lever_from: lever(q, h),
+                    lever_to: lever(p, i),
+                    transition: link.transition,
+                    measured: link.measured,
+                    information: link.information,
+                });
+                sources.push(Source::AntennaLink { from: q, to: p });
+            }
+            if let Some(own) = &w.own[r] {
+                observations.push(Observation::LeverArm {
+                    pose: i,
+                    lever: lever(p, i),
+                    measured: own.measured,
+                    information: own.information,
+                });
+                sources.push(Source::Antenna(p));
+            }
+        }
     }
     for h in setup.headings {
         let Some(&i) = index.get(&h.station) else {
@@ -1297,12 +1374,26 @@ fn gnss_residuals(
         let (station, observation, v, normalized) = match &joint.sources[k] {
             Source::Constraint(_) => continue,
             Source::Antenna(p) => {
-                let v = Vector2::new(r.x, r.y);
+                // Against the rest's mean, whatever the observation's own measured value.
+                let Observation::LeverArm { measured, .. } = &joint.problem.observations[k] else {
+                    continue;
+                };
+                let at = Vector2::new(r.x, r.y) + measured + joint.origin;
+                let v = at - Vector2::new(p.x, p.y);
                 (
                     p.station,
                     p.antenna.clone(),
                     [v.x, v.y],
                     mahalanobis(&v, &cov2(&p.covariance)),
+                )
+            }
+            Source::AntennaLink { to, .. } => {
+                let o = &joint.problem.observations[k];
+                (
+                    to.station,
+                    format!("link:{}", to.antenna),
+                    [r.x, r.y],
+                    o.chi2(poses).sqrt(),
                 )
             }
             Source::Heading(h) => (
