@@ -11,7 +11,7 @@ use stopgo::algo::georef::mean::{self, Epoch, MeanParams};
 use stopgo::algo::georef::{self, Input, Instruments, Params, utm_zone_crs};
 use stopgo::algo::simulate::gnss::{ErrorProcess, GnssModel};
 use stopgo::geo::Projection;
-use stopgo::io::mcap::{SurveyFile, topics};
+use stopgo::io::mcap::{SurveyFile, SurveyWriter, topics};
 use stopgo::model::*;
 
 /// PROJ's own documentation of `proj -S` and `kp --factors` (docs/source/apps/proj.rst,
@@ -492,6 +492,79 @@ fn walls_land_where_the_constraints_do(
         "{err}"
     );
     assert!(!std::path::Path::new(&none).exists());
+}
+
+/// A local adjustment that fell into blocks is georeferenced, each block carried into the
+/// grid by its own antennas: the yard registered, its constraints between its first
+/// three stations and the other four dropped, adjusted in two frames, then georeferenced
+/// onto the truth with each station's block kept.
+#[test]
+fn a_survey_in_blocks_is_held_by_each_blocks_antennas() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
+    for args in &to_adjusted(&|n| yard(&format!("raw/{n}")), &p)[..3] {
+        let (err, code) = run(&args.iter().map(|s| &**s).collect::<Vec<_>>());
+        assert_eq!(code, 0, "{args:?}: {err}");
+    }
+    let registered =
+        SurveyFile::from_bytes("r.mcap", &std::fs::read(p("r.mcap")).unwrap()).unwrap();
+    let stations: Vec<Station> = registered.decode(topics::STATIONS).unwrap();
+    let first: Vec<u32> = stations.iter().take(3).map(|s| s.id).collect();
+    let mut w = SurveyWriter::new().unwrap();
+    for s in &stations {
+        w.write(topics::STATIONS, s).unwrap();
+    }
+    let constraints: Vec<Constraint> = registered.decode(topics::CONSTRAINTS).unwrap();
+    let within = |c: &&Constraint| first.contains(&c.from) == first.contains(&c.to);
+    let kept: Vec<&Constraint> = constraints.iter().filter(within).collect();
+    assert!(kept.len() < constraints.len() && kept.len() >= 4);
+    for c in kept {
+        w.write(topics::CONSTRAINTS, c).unwrap();
+    }
+    let scans: Vec<ScanCovariance> = registered.decode(topics::SCAN_COVARIANCE).unwrap();
+    for s in &scans {
+        w.write(topics::SCAN_COVARIANCE, s).unwrap();
+    }
+    for (antenna, fixes) in registered.gnss().unwrap() {
+        for f in &fixes {
+            w.write(&topics::gnss(&antenna), f).unwrap();
+        }
+        let headings: Vec<GnssHeading> =
+            registered.decode(&topics::gnss_heading(&antenna)).unwrap();
+        for h in &headings {
+            w.write(&topics::gnss_heading(&antenna), h).unwrap();
+        }
+    }
+    std::fs::write(p("split.mcap"), w.into_bytes().unwrap()).unwrap();
+    let (err, code) = run(&["adjust", &p("split.mcap"), "-o", &p("a.mcap")]);
+    assert_eq!(code, 3, "{err}");
+    assert!(err.contains("2 blocks"), "{err}");
+    let adjusted = SurveyFile::from_bytes("a.mcap", &std::fs::read(p("a.mcap")).unwrap()).unwrap();
+    let local: Vec<PoseRecord> = adjusted.decode(topics::POSES).unwrap();
+    assert!(
+        local.iter().any(|l| l.frame_id == "local-block-1"),
+        "{local:?}"
+    );
+
+    let (a, g, report) = (p("a.mcap"), p("g.mcap"), p("g.json"));
+    let mut args = vec!["georef", &a, "-o", &g, "--report", &report];
+    args.extend(LEVERS);
+    let (err, code) = run(&args);
+    assert!(code == 0 || code == 3, "{err}");
+    assert!(err.contains("in 2 blocks (local, local-block-1)"), "{err}");
+    let file = SurveyFile::from_bytes("g.mcap", &std::fs::read(&g).unwrap()).unwrap();
+    validate_file(&file);
+    let poses: Vec<PoseRecord> = file.decode(topics::POSES).unwrap();
+    assert_eq!(poses.len(), 7);
+    assert!(poses.iter().all(|q| q.frame_id == "EPSG:32633"));
+    assert_on_the_yard_truth(&poses, "blocks");
+    for q in &poses {
+        let l = local.iter().find(|l| l.station == q.station).unwrap();
+        assert_eq!(q.block, l.block, "{}", q.name);
+        // Each block is in the CRS through its own antennas.
+        assert!(q.controlled, "{}", q.name);
+    }
+    assert!(poses.iter().any(|q| q.block == 1));
 }
 
 /// The full chain on the yard sample lands on the truth, with the constraints and with

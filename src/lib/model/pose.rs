@@ -49,6 +49,28 @@ pub fn array_to_mat3(a: &[f64; 9]) -> Matrix3<f64> {
 }
 
 /// χ²(2 dof) 95 % quantile: scales σ axes to the 95 % error ellipse.
+/// The frame of a local adjustment's datum block; each other block of a survey that fell
+/// apart is in a frame of its own, [`block_frame`].
+pub const LOCAL_FRAME: &str = "local";
+
+/// The frame of block `block` of a local adjustment (0 is [`LOCAL_FRAME`]).
+pub fn block_frame(block: usize) -> String {
+    if block == 0 {
+        LOCAL_FRAME.to_string()
+    } else {
+        format!("{LOCAL_FRAME}-block-{block}")
+    }
+}
+
+/// Whether `frame` is one of a local adjustment's frames, [`block_frame`]'s.
+pub fn is_block_frame(frame: &str) -> bool {
+    frame == LOCAL_FRAME
+        || frame
+            .strip_prefix(LOCAL_FRAME)
+            .and_then(|rest| rest.strip_prefix("-block-"))
+            .is_some_and(|b| b.parse::<usize>().is_ok_and(|b| b > 0))
+}
+
 pub const CHI2_2_95: f64 = 5.991_464_547_107_979;
 
 /// Semi-axes (95 %) and direction of the major axis (rad from the x axis, counter-clockwise,
@@ -145,6 +167,24 @@ impl FrameTransform {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn block_frames_are_known_and_nothing_else_is() {
+        for b in 0..12 {
+            assert!(is_block_frame(&block_frame(b)), "{b}");
+        }
+        assert_eq!(block_frame(0), "local");
+        for other in [
+            "EPSG:32633",
+            "absolute",
+            "local-block-0",
+            "local-block-",
+            "local-block-x",
+            "locals",
+        ] {
+            assert!(!is_block_frame(other), "{other}");
+        }
+    }
 
     #[test]
     fn ellipse_of_a_rotated_covariance_recovers_its_axes() {

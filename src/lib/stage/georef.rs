@@ -64,11 +64,15 @@ impl Decoded {
         let stations: Vec<Station> = survey.decode(topics::STATIONS)?;
         let constraints: Vec<Constraint> = survey.decode(topics::CONSTRAINTS)?;
         let local: Vec<PoseRecord> = survey.decode(topics::POSES)?;
-        if let Some(p) = local.iter().find(|p| p.frame_id != "local") {
+        // `adjust` writes each block of a survey that fell apart in a frame of its own.
+        if let Some(p) = local
+            .iter()
+            .find(|p| !crate::model::pose::is_block_frame(&p.frame_id))
+        {
             return Err(Error::file(
                 &survey.source,
                 format!(
-                    "/poses are in frame `{}`, not the local frame of `stopgo adjust`: georeference the adjusted survey, not a georeferenced one",
+                    "/poses are in frame `{}`, not a local frame of `stopgo adjust` (`local`, `local-block-N`): georeference the adjusted survey, not a georeferenced one",
                     p.frame_id
                 ),
             ));

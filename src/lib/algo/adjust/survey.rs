@@ -287,8 +287,7 @@ pub fn adjust_survey(
     let control = control::control(stations.len(), &kept, &block, &datums);
     let frame_of = |b: usize| match (&outcome.datum, b) {
         (Datum::Absolute, _) => "absolute".to_string(),
-        (Datum::Fixed { .. }, 0) => "local".to_string(),
-        (Datum::Fixed { .. }, b) => format!("local-block-{b}"),
+        (Datum::Fixed { .. }, b) => crate::model::pose::block_frame(b),
     };
     let records = stations
         .iter()

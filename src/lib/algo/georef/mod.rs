@@ -22,7 +22,7 @@ pub mod series;
 use crate::algo::adjust::{self, Observation, ObservationStats, Xyt, lines};
 use crate::error::{Error, Result};
 use crate::geo::Projection;
-use crate::model::pose::mat3_to_array;
+use crate::model::pose::{LOCAL_FRAME, mat3_to_array};
 use crate::model::{
     Constraint, Features, GnssFix, GnssHeading, PoseRecord, ScanCovariance, Station, gnss,
     wrap_angle,
@@ -405,7 +405,7 @@ pub fn georef(input: &Input, params: &Params) -> Result<Outcome> {
         Vec::new()
     };
     let arm = arm_poses(&frame, &headings)?;
-    let helmert = helmert_fits(&frame);
+    let helmert = helmert_fits(&frame, &mut warnings);
     if !input.local.is_empty() && helmert.rigid.is_none() {
         warnings.push(
             "georef: too few antenna positions on adjusted stations for a Helmert fit".into(),
@@ -840,16 +840,74 @@ fn arm_poses(f: &Frame, headings: &[HeadingMean]) -> Result<Vec<PoseRecord>> {
     Ok(arm)
 }
 
-/// The Helmert fits of the local poses onto the antennas, and the poses the rigid one
-/// carries into the grid (none without local poses).
+/// The Helmert fits of the local poses onto the antennas, and the poses the rigid fits
+/// carry into the grid (none without local poses).
 struct Helmert {
     rigid: Option<HelmertReport>,
     similarity: Option<HelmertReport>,
     poses: Vec<PoseRecord>,
 }
 
-fn helmert_fits(f: &Frame) -> Helmert {
-    let local: HashMap<u32, &PoseRecord> = f.input.local.iter().map(|p| (p.station, p)).collect();
+/// A local adjustment that fell into blocks has each in its own frame: each block is
+/// carried into the grid by a rigid fit of its own antennas, and the reported fits
+/// (the check of the local network against the GNSS) are the datum block's. A block with
+/// fewer than two antenna positions is left to the arm, with a warning.
+fn helmert_fits(f: &Frame, warnings: &mut Vec<String>) -> Helmert {
+    let mut blocks: BTreeMap<&str, HashMap<u32, &PoseRecord>> = BTreeMap::new();
+    for p in f.input.local {
+        blocks
+            .entry(p.frame_id.as_str())
+            .or_default()
+            .insert(p.station, p);
+    }
+    if blocks.len() > 1 {
+        let frames: Vec<&str> = blocks.keys().copied().collect();
+        warnings.push(format!(
+            "georef: the local adjustment is in {} blocks ({}): each starts from a fit of its own antennas, and the GNSS ties them in the joint adjustment",
+            blocks.len(),
+            frames.join(", ")
+        ));
+    }
+    let mut helmert = Helmert {
+        rigid: None,
+        similarity: None,
+        poses: Vec::new(),
+    };
+    for (frame, local) in &blocks {
+        let (pairs, pair_of) = helmert_pairs(f, local);
+        let rigid = helmert::fit(&pairs, Some(f.scale_factor));
+        match &rigid {
+            Some(fit) => helmert.poses.extend(
+                f.input
+                    .stations
+                    .iter()
+                    .filter_map(|s| local.get(&s.id).map(|l| helmert_pose(s, l, fit, &f.crs))),
+            ),
+            None if *frame != LOCAL_FRAME => warnings.push(format!(
+                "georef: block {frame} ({} stations) has {} antenna positions, too few for a fit of its own: its stations start from the arm",
+                local.len(),
+                pairs.len()
+            )),
+            None => {}
+        }
+        if *frame == LOCAL_FRAME {
+            let report = |fit: helmert::Fit| helmert_report(f, fit, &pairs, &pair_of);
+            helmert.rigid = rigid.map(report);
+            helmert.similarity = helmert::fit(&pairs, None).map(report);
+        }
+    }
+    helmert
+        .poses
+        .sort_by_key(|p| f.station_index.get(&p.station).copied());
+    helmert
+}
+
+/// Each antenna mean on a station of `local` paired with the antenna's local position
+/// at its lever arm.
+fn helmert_pairs<'f>(
+    f: &'f Frame,
+    local: &HashMap<u32, &PoseRecord>,
+) -> (Vec<helmert::Pair>, Vec<&'f AntennaMean>) {
     let mut pairs = Vec::new();
     let mut pair_of = Vec::new();
     for p in &f.positions {
@@ -864,45 +922,36 @@ fn helmert_fits(f: &Frame) -> Helmert {
         });
         pair_of.push(p);
     }
-    let report = |fit: helmert::Fit| {
-        let residuals = fit
-            .residuals
-            .iter()
-            .zip(&pairs)
-            .zip(&pair_of)
-            .map(|((v, pair), p)| {
-                let vv = -Vector2::new(v[0], v[1]);
-                Residual {
-                    station: p.station,
-                    name: f.station_name(p.station),
-                    observation: p.antenna.clone(),
-                    v: [vv.x, vv.y],
-                    normalized: mahalanobis(&vv, &pair.covariance),
-                    w: None,
-                    redundancy: None,
-                    rejected: false,
-                }
-            })
-            .collect();
-        HelmertReport { fit, residuals }
-    };
-    let rigid = helmert::fit(&pairs, Some(f.scale_factor)).map(report);
-    let similarity = helmert::fit(&pairs, None).map(report);
-    let poses = match &rigid {
-        Some(h) => f
-            .input
-            .stations
-            .iter()
-            .filter_map(|s| local.get(&s.id).map(|l| (s, l)))
-            .map(|(s, l)| helmert_pose(s, l, &h.fit, &f.crs))
-            .collect(),
-        None => Vec::new(),
-    };
-    Helmert {
-        rigid,
-        similarity,
-        poses,
-    }
+    (pairs, pair_of)
+}
+
+/// A fit with the residual of each of its pairs.
+fn helmert_report(
+    f: &Frame,
+    fit: helmert::Fit,
+    pairs: &[helmert::Pair],
+    pair_of: &[&AntennaMean],
+) -> HelmertReport {
+    let residuals = fit
+        .residuals
+        .iter()
+        .zip(pairs)
+        .zip(pair_of)
+        .map(|((v, pair), p)| {
+            let vv = -Vector2::new(v[0], v[1]);
+            Residual {
+                station: p.station,
+                name: f.station_name(p.station),
+                observation: p.antenna.clone(),
+                v: [vv.x, vv.y],
+                normalized: mahalanobis(&vv, &pair.covariance),
+                w: None,
+                redundancy: None,
+                rejected: false,
+            }
+        })
+        .collect();
+    HelmertReport { fit, residuals }
 }
 
 /// What data snooping and the means rejected, a line each: constraints and GNSS
