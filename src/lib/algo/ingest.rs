@@ -81,18 +81,25 @@ fn agreement(a: &Scan, b: &Scan, p: &Params) -> Option<f64> {
     (both > 0).then(|| same as f64 / both as f64)
 }
 
-/// The odometry reading at or just before `t`.
-fn odometry_at(odometry: &[Odometry], t: u64) -> Option<&Odometry> {
-    let i = odometry.partition_point(|o| o.stamp_ns <= t);
-    odometry.get(i.checked_sub(1)?)
+/// The first and the last of time-ordered `readings` stamped within `[a, b]`; `None`
+/// when none is. A reading from before `a` would date from before the sweep, when the
+/// trolley may still have been arriving (a 1 Hz receiver's last fix is up to a second
+/// old), and would cut a rest that began between it and the sweep.
+fn first_and_last_within<T>(
+    readings: &[T],
+    stamp: impl Fn(&T) -> u64,
+    a: u64,
+    b: u64,
+) -> Option<(&T, &T)> {
+    let i = readings.partition_point(|r| stamp(r) < a);
+    let j = readings.partition_point(|r| stamp(r) <= b);
+    (j > i).then(|| (&readings[i], &readings[j - 1]))
 }
 
 /// Whether odometry moved more than `rest_m` between two times.
 pub fn odometry_moved(odometry: &[Odometry], a: u64, b: u64, rest_m: f64) -> bool {
-    match (odometry_at(odometry, a), odometry_at(odometry, b)) {
-        (Some(oa), Some(ob)) => (ob.x - oa.x).hypot(ob.y - oa.y) > rest_m,
-        _ => false,
-    }
+    first_and_last_within(odometry, |o| o.stamp_ns, a, b)
+        .is_some_and(|(oa, ob)| (ob.x - oa.x).hypot(ob.y - oa.y) > rest_m)
 }
 
 /// Why two consecutive sweeps cannot be of one rest, if they cannot.
@@ -278,16 +285,10 @@ pub fn stations(scans: &[Scan], rests: &[Range<usize>], names: &[String]) -> Vec
         .collect()
 }
 
-/// The fix at or just before `t`.
-fn fix_at(fixes: &[GnssFix], t: u64) -> Option<&GnssFix> {
-    let i = fixes.partition_point(|f| f.stamp_ns <= t);
-    fixes.get(i.checked_sub(1)?)
-}
-
 /// Whether an antenna's fixes moved between two times by more than their noise allows
 /// (5σ of each plus 2 cm).
 pub fn gnss_moved(fixes: &[GnssFix], a: u64, b: u64) -> bool {
-    let (Some(fa), Some(fb)) = (fix_at(fixes, a), fix_at(fixes, b)) else {
+    let Some((fa, fb)) = first_and_last_within(fixes, |f| f.stamp_ns, a, b) else {
         return false;
     };
     let (m, n) = crate::algo::simulate::radii(fa.latitude);
@@ -429,6 +430,63 @@ mod tests {
               longest rest, 3 of 5 sweeps"
             ]
         );
+    }
+
+    /// A fix at `t` s, `north_m` north of 45° N, σ 10 mm.
+    fn fix(t: f64, north_m: f64) -> GnssFix {
+        let (m, _) = crate::algo::simulate::radii(45.0);
+        let mut covariance = [0.0; 9];
+        (covariance[0], covariance[4], covariance[8]) = (1e-4, 1e-4, 4e-4);
+        GnssFix {
+            stamp_ns: (t * 1e9) as u64,
+            antenna: "scanner".into(),
+            latitude: 45.0 + (north_m / m).to_degrees(),
+            longitude: 10.0,
+            altitude: 100.0,
+            position_covariance: covariance,
+            position_covariance_type: crate::model::gnss::covariance_type::DIAGONAL_KNOWN,
+            quality: crate::model::gnss::FixQuality::RtkFixed,
+            satellites: 18,
+            hdop: None,
+            sentence: String::new(),
+        }
+    }
+
+    #[test]
+    fn a_rest_starts_with_its_first_sweep_whatever_the_fix_before_it() {
+        // The trolley arrives at 56.3 s; the 1 Hz fix at 56 s is still 0.4 m short of the
+        // station, the sweeps at 56.8, 61.3 and 65.8 s and the fixes from 57 s are at rest.
+        let mut fixes = vec![fix(55.0, -1.2), fix(56.0, -0.4)];
+        fixes.extend((57..67).map(|t| fix(f64::from(t), 0.0)));
+        let scans: Vec<Scan> = [56.8, 61.3, 65.8].iter().map(|&t| sweep(t, 2.0)).collect();
+        let (stations, warnings) = stations_of(
+            &scans,
+            &StationMode::Auto,
+            &[],
+            &[],
+            &fixes,
+            &Params::default(),
+        )
+        .unwrap();
+        assert_eq!(stations.len(), 1, "{stations:?}");
+        assert_eq!(stations[0].scans_fused, 3);
+        assert!(warnings.is_empty(), "{warnings:?}");
+        // A move between two sweeps is still seen.
+        fixes.extend((67..72).map(|t| fix(f64::from(t), 3.0)));
+        let scans: Vec<Scan> = [56.8, 61.3, 65.8, 70.3]
+            .iter()
+            .map(|&t| sweep(t, 2.0))
+            .collect();
+        let (stations, _) = stations_of(
+            &scans,
+            &StationMode::Auto,
+            &[],
+            &[],
+            &fixes,
+            &Params::default(),
+        )
+        .unwrap();
+        assert_eq!(stations.len(), 2, "{stations:?}");
     }
 
     #[test]
