@@ -406,6 +406,83 @@ fn stage_exits_3_when_snooping_rejects_a_constraint() {
         );
 }
 
+/// By default `adjust` tries the walls and, where they cannot place every station (here
+/// each station sees one wall), keeps the constraints' adjustment and says why; `--model
+/// walls` makes that an error.
+#[test]
+fn the_default_keeps_the_constraints_where_the_walls_cannot_place_a_station() {
+    let dir = tempfile::tempdir().unwrap();
+    let (bytes, _, _) = survey(false);
+    let plain = SurveyFile::from_bytes("plain", &bytes).unwrap();
+    let mut w = SurveyWriter::new().unwrap();
+    let stations: Vec<Station> = plain.decode(topics::STATIONS).unwrap();
+    for s in &stations {
+        w.write(topics::STATIONS, s).unwrap();
+    }
+    let constraints: Vec<Constraint> = plain.decode(topics::CONSTRAINTS).unwrap();
+    for c in &constraints {
+        w.write(topics::CONSTRAINTS, c).unwrap();
+    }
+    for s in &stations {
+        let wall = stopgo::model::LineSegment {
+            alpha: 0.0,
+            r: 2.0,
+            covariance: [1e-6, 0.0, 0.0, 1e-6],
+            misfit: Some(98.0),
+            start: stopgo::model::Xy { x: 2.0, y: -1.0 },
+            end: stopgo::model::Xy { x: 2.0, y: 1.0 },
+            points: 100,
+            first_beam: 0,
+            last_beam: 99,
+        };
+        let features = stopgo::model::Features {
+            stamp_ns: s.start_ns,
+            station: s.id,
+            jump_edges: Vec::new(),
+            lines: vec![wall],
+            corners: Vec::new(),
+            poles: Vec::new(),
+        };
+        w.write(topics::FEATURES, &features).unwrap();
+    }
+    let input = dir.path().join("in.mcap");
+    std::fs::write(&input, w.into_bytes().unwrap()).unwrap();
+    let (output, report) = (dir.path().join("out.mcap"), dir.path().join("r.json"));
+    stopgo()
+        .arg("adjust")
+        .arg(&input)
+        .arg("-o")
+        .arg(&output)
+        .arg("--report")
+        .arg(&report)
+        .assert()
+        .success()
+        .stderr(predicate::str::contains(
+            "the stations come from the constraints' adjustment, not the walls': the walls do not determine every station",
+        ));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(r["stations_from"], "constraints");
+    assert!(
+        r["walls_declined"]
+            .as_str()
+            .unwrap()
+            .contains("see no two walls"),
+        "{r}"
+    );
+    let strict = dir.path().join("strict.mcap");
+    stopgo()
+        .args(["adjust", "--model", "walls"])
+        .arg(&input)
+        .arg("-o")
+        .arg(&strict)
+        .assert()
+        .code(1)
+        .stderr(predicate::str::contains(
+            "--model auto keeps the constraints' adjustment",
+        ));
+    assert!(!strict.exists());
+}
+
 #[test]
 fn walls_without_features_stop_with_what_to_run_and_write_nothing() {
     let dir = tempfile::tempdir().unwrap();

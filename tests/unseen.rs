@@ -355,7 +355,10 @@ fn adjust_statistics_over_seeds() {
     ] {
         let args =
             std::fs::read_to_string(repo(&format!("sample-data/{sample}/simulate.args"))).unwrap();
-        for (model, adjust_args) in [("constraints", &[][..]), ("walls", &["--walls"][..])] {
+        for (model, adjust_args) in [
+            ("constraints", &["--model", "constraints"][..]),
+            ("walls", &["--walls"][..]),
+        ] {
             println!(
                 "\n{sample}, {model}\n\n| seed | s0 | global test | Mahalanobis² | position RMS, mm |\n|---|---|---|---|---|"
             );
@@ -417,7 +420,8 @@ fn summarise(sample: &str, scores: &[Score]) {
     );
 }
 
-/// The sample interior (seeds 2, 6 and 7) adjusted with the walls as unknowns: each
+/// The sample interior (seeds 2, 6 and 7) adjusted with the walls as unknowns, as `adjust`
+/// does by default: each
 /// station's segments are independent observations, so the global test passes on clean
 /// data (with the constraints it fails low, s0 ≈ 0.8), the poses' covariances are honest,
 /// and the poses stay within 0.2 mm RMS of the truth. Seed 7 rejects an odometry
@@ -430,8 +434,9 @@ fn the_walls_as_unknowns_pass_their_global_test_with_honest_covariances() {
     for seed in ["2", "6", "7"] {
         let a = with_seed(&args, seed);
         let a: Vec<&str> = a.iter().map(String::as_str).collect();
-        let constraints = survey(&a, &["laser.clf.gz"]);
-        let walls = survey_on_grid(&a, &["laser.clf.gz"], None, &["--walls"]);
+        let constraints = survey_on_grid(&a, &["laser.clf.gz"], None, &["--model", "constraints"]);
+        // The default (`--model auto`) adjusts with the walls where they place every station.
+        let walls = survey(&a, &["laser.clf.gz"]);
         eprintln!("interior seed {seed}: constraints {constraints:?}\nwalls {walls:?}");
         assert!(!constraints.global_test_passed && constraints.s0 < 0.9);
         assert!(

@@ -141,6 +141,18 @@ impl Error {
         }
     }
 
+    /// A data error with what to do about it added, where the caller knows the choice
+    /// (a flag) that led to it and the message's author does not.
+    pub fn with_hint(self, hint: &str) -> Self {
+        match self {
+            Error::Data { stage, message } => Error::Data {
+                stage,
+                message: format!("{message}; {hint}"),
+            },
+            other => other,
+        }
+    }
+
     /// Whether this is a closed pipe on output, which a Unix tool treats as success.
     pub fn is_broken_pipe(&self) -> bool {
         matches!(self, Error::Io { source, .. } if source.kind() == std::io::ErrorKind::BrokenPipe)

@@ -18,6 +18,7 @@ pub fn survey_report(
     result: &SurveyOutcome,
     constraints: &[Constraint],
     walls: Option<&lines::Outcome>,
+    walls_declined: Option<&str>,
 ) -> serde_json::Result<Value> {
     let mut v = serde_json::to_value(&result.outcome)?;
     name_observations(&mut v, |k| {
@@ -74,6 +75,9 @@ pub fn survey_report(
                 json!({"from": c.from, "to": c.to, "kind": c.method})
             };
             m.insert("walls".into(), walls_report(w, "odometry", label)?);
+        }
+        if let Some(why) = walls_declined {
+            m.insert("walls_declined".into(), why.into());
         }
     }
     Ok(v)

@@ -16,15 +16,28 @@ use std::path::Path;
 /// Rejected constraints named in the warning; the report has the rest.
 const REJECTIONS_LISTED: usize = 5;
 
-/// The adjustment's parameters, and whether the walls are unknowns of it, as provenance
+/// Which adjustment places the stations.
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Model {
+    /// The walls where the survey has segments and they determine every station; else
+    /// the constraints, with a warning saying why.
+    Auto,
+    /// The wall faces as unknowns, the segments on `/features` observing them; an error
+    /// where they do not determine a station.
+    Walls,
+    /// The registration's constraints alone (the segments' adjustment is not tried).
+    Constraints,
+}
+
+/// The adjustment's parameters, and which adjustment places the stations, as provenance
 /// records them.
 #[derive(Debug, Clone, Serialize)]
 pub struct Params {
     #[serde(flatten)]
     pub survey: SurveyParams,
-    /// The segments on `/features` as observations of the faces they lie on, the faces
-    /// as unknowns; the stations' coordinates come from that adjustment.
-    pub walls: bool,
+    pub model: Model,
 }
 
 /// The constraints' adjustment, the constraints it read, and the walls' adjustment.
@@ -32,6 +45,8 @@ pub struct Outcome {
     pub adjustment: SurveyOutcome,
     pub constraints: Vec<Constraint>,
     pub walls: Option<lines::Outcome>,
+    /// Why `auto` kept the constraints' adjustment.
+    pub walls_declined: Option<String>,
 }
 
 impl Stage for Params {
@@ -58,14 +73,41 @@ impl Stage for Params {
             &scan_covariances,
             &self.survey,
         )?;
-        let walls = if self.walls {
-            let features: Vec<Features> = survey.decode(topics::FEATURES)?;
-            let w = lines::refine(
+        let features: Vec<Features> = if self.model == Model::Constraints {
+            Vec::new()
+        } else {
+            survey.decode(topics::FEATURES)?
+        };
+        let refined = || {
+            lines::refine(
                 &adjustment,
                 &constraints,
                 &features,
                 &lines::Params::default(),
-            )?;
+            )
+        };
+        let walls_tried =
+            self.model != Model::Constraints && features.iter().any(|f| !f.lines.is_empty());
+        let (walls, walls_declined) = match self.model {
+            Model::Constraints => (None, None),
+            Model::Walls => (
+                Some(refined().map_err(|e| {
+                    e.with_hint("--model auto keeps the constraints' adjustment where the walls cannot place a station")
+                })?),
+                None,
+            ),
+            // A survey without segments has no walls to try: nothing to warn of.
+            Model::Auto if !walls_tried => (
+                None,
+                Some("the survey has no line segments (/features)".to_string()),
+            ),
+            Model::Auto => match refined() {
+                Ok(w) => (Some(w), None),
+                Err(Error::Data { message, .. }) => (None, Some(message)),
+                Err(e) => return Err(e),
+            },
+        };
+        if let Some(w) = &walls {
             for (p, (x, c)) in adjustment
                 .poses
                 .iter_mut()
@@ -73,10 +115,7 @@ impl Stage for Params {
             {
                 (p.x, p.y, p.theta, p.covariance) = (x[0], x[1], x[2], *c);
             }
-            Some(w)
-        } else {
-            None
-        };
+        }
         let mut products = Products::new();
         products.extend(topics::POSES, &adjustment.poses)?;
         let tf: Vec<FrameTransform> = adjustment.poses.iter().map(FrameTransform::of).collect();
@@ -85,12 +124,18 @@ impl Stage for Params {
         if let Some(w) = &walls {
             walls_warnings(w, &mut products);
         }
+        if let (Some(why), true) = (&walls_declined, walls_tried) {
+            products.warnings.push(format!(
+                "adjust: the stations come from the constraints' adjustment, not the walls': {why}"
+            ));
+        }
         Ok((
             products,
             Outcome {
                 adjustment,
                 constraints,
                 walls,
+                walls_declined,
             },
         ))
     }
@@ -193,6 +238,7 @@ pub fn write_report(path: &str, outcome: &Outcome) -> Result<()> {
         &outcome.adjustment,
         &outcome.constraints,
         outcome.walls.as_ref(),
+        outcome.walls_declined.as_deref(),
     )
     .map_err(|e| Error::library("serde_json", format!("{path}: {e}")))?;
     write_json(path, &v)
@@ -334,14 +380,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn provenance_records_whether_the_walls_were_unknowns() {
-        for walls in [false, true] {
+    fn provenance_records_which_adjustment_places_the_stations() {
+        for (model, name) in [
+            (Model::Auto, "auto"),
+            (Model::Walls, "walls"),
+            (Model::Constraints, "constraints"),
+        ] {
             let params = Params {
                 survey: SurveyParams::default(),
-                walls,
+                model,
             };
             let recorded = params.spec().unwrap().parameters;
-            assert_eq!(recorded["walls"], walls);
+            assert_eq!(recorded["model"], name);
             assert!(recorded.get("kernel").is_some(), "{recorded}");
         }
     }

@@ -7,6 +7,7 @@ use clap::Args;
 use stopgo::algo::adjust::survey::SurveyParams;
 use stopgo::algo::adjust::{Kernel, Params};
 use stopgo::io::{Files, Input, Output};
+use stopgo::stage::adjust::Model;
 use stopgo::stage::{self, run_stage};
 
 #[derive(Args)]
@@ -49,12 +50,16 @@ pub struct AdjustArgs {
     /// and the poses' covariances are too small.
     #[arg(long)]
     pub independent_constraints: bool,
-    /// Adjust again with the wall faces as unknowns: each station's straight line
-    /// segments (`/features`) are independent observations of the faces they lie on,
-    /// found at the constraints' adjustment; odometry joins; the stations' coordinates and
-    /// covariances come from this adjustment. Needs every station to see walls in two
-    /// directions or to have odometry.
-    #[arg(long)]
+    /// Which adjustment places the stations. `walls` adjusts again with the wall faces as
+    /// unknowns: each station's straight line segments (`/features`) are independent
+    /// observations of the faces they lie on, found at the constraints' adjustment;
+    /// odometry joins; it needs every station to see walls in two directions or to have
+    /// odometry. `auto` takes the walls where they determine every station and else the
+    /// constraints, with a warning; `constraints` never tries the walls.
+    #[arg(long, value_enum, default_value_t = Model::Auto)]
+    pub model: Model,
+    /// The same as `--model walls`.
+    #[arg(long, conflicts_with = "model")]
     pub walls: bool,
     /// Write the statistics (s0, global test, per observation and pose) as JSON.
     #[arg(long, value_name = "FILE.json")]
@@ -81,7 +86,7 @@ pub fn run(ctx: &Context, args: AdjustArgs) -> anyhow::Result<Outcome> {
     super::check_binary_output(&output)?;
     let params = stage::adjust::Params {
         survey: params(&args),
-        walls: args.walls,
+        model: if args.walls { Model::Walls } else { args.model },
     };
     let side = Files::new().writes_if(args.report.as_ref());
     let input = Input::from_arg(&args.input);

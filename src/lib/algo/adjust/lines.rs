@@ -370,9 +370,7 @@ impl Problem {
         };
         Error::data(
             "adjust",
-            format!(
-                "--walls: the walls do not determine every station: {which}; run without --walls"
-            ),
+            format!("the walls do not determine every station: {which}"),
         )
     }
 }

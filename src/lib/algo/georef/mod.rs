@@ -1509,5 +1509,6 @@ fn walls_adjustment(
         snooping: setup.frame.params.adjust.snooping,
         ..lines::Params::default()
     };
-    lines::adjust(&initial, &features, &others, None, &params).map_err(|e| e.for_stage("georef"))
+    lines::adjust(&initial, &features, &others, None, &params)
+        .map_err(|e| e.for_stage("georef").with_hint("run without --walls"))
 }
