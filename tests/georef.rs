@@ -900,7 +900,12 @@ fn arm_study() {
                 let truth = truth_poses(&d.join("truth-poses.csv"));
                 let mut add = |poses: &[PoseRecord], slot: usize| {
                     for q in poses {
-                        let t = &truth.iter().find(|t| t.0 == q.name).unwrap().1;
+                        let number = station_number(&q.name);
+                        let t = &truth
+                            .iter()
+                            .find(|t| station_number(&t.0) == number)
+                            .unwrap()
+                            .1;
                         sums[2 * slot] += wrap_angle(q.theta - t[2]).powi(2);
                         sums[2 * slot + 1] += (q.x - t[0]).powi(2) + (q.y - t[1]).powi(2);
                         counts[slot] += 1;
@@ -934,18 +939,77 @@ fn arm_study() {
 }
 
 /// The georeferencing adjustment's statistics over seeds of the yard sample (`make
-/// georef-stats`; `STOPGO_SEEDS`, 20 by default), with the constraints and with the walls
-/// as unknowns (`--walls`): per seed s0, the global test of the adjustment that placed
-/// the stations, the poses' Mahalanobis² against the truth in the grid (3-D, nominal 3;
-/// position alone, nominal 2) and the position RMS; then the share of seeds that pass
-/// (nominal 95 % at α = 5 %), as Markdown.
+/// georef-stats`; `STOPGO_SEEDS`, 20 by default): see [`georef_study`].
 #[test]
 #[ignore = "a study of a minute: make georef-stats"]
 fn georef_statistics_over_seeds() {
     let (seeds, dir, bin) = study("STOPGO_SEEDS", 20);
     let args = std::fs::read_to_string(repo("sample-data/yard/simulate.args")).unwrap();
+    let runs: Vec<Run> = (1..=seeds)
+        .map(|seed| {
+            let mut simulate: Vec<String> = args.split_whitespace().map(str::to_string).collect();
+            let k = simulate.iter().position(|a| a == "--seed").unwrap();
+            simulate[k + 1] = seed.to_string();
+            Run {
+                label: seed.to_string(),
+                dir: dir.path().join(seed.to_string()),
+                simulate,
+            }
+        })
+        .collect();
+    georef_study("yard", &runs, &bin);
+}
+
+/// The same on scenes unlike the yard (`make georef-stats`; `STOPGO_SCENE_SEEDS`, 4 by
+/// default): generated plans 1–3 (`simulate --scene`) placed in UTM 33N near the yard,
+/// each with the yard's instruments (rtk-fixed antennas 3 m apart, HDT, the UTM-30LX)
+/// and stations about 20 s apart, so that consecutive rests share their GNSS error.
+#[test]
+#[ignore = "a study of a minute: make georef-stats"]
+fn georef_statistics_over_seeds_on_generated_scenes() {
+    let (seeds, dir, bin) = study("STOPGO_SCENE_SEEDS", 4);
+    let mut runs = Vec::new();
+    for scene in 1..=3 {
+        for seed in 1..=seeds {
+            let label = format!("{scene}-{seed}");
+            let simulate = format!(
+                "--scene --scene-seed {scene} --crs EPSG:32633 --origin 558000,4219000 --laser utm-30lx --gnss rtk-fixed --arm 3 --heading --ground-height 71 --seed {seed}"
+            );
+            runs.push(Run {
+                dir: dir.path().join(&label),
+                label,
+                simulate: simulate.split_whitespace().map(str::to_string).collect(),
+            });
+        }
+    }
+    georef_study("generated scenes", &runs, &bin);
+}
+
+/// One simulated survey of a study: its label, its folder, and the `simulate` arguments
+/// that make it.
+struct Run {
+    label: String,
+    dir: std::path::PathBuf,
+    simulate: Vec<String>,
+}
+
+/// The station number in a name (`S7`, `S07`): the simulator's truth and `ingest` number
+/// stations alike but pad them differently.
+fn station_number(name: &str) -> u32 {
+    name.trim_start_matches(|c: char| !c.is_ascii_digit())
+        .parse()
+        .unwrap()
+}
+
+/// Each run simulated and taken to its local adjustment, then georeferenced with the
+/// constraints (each antenna one series, and with independent rests) and with the walls
+/// as unknowns (`--walls`): per run s0, the global test of the adjustment that placed the
+/// stations, the poses' Mahalanobis² against the truth in the grid (3-D, nominal 3;
+/// position alone, nominal 2) and the position RMS; then the share of runs that pass
+/// (nominal 95 % at α = 5 %) and each kind's χ² over its redundancy, as Markdown.
+fn georef_study(title: &str, runs: &[Run], bin: &std::path::Path) {
     let ok = |args: &[&str]| {
-        let (err, code) = run_copy(&bin, args);
+        let (err, code) = run_copy(bin, args);
         assert!(code == 0 || code == 3, "{args:?}: {err}");
     };
     for (model, extra) in [
@@ -957,7 +1021,7 @@ fn georef_statistics_over_seeds() {
         ("walls", Some("--walls")),
     ] {
         println!(
-            "\nyard, georef, {model}\n\n| seed | s0 | global test | Mahalanobis² | position M² | position RMS, mm | segments χ²/r | GNSS χ²/r |\n|---|---|---|---|---|---|---|---|"
+            "\n{title}, georef, {model}\n\n| run | s0 | global test | Mahalanobis² | position M² | position RMS, mm | segments χ²/r | GNSS χ²/r |\n|---|---|---|---|---|---|---|---|"
         );
         let (mut passed, mut m2, mut m2_position) = (0, 0.0, 0.0);
         // Each seed's χ²/r of the walls' segments and of their other observations, and
@@ -965,16 +1029,15 @@ fn georef_statistics_over_seeds() {
         let mut groups: Vec<[(f64, f64); 2]> = Vec::new();
         // Each kind's χ²/r in the constraints' joint adjustment, seed by seed.
         let mut kinds: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
-        for seed in 1..=seeds {
-            let d = dir.path().join(seed.to_string());
+        for run in runs {
+            let d = &run.dir;
             let p = |n: &str| d.join(n).to_string_lossy().into_owned();
             if !d.join("a.mcap").exists() {
-                let mut sim: Vec<String> = args.split_whitespace().map(str::to_string).collect();
-                let k = sim.iter().position(|a| a == "--seed").unwrap();
-                sim[k + 1] = seed.to_string();
-                sim.extend(["-o".to_string(), p("raw")]);
-                let sim: Vec<&str> = sim.iter().map(String::as_str).collect();
-                ok(&[&["simulate"], &sim[..]].concat());
+                let raw = p("raw");
+                let mut sim: Vec<&str> = vec!["simulate"];
+                sim.extend(run.simulate.iter().map(String::as_str));
+                sim.extend(["-o", &raw]);
+                ok(&sim);
                 for step in to_adjusted(&|n| p(&format!("raw/{n}")), &p) {
                     ok(&step.iter().map(String::as_str).collect::<Vec<_>>());
                 }
@@ -994,7 +1057,12 @@ fn georef_statistics_over_seeds() {
             let truth = truth_poses(&d.join("raw/truth-poses.csv"));
             let (mut seed_m2, mut seed_position, mut squares) = (0.0, 0.0, 0.0);
             for q in &poses {
-                let t = &truth.iter().find(|t| t.0 == q.name).unwrap().1;
+                let number = station_number(&q.name);
+                let t = &truth
+                    .iter()
+                    .find(|t| station_number(&t.0) == number)
+                    .unwrap()
+                    .1;
                 let e = nalgebra::Vector3::new(q.x - t[0], q.y - t[1], wrap_angle(q.theta - t[2]));
                 let c = nalgebra::Matrix3::from_row_slice(&q.covariance);
                 seed_m2 += e.dot(&(c.try_inverse().unwrap() * e));
@@ -1010,7 +1078,8 @@ fn georef_statistics_over_seeds() {
             let shown =
                 |g: Option<(f64, f64)>| g.map_or("—".to_string(), |g| format!("{:.2}", g.0));
             println!(
-                "| {seed} | {s0:.3} | {} | {:.2} | {:.2} | {rms:.2} | {} | {} |",
+                "| {} | {s0:.3} | {} | {:.2} | {:.2} | {rms:.2} | {} | {} |",
+                run.label,
                 if pass { "passed" } else { "failed" },
                 seed_m2 / n,
                 seed_position / n,
@@ -1035,9 +1104,11 @@ fn georef_statistics_over_seeds() {
             m2 += seed_m2 / n;
             m2_position += seed_position / n;
         }
-        let n = seeds as f64;
+        let n = runs.len() as f64;
         println!(
-            "\nyard, georef, {model}, {seeds} seeds: global test passed {passed} / {seeds}, mean Mahalanobis² {:.2} (nominal 3), position {:.2} (nominal 2)",
+            "\n{title}, georef, {model}, {} runs: global test passed {passed} / {}, mean Mahalanobis² {:.2} (nominal 3), position {:.2} (nominal 2)",
+            runs.len(),
+            runs.len(),
             m2 / n,
             m2_position / n
         );

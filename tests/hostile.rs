@@ -473,6 +473,19 @@ fn options_that_are_not_numbers_of_their_range_are_usage_errors() {
             "--spacing",
         ),
         (&["simulate", "--dwell=-5", "-o", "x"][..], "--dwell"),
+        (
+            &[
+                "simulate",
+                "--scene",
+                "--crs",
+                "EPSG:32633",
+                "--origin",
+                "1,NaN",
+                "-o",
+                "x",
+            ][..],
+            "--origin",
+        ),
         (&["simulate", "--dropout", "2", "-o", "x"][..], "--dropout"),
         (&["register", "--d-area", "NaN", "-"][..], "--d-area"),
         (

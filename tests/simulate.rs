@@ -384,3 +384,56 @@ fn odometry_follows_the_trajectory() {
         );
     }
 }
+
+/// A generated scene placed in a CRS (`--crs`, `--origin`) is the same plan moved by the
+/// origin, its world in that CRS; without `--origin` the command says what is missing and
+/// writes nothing.
+#[test]
+fn a_generated_scene_is_placed_in_a_crs_by_its_origin() {
+    let (local, placed) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let scene = ["simulate", "--scene", "--scene-seed", "2"];
+    stopgo()
+        .args(scene)
+        .arg("-o")
+        .arg(local.path())
+        .assert()
+        .success();
+    stopgo()
+        .args(scene)
+        .args(["--crs", "EPSG:32633", "--origin", "558000,4219000"])
+        .args(["--gnss", "rtk-fixed"])
+        .arg("-o")
+        .arg(placed.path())
+        .assert()
+        .success();
+    let rows = |dir: &std::path::Path| -> Vec<Vec<f64>> {
+        std::fs::read_to_string(dir.join("stations.csv"))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').skip(1).map(|v| v.parse().unwrap()).collect())
+            .collect()
+    };
+    let (a, b) = (rows(local.path()), rows(placed.path()));
+    assert_eq!(a.len(), b.len());
+    for (a, b) in a.iter().zip(&b) {
+        assert!((b[0] - a[0] - 558_000.0).abs() < 1e-3 && (b[1] - a[1] - 4_219_000.0).abs() < 1e-3);
+        assert_eq!(a[2], b[2], "headings unchanged");
+    }
+    let world: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(placed.path().join("world.geojson")).unwrap(),
+    )
+    .unwrap();
+    assert!(world.to_string().contains("EPSG:32633"), "{world}");
+    let nowhere = tempfile::tempdir().unwrap();
+    let out = nowhere.path().join("out");
+    stopgo()
+        .args(scene)
+        .args(["--crs", "EPSG:32633"])
+        .arg("-o")
+        .arg(&out)
+        .assert()
+        .failure()
+        .stderr(predicates::str::contains("--origin E,N"));
+    assert!(!out.exists());
+}

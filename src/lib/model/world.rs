@@ -30,6 +30,22 @@ pub struct World {
     pub perimeter: Vec<(String, Point2<f64>)>,
 }
 
+impl World {
+    /// The world moved by `shift` (m), e.g. a generated plan placed in a CRS.
+    pub fn shifted(mut self, shift: &nalgebra::Vector2<f64>) -> World {
+        for w in &mut self.walls {
+            (w.a, w.b) = (w.a + shift, w.b + shift);
+        }
+        for o in &mut self.obstacles {
+            o.center += shift;
+        }
+        for (_, p) in &mut self.perimeter {
+            *p += shift;
+        }
+        self
+    }
+}
+
 /// A station to visit: where the trolley rests, facing where, for how long.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StationPlan {

@@ -17,8 +17,14 @@ use std::path::{Path, PathBuf};
 pub enum Scene {
     /// A world file (GeoJSON walls), in `crs` when given.
     World { path: PathBuf, crs: Option<String> },
-    /// A generated floor plan; its stations come with it.
-    Generated { seed: u64, params: SceneParams },
+    /// A generated floor plan; its stations come with it. With `placed` (a CRS and the
+    /// grid coordinates of the plan's origin in it) it is moved there, so that GNSS can
+    /// be simulated over it.
+    Generated {
+        seed: u64,
+        params: SceneParams,
+        placed: Option<(String, [f64; 2])>,
+    },
 }
 
 /// Where the stations come from, when not from a generated scene.
@@ -105,11 +111,20 @@ fn world_and_stations(params: &Params) -> Result<WorldAndStations> {
         Scene::Generated {
             seed,
             params: scene,
+            placed,
         } => {
             let mut scene =
                 generate(*seed, scene).map_err(|e| Error::parameter("--scene", e.to_string()))?;
             for s in &mut scene.stations {
                 s.dwell_s = params.dwell_s;
+            }
+            if let Some((crs, [e, n])) = placed {
+                let shift = nalgebra::Vector2::new(*e, *n);
+                scene.world = scene.world.shifted(&shift);
+                scene.world.crs = Some(crs.clone());
+                for s in &mut scene.stations {
+                    s.pose.translation.vector += shift;
+                }
             }
             let text = world_geojson(&scene.world);
             extra.push((

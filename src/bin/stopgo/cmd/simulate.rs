@@ -50,9 +50,13 @@ pub struct SimulateArgs {
     /// Floor area of the --scene plan, m².
     #[arg(value_parser = Bounds::closed(10.0, 1e6), long, default_value_t = SceneParams::default().area_m2, requires = "scene")]
     pub area: f64,
-    /// CRS of the world's coordinates (overrides its `crs` member), e.g. EPSG:32633.
+    /// CRS of the world's coordinates (overrides its `crs` member), e.g. EPSG:32633; with
+    /// --scene, the CRS --origin places the plan in.
     #[arg(long)]
     pub crs: Option<String>,
+    /// Grid coordinates E,N of the --scene plan's origin in --crs, m.
+    #[arg(long, value_name = "E,N", requires_all = ["scene", "crs"])]
+    pub origin: Option<String>,
     /// Station list: CSV `name,x,y,heading_deg[,dwell_s]`.
     #[arg(long, conflicts_with = "path")]
     pub stations: Option<PathBuf>,
@@ -133,7 +137,7 @@ pub struct SimulateArgs {
 fn numbers(s: &str, n: usize, what: &str) -> anyhow::Result<Vec<f64>> {
     let v: Result<Vec<f64>, _> = s.split(',').map(|x| x.trim().parse::<f64>()).collect();
     match v {
-        Ok(v) if v.len() == n => Ok(v),
+        Ok(v) if v.len() == n && v.iter().all(|x| x.is_finite()) => Ok(v),
         _ => bail!("{what}: expected {n} comma-separated numbers, found `{s}`"),
     }
 }
@@ -151,6 +155,16 @@ pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
                     rooms: a.rooms,
                     area_m2: a.area,
                     ..SceneParams::default()
+                },
+                placed: match (&a.crs, &a.origin) {
+                    (Some(crs), Some(origin)) => {
+                        let v = numbers(origin, 2, "--origin")?;
+                        Some((crs.clone(), [v[0], v[1]]))
+                    }
+                    (Some(_), None) => bail!(
+                        "--scene --crs: give the plan's place in the CRS with --origin E,N (grid metres)"
+                    ),
+                    (None, _) => None,
                 },
             },
         },
