@@ -55,8 +55,8 @@ pub struct SimulateArgs {
     #[arg(long)]
     pub crs: Option<String>,
     /// Grid coordinates E,N of the --scene plan's origin in --crs, m.
-    #[arg(long, value_name = "E,N", requires_all = ["scene", "crs"])]
-    pub origin: Option<String>,
+    #[arg(long, value_name = "E,N", value_parser = grid_point, requires_all = ["scene", "crs"])]
+    pub origin: Option<[f64; 2]>,
     /// Station list: CSV `name,x,y,heading_deg[,dwell_s]`.
     #[arg(long, conflicts_with = "path")]
     pub stations: Option<PathBuf>,
@@ -134,6 +134,21 @@ pub struct SimulateArgs {
     pub output: PathBuf,
 }
 
+/// Two finite numbers `E,N`, grid metres.
+fn grid_point(s: &str) -> Result<[f64; 2], String> {
+    match s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<Vec<f64>, _>>()
+        .as_deref()
+    {
+        Ok(&[e, n]) if e.is_finite() && n.is_finite() => Ok([e, n]),
+        _ => Err(format!(
+            "expected E,N, two finite numbers (grid metres), found `{s}`"
+        )),
+    }
+}
+
 fn numbers(s: &str, n: usize, what: &str) -> anyhow::Result<Vec<f64>> {
     let v: Result<Vec<f64>, _> = s.split(',').map(|x| x.trim().parse::<f64>()).collect();
     match v {
@@ -156,11 +171,8 @@ pub fn run(ctx: &Context, a: SimulateArgs) -> anyhow::Result<Outcome> {
                     area_m2: a.area,
                     ..SceneParams::default()
                 },
-                placed: match (&a.crs, &a.origin) {
-                    (Some(crs), Some(origin)) => {
-                        let v = numbers(origin, 2, "--origin")?;
-                        Some((crs.clone(), [v[0], v[1]]))
-                    }
+                placed: match (&a.crs, a.origin) {
+                    (Some(crs), Some(origin)) => Some((crs.clone(), origin)),
                     (Some(_), None) => bail!(
                         "--scene --crs: give the plan's place in the CRS with --origin E,N (grid metres)"
                     ),
