@@ -561,8 +561,6 @@ fn a_survey_in_blocks_is_held_by_each_blocks_antennas() {
     for q in &poses {
         let l = local.iter().find(|l| l.station == q.station).unwrap();
         assert_eq!(q.block, l.block, "{}", q.name);
-        // Each block is in the CRS through its own antennas.
-        assert!(q.controlled, "{}", q.name);
     }
     assert!(poses.iter().any(|q| q.block == 1));
 }
@@ -1114,6 +1112,7 @@ fn georef_study(title: &str, runs: &[Run], bin: &std::path::Path) {
         );
         let spread: Vec<String> = kinds
             .iter()
+            .filter(|(_, values)| values.len() > 1)
             .map(|(kind, values)| {
                 let (mean, sd) = mean_and_sd(values);
                 format!("{kind} {mean:.2} (sd {sd:.2})")

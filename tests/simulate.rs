@@ -425,6 +425,10 @@ fn a_generated_scene_is_placed_in_a_crs_by_its_origin() {
     )
     .unwrap();
     assert!(world.to_string().contains("EPSG:32633"), "{world}");
+    // The walls moved with the stations.
+    let first = &world["features"][0]["geometry"]["coordinates"];
+    let east = first[0][0].as_f64().or(first[0].as_f64()).unwrap();
+    assert!((557_000.0..560_000.0).contains(&east), "{first}");
     let nowhere = tempfile::tempdir().unwrap();
     let out = nowhere.path().join("out");
     stopgo()

@@ -81,11 +81,13 @@ fn agreement(a: &Scan, b: &Scan, p: &Params) -> Option<f64> {
     (both > 0).then(|| same as f64 / both as f64)
 }
 
-/// The first and the last of time-ordered `readings` stamped within `[a, b]`; `None`
-/// when none is. A reading from before `a` would date from before the sweep, when the
-/// trolley may still have been arriving (a 1 Hz receiver's last fix is up to a second
-/// old), and would cut a rest that began between it and the sweep.
-fn first_and_last_within<T>(
+/// The two of time-ordered `readings` that tell whether the trolley moved between the
+/// times `a` and `b`: the first and the last stamped within `[a, b]` when there are two,
+/// else those at or just before each. A reading from before `a` can date from the arrival
+/// (a 1 Hz receiver's last fix is up to a second old) and would cut a rest that began
+/// between it and the sweep; but sweeps closer together than the readings have at most
+/// one between them, and only the readings before them show a move.
+fn readings_around<T>(
     readings: &[T],
     stamp: impl Fn(&T) -> u64,
     a: u64,
@@ -93,12 +95,19 @@ fn first_and_last_within<T>(
 ) -> Option<(&T, &T)> {
     let i = readings.partition_point(|r| stamp(r) < a);
     let j = readings.partition_point(|r| stamp(r) <= b);
-    (j > i).then(|| (&readings[i], &readings[j - 1]))
+    if j >= i + 2 {
+        return Some((&readings[i], &readings[j - 1]));
+    }
+    let at_or_before = |t: u64| {
+        let k = readings.partition_point(|r| stamp(r) <= t);
+        readings.get(k.checked_sub(1)?)
+    };
+    Some((at_or_before(a)?, at_or_before(b)?))
 }
 
 /// Whether odometry moved more than `rest_m` between two times.
 pub fn odometry_moved(odometry: &[Odometry], a: u64, b: u64, rest_m: f64) -> bool {
-    first_and_last_within(odometry, |o| o.stamp_ns, a, b)
+    readings_around(odometry, |o| o.stamp_ns, a, b)
         .is_some_and(|(oa, ob)| (ob.x - oa.x).hypot(ob.y - oa.y) > rest_m)
 }
 
@@ -288,7 +297,7 @@ pub fn stations(scans: &[Scan], rests: &[Range<usize>], names: &[String]) -> Vec
 /// Whether an antenna's fixes moved between two times by more than their noise allows
 /// (5σ of each plus 2 cm).
 pub fn gnss_moved(fixes: &[GnssFix], a: u64, b: u64) -> bool {
-    let Some((fa, fb)) = first_and_last_within(fixes, |f| f.stamp_ns, a, b) else {
+    let Some((fa, fb)) = readings_around(fixes, |f| f.stamp_ns, a, b) else {
         return false;
     };
     let (m, n) = crate::algo::simulate::radii(fa.latitude);
@@ -487,6 +496,30 @@ mod tests {
         )
         .unwrap();
         assert_eq!(stations.len(), 2, "{stations:?}");
+    }
+
+    #[test]
+    fn a_move_shows_between_sweeps_faster_than_the_fixes() {
+        // A 10 Hz scanner whose sweeps all look alike (a corridor) and 1 Hz fixes: at rest
+        // for 3 s, then moving 0.5 m/s for 4 s, then at rest again.
+        let north = |t: f64| 0.5 * (t - 3.0).clamp(0.0, 4.0);
+        let fixes: Vec<GnssFix> = (0..11)
+            .map(|t| fix(f64::from(t), north(f64::from(t))))
+            .collect();
+        let scans: Vec<Scan> = (0..100)
+            .map(|k| sweep(0.05 + 0.1 * f64::from(k), 2.0))
+            .collect();
+        let (stations, _) = stations_of(
+            &scans,
+            &StationMode::Auto,
+            &[],
+            &[],
+            &fixes,
+            &Params::default(),
+        )
+        .unwrap();
+        let longest = stations.iter().map(|s| s.scans_fused).max().unwrap();
+        assert!(stations.len() >= 3 && longest <= 40, "{stations:?}");
     }
 
     #[test]

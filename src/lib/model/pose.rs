@@ -48,7 +48,6 @@ pub fn array_to_mat3(a: &[f64; 9]) -> Matrix3<f64> {
     Matrix3::from_row_slice(a)
 }
 
-/// χ²(2 dof) 95 % quantile: scales σ axes to the 95 % error ellipse.
 /// The frame of a local adjustment's datum block; each other block of a survey that fell
 /// apart is in a frame of its own, [`block_frame`].
 pub const LOCAL_FRAME: &str = "local";
@@ -68,9 +67,12 @@ pub fn is_block_frame(frame: &str) -> bool {
         || frame
             .strip_prefix(LOCAL_FRAME)
             .and_then(|rest| rest.strip_prefix("-block-"))
-            .is_some_and(|b| b.parse::<usize>().is_ok_and(|b| b > 0))
+            .is_some_and(|b| {
+                b.bytes().all(|c| c.is_ascii_digit()) && !b.starts_with('0') && !b.is_empty()
+            })
 }
 
+/// χ²(2 dof) 95 % quantile: scales σ axes to the 95 % error ellipse.
 pub const CHI2_2_95: f64 = 5.991_464_547_107_979;
 
 /// Semi-axes (95 %) and direction of the major axis (rad from the x axis, counter-clockwise,
@@ -178,6 +180,8 @@ mod tests {
             "EPSG:32633",
             "absolute",
             "local-block-0",
+            "local-block-01",
+            "local-block-+1",
             "local-block-",
             "local-block-x",
             "locals",

@@ -21,8 +21,9 @@ const REJECTIONS_LISTED: usize = 5;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Model {
-    /// The walls where the survey has segments and they determine every station; else
-    /// the constraints, with a warning saying why.
+    /// The walls where the survey has segments and their adjustment can be made (every
+    /// station determined, a solvable network); else the constraints, with a warning
+    /// saying why.
     Auto,
     /// The wall faces as unknowns, the segments on `/features` observing them; an error
     /// where they do not determine a station.

@@ -55,7 +55,7 @@ pub struct SimulateArgs {
     #[arg(long)]
     pub crs: Option<String>,
     /// Grid coordinates E,N of the --scene plan's origin in --crs, m.
-    #[arg(long, value_name = "E,N", value_parser = grid_point, requires_all = ["scene", "crs"])]
+    #[arg(long, value_name = "E,N", value_parser = grid_point, requires_all = ["scene", "crs"], conflicts_with_all = ["stations", "path"])]
     pub origin: Option<[f64; 2]>,
     /// Station list: CSV `name,x,y,heading_deg[,dwell_s]`.
     #[arg(long, conflicts_with = "path")]

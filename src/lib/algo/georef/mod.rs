@@ -182,7 +182,9 @@ pub struct Residual {
     pub v: [f64; 2],
     /// Mahalanobis norm √(vᵀC⁻¹v) in the observation's a-priori covariance.
     pub normalized: f64,
-    /// Baarda's w and the redundancy number (joint adjustment only).
+    /// Baarda's w and the redundancy number (joint adjustment only). With each antenna
+    /// one series, an antenna's are those of what its rest's own epochs say
+    /// ([`series::Own`]), while `v` and `normalized` are against the rest's mean.
     pub w: Option<f64>,
     pub redundancy: Option<f64>,
     pub rejected: bool,
@@ -884,7 +886,7 @@ fn helmert_fits(f: &Frame, warnings: &mut Vec<String>) -> Helmert {
                     .filter_map(|s| local.get(&s.id).map(|l| helmert_pose(s, l, fit, &f.crs))),
             ),
             None if *frame != LOCAL_FRAME => warnings.push(format!(
-                "georef: block {frame} ({} stations) has {} antenna positions, too few for a fit of its own: its stations start from the arm",
+                "georef: block {frame} ({} stations) has {} antenna positions, too few for a fit of its own: the joint adjustment starts its stations from the arm, and --method helmert leaves them out",
                 local.len(),
                 pairs.len()
             )),
@@ -1302,7 +1304,7 @@ fn gnss_observations<'a>(
             if r > 0
                 && let Some(link) = &w.links[r - 1]
             {
-                let (h, q, _) = rests[r - 1];
+                let (h, q, _) = rests[link.from];
                 observations.push(Observation::LeverArmLink {
                     from: h,
                     to: i,

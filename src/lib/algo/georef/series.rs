@@ -7,12 +7,13 @@
 //! than they do. The dense covariance of every mean with every other would couple all the
 //! stations; the epochs' errors, though, are a first-order Gauss-Markov process, whose
 //! conditional on the epoch before is independent of everything earlier. With each epoch's
-//! error εₖ = Lₖ·zₖ (Lₖ the Cholesky factor of its reported 2 × 2 covariance, z a unit
-//! process with zₖ = φₖ·zₖ₋₁ + √(1 − φₖ²)·wₖ, φₖ = exp(−Δt/τ)), the whitened innovations
+//! position yₖ = fₖ + Lₖ·uₖ (fₖ the antenna's true position at the epoch's station, Lₖ the
+//! Cholesky factor of its reported 2 × 2 covariance, u a unit process with
+//! uₖ = φₖ·uₖ₋₁ + √(1 − φₖ²)·wₖ, φₖ = exp(−Δt/τ)), the whitened innovations
 //!
-//!   wₖ ∝ (zₖ − fₖ) − Φₖ·(zₖ₋₁ − fₖ₋₁),   Φₖ = φₖ·Lₖ·Lₖ₋₁⁻¹,   information Σₖ⁻¹ / (1 − φₖ²)
+//!   wₖ ∝ (yₖ − fₖ) − Φₖ·(yₖ₋₁ − fₖ₋₁),   Φₖ = φₖ·Lₖ·Lₖ₋₁⁻¹,   information Σₖ⁻¹ / (1 − φₖ²)
 //!
-//! are independent (f the antenna's true position at the epoch's station). Within one rest
+//! are independent. Within one rest
 //! f is one point and every such term is unary; they add up to one observation of the rest
 //! ([`Own`]). Between the last epoch of a rest and the first of the next the term is
 //! binary ([`Link`]). The series' first epoch adds its own marginal Σ⁻¹. Together they are
@@ -31,10 +32,12 @@ pub struct Own {
     pub information: Matrix2<f64>,
 }
 
-/// The innovation from the last epoch of one rest to the first of the next:
-/// f_to − Φ·f_from observed as `measured`, with `information`.
+/// The innovation from the last epoch of one rest (`from`, by index; the rest before,
+/// unless every epoch of that one repeated a stamp already seen) to the first of the
+/// next: f_to − Φ·f_from observed as `measured`, with `information`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Link {
+    pub from: usize,
     pub transition: Matrix2<f64>,
     pub measured: Vector2<f64>,
     pub information: Matrix2<f64>,
@@ -97,8 +100,8 @@ impl Normal {
 pub fn whitened(rests: &[&[Epoch<3>]], tau_s: f64, origin: &Vector2<f64>) -> Whitened {
     let mut own = Vec::with_capacity(rests.len());
     let mut links = Vec::with_capacity(rests.len());
-    // The epoch before, across rests: its position, factor and stamp.
-    let mut previous: Option<(Vector2<f64>, Matrix2<f64>, u64)> = None;
+    // The epoch before, across rests: its position, factor, stamp and rest.
+    let mut previous: Option<(Vector2<f64>, Matrix2<f64>, u64, usize)> = None;
     for (r, rest) in rests.iter().enumerate() {
         let mut normal = Normal::default();
         let mut link = None;
@@ -110,17 +113,18 @@ pub fn whitened(rests: &[&[Epoch<3>]], tau_s: f64, origin: &Vector2<f64>) -> Whi
                 .unwrap_or_else(Matrix2::zeros);
             let phi = match previous {
                 // A repeated stamp adds nothing the epoch before did not say.
-                Some((_, _, t)) if t >= e.stamp_ns => continue,
-                Some((_, _, t)) => correlation((e.stamp_ns - t) as f64 * 1e-9, tau_s),
+                Some((_, _, t, _)) if t >= e.stamp_ns => continue,
+                Some((_, _, t, _)) => correlation((e.stamp_ns - t) as f64 * 1e-9, tau_s),
                 None => 0.0,
             };
             match previous {
-                Some((z0, l0, _)) if phi > NEGLIGIBLE => {
+                Some((z0, l0, _, from)) if phi > NEGLIGIBLE => {
                     let transition = phi * l * l0.try_inverse().unwrap_or_else(Matrix2::zeros);
                     let information = sigma_inv / (1.0 - phi * phi);
                     let measured = z - transition * z0;
                     if first_of_rest && r > 0 {
                         link = Some(Link {
+                            from,
                             transition,
                             measured,
                             information,
@@ -132,7 +136,7 @@ pub fn whitened(rests: &[&[Epoch<3>]], tau_s: f64, origin: &Vector2<f64>) -> Whi
                 // The series starts here (or starts again): the epoch's marginal.
                 _ => normal.add(&Matrix2::identity(), &sigma_inv, &z),
             }
-            previous = Some((z, l, e.stamp_ns));
+            previous = Some((z, l, e.stamp_ns, r));
             first_of_rest = false;
         }
         own.push(normal.own());
@@ -227,9 +231,10 @@ mod tests {
         }
         for (k, l) in w.links.iter().enumerate() {
             let l = l.unwrap();
+            assert_eq!(l.from, k);
             // Residual f_to − Φ·f_from − m: Jacobian (−Φ, I) on (from, to).
             let mut j = DMatrix::zeros(2, 2 * rests);
-            j.fixed_view_mut::<2, 2>(0, 2 * k)
+            j.fixed_view_mut::<2, 2>(0, 2 * l.from)
                 .copy_from(&(-l.transition));
             j.fixed_view_mut::<2, 2>(0, 2 * (k + 1))
                 .copy_from(&Matrix2::identity());
