@@ -461,6 +461,20 @@ mod tests {
         }
     }
 
+    /// The stations `--stations auto` cuts from `scans` with the GNSS `fixes`, and the
+    /// warnings.
+    fn auto_rests(scans: &[Scan], fixes: &[GnssFix]) -> (Vec<Station>, Vec<String>) {
+        stations_of(
+            scans,
+            &StationMode::Auto,
+            &[],
+            &[],
+            fixes,
+            &Params::default(),
+        )
+        .unwrap()
+    }
+
     #[test]
     fn a_rest_starts_with_its_first_sweep_whatever_the_fix_before_it() {
         // The trolley arrives at 56.3 s; the 1 Hz fix at 56 s is still 0.4 m short of the
@@ -468,15 +482,7 @@ mod tests {
         let mut fixes = vec![fix(55.0, -1.2), fix(56.0, -0.4)];
         fixes.extend((57..67).map(|t| fix(f64::from(t), 0.0)));
         let scans: Vec<Scan> = [56.8, 61.3, 65.8].iter().map(|&t| sweep(t, 2.0)).collect();
-        let (stations, warnings) = stations_of(
-            &scans,
-            &StationMode::Auto,
-            &[],
-            &[],
-            &fixes,
-            &Params::default(),
-        )
-        .unwrap();
+        let (stations, warnings) = auto_rests(&scans, &fixes);
         assert_eq!(stations.len(), 1, "{stations:?}");
         assert_eq!(stations[0].scans_fused, 3);
         assert!(warnings.is_empty(), "{warnings:?}");
@@ -486,15 +492,7 @@ mod tests {
             .iter()
             .map(|&t| sweep(t, 2.0))
             .collect();
-        let (stations, _) = stations_of(
-            &scans,
-            &StationMode::Auto,
-            &[],
-            &[],
-            &fixes,
-            &Params::default(),
-        )
-        .unwrap();
+        let (stations, _) = auto_rests(&scans, &fixes);
         assert_eq!(stations.len(), 2, "{stations:?}");
     }
 
@@ -509,15 +507,7 @@ mod tests {
         let scans: Vec<Scan> = (0..100)
             .map(|k| sweep(0.05 + 0.1 * f64::from(k), 2.0))
             .collect();
-        let (stations, _) = stations_of(
-            &scans,
-            &StationMode::Auto,
-            &[],
-            &[],
-            &fixes,
-            &Params::default(),
-        )
-        .unwrap();
+        let (stations, _) = auto_rests(&scans, &fixes);
         let longest = stations.iter().map(|s| s.scans_fused).max().unwrap();
         assert!(stations.len() >= 3 && longest <= 40, "{stations:?}");
     }
