@@ -90,13 +90,6 @@ pub fn median(values: &[f64]) -> f64 {
     }
 }
 
-/// A robust standard deviation: 1.4826 × the median absolute deviation.
-pub fn robust_sigma(values: &[f64]) -> f64 {
-    let m = median(values);
-    let dev: Vec<f64> = values.iter().map(|v| (v - m).abs()).collect();
-    1.4826 * median(&dev)
-}
-
 /// The epochs of the best fix quality within the χ² test of their median, and those
 /// rejected, with why; `None` without epochs.
 fn screened<'a, const D: usize>(

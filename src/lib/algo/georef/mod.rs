@@ -707,16 +707,24 @@ fn heading_means(f: &Frame, warnings: &mut Vec<String>) -> Result<Vec<HeadingMea
                 0.0
             }
         };
-        for s in f.input.stations {
-            let rest: Vec<&GnssHeading> = series
-                .iter()
-                .copied()
-                .filter(|h| s.contains(h.stamp_ns))
-                .collect();
-            if rest.is_empty() {
-                continue;
-            }
-            match heading_mean(f, s, antenna, &rest, baseline)? {
+        let rests: Vec<(&Station, Vec<&GnssHeading>)> = f
+            .input
+            .stations
+            .iter()
+            .map(|s| {
+                let rest = series
+                    .iter()
+                    .copied()
+                    .filter(|h| s.contains(h.stamp_ns))
+                    .collect();
+                (s, rest)
+            })
+            .filter(|(_, rest): &(&Station, Vec<&GnssHeading>)| !rest.is_empty())
+            .collect();
+        let spread = pooled_spread(rests.iter().map(|(_, rest)| rest.as_slice()))
+            .max(f.params.heading_sigma_floor_deg.to_radians());
+        for (s, rest) in &rests {
+            match heading_mean(f, s, antenna, rest, baseline, spread)? {
                 Some(h) => headings.push(h),
                 None => warnings.push(format!(
                     "georef: station {} ({}), headings of {antenna}: fewer than {} usable epochs; left out",
@@ -728,26 +736,52 @@ fn heading_means(f: &Frame, warnings: &mut Vec<String>) -> Result<Vec<HeadingMea
     Ok(headings)
 }
 
-/// One receiver's heading at one station from the epochs of its rest; `None` with too
-/// few usable epochs.
-fn heading_mean(
-    f: &Frame,
-    s: &Station,
-    antenna: &str,
-    rest: &[&GnssHeading],
-    baseline: f64,
-) -> Result<Option<HeadingMean>> {
+/// A rest's headings (rad), unwrapped round their circular mean.
+fn unwrapped(rest: &[&GnssHeading]) -> Vec<f64> {
     let values: Vec<f64> = rest.iter().map(|h| h.heading_deg.to_radians()).collect();
     let reference = values
         .iter()
         .map(|v| v.sin())
         .sum::<f64>()
         .atan2(values.iter().map(|v| v.cos()).sum());
-    let unwrapped: Vec<f64> = values
+    values
         .iter()
         .map(|v| reference + wrap_angle(v - reference))
-        .collect();
-    let spread = mean::robust_sigma(&unwrapped).max(f.params.heading_sigma_floor_deg.to_radians());
+        .collect()
+}
+
+/// One receiver's σ of a heading epoch, robustly from every rest at once: 1.4826 × the
+/// median absolute deviation of the epochs from their rests' medians, each deviation
+/// scaled by √(n/(n − 1)) for the median it is taken from. The noise is the receiver's,
+/// not the rest's: from a 10 s rest's own 10 epochs it would be uncertain by a third, and
+/// a rest whose spread came out small would be weighted too much.
+fn pooled_spread<'a>(rests: impl Iterator<Item = &'a [&'a GnssHeading]>) -> f64 {
+    let mut deviations = Vec::new();
+    for rest in rests.filter(|r| r.len() >= 2) {
+        let values = unwrapped(rest);
+        let centre = mean::median(&values);
+        let n = values.len() as f64;
+        let scale = (n / (n - 1.0)).sqrt();
+        deviations.extend(values.iter().map(|v| scale * (v - centre).abs()));
+    }
+    if deviations.is_empty() {
+        0.0
+    } else {
+        1.4826 * mean::median(&deviations)
+    }
+}
+
+/// One receiver's heading at one station from the epochs of its rest, each epoch of σ
+/// `spread` (rad) unless it reports its own; `None` with too few usable epochs.
+fn heading_mean(
+    f: &Frame,
+    s: &Station,
+    antenna: &str,
+    rest: &[&GnssHeading],
+    baseline: f64,
+    spread: f64,
+) -> Result<Option<HeadingMean>> {
+    let unwrapped = unwrapped(rest);
     let epochs: Vec<Epoch<1>> = rest
         .iter()
         .zip(&unwrapped)
@@ -1513,4 +1547,42 @@ fn walls_adjustment(
     };
     lines::adjust(&initial, &features, &others, None, &params)
         .map_err(|e| e.for_stage("georef").with_hint("run without --walls"))
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::algo::georef::pooled_spread;
+    use crate::model::GnssHeading;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    #[test]
+    fn the_heading_sigma_is_the_receivers_from_every_rest() {
+        // 60 rests of 10 epochs, σ 0.1°, some of them across north.
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let noise = Normal::new(0.0, 0.1).unwrap();
+        let rests: Vec<Vec<GnssHeading>> = (0..60)
+            .map(|r| {
+                let truth: f64 = if r % 3 == 0 {
+                    359.98
+                } else {
+                    rng.random_range(0.0..360.0)
+                };
+                (0..10)
+                    .map(|k| GnssHeading {
+                        stamp_ns: (r * 100 + k) * 1_000_000_000,
+                        antenna: "scanner".into(),
+                        heading_deg: (truth + noise.sample(&mut rng)).rem_euclid(360.0),
+                        sigma_deg: None,
+                        sentence: "HDT".into(),
+                    })
+                    .collect()
+            })
+            .collect();
+        let refs: Vec<Vec<&GnssHeading>> = rests.iter().map(|r| r.iter().collect()).collect();
+        let sigma = pooled_spread(refs.iter().map(Vec::as_slice)).to_degrees();
+        // 600 deviations: the MAD's σ is uncertain by about 5 %.
+        assert!((sigma - 0.1).abs() < 0.015, "{sigma}");
+    }
 }
