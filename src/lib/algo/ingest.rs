@@ -87,15 +87,19 @@ fn agreement(a: &Scan, b: &Scan, p: &Params) -> Option<f64> {
 /// (a 1 Hz receiver's last fix is up to a second old) and would cut a rest that began
 /// between it and the sweep; but sweeps closer together than the readings have at most
 /// one between them, and only the readings before them show a move.
+///
+/// With `Between::AtOrBefore` only the readings at or before each are used: a marker's
+/// sweeps, which `capture` stamped at rest, keep the test they were recorded with.
 fn readings_around<T>(
     readings: &[T],
     stamp: impl Fn(&T) -> u64,
     a: u64,
     b: u64,
+    between: Between,
 ) -> Option<(&T, &T)> {
     let i = readings.partition_point(|r| stamp(r) < a);
     let j = readings.partition_point(|r| stamp(r) <= b);
-    if j >= i + 2 {
+    if between == Between::FirstAndLast && j >= i + 2 {
         return Some((&readings[i], &readings[j - 1]));
     }
     let at_or_before = |t: u64| {
@@ -105,9 +109,24 @@ fn readings_around<T>(
     Some((at_or_before(a)?, at_or_before(b)?))
 }
 
+/// Which readings tell a move between two sweeps ([`readings_around`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Between {
+    /// The first and the last between them where there are two.
+    FirstAndLast,
+    /// Those at or before each.
+    AtOrBefore,
+}
+
 /// Whether odometry moved more than `rest_m` between two times.
-pub fn odometry_moved(odometry: &[Odometry], a: u64, b: u64, rest_m: f64) -> bool {
-    readings_around(odometry, |o| o.stamp_ns, a, b)
+pub fn odometry_moved(
+    odometry: &[Odometry],
+    a: u64,
+    b: u64,
+    rest_m: f64,
+    between: Between,
+) -> bool {
+    readings_around(odometry, |o| o.stamp_ns, a, b, between)
         .is_some_and(|(oa, ob)| (ob.x - oa.x).hypot(ob.y - oa.y) > rest_m)
 }
 
@@ -296,8 +315,8 @@ pub fn stations(scans: &[Scan], rests: &[Range<usize>], names: &[String]) -> Vec
 
 /// Whether an antenna's fixes moved between two times by more than their noise allows
 /// (5σ of each plus 2 cm).
-pub fn gnss_moved(fixes: &[GnssFix], a: u64, b: u64) -> bool {
-    let Some((fa, fb)) = readings_around(fixes, |f| f.stamp_ns, a, b) else {
+pub fn gnss_moved(fixes: &[GnssFix], a: u64, b: u64, between: Between) -> bool {
+    let Some((fa, fb)) = readings_around(fixes, |f| f.stamp_ns, a, b, between) else {
         return false;
     };
     let (m, n) = crate::algo::simulate::radii(fa.latitude);
@@ -325,8 +344,12 @@ pub fn stations_of(
     fixes: &[GnssFix],
     p: &Params,
 ) -> Result<(Vec<Station>, Vec<String>)> {
-    let moved =
-        |ta, tb| odometry_moved(odometry, ta, tb, p.odometry_rest_m) || gnss_moved(fixes, ta, tb);
+    let moved = |between| {
+        move |ta, tb| {
+            odometry_moved(odometry, ta, tb, p.odometry_rest_m, between)
+                || gnss_moved(fixes, ta, tb, between)
+        }
+    };
     if *mode == StationMode::Markers {
         if markers.is_empty() {
             return Err(Error::parameter(
@@ -334,8 +357,14 @@ pub fn stations_of(
                 "the inputs hold no station markers",
             ));
         }
-        return Ok(stations_from_markers(scans, markers, p, moved));
+        return Ok(stations_from_markers(
+            scans,
+            markers,
+            p,
+            moved(Between::AtOrBefore),
+        ));
     }
+    let moved = moved(Between::FirstAndLast);
     let cut = cut(scans, mode, p, moved);
     Ok((stations(scans, &cut.rests, &[]), cut.warnings))
 }
