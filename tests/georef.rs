@@ -428,6 +428,18 @@ fn assert_on_the_yard_truth(poses: &[PoseRecord], model: &str) {
     );
 }
 
+/// `georef` with `args` and the yard's lever arms, which must succeed (exit 0 or 3): its
+/// stderr and the `/poses` it wrote to `output`, the file validated against the schemas.
+fn georef_poses(args: &[&str], output: &str) -> (String, Vec<PoseRecord>) {
+    let mut args = args.to_vec();
+    args.extend(LEVERS);
+    let (err, code) = run(&args);
+    assert!(code == 0 || code == 3, "{err}");
+    let file = SurveyFile::from_bytes(output, &std::fs::read(output).unwrap()).unwrap();
+    validate_file(&file);
+    (err, file.decode(topics::POSES).unwrap())
+}
+
 /// `georef --walls` on the adjusted yard `adjusted`: the stations' segments observe the
 /// faces instead of the scan constraints. Its poses are the report's and the file's, its
 /// antennas and headings are named in its statistics, and it lands on the truth as the
@@ -439,14 +451,11 @@ fn walls_land_where_the_constraints_do(
     p: &dyn Fn(&str) -> String,
 ) {
     let (g, report) = (p("gw.mcap"), p("walls.json"));
-    let mut args = vec!["georef", "--walls", adjusted, "-o", &g, "--report", &report];
-    args.extend(LEVERS);
-    let (err, code) = run(&args);
-    assert!(code == 0 || code == 3, "{err}");
+    let (err, poses) = georef_poses(
+        &["georef", "--walls", adjusted, "-o", &g, "--report", &report],
+        &g,
+    );
     assert!(err.contains("georef --walls:"), "{err}");
-    let file = SurveyFile::from_bytes("gw.mcap", &std::fs::read(&g).unwrap()).unwrap();
-    validate_file(&file);
-    let poses: Vec<PoseRecord> = file.decode(topics::POSES).unwrap();
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(v["joint"]["stations_from"], "walls");
@@ -547,14 +556,8 @@ fn a_survey_in_blocks_is_held_by_each_blocks_antennas() {
     );
 
     let (a, g, report) = (p("a.mcap"), p("g.mcap"), p("g.json"));
-    let mut args = vec!["georef", &a, "-o", &g, "--report", &report];
-    args.extend(LEVERS);
-    let (err, code) = run(&args);
-    assert!(code == 0 || code == 3, "{err}");
+    let (err, poses) = georef_poses(&["georef", &a, "-o", &g, "--report", &report], &g);
     assert!(err.contains("in 2 blocks (local, local-block-1)"), "{err}");
-    let file = SurveyFile::from_bytes("g.mcap", &std::fs::read(&g).unwrap()).unwrap();
-    validate_file(&file);
-    let poses: Vec<PoseRecord> = file.decode(topics::POSES).unwrap();
     assert_eq!(poses.len(), 7);
     assert!(poses.iter().all(|q| q.frame_id == "EPSG:32633"));
     assert_on_the_yard_truth(&poses, "blocks");
