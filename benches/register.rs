@@ -459,7 +459,7 @@ pub fn descriptor_recall() {
                 let points: Vec<Point2<f64>> = scan.points().map(|(_, q)| q).collect();
                 (
                     Descriptor::new(&lines, &p.search),
-                    Polar::new(&points),
+                    Polar::new(&points, &[], 0.0),
                     points,
                 )
             })

@@ -328,6 +328,31 @@ fn a_generated_floor_plan_holds_together_without_any_prior_270_scanner() {
     ));
 }
 
+/// A scanner that reaches 5.6 m (URG-04LX, 240°) in rooms larger than that: most of what
+/// a station saw free lies in beams that returned nothing. Without them, a corner laid
+/// onto another room's corner contradicts nothing, and on this plan the largest block was
+/// four stations metres and 90° wrong, held by loops of such matches. Taken as free space
+/// to 90 % of the range, they refute those matches: the survey falls into blocks (11 of
+/// 18 stations), which it says, and the largest is right.
+#[test]
+fn a_short_range_scanners_no_returns_refute_a_corner_laid_onto_another_room() {
+    let args = [
+        "--scene",
+        "--scene-seed",
+        "72",
+        "--laser",
+        "urg-04lx",
+        "--formats",
+        "clf,truth",
+    ];
+    let score = survey(&args, &["laser.clf"]);
+    eprintln!("{score:?}");
+    assert!(
+        score.unflagged_far.is_empty() && score.within == 1.0,
+        "the largest block is right: {score:?}"
+    );
+}
+
 /// A sample's own simulation arguments with another seed.
 fn with_seed(args: &str, seed: &str) -> Vec<String> {
     let mut a: Vec<String> = args.split_whitespace().map(str::to_string).collect();

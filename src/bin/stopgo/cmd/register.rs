@@ -2,7 +2,7 @@
 
 use super::{check_binary_output, finish};
 use crate::Outcome;
-use crate::cli::{Bounds, Context, POSITIVE};
+use crate::cli::{Bounds, Context, NON_NEGATIVE, POSITIVE};
 use clap::Args;
 use stopgo::algo::register::{self, prior};
 use stopgo::io::{Files, Input, Output};
@@ -44,6 +44,10 @@ pub struct RegisterArgs {
     /// each such scan's σ is estimated from the beams' scatter about its own segments.
     #[arg(value_parser = POSITIVE, long)]
     pub range_sigma: Option<f64>,
+    /// A beam that returned nothing counts as free space up to M m in the free-space test
+    /// of a pose (0: no-returns say nothing). Default: 90 % of the scanner's maximum range.
+    #[arg(value_parser = NON_NEGATIVE, long, value_name = "M")]
+    pub no_return_free: Option<f64>,
     /// Which pairs to register: `consecutive`, `skip-one` (and i → i + 2), `loops` (also
     /// every pair the network's poses say overlap, and the pairs that could join its
     /// blocks; without a prior, every pair of a survey of up to 40 stations), `all`.
@@ -132,6 +136,7 @@ fn params(a: &RegisterArgs) -> anyhow::Result<register::Params> {
         coarse_d_area: a.coarse_d_area,
         weighting: a.weighting,
         range_sigma: a.range_sigma,
+        no_return_free_m: a.no_return_free,
         pairs: a.pairs,
         method: a.method,
         global: register::global::GlobalParams {

@@ -79,6 +79,12 @@ pub struct Params {
     /// A pose that puts more than this share of one scan's points where the other scan's
     /// beams passed (free space) is no hypothesis.
     pub max_free_share: f64,
+    /// A beam that returned nothing saw free space up to this distance, m; `None`: 90 % of
+    /// its scanner's maximum range, where nearly any surface returns (0: no-returns say
+    /// nothing). With a scanner that reaches less than the rooms it surveys, most of what
+    /// a station saw free is in such beams: a corner laid onto another room's corner
+    /// shows only there.
+    pub no_return_free_m: Option<f64>,
     /// A match whose position σ (largest axis) and heading σ are within these can place a
     /// station: m, rad; one looser in position, up to `max_weak_sigma_m`, only checks and
     /// adds to placements (a corridor); beyond, or looser in heading, it is no hypothesis.
@@ -142,6 +148,7 @@ impl Default for Params {
             coarse_tolerance: 0.01,
             range_sigma: None,
             max_free_share: 0.015,
+            no_return_free_m: None,
             max_sigma_m: 0.1,
             max_sigma_rad: 1f64.to_radians(),
             max_weak_sigma_m: 2.0,
@@ -360,6 +367,10 @@ fn clustered_with_own_sigma(scan: &Scan, fp: &features::Params, p: &Params) -> f
     clustered
 }
 
+/// The share of a scanner's maximum range up to which a beam without a return is free
+/// space by default ([`Params::no_return_free_m`]).
+const NO_RETURN_FREE_SHARE: f64 = 0.9;
+
 fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
     let scan = station.scan.as_ref()?;
     // PLICP matches the points themselves and the global search the segments' extents:
@@ -394,12 +405,19 @@ fn prepare(station: &Station, p: &Params) -> Option<Prepared> {
     let features = clustered.features();
     let cloud: Vec<Point2<f64>> = points.iter().map(|s| s.p).collect();
     let reach = cloud.iter().map(|q| q.coords.norm()).fold(0.0, f64::max);
+    let no_returns: Vec<f64> = (0..scan.ranges.len())
+        .filter(|&i| scan.is_no_return(i))
+        .map(|i| scan.bearing(i))
+        .collect();
+    let no_return_reach = p
+        .no_return_free_m
+        .unwrap_or(NO_RETURN_FREE_SHARE * f64::from(scan.range_max));
     Some(Prepared {
         id: station.id,
         stamp_ns: station.start_ns,
         normals: search::NormalHistogram::new(&features.lines, &p.search),
         descriptor: search::Descriptor::new(&features.lines, &p.search),
-        polar: search::Polar::new(&cloud),
+        polar: search::Polar::new(&cloud, &no_returns, no_return_reach),
         cloud,
         reach,
         points,

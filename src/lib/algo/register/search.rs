@@ -244,23 +244,38 @@ fn bearing(x: f64, y: f64) -> f64 {
 pub const POLAR_BINS: usize = 720;
 
 /// What a station measured, bearing by bearing: the shortest and longest range of its
-/// points in each half-degree of bearing.
+/// points in each half-degree of bearing, and how far its beams there saw free space.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Polar {
     ranges: Vec<(f32, f32)>,
+    /// The shortest distance up to which every beam of the bin saw free space: a return's
+    /// range, or for a beam without a return the reach it is trusted to (nothing that
+    /// returns lies nearer); infinite where no beam looked.
+    clear: Vec<f32>,
 }
 
 impl Polar {
-    /// From a scan's points in its sensor frame.
-    pub fn new(points: &[Point2<f64>]) -> Self {
+    /// From a scan's points in its sensor frame, and the bearings (rad, the same frame) of
+    /// its beams that returned nothing, each taken as free space up to `no_return_reach`
+    /// m (0: such beams say nothing).
+    pub fn new(points: &[Point2<f64>], no_returns: &[f64], no_return_reach: f64) -> Self {
         let mut ranges = vec![(f32::INFINITY, f32::NEG_INFINITY); POLAR_BINS];
+        let mut clear = vec![f32::INFINITY; POLAR_BINS];
         for q in points.iter().filter(|q| q.x.is_finite() && q.y.is_finite()) {
-            let (lo, hi) = &mut ranges[Self::bin(q)];
+            let k = Self::bin(q);
+            let (lo, hi) = &mut ranges[k];
             let r = q.coords.norm() as f32;
             *lo = lo.min(r);
             *hi = hi.max(r);
+            clear[k] = clear[k].min(r);
         }
-        Polar { ranges }
+        if no_return_reach > 0.0 {
+            for &b in no_returns.iter().filter(|b| b.is_finite()) {
+                let k = Self::bin(&Point2::new(b.cos(), b.sin()));
+                clear[k] = clear[k].min(no_return_reach as f32);
+            }
+        }
+        Polar { ranges, clear }
     }
 
     fn bin(q: &Point2<f64>) -> usize {
@@ -280,8 +295,8 @@ impl Polar {
         let d = q.coords.norm() as f32;
         let k = Self::bin(q);
         let free = [POLAR_BINS - 1, 0, 1].iter().all(|&o| {
-            let (lo, _) = self.ranges[(k + o) % POLAR_BINS];
-            lo.is_finite() && lo > d + 0.05 + 0.01 * d
+            let clear = self.clear[(k + o) % POLAR_BINS];
+            clear.is_finite() && clear > d + 0.05 + 0.01 * d
         });
         (k, free)
     }
@@ -432,7 +447,7 @@ mod tests {
         let wall: Vec<Point2<f64>> = (0..400)
             .map(|k| Point2::new(3.0, -2.0 + 0.01 * k as f64))
             .collect();
-        let polar = Polar::new(&wall);
+        let polar = Polar::new(&wall, &[], 0.0);
         assert!(polar.measured(&Point2::new(3.01, 0.5)));
         assert!(
             !polar.measured(&Point2::new(2.0, 0.5)),
@@ -447,5 +462,31 @@ mod tests {
         assert!(!polar.free(&Point2::new(3.02, 0.5)));
         assert!(!polar.free(&Point2::new(4.0, 0.5)));
         assert!(!polar.free(&Point2::new(-3.0, 0.5)));
+    }
+
+    #[test]
+    fn a_beam_without_a_return_saw_free_space_up_to_its_reach_only() {
+        // Beams every 0.25° from −30° to 30° returned nothing; the rest of the turn has none.
+        let none: Vec<f64> = (-120..=120)
+            .map(|k| f64::from(k) * 0.25_f64.to_radians())
+            .collect();
+        let polar = Polar::new(&[], &none, 5.0);
+        assert!(polar.free(&Point2::new(3.0, 0.5)));
+        assert!(!polar.free(&Point2::new(5.5, 0.0)), "beyond the reach");
+        assert!(!polar.free(&Point2::new(0.0, 3.0)), "no beam looked there");
+        assert!(
+            !polar.measured(&Point2::new(3.0, 0.5)),
+            "free is not measured"
+        );
+        let silent = Polar::new(&[], &none, 0.0);
+        assert!(
+            !silent.free(&Point2::new(3.0, 0.5)),
+            "no-returns say nothing"
+        );
+        // A return nearer than the reach bounds its bearing's free space.
+        let wall = [Point2::new(2.0, 0.0)];
+        let both = Polar::new(&wall, &none, 5.0);
+        assert!(!both.free(&Point2::new(3.0, 0.0)));
+        assert!(both.free(&Point2::new(1.5, 0.0)));
     }
 }
