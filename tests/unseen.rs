@@ -22,6 +22,8 @@ struct Score {
     /// Stations more than 10 cm off without being flagged (another block, held by one
     /// constraint, or placed two ways).
     unflagged_far: Vec<u32>,
+    /// Stations of block 0 besides the datum that `adjust` reports uncontrolled.
+    uncontrolled: Vec<u32>,
     /// Mean over block 0's stations (the datum aside) of the squared Mahalanobis distance
     /// of the adjusted pose from the truth, both in the datum's frame: 3 when the
     /// covariances are honest.
@@ -157,6 +159,13 @@ fn survey_on_grid(
             .iter()
             .filter(|&&k| errors[k].0 > 0.1 && !flagged(&poses[k]))
             .map(|&k| poses[k].station)
+            .collect(),
+        uncontrolled: adjust_json["stations"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|s| s["block"] == 0 && s["datum"] == false && s["controlled"] == false)
+            .map(|s| s["station"].as_u64().unwrap() as u32)
             .collect(),
         mahalanobis2,
         s0: adjusted["s0"].as_f64().unwrap_or(f64::NAN),
@@ -326,6 +335,19 @@ fn a_generated_floor_plan_holds_together_without_any_prior_270_scanner() {
         "11",
         &["--beams", "1081", "--fov", "270", "--sigma", "0.003"],
     ));
+}
+
+/// A survey whose constraints hang 17 of its 18 stations on bridges (the first four a
+/// chain) while every station sees faces the others see: the walls' adjustment, which
+/// places the stations, checks every one of them, and `adjust` says so.
+#[test]
+fn stations_the_faces_check_are_controlled_whatever_bridges_the_constraints_have() {
+    let score = scene(
+        "51",
+        &["--beams", "1081", "--fov", "270", "--sigma", "0.005"],
+    );
+    holds_together(&score);
+    assert!(score.uncontrolled.is_empty(), "{score:?}");
 }
 
 /// A scanner that reaches 5.6 m (URG-04LX, 240°) in rooms larger than that: most of what

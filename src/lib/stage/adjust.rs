@@ -109,12 +109,19 @@ impl Stage for Params {
             },
         };
         if let Some(w) = &walls {
-            for (p, (x, c)) in adjustment
+            // The walls' adjustment says what it checks: a station the constraints hold
+            // across a bridge can be checked through faces other stations see.
+            for (k, (p, control)) in adjustment
                 .poses
                 .iter_mut()
-                .zip(w.poses.iter().zip(&w.covariances))
+                .zip(&mut adjustment.control)
+                .enumerate()
             {
-                (p.x, p.y, p.theta, p.covariance) = (x[0], x[1], x[2], *c);
+                let (x, c) = (w.poses[k], w.covariances[k]);
+                (p.x, p.y, p.theta, p.covariance) = (x[0], x[1], x[2], c);
+                if w.adjusted[k] {
+                    (p.controlled, control.controlled) = (w.controlled[k], w.controlled[k]);
+                }
             }
         }
         let mut products = Products::new();
@@ -179,7 +186,7 @@ fn warnings(result: &SurveyOutcome, constraints: &[Constraint], products: &mut P
         .collect();
     if !uncontrolled.is_empty() {
         products.warnings.push(format!(
-            "adjust: stations {} are uncontrolled: each hangs on a constraint whose error nothing would show",
+            "adjust: stations {} are uncontrolled: each hangs on an observation whose error nothing would show",
             id_list(&uncontrolled)
         ));
     }

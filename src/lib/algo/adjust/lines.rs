@@ -102,6 +102,9 @@ pub struct Outcome {
     pub covariances: Vec<[f64; 9]>,
     /// Whether the pose took part (block 0 of the constraints' adjustment).
     pub adjusted: Vec<bool>,
+    /// Whether the pose is adjusted and no error that nothing checks moves it (a held pose
+    /// is not: it is the datum).
+    pub controlled: Vec<bool>,
     pub faces: Vec<FaceLine>,
     pub sightings: Vec<Sighting>,
     /// The observations of the poses besides the segments (odometry constraints; GNSS
@@ -552,6 +555,8 @@ struct Tested {
     faces: Vec<Matrix2<f64>>,
     /// The observation with the largest |w| / critical among the active ones.
     worst: Option<(Worst, f64)>,
+    /// Per pose: adjusted, and moved by no error that nothing checks.
+    controlled: Vec<bool>,
 }
 
 /// A sighting's χ², redundancy number and w, from the covariance of its prediction
@@ -578,17 +583,15 @@ fn sighting_stats(
     let wq = o.root.transpose() * qy * o.root;
     let sign = if o.active { -1.0 } else { 1.0 };
     let ew = o.root.transpose() * e;
-    let (redundancy, w) = stats::normalized_residual(
-        &Vector3::new(ew[0], ew[1], 0.0),
-        &Vector3::new(1.0 + sign * wq[(0, 0)], 1.0 + sign * wq[(1, 1)], 0.0),
-        2,
-    );
+    let diag = Vector3::new(1.0 + sign * wq[(0, 0)], 1.0 + sign * wq[(1, 1)], 0.0);
+    let (redundancy, w) = stats::normalized_residual(&Vector3::new(ew[0], ew[1], 0.0), &diag, 2);
     ObservationStats {
         chi2,
         redundancy,
         w,
         critical,
         rejected: o.rejected,
+        unchecked: stats::unchecked_components(&diag, 2),
     }
 }
 
@@ -648,13 +651,91 @@ fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64)
             ..tested
         });
     }
+    let controlled = controlled(problem, system, &sightings, &others, &poses)?;
     Ok(Tested {
         sightings,
         others,
         poses,
         faces,
         worst,
+        controlled,
     })
+}
+
+/// Per pose, whether it is adjusted and no observation component that nothing checks
+/// moves it: one σ of such a component's error would shift it by more than a thousandth
+/// of its own σ in some coordinate. With constraints alone this is the bridge test of
+/// [`super::control`]; with the faces as unknowns it holds a station checked through faces
+/// that other stations see as controlled, whatever the constraints' graph says. Each
+/// unchecked component costs one solve; a network that checks everything costs none.
+fn controlled(
+    problem: &Problem,
+    system: &mut System,
+    sightings: &[ObservationStats],
+    others: &[ObservationStats],
+    poses: &[Matrix3<f64>],
+) -> Result<Vec<bool>> {
+    // The whitened Jacobian row of each unchecked component, as (system index, value).
+    let mut rows: Vec<Vec<(usize, f64)>> = Vec::new();
+    let mut push = |blocks: &[(Option<usize>, Vector3<f64>)]| {
+        rows.push(
+            blocks
+                .iter()
+                .filter_map(|(b, j)| b.map(|b| (b, j)))
+                .flat_map(|(b, j)| (0..3).map(move |i| (3 * b + i, j[i])))
+                .collect(),
+        );
+    };
+    for (o, s) in problem.obs.iter().zip(sightings) {
+        if !o.active || !s.unchecked.contains(&true) {
+            continue;
+        }
+        let (_, jp, jl) = predict(o, &problem.poses[o.pose], &problem.faces[o.face]);
+        let (wp, wl) = (o.root.transpose() * jp, o.root.transpose() * jl);
+        for c in (0..2).filter(|&c| s.unchecked[c]) {
+            push(&[
+                (system.block(o.pose), wp.row(c).transpose()),
+                (
+                    system.block(problem.face_block(o.face)),
+                    Vector3::new(wl[(c, 0)], wl[(c, 1)], 0.0),
+                ),
+            ]);
+        }
+    }
+    for ((_, o, active), s) in problem.others.iter().zip(others) {
+        if !*active || !s.unchecked.contains(&true) {
+            continue;
+        }
+        let lin = o.linearize(&problem.poses);
+        let (whitener, _) = stats::whitener(&o.information(), o.dim(), 1e-14);
+        let count = if lin.binary { 2 } else { 1 };
+        for c in (0..o.dim()).filter(|&c| s.unchecked[c]) {
+            let blocks: Vec<(Option<usize>, Vector3<f64>)> = lin.jacobians[..count]
+                .iter()
+                .map(|(pose, j)| (system.block(*pose), (whitener * j).row(c).transpose()))
+                .collect();
+            push(&blocks);
+        }
+    }
+    let mut moved = vec![false; problem.poses.len()];
+    if !rows.is_empty() && !system.factor(0.0) {
+        return Err(problem.singular());
+    }
+    for row in rows {
+        let mut x = vec![0.0; system.g.len()];
+        for (i, v) in row {
+            x[i] += v;
+        }
+        system.solve(&mut x);
+        for (p, m) in moved.iter_mut().enumerate() {
+            if let Some(b) = system.block(p) {
+                *m |= (0..3).any(|i| x[3 * b + i].abs() > 1e-3 * poses[p][(i, i)].sqrt());
+            }
+        }
+    }
+    Ok((0..problem.poses.len())
+        .map(|p| system.block(p).is_some() && !moved[p])
+        .collect())
 }
 
 /// The live faces back in the survey frame's origin, with their covariances and the
@@ -751,6 +832,7 @@ fn finish(
             })
             .collect(),
         covariances: tested.poses.iter().map(mat3_to_array).collect(),
+        controlled: tested.controlled,
         adjusted,
         faces,
         sightings,
@@ -981,19 +1063,42 @@ mod tests {
         );
     }
 
+    /// `b` in `a`'s frame.
+    fn relative(a: &Xyt, b: &Xyt) -> Xyt {
+        let (s, c) = a[2].sin_cos();
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        [c * dx + s * dy, -s * dx + c * dy, wrap_angle(b[2] - a[2])]
+    }
+
+    /// A station is controlled when any error that would move it shows in a residual:
+    /// every station that sees faces the others see too is; one held by an odometry move
+    /// alone, which nothing else checks, is not; nor is the datum, which is held.
+    #[test]
+    fn a_station_one_move_alone_holds_is_uncontrolled_those_the_faces_check_are() {
+        let (initial, mut features) = survey(5, 0.0, 1e-6);
+        let o = adjust(&initial, &features, &[], Some(0), &Params::default()).unwrap();
+        assert_eq!(o.controlled, vec![false, true, true, true, true, true]);
+        features[5].lines.clear();
+        let odometry = [(
+            0,
+            Observation::Relative {
+                from: 4,
+                to: 5,
+                measured: relative(&STATIONS[4], &STATIONS[5]),
+                information: Matrix3::identity() * 1e6,
+            },
+        )];
+        let o = adjust(&initial, &features, &odometry, Some(0), &Params::default()).unwrap();
+        assert_eq!(o.controlled, vec![false, true, true, true, true, false]);
+    }
+
     #[test]
     fn a_wrong_odometry_constraint_is_rejected_and_still_tested() {
         // Station 1 → 2 by odometry, 5 cm off with a claimed σ of 1 mm: rejected, and
         // still tested afterwards.
         let (initial, features) = survey(3, 0.0, 1e-6);
-        let (a, b) = (STATIONS[1], STATIONS[2]);
-        let (s, c) = a[2].sin_cos();
-        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-        let measured = [
-            c * dx + s * dy + 0.05,
-            -s * dx + c * dy,
-            wrap_angle(b[2] - a[2]),
-        ];
+        let mut measured = relative(&STATIONS[1], &STATIONS[2]);
+        measured[0] += 0.05;
         let odometry = [(
             0,
             Observation::Relative {

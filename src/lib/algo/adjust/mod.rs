@@ -109,6 +109,10 @@ pub struct ObservationStats {
     pub critical: f64,
     /// Removed by data snooping.
     pub rejected: bool,
+    /// The whitened components nothing checks ([`stats::UNCHECKED_REDUNDANCY`]): an error
+    /// there moves the unknowns and shows in no residual.
+    #[serde(skip)]
+    pub unchecked: [bool; 3],
 }
 
 /// An observation removed by data snooping.
@@ -780,5 +784,6 @@ fn observation_test(
         w,
         critical: test.critical,
         rejected: false,
+        unchecked: stats::unchecked_components(&diag, dim),
     }
 }

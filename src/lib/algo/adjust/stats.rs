@@ -74,6 +74,16 @@ pub fn information_of(w: &Matrix3<f64>) -> Matrix3<f64> {
     w.transpose() * w
 }
 
+/// A whitened component's redundancy at or below this checks nothing: nothing in the
+/// network would show its error (a bridge of the constraints' graph has 0 to rounding).
+pub const UNCHECKED_REDUNDANCY: f64 = 1e-6;
+
+/// Which of the first `dim` whitened components of an observation nothing checks
+/// ([`UNCHECKED_REDUNDANCY`]), from the diagonal of its redundancy matrix.
+pub fn unchecked_components(redundancy_diag: &Vector3<f64>, dim: usize) -> [bool; 3] {
+    std::array::from_fn(|c| c < dim && redundancy_diag[c] <= UNCHECKED_REDUNDANCY)
+}
+
 /// The largest normalised residual of one observation: wᵢ = eᵢ / √(Rᵢᵢ) per whitened
 /// component, with R = I − A·Q·Aᵀ its redundancy matrix. Returns the redundancy number
 /// tr(R) and the w of largest magnitude (`None` when no component is controlled).
@@ -87,8 +97,7 @@ pub fn normalized_residual(
     for c in 0..dim {
         let r = redundancy_diag[c];
         r_sum += r;
-        // Below this an observation checks nothing (a bridge in the graph).
-        if r > 1e-6 {
+        if r > UNCHECKED_REDUNDANCY {
             let w = -whitened_residual[c] / r.sqrt();
             if worst.is_none_or(|x| w.abs() > x.abs()) {
                 worst = Some(w);
