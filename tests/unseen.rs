@@ -24,6 +24,8 @@ struct Score {
     unflagged_far: Vec<u32>,
     /// Stations of block 0 besides the datum that `adjust` reports uncontrolled.
     uncontrolled: Vec<u32>,
+    /// Why `adjust` kept the constraints' adjustment instead of the walls'.
+    walls_declined: Option<String>,
     /// Mean over block 0's stations (the datum aside) of the squared Mahalanobis distance
     /// of the adjusted pose from the truth, both in the datum's frame: 3 when the
     /// covariances are honest.
@@ -167,6 +169,7 @@ fn survey_on_grid(
             .filter(|s| s["block"] == 0 && s["datum"] == false && s["controlled"] == false)
             .map(|s| s["station"].as_u64().unwrap() as u32)
             .collect(),
+        walls_declined: adjust_json["walls_declined"].as_str().map(str::to_string),
         mahalanobis2,
         s0: adjusted["s0"].as_f64().unwrap_or(f64::NAN),
         global_test_passed: adjusted["global_test"]["passed"] == true,
@@ -348,6 +351,41 @@ fn stations_the_faces_check_are_controlled_whatever_bridges_the_constraints_have
     );
     holds_together(&score);
     assert!(score.uncontrolled.is_empty(), "{score:?}");
+}
+
+/// A scanner of 1° beams over 180° with a robot's odometry: few scan matches, moves 0.1–1.5
+/// m off, the constraints' poses 0.66 m RMS from the truth. Grouped into faces at those
+/// poses, the walls' adjustment put the stations 0.22 m RMS off with its global test
+/// passed, every station controlled, after rejecting 12 of 78 segments. A station it
+/// moves 90σ from where the constraints put it shows the grouping wrong: the default
+/// keeps the constraints', which say the stations are uncontrolled.
+#[test]
+fn walls_grouped_at_poses_far_off_are_declined_for_the_constraints_that_say_so() {
+    let score = survey(
+        &[
+            "--scene",
+            "--scene-seed",
+            "100",
+            "--laser",
+            "utm-30lx",
+            "--beams",
+            "181",
+            "--fov",
+            "180",
+            "--sigma",
+            "0.01",
+            "--range-max",
+            "30",
+            "--odometry",
+            "robot",
+            "--formats",
+            "clf,truth",
+        ],
+        &["laser.clf"],
+    );
+    let why = score.walls_declined.clone().unwrap_or_default();
+    assert!(why.contains("grouped at poses too far off"), "{score:?}");
+    assert!(score.uncontrolled.len() >= 10, "{score:?}");
 }
 
 /// A scanner that reaches 5.6 m (URG-04LX, 240°) in rooms larger than that: most of what

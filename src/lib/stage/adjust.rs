@@ -16,6 +16,39 @@ use std::path::Path;
 /// Rejected constraints named in the warning; the report has the rest.
 const REJECTIONS_LISTED: usize = 5;
 
+/// The walls' adjustment refines the constraints': a station it moves farther than this
+/// squared Mahalanobis distance of the constraints' covariance (10σ in 3-D; sound surveys
+/// reach 20) had its faces grouped at poses too far off to group them.
+const WALLS_AGREEMENT_GATE: f64 = 100.0;
+
+/// Why the walls' poses cannot be believed: the station they move farthest from the
+/// constraints' adjustment, when beyond [`WALLS_AGREEMENT_GATE`].
+fn walls_disagreement(constraints: &SurveyOutcome, walls: &lines::Outcome) -> Option<String> {
+    let (m2, p, d) = constraints
+        .poses
+        .iter()
+        .zip(walls.poses.iter().zip(&walls.adjusted))
+        .filter(|(_, (_, adjusted))| **adjusted)
+        .filter_map(|(p, (w, _))| {
+            let d = nalgebra::Vector3::new(
+                w[0] - p.x,
+                w[1] - p.y,
+                crate::model::wrap_angle(w[2] - p.theta),
+            );
+            let information = p.cov().try_inverse()?;
+            Some(((d.transpose() * information * d)[0], p, d))
+        })
+        .max_by(|a, b| a.0.total_cmp(&b.0))?;
+    (m2 > WALLS_AGREEMENT_GATE).then(|| {
+        format!(
+            "the walls move station {} by {:.3} m and {:.2}° from the constraints' adjustment, {m2:.0} in squared Mahalanobis distance of its covariance (at most {WALLS_AGREEMENT_GATE}): its faces were grouped at poses too far off to group them",
+            p.name,
+            d.xy().norm(),
+            d[2].to_degrees()
+        )
+    })
+}
+
 /// Which adjustment places the stations.
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -89,21 +122,26 @@ impl Stage for Params {
         };
         let walls_tried =
             self.model != Model::Constraints && features.iter().any(|f| !f.lines.is_empty());
+        let mut disagreement = None;
         let (walls, walls_declined) = match self.model {
             Model::Constraints => (None, None),
-            Model::Walls => (
-                Some(refined().map_err(|e| {
+            Model::Walls => {
+                let w = refined().map_err(|e| {
                     e.with_hint("--model auto keeps the constraints' adjustment where the walls cannot place a station")
-                })?),
-                None,
-            ),
+                })?;
+                disagreement = walls_disagreement(&adjustment, &w);
+                (Some(w), None)
+            }
             // A survey without segments has no walls to try: nothing to warn of.
             Model::Auto if !walls_tried => (
                 None,
                 Some("the survey has no line segments (/features)".to_string()),
             ),
             Model::Auto => match refined() {
-                Ok(w) => (Some(w), None),
+                Ok(w) => match walls_disagreement(&adjustment, &w) {
+                    Some(why) => (None, Some(why)),
+                    None => (Some(w), None),
+                },
                 Err(Error::Data { message, .. }) => (None, Some(message)),
                 Err(e) => return Err(e),
             },
@@ -131,6 +169,11 @@ impl Stage for Params {
         warnings(&adjustment, &constraints, &mut products);
         if let Some(w) = &walls {
             walls_warnings(w, &mut products);
+        }
+        if let Some(why) = disagreement {
+            products
+                .warnings
+                .push(format!("adjust --model walls: {why}"));
         }
         if let (Some(why), true) = (&walls_declined, walls_tried) {
             products.warnings.push(format!(
