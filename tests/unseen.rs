@@ -14,6 +14,8 @@ use stopgo::model::{Constraint, Pose2, PoseRecord, ScanCovariance, wrap_angle, x
 #[derive(Debug)]
 struct Score {
     stations: usize,
+    /// Of them, in block 0.
+    in_block0: usize,
     blocks: u32,
     /// Of the stations in block 0, the share within 3 mm and 0.02° of the truth.
     within: f64,
@@ -149,6 +151,7 @@ fn survey_on_grid(
     let mahalanobis2 = in_datum_frame(&block0, &poses, &truth);
     Score {
         stations: poses.len(),
+        in_block0: block0.len(),
         blocks: poses.iter().map(|p| p.block + 1).max().unwrap_or(0),
         within: in_block0
             .iter()
@@ -392,8 +395,8 @@ fn walls_grouped_at_poses_far_off_are_declined_for_the_constraints_that_say_so()
 /// a station saw free lies in beams that returned nothing. Without them, a corner laid
 /// onto another room's corner contradicts nothing, and on this plan the largest block was
 /// four stations metres and 90° wrong, held by loops of such matches. Taken as free space
-/// to 90 % of the range, they refute those matches: the survey falls into blocks (11 of
-/// 18 stations), which it says, and the largest is right.
+/// to 90 % of the range, they refute those matches: the survey falls into blocks (11 for
+/// 18 stations), which it says, and the largest (3 stations) is right.
 #[test]
 fn a_short_range_scanners_no_returns_refute_a_corner_laid_onto_another_room() {
     let args = [
@@ -406,9 +409,8 @@ fn a_short_range_scanners_no_returns_refute_a_corner_laid_onto_another_room() {
         "clf,truth",
     ];
     let score = survey(&args, &["laser.clf"]);
-    eprintln!("{score:?}");
     assert!(
-        score.unflagged_far.is_empty() && score.within == 1.0,
+        score.in_block0 >= 3 && score.unflagged_far.is_empty() && score.within == 1.0,
         "the largest block is right: {score:?}"
     );
 }

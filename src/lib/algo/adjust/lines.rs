@@ -591,7 +591,25 @@ fn sighting_stats(
         w,
         critical,
         rejected: o.rejected,
-        unchecked: stats::unchecked_components(&diag, 2),
+        unchecked: if o.active {
+            let r = Matrix2::identity() - wq;
+            stats::unchecked_directions(
+                &Matrix3::new(
+                    r[(0, 0)],
+                    r[(0, 1)],
+                    0.0,
+                    r[(1, 0)],
+                    r[(1, 1)],
+                    0.0,
+                    0.0,
+                    0.0,
+                    1.0,
+                ),
+                2,
+            )
+        } else {
+            Vec::new()
+        },
     }
 }
 
@@ -662,12 +680,12 @@ fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64)
     })
 }
 
-/// Per pose, whether it is adjusted and no observation component that nothing checks
-/// moves it: one σ of such a component's error would shift it by more than a thousandth
-/// of its own σ in some coordinate. With constraints alone this is the bridge test of
+/// Per pose, whether it is adjusted and no observation direction that nothing checks
+/// ([`stats::unchecked_directions`]) moves it: one σ of error along such a direction
+/// would shift it by more than a thousandth of its own σ in some coordinate. With constraints alone this is the bridge test of
 /// [`super::control`]; with the faces as unknowns it holds a station checked through faces
 /// that other stations see as controlled, whatever the constraints' graph says. Each
-/// unchecked component costs one solve; a network that checks everything costs none.
+/// unchecked direction costs one solve; a network that checks everything costs none.
 fn controlled(
     problem: &Problem,
     system: &mut System,
@@ -675,7 +693,7 @@ fn controlled(
     others: &[ObservationStats],
     poses: &[Matrix3<f64>],
 ) -> Result<Vec<bool>> {
-    // The whitened Jacobian row of each unchecked component, as (system index, value).
+    // vᵀ·(whitened Jacobian) of each unchecked direction v, as (system index, value).
     let mut rows: Vec<Vec<(usize, f64)>> = Vec::new();
     let mut push = |blocks: &[(Option<usize>, Vector3<f64>)]| {
         rows.push(
@@ -687,32 +705,34 @@ fn controlled(
         );
     };
     for (o, s) in problem.obs.iter().zip(sightings) {
-        if !o.active || !s.unchecked.contains(&true) {
+        if !o.active || s.unchecked.is_empty() {
             continue;
         }
         let (_, jp, jl) = predict(o, &problem.poses[o.pose], &problem.faces[o.face]);
         let (wp, wl) = (o.root.transpose() * jp, o.root.transpose() * jl);
-        for c in (0..2).filter(|&c| s.unchecked[c]) {
+        for v in &s.unchecked {
+            let v = v.xy();
+            let face = wl.transpose() * v;
             push(&[
-                (system.block(o.pose), wp.row(c).transpose()),
+                (system.block(o.pose), wp.transpose() * v),
                 (
                     system.block(problem.face_block(o.face)),
-                    Vector3::new(wl[(c, 0)], wl[(c, 1)], 0.0),
+                    Vector3::new(face[0], face[1], 0.0),
                 ),
             ]);
         }
     }
     for ((_, o, active), s) in problem.others.iter().zip(others) {
-        if !*active || !s.unchecked.contains(&true) {
+        if !*active || s.unchecked.is_empty() {
             continue;
         }
         let lin = o.linearize(&problem.poses);
         let (whitener, _) = stats::whitener(&o.information(), o.dim(), 1e-14);
         let count = if lin.binary { 2 } else { 1 };
-        for c in (0..o.dim()).filter(|&c| s.unchecked[c]) {
+        for v in &s.unchecked {
             let blocks: Vec<(Option<usize>, Vector3<f64>)> = lin.jacobians[..count]
                 .iter()
-                .map(|(pose, j)| (system.block(*pose), (whitener * j).row(c).transpose()))
+                .map(|(pose, j)| (system.block(*pose), (whitener * j).transpose() * v))
                 .collect();
             push(&blocks);
         }
@@ -1072,13 +1092,14 @@ mod tests {
 
     /// A station is controlled when any error that would move it shows in a residual:
     /// every station that sees faces the others see too is; one held by an odometry move
-    /// alone, which nothing else checks, is not; nor is the datum, which is held.
+    /// alone, which nothing else checks, is not, nor one whose position along the walls
+    /// it sees only that move gives (the unchecked direction at 1.2 rad to the move's
+    /// axes); nor is the datum, which is held.
     #[test]
     fn a_station_one_move_alone_holds_is_uncontrolled_those_the_faces_check_are() {
         let (initial, mut features) = survey(5, 0.0, 1e-6);
         let o = adjust(&initial, &features, &[], Some(0), &Params::default()).unwrap();
         assert_eq!(o.controlled, vec![false, true, true, true, true, true]);
-        features[5].lines.clear();
         let odometry = [(
             0,
             Observation::Relative {
@@ -1088,6 +1109,16 @@ mod tests {
                 information: Matrix3::identity() * 1e6,
             },
         )];
+        // Station 5 sees the south wall, the north wall and the cross wall's north face
+        // (lines 0, 2 and 4): walls along x only.
+        let along_x: Vec<_> = [0, 2, 4]
+            .iter()
+            .map(|&k| features[5].lines[k].clone())
+            .collect();
+        features[5].lines = along_x;
+        let o = adjust(&initial, &features, &odometry, Some(0), &Params::default()).unwrap();
+        assert_eq!(o.controlled, vec![false, true, true, true, true, false]);
+        features[5].lines.clear();
         let o = adjust(&initial, &features, &odometry, Some(0), &Params::default()).unwrap();
         assert_eq!(o.controlled, vec![false, true, true, true, true, false]);
     }

@@ -109,10 +109,10 @@ pub struct ObservationStats {
     pub critical: f64,
     /// Removed by data snooping.
     pub rejected: bool,
-    /// The whitened components nothing checks ([`stats::UNCHECKED_REDUNDANCY`]): an error
-    /// there moves the unknowns and shows in no residual.
+    /// The whitened directions nothing checks ([`stats::unchecked_directions`]): an error
+    /// along one moves the unknowns and shows in no residual. Empty when it is inactive.
     #[serde(skip)]
-    pub unchecked: [bool; 3],
+    pub unchecked: Vec<Vector3<f64>>,
 }
 
 /// An observation removed by data snooping.
@@ -784,6 +784,10 @@ fn observation_test(
         w,
         critical: test.critical,
         rejected: false,
-        unchecked: stats::unchecked_components(&diag, dim),
+        unchecked: if test.active {
+            stats::unchecked_directions(&(Matrix3::identity() - aqa), dim)
+        } else {
+            Vec::new()
+        },
     }
 }

@@ -74,14 +74,26 @@ pub fn information_of(w: &Matrix3<f64>) -> Matrix3<f64> {
     w.transpose() * w
 }
 
-/// A whitened component's redundancy at or below this checks nothing: nothing in the
+/// A whitened direction's redundancy at or below this checks nothing: nothing in the
 /// network would show its error (a bridge of the constraints' graph has 0 to rounding).
 pub const UNCHECKED_REDUNDANCY: f64 = 1e-6;
 
-/// Which of the first `dim` whitened components of an observation nothing checks
-/// ([`UNCHECKED_REDUNDANCY`]), from the diagonal of its redundancy matrix.
-pub fn unchecked_components(redundancy_diag: &Vector3<f64>, dim: usize) -> [bool; 3] {
-    std::array::from_fn(|c| c < dim && redundancy_diag[c] <= UNCHECKED_REDUNDANCY)
+/// The whitened directions of an observation that nothing checks: the eigenvectors of its
+/// redundancy block R = I − A·Q·Aᵀ (the first `dim` rows and columns of `redundancy`)
+/// whose eigenvalue is at most [`UNCHECKED_REDUNDANCY`]. A direction, not a component:
+/// a corridor's unchecked axis lies along no whitened axis of a move taken at an angle to
+/// it.
+pub fn unchecked_directions(redundancy: &Matrix3<f64>, dim: usize) -> Vec<Vector3<f64>> {
+    let block = Matrix3::from_fn(|i, j| match (i < dim && j < dim, i == j) {
+        (true, _) => 0.5 * (redundancy[(i, j)] + redundancy[(j, i)]),
+        (false, true) => 1.0,
+        (false, false) => 0.0,
+    });
+    let e = SymmetricEigen::new(block);
+    (0..3)
+        .filter(|&k| e.eigenvalues[k] <= UNCHECKED_REDUNDANCY)
+        .map(|k| e.eigenvectors.column(k).into_owned())
+        .collect()
 }
 
 /// The largest normalised residual of one observation: wᵢ = eᵢ / √(Rᵢᵢ) per whitened
