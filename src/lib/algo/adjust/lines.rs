@@ -450,9 +450,11 @@ pub fn adjust(
             Some((Worst::Sighting(k), _)) => problem.obs[k].rejected = true,
             Some((Worst::Other(k), _)) => problem.others[k].2 = false,
             None => {
+                // Only the last round's solution is reported, so only it is checked.
+                let controlled = controlled(&problem, &mut system, &tested)?;
                 return Ok(finish(
-                    problem, tested, live, iterations, converged, &origin, initial, in_problem,
-                    params,
+                    problem, tested, controlled, live, iterations, converged, &origin, initial,
+                    in_problem, params,
                 ));
             }
         }
@@ -555,8 +557,6 @@ struct Tested {
     faces: Vec<Matrix2<f64>>,
     /// The observation with the largest |w| / critical among the active ones.
     worst: Option<(Worst, f64)>,
-    /// Per pose: adjusted, and moved by no error that nothing checks.
-    controlled: Vec<bool>,
 }
 
 /// A sighting's χ², redundancy number and w, from the covariance of its prediction
@@ -592,21 +592,10 @@ fn sighting_stats(
         critical,
         rejected: o.rejected,
         unchecked: if o.active {
-            let r = Matrix2::identity() - wq;
-            stats::unchecked_directions(
-                &Matrix3::new(
-                    r[(0, 0)],
-                    r[(0, 1)],
-                    0.0,
-                    r[(1, 0)],
-                    r[(1, 1)],
-                    0.0,
-                    0.0,
-                    0.0,
-                    1.0,
-                ),
-                2,
-            )
+            let mut r = Matrix3::zeros();
+            r.fixed_view_mut::<2, 2>(0, 0)
+                .copy_from(&(Matrix2::identity() - wq));
+            stats::unchecked_directions(&r, 2)
         } else {
             Vec::new()
         },
@@ -669,14 +658,12 @@ fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64)
             ..tested
         });
     }
-    let controlled = controlled(problem, system, &sightings, &others, &poses)?;
     Ok(Tested {
         sightings,
         others,
         poses,
         faces,
         worst,
-        controlled,
     })
 }
 
@@ -686,13 +673,8 @@ fn statistics(problem: &Problem, system: &mut System, live: &[bool], alpha: f64)
 /// [`super::control`]; with the faces as unknowns it holds a station checked through faces
 /// that other stations see as controlled, whatever the constraints' graph says. Each
 /// unchecked direction costs one solve; a network that checks everything costs none.
-fn controlled(
-    problem: &Problem,
-    system: &mut System,
-    sightings: &[ObservationStats],
-    others: &[ObservationStats],
-    poses: &[Matrix3<f64>],
-) -> Result<Vec<bool>> {
+fn controlled(problem: &Problem, system: &mut System, tested: &Tested) -> Result<Vec<bool>> {
+    let (sightings, others, poses) = (&tested.sightings, &tested.others, &tested.poses);
     // vᵀ·(whitened Jacobian) of each unchecked direction v, as (system index, value).
     let mut rows: Vec<Vec<(usize, f64)>> = Vec::new();
     let mut push = |blocks: &[(Option<usize>, Vector3<f64>)]| {
@@ -800,6 +782,7 @@ fn live_faces_in_survey_frame(
 fn finish(
     problem: Problem,
     tested: Tested,
+    controlled: Vec<bool>,
     live: Vec<bool>,
     iterations: u32,
     converged: bool,
@@ -852,7 +835,7 @@ fn finish(
             })
             .collect(),
         covariances: tested.poses.iter().map(mat3_to_array).collect(),
-        controlled: tested.controlled,
+        controlled,
         adjusted,
         faces,
         sightings,
@@ -1093,8 +1076,10 @@ mod tests {
     /// A station is controlled when any error that would move it shows in a residual:
     /// every station that sees faces the others see too is; one held by an odometry move
     /// alone, which nothing else checks, is not, nor one whose position along the walls
-    /// it sees only that move gives (the unchecked direction at 1.2 rad to the move's
-    /// axes); nor is the datum, which is held.
+    /// it sees only that move gives (the move 5 → 4 is in station 4's frame, turned 1.2
+    /// rad from the walls: its unchecked direction lies on none of its whitened axes, and
+    /// a test of each axis alone calls station 5 controlled); nor is the datum, which is
+    /// held.
     #[test]
     fn a_station_one_move_alone_holds_is_uncontrolled_those_the_faces_check_are() {
         let (initial, mut features) = survey(5, 0.0, 1e-6);
@@ -1103,9 +1088,9 @@ mod tests {
         let odometry = [(
             0,
             Observation::Relative {
-                from: 4,
-                to: 5,
-                measured: relative(&STATIONS[4], &STATIONS[5]),
+                from: 5,
+                to: 4,
+                measured: relative(&STATIONS[5], &STATIONS[4]),
                 information: Matrix3::identity() * 1e6,
             },
         )];
